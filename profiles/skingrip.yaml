@@ -1,0 +1,62 @@
+# SkinGrip: two tendon-driven soft fingers, 8 capacitive electrodes (paper Fig. 2c, Section III-B).
+name: skingrip
+effector: skingrip
+
+electrodes:                       # numbering and roles as in the paper's Fig. 2(c)
+  - {index: 1, name: left_top, role: finger}
+  - {index: 2, name: left_middle, role: finger}
+  - {index: 3, name: left_bottom, role: finger}
+  - {index: 4, name: right_top, role: finger}
+  - {index: 5, name: right_middle, role: finger}
+  - {index: 6, name: right_bottom, role: finger}
+  - {index: 7, name: left_inner, role: inner}     # C_th^{s2}: contact along the approach axis
+  - {index: 8, name: right_inner, role: inner}    # C_th^{s3}: with 7, the roll gamma
+
+capacitance:
+  board: arduino-nano             # CapacitiveSensor, 5 MOhm send resistor
+  port: /dev/ttyUSB0
+  baud: 115200
+  line_format: skingrip-v1
+  rate_hz: 10
+
+motors:
+  model: XM430-W350-T
+  model_number: 1020
+  port: /dev/ttyUSB1              # U2D2
+  baud: 57600
+  protocol: 2.0
+  ids: {left: 1, right: 2}
+  operating_mode: current_based_position   # position control with a current ceiling
+  spool_radius_m: 0.01            # tendon displacement = theta x spool radius
+  open_position: 2048             # motor units with the fingers open (theta = 0)
+  close_direction: {left: 1, right: -1}   # mirrored motors: right pulls its tendon going negative
+  theta_max_rad: 9.0              # tendon limit: 90 mm of tendon
+  current_limit_ma: 900
+  profile_velocity: 200
+
+control:
+  rate_hz: 10                     # capacitance arrives at 10 Hz
+  window: 5                       # mean of C_{t-4:t}
+  step_m: 0.003                   # Delta_s = 3 mm per tick during Approach
+  eta_s: 0.01                     # Closure ends once ||e_s|| < eta_s
+  approach_max_m: 0.2
+  closure_max_s: 30
+  gains:
+    # K_p^theta (2x6): theta_t = theta_{t-1} + K_p^theta e_s, e_s = C_th^{s1} - C_norm(1..6).
+    # Positive: too little contact (e_s > 0) pulls the tendon, closing that finger.
+    # Left motor serves electrodes 1-3, right motor 4-6.
+    K_theta:
+      - [0.8, 0.8, 0.8, 0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0, 0.8, 0.8, 0.8]
+    # K_p^s (2x2 diagonal): [z, gamma]_t = [z, gamma]_{t-1} + K_p^s [z_s, gamma_s].
+    # z_s = C_norm7 - C_th^{s2} (> 0 when the tool presses too hard); z grows away from the limb,
+    # so a positive gain backs off when electrode 7 reads above its threshold.
+    K_s:
+      - [0.004, 0.0]
+      - [0.0, 0.05]
+
+safety:
+  tight_contact_norm: 1.05        # normalized reading that counts as pressing into the skin
+  tight_contact_max_s: 1.5
+  stale_ticks: 3
+  backoff_m: 0.08

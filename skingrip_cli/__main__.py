@@ -1,0 +1,3 @@
+from skingrip_cli.cli.app import main
+
+main()

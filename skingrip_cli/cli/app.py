@@ -1,0 +1,230 @@
+"""skingrip's command line (typer + rich). Library modules are imported inside the commands
+that need them, so ``skingrip --help`` stays fast."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from skingrip_cli import __version__
+
+app = typer.Typer(
+    name="skingrip",
+    help="Run, calibrate and analyse the SkinGrip robot-assisted bed-bathing study.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+protocol_app = typer.Typer(help="Check a protocol file and preview its schedule.", no_args_is_help=True)
+profile_app = typer.Typer(help="Check hardware and tuning profiles.", no_args_is_help=True)
+study_app = typer.Typer(help="Create a study directory and see where it stands.", no_args_is_help=True)
+participant_app = typer.Typer(help="Enroll participants and record their limb measurements.", no_args_is_help=True)
+app.add_typer(protocol_app, name="protocol")
+app.add_typer(profile_app, name="profile")
+app.add_typer(study_app, name="study")
+app.add_typer(participant_app, name="participant")
+
+StudyOpt = Annotated[
+    Optional[Path],
+    typer.Option("--study", help="Study directory (else $SKINGRIP_STUDY, else the current directory).", show_default=False),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (stable; see README).")]
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"skingrip {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    ctx: typer.Context,
+    study: StudyOpt = None,
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True, help="Show the version.")] = False,
+):
+    ctx.obj = {"study": study}
+
+
+def study_dir(ctx: typer.Context, study: Optional[Path]) -> Optional[Path]:
+    """--study given after the subcommand wins over one given before it."""
+    if study is not None:
+        return study
+    root = ctx.find_root()
+    return (root.obj or {}).get("study")
+
+
+# ---------------------------------------------------------------- protocol
+
+
+@protocol_app.command("validate")
+def protocol_validate(file: Annotated[Path, typer.Argument(help="Protocol YAML file.")]):
+    """Validate a protocol file: exit 0 if valid, 2 with file, line and key of each problem."""
+    from skingrip_cli.protocol import load_protocol
+
+    loaded = load_protocol(file)
+    p = loaded.protocol
+    n_slots = len(p.effectors) * len(p.limbs) * p.repetitions
+    typer.echo(
+        f"{file}: valid. {p.participants.count} participants x {n_slots} slots "
+        f"({len(p.effectors)} effectors x {len(p.limbs)} limbs x {p.repetitions} repetitions); sha256 {loaded.sha256[:12]}"
+    )
+
+
+@protocol_app.command("schedule")
+def protocol_schedule(
+    file: Annotated[Path, typer.Argument(help="Protocol YAML file.")],
+    seed: Annotated[Optional[int], typer.Option(help="Study seed (default: the protocol's randomization.seed, else 0).")] = None,
+    json_out: JsonOpt = False,
+):
+    """Every participant's ordered slots, as a study created with this seed would plan them."""
+    from skingrip_cli.cli import render
+    from skingrip_cli.protocol import load_protocol
+    from skingrip_cli.schedule_doc import schedule_document
+
+    loaded = load_protocol(file)
+    doc = schedule_document(loaded, seed)
+    if json_out:
+        render.print_json(doc)
+    else:
+        render.schedule(doc)
+
+
+# ---------------------------------------------------------------- profile
+
+
+@profile_app.command("validate")
+def profile_validate(file: Annotated[Path, typer.Argument(help="Profile YAML file.")]):
+    """Validate a tool or robot profile: exit 0 if valid, 2 with file, line and key of each problem."""
+    from skingrip_cli.profiles import validate_any
+
+    profile = validate_any(file)
+    typer.echo(f"{file}: valid profile {profile.name!r}")
+
+
+# ---------------------------------------------------------------- study
+
+
+@study_app.command("init")
+def study_init(
+    ctx: typer.Context,
+    directory: Annotated[Path, typer.Argument(help="New study directory.")],
+    protocol: Annotated[Path, typer.Option("--protocol", help="Protocol YAML file to freeze into the study.")],
+    rig: Annotated[str, typer.Option(help="sim (default), emulated or hardware.")] = "sim",
+    seed: Annotated[Optional[int], typer.Option(help="Study seed (default: the protocol's, else random).")] = None,
+):
+    """Create a study: freeze the protocol, store the planned schedule. Refuses an existing study."""
+    from skingrip_cli.protocol import load_protocol
+    from skingrip_cli.study.study import init_study
+
+    loaded = load_protocol(protocol)
+    if seed is None:
+        seed = loaded.protocol.randomization.seed
+    s = init_study(directory, loaded, rig=rig, seed=seed)
+    typer.echo(
+        f"Created study {directory} (rig {s.rig}, seed {s.seed}, protocol {loaded.sha256[:12]}): "
+        f"{s.protocol.participants.count} participants planned. Next: skingrip --study {directory} participant add "
+        f"{s.protocol.participants.ids()[0]}"
+    )
+
+
+@study_app.command("status")
+def study_status(ctx: typer.Context, study: StudyOpt = None, json_out: JsonOpt = False):
+    """Participants, each slot's state (planned, completed, aborted, interrupted) and the next slot."""
+    from skingrip_cli.cli import render
+    from skingrip_cli.study.status import study_status as status
+    from skingrip_cli.study.study import open_study
+
+    with open_study(study_dir(ctx, study)) as s:
+        doc = status(s)
+    if json_out:
+        render.print_json(doc)
+    else:
+        render.status(doc)
+
+
+# ---------------------------------------------------------------- participant
+
+
+@participant_app.command("add")
+def participant_add(
+    ctx: typer.Context,
+    participant_id: Annotated[str, typer.Argument(metavar="ID", help="Pseudonym from the protocol (P01...); never a name.")],
+    age: Annotated[Optional[str], typer.Option(help="Age, years.")] = None,
+    sex: Annotated[Optional[str], typer.Option(help="female, male, other or undisclosed.")] = None,
+    weight: Annotated[Optional[str], typer.Option(help="Weight, kg.")] = None,
+    height: Annotated[Optional[str], typer.Option(help="Height, cm.")] = None,
+    arm_length: Annotated[Optional[str], typer.Option(help="Arm length wrist to shoulder, cm.")] = None,
+    arm_diameters: Annotated[Optional[str], typer.Option(help="Five section diameters wrist to shoulder, cm: d1,..,d5.")] = None,
+    leg_length: Annotated[Optional[str], typer.Option(help="Lower-leg length ankle to knee, cm.")] = None,
+    leg_diameters: Annotated[Optional[str], typer.Option(help="Five section diameters ankle to knee, cm: d1,..,d5.")] = None,
+    interactive: Annotated[
+        Optional[bool], typer.Option("--prompt/--no-prompt", help="Ask for missing values (default: when at a terminal).")
+    ] = None,
+    study: StudyOpt = None,
+):
+    """Enroll a participant with demographics and limb measurements; asks for what is missing."""
+    from skingrip_cli.cli import prompts
+    from skingrip_cli.study import participants as P
+    from skingrip_cli.study.study import open_study
+
+    with open_study(study_dir(ctx, study)) as s:
+        P.check_participant_id(s, participant_id)
+        if P.is_enrolled(s, participant_id):
+            from skingrip_cli.errors import StudyError
+
+            raise StudyError(f"participant {participant_id} is already enrolled; nothing was changed")
+        ask = sys.stdin.isatty() if interactive is None else interactive
+        given = {"age": age, "sex": sex, "weight": weight, "height": height}
+        limbs_given = {"arm": (arm_length, arm_diameters), "leg": (leg_length, leg_diameters)}
+        demographics, limbs = prompts.enrollment(s, given, limbs_given, ask)
+        P.enroll(s, participant_id, demographics, limbs)
+        measured = ", ".join(m.limb for m in limbs) or "no limbs yet"
+        typer.echo(f"Enrolled {participant_id} ({measured} measured).")
+
+
+# ---------------------------------------------------------------- demo
+
+
+@app.command("demo")
+def demo(
+    out: Annotated[Optional[Path], typer.Option(help="Study directory to create (default: a new folder here).")] = None,
+    participants: Annotated[Optional[int], typer.Option(help="How many simulated participants (default: the protocol's).")] = None,
+    protocol: Annotated[str, typer.Option(help="Protocol file or shipped name.")] = "skingrip-study",
+    seed: Annotated[Optional[int], typer.Option(help="Study seed (default: the protocol's).")] = None,
+):
+    """Run a simulated study unattended on the sim rig and show what it did."""
+    from skingrip_cli.cli import render
+    from skingrip_cli.demo import run_demo
+
+    for message in run_demo(out=out, participants=participants, protocol=protocol, seed=seed):
+        render.demo_step(message)
+
+
+# ---------------------------------------------------------------- entry point
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: maps expected errors to one message and the exit codes of DESIGN.md."""
+    from skingrip_cli.errors import SkingripError
+
+    command = typer.main.get_command(app)
+    try:
+        command.main(args=argv, prog_name="skingrip", standalone_mode=False)
+    except SkingripError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(exc.exit_code)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.TyperException as exc:  # usage errors (exit 2) and other parser errors
+        show = getattr(exc, "show", None)
+        show() if show else typer.echo(f"error: {exc.format_message()}", err=True)
+        sys.exit(exc.exit_code)
+    except (typer.Abort, KeyboardInterrupt, EOFError):
+        typer.echo("interrupted", err=True)
+        sys.exit(130)
+    sys.exit(0)

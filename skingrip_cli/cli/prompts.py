@@ -1,0 +1,60 @@
+"""Interactive prompts for the operator; each re-asks until the answer is valid."""
+
+from __future__ import annotations
+
+import typer
+
+from skingrip_cli.errors import UsageError
+from skingrip_cli.study import participants as P
+
+
+def ask_valid(text: str, check, *, optional: bool = False):
+    """Prompt until ``check(answer)`` accepts; an empty answer skips an optional value."""
+    while True:
+        answer = typer.prompt(text + (" (Enter to skip)" if optional else ""), default="" if optional else None, show_default=False)
+        if optional and not str(answer).strip():
+            return None
+        try:
+            return check(answer)
+        except UsageError as exc:
+            typer.echo(f"  {exc}; try again")
+
+
+def enrollment(study, given: dict, limbs_given: dict, ask: bool):
+    """Validate the given values, asking for missing ones when ``ask``. Returns (demographics, limbs)."""
+    demographics = P.validate_demographics(**given)  # refuses bad given values before any prompt
+    limbs = []
+    for limb, (length, diameters) in limbs_given.items():
+        if limb not in study.protocol.limbs:
+            continue
+        if (length is None) != (diameters is None) and not ask:
+            raise UsageError(f"give both --{limb}-length and --{limb}-diameters, or neither")
+        if length is not None and diameters is not None:
+            limbs.append(P.validate_limb(study, limb, length, diameters))
+    if not ask:
+        return demographics, limbs
+    fields = {
+        "age_years": ("Age (years)", lambda a: P.validate_demographics(age=a)["age_years"]),
+        "sex": ("Sex (female/male/other/undisclosed)", lambda a: P.validate_demographics(sex=a)["sex"]),
+        "weight_kg": ("Weight (kg)", lambda a: P.validate_demographics(weight=a)["weight_kg"]),
+        "height_cm": ("Height (cm)", lambda a: P.validate_demographics(height=a)["height_cm"]),
+    }
+    for key, (text, check) in fields.items():
+        if demographics[key] is None:
+            demographics[key] = ask_valid(text, check, optional=True)
+    have = {m.limb for m in limbs}
+    n = study.protocol.measurements.sections
+    for limb, spec in study.protocol.limbs.items():
+        if limb in have:
+            continue
+        length = ask_valid(
+            f"{spec.label} length, {spec.start} to {spec.end} (cm)", lambda a, limb=limb: P.check_number(f"{limb}_length_cm", a, "cm"), optional=True
+        )
+        if length is None:
+            continue
+        diameters = ask_valid(
+            f"{spec.label}: {n} section diameters, {spec.start} to {spec.end} (cm, comma separated)",
+            lambda a, limb=limb: P.parse_diameters(a, limb, n),
+        )
+        limbs.append(P.LimbMeasurement(limb, length, diameters))
+    return demographics, limbs

@@ -1,0 +1,42 @@
+"""Typed errors. The CLI maps each to one message and an exit code (DESIGN.md section 6)."""
+
+
+class SkingripError(Exception):
+    """An expected error: one clear message, no traceback."""
+
+    exit_code = 1
+
+
+class UsageError(SkingripError):
+    """Bad usage or invalid input; nothing was written (exit 2)."""
+
+    exit_code = 2
+
+
+class ConfigError(UsageError):
+    """A protocol or profile file is invalid: names the file, line and key path."""
+
+    def __init__(self, path, problems):
+        self.path = str(path)
+        self.problems = list(problems)  # [(line | None, key_path, message)]
+        lines = []
+        for line, key, message in self.problems:
+            where = f"{self.path}:{line}" if line else self.path
+            lines.append(f"{where}: {key or '<document>'}: {message}")
+        super().__init__("\n".join(lines))
+
+
+class StudyError(UsageError):
+    """The study directory is missing, already exists, or refuses the request."""
+
+
+class FaultError(SkingripError):
+    """The work ran but failed: a safety stop or a hardware fault (exit 1)."""
+
+    exit_code = 1
+
+
+class OperatorAbort(SkingripError):
+    """The operator interrupted the work (exit 130)."""
+
+    exit_code = 130

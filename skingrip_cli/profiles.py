@@ -1,0 +1,204 @@
+"""Hardware and tuning profiles (YAML): electrodes, boards, motors, gains, step sizes, safety limits.
+
+Everything rig- and tuning-specific lives here, never in code, so nobody's safety depends on
+reading the code (DESIGN.md section 4).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from skingrip_cli import resources, yamlfile
+from skingrip_cli.errors import ConfigError
+
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+Unit = Annotated[float, Field(gt=0, le=1)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class Electrode(_Strict):
+    index: Annotated[int, Field(ge=1, le=16)]
+    name: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$")]
+    role: Literal["finger", "inner", "grid"]
+    """finger: SkinGrip electrodes 1-6 (C_th^{s1}); inner: 7 and 8 (C_th^{s2}, C_th^{s3}); grid: baseline 1-6."""
+
+
+class CapacitanceBoard(_Strict):
+    board: Literal["arduino-nano", "teensy-lc"]
+    port: Annotated[str, Field(min_length=1)]
+    baud: Annotated[int, Field(ge=1200, le=4_000_000)]
+    line_format: Literal["skingrip-v1", "capsense-tsv"] = "skingrip-v1"
+    rate_hz: Annotated[float, Field(gt=0, le=1000)] = 10.0
+    counts_max: Annotated[int, Field(gt=0)] = 65535
+    """Largest raw count the firmware can report (CapacitiveSensor sums, touchRead)."""
+
+
+class MotorIds(_Strict):
+    left: Annotated[int, Field(ge=0, le=252)]
+    right: Annotated[int, Field(ge=0, le=252)]
+
+    @model_validator(mode="after")
+    def _distinct(self):
+        if self.left == self.right:
+            raise ValueError("left and right motors need distinct IDs")
+        return self
+
+
+class TendonMotors(_Strict):
+    model: Literal["XM430-W350-T"] = "XM430-W350-T"
+    model_number: Literal[1020] = 1020
+    port: Annotated[str, Field(min_length=1)]
+    baud: Literal[9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000] = 57600
+    protocol: Literal[2.0] = 2.0
+    ids: MotorIds
+    operating_mode: Literal["position", "extended_position", "current_based_position"] = "current_based_position"
+    spool_radius_m: Annotated[float, Field(gt=0, le=0.05)]
+    """Tendon displacement = θ × spool radius."""
+    open_position: Annotated[int, Field(ge=-1_048_575, le=1_048_575)]
+    """Present position (motor units, 4096 per turn) of both motors with the fingers open (θ = 0)."""
+    close_direction: dict[Literal["left", "right"], Literal[1, -1]]
+    """+1 if a larger motor position pulls that tendon (closes the finger)."""
+    theta_max_rad: Pos
+    """Tendon limit: θ in [0, theta_max_rad]; 0 is open. The supervisor refuses goals outside."""
+    current_limit_ma: Annotated[float, Field(gt=0, le=2300)]
+    profile_velocity: Annotated[int, Field(ge=0, le=32767)] = 200
+    units_per_rev: Literal[4096] = 4096
+    current_unit_ma: Literal[2.69] = 2.69
+
+
+class SkinGripGains(_Strict):
+    K_theta: Annotated[list[Annotated[list[float], Field(min_length=6, max_length=6)]], Field(min_length=2, max_length=2)]
+    """K_p^θ (2×6, rad per unit of normalized error): θ_t = θ_{t-1} + K_p^θ e_s (eq. 1)."""
+    K_s: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(min_length=2, max_length=2)]
+    """K_p^s (2×2 diagonal): [z, γ]_t = [z, γ]_{t-1} + K_p^s [z_s, γ_s] (eq. 2); z in m, γ in rad."""
+
+
+class BaselineGains(_Strict):
+    K_r: Annotated[list[Annotated[list[float], Field(min_length=4, max_length=4)]], Field(min_length=4, max_length=4)]
+    """K_p^r (4×4 diagonal): [x, z, α, γ]_t = [x, z, α, γ]_{t-1} + K_p^r [x_r, z_r, α_r, γ_r] (eq. 3)."""
+
+
+class Control(_Strict):
+    rate_hz: Annotated[float, Field(gt=0, le=1000)] = 10.0
+    window: Annotated[int, Field(ge=1, le=50)] = 5
+    """Samples averaged before normalization (the paper: the last 5, C_{t-4:t})."""
+    step_m: Annotated[float, Field(gt=0, le=0.01)] = 0.003
+    """Δ_s / Δ_r: approach step along z per tick."""
+    eta_s: Annotated[float, Field(gt=0, le=1)] = 0.01
+    """η_s: Closure ends once ‖e_s‖ < η_s."""
+    approach_max_m: Annotated[float, Field(gt=0, le=0.5)] = 0.2
+    """Give up the approach (safe stop) after lowering this far without contact."""
+    closure_max_s: Pos = 20.0
+    gains: SkinGripGains | BaselineGains
+
+
+class Safety(_Strict):
+    tight_contact_norm: Annotated[float, Field(gt=0, le=2)] = 1.05
+    """Normalized reading above which an electrode counts as pressing into the skin."""
+    tight_contact_max_s: Pos = 1.5
+    """Longest time any electrode may stay above tight_contact_norm."""
+    stale_ticks: Annotated[int, Field(ge=1, le=50)] = 3
+    """Sensor data older than this many ticks stops the trial."""
+    backoff_m: Annotated[float, Field(gt=0, le=0.3)] = 0.08
+    """How far the tool is backed away from the limb on a safe stop."""
+
+
+class Profile(_Strict):
+    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")]
+    effector: Literal["skingrip", "baseline"]
+    electrodes: Annotated[list[Electrode], Field(min_length=1, max_length=16)]
+    capacitance: CapacitanceBoard
+    motors: TendonMotors | None = None
+    control: Control
+    safety: Safety = Safety()
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        idx = [e.index for e in self.electrodes]
+        if idx != list(range(1, len(idx) + 1)):
+            raise ValueError("electrodes must be numbered 1..N in order")
+        roles = [e.role for e in self.electrodes]
+        if self.effector == "skingrip":
+            if roles != ["finger"] * 6 + ["inner"] * 2:
+                raise ValueError("a skingrip profile has 8 electrodes: 6 finger (1-6) then 2 inner (7, 8)")
+            if self.motors is None:
+                raise ValueError("a skingrip profile needs its tendon motors")
+            if not isinstance(self.control.gains, SkinGripGains):
+                raise ValueError("control.gains: a skingrip profile needs K_theta and K_s")
+        else:
+            if roles != ["grid"] * 6:
+                raise ValueError("a baseline profile has 6 grid electrodes")
+            if self.motors is not None:
+                raise ValueError("the baseline tool has no tendon motors")
+            if not isinstance(self.control.gains, BaselineGains):
+                raise ValueError("control.gains: a baseline profile needs K_r")
+        return self
+
+    @property
+    def n_electrodes(self) -> int:
+        return len(self.electrodes)
+
+
+class Range(_Strict):
+    min: float
+    max: float
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.min < self.max:
+            raise ValueError("min must be below max")
+        return self
+
+
+class RobotProfile(_Strict):
+    """The Stretch RE1 mobile manipulator (profiles/stretch-re1.yaml)."""
+
+    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")]
+    model: Literal["stretch-re1"]
+    base_speed_max_m_s: Annotated[float, Field(gt=0, le=0.3)] = 0.1
+    """stretch_body caps translate_by at 0.1 m/s unless the robot is stowed."""
+    lift_m: Range
+    arm_m: Range
+    wrist_roll_rad: Range
+    wrist_yaw_rad: Range
+    beta_rad: Range
+    """β, the tool's rotation around the limb."""
+    lift_speed_m_s: Pos = 0.05
+    arm_speed_m_s: Pos = 0.05
+
+
+def _resolve(name_or_path: str, kind: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        return p
+    return resources.data_dir(kind) / f"{name_or_path}.yaml"
+
+
+def load_profile(name_or_path: str | Path) -> Profile:
+    """A tool profile by name (``skingrip``) from the shipped profiles, or by path."""
+    path = _resolve(str(name_or_path), "profiles")
+    data, lines, _ = yamlfile.load(path)
+    return yamlfile.validate(Profile, data, lines, path)
+
+
+def load_robot_profile(name_or_path: str | Path = "stretch-re1") -> RobotProfile:
+    path = _resolve(str(name_or_path), "profiles")
+    data, lines, _ = yamlfile.load(path)
+    return yamlfile.validate(RobotProfile, data, lines, path)
+
+
+def validate_any(path: str | Path):
+    """Validate a profile file, choosing the model from its ``model:``/``effector:`` key."""
+    data, lines, _ = yamlfile.load(path)
+    if "model" in data and "effector" not in data:
+        return yamlfile.validate(RobotProfile, data, lines, path)
+    if "effector" not in data:
+        raise ConfigError(path, [(1, "effector", "required key is missing (skingrip or baseline)")])
+    return yamlfile.validate(Profile, data, lines, path)

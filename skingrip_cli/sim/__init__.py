@@ -1,0 +1,1 @@
+"""The simulated rig's physics and the simulated participant."""

@@ -1,0 +1,131 @@
+"""Enrollment: pseudonymous participants and their limb measurements (paper Section IV)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+from skingrip_cli.errors import StudyError, UsageError
+from skingrip_cli.protocol import ID_SAFE
+from skingrip_cli.study.store import now
+from skingrip_cli.study.study import Study
+
+SEXES = ("female", "male", "other", "undisclosed")
+
+# Plausible ranges for adult participants; outside them a value is refused as a typo.
+RANGES = {
+    "age_years": (18.0, 110.0),
+    "weight_kg": (30.0, 250.0),
+    "height_cm": (120.0, 230.0),
+    "arm_length_cm": (20.0, 100.0),
+    "leg_length_cm": (15.0, 80.0),
+    "diameter_cm": (3.0, 30.0),
+}
+
+
+@dataclass(frozen=True)
+class LimbMeasurement:
+    limb: str
+    length_cm: float
+    diameters_cm: tuple[float, ...]  # one per section, from the limb's start (wrist/ankle) to its end
+
+
+def check_number(name: str, value, unit: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name}: {value!r} is not a number") from None
+    lo, hi = RANGES[name if name in RANGES else "diameter_cm"]
+    if not math.isfinite(x) or not lo <= x <= hi:
+        raise UsageError(f"{name}: {value} {unit} is implausible (expected {lo:g} to {hi:g} {unit})")
+    return x
+
+
+def parse_diameters(text: str | list, limb: str, sections: int) -> tuple[float, ...]:
+    parts = text if isinstance(text, list) else [p.strip() for p in str(text).split(",")]
+    if len(parts) != sections:
+        raise UsageError(f"{limb} diameters: give {sections} values (one per section, cm, comma separated), got {len(parts)}")
+    return tuple(check_number("diameter_cm", p, "cm") for p in parts)
+
+
+def check_participant_id(study: Study, pid: str) -> str:
+    if not ID_SAFE.match(pid or ""):
+        raise UsageError(f"participant ID {pid!r} is not a pseudonym: use letters, digits, _ or - only (like P01)")
+    ids = study.protocol.participants.ids()
+    if pid not in ids:
+        raise UsageError(
+            f"participant ID {pid!r} is not in this study's allocation ({ids[0]}..{ids[-1]}, format "
+            f"{study.protocol.participants.id_format!r})"
+        )
+    return pid
+
+
+def validate_demographics(age=None, sex=None, weight=None, height=None) -> dict:
+    out = {"age_years": None, "sex": None, "weight_kg": None, "height_cm": None}
+    if age is not None:
+        out["age_years"] = check_number("age_years", age, "years")
+    if sex is not None:
+        s = str(sex).strip().lower()
+        s = {"f": "female", "m": "male"}.get(s, s)
+        if s not in SEXES:
+            raise UsageError(f"sex: {sex!r} is not one of {', '.join(SEXES)}")
+        out["sex"] = s
+    if weight is not None:
+        out["weight_kg"] = check_number("weight_kg", weight, "kg")
+    if height is not None:
+        out["height_cm"] = check_number("height_cm", height, "cm")
+    return out
+
+
+def validate_limb(study: Study, limb: str, length, diameters) -> LimbMeasurement:
+    if limb not in study.protocol.limbs:
+        raise UsageError(f"limb {limb!r} is not in the protocol ({', '.join(study.protocol.limbs)})")
+    length_cm = check_number(f"{limb}_length_cm", length, "cm")
+    d = parse_diameters(diameters, limb, study.protocol.measurements.sections)
+    return LimbMeasurement(limb, length_cm, d)
+
+
+def is_enrolled(study: Study, pid: str) -> bool:
+    return study.conn.execute("SELECT 1 FROM participants WHERE id=?", (pid,)).fetchone() is not None
+
+
+def enroll(study: Study, pid: str, demographics: dict, limbs: list[LimbMeasurement]) -> None:
+    """Store a participant and their measurements in one transaction (all or nothing)."""
+    check_participant_id(study, pid)
+    if is_enrolled(study, pid):
+        raise StudyError(f"participant {pid} is already enrolled; nothing was changed")
+    conn = study.conn
+    with conn:
+        conn.execute("BEGIN IMMEDIATE")
+        conn.execute(
+            "INSERT INTO participants (id, age_years, sex, weight_kg, height_cm, enrolled_at) VALUES (?,?,?,?,?,?)",
+            (pid, demographics["age_years"], demographics["sex"], demographics["weight_kg"], demographics["height_cm"], now()),
+        )
+        for m in limbs:
+            _insert_limb(conn, pid, m)
+
+
+def _insert_limb(conn, pid: str, m: LimbMeasurement) -> None:
+    conn.execute(
+        "INSERT OR REPLACE INTO limb_measurements VALUES (?,?,?,?,?)",
+        (pid, m.limb, m.length_cm, json.dumps(list(m.diameters_cm)), now()),
+    )
+
+
+def record_measurement(study: Study, pid: str, m: LimbMeasurement) -> None:
+    """Add or replace one limb's measurements of an enrolled participant."""
+    if not is_enrolled(study, pid):
+        raise StudyError(f"participant {pid} is not enrolled; add them with `skingrip participant add {pid}`")
+    _insert_limb(study.conn, pid, m)
+
+
+def limb_measurements(study: Study, pid: str) -> dict[str, LimbMeasurement]:
+    rows = study.conn.execute("SELECT * FROM limb_measurements WHERE participant=?", (pid,)).fetchall()
+    return {r["limb"]: LimbMeasurement(r["limb"], r["length_cm"], tuple(json.loads(r["diameters_cm"]))) for r in rows}
+
+
+def require_participant(study: Study, pid: str) -> None:
+    check_participant_id(study, pid)
+    if not is_enrolled(study, pid):
+        raise StudyError(f"participant {pid} is not enrolled; add them with `skingrip participant add {pid}`")

@@ -1,0 +1,85 @@
+"""Where a study stands: each participant's slots, their state, and what comes next."""
+
+from __future__ import annotations
+
+import json
+
+from skingrip_cli.study.study import Study
+
+SLOT_STATES = ("planned", "running", "completed", "aborted", "interrupted")
+
+
+def schedule_rows(study: Study, pid: str | None = None) -> list[dict]:
+    sql = "SELECT * FROM schedule" + (" WHERE participant=?" if pid else "") + " ORDER BY participant, slot"
+    rows = study.conn.execute(sql, (pid,) if pid else ()).fetchall()
+    return [dict(r) | {"trajectories": json.loads(r["trajectories"])} for r in rows]
+
+
+def slot_state(attempt_statuses: list[str]) -> str:
+    """A slot is completed once any attempt completed; else the state of its latest attempt."""
+    if not attempt_statuses:
+        return "planned"
+    if "completed" in attempt_statuses:
+        return "completed"
+    return attempt_statuses[-1]
+
+
+def study_status(study: Study) -> dict:
+    """The stable document behind ``study status --json`` (see README, "JSON output")."""
+    conn = study.conn
+    enrolled = {r["id"]: dict(r) for r in conn.execute("SELECT * FROM participants ORDER BY id")}
+    limbs: dict[str, list[str]] = {}
+    for r in conn.execute("SELECT participant, limb FROM limb_measurements ORDER BY participant, limb"):
+        limbs.setdefault(r["participant"], []).append(r["limb"])
+    attempts: dict[tuple[str, int], list[dict]] = {}
+    for r in conn.execute("SELECT participant, slot, attempt, status, abort_reason FROM attempts ORDER BY participant, slot, attempt"):
+        attempts.setdefault((r["participant"], r["slot"]), []).append(dict(r))
+    calibrations: dict[str, dict[str, int]] = {}
+    for r in conn.execute("SELECT participant, effector, MAX(version) AS v FROM calibrations GROUP BY participant, effector"):
+        calibrations.setdefault(r["participant"], {})[r["effector"]] = r["v"]
+
+    participants = []
+    counts = {s: 0 for s in SLOT_STATES}
+    for pid in study.protocol.participants.ids():
+        slots = []
+        next_slot = None
+        for row in schedule_rows(study, pid):
+            tries = attempts.get((pid, row["slot"]), [])
+            state = slot_state([a["status"] for a in tries])
+            counts[state] += 1
+            if next_slot is None and state != "completed":
+                next_slot = row["slot"]
+            slots.append(
+                {
+                    "slot": row["slot"],
+                    "effector": row["effector"],
+                    "limb": row["limb"],
+                    "repetition": row["repetition"],
+                    "trajectories": row["trajectories"],
+                    "state": state,
+                    "attempts": len(tries),
+                    "last_abort_reason": next((a["abort_reason"] for a in reversed(tries) if a["abort_reason"]), None),
+                }
+            )
+        participants.append(
+            {
+                "id": pid,
+                "enrolled": pid in enrolled,
+                "measured_limbs": limbs.get(pid, []),
+                "calibrations": calibrations.get(pid, {}),
+                "next_slot": next_slot,
+                "slots": slots,
+            }
+        )
+    return {
+        "study": str(study.root),
+        "protocol": study.protocol.name,
+        "protocol_sha256": study.protocol_sha256,
+        "seed": study.seed,
+        "rig": study.rig,
+        "tool_version": study.tool_version,
+        "enrolled": len(enrolled),
+        "planned_participants": study.protocol.participants.count,
+        "slot_counts": counts,
+        "participants": participants,
+    }

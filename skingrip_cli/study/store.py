@@ -1,0 +1,62 @@
+"""The SQLite study store (WAL): open, migrate, and commit each write as it happens."""
+
+from __future__ import annotations
+
+import sqlite3
+from datetime import datetime, timezone
+from pathlib import Path
+
+from skingrip_cli.errors import StudyError
+from skingrip_cli.study.schema import MIGRATIONS, SCHEMA_VERSION
+
+
+def now() -> str:
+    """UTC timestamp, ISO 8601 with milliseconds."""
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def connect(path: str | Path, *, durable: bool = True) -> sqlite3.Connection:
+    """Open the study database in WAL mode and bring its schema up to date.
+
+    Every statement runs in autocommit unless wrapped in ``with conn:`` (one transaction).
+    ``durable`` uses synchronous=FULL (each commit survives power loss, for hardware studies);
+    otherwise NORMAL, which in WAL mode still survives a killed process.
+    """
+    conn = sqlite3.connect(str(path), timeout=10.0, isolation_level=None, check_same_thread=False)
+    conn.row_factory = sqlite3.Row
+    conn.execute("PRAGMA journal_mode=WAL")
+    conn.execute(f"PRAGMA synchronous={'FULL' if durable else 'NORMAL'}")
+    conn.execute("PRAGMA foreign_keys=ON")
+    migrate(conn)
+    return conn
+
+
+def migrate(conn: sqlite3.Connection) -> int:
+    version = conn.execute("PRAGMA user_version").fetchone()[0]
+    if version > SCHEMA_VERSION:
+        raise StudyError(
+            f"this study was written by a newer skingrip (schema {version}, this tool knows {SCHEMA_VERSION}); upgrade skingrip"
+        )
+    for v in range(version, SCHEMA_VERSION):
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            for statement in _statements(MIGRATIONS[v]):
+                conn.execute(statement)
+            conn.execute(f"PRAGMA user_version={v + 1}")
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+    return SCHEMA_VERSION
+
+
+def _statements(script: str) -> list[str]:
+    out, buf = [], []
+    for line in script.splitlines(keepends=True):
+        buf.append(line)
+        chunk = "".join(buf)
+        if sqlite3.complete_statement(chunk):
+            if chunk.strip():
+                out.append(chunk)
+            buf = []
+    return out

@@ -1,0 +1,163 @@
+"""A study is a directory: ``study.yaml`` (the frozen protocol, its sha256, seed, rig) and
+``study.sqlite`` (everything recorded). DESIGN.md section 5."""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import sqlite3
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from skingrip_cli import __version__
+from skingrip_cli.errors import StudyError, UsageError
+from skingrip_cli.protocol import LoadedProtocol, Protocol, parse_protocol_text, sha256_text
+from skingrip_cli.randomization import plan_schedule
+from skingrip_cli.study import store
+
+RIGS = ("sim", "emulated", "hardware")
+STUDY_FILE = "study.yaml"
+DB_FILE = "study.sqlite"
+
+
+@dataclass
+class Study:
+    root: Path
+    protocol: Protocol
+    protocol_text: str
+    protocol_sha256: str
+    seed: int
+    rig: str
+    tool_version: str
+    created_at: str
+    _conn: sqlite3.Connection | None = field(default=None, repr=False)
+
+    @property
+    def db_path(self) -> Path:
+        return self.root / DB_FILE
+
+    @property
+    def conn(self) -> sqlite3.Connection:
+        if self._conn is None:
+            self._conn = store.connect(self.db_path, durable=self.rig == "hardware")
+        return self._conn
+
+    def close(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def find_study_dir(study: str | Path | None) -> Path:
+    """--study DIR, else $SKINGRIP_STUDY, else the current directory."""
+    if study:
+        return Path(study)
+    env = os.environ.get("SKINGRIP_STUDY")
+    if env:
+        return Path(env)
+    return Path.cwd()
+
+
+def _study_yaml(loaded: LoadedProtocol, seed: int, rig: str, created_at: str) -> str:
+    header = {
+        "skingrip_study": 1,
+        "tool_version": __version__,
+        "created_at": created_at,
+        "rig": rig,
+        "seed": seed,
+        "protocol_source": str(loaded.path),
+        "protocol_sha256": loaded.sha256,
+    }
+    text = "# skingrip study: the protocol below is frozen; its sha256 is checked on every open.\n"
+    text += yaml.safe_dump(header, sort_keys=False)
+    body = loaded.text if loaded.text.endswith("\n") else loaded.text + "\n"
+    text += "protocol: |2+\n" + "".join("  " + line for line in body.splitlines(True))
+    return text
+
+
+def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", seed: int | None = None) -> Study:
+    """Create a study: freeze the protocol, make the database, store the full allocation table.
+
+    Refuses an existing study; on any failure nothing is left behind."""
+    root = Path(root)
+    if rig not in RIGS:
+        raise UsageError(f"unknown rig {rig!r}: choose one of {', '.join(RIGS)}")
+    if (root / STUDY_FILE).exists() or (root / DB_FILE).exists():
+        raise StudyError(f"{root} already holds a study; nothing was changed")
+    if root.exists() and not root.is_dir():
+        raise StudyError(f"{root} exists and is not a directory")
+    if seed is None:
+        seed = secrets.randbits(32)
+    if not 0 <= seed < 2**63:
+        raise UsageError("--seed must be a non-negative integer below 2^63")
+    created_root = not root.exists()
+    root.mkdir(parents=True, exist_ok=True)
+    created_at = store.now()
+    tmp_yaml = root / (STUDY_FILE + ".tmp")
+    try:
+        tmp_yaml.write_text(_study_yaml(loaded, seed, rig, created_at), encoding="utf-8")
+        if yaml.safe_load(tmp_yaml.read_text(encoding="utf-8")).get("protocol") != loaded.text.rstrip("\n") + "\n":
+            raise UsageError(f"{loaded.path}: the protocol holds characters that cannot be frozen into study.yaml")
+        conn = store.connect(root / DB_FILE, durable=rig == "hardware")
+        with conn:
+            conn.execute("BEGIN")
+            conn.executemany(
+                "INSERT INTO schedule VALUES (?,?,?,?,?,?,?)",
+                [
+                    (s.participant, s.slot, s.effector, s.limb, s.repetition, json.dumps(list(s.trajectories)), s.block)
+                    for s in plan_schedule(loaded.protocol, seed)
+                ],
+            )
+        conn.close()
+        tmp_yaml.replace(root / STUDY_FILE)
+    except BaseException:
+        for p in (tmp_yaml, root / DB_FILE, root / (DB_FILE + "-wal"), root / (DB_FILE + "-shm")):
+            p.unlink(missing_ok=True)
+        if created_root:
+            try:
+                root.rmdir()
+            except OSError:
+                pass
+        raise
+    return open_study(root)
+
+
+def open_study(root: str | Path | None) -> Study:
+    root = find_study_dir(root)
+    path = root / STUDY_FILE
+    if not path.is_file():
+        raise StudyError(
+            f"no study in {root} (no {STUDY_FILE}); create one with `skingrip study init DIR --protocol FILE`, "
+            "or point to it with --study DIR or $SKINGRIP_STUDY"
+        )
+    try:
+        meta = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise StudyError(f"{path} is damaged: {exc}") from None
+    if not isinstance(meta, dict) or "protocol" not in meta or "protocol_sha256" not in meta:
+        raise StudyError(f"{path} is not a skingrip study file")
+    text = meta["protocol"]
+    if sha256_text(text) != meta["protocol_sha256"]:
+        raise StudyError(f"{path}: the frozen protocol no longer matches its sha256; it was edited after the study was created")
+    protocol = parse_protocol_text(text, str(path))
+    if not (root / DB_FILE).is_file():
+        raise StudyError(f"{root / DB_FILE} is missing")
+    return Study(
+        root=root,
+        protocol=protocol,
+        protocol_text=text,
+        protocol_sha256=meta["protocol_sha256"],
+        seed=int(meta["seed"]),
+        rig=str(meta["rig"]),
+        tool_version=str(meta.get("tool_version", "")),
+        created_at=str(meta.get("created_at", "")),
+    )
