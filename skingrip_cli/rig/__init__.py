@@ -1,0 +1,1 @@
+"""The rig: small interfaces (capacitance source, tendon motors, robot) with named backends."""
