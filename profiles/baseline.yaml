@@ -28,9 +28,9 @@ control:
     # K_p^r (4x4 diagonal) on [x_r, z_r, alpha_r, gamma_r] (eq. 3-4); x, z in m; alpha, gamma in rad.
     # Signs follow the tool frame used by the simulator: see skingrip_cli/control/baseline.py.
     K_r:
-      - [0.002, 0.0, 0.0, 0.0]
-      - [0.0, -0.004, 0.0, 0.0]
-      - [0.0, 0.0, 0.02, 0.0]
+      - [0.0005, 0.0, 0.0, 0.0]
+      - [0.0, -0.0008, 0.0, 0.0]
+      - [0.0, 0.0, 0.03, 0.0]
       - [0.0, 0.0, 0.0, 0.02]
 
 safety:

@@ -1,0 +1,1 @@
+"""Per-participant threshold calibration (paper Section IV, third paragraph)."""

@@ -1,0 +1,147 @@
+"""Unattended calibration on the sim and emulated rigs: the simulated participant answers.
+
+1. Open air, tool away from the limb: C_min (mean) and noise (SD) per electrode.
+2. Tight contact: the SkinGrip's fingers close step by step until capacitance stops rising (or
+   the motor current limit), with the palm pressed in; the baseline is pressed in and rocked
+   across the limb so each electrode presses. C_max.
+3. Thresholds where the simulated participant reports comfortable full contact: SkinGrip,
+   fingers tightened from open until every finger electrode touches; C_th^{s1} (1-6), C_th^{s2}
+   (7), C_th^{s3} (8) from the normalized readings. Baseline, held centrally at neutral
+   orientation at comfortable pressure: C_th^r (1-6).
+
+Everything goes through the rig's interfaces, so the emulated rig's real drivers are exercised.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from skingrip_cli.control.normalize import normalize
+from skingrip_cli.errors import FaultError
+from skingrip_cli.rig.base import Pose
+
+OPEN_AIR_SAMPLES = 30
+CONTACT_SAMPLES = 15
+COMFORT_PRESS_M = 0.002  # the simulated participant's comfortable pressure
+FULL_CONTACT_PRESS_M = 0.0015  # every finger electrode pressing at least this much = full contact
+TIGHT_PRESS_M = 0.010
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    effector: str
+    c_min: tuple[float, ...]
+    c_max: tuple[float, ...]
+    noise: tuple[float, ...]
+    thresholds: dict  # {"s1": [6], "s2": x, "s3": x} or {"r": [6]}
+    position_y_m: float
+
+
+def _settle(rig, pose: Pose, ticks: int = 200) -> None:
+    rig.robot.command(pose, 0.0)
+    for _ in range(ticks):
+        rig.advance(rig.dt)
+        p = rig.robot.pose()
+        if abs(p.z - pose.z) < 1e-5 and abs(p.y - pose.y) < 1e-5 and abs(p.beta - pose.beta) < 1e-5:
+            return
+
+
+def _collect(rig, n: int) -> np.ndarray:
+    rows = []
+    for _ in range(n * 4):
+        s = rig.capacitance.read()
+        rig.advance(rig.dt)
+        if s is not None and not any(math.isnan(v) for v in s.raw):
+            rows.append(s.raw)
+        if len(rows) >= n:
+            break
+    if len(rows) < n:
+        raise FaultError("calibration: the capacitance board stopped sending samples")
+    return np.asarray(rows)
+
+
+def _set_theta(rig, theta: np.ndarray) -> None:
+    m = rig.profile.motors
+    units = m.units_per_rev / (2 * math.pi)
+    goals = [int(round(m.open_position + m.close_direction[s] * t * units)) for s, t in zip(("left", "right"), theta)]
+    rig.motors.write_goals(*goals)
+
+
+def auto_calibrate(rig, world, y_m: float) -> CalibrationResult:
+    """Calibrate at ``y_m`` along the limb. ``world`` is the simulated participant's body: it says
+    how firmly each electrode touches (what a person would report)."""
+    profile = rig.profile
+    surface = world.surface_z(y_m)
+    world.cleaning_on = False
+    try:
+        # 1. open air
+        if profile.motors is not None:
+            rig.motors.open_fingers()
+        _settle(rig, Pose(y=y_m, z=world.clearance_z()))
+        air = _collect(rig, OPEN_AIR_SAMPLES)
+        c_min, noise = air.mean(axis=0), air.std(axis=0, ddof=1)
+
+        # 2. tight contact
+        _settle(rig, Pose(y=y_m, z=surface + 0.004))
+        _settle(rig, Pose(y=y_m, z=surface - TIGHT_PRESS_M))
+        if profile.motors is not None:
+            theta = np.zeros(2)
+            last = None
+            flat = 0
+            limit = profile.motors.current_limit_ma
+            while theta[0] < profile.motors.theta_max_rad:
+                theta = theta + 0.1
+                _set_theta(rig, theta)
+                for _ in range(3):
+                    rig.advance(rig.dt)
+                state = rig.motors.read_state()
+                level = _collect(rig, 1)[0][:6].mean()
+                if last is not None and level - last < 0.001 * last:
+                    flat += 1
+                else:
+                    flat = 0
+                last = level
+                if flat >= 5 or max(state.current_left_ma, state.current_right_ma) >= 0.9 * limit:
+                    break
+            c_max = _collect(rig, CONTACT_SAMPLES).mean(axis=0)
+        else:
+            # a flat tool on a round limb presses its outer electrodes only when rocked across
+            # the limb: take each electrode's highest reading over a sideways sweep
+            levels = []
+            for x in (-0.02, 0.0, 0.02):
+                _settle(rig, Pose(y=y_m, z=surface - TIGHT_PRESS_M, x=x))
+                levels.append(_collect(rig, CONTACT_SAMPLES).mean(axis=0))
+            c_max = np.max(levels, axis=0)
+        if profile.motors is not None:
+            rig.motors.open_fingers()
+            for _ in range(30):
+                rig.advance(rig.dt)
+
+        # 3. comfortable full contact
+        if profile.effector == "skingrip":
+            _settle(rig, Pose(y=y_m, z=surface - COMFORT_PRESS_M))
+            theta = np.zeros(2)
+            while True:
+                _, press = world.gaps()
+                if np.all(press[:6] >= FULL_CONTACT_PRESS_M):
+                    break
+                if theta[0] >= profile.motors.theta_max_rad:
+                    raise FaultError("calibration: the fingers reached their tendon limit before full contact")
+                theta = theta + np.where(press[[0, 3]] >= 0, 0.02, 0.02)
+                _set_theta(rig, theta)
+                for _ in range(2):
+                    rig.advance(rig.dt)
+            norm = normalize(_collect(rig, 5).mean(axis=0), c_min, c_max)
+            thresholds = {"s1": [float(v) for v in norm[:6]], "s2": float(norm[6]), "s3": float(norm[7])}
+            rig.motors.open_fingers()
+        else:
+            _settle(rig, Pose(y=y_m, z=surface - COMFORT_PRESS_M))
+            norm = normalize(_collect(rig, 5).mean(axis=0), c_min, c_max)
+            thresholds = {"r": [float(v) for v in norm[:6]]}
+        _settle(rig, Pose(y=y_m, z=world.clearance_z()))
+    finally:
+        world.cleaning_on = True
+    return CalibrationResult(profile.effector, tuple(map(float, c_min)), tuple(map(float, c_max)), tuple(map(float, noise)), thresholds, y_m)

@@ -1,0 +1,146 @@
+"""Geometry of the two end effectors against the limb, in the tool's cross-section frame.
+
+The tool frame is the limb's cross-section rotated by β: h points along the approach axis (away
+from the limb), x is lateral; the nominal limb axis is at (0, 0). ``z`` is the height of the
+tool's contact face above the nominal axis. Both tools report, per electrode, the gap to the skin
+and how far they press into it (m), and, for cleaning, which surface angles they wipe.
+
+The foam and washcloth conform to the skin: a point within ``FOAM_M`` of the skin still wipes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+FOAM_M = 0.010  # conforming foam + washcloth
+
+
+def _limb_frame(limb, y: float, t: float, beta: float) -> tuple[float, float, float]:
+    """Limb centre (cx, ch) in the tool frame and its radius at y."""
+    dx, dz = limb.axis_offset(t)
+    c, s = math.cos(beta), math.sin(beta)
+    return dx * c - dz * s, dx * s + dz * c, float(limb.radius(y))
+
+
+def _signed_distance(px, ph, cx, ch, r):
+    return np.hypot(px - cx, ph - ch) - r
+
+
+def _angles(px, ph, cx, ch, beta):
+    """World surface angle of the points nearest (px, ph): 0 on top (β = 0), + toward +x."""
+    return np.arctan2(px - cx, ph - ch) + beta
+
+
+class SkinGripGeometry:
+    """Two tendon-driven soft fingers hanging from a palm, bent into circular arcs.
+
+    Tendon displacement θ × spool radius bends a finger by Φ = Δl / tendon offset, a circular
+    arc of curvature κ = Φ / L. Against a limb of radius ρ the finger behaves as a belt: with
+    wrap ratio w = κρ < 1 it curls toward the skin, the point at arc length s standing off by
+    (1 − w) s² / 2ρ beyond the gap at its base; at w = 1 it lies on the skin (full contact);
+    beyond, extra tendon pull presses the whole wrapped finger evenly into the skin (tight
+    contact). The palm carries the inner electrodes 7 and 8; roll γ turns the palm about its centre.
+    The fingers hinge at the palm's edges: pressing the palm into the skin does not press them.
+    """
+
+    n = 8
+    finger_length = 0.11  # m, each finger
+    finger_width = 0.030  # m along the limb
+    palm_half = 0.015  # m: fingers start at x = ∓palm_half
+    inner_x = 0.008  # electrodes 7, 8 at x = ∓inner_x on the palm
+    tendon_offset = 0.012  # m: tendon to neutral axis
+    press_per_wrap = 0.03  # m of skin compression per unit of wrap ratio beyond 1
+    electrode_s = (0.3, 0.6, 0.9)  # along each finger, fraction of its length (top, middle, bottom)
+
+    def __init__(self, spool_radius_m: float):
+        self.spool = spool_radius_m
+        self._s_el = np.array(self.electrode_s) * self.finger_length
+        self._s_wipe = np.linspace(0.0, self.finger_length, 40)
+        self._palm_x = np.linspace(-self.palm_half, self.palm_half, 7)
+        self._palm_pts = np.array([-self.inner_x, self.inner_x, -self.palm_half, self.palm_half])
+
+    def _palm(self, pose, xs):
+        """Palm points at lateral positions xs, rolled by γ about the palm centre (0, z)."""
+        c, s = math.cos(pose.gamma), math.sin(pose.gamma)
+        return xs * c, pose.z + xs * s
+
+    def _fingers(self, theta, base_gap, rho, s):
+        """Signed gap (m, < 0 pressing) along each finger at arc lengths s: shape (2, len(s))."""
+        kappa = np.maximum(np.asarray(theta, float), 0.0) * self.spool / self.tendon_offset / self.finger_length
+        w = kappa * rho
+        free = np.maximum(1.0 - w, 0.0)[:, None] * (s[None, :] ** 2) / (2.0 * rho[:, None])
+        pressed = np.maximum(w - 1.0, 0.0)[:, None] * self.press_per_wrap
+        return np.maximum(base_gap, 0.0)[:, None] + free - pressed
+
+    def _state(self, pose, limb, t):
+        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
+        px, ph = self._palm(pose, self._palm_pts)
+        d = _signed_distance(px, ph, cx, ch, r)
+        base_gap = d[2:4]
+        rho = r + np.maximum(base_gap, 0.0)
+        base_angle = _angles(px[2:4], ph[2:4], cx, ch, 0.0)
+        return cx, ch, r, d, base_gap, rho, base_angle
+
+    def sense(self, pose, theta, limb, t):
+        _, _, _, d, base_gap, rho, _ = self._state(pose, limb, t)
+        g = np.concatenate([self._fingers(theta, base_gap, rho, self._s_el).ravel(), d[0:2]])
+        return np.maximum(g, 0.0), np.maximum(-g, 0.0)
+
+    def wipe(self, pose, theta, limb, t):
+        cx, ch, r, _, base_gap, rho, base_angle = self._state(pose, limb, t)
+        g = self._fingers(theta, base_gap, rho, self._s_wipe)
+        # finger points lie around the limb from their base: left goes to −angle, right to +angle
+        ang = np.vstack([base_angle[0] - self._s_wipe / rho[0], base_angle[1] + self._s_wipe / rho[1]])
+        px, ph = self._palm(pose, self._palm_x)
+        dp = _signed_distance(px, ph, cx, ch, r)
+        angles = np.concatenate([ang.ravel(), _angles(px, ph, cx, ch, 0.0)]) + pose.beta
+        gaps = np.concatenate([g.ravel(), dp])
+        strength = np.clip(1.0 - gaps / FOAM_M, 0.0, 1.0)
+        keep = strength > 0
+        return self.finger_width / 2, angles[keep], strength[keep]
+
+
+class BaselineGeometry:
+    """A flat rigid tool with a 2×3 electrode grid on its face."""
+
+    n = 6
+    half_width = 0.045  # m across the limb
+    half_length = 0.030  # m along the limb
+    grid_u = (0.025, 0.0, -0.025, 0.025, 0.0, -0.025)  # lateral position of electrodes 1-6
+    grid_v = (0.015, 0.015, 0.015, -0.015, -0.015, -0.015)  # along the limb
+
+    def __init__(self):
+        self._u = np.array(self.grid_u)
+        self._v = np.array(self.grid_v)
+        self._wipe_u = np.linspace(-self.half_width, self.half_width, 37)
+
+    @staticmethod
+    def _gap(xs, hs, cx, ch, r):
+        """Gap along the approach axis from the face to the skin below each point."""
+        dx = xs - cx
+        inside = np.abs(dx) < r
+        top = ch + np.sqrt(np.where(inside, r * r - dx * dx, 0.0))
+        return np.where(inside, hs - top, 1.0), top
+
+    def sense(self, pose, theta, limb, t):
+        ca, sa = math.cos(pose.alpha), math.sin(pose.alpha)
+        xs = pose.x + self._u * ca - self._v * sa
+        ys = pose.y + self._u * sa + self._v * ca
+        hs = pose.z + self._v * math.tan(pose.gamma)
+        dx, dz = limb.axis_offset(t)
+        c, s = math.cos(pose.beta), math.sin(pose.beta)
+        cx, ch = dx * c - dz * s, dx * s + dz * c
+        r = limb.radius(ys)
+        g, _ = self._gap(xs, hs, cx, ch, r)
+        return np.maximum(g, 0.0), np.maximum(-g, 0.0)
+
+    def wipe(self, pose, theta, limb, t):
+        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
+        xs = pose.x + self._wipe_u * math.cos(pose.alpha)
+        g, top = self._gap(xs, np.full(len(xs), pose.z), cx, ch, r)
+        strength = np.clip(1.0 - g / FOAM_M, 0.0, 1.0)
+        keep = strength > 0
+        ang = _angles(xs[keep], top[keep], cx, ch, pose.beta)
+        return self.half_length, ang, strength[keep]

@@ -1,0 +1,135 @@
+"""The simulated rig's world: a participant's limb, the tool on the robot, the motors, the
+capacitance it produces and the cream it wipes. Deterministic for a seed; advanced tick by tick."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from skingrip_cli.rig.base import MotorState, Pose
+from skingrip_cli.sim.capacitance import CapacitanceModel
+from skingrip_cli.sim.cleaning import CreamGrid
+from skingrip_cli.sim.limb import Drift, Limb
+from skingrip_cli.sim.tools import BaselineGeometry, SkinGripGeometry
+
+TWO_PI = 2 * math.pi
+
+
+@dataclass
+class SimSettings:
+    drift: bool = True
+    drift_amplitude_m: float = 0.003
+    lift_speed_m_s: float = 0.05
+    beta_speed_rad_s: float = 0.5
+    xy_speed_m_s: float = 0.05
+
+
+class World:
+    def __init__(self, profile, limb_length_cm: float, diameters_cm, cream_sections, sections: int, seed: int, settings: SimSettings | None = None):
+        self.settings = settings or SimSettings()
+        self.rng = np.random.default_rng(np.random.SeedSequence(seed))
+        drift = Drift(amplitude_m=self.settings.drift_amplitude_m, phase=float(self.rng.uniform(0, TWO_PI))) if self.settings.drift else None
+        self.limb = Limb(limb_length_cm / 100.0, np.asarray(diameters_cm) / 100.0, drift)
+        self.profile = profile
+        self.effector = profile.effector
+        if self.effector == "skingrip":
+            m = profile.motors
+            self.geometry = SkinGripGeometry(m.spool_radius_m)
+            self.cap = CapacitanceModel(8, self.rng, small=(6, 7))
+        else:
+            self.geometry = BaselineGeometry()
+            self.cap = CapacitanceModel(6, self.rng)
+        self.cream = CreamGrid(self.limb.length, sections, cream_sections)
+        self.t = 0.0
+        self.seq = 0
+        self.pose = Pose(y=0.0, z=self.clearance_z())
+        self.target = self.pose
+        self.y_velocity = 0.0
+        self.theta = np.zeros(2)  # actual tendon angle θ, rad from open
+        self.goal_theta = np.zeros(2)
+        self.cleaning_on = True
+
+    # ----------------------------------------------------------- geometry helpers
+    def clearance_z(self) -> float:
+        """A safe height: the tool's face 8 cm above the thickest part of the limb."""
+        return self.limb.max_radius + 0.08
+
+    def surface_z(self, y: float) -> float:
+        return float(self.limb.radius(y))
+
+    def gaps(self):
+        return self.geometry.sense(self.pose, self.theta, self.limb, self.t)
+
+    # ----------------------------------------------------------- sensors
+    def read_counts(self) -> np.ndarray:
+        gap, press = self.gaps()
+        self.seq += 1
+        return self.cap.read(gap, press, self.t)
+
+    # ----------------------------------------------------------- actuators
+    def motor_state(self) -> MotorState:
+        m = self.profile.motors
+        units = m.units_per_rev / TWO_PI
+        pos = [int(round(m.open_position + m.close_direction[side] * th * units)) for side, th in zip(("left", "right"), self.theta)]
+        _, press = self.gaps()
+        load = [60.0 + 40000.0 * float(press[0:3].sum()), 60.0 + 40000.0 * float(press[3:6].sum())]
+        return MotorState(pos[0], pos[1], load[0], load[1])
+
+    def set_motor_goals(self, left: int, right: int) -> None:
+        m = self.profile.motors
+        units = m.units_per_rev / TWO_PI
+        self.goal_theta = np.array(
+            [(left - m.open_position) * m.close_direction["left"] / units, (right - m.open_position) * m.close_direction["right"] / units]
+        )
+
+    def command(self, pose: Pose, y_velocity: float) -> None:
+        self.target = pose
+        self.y_velocity = y_velocity
+
+    # ----------------------------------------------------------- time
+    def advance(self, dt: float) -> None:
+        s = self.settings
+        p, q = self.pose, self.target
+
+        def toward(a, b, rate):
+            d = b - a
+            lim = rate * dt
+            return b if abs(d) <= lim else a + math.copysign(lim, d)
+
+        y = p.y + self.y_velocity * dt if self.y_velocity else toward(p.y, q.y, s.xy_speed_m_s)
+        y = min(max(y, 0.0), self.limb.length)
+        self.pose = Pose(
+            y=y,
+            z=toward(p.z, q.z, s.lift_speed_m_s),
+            x=toward(p.x, q.x, s.xy_speed_m_s),
+            alpha=toward(p.alpha, q.alpha, 1.0),
+            gamma=toward(p.gamma, q.gamma, 1.0),
+            beta=toward(p.beta, q.beta, s.beta_speed_rad_s),
+        )
+        if self.profile.motors is not None:
+            vmax = self.profile.motors.profile_velocity * 0.229 * TWO_PI / 60.0  # rad/s
+            step = np.clip(self.goal_theta - self.theta, -vmax * dt, vmax * dt)
+            self.theta = self.theta + step
+        if self.cleaning_on:
+            half, ang, strength = self.geometry.wipe(self.pose, self.theta, self.limb, self.t)
+            self.cream.wipe(self.pose.y, half, ang, strength)
+        self.t += dt
+
+    def place(self, pose: Pose, theta=None) -> None:
+        """Put the tool somewhere directly (calibration set-up; no wiping)."""
+        self.pose = self.target = pose
+        if theta is not None:
+            self.theta = self.goal_theta = np.asarray(theta, float)
+
+    def cleaning_percent(self) -> dict[str, float]:
+        return {v: self.cream.percent(v) for v in ("top", "side", "bottom")}
+
+    def reset_cream(self) -> None:
+        self.cream.cream[:] = self.cream.initial
+        self.cream.new_pass()
+
+    def new_pass(self) -> None:
+        """A new trajectory starts: the washcloth's next pass."""
+        self.cream.new_pass()

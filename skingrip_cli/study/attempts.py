@@ -1,0 +1,110 @@
+"""Trial attempts, their per-tick samples and events. Every write commits as it happens."""
+
+from __future__ import annotations
+
+import os
+import socket
+
+from skingrip_cli.errors import StudyError
+from skingrip_cli.study.store import now
+from skingrip_cli.study.study import Study
+
+N_MAX = 8
+SAMPLE_COLUMNS = (
+    ["tick", "t_s", "trajectory", "phase"]
+    + [f"raw_{i}" for i in range(1, N_MAX + 1)]
+    + [f"norm_{i}" for i in range(1, N_MAX + 1)]
+    + ["theta_left", "theta_right", "motor_goal_left", "motor_goal_right", "motor_present_left", "motor_present_right",
+       "motor_current_left_ma", "motor_current_right_ma", "y_m", "z_m", "x_m", "alpha_rad", "gamma_rad", "beta_rad"]
+)
+_INSERT = f"INSERT INTO samples (attempt_id, {', '.join(SAMPLE_COLUMNS)}) VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 1))})"
+
+
+def slot_row(study: Study, pid: str, slot: int) -> dict:
+    r = study.conn.execute("SELECT * FROM schedule WHERE participant=? AND slot=?", (pid, slot)).fetchone()
+    if r is None:
+        n = study.conn.execute("SELECT COUNT(*) FROM schedule WHERE participant=?", (pid,)).fetchone()[0]
+        raise StudyError(f"{pid} has no slot {slot} (slots 1..{n})")
+    return dict(r)
+
+
+def start_attempt(study: Study, pid: str, slot: int, calibration_id: int | None) -> tuple[int, int]:
+    """A new attempt of the slot, status running. Returns (attempt id, attempt number)."""
+    conn = study.conn
+    with conn:
+        conn.execute("BEGIN IMMEDIATE")
+        number = conn.execute(
+            "SELECT COALESCE(MAX(attempt), 0) + 1 FROM attempts WHERE participant=? AND slot=?", (pid, slot)
+        ).fetchone()[0]
+        cur = conn.execute(
+            "INSERT INTO attempts (participant, slot, attempt, rig, status, started_at, calibration_id, pid, hostname)"
+            " VALUES (?,?,?,?, 'running', ?,?,?,?)",
+            (pid, slot, number, study.rig, now(), calibration_id, os.getpid(), socket.gethostname()),
+        )
+    return cur.lastrowid, number
+
+
+def record_sample(study: Study, attempt_id: int, values: tuple) -> None:
+    """One tick, committed at once (autocommit)."""
+    study.conn.execute(_INSERT, (attempt_id, *values))
+
+
+def record_event(study: Study, attempt_id: int | None, pid: str | None, kind: str, detail: str | None = None, t_s: float | None = None) -> None:
+    study.conn.execute(
+        "INSERT INTO events (attempt_id, participant, at, t_s, kind, detail) VALUES (?,?,?,?,?,?)",
+        (attempt_id, pid, now(), t_s, kind, detail),
+    )
+
+
+def finish_attempt(study: Study, attempt_id: int, status: str, duration_s: float, reason: str | None = None) -> None:
+    study.conn.execute(
+        "UPDATE attempts SET status=?, abort_reason=?, ended_at=?, duration_s=? WHERE id=?",
+        (status, reason, now(), duration_s, attempt_id),
+    )
+
+
+def read_samples(study: Study, attempt_id: int) -> list[dict]:
+    """The stored per-tick records of an attempt, in tick order."""
+    rows = study.conn.execute(f"SELECT {', '.join(SAMPLE_COLUMNS)} FROM samples WHERE attempt_id=? ORDER BY tick", (attempt_id,))
+    return [dict(r) for r in rows]
+
+
+def attempt(study: Study, attempt_id: int) -> dict:
+    return dict(study.conn.execute("SELECT * FROM attempts WHERE id=?", (attempt_id,)).fetchone())
+
+
+def next_slot(study: Study, pid: str) -> int | None:
+    """The first slot in the planned order not yet completed."""
+    r = study.conn.execute(
+        "SELECT s.slot FROM schedule s WHERE s.participant=? AND NOT EXISTS ("
+        " SELECT 1 FROM attempts a WHERE a.participant=s.participant AND a.slot=s.slot AND a.status='completed')"
+        " ORDER BY s.slot LIMIT 1",
+        (pid,),
+    ).fetchone()
+    return r[0] if r else None
+
+
+def mark_interrupted(study: Study) -> list[dict]:
+    """Attempts left 'running' by a process that no longer exists become 'interrupted'."""
+    found = []
+    for r in study.conn.execute("SELECT id, participant, slot, attempt, pid, hostname FROM attempts WHERE status='running'").fetchall():
+        if r["hostname"] == socket.gethostname() and r["pid"] and _alive(r["pid"]):
+            continue
+        study.conn.execute(
+            "UPDATE attempts SET status='interrupted', abort_reason=COALESCE(abort_reason, 'process ended during the trial'), ended_at=? WHERE id=?",
+            (now(), r["id"]),
+        )
+        found.append(dict(r))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

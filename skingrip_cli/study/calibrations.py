@@ -1,0 +1,62 @@
+"""Calibration versions per participant and effector: C_min, C_max, noise and thresholds.
+
+Every save is a new version; trials record the version they used."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+from skingrip_cli.study.store import now
+from skingrip_cli.study.study import Study
+
+
+@dataclass(frozen=True)
+class StoredCalibration:
+    id: int
+    participant: str
+    effector: str
+    version: int
+    created_at: str
+    rig: str
+    method: str
+    c_min: list
+    c_max: list
+    noise: list
+    thresholds: dict
+    note: str | None
+
+
+def save_calibration(study: Study, pid: str, effector: str, c_min, c_max, noise, thresholds: dict, *, method: str, note: str | None = None) -> StoredCalibration:
+    conn = study.conn
+    with conn:
+        conn.execute("BEGIN IMMEDIATE")
+        version = conn.execute(
+            "SELECT COALESCE(MAX(version), 0) + 1 FROM calibrations WHERE participant=? AND effector=?", (pid, effector)
+        ).fetchone()[0]
+        cur = conn.execute(
+            "INSERT INTO calibrations (participant, effector, version, created_at, rig, method, c_min, c_max, noise, thresholds, note)"
+            " VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+            (pid, effector, version, now(), study.rig, method, json.dumps(list(c_min)), json.dumps(list(c_max)),
+             json.dumps(list(noise)), json.dumps(thresholds), note),
+        )
+        cal_id = cur.lastrowid
+    return get_calibration(study, cal_id)
+
+
+def _row(r) -> StoredCalibration:
+    return StoredCalibration(
+        r["id"], r["participant"], r["effector"], r["version"], r["created_at"], r["rig"], r["method"],
+        json.loads(r["c_min"]), json.loads(r["c_max"]), json.loads(r["noise"]), json.loads(r["thresholds"]), r["note"],
+    )
+
+
+def get_calibration(study: Study, cal_id: int) -> StoredCalibration:
+    return _row(study.conn.execute("SELECT * FROM calibrations WHERE id=?", (cal_id,)).fetchone())
+
+
+def latest_calibration(study: Study, pid: str, effector: str) -> StoredCalibration | None:
+    r = study.conn.execute(
+        "SELECT * FROM calibrations WHERE participant=? AND effector=? ORDER BY version DESC LIMIT 1", (pid, effector)
+    ).fetchone()
+    return _row(r) if r else None
