@@ -38,3 +38,4 @@ safety:
   tight_contact_max_s: 1.5
   stale_ticks: 3
   backoff_m: 0.08
+  max_press_m: 0.015              # never deeper than this below where the approach touched the skin

@@ -46,15 +46,15 @@ control:
     # Positive: too little contact (e_s > 0) pulls the tendon, closing that finger.
     # Left motor serves electrodes 1-3, right motor 4-6.
     K_theta:
-      - [0.1, 0.1, 0.1, 0.0, 0.0, 0.0]
-      - [0.0, 0.0, 0.0, 0.1, 0.1, 0.1]
+      - [0.2, 0.2, 0.2, 0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0, 0.2, 0.2, 0.2]
     # K_p^s (2x2 diagonal): [z, gamma]_t = [z, gamma]_{t-1} + K_p^s [z_s, gamma_s].
     # z_s = C_norm7 - C_th^{s2} (> 0 when the tool presses too hard); z grows away from the limb,
     # so a positive gain backs off when electrode 7 reads above its threshold.
     # gamma_s = (C_norm7 - C_th^{s2}) - (C_norm8 - C_th^{s3}); gamma > 0 lifts the right side
     # (electrode 8) off the skin, so the roll gain is negative.
     K_s:
-      - [0.002, 0.0]
+      - [0.004, 0.0]
       - [0.0, -0.1]
 
 safety:
@@ -62,3 +62,4 @@ safety:
   tight_contact_max_s: 1.5
   stale_ticks: 3
   backoff_m: 0.08
+  max_press_m: 0.015              # never deeper than this below where the approach touched the skin

@@ -1,10 +1,11 @@
 """``skingrip demo``: a whole simulated study, unattended, on the sim rig.
 
-A generator of progress messages, so the library never prints; the CLI renders them.
+A generator of progress events, so the library never prints; the CLI renders them.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
@@ -13,11 +14,45 @@ from skingrip_cli.errors import UsageError
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import participants as P
-from skingrip_cli.study.status import study_status
 from skingrip_cli.study.study import init_study
+
+# The paper's cleaning results (Section V-A): mean % over all views, and the baseline's bottom view.
+PAPER_CLEANING = {
+    ("skingrip", "arm"): {"all": 88.8},
+    ("skingrip", "leg"): {"all": 81.4},
+    ("baseline", "arm"): {"all": 63.4, "bottom": 38.7},
+    ("baseline", "leg"): {"all": 55.4, "bottom": 34.7},
+}
+
+
+@dataclass(frozen=True)
+class Event:
+    kind: str  # created, enrolled, calibrated, trial, summary
+    message: str
+    data: object = None
+    total: int = 0
+
+
+def cleaning_table(study) -> dict:
+    """Mean simulated cleaning % per (effector, limb) and view, over completed attempts."""
+    rows = study.conn.execute(
+        "SELECT s.effector, s.limb, c.view, AVG(c.percent) AS pct FROM cleaning_scores c"
+        " JOIN schedule s ON s.participant=c.participant AND s.slot=c.slot"
+        " JOIN attempts a ON a.participant=c.participant AND a.slot=c.slot AND a.attempt=c.attempt AND a.status='completed'"
+        " WHERE c.source='simulator' GROUP BY s.effector, s.limb, c.view"
+    ).fetchall()
+    out: dict = {}
+    for r in rows:
+        out.setdefault((r["effector"], r["limb"]), {})[r["view"]] = r["pct"]
+    for key, views in out.items():
+        views["all"] = sum(views[v] for v in ("top", "side", "bottom") if v in views) / len([v for v in ("top", "side", "bottom") if v in views])
+    return out
 
 
 def run_demo(out: Path | None = None, participants: int | None = None, protocol: str = "skingrip-study", seed: int | None = None):
+    from skingrip_cli.calibration.service import calibrate_auto
+    from skingrip_cli.trial.runner import run_trial
+
     loaded = load_protocol(resources.protocol_path(protocol))
     ids = loaded.protocol.participants.ids()
     n = len(ids) if participants is None else participants
@@ -28,12 +63,21 @@ def run_demo(out: Path | None = None, participants: int | None = None, protocol:
     if seed is None:
         seed = loaded.protocol.randomization.seed or 0
     study = init_study(out, loaded, rig="sim", seed=seed)
-    yield f"Created study [bold]{out}[/] on the sim rig (protocol {loaded.protocol.name!r}, seed {seed})."
+    p = loaded.protocol
+    total = n * len(p.effectors) * len(p.limbs) * p.repetitions
+    yield Event("created", f"Created study {out} on the sim rig (protocol {p.name!r}, seed {seed}).", out, total)
     with study:
         for index, pid in enumerate(ids[:n], start=1):
-            sp = simulated_participant(pid, index, seed, loaded.protocol.measurements.sections)
+            sp = simulated_participant(pid, index, seed, p.measurements.sections)
             demographics = P.validate_demographics(sp.age_years, sp.sex, sp.weight_kg, sp.height_cm)
-            limbs = [P.validate_limb(study, limb, *sp.limbs[limb]) for limb in loaded.protocol.limbs]
+            limbs = [P.validate_limb(study, limb, *sp.limbs[limb]) for limb in p.limbs]
             P.enroll(study, pid, demographics, limbs)
-        yield f"Enrolled {n} simulated participants with measured arms and legs."
-        yield study_status(study)
+            yield Event("enrolled", f"{pid}: enrolled (" + ", ".join(f"{m.limb} {m.length_cm:.1f} cm" for m in limbs) + ")")
+            for effector in p.effectors:
+                cal = calibrate_auto(study, pid, effector)
+                yield Event("calibrated", f"{pid}: {effector} calibrated (v{cal.version}, simulated participant)")
+            for _ in range(len(p.effectors) * len(p.limbs) * p.repetitions):
+                result = run_trial(study, pid, None, realtime=False)
+                yield Event("trial", f"{pid} slot {result.slot}: {result.effector} {result.limb} {result.status}", result)
+        yield Event("summary", "Simulated cleaning % (mean over completed trials) beside the paper", cleaning_table(study))
+        yield Event("done", f"Study kept in {out}. Not built yet: questionnaires, export and statistics (later issues).", out)

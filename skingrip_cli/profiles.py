@@ -108,6 +108,8 @@ class Safety(_Strict):
     """Sensor data older than this many ticks stops the trial."""
     backoff_m: Annotated[float, Field(gt=0, le=0.3)] = 0.08
     """How far the tool is backed away from the limb on a safe stop."""
+    max_press_m: Annotated[float, Field(gt=0, le=0.05)] = 0.015
+    """The tool may never go deeper than this below the height where the approach found the skin."""
 
 
 class Profile(_Strict):

@@ -197,13 +197,16 @@ def demo(
     protocol: Annotated[str, typer.Option(help="Protocol file or shipped name.")] = "skingrip-study",
     seed: Annotated[Optional[int], typer.Option(help="Study seed (default: the protocol's).")] = None,
 ):
-    """Run a simulated study unattended on the sim rig and show what it did."""
+    """Run a whole simulated study unattended on the sim rig and show what it did."""
     from skingrip_cli.cli import render
     from skingrip_cli.demo import run_demo
 
-    for message in run_demo(out=out, participants=participants, protocol=protocol, seed=seed):
-        render.demo_step(message)
+    render.demo(run_demo(out=out, participants=participants, protocol=protocol, seed=seed))
 
+
+# ---------------------------------------------------------------- commands in other modules
+
+from skingrip_cli.cli import trial as _trial  # noqa: E402,F401  (registers calibrate, run-trial)
 
 # ---------------------------------------------------------------- entry point
 

@@ -69,8 +69,39 @@ def status(doc: dict) -> None:
                   + " ".join(f"{m} {k}" for k, m in STATE_MARK.items()) + "[/]")
 
 
-def demo_step(message) -> None:
-    if isinstance(message, str):
-        console.print(message)
-    else:
-        console.print(message)
+def demo(events) -> None:
+    """Render the demo's progress events with a progress bar over the trials."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from skingrip_cli.demo import PAPER_CLEANING
+
+    progress = None
+    task = None
+    try:
+        for ev in events:
+            if ev.kind == "created":
+                console.print(ev.message)
+                progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console)
+                progress.start()
+                task = progress.add_task("trials", total=ev.total)
+            elif ev.kind == "trial":
+                progress.update(task, advance=1, description=ev.message)
+                if ev.data.status != "completed":
+                    progress.console.print(f"[red]{ev.message}: {ev.data.reason}[/]")
+            elif ev.kind in ("enrolled", "calibrated"):
+                progress.update(task, description=ev.message)
+            elif ev.kind == "summary":
+                progress.stop()
+                table = Table(title=ev.message)
+                for col in ("effector", "limb", "top", "side", "bottom", "all views", "paper (all / bottom)"):
+                    table.add_column(col, justify="right" if col not in ("effector", "limb") else "left")
+                for (eff, limb), v in sorted(ev.data.items()):
+                    paper = PAPER_CLEANING.get((eff, limb), {})
+                    ref = f"{paper.get('all', float('nan')):.1f}" + (f" / {paper['bottom']:.1f}" if "bottom" in paper else "")
+                    table.add_row(eff, limb, *(f"{v.get(k, float('nan')):.1f}" for k in ("top", "side", "bottom", "all")), ref)
+                console.print(table)
+            else:
+                console.print(ev.message)
+    finally:
+        if progress is not None:
+            progress.stop()

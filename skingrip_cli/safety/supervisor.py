@@ -28,6 +28,7 @@ class Limits:
     tight_ticks: int
     stale_ticks: int
     z_min: float  # the tool may not go below this (m, approach coordinate)
+    max_press: float = 0.015  # below the height where the approach first found the skin
 
     @classmethod
     def from_profile(cls, profile, z_min: float) -> "Limits":
@@ -41,6 +42,7 @@ class Limits:
             tight_ticks=max(1, int(round(s.tight_contact_max_s * rate))),
             stale_ticks=s.stale_ticks,
             z_min=z_min,
+            max_press=s.max_press_m,
         )
 
 
@@ -49,6 +51,12 @@ class Supervisor:
         self.limits = limits
         self.stale = 0
         self.tight = 0
+        self.contact_z: float | None = None  # where the approach found the skin
+
+    def touched(self, z: float) -> None:
+        """The approach ended at ``z``: from now on the tool may press at most ``max_press`` deeper."""
+        if self.contact_z is None:
+            self.contact_z = z
 
     def sensor(self, got_sample: bool, raw) -> str | None:
         """Sensor freshness and validity."""
@@ -83,6 +91,9 @@ class Supervisor:
                     return f"{side} motor goal θ = {th:.3f} rad outside the tendon limits [0, {L.theta_max:g}]"
         if not math.isfinite(z) or z < L.z_min:
             return f"tool commanded to z = {z:.3f} m, below the approach floor {L.z_min:.3f} m"
+        if self.contact_z is not None and z < self.contact_z - L.max_press:
+            depth = (self.contact_z - z) * 1000
+            return f"tool commanded {depth:.0f} mm below where it touched the skin (limit {L.max_press * 1000:.0f} mm)"
         return None
 
     def motors(self, state) -> str | None:

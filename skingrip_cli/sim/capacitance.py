@@ -20,7 +20,7 @@ class CapacitanceModel:
         self.d0 = 0.006  # m
         self.delta0 = 0.003  # m
         self.noise = 2.0  # counts, 1 σ
-        self.spike_p = 0.001
+        self.spike_p = 0.0002  # per electrode and sample
         self.drift_amp = rng.uniform(2, 6, n)
         self.drift_w = rng.uniform(0.01, 0.03, n)
         self.rng = rng

@@ -108,7 +108,7 @@ class BaselineGeometry:
     n = 6
     half_width = 0.045  # m across the limb
     half_length = 0.030  # m along the limb
-    grid_u = (0.025, 0.0, -0.025, 0.025, 0.0, -0.025)  # lateral position of electrodes 1-6
+    grid_u = (0.018, 0.0, -0.018, 0.018, 0.0, -0.018)  # lateral position of electrodes 1-6
     grid_v = (0.015, 0.015, 0.015, -0.015, -0.015, -0.015)  # along the limb
 
     def __init__(self):

@@ -101,16 +101,16 @@ class TrialLoop:
         self.ticks += 1
         if raw is not None:
             self.window.push(raw)
-        if self.phase in (RETRACT, DONE):
-            self.retract_ticks += 1
-            if self.retract_ticks > 1:
-                self.phase = DONE
-            return self.pose(), 0.0, self.theta()
         if not self.window.full:
             # Algorithm 1/2 line 3: collect the first samples before acting.
             return self.pose(), 0.0, self.theta()
         c_norm = normalize(self.window.mean(), self.cal.c_min, self.cal.c_max)
         self.last_norm = c_norm
+        if self.phase in (RETRACT, DONE):
+            self.retract_ticks += 1
+            if self.retract_ticks > 1:
+                self.phase = DONE
+            return self.pose(), 0.0, self.theta()
         prev_phase = self.ctl.phase
         if self.phase in ("approach", "closure"):
             self._control(c_norm)

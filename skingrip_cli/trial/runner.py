@@ -97,12 +97,15 @@ def _open(study: Study, profile, pid: str, limb: str, measurement, slot: int, at
 
 
 def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool | None = None, observer=None,
-              settings=None, faults=None) -> TrialResult:
-    """Run the slot (default: the next one) as a new attempt and record it."""
+              settings=None, faults=None, profile=None) -> TrialResult:
+    """Run the slot (default: the next one) as a new attempt and record it.
+
+    ``settings`` tunes the simulated world (drift); ``profile`` replaces the effector's shipped
+    profile (tests use it to show that a flipped gain makes the loop fail)."""
     A.mark_interrupted(study)
     slot, row, measurement, stored_cal = prepare(study, pid, slot)
     effector, limb = row["effector"], row["limb"]
-    profile = load_profile(study.protocol.effectors[effector].profile)
+    profile = profile or load_profile(study.protocol.effectors[effector].profile)
     if realtime is None:
         realtime = study.rig == "hardware"
     from skingrip_cli.sim.setup import tool_margin
@@ -152,6 +155,8 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
                 phase = tick_phase
             pose, vy, theta = loop.tick(raw)
             norm = loop.last_norm
+            if tick_phase == "approach" and loop.phase != "approach":
+                sup.touched(pose.z)
             why = sup.contact(norm) or sup.command(theta, pose.z)
             if why:
                 raise FaultError(why)

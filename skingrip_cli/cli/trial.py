@@ -1,0 +1,136 @@
+"""Commands that move the robot: ``calibrate`` and ``run-trial``, with their live views."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from skingrip_cli.cli.app import StudyOpt, app, study_dir
+
+
+def _bar(v: float, width: int = 20) -> str:
+    if v != v:  # NaN
+        return " " * width
+    n = int(round(max(0.0, min(1.2, v)) / 1.2 * width))
+    return "█" * n + "·" * (width - n)
+
+
+class LiveView:
+    """The trial's live view: phase, trajectory, electrodes, motors, progress along the limb.
+
+    Redraws at most 10 times a second, whatever the tick rate."""
+
+    def __init__(self, title: str, enabled: bool, plain: bool):
+        self.title = title
+        self.enabled = enabled
+        self.plain = plain
+        self.live = None
+        self.last = 0.0
+        self.last_phase = None
+
+    def __enter__(self):
+        if self.enabled and not self.plain:
+            from rich.live import Live
+
+            self.live = Live(refresh_per_second=10, transient=False)
+            self.live.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self.live is not None:
+            self.live.__exit__(*exc)
+
+    def render(self, s):
+        from rich.table import Table
+
+        t = Table(title=f"{self.title} — trajectory #{s.trajectory} · {s.phase} · t = {s.t_s:5.1f} s", box=None)
+        t.add_column("electrode", justify="right")
+        t.add_column("raw", justify="right")
+        t.add_column("normalized")
+        for i, (r, v) in enumerate(zip(s.raw, s.norm), start=1):
+            t.add_row(str(i), f"{r:7.0f}", f"{_bar(v)} {v:5.2f}" if v == v else "")
+        motors = f"motors L {s.motor_present[0]} R {s.motor_present[1]}" if s.motor_present else "no tendon motors"
+        theta = f" · θ L {s.theta[0]:.2f} R {s.theta[1]:.2f} rad" if s.theta else ""
+        prog = int(s.progress * 30)
+        t.caption = f"{motors}{theta}\nalong the limb y = {s.y_m * 100:5.1f} / {s.limb_length_m * 100:.1f} cm  [{'=' * prog}{' ' * (30 - prog)}] {s.progress * 100:3.0f}%  · Ctrl-C: safe stop"
+        return t
+
+    def __call__(self, s):
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if self.plain:
+            if s.phase != self.last_phase or now - self.last > 2.0:
+                typer.echo(f"  t={s.t_s:6.1f}s  trajectory #{s.trajectory}  {s.phase:<9} progress {s.progress * 100:3.0f}%")
+                self.last, self.last_phase = now, s.phase
+            return
+        if now - self.last >= 0.1:
+            self.live.update(self.render(s))
+            self.last = now
+
+
+@app.command("calibrate")
+def calibrate(
+    ctx: typer.Context,
+    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    effector: Annotated[str, typer.Option("--effector", help="skingrip or baseline.")],
+    auto: Annotated[bool, typer.Option("--auto", help="Let the simulated participant answer (sim and emulated rigs).")] = False,
+    note: Annotated[Optional[str], typer.Option(help="Operator note stored with this calibration version.")] = None,
+    study: StudyOpt = None,
+):
+    """Calibrate C_min, C_max and the thresholds of one effector for a participant."""
+    from skingrip_cli.calibration.service import calibrate_auto
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.study.study import open_study
+
+    with open_study(study_dir(ctx, study)) as s:
+        if not auto:
+            raise UsageError("the operator's interactive calibration is not built yet; on the sim or emulated rig use --auto")
+        cal = calibrate_auto(s, participant, effector, note)
+    th = cal.thresholds
+    shown = ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}=[{' '.join(f'{x:.2f}' for x in v)}]" for k, v in th.items())
+    typer.echo(f"Calibrated {participant} {effector}: version {cal.version} ({cal.method}, rig {cal.rig}); thresholds {shown}")
+
+
+@app.command("run-trial")
+def run_trial_cmd(
+    ctx: typer.Context,
+    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    next_slot: Annotated[bool, typer.Option("--next", help="Run the next slot in the planned order (default).")] = False,
+    slot: Annotated[Optional[int], typer.Option("--slot", help="Run this slot (a new attempt if it ran before).")] = None,
+    auto: Annotated[bool, typer.Option("--auto", help="Unattended: no prompts; plain progress without a terminal.")] = False,
+    realtime: Annotated[
+        Optional[bool], typer.Option("--realtime/--fast", help="Pace ticks to the wall clock (default on hardware) or run as fast as possible (default on sim).")
+    ] = None,
+    inject: Annotated[Optional[str], typer.Option("--inject", help="Fault drill FAULT@SECONDS (sim and emulated rigs).")] = None,
+    study: StudyOpt = None,
+):
+    """Run one slot of the participant's schedule as a new attempt, with a live view."""
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.study.study import open_study
+    from skingrip_cli.trial.runner import prepare, run_trial
+
+    if next_slot and slot is not None:
+        raise UsageError("give --next or --slot N, not both")
+    if inject is not None:
+        raise UsageError("fault drills (--inject) are not built yet")
+    with open_study(study_dir(ctx, study)) as s:
+        chosen, row, _, cal = prepare(s, participant, slot)
+        title = f"{participant} slot {chosen}: {row['effector']} on the {row['limb']} (rig {s.rig}, calibration v{cal.version})"
+        plain = not sys.stdout.isatty()
+        with LiveView(title, enabled=True, plain=plain) as view:
+            if plain:
+                typer.echo(title)
+            result = run_trial(s, participant, chosen, realtime=realtime, observer=view)
+    clean = ", ".join(f"{k} {v:.1f}%" for k, v in result.cleaning.items())
+    if result.status == "completed":
+        typer.echo(f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
+                   + (f"; simulated cleaning {clean}" if clean else ""))
+        return
+    typer.echo(f"Slot {result.slot} attempt {result.attempt} ABORTED after {result.duration_s:.1f} s: {result.reason}. "
+               "The robot stopped, the fingers opened and the tool backed away; every sample is kept.", err=True)
+    raise typer.Exit(130 if result.reason and result.reason.startswith("operator abort") else 1)
