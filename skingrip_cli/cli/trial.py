@@ -45,19 +45,23 @@ class LiveView:
             self.live.__exit__(*exc)
 
     def render(self, s):
+        from rich.console import Group
         from rich.table import Table
+        from rich.text import Text
 
-        t = Table(title=f"{self.title} — trajectory #{s.trajectory} · {s.phase} · t = {s.t_s:5.1f} s", box=None)
+        head = Text.assemble((self.title, "bold"), "\n", f"trajectory #{s.trajectory} · phase ", (s.phase, "bold cyan"), f" · t = {s.t_s:5.1f} s")
+        t = Table(box=None, padding=(0, 1))
         t.add_column("electrode", justify="right")
         t.add_column("raw", justify="right")
-        t.add_column("normalized")
+        t.add_column("normalized (0 … 1.2)")
         for i, (r, v) in enumerate(zip(s.raw, s.norm), start=1):
-            t.add_row(str(i), f"{r:7.0f}", f"{_bar(v)} {v:5.2f}" if v == v else "")
-        motors = f"motors L {s.motor_present[0]} R {s.motor_present[1]}" if s.motor_present else "no tendon motors"
-        theta = f" · θ L {s.theta[0]:.2f} R {s.theta[1]:.2f} rad" if s.theta else ""
+            t.add_row(str(i), f"{r:7.0f}", f"{_bar(v)} {v:5.2f}" if v == v else "(filling the 5-sample window)")
+        motors = f"motors: left {s.motor_present[0]}  right {s.motor_present[1]} (units)" if s.motor_present else "no tendon motors (baseline tool)"
+        theta = f" · θ left {s.theta[0]:.2f} right {s.theta[1]:.2f} rad" if s.theta else ""
         prog = int(s.progress * 30)
-        t.caption = f"{motors}{theta}\nalong the limb y = {s.y_m * 100:5.1f} / {s.limb_length_m * 100:.1f} cm  [{'=' * prog}{' ' * (30 - prog)}] {s.progress * 100:3.0f}%  · Ctrl-C: safe stop"
-        return t
+        foot = Text(f"{motors}{theta}\nalong the limb: {s.y_m * 100:5.1f} of {s.limb_length_m * 100:.1f} cm  "
+                    f"[{'=' * prog}{' ' * (30 - prog)}] {s.progress * 100:3.0f}%\nCtrl-C: safe stop (robot stops, fingers open, tool backs away)")
+        return Group(head, t, foot)
 
     def __call__(self, s):
         if not self.enabled:

@@ -5,8 +5,6 @@ C_norm = (Σ C_{t-4:t} / 5 − C_min) / (C_max − C_min)
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 
@@ -21,17 +19,20 @@ class Window:
     def __init__(self, size: int, n: int):
         self.size = size
         self.n = n
-        self._rows: deque = deque(maxlen=size)
+        self._buf = np.zeros((size, n))
+        self._count = 0
 
     def push(self, raw) -> None:
-        self._rows.append(np.asarray(raw, dtype=float))
+        self._buf[self._count % self.size] = raw
+        self._count += 1
 
     @property
     def full(self) -> bool:
-        return len(self._rows) == self.size
+        return self._count >= self.size
 
     def mean(self) -> np.ndarray:
-        stack = np.vstack(self._rows)
-        if np.isnan(stack).any():
-            return np.nanmean(stack, axis=0)
-        return stack.mean(axis=0)
+        m = self._buf.mean(axis=0) if self.full else self._buf[: self._count].mean(axis=0)
+        if np.isnan(m).any():
+            rows = self._buf if self.full else self._buf[: self._count]
+            return np.nanmean(rows, axis=0)
+        return m

@@ -70,9 +70,10 @@ class Supervisor:
 
     def contact(self, c_norm) -> str | None:
         """Any electrode pressing above the tight-contact limit for too long."""
-        if c_norm is None or np.all(np.isnan(c_norm)):
+        if c_norm is None or not np.nanmax(c_norm, initial=-np.inf) > self.limits.tight_norm:
+            self.tight = 0
             return None
-        over = np.nonzero(np.nan_to_num(c_norm, nan=0.0) > self.limits.tight_norm)[0]
+        over = np.nonzero(c_norm > self.limits.tight_norm)[0]
         if len(over):
             self.tight += 1
             if self.tight >= self.limits.tight_ticks:

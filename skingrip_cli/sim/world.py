@@ -50,6 +50,7 @@ class World:
         self.theta = np.zeros(2)  # actual tendon angle θ, rad from open
         self.goal_theta = np.zeros(2)
         self.cleaning_on = True
+        self._press = None  # electrode presses at the last sensor reading
 
     # ----------------------------------------------------------- geometry helpers
     def clearance_z(self) -> float:
@@ -65,6 +66,7 @@ class World:
     # ----------------------------------------------------------- sensors
     def read_counts(self) -> np.ndarray:
         gap, press = self.gaps()
+        self._press = press
         self.seq += 1
         return self.cap.read(gap, press, self.t)
 
@@ -73,7 +75,7 @@ class World:
         m = self.profile.motors
         units = m.units_per_rev / TWO_PI
         pos = [int(round(m.open_position + m.close_direction[side] * th * units)) for side, th in zip(("left", "right"), self.theta)]
-        _, press = self.gaps()
+        press = self._press if self._press is not None else self.gaps()[1]
         load = [60.0 + 40000.0 * float(press[0:3].sum()), 60.0 + 40000.0 * float(press[3:6].sum())]
         return MotorState(pos[0], pos[1], load[0], load[1])
 
