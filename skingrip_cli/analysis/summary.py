@@ -1,0 +1,263 @@
+"""summary.json and summary.md: the paper's Section V computed from the exported tables.
+
+``build_summary(tables, meta)`` takes the rows the export wrote (dicts keyed by column name)
+and a ``meta`` dict (rig, protocol name and sha256, items, scale labels, effectors, limbs,
+views, reasons) and returns a JSON-ready document; ``render_markdown`` turns it into prose and
+tables. Which trials count, how they are paired, and the radar-area convention are described in
+``skingrip_cli.analysis.statistics``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, defaultdict
+
+from skingrip_cli.analysis import statistics as S
+
+
+def _key(r: dict) -> tuple[str, int, int]:
+    return (r["participant"], int(r["slot"]), int(r["attempt"]))
+
+
+def _num(v):
+    if v is None or v == "":
+        return None
+    return float(v)
+
+
+def data_label(rig: str) -> str:
+    if rig == "hardware":
+        return "study data (hardware rig); rehearsal attempts (sim, emulated) are left out of every statistic"
+    return f"rehearsal data ({rig} rig): not study data"
+
+
+def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
+    rig = meta["rig"]
+    trials = tables.get("trials", [])
+    likert = tables.get("likert", [])
+    participants = tables.get("participants", [])
+    prefs = tables.get("preferences", [])
+    effectors = list(meta["effectors"])
+    limbs = list(meta["limbs"])
+    views = list(meta["views"])
+    items = [i[0] for i in meta["items"]]
+    keys = S.analysis_keys(trials, rig)
+    counted = [t for t in trials if _key(t) in keys]
+
+    rehearsal_excluded = sum(1 for t in trials if rig == "hardware" and S.is_rehearsal(t.get("rig")))
+    doc: dict = {
+        "protocol": {"name": meta.get("protocol_name"), "sha256": meta.get("protocol_sha256")},
+        "rig": rig,
+        "rehearsal": rig != "hardware",
+        "data": data_label(rig),
+        "selection": {
+            "rule": "per slot, the latest completed attempt" + (" among hardware attempts" if rig == "hardware" else ""),
+            "attempts": len(trials),
+            "attempts_by_status": dict(sorted(Counter(t["status"] for t in trials).items())),
+            "rehearsal_attempts_excluded": rehearsal_excluded,
+            "slots_counted": len(keys),
+            "participants_counted": len({k[0] for k in keys}),
+            "abort_reasons": dict(sorted(Counter(t["abort_reason"] for t in trials if t.get("abort_reason")).items())),
+        },
+    }
+
+    # ---------------------------------------------------------------- cleaning (paper Fig. 5)
+    by_view: dict = {}
+    for eff in effectors:
+        by_view[eff] = {}
+        for limb in limbs + ["all"]:
+            rows = [t for t in counted if t["effector"] == eff and (limb == "all" or t["limb"] == limb)]
+            cell = {v: S.mean_sd([_num(t.get(f"cleaning_{v}")) for t in rows]) for v in views}
+            cell["all_views"] = S.mean_sd([_num(t.get("cleaning_mean")) for t in rows])
+            by_view[eff][limb] = cell
+    pinfo = {p["participant"]: p for p in participants}
+    per_participant: dict = {}
+    fits: dict = {"diameter": {}, "length": {}}
+    for eff in effectors:
+        per_participant[eff] = {}
+        fits["diameter"][eff] = {}
+        fits["length"][eff] = {}
+        for limb in limbs:
+            vals: dict[str, list[float]] = defaultdict(list)
+            for t in counted:
+                if t["effector"] == eff and t["limb"] == limb and _num(t.get("cleaning_mean")) is not None:
+                    vals[t["participant"]].append(_num(t["cleaning_mean"]))
+            points = []
+            for pid in sorted(vals):
+                p = pinfo.get(pid, {})
+                points.append({
+                    "participant": pid,
+                    "cleaning_mean": sum(vals[pid]) / len(vals[pid]),
+                    "n_trials": len(vals[pid]),
+                    "diameter_mean_cm": _num(p.get(f"{limb}_diameter_mean_cm")),
+                    "length_cm": _num(p.get(f"{limb}_length_cm")),
+                })
+            per_participant[eff][limb] = points
+            fits["diameter"][eff][limb] = S.linear_fit([q["diameter_mean_cm"] for q in points], [q["cleaning_mean"] for q in points])
+            fits["length"][eff][limb] = S.linear_fit([q["length_cm"] for q in points], [q["cleaning_mean"] for q in points])
+    doc["cleaning"] = {
+        "definition": "percent = (A_b - A_a) / A_b * 100 per camera view; all_views = mean over a trial's scored views, then over trials",
+        "units": "%",
+        "sources_used": dict(sorted(Counter(t.get("cleaning_source") or "none" for t in counted).items())),
+        "source_rule": "per attempt the operator's labelling when the operator scored any view, else the simulator's",
+        "by_view": by_view,
+        "per_participant": per_participant,
+        "fit_units": {"diameter": "% per cm of mean limb diameter", "length": "% per cm of limb length"},
+        "fits": fits,
+    }
+
+    # ---------------------------------------------------------------- Likert (paper Figs. 6 and 7)
+    counted_likert = [r for r in likert if _key(r) in keys]
+    desc: dict = {}
+    for item in items:
+        desc[item] = {}
+        for eff in effectors:
+            desc[item][eff] = {}
+            for limb in limbs + ["all"]:
+                vals = [S._response(r) for r in counted_likert
+                        if r["item"] == item and r["effector"] == eff and (limb == "all" or r["limb"] == limb)]
+                cell = S.median_iqr(vals)
+                cell["skipped"] = sum(1 for v in vals if v is None)
+                desc[item][eff][limb] = cell
+    radar: dict = {}
+    for eff in effectors:
+        radar[eff] = {}
+        for limb in limbs + ["all"]:
+            med = [desc[i][eff][limb]["median"] for i in items]
+            area = S.radar_area(med) if all(m is not None for m in med) else {"paper_units2": None, "geometric_units2": None}
+            radar[eff][limb] = {"medians": med, **area}
+    tests = S.likert_tests(counted_likert, keys, items) if S.X_EFFECTOR in effectors and S.Y_EFFECTOR in effectors else {}
+    doc["likert"] = {
+        "scale": {"points": len(meta["scale_labels"]), "labels": {str(i + 1): l for i, l in enumerate(meta["scale_labels"])}},
+        "items": [{"key": k, "label": label, "text": text} for k, label, text in meta["items"]],
+        "answers_counted": sum(1 for r in counted_likert if not S._response(r) is None),
+        "skips_counted": sum(1 for r in counted_likert if S._response(r) is None),
+        "descriptives": desc,
+        "tests": tests,
+        "tests_note": (
+            "scipy.stats.wilcoxon(skingrip, baseline, zero_method='wilcox', correction=False, method='auto'); "
+            "'trials' pairs the k-th SkinGrip trial of a participant and limb with the k-th baseline trial (the paper's N = 48), "
+            "dropping pairs with a skip; 'participants' pairs each participant's median per effector (N = 12)"
+        ),
+    }
+    doc["radar"] = {
+        "convention": "paper_units2 = sin(2*pi/n) * sum r_i r_(i+1) over the n item medians in order (for 4 items: sum r_i r_(i+1)), "
+                      "which reproduces the paper's 156 / 120 / 162.5 / 99; it is twice the polygon's geometric area (geometric_units2)",
+        "item_order": items,
+        "areas": radar,
+    }
+
+    # ---------------------------------------------------------------- preferences
+    reason_keys = [k for k, _ in meta["reasons"]]
+    pref_counts = Counter(p.get("preferred") or "none" for p in prefs)
+    reasons = {}
+    for k, text in meta["reasons"]:
+        chosen = [p for p in prefs if int(p.get(f"reason_{k}") or 0) == 1]
+        reasons[k] = {"text": text, "n": len(chosen),
+                      "by_preferred": dict(sorted(Counter(p.get("preferred") or "none" for p in chosen).items()))}
+    doc["preferences"] = {
+        "n_answered": len(prefs),
+        "preferred": {e: pref_counts.get(e, 0) for e in effectors} | ({"none": pref_counts["none"]} if pref_counts.get("none") else {}),
+        "reasons": reasons,
+        "reason_order": reason_keys,
+        "free_text": [{"participant": p["participant"], "preferred": p.get("preferred"), "text": p["free_text"]} for p in prefs if p.get("free_text")],
+    }
+    return _finite(doc)
+
+
+def _finite(x):
+    """NaN/inf -> None, so summary.json is strict JSON."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
+
+
+# ---------------------------------------------------------------- Markdown
+
+
+def _f(v, nd=1) -> str:
+    return "–" if v is None else f"{v:.{nd}f}"
+
+
+def _p(p) -> str:
+    if p is None:
+        return "–"
+    return "< 0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def render_markdown(doc: dict, meta: dict) -> str:
+    effectors = list(meta["effectors"])
+    limbs = list(meta["limbs"])
+    views = list(meta["views"])
+    labels = {k: label for k, label, _ in meta["items"]}
+    out = [f"# {doc['protocol']['name']} — summary", ""]
+    if doc["rehearsal"]:
+        out += [f"> **Rehearsal data** ({doc['rig']} rig): these numbers come from simulated or emulated trials, not from the study.", ""]
+    else:
+        out += [f"> Study data (hardware rig). {doc['selection']['rehearsal_attempts_excluded']} rehearsal attempts (sim/emulated) are left out.", ""]
+    sel = doc["selection"]
+    status = ", ".join(f"{k} {v}" for k, v in sel["attempts_by_status"].items()) or "none"
+    out += [f"Protocol sha256 `{doc['protocol']['sha256']}`. {sel['attempts']} attempts ({status}); "
+            f"{sel['slots_counted']} slots of {sel['participants_counted']} participants counted ({sel['rule']}).", ""]
+    if sel["abort_reasons"]:
+        out += ["Abort reasons: " + ", ".join(f"{k} ({v})" for k, v in sel["abort_reasons"].items()) + ".", ""]
+
+    c = doc["cleaning"]
+    out += ["## Cleaning (paper Fig. 5, fig:percentage)", "",
+            f"Mean cleaning % (SD, n trials) per view; {c['definition']}. Sources used: "
+            + ", ".join(f"{k} {v}" for k, v in c["sources_used"].items()) + f" ({c['source_rule']}).", "",
+            "| effector | limb | " + " | ".join(views) + " | all views |", "|---|---|" + "---|" * (len(views) + 1)]
+    for eff in effectors:
+        for limb in limbs + ["all"]:
+            cell = c["by_view"][eff][limb]
+            out.append(f"| {eff} | {limb} | " + " | ".join(
+                f"{_f(cell[v]['mean'])} ({_f(cell[v]['sd'])}, {cell[v]['n']})" for v in views + ["all_views"]) + " |")
+    out += ["", "Least-squares fits of a participant's mean cleaning % against their limb size (slope, r²):", "",
+            "| effector | limb | vs mean diameter (%/cm) | vs length (%/cm) |", "|---|---|---|---|"]
+    for eff in effectors:
+        for limb in limbs:
+            d = c["fits"]["diameter"][eff][limb]
+            l = c["fits"]["length"][eff][limb]
+            out.append(f"| {eff} | {limb} | {_f(d['slope'], 2)} (r² {_f(d['r2'], 2)}) | {_f(l['slope'], 2)} (r² {_f(l['r2'], 2)}) |")
+
+    lk = doc["likert"]
+    out += ["", "## Likert responses (paper Figs. 6 and 7)", "",
+            f"Median [Q1, Q3] per item ({lk['answers_counted']} answers counted, {lk['skips_counted']} skips).", "",
+            "| item | " + " | ".join(f"{e} {l}" for e in effectors for l in limbs + ["all"]) + " |",
+            "|---|" + "---|" * (len(effectors) * (len(limbs) + 1))]
+    for item, by_eff in lk["descriptives"].items():
+        cells = []
+        for e in effectors:
+            for l in limbs + ["all"]:
+                d = by_eff[e][l]
+                cells.append(f"{_f(d['median'])} [{_f(d['q1'])}, {_f(d['q3'])}]")
+        out.append(f"| {labels.get(item, item)} | " + " | ".join(cells) + " |")
+    r = doc["radar"]
+    out += ["", "Radar-chart areas of the medians (units², the paper's convention; geometric area in brackets): "
+            + "; ".join(f"{e} {l} {_f(r['areas'][e][l]['paper_units2'])} ({_f(r['areas'][e][l]['geometric_units2'])})"
+                        for e in effectors for l in limbs) + ".", "", f"_{r['convention']}._", ""]
+    if lk["tests"]:
+        out += ["### Wilcoxon signed-rank, SkinGrip vs baseline", "", lk["tests_note"] + ".", "",
+                "| item | unit | n pairs | non-zero | W | method | p | rank-biserial r |", "|---|---|---|---|---|---|---|---|"]
+        for item, t in lk["tests"].items():
+            for unit in ("trials", "participants"):
+                x = t[unit]
+                es = x["effect_size"]["r"]
+                out.append(f"| {labels.get(item, item)} | {unit} | {x['n_pairs']} | {x['n_nonzero']} | {_f(x['W'])} | "
+                           f"{x['method'] or '–'} | {_p(x['p'])} | {_f(es, 2)} |")
+        out.append("")
+    p = doc["preferences"]
+    out += ["## Preferences", "", f"{p['n_answered']} participants answered. Preferred: "
+            + ", ".join(f"{k} {v}" for k, v in p["preferred"].items()) + ".", "", "| reason | n |", "|---|---|"]
+    for k in p["reason_order"]:
+        out.append(f"| {p['reasons'][k]['text']} | {p['reasons'][k]['n']} |")
+    if p["free_text"]:
+        out += ["", "Own reasons:"] + [f"- {x['participant']}: {x['text']}" for x in p["free_text"]]
+    figs = doc.get("figures")
+    if figs:
+        out += ["", "## Figures", ""] + [f"- `{f['file']}`: {f['title']}" for f in figs]
+    return "\n".join(out) + "\n"

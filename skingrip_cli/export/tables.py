@@ -1,0 +1,379 @@
+"""The tidy tables of an export: what each column means and how its rows come from the study.
+
+Each ``*_table`` function takes a plain read-only sqlite3 connection (tuples, no row factory) and
+an ``ExportContext`` and returns ``(description, columns, rows)`` with rows as dicts. These tables
+are small (hundreds of rows); the per-tick samples are streamed separately (``samples.py``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+from skingrip_cli.analysis.statistics import analysis_keys, is_rehearsal
+from skingrip_cli.export.writers import Column
+from skingrip_cli.protocol import VIEWS
+from skingrip_cli.study.scores import all_scores_by_attempt, choose_source
+
+DEFAULT_ELECTRODES = {"skingrip": 8, "baseline": 6}
+MAX_ELECTRODES = 8
+ATTEMPT_STATUSES = {
+    "running": "the trial was in progress when the export was made",
+    "completed": "the trial ran to its end",
+    "aborted": "stopped by the safety supervisor or the operator (see abort_reason)",
+    "interrupted": "the process died mid-trial (found by a later command)",
+}
+REHEARSAL_DESC = "true for attempts run on the sim or emulated rig: rehearsal data, never study data"
+
+
+@dataclass
+class EffectorInfo:
+    key: str
+    label: str
+    profile: str
+    n_electrodes: int
+    rate_hz: float
+    source: str  # where n_electrodes and rate_hz came from
+
+
+@dataclass
+class ExportContext:
+    study_rig: str
+    protocol_name: str
+    protocol_sha256: str
+    seed: int
+    limbs: list[str]
+    sections: int
+    views: tuple[str, ...]
+    items: list[tuple[str, str, str]]  # key, label, text
+    scale_labels: list[str]
+    reasons: list[tuple[str, str]]
+    effectors: dict[str, EffectorInfo]
+    participant_order: list[str]
+    keys: set = field(default_factory=set)  # attempts counted in the analysis, filled by trials_table
+
+    @property
+    def likert_levels(self) -> dict:
+        return {i + 1: label for i, label in enumerate(self.scale_labels)}
+
+    def pid_rank(self, pid: str) -> int:
+        try:
+            return self.participant_order.index(pid)
+        except ValueError:
+            return len(self.participant_order)
+
+
+def context_for(study) -> ExportContext:
+    from skingrip_cli.profiles import load_profile
+
+    p = study.protocol
+    effectors = {}
+    for key, eff in p.effectors.items():
+        try:
+            prof = load_profile(eff.profile)
+            info = EffectorInfo(key, eff.label, eff.profile, prof.n_electrodes, float(prof.control.rate_hz),
+                                f"profile {eff.profile!r}: electrodes, control.rate_hz")
+        except Exception:  # a profile that cannot be loaded must not block an export of recorded data
+            info = EffectorInfo(key, eff.label, eff.profile, DEFAULT_ELECTRODES.get(key, MAX_ELECTRODES), 10.0,
+                                f"profile {eff.profile!r} could not be loaded; defaults used")
+        effectors[key] = info
+    return ExportContext(
+        study_rig=study.rig,
+        protocol_name=p.name,
+        protocol_sha256=study.protocol_sha256,
+        seed=study.seed,
+        limbs=list(p.limbs),
+        sections=p.measurements.sections,
+        views=VIEWS,
+        items=[(i.key, i.label, i.text) for i in p.likert.items],
+        scale_labels=list(p.likert.scale.labels),
+        reasons=[(r.key, r.text) for r in p.preference.reasons],
+        effectors=effectors,
+        participant_order=p.participants.ids(),
+    )
+
+
+def _bool(v) -> bool:
+    return bool(v)
+
+
+# ---------------------------------------------------------------- participants
+
+
+def participants_table(conn, ctx: ExportContext):
+    cols = [
+        Column("participant", "string", "pseudonymous participant ID"),
+        Column("age_years", "number", "age", "years"),
+        Column("sex", "string", "sex", levels={"female": "female", "male": "male", "other": "other", "undisclosed": "undisclosed"}),
+        Column("weight_kg", "number", "body weight", "kg"),
+        Column("height_cm", "number", "body height", "cm"),
+        Column("enrolled_at", "string", "when the participant was enrolled (UTC, ISO 8601)"),
+    ]
+    limb_start_end = {"arm": ("wrist", "shoulder"), "leg": ("ankle", "knee")}
+    for limb in ctx.limbs:
+        a, b = limb_start_end.get(limb, ("start", "end"))
+        cols.append(Column(f"{limb}_length_cm", "number", f"{limb} length, {a} to {b}", "cm"))
+        cols.append(Column(f"{limb}_diameter_mean_cm", "number", f"mean of the {ctx.sections} section diameters of the {limb}", "cm"))
+        for i in range(1, ctx.sections + 1):
+            cols.append(Column(f"{limb}_diameter_{i}_cm", "number", f"{limb} diameter of section {i} of {ctx.sections} (1 = {a})", "cm"))
+    limbs: dict[str, dict] = {}
+    for pid, limb, length, diam in conn.execute("SELECT participant, limb, length_cm, diameters_cm FROM limb_measurements"):
+        d = json.loads(diam)
+        e = limbs.setdefault(pid, {})
+        e[f"{limb}_length_cm"] = length
+        e[f"{limb}_diameter_mean_cm"] = sum(d) / len(d) if d else None
+        for i, v in enumerate(d, 1):
+            e[f"{limb}_diameter_{i}_cm"] = v
+    rows = []
+    for pid, age, sex, w, h, at in conn.execute("SELECT id, age_years, sex, weight_kg, height_cm, enrolled_at FROM participants"):
+        rows.append({"participant": pid, "age_years": age, "sex": sex, "weight_kg": w, "height_cm": h, "enrolled_at": at} | limbs.get(pid, {}))
+    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"]))
+    return "Enrolled participants (pseudonyms only) with demographics and limb measurements.", cols, rows
+
+
+# ---------------------------------------------------------------- trials
+
+
+def trials_table(conn, ctx: ExportContext):
+    cols = [
+        Column("participant", "string", "pseudonymous participant ID"),
+        Column("slot", "integer", "position of the trial in the participant's planned order (1-based)"),
+        Column("attempt", "integer", "attempt number of this slot (an aborted or repeated trial is a new attempt)"),
+        Column("effector", "string", "end effector", levels={k: e.label for k, e in ctx.effectors.items()}),
+        Column("limb", "string", "limb bathed", levels={k: k for k in ctx.limbs}),
+        Column("repetition", "integer", "repetition of this effector and limb (1-based); pairs the effectors in the paired tests"),
+        Column("block", "integer", "effector block of the participant's order (1-based)"),
+        Column("trajectories", "string", "planned trajectories, space separated (#1 start to end, #2 back at beta +60 deg, #3 at beta -60 deg)"),
+        Column("rig", "string", "rig the attempt ran on", levels={"sim": "simulated rig", "emulated": "real drivers against emulators", "hardware": "the real robot"}),
+        Column("rehearsal", "boolean", REHEARSAL_DESC),
+        Column("status", "string", "attempt outcome", levels=ATTEMPT_STATUSES),
+        Column("abort_reason", "string", "why the attempt was stopped (aborted/interrupted), else empty"),
+        Column("started_at", "string", "start of the attempt (UTC, ISO 8601)"),
+        Column("ended_at", "string", "end of the attempt (UTC, ISO 8601); empty while running"),
+        Column("duration_s", "number", "duration of the attempt", "s"),
+        Column("n_samples", "integer", "number of recorded control ticks (rows of the samples file)"),
+        Column("calibration_version", "integer", "version of the participant's calibration for this effector used by the attempt"),
+        Column("thresholds", "string", "capacitance thresholds used (JSON: s1 = C_th^{s1} of electrodes 1-6, s2 = C_th^{s2}, s3 = C_th^{s3}; r = C_th^r of electrodes 1-6)", "1 (normalized capacitance)"),
+    ]
+    for v in ctx.views:
+        cols.append(Column(f"cleaning_{v}", "number", f"share of shaving cream removed in the {v} camera view, (A_b - A_a) / A_b * 100, from cleaning_source", "%"))
+    cols += [
+        Column("cleaning_mean", "number", "mean of the cleaning_* views that were scored", "%"),
+        Column("cleaning_source", "string", "source of the cleaning_* values: the operator's manual labelling whenever the operator scored any view of the attempt, else the simulator's; views are never mixed across sources",
+               levels={"operator": "manual labelling of the camera images", "simulator": "the simulator's surface grid"}),
+        Column("cleaning_sources_available", "string", "every source that scored this attempt, space separated (see cleaning_scores)"),
+        Column("counted", "boolean", "true if the attempt enters the summary statistics: the latest completed attempt of its slot (in a hardware study only hardware attempts)"),
+    ]
+    nsamples = dict(conn.execute("SELECT attempt_id, COUNT(*) FROM samples GROUP BY attempt_id").fetchall())
+    scores = all_scores_by_attempt(conn)
+    rows = []
+    for (aid, pid, slot, att, eff, limb, rep, block, traj, rig, status, reason, start, end, dur, cal_v, thr) in conn.execute(
+        """SELECT a.id, a.participant, a.slot, a.attempt, s.effector, s.limb, s.repetition, s.block, s.trajectories,
+                  a.rig, a.status, a.abort_reason, a.started_at, a.ended_at, a.duration_s, c.version, c.thresholds
+           FROM attempts a JOIN schedule s ON s.participant = a.participant AND s.slot = a.slot
+           LEFT JOIN calibrations c ON c.id = a.calibration_id"""
+    ):
+        by_source = scores.get((pid, slot, att), {})
+        src = choose_source(by_source)
+        chosen = by_source.get(src, {}) if src else {}
+        row = {
+            "attempt_id": aid, "participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb,
+            "repetition": rep, "block": block, "trajectories": " ".join(str(t) for t in json.loads(traj)),
+            "rig": rig, "rehearsal": is_rehearsal(rig), "status": status, "abort_reason": reason, "started_at": start,
+            "ended_at": end, "duration_s": dur, "n_samples": nsamples.get(aid, 0), "calibration_version": cal_v,
+            "thresholds": thr, "cleaning_source": src,
+            "cleaning_sources_available": " ".join(s for s in ("operator", "simulator") if by_source.get(s)) or None,
+        }
+        vals = []
+        for v in ctx.views:
+            row[f"cleaning_{v}"] = chosen.get(v)
+            if chosen.get(v) is not None:
+                vals.append(chosen[v])
+        row["cleaning_mean"] = sum(vals) / len(vals) if vals else None
+        rows.append(row)
+    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"]))
+    ctx.keys = analysis_keys(rows, ctx.study_rig)
+    for r in rows:
+        r["counted"] = (r["participant"], r["slot"], r["attempt"]) in ctx.keys
+    return "One row per trial attempt, with its outcome, thresholds and cleaning % per camera view.", cols, rows
+
+
+# ---------------------------------------------------------------- likert
+
+
+def likert_table(conn, ctx: ExportContext):
+    item_levels = {k: f"{label}: {text!r}" for k, label, text in ctx.items}
+    cols = [
+        Column("participant", "string", "pseudonymous participant ID"),
+        Column("slot", "integer", "slot of the trial answered about"),
+        Column("attempt", "integer", "attempt of the slot answered about"),
+        Column("effector", "string", "end effector of that trial", levels={k: e.label for k, e in ctx.effectors.items()}),
+        Column("limb", "string", "limb of that trial"),
+        Column("repetition", "integer", "repetition of that effector and limb (pairs the effectors)"),
+        Column("item", "string", "Likert item", levels=item_levels),
+        Column("response", "integer", f"answer on the {len(ctx.scale_labels)}-point scale; empty when skipped", levels=ctx.likert_levels),
+        Column("skipped", "boolean", "true when the participant skipped the item (response is then empty)"),
+        Column("answered_at", "string", "when the answer was given (UTC, ISO 8601)"),
+        Column("attempt_status", "string", "outcome of the attempt answered about", levels=ATTEMPT_STATUSES),
+        Column("rig", "string", "rig of the attempt answered about"),
+        Column("rehearsal", "boolean", REHEARSAL_DESC),
+        Column("counted", "boolean", "true if the answer's attempt enters the summary statistics (see trials.counted)"),
+    ]
+    order = {k: i for i, (k, _, _) in enumerate(ctx.items)}
+    rows = []
+    for pid, slot, att, item, resp, skipped, at, eff, limb, rep, status, rig in conn.execute(
+        """SELECT l.participant, l.slot, l.attempt, l.item, l.response, l.skipped, l.answered_at,
+                  s.effector, s.limb, s.repetition, a.status, a.rig
+           FROM likert l JOIN schedule s ON s.participant = l.participant AND s.slot = l.slot
+           LEFT JOIN attempts a ON a.participant = l.participant AND a.slot = l.slot AND a.attempt = l.attempt"""
+    ):
+        rows.append({
+            "participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb, "repetition": rep,
+            "item": item, "response": None if skipped else resp, "skipped": bool(skipped), "answered_at": at,
+            "attempt_status": status, "rig": rig, "rehearsal": is_rehearsal(rig),
+            "counted": (pid, slot, att) in ctx.keys,
+        })
+    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], order.get(r["item"], 99), r["item"]))
+    return "Likert answers after each trial, long format: one row per (attempt, item).", cols, rows
+
+
+# ---------------------------------------------------------------- preferences
+
+
+def preferences_table(conn, ctx: ExportContext):
+    cols = [
+        Column("participant", "string", "pseudonymous participant ID"),
+        Column("preferred", "string", "the end effector the participant preferred; empty if they named none",
+               levels={k: e.label for k, e in ctx.effectors.items()}),
+    ]
+    for key, text in ctx.reasons:
+        cols.append(Column(f"reason_{key}", "integer", f"1 if the participant chose the reason {text!r}, else 0", levels={0: "not chosen", 1: "chosen"}))
+    cols += [
+        Column("free_text", "string", "the participant's own reason, if any"),
+        Column("answered_at", "string", "when the questionnaire was answered (UTC, ISO 8601)"),
+    ]
+    rows = []
+    for pid, pref, reasons, text, at in conn.execute("SELECT participant, preferred, reasons, free_text, answered_at FROM preferences"):
+        chosen = set(json.loads(reasons))
+        row = {"participant": pid, "preferred": pref, "free_text": text, "answered_at": at}
+        for key, _ in ctx.reasons:
+            row[f"reason_{key}"] = 1 if key in chosen else 0
+        rows.append(row)
+    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"]))
+    return "The final preference questionnaire: preferred effector, one 0/1 column per listed reason, free text.", cols, rows
+
+
+# ---------------------------------------------------------------- calibrations
+
+
+THRESHOLD_KEYS = (("s1", 6, "C_th^{s1}: SkinGrip finger electrode"), ("s2", None, "C_th^{s2}: SkinGrip left inner electrode 7"),
+                  ("s3", None, "C_th^{s3}: SkinGrip right inner electrode 8"), ("r", 6, "C_th^r: baseline electrode"))
+
+
+def calibrations_table(conn, ctx: ExportContext):
+    cols = [
+        Column("calibration_id", "integer", "calibration ID (trials refer to it through calibration_version)"),
+        Column("participant", "string", "pseudonymous participant ID"),
+        Column("effector", "string", "end effector calibrated"),
+        Column("version", "integer", "version of this participant's calibration for the effector (1-based)"),
+        Column("created_at", "string", "when it was made (UTC, ISO 8601)"),
+        Column("rig", "string", "rig it was made on"),
+        Column("rehearsal", "boolean", REHEARSAL_DESC),
+        Column("method", "string", "who reported comfortable full contact", levels={"auto": "the simulated participant", "operator": "the participant, through the operator"}),
+    ]
+    for what, desc in (("c_min", "C_min, raw reading without contact"), ("c_max", "C_max, raw reading at comfortable full contact"), ("noise", "noise (SD) of the raw reading")):
+        for i in range(1, MAX_ELECTRODES + 1):
+            cols.append(Column(f"{what}_{i}", "number", f"{desc}, electrode {i} (empty beyond the effector's electrodes)", "counts"))
+    for key, n, desc in THRESHOLD_KEYS:
+        if n:
+            for i in range(1, n + 1):
+                cols.append(Column(f"threshold_{key}_{i}", "number", f"{desc} {i}", "1 (normalized capacitance)"))
+        else:
+            cols.append(Column(f"threshold_{key}", "number", desc, "1 (normalized capacitance)"))
+    cols += [Column("thresholds_json", "string", "the thresholds exactly as stored (JSON)"), Column("note", "string", "operator note")]
+    rows = []
+    for cid, pid, eff, ver, at, rig, method, cmin, cmax, noise, thr, note in conn.execute(
+        "SELECT id, participant, effector, version, created_at, rig, method, c_min, c_max, noise, thresholds, note FROM calibrations"
+    ):
+        row = {"calibration_id": cid, "participant": pid, "effector": eff, "version": ver, "created_at": at, "rig": rig,
+               "rehearsal": is_rehearsal(rig), "method": method, "thresholds_json": thr, "note": note}
+        for what, text in (("c_min", cmin), ("c_max", cmax), ("noise", noise)):
+            for i, v in enumerate(json.loads(text)[:MAX_ELECTRODES], 1):
+                row[f"{what}_{i}"] = v
+        t = json.loads(thr) if thr else {}
+        for key, n, _ in THRESHOLD_KEYS:
+            v = t.get(key)
+            if n and isinstance(v, list):
+                for i, x in enumerate(v[:n], 1):
+                    row[f"threshold_{key}_{i}"] = x
+            elif not n and isinstance(v, (int, float)):
+                row[f"threshold_{key}"] = v
+        rows.append(row)
+    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["effector"], r["version"]))
+    return "Capacitance calibrations per participant and effector: C_min, C_max, noise per electrode and thresholds.", cols, rows
+
+
+# ---------------------------------------------------------------- events
+
+
+def events_table(conn, ctx: ExportContext):
+    cols = [
+        Column("event_id", "integer", "event ID, in the order recorded"),
+        Column("participant", "string", "pseudonymous participant ID"),
+        Column("slot", "integer", "slot of the attempt the event belongs to (empty for events outside a trial)"),
+        Column("attempt", "integer", "attempt the event belongs to (empty outside a trial)"),
+        Column("at", "string", "when (UTC, ISO 8601)"),
+        Column("t_s", "number", "trial time of the event", "s"),
+        Column("kind", "string", "event kind (phase change, safety stop, operator abort, ...)"),
+        Column("detail", "string", "details (often JSON)"),
+    ]
+    rows = []
+    for eid, pid, slot, att, at, t_s, kind, detail in conn.execute(
+        """SELECT e.id, COALESCE(e.participant, a.participant), a.slot, a.attempt, e.at, e.t_s, e.kind, e.detail
+           FROM events e LEFT JOIN attempts a ON a.id = e.attempt_id ORDER BY e.id"""
+    ):
+        rows.append({"event_id": eid, "participant": pid, "slot": slot, "attempt": att, "at": at, "t_s": t_s, "kind": kind, "detail": detail})
+    return "Everything that happened during the study, in order (phase changes, safety stops, aborts).", cols, rows
+
+
+# ---------------------------------------------------------------- cleaning scores
+
+
+def cleaning_scores_table(conn, ctx: ExportContext):
+    cols = [
+        Column("participant", "string", "pseudonymous participant ID"),
+        Column("slot", "integer", "slot"),
+        Column("attempt", "integer", "attempt"),
+        Column("effector", "string", "end effector"),
+        Column("limb", "string", "limb"),
+        Column("repetition", "integer", "repetition"),
+        Column("view", "string", "camera view", levels={v: f"{v} camera" for v in ctx.views}),
+        Column("source", "string", "who scored it", levels={"operator": "manual labelling of the camera images", "simulator": "the simulator's surface grid"}),
+        Column("area_before", "number", "A_b: area of shaving cream before the trial", "labelling units (pixels or cm², the same for before and after)"),
+        Column("area_after", "number", "A_a: area of shaving cream after the trial", "labelling units (pixels or cm², the same for before and after)"),
+        Column("percent", "number", "(A_b - A_a) / A_b * 100", "%"),
+        Column("scored_at", "string", "when it was scored (UTC, ISO 8601)"),
+    ]
+    order = {v: i for i, v in enumerate(ctx.views)}
+    rows = []
+    for pid, slot, att, view, src, ab, aa, pct, at, eff, limb, rep in conn.execute(
+        """SELECT c.participant, c.slot, c.attempt, c.view, c.source, c.area_before, c.area_after, c.percent, c.scored_at,
+                  s.effector, s.limb, s.repetition
+           FROM cleaning_scores c JOIN schedule s ON s.participant = c.participant AND s.slot = c.slot"""
+    ):
+        rows.append({"participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb, "repetition": rep, "view": view,
+                     "source": src, "area_before": ab, "area_after": aa, "percent": pct, "scored_at": at})
+    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], r["source"], order.get(r["view"], 9)))
+    return "Every cleaning score, long format, labelled by source (operator and simulator kept apart).", cols, rows
+
+
+TABLES = [
+    ("participants", participants_table),
+    ("trials", trials_table),
+    ("likert", likert_table),
+    ("preferences", preferences_table),
+    ("calibrations", calibrations_table),
+    ("events", events_table),
+    ("cleaning_scores", cleaning_scores_table),
+]
+"""In this order: ``trials`` fills ``ctx.keys`` that ``likert`` uses."""
