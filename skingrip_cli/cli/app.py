@@ -205,6 +205,9 @@ def demo(
         render.demo_step(message)
 
 
+from skingrip_cli.cli import results; results.register(app)  # noqa: E402,E702  questionnaire, score, export
+
+
 # ---------------------------------------------------------------- entry point
 
 

@@ -207,7 +207,7 @@ def record_answers(study: Study, pid: str, slot: int, answers, *, attempt: int |
     attempt = resolve_attempt(study, pid, slot, attempt)
     existing = likert_answers(study, pid, slot, attempt)
     if not replace:
-        answered = [k for k, a in existing.items() if not a.skipped]
+        answered = [i.key for i in spec.items if i.key in existing and not existing[i.key].skipped]
         if answered:
             raise StudyError(
                 f"{pid} slot {slot} attempt {attempt} already has answers for {', '.join(answered)}; "

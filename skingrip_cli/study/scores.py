@@ -91,7 +91,7 @@ def record_score(
         ).fetchone()
         if old is not None and not replace:
             raise StudyError(
-                f"{pid} slot {slot} attempt {attempt} already has a {source} score for the {view} view "
+                f"{pid} slot {slot} attempt {attempt} already has {'an' if source == 'operator' else 'a'} {source} score for the {view} view "
                 f"({old['percent']:.1f} %); nothing was changed (use --replace to replace it)"
             )
         conn.execute(

@@ -1,0 +1,150 @@
+"""The results commands: ``questionnaire``, ``score`` and ``export``.
+
+``register(app)`` adds them to the main typer app. Nothing heavy is imported at module import
+time (the library modules are imported inside each command), so ``skingrip --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+StudyOpt = Annotated[
+    Optional[Path],
+    typer.Option("--study", help="Study directory (else $SKINGRIP_STUDY, else the current directory).", show_default=False),
+]
+ParticipantOpt = Annotated[str, typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)]
+
+
+def _study_dir(ctx: typer.Context, study: Optional[Path]) -> Optional[Path]:
+    from skingrip_cli.cli.app import study_dir
+
+    return study_dir(ctx, study)
+
+
+def questionnaire(
+    ctx: typer.Context,
+    participant: ParticipantOpt,
+    slot: Annotated[Optional[int], typer.Option("--slot", help="Slot whose trial the Likert answers are about.", show_default=False)] = None,
+    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    answers: Annotated[Optional[str], typer.Option("--answers", help="All items at once, in order: 7,7,6,5 (s skips an item).", show_default=False)] = None,
+    final: Annotated[bool, typer.Option("--final", help="The final preference questionnaire instead.")] = False,
+    prefer: Annotated[Optional[str], typer.Option("--prefer", help="With --final: preferred effector (key or number; 'none' if none).", show_default=False)] = None,
+    reasons: Annotated[Optional[str], typer.Option("--reasons", help="With --final: reasons, keys or numbers, comma separated.", show_default=False)] = None,
+    free_text: Annotated[Optional[str], typer.Option("--free-text", help="With --final: the participant's own reason.", show_default=False)] = None,
+    replace: Annotated[bool, typer.Option("--replace", help="Replace answers already stored.")] = False,
+    study: StudyOpt = None,
+):
+    """Record the Likert questionnaire after a trial (--slot N) or the final preference
+    questionnaire (--final). Without --answers/--prefer it asks at the terminal: a number answers,
+    s skips, Ctrl-C skips an item (twice in a row stops). Bad answers are refused, nothing stored."""
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.study.study import open_study
+
+    if final and slot is not None:
+        raise UsageError("give either --slot N (the Likert questionnaire of a trial) or --final, not both")
+    if not final and slot is None:
+        raise UsageError("give --slot N for the Likert questionnaire of a trial, or --final for the preference questionnaire")
+    if final and (answers is not None or attempt is not None):
+        raise UsageError("--answers and --attempt belong to the Likert questionnaire (--slot N), not to --final")
+    if not final and (prefer is not None or reasons is not None or free_text is not None):
+        raise UsageError("--prefer, --reasons and --free-text belong to the preference questionnaire: add --final")
+    with open_study(_study_dir(ctx, study)) as s:
+        if final:
+            _final(s, participant, prefer, reasons, free_text, replace)
+        else:
+            _likert(s, participant, slot, attempt, answers, replace)
+
+
+def _likert(s, pid, slot, attempt, answers, replace):
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.study import questionnaire as Q
+
+    spec = Q.likert_spec(s)
+    if answers is not None:
+        stored = Q.record_answers(s, pid, slot, answers, attempt=attempt, replace=replace)
+        att = Q.resolve_attempt(s, pid, slot, attempt)
+        shown = ", ".join(f"{k} {'skipped' if v is None else v}" for k, v in stored.items())
+        typer.echo(f"Recorded {pid} slot {slot} attempt {att}: {shown}.")
+        return
+    Q.resolve_attempt(s, pid, slot, attempt)  # refuse a bad slot before asking anything
+    if not sys.stdin.isatty():
+        raise UsageError("no terminal to ask at: give --answers " + ",".join(["7"] * len(spec.items)) + " (s skips an item)")
+    from skingrip_cli.cli.questionnaire_prompt import ask_likert
+
+    out = ask_likert(s, pid, slot, attempt, input=input, output=typer.echo, replace=replace)
+    if out.recorded:
+        shown = ", ".join(f"{k} {'skipped' if v is None else v}" for k, v in out.recorded.items())
+        typer.echo(f"Recorded {pid} slot {slot} attempt {out.attempt}: {shown}.")
+
+
+def _final(s, pid, prefer, reasons, free_text, replace):
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.study import questionnaire as Q
+
+    if prefer is None and (reasons is not None or free_text is not None):
+        raise UsageError("give --prefer with --reasons/--free-text ('--prefer none' if the participant named none)")
+    if prefer is not None:
+        none = prefer.strip().lower() in ("none", "s", "skip")
+        ans = Q.record_preference(s, pid, None if none else prefer, reasons or "", free_text, replace=replace, skipped=none)
+    else:
+        if not sys.stdin.isatty():
+            raise UsageError("no terminal to ask at: give --prefer EFFECTOR [--reasons r1,r2] [--free-text TEXT]")
+        from skingrip_cli.cli.questionnaire_prompt import ask_preference
+
+        ans = ask_preference(s, pid, input=input, output=typer.echo, replace=replace).answer
+    typer.echo(
+        f"Recorded {pid}'s preference: {ans.preferred or 'none named'}; reasons: {', '.join(ans.reasons) or 'none'}"
+        + (f"; own reason: {ans.free_text}" if ans.free_text else "") + "."
+    )
+
+
+def score(
+    ctx: typer.Context,
+    participant: ParticipantOpt,
+    slot: Annotated[int, typer.Option("--slot", help="Slot of the trial scored.", show_default=False)],
+    view: Annotated[str, typer.Option("--view", help="Camera view: top, side or bottom.", show_default=False)],
+    before: Annotated[str, typer.Option("--before", help="A_b: area of shaving cream before the trial (labelling units).", show_default=False)],
+    after: Annotated[str, typer.Option("--after", help="A_a: area of shaving cream after the trial (same units).", show_default=False)],
+    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    replace: Annotated[bool, typer.Option("--replace", help="Replace an operator score already stored for this view.")] = False,
+    study: StudyOpt = None,
+):
+    """Record the operator's cleaning score of one camera view: percent = (A_b - A_a) / A_b * 100."""
+    from skingrip_cli.study.scores import record_score
+    from skingrip_cli.study.study import open_study
+
+    with open_study(_study_dir(ctx, study)) as s:
+        r = record_score(s, participant, slot, attempt, view, before, after, "operator", replace=replace)
+    typer.echo(f"Recorded {participant} slot {slot} attempt {r['attempt']} {r['view']} view: {r['percent']:.1f} % cleaned (operator).")
+
+
+def export(
+    ctx: typer.Context,
+    out: Annotated[Path, typer.Option("--out", help="Export directory (new, empty, or a previous export of this study).", show_default=False)],
+    fmt: Annotated[str, typer.Option("--format", help="csv or parquet (parquet needs pyarrow).")] = "csv",
+    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Draw the paper's figures into summary/figures.")] = True,
+    study: StudyOpt = None,
+):
+    """Write analysis-ready tables with JSON sidecars, per-trial samples, and the summary
+    (statistics and figures). Written to a temporary directory and renamed at the end."""
+    from skingrip_cli.export import export_study
+    from skingrip_cli.study.study import open_study
+
+    with open_study(_study_dir(ctx, study)) as s:
+        r = export_study(s, out, fmt, plots, progress=lambda m: typer.echo(f"  {m}", err=True))
+    doc = r.summary
+    typer.echo(f"Exported to {out} ({r.format}){' replacing the previous export' if r.replaced_previous else ''}: "
+               + ", ".join(f"{k} {v}" for k, v in r.tables.items()) + f"; samples of {r.samples_files} attempts"
+               + (f"; {len(r.figures)} figures" if r.figures else ""))
+    typer.echo(f"Summary: {out / 'summary' / 'summary.md'} — {doc['data']}.")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``questionnaire``, ``score`` and ``export`` to the skingrip app."""
+    app.command("questionnaire")(questionnaire)
+    app.command("score")(score)
+    app.command("export")(export)
