@@ -114,7 +114,8 @@ def _likert_value(rng, eff, item, limb):
 
 
 def make_fake_study(root, *, rig: str = "sim", ticks: int = 120, seed: int = 11, n_participants: int = 12,
-                    rehearsal_slots: set | None = None, preferences: bool = True) -> FakeStudy:
+                    rehearsal_slots: set | None = None, preferences: bool = True, likert: bool = True,
+                    scores: bool = True, slots_run: int | None = None) -> FakeStudy:
     """Build the fake study at ``root`` (see module doc). ``rehearsal_slots`` (hardware studies):
     (participant, slot) that get one more, *latest*, completed attempt on the sim rig with very
     different answers and scores — it must be left out of the statistics."""
@@ -131,11 +132,11 @@ def make_fake_study(root, *, rig: str = "sim", ticks: int = 120, seed: int = 11,
         conn = study.conn
         with conn:
             conn.execute("BEGIN")
-            _fill(conn, study, fake, rng, ids, preferences)
+            _fill(conn, study, fake, rng, ids, preferences, likert, scores, slots_run)
     return fake
 
 
-def _fill(conn, study, fake, rng, ids, preferences):
+def _fill(conn, study, fake, rng, ids, preferences, likert=True, scores=True, slots_run=None):
     limbs = {pid: P.limb_measurements(study, pid) for pid in ids}
     cal_ids = {}
     for pid in ids:
@@ -157,6 +158,8 @@ def _fill(conn, study, fake, rng, ids, preferences):
     for pid in ids:
         for row in schedule_rows(study, pid):
             slot, eff, limb = row["slot"], row["effector"], row["limb"]
+            if slots_run is not None and slot > slots_run:
+                continue
             statuses = list(EXTRA.get((pid, slot), ["completed"]))
             rigs = [fake.rig] * len(statuses)
             if (pid, slot) in fake.rehearsal_slots:
@@ -184,7 +187,7 @@ def _fill(conn, study, fake, rng, ids, preferences):
                              (aid, pid, now(), n / 10.0, "safety_stop" if status == "aborted" else "trial_end", reason))
                 # cleaning scores
                 diam = float(np.mean(limbs[pid][limb].diameters_cm))
-                for view, mean in CLEAN[(eff, limb)].items():
+                for view, mean in (CLEAN[(eff, limb)].items() if scores else ()):
                     pct = mean - (0 if eff == "skingrip" else 6.0 * (diam - (7.8 if limb == "arm" else 10.0)))
                     pct = float(np.clip(pct + rng.normal(0, 4), 0, 100))
                     if status != "completed":
@@ -202,7 +205,7 @@ def _fill(conn, study, fake, rng, ids, preferences):
                         conn.execute("INSERT INTO cleaning_scores VALUES (?,?,?,?,?,?,?,?,?)",
                                      (pid, slot, k, view, "operator", ob, oa, (ob - oa) / ob * 100, now()))
                 # Likert
-                for item in ("safety", "comfort", "cleaning_area", "reasonable_time"):
+                for item in (("safety", "comfort", "cleaning_area", "reasonable_time") if likert else ()):
                     if status != "completed" or rehearsal_extra:
                         value = 1 if eff == "skingrip" else 7  # would flip the results if counted
                     else:
@@ -224,3 +227,33 @@ def fake_operator_all():
 
 def open_fake(fake: FakeStudy):
     return open_study(fake.root)
+
+
+_SHARED: dict = {}
+
+
+def shared_export(plots: bool = True):
+    """One fake sim study (12 x 8 slots, 120 ticks per completed attempt) and its CSV export,
+    built once per test process and shared by the test modules (read only!).
+    Returns (fake, export_dir)."""
+    import atexit
+    import shutil
+    import tempfile
+
+    from skingrip_cli.export import export_study
+
+    if plots not in _SHARED:
+        base = Path(tempfile.mkdtemp(prefix="skingrip-shared-"))
+        atexit.register(shutil.rmtree, base, True)
+        fake = make_fake_study(base / "study", ticks=120)
+        with open_study(fake.root) as s:
+            export_study(s, base / "export", "csv", plots)
+        _SHARED[plots] = (fake, base / "export")
+    return _SHARED[plots]
+
+
+def read_csv(path) -> list[dict]:
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
