@@ -165,7 +165,7 @@ def test_ask_likert_reasks_bad_answers_and_records_skips(small):
     assert len(prompts) == 7
     text = "\n".join(lines)
     assert "I felt safe during interaction with the robot" in text and "7 Strongly Agree" in text
-    assert text.count("is not an answer") == 3
+    assert text.count("Not an answer:") == 3 and "nothing was typed" in text
     assert "Cleaning Area recorded as skipped" in text
     assert rows(small.root_str) == [("P01", 1, 1, "cleaning_area", None, 1), ("P01", 1, 1, "comfort", None, 1),
                                     ("P01", 1, 1, "reasonable_time", 5, 0), ("P01", 1, 1, "safety", 7, 0)]
@@ -282,7 +282,7 @@ def test_interactive_questionnaire_in_a_pty(small):
     child.expect("7 Strongly Agree")
     child.expect(r"Answer \(1-7, s to skip\): ")
     child.sendline("9")  # wrong: asked again
-    child.expect("is not an answer")
+    child.expect("Not an answer: 9 is outside the scale")
     child.expect(r"Answer \(1-7, s to skip\): ")
     child.sendline("7")
     child.expect("Safety: 7 \\(Strongly Agree\\) recorded")

@@ -263,7 +263,7 @@ def likert_responses(likert: list[dict], keys: set, item: str) -> list[dict]:
     return [r for r in likert if r["item"] == item and (r["participant"], int(r["slot"]), int(r["attempt"])) in keys]
 
 
-def _response(r: dict) -> float | None:
+def response_value(r: dict) -> float | None:
     if r.get("skipped") in (True, 1, "1", "true") or r.get("response") in (None, ""):
         return None
     return float(r["response"])
@@ -274,7 +274,7 @@ def paired_trials(likert: list[dict], keys: set, item: str) -> dict:
     baseline answer. Pairs with a skipped or missing answer are dropped and counted."""
     cells: dict[tuple, dict[str, float | None]] = defaultdict(dict)
     for r in likert_responses(likert, keys, item):
-        cells[(r["participant"], r["limb"], int(r["repetition"]))][r["effector"]] = _response(r)
+        cells[(r["participant"], r["limb"], int(r["repetition"]))][r["effector"]] = response_value(r)
     pairs, dropped = [], []
     for k in sorted(cells):
         c = cells[k]
@@ -289,7 +289,7 @@ def participant_medians(likert: list[dict], keys: set, item: str) -> dict:
     """Per participant (N = 12): the median of their non-skipped counted answers per effector."""
     vals: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in likert_responses(likert, keys, item):
-        v = _response(r)
+        v = response_value(r)
         vals[r["participant"]][r["effector"]]  # record that the participant has rows
         if v is not None:
             vals[r["participant"]][r["effector"]].append(v)

@@ -114,7 +114,7 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
         for eff in effectors:
             desc[item][eff] = {}
             for limb in limbs + ["all"]:
-                vals = [S._response(r) for r in counted_likert
+                vals = [S.response_value(r) for r in counted_likert
                         if r["item"] == item and r["effector"] == eff and (limb == "all" or r["limb"] == limb)]
                 cell = S.median_iqr(vals)
                 cell["skipped"] = sum(1 for v in vals if v is None)
@@ -130,8 +130,8 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
     doc["likert"] = {
         "scale": {"points": len(meta["scale_labels"]), "labels": {str(i + 1): l for i, l in enumerate(meta["scale_labels"])}},
         "items": [{"key": k, "label": label, "text": text} for k, label, text in meta["items"]],
-        "answers_counted": sum(1 for r in counted_likert if not S._response(r) is None),
-        "skips_counted": sum(1 for r in counted_likert if S._response(r) is None),
+        "answers_counted": sum(1 for r in counted_likert if S.response_value(r) is not None),
+        "skips_counted": sum(1 for r in counted_likert if S.response_value(r) is None),
         "descriptives": desc,
         "tests": tests,
         "tests_note": (

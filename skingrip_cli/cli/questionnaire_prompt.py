@@ -116,8 +116,8 @@ def ask_likert(
             try:
                 value = Q.validate_response(spec, text)
             except UsageError as exc:
-                shown = text.strip() or "(nothing)"
-                output(f"  {shown!s} is not an answer ({exc}); type a number from 1 to {spec.points}, or s to skip.")
+                why = str(exc) if text.strip() else "nothing was typed"
+                output(f"  Not an answer: {why}; type a number from 1 to {spec.points}, or s to skip.")
                 continue
             Q.record_answer(study, pid, slot, attempt, item.key, value, replace=True)
             outcome.recorded[item.key] = value
@@ -178,7 +178,7 @@ def ask_preference(
                     lambda t: None if Q.is_skip(t) else Q.parse_preferred(spec, t))
     output("Reasons (choose any):")
     for n, (key, text) in enumerate(spec.reasons, 1):
-        output(f"  {n} {text}  [{key}]")
+        output(f"  {n} {text} ({key})")
     reasons = ask("Reasons (numbers or keys, comma separated; Enter for none): ", lambda t: Q.parse_reasons(spec, t))
     free = None
     if spec.free_text:
