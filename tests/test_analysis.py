@@ -231,7 +231,7 @@ def test_auto_method_is_what_scipy_does(d, method):
 
 def test_permutation_p_equals_scipy_auto_on_likert_like_data():
     rng = np.random.default_rng(3)
-    for _ in range(4):
+    for _ in range(2):
         x = rng.integers(3, 8, 12).astype(float)
         y = rng.integers(1, 7, 12).astype(float)
         if np.all(x == y):

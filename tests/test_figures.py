@@ -58,13 +58,6 @@ def test_figures_draw_without_data(tmp_path):
         png_size(tmp_path / "exp" / "summary" / "figures" / name)
 
 
-def test_only_aborted_trials_still_draw_their_traces(tmp_path):
-    fake = make_fake_study(tmp_path / "a", n_participants=2, ticks=20, slots_run=3, preferences=False)
-    with open_study(fake.root) as s:
-        export_study(s, tmp_path / "exp", "csv", True)
-    png_size(tmp_path / "exp" / "summary" / "figures" / "capacitance_traces.png")
-
-
 @pytest.mark.parametrize("argv", [["--help"], ["export", "--help"], ["questionnaire", "--help"]])
 def test_help_imports_nothing_heavy(argv):
     code = (

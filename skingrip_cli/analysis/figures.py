@@ -126,8 +126,6 @@ def cleaning_vs(doc: dict, meta: dict, path: Path, what: str) -> str:
 
 def likert_radar(doc: dict, meta: dict, path: Path) -> str:
     plt = _plt()
-    import numpy as np
-
     limbs = list(meta["limbs"])
     effs = list(meta["effectors"])
     items = [i[1] for i in meta["items"]]
