@@ -157,6 +157,10 @@ def test_calibrations_and_events(shared):
     ev = read_csv(out / "events.csv")
     assert len(ev) == 3 * len(fake.attempts) and {e["kind"] for e in ev} == {"trial_start", "phase", "trial_end", "safety_stop"}
     assert all(e["slot"] and e["attempt"] for e in ev)
+    # rehearsal is labelled everywhere
+    assert {e["rehearsal"] for e in ev} == {"true"} and {c["rehearsal"] for c in cal} == {"true"}
+    assert {c["rehearsal"] for c in read_csv(out / "cleaning_scores.csv")} == {"true"}
+    assert {c["rehearsal"] for c in read_csv(out / "likert.csv")} == {"true"}
 
 
 def test_samples_per_attempt_with_effector_columns(shared):

@@ -65,9 +65,11 @@ def _check_out(out: Path, study) -> bool:
         doc = json.loads(desc.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         doc = None
-    if isinstance(doc, dict) and doc.get("GeneratedBy", [{}])[0].get("Name") == "skingrip" and all(
-        doc.get("Study", {}).get(k) == v for k, v in study_identity(study).items()
-    ):
+    try:
+        ours = doc["GeneratedBy"][0]["Name"] == "skingrip" and all(doc["Study"][k] == v for k, v in study_identity(study).items())
+    except (TypeError, KeyError, IndexError):
+        ours = False
+    if ours:
         return True
     raise UsageError(
         f"--out {out} is not empty and is not a previous export of this study; nothing was written "

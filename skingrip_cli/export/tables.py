@@ -326,13 +326,16 @@ def events_table(conn, ctx: ExportContext):
         Column("t_s", "number", "trial time of the event", "s"),
         Column("kind", "string", "event kind (phase change, safety stop, operator abort, ...)"),
         Column("detail", "string", "details (often JSON)"),
+        Column("rig", "string", "rig of the attempt (empty outside a trial)"),
+        Column("rehearsal", "boolean", REHEARSAL_DESC + " (false outside a trial)"),
     ]
     rows = []
-    for eid, pid, slot, att, at, t_s, kind, detail in conn.execute(
-        """SELECT e.id, COALESCE(e.participant, a.participant), a.slot, a.attempt, e.at, e.t_s, e.kind, e.detail
+    for eid, pid, slot, att, at, t_s, kind, detail, rig in conn.execute(
+        """SELECT e.id, COALESCE(e.participant, a.participant), a.slot, a.attempt, e.at, e.t_s, e.kind, e.detail, a.rig
            FROM events e LEFT JOIN attempts a ON a.id = e.attempt_id ORDER BY e.id"""
     ):
-        rows.append({"event_id": eid, "participant": pid, "slot": slot, "attempt": att, "at": at, "t_s": t_s, "kind": kind, "detail": detail})
+        rows.append({"event_id": eid, "participant": pid, "slot": slot, "attempt": att, "at": at, "t_s": t_s, "kind": kind,
+                     "detail": detail, "rig": rig, "rehearsal": is_rehearsal(rig)})
     return "Everything that happened during the study, in order (phase changes, safety stops, aborts).", cols, rows
 
 
@@ -353,16 +356,21 @@ def cleaning_scores_table(conn, ctx: ExportContext):
         Column("area_after", "number", "A_a: area of shaving cream after the trial", "labelling units (pixels or cm², the same for before and after)"),
         Column("percent", "number", "(A_b - A_a) / A_b * 100", "%"),
         Column("scored_at", "string", "when it was scored (UTC, ISO 8601)"),
+        Column("rig", "string", "rig of the attempt scored"),
+        Column("rehearsal", "boolean", REHEARSAL_DESC),
+        Column("counted", "boolean", "true if the attempt enters the summary statistics (see trials.counted)"),
     ]
     order = {v: i for i, v in enumerate(ctx.views)}
     rows = []
-    for pid, slot, att, view, src, ab, aa, pct, at, eff, limb, rep in conn.execute(
+    for pid, slot, att, view, src, ab, aa, pct, at, eff, limb, rep, rig in conn.execute(
         """SELECT c.participant, c.slot, c.attempt, c.view, c.source, c.area_before, c.area_after, c.percent, c.scored_at,
-                  s.effector, s.limb, s.repetition
-           FROM cleaning_scores c JOIN schedule s ON s.participant = c.participant AND s.slot = c.slot"""
+                  s.effector, s.limb, s.repetition, a.rig
+           FROM cleaning_scores c JOIN schedule s ON s.participant = c.participant AND s.slot = c.slot
+           LEFT JOIN attempts a ON a.participant = c.participant AND a.slot = c.slot AND a.attempt = c.attempt"""
     ):
         rows.append({"participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb, "repetition": rep, "view": view,
-                     "source": src, "area_before": ab, "area_after": aa, "percent": pct, "scored_at": at})
+                     "source": src, "area_before": ab, "area_after": aa, "percent": pct, "scored_at": at, "rig": rig,
+                     "rehearsal": is_rehearsal(rig), "counted": (pid, slot, att) in ctx.keys})
     rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], r["source"], order.get(r["view"], 9)))
     return "Every cleaning score, long format, labelled by source (operator and simulator kept apart).", cols, rows
 
