@@ -206,7 +206,9 @@ def demo(
 
 # ---------------------------------------------------------------- commands in other modules
 
-from skingrip_cli.cli import trial as _trial  # noqa: E402,F401  (registers calibrate, run-trial)
+from skingrip_cli.cli import results, trial  # noqa: E402  (calibrate, run-trial; questionnaire, score, export)
+
+results.register(app)
 
 # ---------------------------------------------------------------- entry point
 
