@@ -9,10 +9,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 from skingrip_cli import resources, yamlfile
 from skingrip_cli.errors import ConfigError
+from skingrip_cli.yamlfile import FieldError
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -20,7 +21,7 @@ Unit = Annotated[float, Field(gt=0, le=1)]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 class Electrode(_Strict):
@@ -47,7 +48,7 @@ class MotorIds(_Strict):
     @model_validator(mode="after")
     def _distinct(self):
         if self.left == self.right:
-            raise ValueError("left and right motors need distinct IDs")
+            raise FieldError(("right",), "left and right motors need distinct IDs")
         return self
 
 
@@ -85,6 +86,13 @@ class BaselineGains(_Strict):
     """K_p^r (4×4 diagonal): [x, z, α, γ]_t = [x, z, α, γ]_{t-1} + K_p^r [x_r, z_r, α_r, γ_r] (eq. 3)."""
 
 
+def _gains_kind(v) -> str:
+    """Which gains a ``gains:`` mapping means, so errors name only that kind's keys."""
+    if isinstance(v, dict):
+        return "baseline" if "K_r" in v else "skingrip"
+    return "baseline" if isinstance(v, BaselineGains) else "skingrip"
+
+
 class Control(_Strict):
     rate_hz: Annotated[float, Field(gt=0, le=1000)] = 10.0
     window: Annotated[int, Field(ge=1, le=50)] = 5
@@ -96,7 +104,10 @@ class Control(_Strict):
     approach_max_m: Annotated[float, Field(gt=0, le=0.5)] = 0.2
     """Give up the approach (safe stop) after lowering this far without contact."""
     closure_max_s: Pos = 20.0
-    gains: SkinGripGains | BaselineGains
+    gains: Annotated[
+        Annotated[SkinGripGains, Tag("skingrip")] | Annotated[BaselineGains, Tag("baseline")],
+        Discriminator(_gains_kind),
+    ]
 
 
 class Safety(_Strict):
@@ -121,29 +132,36 @@ class Profile(_Strict):
 
     @model_validator(mode="after")
     def _consistent(self):
-        idx = [e.index for e in self.electrodes]
-        if idx != list(range(1, len(idx) + 1)):
-            raise ValueError("electrodes must be numbered 1..N in order")
+        for i, e in enumerate(self.electrodes):
+            if e.index != i + 1:
+                raise FieldError(("electrodes", i, "index"), f"electrodes must be numbered 1..N in order: expected {i + 1}")
         roles = [e.role for e in self.electrodes]
         if self.effector == "skingrip":
-            if roles != ["finger"] * 6 + ["inner"] * 2:
-                raise ValueError("a skingrip profile has 8 electrodes: 6 finger (1-6) then 2 inner (7, 8)")
+            _check_roles(roles, ["finger"] * 6 + ["inner"] * 2, "a skingrip profile has 8 electrodes: 6 finger (1-6) then 2 inner (7, 8)")
             if self.motors is None:
-                raise ValueError("a skingrip profile needs its tendon motors")
+                raise FieldError(("motors",), "a skingrip profile needs its tendon motors")
             if not isinstance(self.control.gains, SkinGripGains):
-                raise ValueError("control.gains: a skingrip profile needs K_theta and K_s")
+                raise FieldError(("control", "gains"), "a skingrip profile needs K_theta and K_s")
         else:
-            if roles != ["grid"] * 6:
-                raise ValueError("a baseline profile has 6 grid electrodes")
+            _check_roles(roles, ["grid"] * 6, "a baseline profile has 6 grid electrodes")
             if self.motors is not None:
-                raise ValueError("the baseline tool has no tendon motors")
+                raise FieldError(("motors",), "the baseline tool has no tendon motors")
             if not isinstance(self.control.gains, BaselineGains):
-                raise ValueError("control.gains: a baseline profile needs K_r")
+                raise FieldError(("control", "gains"), "a baseline profile needs K_r")
         return self
 
     @property
     def n_electrodes(self) -> int:
         return len(self.electrodes)
+
+
+def _check_roles(roles: list[str], expected: list[str], message: str) -> None:
+    """Point at the first electrode whose role is wrong, else at the list (wrong count)."""
+    for i, (got, want) in enumerate(zip(roles, expected)):
+        if got != want:
+            raise FieldError(("electrodes", i, "role"), f"{message}; electrode {i + 1} must be {want!r}")
+    if len(roles) != len(expected):
+        raise FieldError(("electrodes",), f"{message}; this one has {len(roles)}")
 
 
 class Range(_Strict):
@@ -153,7 +171,7 @@ class Range(_Strict):
     @model_validator(mode="after")
     def _ordered(self):
         if not self.min < self.max:
-            raise ValueError("min must be below max")
+            raise FieldError(("max",), "min must be below max")
         return self
 
 
@@ -200,5 +218,5 @@ def validate_any(path: str | Path):
     if "model" in data and "effector" not in data:
         return yamlfile.validate(RobotProfile, data, lines, path)
     if "effector" not in data:
-        raise ConfigError(path, [(1, "effector", "required key is missing (skingrip or baseline)")])
+        raise ConfigError(path, [(yamlfile.line_of(lines, ()), "effector", "required key is missing (skingrip or baseline)")])
     return yamlfile.validate(Profile, data, lines, path)

@@ -13,6 +13,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from skingrip_cli import yamlfile
+from skingrip_cli.yamlfile import FieldError
 
 EFFECTORS = ("skingrip", "baseline")
 LIMBS = ("arm", "leg")
@@ -23,12 +24,12 @@ Key = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]{0,31}$")]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 class Participants(_Strict):
     count: Annotated[int, Field(ge=1, le=999)]
-    id_format: Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]*\{n(:0[1-4]d)?\}$")] = "P{n:02d}"
+    id_format: Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]*\{n(:0[1-4]d)?\}$", max_length=24)] = "P{n:02d}"
     """Pseudonymous IDs: ``P{n:02d}`` gives P01, P02, ... Letters, digits, _ and - only."""
 
     def ids(self) -> list[str]:
@@ -82,7 +83,7 @@ class LikertScale(_Strict):
     @model_validator(mode="after")
     def _labels_match_points(self):
         if len(self.labels) != self.points:
-            raise ValueError(f"labels has {len(self.labels)} entries but the scale has {self.points} points")
+            raise FieldError(("labels",), f"labels has {len(self.labels)} entries but the scale has {self.points} points")
         return self
 
 
@@ -163,12 +164,12 @@ class Protocol(_Strict):
     @model_validator(mode="after")
     def _references(self):
         for name, eff in self.effectors.items():
-            for n in eff.trajectories:
+            for i, n in enumerate(eff.trajectories):
                 if n not in self.trajectories:
-                    raise ValueError(f"effectors.{name}.trajectories: trajectory {n} is not defined under trajectories")
-        for s in self.cream.sections:
+                    raise FieldError(("effectors", name, "trajectories", i), f"trajectory {n} is not defined under trajectories")
+        for i, s in enumerate(self.cream.sections):
             if s > self.measurements.sections:
-                raise ValueError(f"cream.sections: section {s} is beyond measurements.sections ({self.measurements.sections})")
+                raise FieldError(("cream", "sections", i), f"section {s} is beyond measurements.sections ({self.measurements.sections})")
         return self
 
 
@@ -198,4 +199,4 @@ def sha256_text(text: str) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-ID_SAFE = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
+ID_SAFE = re.compile(r"\A[A-Za-z0-9_-]{1,32}\Z")  # \Z: "$" would let a trailing newline through

@@ -15,21 +15,41 @@ from skingrip_cli.errors import ConfigError
 KeyPath = tuple[Any, ...]
 
 
-def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Path, ctor) -> Any:
-    lines[path] = node.start_mark.line + 1
+class FieldError(ValueError):
+    """A validator's error about a key below the model it checks: ``loc`` is that key's path
+    relative to the model (``("cream", "sections", 2)``), so the message names its line."""
+
+    def __init__(self, loc, message: str):
+        super().__init__(message)
+        self.loc = tuple(loc)
+
+
+def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Path, ctor, active=frozenset()) -> Any:
+    lines.setdefault(path, node.start_mark.line + 1)
+    if id(node) in active:  # an alias inside its own anchor (&a [*a]) would recurse forever
+        raise ConfigError(source, [(node.start_mark.line + 1, dotted(path), "recursive alias")])
     if isinstance(node, yaml.MappingNode):
+        active = active | {id(node)}
         out: dict[Any, Any] = {}
         for key_node, value_node in node.value:
-            key = _plain(key_node, path + ("<key>",), {}, source, ctor)
-            if not isinstance(key, (str, int)):
-                raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path), "keys must be text")])
+            key = _plain(key_node, path + ("<key>",), {}, source, ctor, active)
+            if isinstance(key, bool) or not isinstance(key, (str, int)):
+                shown = key_node.value if isinstance(key_node, yaml.ScalarNode) else "<key>"
+                raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path + (shown,)), "keys must be text")])
             if key in out:
                 raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path + (key,)), "duplicate key")])
-            out[key] = _plain(value_node, path + (key,), lines, source, ctor)
+            lines[path + (key,)] = key_node.start_mark.line + 1  # the key's own line, not its value's
+            out[key] = _plain(value_node, path + (key,), lines, source, ctor, active)
         return out
     if isinstance(node, yaml.SequenceNode):
-        return [_plain(item, path + (i,), lines, source, ctor) for i, item in enumerate(node.value)]
-    return ctor.construct_object(node, deep=True)
+        active = active | {id(node)}
+        return [_plain(item, path + (i,), lines, source, ctor, active) for i, item in enumerate(node.value)]
+    try:
+        return ctor.construct_object(node, deep=True)
+    except yaml.MarkedYAMLError as exc:  # an unknown tag (!!python/object)
+        raise ConfigError(source, [(node.start_mark.line + 1, dotted(path), f"invalid YAML value: {exc.problem or exc.context}")]) from None
+    except (ValueError, TypeError, OverflowError) as exc:  # a tag the value does not fit (!!int abc)
+        raise ConfigError(source, [(node.start_mark.line + 1, dotted(path), f"invalid YAML value {node.value!r} for tag {node.tag}: {exc}")]) from None
 
 
 def dotted(path: KeyPath) -> str:
@@ -71,18 +91,38 @@ def parse(raw: bytes, source: str | Path) -> tuple[dict[str, Any], dict[KeyPath,
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark else None
         raise ConfigError(source, [(line, "", f"invalid YAML: {exc.problem or exc.context}")]) from None
+    except yaml.reader.ReaderError as exc:  # a control character: no mark, only a position
+        line = text[: exc.position].count("\n") + 1
+        what = f"U+{exc.character:04X}" if isinstance(exc.character, int) else repr(exc.character)
+        raise ConfigError(source, [(line, "", f"invalid YAML: character {what} is not allowed ({exc.reason})")]) from None
     except yaml.YAMLError as exc:
         raise ConfigError(source, [(None, "", f"invalid YAML: {exc}")]) from None
     if node is None:
-        raise ConfigError(source, [(None, "", "the file is empty")])
+        raise ConfigError(source, [(1, "", "the file is empty (no keys)")])
     if not isinstance(node, yaml.MappingNode):
         raise ConfigError(source, [(node.start_mark.line + 1, "", "the document must be a mapping of keys")])
     lines: dict[KeyPath, int] = {}
-    try:
-        data = _plain(node, (), lines, source, yaml.SafeLoader(""))
-    except yaml.YAMLError as exc:
-        raise ConfigError(source, [(None, "", f"invalid YAML value: {exc}")]) from None
+    data = _plain(node, (), lines, source, yaml.SafeLoader(""))
     return data, lines, text
+
+
+def _data_path(data: Any, loc: tuple) -> tuple:
+    """Drop the parts of a pydantic location that are not keys of the data (the member names of
+    a union, such as ``SkinGripGains``), so the key path is one the file's author wrote."""
+    out: list = []
+    node: Any = data
+    for i, part in enumerate(loc):
+        last = i == len(loc) - 1
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, list) and isinstance(part, int) and not isinstance(part, bool) and 0 <= part < len(node):
+            node = node[part]
+        elif isinstance(part, str) and not (last and isinstance(node, dict)):
+            continue  # not a key here: a union member's name
+        else:
+            node = None  # a missing key (the last part)
+        out.append(part)
+    return tuple(out)
 
 
 def validate(model_cls, data: dict, lines: dict[KeyPath, int], source: str | Path):
@@ -96,9 +136,16 @@ def validate(model_cls, data: dict, lines: dict[KeyPath, int], source: str | Pat
         for err in exc.errors():
             loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
             msg = err["msg"]
-            if err["type"] == "extra_forbidden":
+            cause = (err.get("ctx") or {}).get("error")
+            if isinstance(cause, FieldError):
+                loc += cause.loc
+                msg = str(cause)
+            elif err["type"] == "value_error" and cause is not None:
+                msg = str(cause)
+            elif err["type"] == "extra_forbidden":
                 msg = "unknown key"
             elif err["type"] == "missing":
                 msg = "required key is missing"
+            loc = _data_path(data, loc)
             problems.append((line_of(lines, loc), dotted(loc), msg))
         raise ConfigError(source, problems) from None
