@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from skingrip_cli.errors import UsageError
 from skingrip_cli.protocol import Protocol
 
 _BLOCK_KEY = 0
@@ -43,6 +44,13 @@ class Slot:
         d = asdict(self)
         d["trajectories"] = list(self.trajectories)
         return d
+
+
+def check_seed(seed: int) -> int:
+    """A study seed is a non-negative integer below 2^63 (SeedSequence refuses negatives)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+        raise UsageError(f"--seed must be a non-negative integer below 2^63, not {seed!r}")
+    return seed
 
 
 def balanced_latin_square(k: int) -> list[list[int]]:

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 from skingrip_cli.protocol import LoadedProtocol
-from skingrip_cli.randomization import plan_schedule
+from skingrip_cli.randomization import check_seed, plan_schedule
 
 
 def schedule_document(loaded: LoadedProtocol, seed: int | None) -> dict:
     p = loaded.protocol
     if seed is None:
         seed = p.randomization.seed if p.randomization.seed is not None else 0
-    slots = plan_schedule(p, seed)
+    slots = plan_schedule(p, check_seed(seed))
     participants = []
     for pid in p.participants.ids():
         mine = [s for s in slots if s.participant == pid]

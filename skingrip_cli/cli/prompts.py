@@ -24,6 +24,7 @@ def enrollment(study, given: dict, limbs_given: dict, ask: bool):
     """Validate the given values, asking for missing ones when ``ask``. Returns (demographics, limbs)."""
     demographics = P.validate_demographics(**given)  # refuses bad given values before any prompt
     limbs = []
+    lengths, diameters_given = {}, {}  # one half of a limb given: keep it, ask only for the other
     for limb, (length, diameters) in limbs_given.items():
         if limb not in study.protocol.limbs:
             continue
@@ -31,6 +32,10 @@ def enrollment(study, given: dict, limbs_given: dict, ask: bool):
             raise UsageError(f"give both --{limb}-length and --{limb}-diameters, or neither")
         if length is not None and diameters is not None:
             limbs.append(P.validate_limb(study, limb, length, diameters))
+        elif length is not None:
+            lengths[limb] = P.check_number(f"{limb}_length_cm", length, "cm")
+        elif diameters is not None:
+            diameters_given[limb] = P.parse_diameters(diameters, limb, study.protocol.measurements.sections)
     if not ask:
         return demographics, limbs
     fields = {
@@ -47,12 +52,16 @@ def enrollment(study, given: dict, limbs_given: dict, ask: bool):
     for limb, spec in study.protocol.limbs.items():
         if limb in have:
             continue
-        length = ask_valid(
-            f"{spec.label} length, {spec.start} to {spec.end} (cm)", lambda a, limb=limb: P.check_number(f"{limb}_length_cm", a, "cm"), optional=True
-        )
+        length = lengths.get(limb)
+        if length is None:
+            length = ask_valid(
+                f"{spec.label} length, {spec.start} to {spec.end} (cm)",
+                lambda a, limb=limb: P.check_number(f"{limb}_length_cm", a, "cm"),
+                optional=limb not in diameters_given,
+            )
         if length is None:
             continue
-        diameters = ask_valid(
+        diameters = diameters_given.get(limb) or ask_valid(
             f"{spec.label}: {n} section diameters, {spec.start} to {spec.end} (cm, comma separated)",
             lambda a, limb=limb: P.parse_diameters(a, limb, n),
         )

@@ -70,7 +70,7 @@ def status(doc: dict) -> None:
 
 
 def demo_step(message) -> None:
-    if isinstance(message, str):
-        console.print(message)
+    if isinstance(message, dict) and "slot_counts" in message:
+        status(message)  # the demo's closing study status document
     else:
         console.print(message)

@@ -42,8 +42,8 @@ def check_number(name: str, value, unit: str) -> float:
     return x
 
 
-def parse_diameters(text: str | list, limb: str, sections: int) -> tuple[float, ...]:
-    parts = text if isinstance(text, list) else [p.strip() for p in str(text).split(",")]
+def parse_diameters(text: str | list | tuple, limb: str, sections: int) -> tuple[float, ...]:
+    parts = list(text) if isinstance(text, (list, tuple)) else [p.strip() for p in str(text).split(",")]
     if len(parts) != sections:
         raise UsageError(f"{limb} diameters: give {sections} values (one per section, cm, comma separated), got {len(parts)}")
     return tuple(check_number("diameter_cm", p, "cm") for p in parts)

@@ -24,10 +24,17 @@ def connect(path: str | Path, *, durable: bool = True) -> sqlite3.Connection:
     """
     conn = sqlite3.connect(str(path), timeout=10.0, isolation_level=None, check_same_thread=False)
     conn.row_factory = sqlite3.Row
-    conn.execute("PRAGMA journal_mode=WAL")
-    conn.execute(f"PRAGMA synchronous={'FULL' if durable else 'NORMAL'}")
-    conn.execute("PRAGMA foreign_keys=ON")
-    migrate(conn)
+    try:
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute(f"PRAGMA synchronous={'FULL' if durable else 'NORMAL'}")
+        conn.execute("PRAGMA foreign_keys=ON")
+        migrate(conn)
+    except sqlite3.DatabaseError as exc:  # not a database, or damaged
+        conn.close()
+        raise StudyError(f"{path}: cannot open the study database: {exc}") from None
+    except BaseException:
+        conn.close()
+        raise
     return conn
 
 

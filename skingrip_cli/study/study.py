@@ -15,7 +15,7 @@ import yaml
 from skingrip_cli import __version__
 from skingrip_cli.errors import StudyError, UsageError
 from skingrip_cli.protocol import LoadedProtocol, Protocol, parse_protocol_text, sha256_text
-from skingrip_cli.randomization import plan_schedule
+from skingrip_cli.randomization import check_seed, plan_schedule
 from skingrip_cli.study import store
 
 RIGS = ("sim", "emulated", "hardware")
@@ -97,8 +97,7 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
         raise StudyError(f"{root} exists and is not a directory")
     if seed is None:
         seed = secrets.randbits(32)
-    if not 0 <= seed < 2**63:
-        raise UsageError("--seed must be a non-negative integer below 2^63")
+    check_seed(seed)
     created_root = not root.exists()
     root.mkdir(parents=True, exist_ok=True)
     created_at = store.now()
@@ -143,8 +142,10 @@ def open_study(root: str | Path | None) -> Study:
         meta = yaml.safe_load(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise StudyError(f"{path} is damaged: {exc}") from None
-    if not isinstance(meta, dict) or "protocol" not in meta or "protocol_sha256" not in meta:
+    if not isinstance(meta, dict) or not isinstance(meta.get("protocol"), str) or not isinstance(meta.get("protocol_sha256"), str):
         raise StudyError(f"{path} is not a skingrip study file")
+    if isinstance(meta.get("seed"), bool) or not isinstance(meta.get("seed"), int) or meta.get("rig") not in RIGS:
+        raise StudyError(f"{path} is damaged: its seed or rig was edited after the study was created")
     text = meta["protocol"]
     if sha256_text(text) != meta["protocol_sha256"]:
         raise StudyError(f"{path}: the frozen protocol no longer matches its sha256; it was edited after the study was created")
