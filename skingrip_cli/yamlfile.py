@@ -13,6 +13,7 @@ import yaml
 from skingrip_cli.errors import ConfigError
 
 KeyPath = tuple[Any, ...]
+_PLAIN_TAGS = ("tag:yaml.org,2002:map", "tag:yaml.org,2002:seq")
 
 
 class FieldError(ValueError):
@@ -28,6 +29,9 @@ def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Pa
     lines.setdefault(path, node.start_mark.line + 1)
     if id(node) in active:  # an alias inside its own anchor (&a [*a]) would recurse forever
         raise ConfigError(source, [(node.start_mark.line + 1, dotted(path), "recursive alias")])
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)) and node.tag not in _PLAIN_TAGS:
+        # a tagged collection (!!python/object/apply:..., !!set) would otherwise pass as plain data
+        raise ConfigError(source, [(node.start_mark.line + 1, dotted(path), f"invalid YAML value: tag {node.tag} is not supported")])
     if isinstance(node, yaml.MappingNode):
         active = active | {id(node)}
         out: dict[Any, Any] = {}
@@ -146,6 +150,8 @@ def validate(model_cls, data: dict, lines: dict[KeyPath, int], source: str | Pat
                 msg = "unknown key"
             elif err["type"] == "missing":
                 msg = "required key is missing"
+            if loc and loc[-1] == "[key]":  # pydantic's marker for a bad dict key
+                loc, msg = loc[:-1], f"invalid key: {msg}"
             loc = _data_path(data, loc)
             problems.append((line_of(lines, loc), dotted(loc), msg))
         raise ConfigError(source, problems) from None

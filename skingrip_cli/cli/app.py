@@ -209,12 +209,15 @@ def demo(
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console entry point: maps expected errors to one message and the exit codes of DESIGN.md."""
+    """Console entry point: maps expected errors to one message and the exit codes of DESIGN.md.
+
+    Without standalone mode typer does not raise ``typer.Exit`` (nor the ``Exit(130)`` it makes
+    of Ctrl-C) but returns its exit code, so commands must not return integers."""
     from skingrip_cli.errors import SkingripError
 
     command = typer.main.get_command(app)
     try:
-        command.main(args=argv, prog_name="skingrip", standalone_mode=False)
+        rv = command.main(args=argv, prog_name="skingrip", standalone_mode=False)
     except SkingripError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(exc.exit_code)
@@ -227,4 +230,8 @@ def main(argv: list[str] | None = None) -> None:
     except (typer.Abort, KeyboardInterrupt, EOFError):
         typer.echo("interrupted", err=True)
         sys.exit(130)
+    if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
+        if rv == 130:
+            typer.echo("interrupted", err=True)
+        sys.exit(rv)
     sys.exit(0)

@@ -99,7 +99,10 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
         seed = secrets.randbits(32)
     check_seed(seed)
     created_root = not root.exists()
-    root.mkdir(parents=True, exist_ok=True)
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StudyError(f"cannot create the study directory {root}: {exc.strerror}") from None
     created_at = store.now()
     tmp_yaml = root / (STUDY_FILE + ".tmp")
     try:

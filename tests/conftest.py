@@ -1,0 +1,140 @@
+"""Shared helpers: run the real CLI (in process through ``main`` or as the installed executable),
+build malformed files from the shipped ones, and read a study's database directly."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from skingrip_cli.cli.app import main
+
+REPO = Path(__file__).resolve().parent.parent
+PROTOCOLS = REPO / "protocols"
+PROFILES = REPO / "profiles"
+STUDY_PROTOCOL = PROTOCOLS / "skingrip-study.yaml"
+PILOT_PROTOCOL = PROTOCOLS / "pilot.yaml"
+
+# Enrollment values that are all plausible (the paper's cohort means, Section IV).
+GOOD_ENROLLMENT = [
+    "--age", "27", "--sex", "female", "--weight", "73.3", "--height", "176.6",
+    "--arm-length", "49.4", "--arm-diameters", "6.2,7.0,7.8,8.6,9.4",
+    "--leg-length", "38.9", "--leg-diameters", "7.8,9.2,10.5,11.2,11.3",
+]  # fmt: skip
+
+
+@dataclass
+class Result:
+    code: int
+    out: str
+    err: str
+
+    @property
+    def output(self) -> str:
+        return self.out + self.err
+
+
+@pytest.fixture
+def cli(capsys):
+    """Run ``skingrip ARGS`` in process through the console entry point ``main`` (which maps
+    errors to exit codes) and return its exit code and output."""
+
+    def run(*args: str | os.PathLike) -> Result:
+        capsys.readouterr()  # drop anything printed before
+        try:
+            main([str(a) for a in args])
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        else:  # pragma: no cover - main always exits
+            raise AssertionError("main() returned without sys.exit")
+        captured = capsys.readouterr()
+        return Result(code, captured.out, captured.err)
+
+    return run
+
+
+def skingrip_executable() -> str:
+    """The console script installed with the package (next to this Python, else on PATH)."""
+    beside = Path(sys.executable).parent / "skingrip"
+    if beside.is_file():
+        return str(beside)
+    found = shutil.which("skingrip")
+    assert found, "the skingrip console script is not installed (pip install -e '.[test]')"
+    return found
+
+
+@pytest.fixture
+def exe(tmp_path):
+    """Run the INSTALLED ``skingrip`` executable in a subprocess."""
+
+    def run(*args: str | os.PathLike, cwd: Path | None = None, env: dict | None = None) -> Result:
+        full_env = {k: v for k, v in os.environ.items() if k != "SKINGRIP_STUDY"}
+        full_env.update({"COLUMNS": "200", "NO_COLOR": "1"})
+        full_env.update(env or {})
+        proc = subprocess.run(
+            [skingrip_executable(), *map(str, args)],
+            cwd=cwd or tmp_path,
+            env=full_env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            stdin=subprocess.DEVNULL,
+        )
+        return Result(proc.returncode, proc.stdout, proc.stderr)
+
+    return run
+
+
+@pytest.fixture(autouse=True)
+def _no_ambient_study(monkeypatch):
+    """No test sees the developer's $SKINGRIP_STUDY."""
+    monkeypatch.delenv("SKINGRIP_STUDY", raising=False)
+
+
+def edit(text: str, old: str, new: str) -> str:
+    """Replace exactly one occurrence of ``old`` (fails loudly if the shipped file changed)."""
+    assert text.count(old) == 1, f"expected exactly one {old!r} in the shipped file"
+    return text.replace(old, new)
+
+
+def line_of(text: str, needle: str) -> int:
+    """1-based line number of the only line containing ``needle`` (``^needle``: starting with it)."""
+    if needle.startswith("^"):
+        hits = [i for i, line in enumerate(text.splitlines(), start=1) if line.startswith(needle[1:])]
+    else:
+        hits = [i for i, line in enumerate(text.splitlines(), start=1) if needle in line]
+    assert len(hits) == 1, f"{needle!r} found on lines {hits}"
+    return hits[0]
+
+
+@pytest.fixture
+def study(tmp_path, cli) -> Path:
+    """A fresh study of the paper's protocol (12 participants, seed 20250) on the sim rig."""
+    root = tmp_path / "study"
+    r = cli("study", "init", root, "--protocol", STUDY_PROTOCOL)
+    assert r.code == 0, r.output
+    return root
+
+
+def db_rows(root: Path, sql: str, params=()) -> list[tuple]:
+    """Read the study database directly (read-only), bypassing the library."""
+    conn = sqlite3.connect(f"file:{root / 'study.sqlite'}?mode=ro", uri=True)
+    try:
+        return conn.execute(sql, params).fetchall()
+    finally:
+        conn.close()
+
+
+def snapshot(root: Path) -> dict[str, tuple[bytes, int]]:
+    """Every file under ``root`` with its bytes and mtime (ns)."""
+    return {
+        str(p.relative_to(root)): (p.read_bytes(), p.stat().st_mtime_ns)
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
