@@ -153,9 +153,9 @@ def test_init_failing_midway_leaves_nothing_behind(tmp_path, cli, monkeypatch, e
         raise failure
 
     monkeypatch.setattr(study_mod, "plan_schedule", exploding_plan)
-    root = tmp_path / "new"
+    root = tmp_path / "new" / "deeper" / "study"
     if existing_dir:
-        root.mkdir()
+        root.mkdir(parents=True)
     if isinstance(failure, KeyboardInterrupt):
         r = cli("study", "init", root, "--protocol", STUDY_PROTOCOL)
         assert r.code == 130
@@ -165,7 +165,7 @@ def test_init_failing_midway_leaves_nothing_behind(tmp_path, cli, monkeypatch, e
     if existing_dir:
         assert root.is_dir() and list(root.iterdir()) == []
     else:
-        assert not root.exists()
+        assert not (tmp_path / "new").exists()  # the parents it made are gone too
 
 
 # ------------------------------------------------------------------ finding the study

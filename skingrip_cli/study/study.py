@@ -98,13 +98,14 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
     if seed is None:
         seed = secrets.randbits(32)
     check_seed(seed)
-    created_root = not root.exists()
+    made = [d for d in (root, *root.absolute().parents) if not d.exists()]  # deepest first
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise StudyError(f"cannot create the study directory {root}: {exc.strerror}") from None
     created_at = store.now()
     tmp_yaml = root / (STUDY_FILE + ".tmp")
+    conn = None
     try:
         tmp_yaml.write_text(_study_yaml(loaded, seed, rig, created_at), encoding="utf-8")
         if yaml.safe_load(tmp_yaml.read_text(encoding="utf-8")).get("protocol") != loaded.text.rstrip("\n") + "\n":
@@ -122,13 +123,15 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
         conn.close()
         tmp_yaml.replace(root / STUDY_FILE)
     except BaseException:
+        if conn is not None:
+            conn.close()  # before its files go, so closing cannot bring a -wal back
         for p in (tmp_yaml, root / DB_FILE, root / (DB_FILE + "-wal"), root / (DB_FILE + "-shm")):
             p.unlink(missing_ok=True)
-        if created_root:
+        for d in made:  # the directories this call created, parents included
             try:
-                root.rmdir()
+                d.rmdir()
             except OSError:
-                pass
+                break
         raise
     return open_study(root)
 
