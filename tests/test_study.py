@@ -9,7 +9,7 @@ import sqlite3
 import pytest
 import yaml
 
-from conftest import GOOD_ENROLLMENT, PILOT_PROTOCOL, STUDY_PROTOCOL, db_rows, edit, snapshot
+from conftest import GOOD_ENROLLMENT, PILOT_PROTOCOL, STUDY_PROTOCOL, db_rows, edit, line_of, snapshot
 from skingrip_cli.protocol import load_protocol, sha256_text
 from skingrip_cli.randomization import plan_schedule
 from skingrip_cli.study import store
@@ -287,7 +287,9 @@ def test_editing_the_frozen_protocol_and_its_hash_is_still_validated(study, cli)
     _edit_study_yaml(study, meta["protocol_sha256"], sha256_text(bad))
     _edit_study_yaml(study, "    count: 12", "    count: 0")
     r = cli("--study", study, "study", "status")
-    assert r.code == 2 and "participants.count" in r.err and "study.yaml" in r.err
+    assert r.code == 2, r.output
+    line = line_of((study / "study.yaml").read_text(), "    count: 0")  # its line in study.yaml itself
+    assert r.err.startswith(f"error: {study / 'study.yaml'}:{line}: participants.count: "), r.err
 
 
 @pytest.mark.parametrize(

@@ -13,7 +13,7 @@ from pathlib import Path
 import yaml
 
 from skingrip_cli import __version__
-from skingrip_cli.errors import StudyError, UsageError
+from skingrip_cli.errors import ConfigError, StudyError, UsageError
 from skingrip_cli.protocol import LoadedProtocol, Protocol, parse_protocol_text, sha256_text
 from skingrip_cli.randomization import check_seed, plan_schedule
 from skingrip_cli.study import store
@@ -136,6 +136,16 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
     return open_study(root)
 
 
+def _frozen_protocol(path: Path, text: str) -> Protocol:
+    """Validate the frozen protocol; problems name their line in study.yaml, not in the text."""
+    try:
+        return parse_protocol_text(text, str(path))
+    except ConfigError as exc:
+        lines = path.read_text(encoding="utf-8").splitlines()
+        offset = next((i for i, line in enumerate(lines, start=1) if line.startswith("protocol:")), 0)
+        raise ConfigError(path, [(n + offset if n else n, key, msg) for n, key, msg in exc.problems]) from None
+
+
 def open_study(root: str | Path | None) -> Study:
     root = find_study_dir(root)
     path = root / STUDY_FILE
@@ -155,7 +165,7 @@ def open_study(root: str | Path | None) -> Study:
     text = meta["protocol"]
     if sha256_text(text) != meta["protocol_sha256"]:
         raise StudyError(f"{path}: the frozen protocol no longer matches its sha256; it was edited after the study was created")
-    protocol = parse_protocol_text(text, str(path))
+    protocol = _frozen_protocol(path, text)
     if not (root / DB_FILE).is_file():
         raise StudyError(f"{root / DB_FILE} is missing")
     return Study(
