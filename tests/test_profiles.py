@@ -221,13 +221,11 @@ def test_malformed_profile_is_refused_with_file_line_and_key(tmp_path, cli, case
 
 
 def test_non_utf8_profile(tmp_path, cli):
-    raw = SK.encode()
     path = tmp_path / "bytes.yaml"
     path.write_bytes(edit(SK, "name: left_top", "name: left_XX").encode().replace(b"left_XX", b"left\xfftop"))
     r = cli("profile", "validate", path)
     assert r.code == 2 and "Traceback" not in r.output
     assert r.err.startswith(f"error: {path}:{line_of(SK, 'name: left_top')}: <document>: not UTF-8 text"), r.err
-    assert raw  # the shipped profile itself is UTF-8
 
 
 @pytest.mark.parametrize("case", ["skingrip-wrong-electrode-role", "skingrip-without-motors", "gain-is-nan"])
