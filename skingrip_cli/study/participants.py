@@ -42,7 +42,7 @@ def check_number(name: str, value, unit: str) -> float:
     return x
 
 
-def parse_diameters(text: str | list, limb: str, sections: int) -> tuple[float, ...]:
+def parse_diameters(text: str | list | tuple, limb: str, sections: int) -> tuple[float, ...]:
     parts = list(text) if isinstance(text, (list, tuple)) else [p.strip() for p in str(text).split(",")]
     if len(parts) != sections:
         raise UsageError(f"{limb} diameters: give {sections} values (one per section, cm, comma separated), got {len(parts)}")

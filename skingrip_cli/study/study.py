@@ -13,9 +13,9 @@ from pathlib import Path
 import yaml
 
 from skingrip_cli import __version__
-from skingrip_cli.errors import StudyError, UsageError
+from skingrip_cli.errors import ConfigError, StudyError, UsageError
 from skingrip_cli.protocol import LoadedProtocol, Protocol, parse_protocol_text, sha256_text
-from skingrip_cli.randomization import plan_schedule
+from skingrip_cli.randomization import check_seed, plan_schedule
 from skingrip_cli.study import store
 
 RIGS = ("sim", "emulated", "hardware")
@@ -97,12 +97,15 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
         raise StudyError(f"{root} exists and is not a directory")
     if seed is None:
         seed = secrets.randbits(32)
-    if not 0 <= seed < 2**63:
-        raise UsageError("--seed must be a non-negative integer below 2^63")
-    created_root = not root.exists()
-    root.mkdir(parents=True, exist_ok=True)
+    check_seed(seed)
+    made = [d for d in (root, *root.absolute().parents) if not d.exists()]  # deepest first
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StudyError(f"cannot create the study directory {root}: {exc.strerror}") from None
     created_at = store.now()
     tmp_yaml = root / (STUDY_FILE + ".tmp")
+    conn = None
     try:
         tmp_yaml.write_text(_study_yaml(loaded, seed, rig, created_at), encoding="utf-8")
         if yaml.safe_load(tmp_yaml.read_text(encoding="utf-8")).get("protocol") != loaded.text.rstrip("\n") + "\n":
@@ -120,15 +123,27 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
         conn.close()
         tmp_yaml.replace(root / STUDY_FILE)
     except BaseException:
+        if conn is not None:
+            conn.close()  # before its files go, so closing cannot bring a -wal back
         for p in (tmp_yaml, root / DB_FILE, root / (DB_FILE + "-wal"), root / (DB_FILE + "-shm")):
             p.unlink(missing_ok=True)
-        if created_root:
+        for d in made:  # the directories this call created, parents included
             try:
-                root.rmdir()
+                d.rmdir()
             except OSError:
-                pass
+                break
         raise
     return open_study(root)
+
+
+def _frozen_protocol(path: Path, text: str) -> Protocol:
+    """Validate the frozen protocol; problems name their line in study.yaml, not in the text."""
+    try:
+        return parse_protocol_text(text, str(path))
+    except ConfigError as exc:
+        lines = path.read_text(encoding="utf-8").splitlines()
+        offset = next((i for i, line in enumerate(lines, start=1) if line.startswith("protocol:")), 0)
+        raise ConfigError(path, [(n + offset if n else n, key, msg) for n, key, msg in exc.problems]) from None
 
 
 def open_study(root: str | Path | None) -> Study:
@@ -143,12 +158,14 @@ def open_study(root: str | Path | None) -> Study:
         meta = yaml.safe_load(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise StudyError(f"{path} is damaged: {exc}") from None
-    if not isinstance(meta, dict) or "protocol" not in meta or "protocol_sha256" not in meta:
+    if not isinstance(meta, dict) or not isinstance(meta.get("protocol"), str) or not isinstance(meta.get("protocol_sha256"), str):
         raise StudyError(f"{path} is not a skingrip study file")
+    if isinstance(meta.get("seed"), bool) or not isinstance(meta.get("seed"), int) or meta.get("rig") not in RIGS:
+        raise StudyError(f"{path} is damaged: its seed or rig was edited after the study was created")
     text = meta["protocol"]
     if sha256_text(text) != meta["protocol_sha256"]:
         raise StudyError(f"{path}: the frozen protocol no longer matches its sha256; it was edited after the study was created")
-    protocol = parse_protocol_text(text, str(path))
+    protocol = _frozen_protocol(path, text)
     if not (root / DB_FILE).is_file():
         raise StudyError(f"{root / DB_FILE} is missing")
     return Study(
