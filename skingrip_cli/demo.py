@@ -16,13 +16,22 @@ from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
 
-# The paper's cleaning results (Section V-A): mean % over all views, and the baseline's bottom view.
+# The paper's results: cleaning (Section V-A), mean % over all views and the baseline's bottom view;
+# Likert medians per item over all trials and the radar areas (Section V-B, Figs. 6-7).
 PAPER_CLEANING = {
     ("skingrip", "arm"): {"all": 88.8},
     ("skingrip", "leg"): {"all": 81.4},
     ("baseline", "arm"): {"all": 63.4, "bottom": 38.7},
     ("baseline", "leg"): {"all": 55.4, "bottom": 34.7},
 }
+
+
+PAPER_LIKERT_MEDIANS = {
+    "skingrip": {"safety": 7, "comfort": 7, "cleaning_area": 6},
+    "baseline": {"safety": 6, "comfort": 6, "cleaning_area": 3},
+}
+PAPER_RADAR = {("skingrip", "arm"): 156, ("baseline", "arm"): 120, ("skingrip", "leg"): 162.5, ("baseline", "leg"): 99}
+PAPER_PREFERENCE = "12/12 preferred the SkinGrip; reasons: larger area 12, more comfortable 7, safer 5"
 
 
 @dataclass(frozen=True)
@@ -51,6 +60,8 @@ def cleaning_table(study) -> dict:
 
 def run_demo(out: Path | None = None, participants: int | None = None, protocol: str = "skingrip-study", seed: int | None = None):
     from skingrip_cli.calibration.service import calibrate_auto
+    from skingrip_cli.export import export_study
+    from skingrip_cli.sim.participant import answer_likert, answer_preference
     from skingrip_cli.trial.runner import run_trial
 
     loaded = load_protocol(resources.protocol_path(protocol))
@@ -78,6 +89,13 @@ def run_demo(out: Path | None = None, participants: int | None = None, protocol:
                 yield Event("calibrated", f"{pid}: {effector} calibrated (v{cal.version}, simulated participant)")
             for _ in range(len(p.effectors) * len(p.limbs) * p.repetitions):
                 result = run_trial(study, pid, None, realtime=False)
+                if result.status == "completed":
+                    answer_likert(study, pid, result.slot, result.attempt, result.effector, result.cleaning)
                 yield Event("trial", f"{pid} slot {result.slot}: {result.effector} {result.limb} {result.status}", result)
+            answer_preference(study, pid)
         yield Event("summary", "Simulated cleaning % (mean over completed trials) beside the paper", cleaning_table(study))
-        yield Event("done", f"Study kept in {out}. Not built yet: questionnaires, export and statistics (later issues).", out)
+        exported = export_study(study, out / "export", "csv", plots=True)
+        yield Event("export", f"Exported to {exported.out}: " + ", ".join(f"{k} {v}" for k, v in exported.tables.items())
+                    + f"; {exported.samples_files} sample files; {len(exported.figures)} figures", exported)
+        yield Event("statistics", "Likert answers of the simulated participants beside the paper", exported.summary)
+        yield Event("done", f"Study kept in {out}; analysis in {exported.out / 'summary'} (summary.md, figures/).", out)

@@ -96,7 +96,7 @@ def test_demo_creates_a_study_with_three_enrolled_participants(tmp_path, exe):
     for _, _, d in limbs:
         assert len(json.loads(d)) == 5 and all(3 <= x <= 30 for x in json.loads(d))
     assert db_rows(out, "SELECT COUNT(*) FROM schedule") == [(96,)]
-    assert "P01" in r.out and "3/12 enrolled" in r.out
+    assert "P03" in r.out and "Safety" in r.out and "Cleaning" in r.out and (out / "export" / "summary" / "summary.json").is_file()
     status = exe("--study", out, "study", "status", "--json")
     assert json.loads(status.out)["enrolled"] == 3
 
@@ -147,7 +147,8 @@ def test_the_library_never_prints(tmp_path, capsys):
         P.enroll(s, "P01", P.validate_demographics(age=30), [P.validate_limb(s, "arm", 50, "6,7,8,9,10")])
         study_status(s)
     messages = list(run_demo(out=tmp_path / "demo", participants=2))
-    assert messages and isinstance(messages[-1], dict) and messages[-1]["enrolled"] == 2
+    assert messages and messages[-1].kind == "done"
+    assert sum(1 for m in messages if m.kind == "trial") == 16
     captured = capsys.readouterr()
     assert captured.out == "" and captured.err == ""
 

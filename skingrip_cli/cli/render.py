@@ -100,8 +100,48 @@ def demo(events) -> None:
                     ref = f"{paper.get('all', float('nan')):.1f}" + (f" / {paper['bottom']:.1f}" if "bottom" in paper else "")
                     table.add_row(eff, limb, *(f"{v.get(k, float('nan')):.1f}" for k in ("top", "side", "bottom", "all")), ref)
                 console.print(table)
+            elif ev.kind == "statistics":
+                likert_summary(ev.message, ev.data)
             else:
                 console.print(ev.message)
     finally:
         if progress is not None:
             progress.stop()
+
+
+def likert_summary(title: str, doc: dict) -> None:
+    """Likert medians and Wilcoxon tests (N = 48 trials, N = 12 participants) beside the paper."""
+    from skingrip_cli.demo import PAPER_LIKERT_MEDIANS, PAPER_PREFERENCE, PAPER_RADAR
+
+    lk = doc.get("likert", {})
+    table = Table(title=title)
+    for col in ("item", "SkinGrip", "baseline", "paper", "paired trials (paper: N=48)", "per participant (N=12)"):
+        table.add_column(col)
+    for item in lk.get("items", []):
+        key = item["key"]
+        d = lk["descriptives"][key]
+        med = lambda e: d.get(e, {}).get("all", {}).get("median")
+        paper = f"{PAPER_LIKERT_MEDIANS['skingrip'].get(key, '-')} vs {PAPER_LIKERT_MEDIANS['baseline'].get(key, '-')}"
+        if key == "reasonable_time":
+            paper = "5.5 vs 6 (arm)"
+        cells = []
+        for level in ("trials", "participants"):
+            t = lk.get("tests", {}).get(key, {}).get(level) or {}
+            if t.get("p") is None:
+                cells.append("-")
+            else:
+                r = (t.get("effect_size") or {}).get("r")
+                cells.append(f"W={t.get('W'):g} n={t.get('n_nonzero')}\np={t['p']:.2g} r={r if r is None else format(r, '+.2f')}")
+        table.add_row(item["label"], f"{med('skingrip')}", f"{med('baseline')}", paper, *cells)
+    console.print(table)
+    radar = doc.get("radar", {}).get("areas", {})
+    parts = []
+    for (eff, limb), ref in PAPER_RADAR.items():
+        a = radar.get(eff, {}).get(limb, {}).get("paper_units2")
+        parts.append(f"{eff} {limb} {a if a is not None else '-'} (paper {ref})")
+    console.print("Radar areas, units²: " + "; ".join(parts))
+    pref = doc.get("preferences", {})
+    console.print(f"Preferences: {pref.get('preferred')} of {pref.get('n_answered')}; reasons "
+                  + ", ".join(f"{k} {v['n']}" for k, v in pref.get("reasons", {}).items() if v["n"]) + f" — paper: {PAPER_PREFERENCE}")
+    if doc.get("rehearsal"):
+        console.print("[dim]Rehearsal data: simulated participants on the sim rig, not study results.[/]")
