@@ -2,7 +2,7 @@
 
 Shaped on the paper's results (Section V-B): medians SkinGrip safety 7, comfort 7, cleaning area
 6, reasonable time 5.5-6; baseline 6, 6, 3, 6. The cleaning-area answer follows the cleaning the
-participant saw; the others scatter by one point around the effector's median.
+participant saw; the others scatter around the effector's median (SD 0.8 points), clipped to the scale.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def likert_answers(items: list[str], effector: str, cleaning_all_views: float | 
             centre = 1 + (points - 1) * cleaning_all_views / 100.0 - 0.3
         else:
             centre = MEDIANS.get(effector, {}).get(item, (points + 1) / 2)
-        value = int(round(centre + rng.choice([-1, 0, 0, 0, 1]) * (0.5 + 0.5 * rng.random())))
+        value = int(round(centre + rng.normal(0.0, 0.8)))
         out[item] = int(min(points, max(1, value)))
     return out
 
