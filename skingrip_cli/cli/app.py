@@ -206,7 +206,7 @@ def demo(
 
 # ---------------------------------------------------------------- commands in other modules
 
-from skingrip_cli.cli import results, trial  # noqa: E402  (calibrate, run-trial; questionnaire, score, export)
+from skingrip_cli.cli import results, session, trial  # noqa: E402,F401  (calibrate, run-trial, session; questionnaire, score, export)
 
 results.register(app)
 

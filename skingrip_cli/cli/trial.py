@@ -77,6 +77,31 @@ class LiveView:
             self.last = now
 
 
+def after_trial_questionnaire(study, result, auto: bool) -> None:
+    """The Likert questionnaire after a completed trial: the simulated participant answers with
+    --auto (sim and emulated), a person at the terminal is asked, otherwise it is left for later."""
+    from skingrip_cli.cli.questionnaire_prompt import ask_likert
+
+    later = f"skingrip questionnaire --participant {result.participant} --slot {result.slot}"
+    if auto and study.rig != "hardware":
+        from skingrip_cli.sim.participant import answer_likert
+
+        answers = answer_likert(study, result.participant, result.slot, result.attempt, result.effector, result.cleaning)
+        typer.echo("Questionnaire (simulated participant): " + ", ".join(f"{k} {v}" for k, v in answers.items()))
+    elif sys.stdin.isatty() and not auto:
+        typer.echo("Questionnaire: please ask the participant.")
+        ask_likert(study, result.participant, result.slot, result.attempt, input=input, output=typer.echo)
+    else:
+        typer.echo(f"Questionnaire not asked (no terminal); ask it with: {later}")
+
+
+def operator_calibration(study, pid: str, effector: str, note):
+    """The operator's guided calibration at the terminal."""
+    from skingrip_cli.errors import UsageError
+
+    raise UsageError("the operator's interactive calibration is not built yet; on the sim or emulated rig use --auto")
+
+
 @app.command("calibrate")
 def calibrate(
     ctx: typer.Context,
@@ -93,7 +118,8 @@ def calibrate(
 
     with open_study(study_dir(ctx, study)) as s:
         if not auto:
-            raise UsageError("the operator's interactive calibration is not built yet; on the sim or emulated rig use --auto")
+            operator_calibration(s, participant, effector, note)
+            return
         cal = calibrate_auto(s, participant, effector, note)
     th = cal.thresholds
     shown = ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}=[{' '.join(f'{x:.2f}' for x in v)}]" for k, v in th.items())
@@ -111,6 +137,7 @@ def run_trial_cmd(
         Optional[bool], typer.Option("--realtime/--fast", help="Pace ticks to the wall clock (default on hardware) or run as fast as possible (default on sim).")
     ] = None,
     inject: Annotated[Optional[str], typer.Option("--inject", help="Fault drill FAULT@SECONDS (sim and emulated rigs).")] = None,
+    questionnaire: Annotated[bool, typer.Option("--questionnaire/--no-questionnaire", help="Ask the Likert questionnaire when the trial completes.")] = True,
     study: StudyOpt = None,
 ):
     """Run one slot of the participant's schedule as a new attempt, with a live view."""
@@ -130,11 +157,13 @@ def run_trial_cmd(
             if plain:
                 typer.echo(title)
             result = run_trial(s, participant, chosen, realtime=realtime, observer=view)
-    clean = ", ".join(f"{k} {v:.1f}%" for k, v in result.cleaning.items())
-    if result.status == "completed":
-        typer.echo(f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
-                   + (f"; simulated cleaning {clean}" if clean else ""))
-        return
+        clean = ", ".join(f"{k} {v:.1f}%" for k, v in result.cleaning.items())
+        if result.status == "completed":
+            typer.echo(f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
+                       + (f"; simulated cleaning {clean}" if clean else ""))
+            if questionnaire:
+                after_trial_questionnaire(s, result, auto)
+            return
     typer.echo(f"Slot {result.slot} attempt {result.attempt} ABORTED after {result.duration_s:.1f} s: {result.reason}. "
                "The robot stopped, the fingers opened and the tool backed away; every sample is kept.", err=True)
     raise typer.Exit(130 if result.reason and result.reason.startswith("operator abort") else 1)

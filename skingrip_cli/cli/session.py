@@ -1,0 +1,163 @@
+"""``skingrip session``: walks the operator through everything for one participant, in order."""
+
+from __future__ import annotations
+
+import sys
+from typing import Annotated, Optional
+
+import typer
+
+from skingrip_cli.cli.app import StudyOpt, app, study_dir
+
+
+def _confirm(text: str, auto: bool) -> bool:
+    """Enter (or y) goes on; q stops the session. Always yes when unattended."""
+    if auto:
+        return True
+    while True:
+        answer = input(f"{text} [Enter = go, q = stop the session] ").strip().lower()
+        if answer in ("", "y", "yes"):
+            return True
+        if answer in ("q", "quit", "n", "no"):
+            return False
+        typer.echo("  press Enter to go on, or q to stop")
+
+
+def _scores(study, step, auto: bool) -> None:
+    """Cleaning scores from the operator's labelling, if they have them now."""
+    from skingrip_cli.cli.prompts import ask_valid
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.study.scores import record_score
+
+    if auto:
+        return
+    answer = input("Cleaning scores from the camera images now? [y/N] ").strip().lower()
+    if answer not in ("y", "yes"):
+        typer.echo(f"  later: skingrip score --participant {step.participant} --slot {step.slot} --view top|side|bottom --before A --after A")
+        return
+    for view in ("top", "side", "bottom"):
+        def check(text, view=view):
+            if not text.strip():
+                return None
+            parts = text.replace(",", " ").split()
+            if len(parts) != 2:
+                raise UsageError("give two areas: before after")
+            return record_score(study, step.participant, step.slot, step.attempt, view, parts[0], parts[1], source="operator")
+        ask_valid(f"  {view} view: shaving-cream area before and after (e.g. 812 95)", check, optional=True)
+
+
+@app.command("session")
+def session(
+    ctx: typer.Context,
+    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    auto: Annotated[bool, typer.Option("--auto", help="Unattended (sim and emulated): the simulated participant calibrates and answers.")] = False,
+    calibration: Annotated[
+        Optional[str], typer.Option("--calibration", help="auto (simulated participant; sim/emulated) or operator (default at a terminal).")
+    ] = None,
+    realtime: Annotated[Optional[bool], typer.Option("--realtime/--fast", help="Pace trials to the wall clock (default on hardware).")] = None,
+    study: StudyOpt = None,
+):
+    """Everything for one participant in the planned order: measurements if missing, calibration of
+    each effector before its first trial, every slot with its questionnaire, cleaning scores, the
+    final questionnaire. Resumes where the participant left off; an aborted slot is offered again."""
+    from skingrip_cli.calibration.service import calibrate_auto
+    from skingrip_cli.cli import prompts
+    from skingrip_cli.cli.questionnaire_prompt import ask_likert, ask_preference
+    from skingrip_cli.cli.trial import LiveView
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.session import next_step
+    from skingrip_cli.study import attempts as A
+    from skingrip_cli.study import participants as P
+    from skingrip_cli.study.study import open_study
+    from skingrip_cli.trial.runner import run_trial
+
+    if calibration not in (None, "auto", "operator"):
+        raise UsageError("--calibration must be auto or operator")
+    if not auto and not sys.stdin.isatty():
+        raise UsageError("the guided session needs a person at a terminal; use --auto for an unattended simulated session")
+    with open_study(study_dir(ctx, study)) as s:
+        if (auto or calibration == "auto") and s.rig == "hardware":
+            raise UsageError("the simulated participant only exists on the sim and emulated rigs; drop --auto / --calibration auto")
+        A.mark_interrupted(s)
+        typer.echo(f"Session for {participant} — study {s.root} (rig {s.rig}). Ctrl-C during a trial makes a safe stop.")
+        later: set = set()
+        retries: dict[int, int] = {}
+        while True:
+            step = next_step(s, participant, frozenset(later))
+            if step.kind == "enroll":
+                if auto:
+                    raise UsageError(f"{participant} is not enrolled; add them with `skingrip participant add {participant}`")
+                typer.echo(f"{participant} is not enrolled yet: demographics and limb measurements first.")
+                demographics, limbs = prompts.enrollment(s, {"age": None, "sex": None, "weight": None, "height": None}, {}, True)
+                P.enroll(s, participant, demographics, limbs)
+                continue
+            if step.kind == "measure":
+                if auto:
+                    raise UsageError(f"{participant} has no {step.limb} measurements; add them with `skingrip participant add`")
+                spec = s.protocol.limbs[step.limb]
+                n = s.protocol.measurements.sections
+                typer.echo(f"Measure the {spec.label.lower()}: length {spec.start} to {spec.end}, and {n} section diameters.")
+                length = prompts.ask_valid(f"{spec.label} length (cm)", lambda a: P.check_number(f"{step.limb}_length_cm", a, "cm"))
+                diameters = prompts.ask_valid(f"{spec.label}: {n} diameters, {spec.start} to {spec.end} (cm, comma separated)",
+                                              lambda a: P.parse_diameters(a, step.limb, n))
+                P.record_measurement(s, participant, P.LimbMeasurement(step.limb, length, diameters))
+                continue
+            if step.kind == "calibrate":
+                how = calibration or ("auto" if auto else "operator")
+                typer.echo(f"Calibrate the {step.effector} before its first trial (slot {step.slot}).")
+                if how == "auto":
+                    cal = calibrate_auto(s, participant, step.effector)
+                    typer.echo(f"  calibrated by the simulated participant: version {cal.version}")
+                else:
+                    from skingrip_cli.cli.trial import operator_calibration
+
+                    operator_calibration(s, participant, step.effector, None)
+                continue
+            if step.kind == "questionnaire":
+                if auto and s.rig != "hardware":
+                    from skingrip_cli.sim.participant import answer_likert
+
+                    row = A.slot_row(s, participant, step.slot)
+                    scores = s.conn.execute("SELECT view, percent FROM cleaning_scores WHERE participant=? AND slot=? AND attempt=? AND source='simulator'",
+                                            (participant, step.slot, step.attempt)).fetchall()
+                    answer_likert(s, participant, step.slot, step.attempt, row["effector"], {r["view"]: r["percent"] for r in scores} or None)
+                else:
+                    typer.echo(f"Questionnaire for slot {step.slot} (attempt {step.attempt}): please ask the participant.")
+                    ask_likert(s, participant, step.slot, step.attempt, input=input, output=typer.echo)
+                    if A.slot_row(s, participant, step.slot) and s.protocol.cream:
+                        _scores(s, type("S", (), {"participant": participant, "slot": step.slot, "attempt": step.attempt})(), auto)
+                later.add((step.slot, step.attempt))
+                continue
+            if step.kind == "trial":
+                what = f"slot {step.slot}: {step.effector} on the {step.limb}" + (f" (attempt {step.attempt})" if step.attempt > 1 else "")
+                if step.attempt > 1:
+                    typer.echo(f"Slot {step.slot} did not complete before; it runs again as attempt {step.attempt}.")
+                    retries[step.slot] = retries.get(step.slot, 0) + 1
+                    if auto and retries[step.slot] > 2:
+                        typer.echo(f"Slot {step.slot} failed three times; stopping the session.", err=True)
+                        raise typer.Exit(1)
+                if not _confirm(f"Next: {what}. Apply the shaving cream and a fresh washcloth.", auto):
+                    typer.echo("Session stopped; run `skingrip session` again to resume.")
+                    return
+                plain = not sys.stdout.isatty()
+                with LiveView(f"{participant} {what} (rig {s.rig})", enabled=True, plain=plain) as view:
+                    result = run_trial(s, participant, step.slot, realtime=realtime, observer=view)
+                if result.status == "completed":
+                    typer.echo(f"Slot {result.slot} completed ({result.duration_s:.1f} s).")
+                else:
+                    typer.echo(f"Slot {result.slot} ABORTED: {result.reason}. Robot stopped, fingers open, tool backed away.", err=True)
+                    if result.reason and result.reason.startswith("operator abort") and not auto:
+                        if not _confirm(f"Offer slot {result.slot} again as a new attempt?", auto):
+                            return
+                continue
+            if step.kind == "final":
+                if auto and s.rig != "hardware":
+                    from skingrip_cli.sim.participant import answer_preference
+
+                    pref = answer_preference(s, participant)
+                    typer.echo(f"Final questionnaire (simulated participant): prefers {pref.preferred}")
+                else:
+                    ask_preference(s, participant, input=input, output=typer.echo)
+                continue
+            typer.echo(f"{participant}: every slot completed and every questionnaire answered.")
+            return

@@ -1,0 +1,53 @@
+"""What a participant's session still needs, in order (the guided ``skingrip session``).
+
+A plain function over the study's state: the CLI asks it for the next step, does it, and asks
+again, so a session resumes wherever the participant left off."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from skingrip_cli.study import attempts as A
+from skingrip_cli.study import calibrations, participants
+from skingrip_cli.study import questionnaire as Q
+from skingrip_cli.study.study import Study
+
+
+@dataclass(frozen=True)
+class Step:
+    kind: str  # enroll, measure, calibrate, trial, questionnaire, final, done
+    slot: int | None = None
+    effector: str | None = None
+    limb: str | None = None
+    attempt: int | None = None  # the attempt a trial step will make, or a questionnaire is for
+
+
+def next_step(study: Study, pid: str, skipped_questionnaires: frozenset = frozenset()) -> Step:
+    """The first thing not yet done for ``pid``. ``skipped_questionnaires`` holds (slot, attempt)
+    the operator chose to leave for later in this session."""
+    participants.check_participant_id(study, pid)
+    if not participants.is_enrolled(study, pid):
+        return Step("enroll")
+    measured = participants.limb_measurements(study, pid)
+    for limb in study.protocol.limbs:
+        if limb not in measured:
+            return Step("measure", limb=limb)
+    conn = study.conn
+    # questionnaires of completed attempts first: a trial's answers belong right after it
+    for r in conn.execute(
+        "SELECT a.slot, a.attempt FROM attempts a WHERE a.participant=? AND a.status='completed' ORDER BY a.slot, a.attempt", (pid,)
+    ).fetchall():
+        if (r["slot"], r["attempt"]) in skipped_questionnaires:
+            continue
+        if Q.missing_items(study, pid, r["slot"], r["attempt"]):
+            return Step("questionnaire", slot=r["slot"], attempt=r["attempt"])
+    slot = A.next_slot(study, pid)
+    if slot is not None:
+        row = A.slot_row(study, pid, slot)
+        if calibrations.latest_calibration(study, pid, row["effector"]) is None:
+            return Step("calibrate", slot=slot, effector=row["effector"], limb=row["limb"])
+        tries = conn.execute("SELECT COUNT(*) FROM attempts WHERE participant=? AND slot=?", (pid, slot)).fetchone()[0]
+        return Step("trial", slot=slot, effector=row["effector"], limb=row["limb"], attempt=tries + 1)
+    if Q.preference(study, pid) is None:
+        return Step("final")
+    return Step("done")

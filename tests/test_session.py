@@ -1,0 +1,137 @@
+"""The guided session: one participant from calibration to the final questionnaire."""
+
+from __future__ import annotations
+
+import sqlite3
+import sys
+
+import pexpect
+
+from skingrip_cli.cli.app import main
+from skingrip_cli.protocol import load_protocol
+from skingrip_cli.resources import protocol_path
+from skingrip_cli.session import next_step
+from skingrip_cli.study import participants as P
+from skingrip_cli.study.study import init_study, open_study
+
+
+def _pilot(tmp_path):
+    root = tmp_path / "study"
+    with init_study(root, load_protocol(protocol_path("pilot")), seed=3) as s:
+        P.enroll(s, "P01", P.validate_demographics(30, "f", 70, 170),
+                 [P.validate_limb(s, "arm", 50, "6,7,8,9,10"), P.validate_limb(s, "leg", 40, "8,9,10,11,11")])
+    return root
+
+
+def _run(*args) -> int:
+    try:
+        main([str(a) for a in args])
+    except SystemExit as exc:
+        return exc.code
+    return 0
+
+
+def _rows(root, sql, *params):
+    con = sqlite3.connect(f"file:{root / 'study.sqlite'}?mode=ro", uri=True)
+    try:
+        return con.execute(sql, params).fetchall()
+    finally:
+        con.close()
+
+
+def test_next_step_walks_the_plan_in_order(tmp_path):
+    root = _pilot(tmp_path)
+    with open_study(root) as s:
+        step = next_step(s, "P01")
+        first = s.conn.execute("SELECT effector FROM schedule WHERE participant='P01' AND slot=1").fetchone()[0]
+        assert (step.kind, step.slot, step.effector) == ("calibrate", 1, first)
+        assert next_step(s, "P02").kind == "enroll"
+
+
+def test_unattended_session_runs_everything_and_resumes(tmp_path):
+    root = _pilot(tmp_path)
+    assert _run("--study", root, "session", "--participant", "P01", "--auto") == 0
+    assert _rows(root, "SELECT slot, status FROM attempts ORDER BY slot") == [(1, "completed"), (2, "completed"), (3, "completed"), (4, "completed")]
+    assert _rows(root, "SELECT COUNT(*) FROM likert WHERE participant='P01' AND skipped=0") == [(16,)]
+    assert len(_rows(root, "SELECT preferred FROM preferences WHERE participant='P01'")) == 1
+    # running it again finds nothing left to do and changes nothing
+    assert _run("--study", root, "session", "--participant", "P01", "--auto") == 0
+    assert _rows(root, "SELECT COUNT(*) FROM attempts") == [(4,)]
+
+
+def test_session_offers_an_aborted_slot_again(tmp_path):
+    from skingrip_cli.calibration.service import calibrate_auto
+    from skingrip_cli.study import attempts as A
+
+    root = _pilot(tmp_path)
+    with open_study(root) as s:
+        for e in ("skingrip", "baseline"):
+            calibrate_auto(s, "P01", e)
+        aid, _ = A.start_attempt(s, "P01", 1, None)
+        A.finish_attempt(s, aid, "aborted", 3.0, "operator abort (Ctrl-C)")
+        step = next_step(s, "P01")
+        assert (step.kind, step.slot, step.attempt) == ("trial", 1, 2)
+
+
+def test_session_through_a_terminal(tmp_path):
+    root = _pilot(tmp_path)
+    child = pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(root), "session", "--participant", "P01",
+                                           "--calibration", "auto"], encoding="utf-8", timeout=60, dimensions=(40, 120))
+    prompts = [
+        r"\[Enter = go, q = stop the session\]",
+        r"Answer \(1-7, s to skip\): ",
+        r"Cleaning scores from the camera images now\? \[y/N\] ",
+        r"top view: shaving-cream area before and after",
+        r"(side|bottom) view: shaving-cream area before and after",
+        r"Preferred end effector",
+        r"Reasons \(numbers",
+        r"Own reason",
+        r"every slot completed and every questionnaire answered",
+        pexpect.EOF,
+    ]
+    answers = 0
+    scored = False
+    while True:
+        i = child.expect(prompts)
+        if i == 0:
+            child.sendline("")
+        elif i == 1:
+            answers += 1
+            if answers == 1:
+                child.sendline("9")  # not on the scale: asked again
+                child.expect(r"Not an answer")
+                child.expect(prompts[1])
+                child.sendline("6")
+            elif answers == 2:
+                child.sendintr()  # Ctrl-C: recorded as a skip
+                child.expect(r"recorded as skipped")
+            else:
+                child.sendline("7")
+        elif i == 2:
+            child.sendline("n" if scored else "y")
+        elif i == 3:
+            child.sendline("800 80")
+            scored = True
+        elif i == 4:
+            child.sendline("")
+        elif i == 5:
+            child.sendline("1")
+        elif i == 6:
+            child.sendline("1,3")
+        elif i == 7:
+            child.sendline("")
+        else:
+            break
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+    assert _rows(root, "SELECT status FROM attempts") == [("completed",)] * 4
+    likert = _rows(root, "SELECT slot, item, response, skipped FROM likert ORDER BY slot, rowid")
+    assert len(likert) == 16
+    first_slot = [r for r in likert if r[0] == 1]
+    assert first_slot[0][2:] == (6, 0)  # the answer after the wrong entry
+    assert first_slot[1][2:] == (None, 1)  # the Ctrl-C
+    assert sum(r[3] for r in likert) == 1
+    assert _rows(root, "SELECT view, source, percent FROM cleaning_scores WHERE source='operator'") == [("top", "operator", 90.0)]
+    pref = _rows(root, "SELECT preferred, reasons FROM preferences")
+    assert pref and pref[0][0] in ("skingrip", "baseline")
