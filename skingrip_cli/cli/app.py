@@ -205,6 +205,9 @@ def demo(
         render.demo_step(message)
 
 
+from skingrip_cli.cli.hardware import register as _register_hardware; _register_hardware(app)  # noqa: E402,E702 emulate, doctor
+
+
 # ---------------------------------------------------------------- entry point
 
 

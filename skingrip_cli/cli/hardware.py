@@ -1,0 +1,153 @@
+"""``skingrip emulate`` and ``skingrip doctor``. Call :func:`register` with the root typer app.
+
+Thin: parse, call one library function, render. Library modules are imported inside the
+commands so ``skingrip --help`` stays fast (and never imports stretch_body).
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import signal
+import sys
+import time
+from typing import Annotated, Optional
+
+import typer
+
+
+class Effector(str, enum.Enum):
+    skingrip = "skingrip"
+    baseline = "baseline"
+
+
+EffectorOpt = Annotated[Effector, typer.Option("--effector", help="Which end effector's devices.")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON.")]
+ProfileOpt = Annotated[
+    Optional[str], typer.Option("--profile", help="Tool profile name or YAML file (default: the effector's).", show_default=False)
+]
+
+
+def _emit(doc: dict) -> None:
+    sys.stdout.write(json.dumps(doc, indent=2) + "\n")
+    sys.stdout.flush()
+
+
+def emulate(
+    effector: EffectorOpt = Effector.skingrip,
+    profile: ProfileOpt = None,
+    seed: Annotated[int, typer.Option(help="Seed of the built-in capacitance source.")] = 0,
+    json_out: JsonOpt = False,
+):
+    """Run the emulated capacitance board and Dynamixel motors on pseudo-terminals until Ctrl-C (exit 0).
+
+    Point pyserial, the Dynamixel SDK (its example programs too) or `skingrip doctor` at the
+    printed device paths.
+    """
+    from skingrip_cli.profiles import load_profile
+    from skingrip_cli.rig.capboard_emulator import CapBoardEmulator, slow_counts
+    from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
+
+    prof = load_profile(profile or effector.value)
+
+    def _term(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, _term)
+    cap = motors = None
+    try:
+        cap = CapBoardEmulator.from_profile(prof, slow_counts(prof.n_electrodes, seed=seed), seed=seed).start()
+        doc = {
+            "effector": prof.effector,
+            "profile": prof.name,
+            "capacitance": {
+                "port": cap.path,
+                "board": prof.capacitance.board,
+                "line_format": prof.capacitance.line_format,
+                "baud": prof.capacitance.baud,
+                "rate_hz": prof.capacitance.rate_hz,
+                "n_electrodes": prof.n_electrodes,
+            },
+            "motors": None,
+        }
+        if prof.motors is not None:
+            m = prof.motors
+            motors = DynamixelBusEmulator.from_profile(m).start()
+            doc["motors"] = {
+                "port": motors.path,
+                "baud": m.baud,
+                "protocol": 2.0,
+                "ids": {"left": m.ids.left, "right": m.ids.right},
+                "model": m.model,
+                "model_number": m.model_number,
+            }
+        if json_out:
+            _emit(doc)
+        else:
+            c = doc["capacitance"]
+            typer.echo(f"capacitance board ({c['board']}, {c['n_electrodes']} electrodes, {c['line_format']} at "
+                       f"{c['rate_hz']:g} Hz, {c['baud']} baud): {c['port']}")
+            if doc["motors"]:
+                mm = doc["motors"]
+                typer.echo(f"tendon motors ({mm['model']}, IDs {mm['ids']['left']} left / {mm['ids']['right']} right, "
+                           f"Protocol 2.0, {mm['baud']} baud): {mm['port']}")
+            typer.echo("serving; Ctrl-C stops", err=True)
+            sys.stdout.flush()
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        for emu in (cap, motors):
+            if emu is not None:
+                emu.stop()
+    typer.echo("emulators stopped", err=True)  # Ctrl-C / SIGTERM is how this command ends: exit 0
+
+
+_MARK = {"pass": "PASS", "fail": "FAIL", "skip": "skip"}
+
+
+def doctor(
+    effector: EffectorOpt = Effector.skingrip,
+    profile: ProfileOpt = None,
+    robot_profile: Annotated[Optional[str], typer.Option("--robot-profile", help="Robot profile name or file.")] = None,
+    capacitance_port: Annotated[Optional[str], typer.Option("--capacitance-port", help="Override the profile's board port.")] = None,
+    motor_port: Annotated[Optional[str], typer.Option("--motor-port", help="Override the profile's motor port.")] = None,
+    robot: Annotated[bool, typer.Option("--robot/--no-robot", help="Check the Stretch too.")] = True,
+    sensor_seconds: Annotated[float, typer.Option(help="How long to measure the sensor rate, s.")] = 2.0,
+    json_out: JsonOpt = False,
+):
+    """Check ports, permissions, the USB latency timer, motor ping/model, sensor rate and the robot.
+
+    Exit 0 when every check passes, 1 otherwise; each failure says how to fix it.
+    """
+    from skingrip_cli.doctor import all_passed, run_doctor
+    from skingrip_cli.profiles import load_profile, load_robot_profile
+
+    prof = load_profile(profile or effector.value)
+    rprof = load_robot_profile(robot_profile) if robot_profile else None
+    checks = run_doctor(prof, rprof, capacitance_port=capacitance_port, motor_port=motor_port,
+                        check_robot_too=robot, sensor_seconds=sensor_seconds)
+    ok = all_passed(checks)
+    if json_out:
+        _emit({"ok": ok, "profile": prof.name, "checks": [c.to_dict() for c in checks]})
+    else:
+        for c in checks:
+            typer.echo(f"{_MARK[c.status]}  {c.part}: {c.name}: {c.detail}")
+            if c.status == "fail" and c.fix:
+                typer.echo(f"      fix: {c.fix}")
+        n_fail = sum(c.status == "fail" for c in checks)
+        n_pass = sum(c.status == "pass" for c in checks)
+        typer.echo(f"{n_pass} passed, {n_fail} failed, {len(checks) - n_pass - n_fail} skipped")
+    if not ok:
+        from skingrip_cli.doctor import DoctorFailed
+
+        raise DoctorFailed(checks)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``emulate`` and ``doctor`` to ``app``."""
+    app.command("emulate")(emulate)
+    app.command("doctor")(doctor)
+

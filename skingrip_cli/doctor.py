@@ -1,0 +1,309 @@
+"""``skingrip doctor``: is the rig ready? Each check names the part, what it found, and the fix.
+
+Plain functions that take explicit ports and profiles (so tests point them at the emulators and
+the study's rig wiring points them at the profile's ports) and return :class:`Check` results;
+nothing here prints. :func:`run_doctor` runs them in order and skips the checks that need a part
+found missing (a missing port is named once, not five times).
+"""
+
+from __future__ import annotations
+
+import grp
+import os
+import stat
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+from skingrip_cli.errors import FaultError
+
+PASS, FAIL, SKIP = "pass", "fail", "skip"
+
+LATENCY_UDEV_RULE = (
+    'ACTION=="add", SUBSYSTEM=="usb-serial", DRIVER=="ftdi_sio", ATTR{latency_timer}="1"'
+)
+LATENCY_RULE_FILE = "/etc/udev/rules.d/99-skingrip-ftdi-latency.rules"
+
+
+@dataclass(frozen=True)
+class Check:
+    """One check's result."""
+
+    part: str
+    """What was checked, named for the operator: ``tendon motors (U2D2) /dev/ttyUSB1``."""
+    name: str
+    """Which check: port, permission, latency timer, motor 1, sensor rate, robot..."""
+    status: str
+    """pass, fail or skip."""
+    detail: str
+    fix: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status != FAIL
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def all_passed(checks: list[Check]) -> bool:
+    return all(c.ok for c in checks)
+
+
+class DoctorFailed(FaultError):
+    """Some checks failed (exit 1); the CLI has already shown which."""
+
+    def __init__(self, checks: list[Check]):
+        self.checks = checks
+        failed = [c for c in checks if c.status == FAIL]
+        parts = []
+        for c in failed:
+            if c.part not in parts:
+                parts.append(c.part)
+        super().__init__(f"{len(failed)} of {len(checks)} checks failed: {'; '.join(parts)}")
+
+
+# ---------------------------------------------------------------- serial ports
+
+
+def _usb_port(port: str):
+    try:
+        from serial.tools import list_ports
+    except ImportError:  # pragma: no cover - pyserial is a dependency
+        return None
+    real = os.path.realpath(port)
+    for info in list_ports.comports():
+        if info.device in (port, real):
+            return info
+    return None
+
+
+def check_port_present(part: str, port: str) -> Check:
+    """The serial device exists (a USB serial port, or a pty from ``skingrip emulate``)."""
+    info = _usb_port(port)
+    if info is not None:
+        desc = " ".join(x for x in (info.description, f"[{info.hwid}]" if info.hwid else "") if x and x != "n/a")
+        return Check(part, "port", PASS, f"{port} present ({desc})" if desc else f"{port} present")
+    if os.path.exists(port):
+        kind = "pseudo-terminal (emulator)" if os.path.realpath(port).startswith("/dev/pts/") else "device"
+        return Check(part, "port", PASS, f"{port} present ({kind})")
+    try:
+        from serial.tools import list_ports
+
+        others = sorted(p.device for p in list_ports.comports())
+    except Exception:
+        others = []
+    seen = f"; serial ports present: {', '.join(others)}" if others else "; no serial ports present"
+    return Check(
+        part, "port", FAIL, f"{port} not found{seen}",
+        fix="plug the USB cable in and power the board; if it enumerated under another name, give that port "
+            "(ls /dev/serial/by-id/ shows stable names to put in the profile)",
+    )
+
+
+def check_port_access(part: str, port: str) -> Check:
+    """Read and write permission on the device."""
+    if os.access(port, os.R_OK | os.W_OK):
+        return Check(part, "permission", PASS, f"read/write access to {port}")
+    try:
+        st = os.stat(port)
+        group = grp.getgrgid(st.st_gid).gr_name
+        mode = stat.filemode(st.st_mode)
+    except (OSError, KeyError):
+        group, mode = "dialout", "?"
+    return Check(
+        part, "permission", FAIL, f"no read/write access to {port} ({mode}, group {group})",
+        fix=f"add yourself to the {group} group: sudo usermod -aG {group} $USER, then log out and back in",
+    )
+
+
+def latency_timer_path(port: str, sysfs_root: str | Path = "/sys") -> Path:
+    tty = os.path.basename(os.path.realpath(port))
+    return Path(sysfs_root) / "bus" / "usb-serial" / "devices" / tty / "latency_timer"
+
+
+def check_latency_timer(part: str, port: str, *, sysfs_root: str | Path = "/sys", max_ms: int = 1) -> Check:
+    """An FTDI adapter's (U2D2's) USB latency timer is 1 ms (the default 16 ms slows every transaction)."""
+    path = latency_timer_path(port, sysfs_root)
+    if not path.exists():
+        return Check(part, "latency timer", SKIP, f"{port} has no USB latency timer (not an FTDI adapter)")
+    try:
+        value = int(path.read_text().strip())
+    except (OSError, ValueError) as exc:
+        return Check(part, "latency timer", FAIL, f"cannot read {path}: {exc}",
+                     fix=f"check that {path} is readable")
+    if value <= max_ms:
+        return Check(part, "latency timer", PASS, f"USB latency timer {value} ms")
+    return Check(
+        part, "latency timer", FAIL, f"USB latency timer is {value} ms (want {max_ms} ms)",
+        fix=f"now: echo {max_ms} | sudo tee {path}; for good: put the line\n  {LATENCY_UDEV_RULE}\n"
+            f"into {LATENCY_RULE_FILE}, then sudo udevadm control --reload-rules && sudo udevadm trigger",
+    )
+
+
+def check_serial_port(part: str, port: str, *, latency: bool = False, sysfs_root: str | Path = "/sys") -> list[Check]:
+    """Present, then (if present) permission and optionally the latency timer."""
+    present = check_port_present(part, port)
+    if present.status == FAIL:
+        return [present]
+    out = [present, check_port_access(part, port)]
+    if latency:
+        out.append(check_latency_timer(part, port, sysfs_root=sysfs_root))
+    return out
+
+
+# ---------------------------------------------------------------- motors, sensor, robot
+
+
+def check_motors(part: str, port: str, *, ids: dict[str, int], baud: int, model_number: int = 1020) -> list[Check]:
+    """Each motor answers a ping with the right model and no hardware error (changes nothing)."""
+    from skingrip_cli.rig.dynamixel import MotorCommError, decode_hardware_error, probe
+
+    try:
+        results = probe(port, ids, baud=baud, model_number=model_number)
+    except MotorCommError as exc:
+        return [Check(part, "motors", FAIL, str(exc), fix="check the port name and that nothing else holds it open")]
+    out = []
+    for r in results:
+        name = f"motor {r.motor_id} ({r.side})"
+        if not r.answered:
+            out.append(Check(part, name, FAIL, f"motor {r.motor_id} ({r.side}) does not answer at {baud} baud: {r.detail}",
+                             fix=f"power the motors (12 V), check the cable, and that the motor has ID {r.motor_id} and "
+                                 f"baud {baud} (Dynamixel Wizard 2.0 can scan for it)"))
+        elif r.model_number != model_number:
+            out.append(Check(part, name, FAIL, f"answers as model {r.model_number}, expected {model_number} (XM430-W350-T)",
+                             fix="another motor model is on this ID: fix the wiring or the profile"))
+        elif r.hardware_error:
+            names = ", ".join(decode_hardware_error(r.hardware_error)) or f"0x{r.hardware_error:02X}"
+            out.append(Check(part, name, FAIL, f"model {r.model_number} but hardware error: {names}",
+                             fix="remove the cause (overload, overheating, supply voltage), then power-cycle the motors"))
+        else:
+            fw = f", firmware {r.firmware}" if r.firmware is not None else ""
+            out.append(Check(part, name, PASS, f"answers: model {r.model_number} (XM430-W350-T){fw}, no hardware error"))
+    return out
+
+
+def check_sensor_rate(part: str, port: str, *, n_electrodes: int, baud: int, line_format: str = "skingrip-v1",
+                      rate_hz: float = 10.0, seconds: float = 2.0, tolerance: float = 0.2,
+                      first_line_timeout_s: float = 4.0) -> Check:
+    """Valid lines arrive, at ``rate_hz`` ± ``tolerance`` (relative)."""
+    from skingrip_cli.rig.capboard import CapBoardReader, SensorError
+
+    try:
+        reader = CapBoardReader(port, n_electrodes, baud=baud, line_format=line_format,
+                                first_line_timeout_s=first_line_timeout_s)
+    except SensorError as exc:
+        return Check(part, "sensor rate", FAIL, str(exc),
+                     fix="flash the firmware in firmware/ and check the baud rate and line format in the profile")
+    try:
+        t0 = time.monotonic()
+        n0 = reader.samples
+        time.sleep(seconds)
+        n = reader.samples - n0
+        span = time.monotonic() - t0
+        rate = reader.rate_hz or (n / span if span > 0 else 0.0)
+        stats = reader.stats()
+        reader.read()  # raises if it disconnected meanwhile
+    except SensorError as exc:
+        return Check(part, "sensor rate", FAIL, str(exc), fix="check the USB cable")
+    finally:
+        reader.close()
+    extra = []
+    if stats["garbage_lines"]:
+        extra.append(f"{stats['garbage_lines']} garbage lines")
+    if stats["invalid_readings"]:
+        extra.append(f"{stats['invalid_readings']} invalid (-2) readings")
+    tail = f" ({', '.join(extra)})" if extra else ""
+    if abs(rate - rate_hz) <= tolerance * rate_hz:
+        return Check(part, "sensor rate", PASS, f"{rate:.1f} Hz, {n_electrodes} electrodes{tail}")
+    return Check(part, "sensor rate", FAIL, f"{rate:.1f} Hz, expected {rate_hz:g} Hz{tail}",
+                 fix="the firmware's sample interval or too many CapacitiveSensor samples per electrode; "
+                     "reflash firmware/ (10 Hz)")
+
+
+def check_robot(part: str, factory: Callable[[], object]) -> Check:
+    """The robot starts up and is not runstopped. ``factory()`` returns a started ``Robot``."""
+    from skingrip_cli.errors import SkingripError
+    from skingrip_cli.rig.stretch import StretchUnavailable
+
+    try:
+        robot = factory()
+    except StretchUnavailable as exc:
+        return Check(part, "robot", FAIL, str(exc),
+                     fix="run on the robot's own computer as its user (whose ~/.bashrc sets HELLO_FLEET_PATH and "
+                         "HELLO_FLEET_ID), with stretch_body installed (pip install 'skingrip-cli[stretch]'); "
+                         "--no-robot leaves the robot out")
+    except SkingripError as exc:
+        return Check(part, "robot", FAIL, str(exc),
+                     fix="power the Stretch, release the runstop, home it (stretch_robot_home.py) and check "
+                         "stretch_robot_system_check.py")
+    try:
+        if robot.runstopped():
+            return Check(part, "robot", FAIL, "reachable but the runstop is pressed",
+                         fix="release the runstop (press the glowing button on the head)")
+        faults = robot.faults() if hasattr(robot, "faults") else []
+        if faults:
+            return Check(part, "robot", FAIL, "reachable, joint faults: " + "; ".join(faults),
+                         fix="clear the fault (stretch_robot_system_check.py shows which joint)")
+        return Check(part, "robot", PASS, "reachable, not runstopped")
+    finally:
+        try:
+            robot.close()
+        except Exception:
+            pass
+
+
+# ---------------------------------------------------------------- all together
+
+
+def run_doctor(
+    profile,
+    robot_profile=None,
+    *,
+    capacitance_port: str | None = None,
+    motor_port: str | None = None,
+    robot_factory: Callable[[], object] | None = None,
+    check_robot_too: bool = True,
+    sensor_seconds: float = 2.0,
+    sysfs_root: str | Path = "/sys",
+) -> list[Check]:
+    """Every check for one tool profile (``profiles.Profile``) and the robot.
+
+    Ports default to the profile's. ``robot_factory`` defaults to the real Stretch
+    (:func:`skingrip_cli.rig.stretch.hardware_robot`); ``check_robot_too=False`` leaves it out.
+    """
+    checks: list[Check] = []
+    board = profile.capacitance
+    cport = capacitance_port or board.port
+    cpart = f"capacitance board ({board.board}) {cport}"
+    port_checks = check_serial_port(cpart, cport)
+    checks += port_checks
+    if all(c.status == PASS for c in port_checks):
+        checks.append(check_sensor_rate(cpart, cport, n_electrodes=profile.n_electrodes, baud=board.baud,
+                                        line_format=board.line_format, rate_hz=board.rate_hz, seconds=sensor_seconds))
+    else:
+        checks.append(Check(cpart, "sensor rate", SKIP, "not measured: the port is not usable"))
+
+    if profile.motors is not None:
+        m = profile.motors
+        mport = motor_port or m.port
+        mpart = f"tendon motors (U2D2) {mport}"
+        port_checks = check_serial_port(mpart, mport, latency=True, sysfs_root=sysfs_root)
+        checks += port_checks
+        if all(c.status != FAIL for c in port_checks):
+            checks += check_motors(mpart, mport, ids={"left": m.ids.left, "right": m.ids.right}, baud=m.baud,
+                                   model_number=m.model_number)
+        else:
+            checks.append(Check(mpart, "motors", SKIP, "not pinged: the port is not usable"))
+
+    if check_robot_too:
+        rpart = "Stretch RE1 robot"
+        if robot_factory is None:
+            from skingrip_cli.profiles import load_robot_profile
+            from skingrip_cli.rig.stretch import hardware_robot
+
+            rp = robot_profile or load_robot_profile()
+            robot_factory = lambda: hardware_robot(rp)  # noqa: E731
+        checks.append(check_robot(rpart, robot_factory))
+    return checks

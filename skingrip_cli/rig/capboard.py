@@ -1,0 +1,470 @@
+"""Capacitance board: the firmware's line format, a pure parser, and the pyserial reader.
+
+Line formats
+============
+
+``skingrip-v1`` (this module is its one definition; the sketches in ``firmware/`` and the
+board emulator print it)::
+
+    $SG,<seq>,<ms>,<v1>,...,<vN>*<HH>\\r\\n
+
+* ``$SG,`` starts every data line.
+* ``seq``: line counter, decimal, 0..4294967295, +1 per line (wraps); starts at 0 after a board
+  reset. A jump means lines were lost; going back means the board reset.
+* ``ms``: the board's ``millis()`` when the electrodes were read, decimal, 0..4294967295.
+* ``v1..vN``: one raw reading per electrode, electrode 1 first, decimal integers (CapacitiveSensor
+  ``capacitiveSensorRaw`` sums on the Nano, ``touchRead`` on the Teensy LC). Negative values are
+  the library's error codes: ``-2`` timeout (``CS_Timeout_Millis`` exceeded), ``-1`` bad pin; both
+  are invalid readings and arrive as NaN in ``CapSample.raw``. N is fixed per board (8 SkinGrip,
+  6 baseline) and must match the profile's electrodes.
+* ``HH``: checksum, two hex digits (upper case sent, either case accepted): the XOR of every byte
+  strictly between ``$`` and ``*`` (the NMEA 0183 rule).
+* ``\\r\\n`` ends the line (a bare ``\\n`` is accepted).
+* A line starting with ``#`` is information, not data (the firmware prints
+  ``# skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10`` once at boot). Anything else is
+  garbage: it is skipped and counted.
+* Lines are at most :data:`MAX_LINE` bytes.
+
+Example (8 electrodes): ``$SG,42,4200,512,498,530,0,0,0,-2,77*1E``
+
+``capsense-tsv``: what the CapacitiveSensor library's example sketch prints: the readings
+separated by tabs (or spaces), optionally preceded by the elapsed milliseconds of the
+measurement (``millis() - start``), one line per measurement, no sequence number and no
+checksum. N fields are readings; N + 1 fields are elapsed ms then readings. The reader numbers
+these lines itself.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+from skingrip_cli.errors import FaultError
+from skingrip_cli.rig.base import CapSample
+
+LINE_FORMATS = ("skingrip-v1", "capsense-tsv")
+MAX_LINE = 256
+"""Longest accepted line, bytes (terminator included)."""
+UINT32 = 1 << 32
+INVALID_CODES = {-2: "timeout", -1: "bad pin"}
+
+_UINT = re.compile(rb"^[0-9]{1,10}$")
+_INT = re.compile(rb"^-?[0-9]{1,10}$")
+_NUM = re.compile(rb"^-?[0-9]{1,10}(\.[0-9]{1,6})?$")
+_HEX2 = re.compile(rb"^[0-9A-Fa-f]{2}$")
+
+
+# ---------------------------------------------------------------- errors
+
+
+class LineError(ValueError):
+    """One line that is not a valid line of the format (skipped and counted by the reader)."""
+
+    def __init__(self, reason: str, line: bytes = b""):
+        self.reason = reason
+        self.line = bytes(line[:MAX_LINE])
+        super().__init__(f"{reason}: {self.line!r}")
+
+
+class SensorError(FaultError):
+    """The capacitance board failed (exit 1)."""
+
+
+class SensorOpenError(SensorError):
+    """The board's serial port could not be opened."""
+
+
+class SensorNoData(SensorError):
+    """The port opened but no valid line arrived in time."""
+
+
+class SensorDisconnected(SensorError):
+    """The board went away (USB unplugged, port closed under us)."""
+
+
+# ---------------------------------------------------------------- parsing
+
+
+@dataclass(frozen=True)
+class CapLine:
+    """One parsed data line."""
+
+    line_format: str
+    values: tuple[float, ...]
+    """Reading per electrode, electrode 1 first; NaN where the board reported an error code."""
+    codes: tuple[int, ...]
+    """Electrode indices (1-based) whose reading was an error code (-2 timeout, -1 bad pin)."""
+    seq: int | None = None
+    board_ms: int | None = None
+    elapsed_ms: float | None = None
+    """capsense-tsv only: the optional leading ``millis() - start`` field."""
+
+
+@dataclass(frozen=True)
+class InfoLine:
+    """A ``#`` line: the firmware's banner or a note. Not data."""
+
+    text: str
+
+
+def checksum(body: bytes) -> int:
+    """XOR of the bytes of ``body`` (what sits between ``$`` and ``*``)."""
+    c = 0
+    for b in body:
+        c ^= b
+    return c
+
+
+def format_line(seq: int, board_ms: int, values: Iterable[float | int]) -> bytes:
+    """One skingrip-v1 line. NaN or None values are sent as -2 (timeout), as the firmware would."""
+    fields = [str(int(seq) % UINT32), str(int(board_ms) % UINT32)]
+    for v in values:
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            fields.append("-2")
+        else:
+            fields.append(str(int(round(v))))
+    body = ("SG," + ",".join(fields)).encode("ascii")
+    return b"$" + body + b"*%02X\r\n" % checksum(body)
+
+
+def _strip(raw: bytes) -> bytes:
+    if raw.endswith(b"\n"):
+        raw = raw[:-1]
+    if raw.endswith(b"\r"):
+        raw = raw[:-1]
+    return raw
+
+
+def _readings(fields: Sequence[bytes], line: bytes, counts_max: int | None, pattern=_INT):
+    values: list[float] = []
+    codes: list[int] = []
+    for i, f in enumerate(fields, start=1):
+        if not pattern.match(f):
+            raise LineError(f"electrode {i}: not a number", line)
+        v = float(f) if b"." in f else int(f)
+        if v < 0:
+            codes.append(i)
+            values.append(math.nan)
+            continue
+        if counts_max is not None and v > counts_max:
+            raise LineError(f"electrode {i}: {v} is above the board's maximum {counts_max}", line)
+        values.append(float(v))
+    return tuple(values), tuple(codes)
+
+
+def parse_line(
+    raw: bytes,
+    *,
+    n_electrodes: int | None = None,
+    line_format: str = "skingrip-v1",
+    counts_max: int | None = None,
+) -> CapLine | InfoLine:
+    """Parse one line (with or without its terminator). Raises :class:`LineError` if invalid.
+
+    ``n_electrodes`` (when given) is enforced; ``counts_max`` rejects impossible readings.
+    """
+    if line_format not in LINE_FORMATS:
+        raise ValueError(f"unknown line format {line_format!r}; expected one of {LINE_FORMATS}")
+    if len(raw) > MAX_LINE:
+        raise LineError("line too long", raw)
+    line = _strip(bytes(raw))
+    if not line:
+        raise LineError("empty line", raw)
+    if line.startswith(b"#"):
+        try:
+            return InfoLine(line[1:].decode("ascii").strip())
+        except UnicodeDecodeError:
+            raise LineError("information line is not ASCII", raw) from None
+    if line_format == "skingrip-v1":
+        return _parse_v1(line, raw, n_electrodes, counts_max)
+    return _parse_tsv(line, raw, n_electrodes, counts_max)
+
+
+def _parse_v1(line: bytes, raw: bytes, n: int | None, counts_max: int | None) -> CapLine:
+    if not line.startswith(b"$SG,"):
+        raise LineError("does not start with $SG,", raw)
+    star = line.rfind(b"*")
+    if star < 0:
+        raise LineError("no checksum (*HH)", raw)
+    hh = line[star + 1:]
+    if not _HEX2.match(hh):
+        raise LineError("checksum is not two hex digits", raw)
+    body = line[1:star]
+    if checksum(body) != int(hh, 16):
+        raise LineError(f"checksum mismatch (computed {checksum(body):02X}, line says {hh.decode().upper()})", raw)
+    fields = body.split(b",")[1:]
+    if len(fields) < 3:
+        raise LineError("too few fields", raw)
+    if n is not None and len(fields) != 2 + n:
+        raise LineError(f"{len(fields) - 2} readings, expected {n}", raw)
+    seq_f, ms_f = fields[0], fields[1]
+    if not _UINT.match(seq_f) or int(seq_f) >= UINT32:
+        raise LineError("sequence number is not a 32-bit unsigned integer", raw)
+    if not _UINT.match(ms_f) or int(ms_f) >= UINT32:
+        raise LineError("board milliseconds is not a 32-bit unsigned integer", raw)
+    values, codes = _readings(fields[2:], raw, counts_max)
+    return CapLine("skingrip-v1", values, codes, seq=int(seq_f), board_ms=int(ms_f))
+
+
+def _parse_tsv(line: bytes, raw: bytes, n: int | None, counts_max: int | None) -> CapLine:
+    fields = line.split()
+    if not fields:
+        raise LineError("no fields", raw)
+    elapsed = None
+    if n is not None:
+        if len(fields) == n + 1:
+            if not _NUM.match(fields[0]) or fields[0].startswith(b"-"):
+                raise LineError("elapsed milliseconds is not a number", raw)
+            elapsed = float(fields[0])
+            fields = fields[1:]
+        elif len(fields) != n:
+            raise LineError(f"{len(fields)} fields, expected {n} readings (or elapsed ms + {n})", raw)
+    values, codes = _readings(fields, raw, counts_max, pattern=_NUM)
+    return CapLine("capsense-tsv", values, codes, elapsed_ms=elapsed)
+
+
+# ---------------------------------------------------------------- reader
+
+
+class CapBoardReader:
+    """:class:`~skingrip_cli.rig.base.CapacitanceSource` over a serial port (pyserial).
+
+    Opening the port resets an Arduino Nano (DTR), so the constructor flushes what was buffered
+    and waits up to ``first_line_timeout_s`` for the first valid line (else
+    :class:`SensorNoData`). A background thread then reads lines; :meth:`read` returns the newest
+    sample not yet returned (``CapSample.t`` = ``time.monotonic()`` when its line arrived).
+    Garbage and partial lines are skipped and counted (:attr:`garbage_lines`); error codes
+    (-2 timeout) arrive as NaN. If the port goes away, :meth:`read` raises
+    :class:`SensorDisconnected`.
+    """
+
+    def __init__(
+        self,
+        port: str,
+        n_electrodes: int,
+        *,
+        baud: int = 115200,
+        line_format: str = "skingrip-v1",
+        counts_max: int | None = None,
+        first_line_timeout_s: float = 4.0,
+        rate_window: int = 20,
+    ):
+        if line_format not in LINE_FORMATS:
+            raise ValueError(f"unknown line format {line_format!r}")
+        import serial  # pyserial
+
+        self.port = port
+        self.n_electrodes = int(n_electrodes)
+        self.baud = baud
+        self.line_format = line_format
+        self.counts_max = counts_max
+        self._serial_exc = (serial.SerialException, OSError)
+        self._lock = threading.Lock()
+        self._first = threading.Event()
+        self._stop = threading.Event()
+        self._newest: CapSample | None = None
+        self._newest_n = 0
+        self._returned_n = 0
+        self._error: SensorError | None = None
+        self._arrivals: deque[float] = deque(maxlen=max(2, rate_window))
+        self._host_seq = 0
+        self._last_board_seq: int | None = None
+        self.garbage_lines = 0
+        """Lines skipped as not valid (partial, corrupted, wrong format)."""
+        self.info_lines = 0
+        self.invalid_readings = 0
+        """Electrode readings that were error codes (-2 timeout, -1 bad pin), NaN in the sample."""
+        self.samples = 0
+        self.samples_unread = 0
+        """Samples replaced by a newer one before anyone read them."""
+        self.lines_lost = 0
+        """Lines missing according to the skingrip-v1 sequence numbers."""
+        self.board_resets = 0
+        self.last_info: str | None = None
+        self.last_garbage: LineError | None = None
+        self.bytes_received = 0
+        try:
+            self._ser = serial.serial_for_url(port, baudrate=baud, timeout=0.05)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise SensorOpenError(f"capacitance board: cannot open {port}: {exc}") from None
+        try:
+            self._ser.reset_input_buffer()
+        except self._serial_exc:
+            pass
+        self._thread = threading.Thread(target=self._run, name=f"capboard {port}", daemon=True)
+        self._thread.start()
+        if not self._first.wait(first_line_timeout_s):
+            got = self.bytes_received
+            self.close()
+            hint = (
+                f"{got} bytes arrived but no valid {line_format} line with {self.n_electrodes} readings "
+                f"(wrong baud rate {baud}, line format or electrode count?)"
+                if got
+                else "nothing arrived (firmware not flashed, board not powered, or wrong port?)"
+            )
+            raise SensorNoData(f"capacitance board on {port}: no data within {first_line_timeout_s:g} s: {hint}")
+        with self._lock:
+            if self._error is not None and self._newest is None:
+                err = self._error
+                self._close_port()
+                raise err
+
+    @classmethod
+    def from_profile(cls, profile, port: str | None = None, **kwargs) -> "CapBoardReader":
+        """A reader for a tool profile (``profiles.Profile``); ``port`` overrides the profile's."""
+        board = profile.capacitance
+        return cls(
+            port or board.port,
+            profile.n_electrodes,
+            baud=board.baud,
+            line_format=board.line_format,
+            counts_max=board.counts_max,
+            **kwargs,
+        )
+
+    # -------------------------------------------------------------- thread
+
+    def _run(self) -> None:
+        buf = bytearray()
+        ser = self._ser
+        while not self._stop.is_set():
+            try:
+                waiting = ser.in_waiting
+                chunk = ser.read(waiting if waiting > 0 else 1)
+            except self._serial_exc as exc:
+                if not self._stop.is_set():
+                    with self._lock:
+                        self._error = SensorDisconnected(f"capacitance board on {self.port} disconnected: {exc}")
+                    self._first.set()
+                return
+            except Exception as exc:  # closed under us (TypeError/AttributeError from pyserial)
+                if not self._stop.is_set():
+                    with self._lock:
+                        self._error = SensorDisconnected(f"capacitance board on {self.port} disconnected: {exc!r}")
+                    self._first.set()
+                return
+            if not chunk:
+                continue
+            t = time.monotonic()
+            self.bytes_received += len(chunk)
+            buf += chunk
+            while True:
+                nl = buf.find(b"\n")
+                if nl < 0:
+                    break
+                line = bytes(buf[: nl + 1])
+                del buf[: nl + 1]
+                self._handle(line, t)
+            if len(buf) > MAX_LINE:
+                self._garbage(LineError("line too long", bytes(buf)))
+                buf.clear()
+
+    def _garbage(self, err: LineError) -> None:
+        self.garbage_lines += 1
+        self.last_garbage = err
+
+    def _handle(self, line: bytes, t: float) -> None:
+        try:
+            parsed = parse_line(line, n_electrodes=self.n_electrodes, line_format=self.line_format,
+                                counts_max=self.counts_max)
+        except LineError as err:
+            self._garbage(err)
+            return
+        if isinstance(parsed, InfoLine):
+            self.info_lines += 1
+            self.last_info = parsed.text
+            return
+        if parsed.seq is not None:
+            seq = parsed.seq
+            last = self._last_board_seq
+            if last is not None:
+                step = (seq - last) % UINT32  # modulo: the counter wraps at 2**32
+                if step >= UINT32 // 2:  # went back: the board reset (it counts from 0 again)
+                    self.board_resets += 1
+                elif step > 1:
+                    self.lines_lost += step - 1
+            self._last_board_seq = seq
+        else:
+            seq = self._host_seq
+        self._host_seq += 1
+        sample = CapSample(t=t, seq=seq, raw=parsed.values)
+        with self._lock:
+            self.samples += 1
+            self.invalid_readings += len(parsed.codes)
+            if self._newest_n > self._returned_n:
+                self.samples_unread += 1
+            self._newest = sample
+            self._newest_n += 1
+            self._arrivals.append(t)
+        self._first.set()
+
+    # -------------------------------------------------------------- CapacitanceSource
+
+    def read(self) -> CapSample | None:
+        """The newest sample not yet returned, or None. Raises :class:`SensorDisconnected`."""
+        with self._lock:
+            if self._error is not None:
+                raise self._error
+            if self._newest_n > self._returned_n:
+                self._returned_n = self._newest_n
+                return self._newest
+            return None
+
+    @property
+    def rate_hz(self) -> float | None:
+        """Measured line rate over the last few samples (None before two samples)."""
+        with self._lock:
+            if len(self._arrivals) < 2:
+                return None
+            span = self._arrivals[-1] - self._arrivals[0]
+            return (len(self._arrivals) - 1) / span if span > 0 else None
+
+    @property
+    def last_arrival(self) -> float | None:
+        """``time.monotonic()`` of the newest sample (returned or not)."""
+        with self._lock:
+            return self._newest.t if self._newest else None
+
+    @property
+    def connected(self) -> bool:
+        return self._error is None and not self._stop.is_set()
+
+    def stats(self) -> dict:
+        return {
+            "port": self.port,
+            "line_format": self.line_format,
+            "samples": self.samples,
+            "rate_hz": self.rate_hz,
+            "garbage_lines": self.garbage_lines,
+            "info_lines": self.info_lines,
+            "invalid_readings": self.invalid_readings,
+            "lines_lost": self.lines_lost,
+            "board_resets": self.board_resets,
+            "samples_unread": self.samples_unread,
+        }
+
+    def _close_port(self) -> None:
+        try:
+            self._ser.close()
+        except Exception:
+            pass
+
+    def close(self) -> None:
+        """Stop the thread and release the port. Idempotent."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=1.0)
+        self._close_port()
+
+    def __enter__(self) -> "CapBoardReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

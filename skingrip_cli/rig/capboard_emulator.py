@@ -1,0 +1,236 @@
+"""Capacitance board emulator on a pseudo-terminal: prints the firmware's lines at the board rate.
+
+The readings come from a callable supplied by the caller (``counts() -> sequence of floats``,
+one per electrode; NaN or None prints as -2), so the emulated rig can feed it the simulator's
+capacitance physics. The bytes are exactly what the firmware prints
+(:func:`skingrip_cli.rig.capboard.format_line` for ``skingrip-v1``), so the real
+:class:`~skingrip_cli.rig.capboard.CapBoardReader` reads it over pyserial unchanged.
+
+Fault hooks (thread-safe, take effect from the next line): :meth:`set_stale` (stop printing,
+port stays open), :meth:`send_garbage`, :meth:`timeout_reading` (-2 for an electrode),
+:meth:`reset_board` (banner again, sequence from 0), :meth:`unplug` (hang the pty up).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import threading
+import time
+from typing import Callable, Sequence
+
+from skingrip_cli.rig.capboard import LINE_FORMATS, format_line
+from skingrip_cli.rig.pty import PseudoTerminal
+
+GARBAGE_KINDS = ("noise", "partial", "checksum", "fields")
+
+
+class CapBoardEmulator:
+    """An emulated Arduino Nano / Teensy LC capacitance board on a pty.
+
+    Args:
+        counts: called once per line; returns one raw reading per electrode.
+        n_electrodes: readings per line (8 SkinGrip, 6 baseline).
+        rate_hz: lines per second (the profile's ``capacitance.rate_hz``).
+        line_format: ``skingrip-v1`` or ``capsense-tsv``.
+        board: named in the boot banner.
+        tsv_elapsed: capsense-tsv only: print the elapsed-ms field first.
+        seed: for the garbage bytes.
+    """
+
+    def __init__(
+        self,
+        counts: Callable[[], Sequence[float]],
+        *,
+        n_electrodes: int = 8,
+        rate_hz: float = 10.0,
+        line_format: str = "skingrip-v1",
+        board: str = "arduino-nano",
+        tsv_elapsed: bool = True,
+        seed: int = 0,
+        banner: bool = True,
+    ):
+        if line_format not in LINE_FORMATS:
+            raise ValueError(f"unknown line format {line_format!r}")
+        if rate_hz <= 0:
+            raise ValueError("rate_hz must be positive")
+        self.counts = counts
+        self.n_electrodes = int(n_electrodes)
+        self.rate_hz = float(rate_hz)
+        self.line_format = line_format
+        self.board = board
+        self.tsv_elapsed = tsv_elapsed
+        self.banner = banner
+        self._rng = random.Random(seed)
+        self._pty = PseudoTerminal()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._stale = False
+        self._garbage: list[str] = []
+        self._timeouts: dict[int, int] = {}
+        self._reset = True
+        self._seq = 0
+        self._t0 = time.monotonic()
+        self.lines_sent = 0
+        self.error: BaseException | None = None
+        """Set if ``counts()`` raised; the board then goes silent (stale)."""
+
+    @classmethod
+    def from_profile(cls, profile, counts: Callable[[], Sequence[float]], **kwargs) -> "CapBoardEmulator":
+        board = profile.capacitance
+        return cls(counts, n_electrodes=profile.n_electrodes, rate_hz=board.rate_hz,
+                   line_format=board.line_format, board=board.board, **kwargs)
+
+    @property
+    def path(self) -> str:
+        """The device path to open (``/dev/pts/N``)."""
+        return self._pty.path
+
+    @property
+    def unplugged(self) -> bool:
+        return self._pty.closed
+
+    # -------------------------------------------------------------- lifecycle
+
+    def start(self) -> "CapBoardEmulator":
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name=f"capboard-emulator {self.path}", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._pty.close()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        self._pty.release()
+
+    def __enter__(self) -> "CapBoardEmulator":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # -------------------------------------------------------------- fault hooks
+
+    def set_stale(self, stale: bool = True) -> None:
+        """Stop printing lines (the board hangs) while the port stays open; False resumes."""
+        with self._lock:
+            self._stale = stale
+
+    def send_garbage(self, n: int = 1, kind: str | None = None) -> None:
+        """Print ``n`` invalid lines before the next data line (kinds cycle if not given)."""
+        if kind is not None and kind not in GARBAGE_KINDS:
+            raise ValueError(f"garbage kind must be one of {GARBAGE_KINDS}")
+        with self._lock:
+            for i in range(n):
+                self._garbage.append(kind or GARBAGE_KINDS[i % len(GARBAGE_KINDS)])
+
+    def timeout_reading(self, electrode: int, n: int = 1) -> None:
+        """The next ``n`` lines report -2 (CapacitiveSensor timeout) for ``electrode`` (1-based)."""
+        if not 1 <= electrode <= self.n_electrodes:
+            raise ValueError(f"electrode must be 1..{self.n_electrodes}")
+        with self._lock:
+            self._timeouts[electrode] = self._timeouts.get(electrode, 0) + n
+
+    def reset_board(self) -> None:
+        """The board restarts: prints its banner again and counts lines from 0."""
+        with self._lock:
+            self._reset = True
+
+    def unplug(self) -> None:
+        """Pull the USB cable: the pty is hung up; the reader sees a disconnect."""
+        self._pty.close()
+
+    # -------------------------------------------------------------- output
+
+    def _values(self) -> list[float]:
+        values = list(self.counts())
+        if len(values) != self.n_electrodes:
+            raise ValueError(f"counts() returned {len(values)} values, expected {self.n_electrodes}")
+        with self._lock:
+            for e in list(self._timeouts):
+                values[e - 1] = -2
+                self._timeouts[e] -= 1
+                if self._timeouts[e] <= 0:
+                    del self._timeouts[e]
+        return values
+
+    def _data_line(self, values: list[float]) -> bytes:
+        ms = int((time.monotonic() - self._t0) * 1000)
+        if self.line_format == "skingrip-v1":
+            return format_line(self._seq, ms, values)
+        fields = ["-2" if (v is None or (isinstance(v, float) and math.isnan(v))) else str(int(round(v))) for v in values]
+        if self.tsv_elapsed:
+            fields.insert(0, str(self._rng.randint(5, 40)))
+        return ("\t".join(fields) + "\r\n").encode("ascii")
+
+    def _garbage_line(self, kind: str) -> bytes:
+        if kind == "noise":
+            raw = bytes(self._rng.randrange(256) for _ in range(self._rng.randint(5, 60)))
+            return raw.replace(b"\n", b"?") + b"\r\n"
+        good = format_line(self._seq, 0, [100] * self.n_electrodes)
+        if kind == "partial":
+            if self.line_format == "capsense-tsv":
+                return b"\t".join([b"100"] * max(1, self.n_electrodes // 2)) + b"\r\n"
+            return good[len(good) // 2:]
+        if kind == "checksum":
+            if self.line_format == "capsense-tsv":
+                return b"12\tabc\t" + b"\t".join([b"100"] * self.n_electrodes) + b"\r\n"
+            star = good.rfind(b"*")
+            bad = (int(good[star + 1:star + 3], 16) ^ 0x5A)
+            return good[: star + 1] + b"%02X\r\n" % bad
+        # "fields": one reading too many
+        if self.line_format == "capsense-tsv":
+            return b"\t".join([b"100"] * (self.n_electrodes + 3)) + b"\r\n"
+        return format_line(self._seq, 0, [100] * (self.n_electrodes + 1))
+
+    def _banner(self) -> bytes:
+        return (f"# {self.line_format} board={self.board} electrodes={self.n_electrodes} "
+                f"rate_hz={self.rate_hz:g}\r\n").encode("ascii")
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        next_t = time.monotonic()
+        while not self._stop.is_set() and not self._pty.closed:
+            self._pty.read(0)  # drain anything the client wrote; the board ignores it
+            with self._lock:
+                stale = self._stale or self.error is not None
+                garbage, self._garbage = self._garbage, []
+                reset, self._reset = self._reset, False
+            if reset:
+                self._seq = 0
+                self._t0 = time.monotonic()
+                if self.banner:
+                    self._pty.write(self._banner())
+            if not stale:
+                try:
+                    values = self._values()
+                except BaseException as exc:  # the caller's source failed: go silent, keep it
+                    self.error = exc
+                else:
+                    out = b"".join(self._garbage_line(k) for k in garbage) + self._data_line(values)
+                    self._pty.write(out)
+                    self._seq += 1
+                    self.lines_sent += 1
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < -period:  # fell far behind (machine busy): don't burst, restart the schedule
+                next_t = time.monotonic()
+                delay = 0
+            self._stop.wait(max(0.0, delay))
+
+
+def slow_counts(n_electrodes: int, *, base: float = 300.0, swing: float = 120.0, period_s: float = 12.0,
+                seed: int = 0) -> Callable[[], list[float]]:
+    """A built-in source for ``skingrip emulate``: each electrode drifts slowly around ``base``."""
+    rng = random.Random(seed)
+    phases = [rng.uniform(0, 2 * math.pi) for _ in range(n_electrodes)]
+    t0 = time.monotonic()
+
+    def counts() -> list[float]:
+        t = time.monotonic() - t0
+        return [max(0.0, base + swing * math.sin(2 * math.pi * t / period_s + p) + rng.gauss(0, 4)) for p in phases]
+
+    return counts

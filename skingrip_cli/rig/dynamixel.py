@@ -1,0 +1,689 @@
+"""The SkinGrip's two tendon motors (Dynamixel XM430-W350-T) over dynamixel-sdk, Protocol 2.0.
+
+:class:`DynamixelTendonMotors` implements :class:`~skingrip_cli.rig.base.TendonMotors`. It
+uses the SDK as shipped (``PortHandler``, ``PacketHandler(2.0)``, ``GroupSyncWrite``,
+``GroupSyncRead``); nothing in it is patched.
+
+Connecting: open the port at the profile's baud rate; ping both IDs and check the model number
+(1020 = XM430-W350-T); refuse a motor that already reports a hardware error; with torque off,
+set Operating Mode (11), Return Delay Time (9) = 0 and Current Limit (38) (EEPROM, written only
+when they differ, to spare the EEPROM), Profile Velocity (112), Goal Current (102) and Goal
+Position (116) = Present Position (RAM, so enabling torque does not jerk the tendon); read the
+EEPROM values back; then Torque Enable (64) on.
+
+Every control tick: one sync write of Goal Position (116, 4 bytes) to both motors and one sync
+read of Present Current (126, 2 bytes) + Present Velocity (128, 4 bytes) + Present Position
+(132, 4 bytes), ten contiguous bytes from 126. The sync read is sent with ``GroupSyncRead`` and
+each status packet is collected with ``PacketHandler.readRx`` (exactly what
+``GroupSyncRead.rxPacket`` does) because that also returns the status error byte: its Alert bit
+(0x80) says the motor has a hardware error, which is then read from Hardware Error Status (70),
+decoded, and raised as :class:`MotorFault`.
+
+Communication failures (no status packet, corrupt status packet) are retried ``retries`` times,
+then raised as :class:`MotorCommError`; a lost port (USB unplugged) raises
+:class:`MotorsDisconnected` at once. A status packet with an error number (e.g. Access error
+for an EEPROM write with torque on) raises :class:`MotorRefused`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Iterable
+
+from skingrip_cli.errors import FaultError
+from skingrip_cli.rig.base import MotorState
+
+# ---------------------------------------------------------------- XM430-W350-T control table
+
+ADDR_MODEL_NUMBER = 0
+ADDR_FIRMWARE_VERSION = 6
+ADDR_ID = 7
+ADDR_BAUD_RATE = 8
+ADDR_RETURN_DELAY_TIME = 9
+ADDR_OPERATING_MODE = 11
+ADDR_CURRENT_LIMIT = 38
+ADDR_SHUTDOWN = 63
+ADDR_TORQUE_ENABLE = 64
+ADDR_HARDWARE_ERROR_STATUS = 70
+ADDR_GOAL_CURRENT = 102
+ADDR_PROFILE_VELOCITY = 112
+ADDR_GOAL_POSITION = 116
+ADDR_PRESENT_CURRENT = 126
+ADDR_PRESENT_VELOCITY = 128
+ADDR_PRESENT_POSITION = 132
+LEN_GOAL_POSITION = 4
+LEN_PRESENT = 10  # 126..135: current (2) + velocity (4) + position (4)
+
+OPERATING_MODES = {"current": 0, "velocity": 1, "position": 3, "extended_position": 4,
+                   "current_based_position": 5, "pwm": 16}
+HARDWARE_ERROR_BITS = {0: "input_voltage", 2: "overheating", 3: "motor_encoder", 4: "electrical_shock",
+                       5: "overload"}
+PACKET_ERRORS = {1: "result fail", 2: "instruction", 3: "CRC", 4: "data range", 5: "data length",
+                 6: "data limit", 7: "access"}
+ALERT_BIT = 0x80
+CURRENT_UNIT_MA = 2.69
+VELOCITY_UNIT_RPM = 0.229
+POSITION_MIN, POSITION_MAX = -1_048_575, 1_048_575
+XM430_W350_T = 1020
+
+
+def decode_hardware_error(bits: int) -> tuple[str, ...]:
+    """Names of the set bits of Hardware Error Status (address 70)."""
+    return tuple(name for bit, name in HARDWARE_ERROR_BITS.items() if bits & (1 << bit))
+
+
+def to_signed(value: int, size: int) -> int:
+    """A ``size``-byte register value as two's complement."""
+    nbits = 8 * size
+    value &= (1 << nbits) - 1
+    return value - (1 << nbits) if value & (1 << (nbits - 1)) else value
+
+
+def position_bytes(value: int) -> list[int]:
+    """Goal Position as the four little-endian bytes the sync write carries (two's complement)."""
+    return list((int(value) & 0xFFFFFFFF).to_bytes(4, "little"))
+
+
+# ---------------------------------------------------------------- errors
+
+
+class MotorError(FaultError):
+    """The tendon motors failed (exit 1)."""
+
+
+class MotorCommError(MotorError):
+    """No valid answer from a motor after the retries (or the port could not be used)."""
+
+    def __init__(self, message: str, *, motor_id: int | None = None, result: int | None = None, attempts: int = 0):
+        self.motor_id = motor_id
+        self.result = result
+        self.attempts = attempts
+        super().__init__(message)
+
+
+class MotorsDisconnected(MotorCommError):
+    """The serial port went away (U2D2 unplugged)."""
+
+
+class MotorRefused(MotorError):
+    """A motor answered with an error number (access, data range, ...)."""
+
+    def __init__(self, message: str, *, motor_id: int, address: int | None, error_number: int):
+        self.motor_id = motor_id
+        self.address = address
+        self.error_number = error_number
+        self.error_name = PACKET_ERRORS.get(error_number, f"error {error_number}")
+        super().__init__(message)
+
+
+class MotorModelMismatch(MotorError):
+    """A motor answered with another model number than the profile's."""
+
+
+class MotorFault(MotorError):
+    """A motor reports a hardware error (Hardware Error Status, address 70)."""
+
+    def __init__(self, motor_id: int, side: str, bits: int, state: MotorState | None = None):
+        self.motor_id = motor_id
+        self.side = side
+        self.bits = bits
+        self.names = decode_hardware_error(bits)
+        self.state = state
+        names = ", ".join(self.names) or "unknown bits"
+        super().__init__(
+            f"tendon motor {motor_id} ({side}) hardware error 0x{bits:02X}: {names}. The motor shuts its torque "
+            "off; remove the cause, then power-cycle or reboot it"
+        )
+
+
+class MotorGoalError(MotorError):
+    """A goal position outside the motor's range was asked for."""
+
+
+# ---------------------------------------------------------------- readings
+
+
+@dataclass(frozen=True)
+class MotorReading:
+    """One motor's share of a sync read."""
+
+    motor_id: int
+    position: int
+    velocity: int
+    """Present Velocity in 0.229 rpm units."""
+    current: int
+    """Present Current in 2.69 mA units."""
+    error: int
+    """The status packet's error byte (bit 7: Alert)."""
+    hardware_error: int = 0
+
+    @property
+    def current_ma(self) -> float:
+        return self.current * CURRENT_UNIT_MA
+
+    @property
+    def velocity_rpm(self) -> float:
+        return self.velocity * VELOCITY_UNIT_RPM
+
+    @property
+    def alert(self) -> bool:
+        return bool(self.error & ALERT_BIT)
+
+
+def decode_present(data: Iterable[int]) -> tuple[int, int, int]:
+    """(current, velocity, position) from the ten bytes read from address 126."""
+    b = bytes(data)
+    if len(b) != LEN_PRESENT:
+        raise ValueError(f"expected {LEN_PRESENT} bytes, got {len(b)}")
+    current = to_signed(int.from_bytes(b[0:2], "little"), 2)
+    velocity = to_signed(int.from_bytes(b[2:6], "little"), 4)
+    position = to_signed(int.from_bytes(b[6:10], "little"), 4)
+    return current, velocity, position
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """What ``probe`` found at one ID (doctor)."""
+
+    motor_id: int
+    side: str
+    answered: bool
+    model_number: int | None = None
+    firmware: int | None = None
+    hardware_error: int | None = None
+    detail: str = ""
+
+
+@dataclass
+class _Counters:
+    retries: int = 0
+    failures: int = 0
+    ticks: int = 0
+    faults: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------- the driver
+
+
+class DynamixelTendonMotors:
+    """Both tendon motors on one bus. Implements ``TendonMotors``.
+
+    Args:
+        port: serial device (U2D2), e.g. ``/dev/ttyUSB1`` or an emulator's ``/dev/pts/N``.
+        left_id, right_id: motor IDs.
+        baud: bus baud rate.
+        model_number: expected at address 0 (1020 = XM430-W350-T).
+        operating_mode: a key of :data:`OPERATING_MODES`.
+        current_limit_ma: Current Limit (38); also Goal Current (102) in current-based position mode.
+        profile_velocity: Profile Velocity (112), 0.229 rpm units.
+        open_position: goal of both motors with the fingers open (``open_fingers``, ``close``).
+        retries: extra attempts after a communication failure.
+        raise_on_fault: ``read_state`` raises :class:`MotorFault` on a hardware error (False:
+            report it in ``MotorState.hardware_error_*`` only).
+        connect: connect and configure now (else call :meth:`connect`).
+    """
+
+    def __init__(
+        self,
+        port: str,
+        *,
+        left_id: int = 1,
+        right_id: int = 2,
+        baud: int = 57600,
+        model_number: int = XM430_W350_T,
+        operating_mode: str = "current_based_position",
+        current_limit_ma: float | None = None,
+        profile_velocity: int | None = None,
+        open_position: int = 2048,
+        retries: int = 3,
+        raise_on_fault: bool = True,
+        open_wait_s: float = 1.5,
+        connect: bool = True,
+    ):
+        import dynamixel_sdk as sdk
+
+        if operating_mode not in OPERATING_MODES:
+            raise ValueError(f"operating_mode must be one of {sorted(OPERATING_MODES)}")
+        if left_id == right_id:
+            raise ValueError("left and right motors need distinct IDs")
+        self._sdk = sdk
+        self.port_name = port
+        self.left_id = int(left_id)
+        self.right_id = int(right_id)
+        self.baud = int(baud)
+        self.model_number = int(model_number)
+        self.operating_mode = operating_mode
+        self.current_limit_ma = current_limit_ma
+        self.profile_velocity = profile_velocity
+        self.open_position = int(open_position)
+        self.retries = max(0, int(retries))
+        self.raise_on_fault = raise_on_fault
+        self.open_wait_s = open_wait_s
+        self.counters = _Counters()
+        self.last_readings: dict[int, MotorReading] = {}
+        self._lock = threading.RLock()
+        self._port = None
+        self._ph = None
+        self._sync_write = None
+        self._sync_read = None
+        self._closed = False
+        self._torque = False
+        self.opened_on_close: bool | None = None
+        """After :meth:`close`: whether both motors reached the open position before torque off."""
+        import serial
+
+        self._serial_errors = (serial.SerialException, OSError)
+        if connect:
+            self.connect()
+
+    @classmethod
+    def from_profile(cls, motors, port: str | None = None, **kwargs) -> "DynamixelTendonMotors":
+        """From a profile's ``motors:`` section (``profiles.TendonMotors``); ``port`` overrides its port."""
+        return cls(
+            port or motors.port,
+            left_id=motors.ids.left,
+            right_id=motors.ids.right,
+            baud=motors.baud,
+            model_number=motors.model_number,
+            operating_mode=motors.operating_mode,
+            current_limit_ma=motors.current_limit_ma,
+            profile_velocity=motors.profile_velocity,
+            open_position=motors.open_position,
+            **kwargs,
+        )
+
+    @property
+    def ids(self) -> tuple[int, int]:
+        return (self.left_id, self.right_id)
+
+    def side(self, motor_id: int) -> str:
+        return "left" if motor_id == self.left_id else "right" if motor_id == self.right_id else "?"
+
+    # -------------------------------------------------------------- low level
+
+    def _open_port(self) -> None:
+        sdk = self._sdk
+        self._port = sdk.PortHandler(self.port_name)
+        self._ph = sdk.PacketHandler(2.0)
+        try:
+            opened = self._port.openPort() and self._port.setBaudRate(self.baud)
+        except self._serial_errors as exc:
+            raise MotorCommError(f"tendon motors: cannot open {self.port_name}: {exc}") from None
+        if not opened:
+            raise MotorCommError(f"tendon motors: cannot open {self.port_name} at {self.baud} baud")
+        self._sync_write = sdk.GroupSyncWrite(self._port, self._ph, ADDR_GOAL_POSITION, LEN_GOAL_POSITION)
+        self._sync_read = sdk.GroupSyncRead(self._port, self._ph, ADDR_PRESENT_CURRENT, LEN_PRESENT)
+        for mid in self.ids:
+            self._sync_read.addParam(mid)
+
+    def _lost(self, exc: BaseException, what: str) -> MotorsDisconnected:
+        return MotorsDisconnected(f"tendon motors: port {self.port_name} lost during {what}: {exc}")
+
+    def _txrx(self, what: str, motor_id: int, fn, *args, check_alert: bool = True, address: int | None = None):
+        """Call an SDK TxRx function with retries; returns (value | None, error byte)."""
+        sdk = self._sdk
+        result = None
+        for attempt in range(1, self.retries + 2):
+            if self._port is None:
+                raise MotorCommError(f"tendon motors: {what}: the port is closed", motor_id=motor_id)
+            self._port.is_using = False  # a previous exception may have left the SDK's flag set
+            try:
+                out = fn(self._port, motor_id, *args)
+            except self._serial_errors as exc:
+                raise self._lost(exc, what) from None
+            if len(out) == 3:
+                value, result, error = out
+            else:
+                value, (result, error) = None, out
+            if result == sdk.COMM_SUCCESS:
+                number = error & ~ALERT_BIT
+                if number == 3 and attempt <= self.retries:  # the motor got a corrupt instruction: resend
+                    self.counters.retries += 1
+                    continue
+                if number:
+                    raise MotorRefused(
+                        f"tendon motor {motor_id} ({self.side(motor_id)}) refused {what}: "
+                        f"{PACKET_ERRORS.get(number, number)} error"
+                        + (" (EEPROM is writable only with torque off)" if number == 7 and address is not None
+                           and address < 64 else ""),
+                        motor_id=motor_id, address=address, error_number=number,
+                    )
+                if check_alert and error & ALERT_BIT:
+                    self._raise_fault(motor_id)
+                return value, error
+            if attempt <= self.retries:
+                self.counters.retries += 1
+        self.counters.failures += 1
+        raise MotorCommError(
+            f"tendon motor {motor_id} ({self.side(motor_id)}) on {self.port_name}: {what} failed after "
+            f"{self.retries + 1} attempts: {self._ph.getTxRxResult(result)}",
+            motor_id=motor_id, result=result, attempts=self.retries + 1,
+        )
+
+    def _raise_fault(self, motor_id: int, state: MotorState | None = None) -> None:
+        bits = self.hardware_error(motor_id)
+        self.counters.faults[motor_id] = bits
+        raise MotorFault(motor_id, self.side(motor_id), bits, state)
+
+    def hardware_error(self, motor_id: int) -> int:
+        """Hardware Error Status (70) of one motor."""
+        with self._lock:
+            value, _ = self._txrx("read of Hardware Error Status", motor_id, self._ph.read1ByteTxRx,
+                                  ADDR_HARDWARE_ERROR_STATUS, check_alert=False)
+            return int(value)
+
+    def read_register(self, motor_id: int, address: int, size: int, *, signed: bool = False,
+                      check_alert: bool = True) -> int:
+        """Read a 1-, 2- or 4-byte register (with retries)."""
+        fn = {1: self._ph.read1ByteTxRx, 2: self._ph.read2ByteTxRx, 4: self._ph.read4ByteTxRx}[size]
+        with self._lock:
+            value, _ = self._txrx(f"read of address {address}", motor_id, fn, address, check_alert=check_alert,
+                                  address=address)
+        return to_signed(value, size) if signed else int(value)
+
+    def write_register(self, motor_id: int, address: int, size: int, value: int, *, check_alert: bool = True) -> None:
+        """Write a 1-, 2- or 4-byte register and check the status (with retries)."""
+        fn = {1: self._ph.write1ByteTxRx, 2: self._ph.write2ByteTxRx, 4: self._ph.write4ByteTxRx}[size]
+        raw = int(value) & ((1 << (8 * size)) - 1)
+        with self._lock:
+            self._txrx(f"write of {value} to address {address}", motor_id, fn, address, raw,
+                       check_alert=check_alert, address=address)
+
+    def ping(self, motor_id: int) -> int:
+        """Ping; returns the model number."""
+        with self._lock:
+            value, _ = self._txrx("ping", motor_id, self._ph.ping, check_alert=False)
+        return int(value)
+
+    def reboot(self, motor_id: int) -> None:
+        """REBOOT instruction: clears a hardware error; the motor comes back with torque off."""
+        with self._lock:
+            self._txrx("reboot", motor_id, self._ph.reboot, check_alert=False)
+            self._torque = False
+
+    # -------------------------------------------------------------- connect / configure
+
+    def connect(self) -> None:
+        """Open, ping and check both motors, configure them, enable torque."""
+        with self._lock:
+            self._open_port()
+            try:
+                for mid in self.ids:
+                    try:
+                        model = self.ping(mid)
+                    except MotorsDisconnected:
+                        raise
+                    except MotorCommError as exc:
+                        raise MotorCommError(
+                            f"tendon motor {mid} ({self.side(mid)}) does not answer on {self.port_name} at "
+                            f"{self.baud} baud (powered? right ID and baud rate?)",
+                            motor_id=mid, result=exc.result, attempts=exc.attempts,
+                        ) from None
+                    if model != self.model_number:
+                        raise MotorModelMismatch(
+                            f"tendon motor {mid} ({self.side(mid)}) is model {model}, the profile expects "
+                            f"{self.model_number} (XM430-W350-T)"
+                        )
+                    bits = self.hardware_error(mid)
+                    if bits:
+                        raise MotorFault(mid, self.side(mid), bits)
+                self.configure()
+            except BaseException:
+                self._close_port()
+                raise
+
+    def configure(self) -> None:
+        """Torque off, settings, read back, torque on (also after a :meth:`reboot`)."""
+        mode = OPERATING_MODES[self.operating_mode]
+        with self._lock:
+            for mid in self.ids:
+                self.write_register(mid, ADDR_TORQUE_ENABLE, 1, 0)
+            self._torque = False
+            for mid in self.ids:
+                self._ensure(mid, ADDR_OPERATING_MODE, 1, mode)
+                self._ensure(mid, ADDR_RETURN_DELAY_TIME, 1, 0)
+                if self.current_limit_ma is not None:
+                    units = int(round(self.current_limit_ma / CURRENT_UNIT_MA))
+                    self._ensure(mid, ADDR_CURRENT_LIMIT, 2, units)
+                    if mode in (0, 5):
+                        self.write_register(mid, ADDR_GOAL_CURRENT, 2, units)
+                if self.profile_velocity is not None:
+                    self.write_register(mid, ADDR_PROFILE_VELOCITY, 4, int(self.profile_velocity))
+                present = self.read_register(mid, ADDR_PRESENT_POSITION, 4, signed=True)
+                self.write_register(mid, ADDR_GOAL_POSITION, 4, present)
+            for mid in self.ids:
+                self.write_register(mid, ADDR_TORQUE_ENABLE, 1, 1)
+            self._torque = True
+
+    def _ensure(self, motor_id: int, address: int, size: int, value: int) -> None:
+        """Write an EEPROM register only if it differs, then read it back."""
+        if self.read_register(motor_id, address, size) == value:
+            return
+        self.write_register(motor_id, address, size, value)
+        got = self.read_register(motor_id, address, size)
+        if got != value:
+            raise MotorCommError(
+                f"tendon motor {motor_id} ({self.side(motor_id)}): address {address} reads {got} after writing {value}",
+                motor_id=motor_id,
+            )
+
+    # -------------------------------------------------------------- TendonMotors
+
+    def write_goals(self, left: int, right: int) -> None:
+        """Goal Position of both motors in one sync write (motor units)."""
+        for name, v in (("left", left), ("right", right)):
+            if isinstance(v, bool) or int(v) != v or not POSITION_MIN <= int(v) <= POSITION_MAX:
+                raise MotorGoalError(f"{name} goal position {v!r} is outside {POSITION_MIN}..{POSITION_MAX}")
+        sdk = self._sdk
+        with self._lock:
+            if self._port is None:
+                raise MotorCommError("tendon motors: write_goals on a closed port")
+            gsw = self._sync_write
+            gsw.clearParam()
+            gsw.addParam(self.left_id, position_bytes(left))
+            gsw.addParam(self.right_id, position_bytes(right))
+            result = None
+            for attempt in range(1, self.retries + 2):
+                self._port.is_using = False
+                try:
+                    result = gsw.txPacket()
+                except self._serial_errors as exc:
+                    raise self._lost(exc, "sync write") from None
+                if result == sdk.COMM_SUCCESS:
+                    return
+                if attempt <= self.retries:
+                    self.counters.retries += 1
+            self.counters.failures += 1
+            raise MotorCommError(f"tendon motors: sync write of goal positions failed: {self._ph.getTxRxResult(result)}",
+                                 result=result, attempts=self.retries + 1)
+
+    def _sync_read_once(self) -> tuple[int, dict[int, MotorReading] | None]:
+        sdk = self._sdk
+        self._port.is_using = False
+        try:
+            result = self._sync_read.txPacket()
+            if result != sdk.COMM_SUCCESS:
+                return result, None
+            readings = {}
+            for mid in self.ids:
+                data, result, error = self._ph.readRx(self._port, mid, LEN_PRESENT)
+                if result != sdk.COMM_SUCCESS:
+                    return result, None
+                current, velocity, position = decode_present(data)
+                readings[mid] = MotorReading(mid, position, velocity, current, error)
+        except self._serial_errors as exc:
+            raise self._lost(exc, "sync read") from None
+        finally:
+            self._port.is_using = False
+        return sdk.COMM_SUCCESS, readings
+
+    def read_readings(self, *, raise_on_fault: bool | None = None) -> dict[int, MotorReading]:
+        """Sync read of both motors (with retries). Hardware errors are read when the Alert bit is set."""
+        raise_on_fault = self.raise_on_fault if raise_on_fault is None else raise_on_fault
+        with self._lock:
+            if self._port is None:
+                raise MotorCommError("tendon motors: read on a closed port")
+            result = None
+            readings = None
+            for attempt in range(1, self.retries + 2):
+                result, readings = self._sync_read_once()
+                if readings is not None:
+                    break
+                if attempt <= self.retries:
+                    self.counters.retries += 1
+            if readings is None:
+                self.counters.failures += 1
+                raise MotorCommError(
+                    f"tendon motors on {self.port_name}: sync read failed after {self.retries + 1} attempts: "
+                    f"{self._ph.getTxRxResult(result)}", result=result, attempts=self.retries + 1)
+            for mid, r in list(readings.items()):
+                number = r.error & ~ALERT_BIT
+                if number:
+                    raise MotorRefused(f"tendon motor {mid} ({self.side(mid)}) refused the sync read: "
+                                       f"{PACKET_ERRORS.get(number, number)} error",
+                                       motor_id=mid, address=ADDR_PRESENT_CURRENT, error_number=number)
+                if r.alert:
+                    bits = self.hardware_error(mid)
+                    self.counters.faults[mid] = bits
+                    readings[mid] = MotorReading(mid, r.position, r.velocity, r.current, r.error, bits)
+            self.counters.ticks += 1
+            self.last_readings = readings
+            if raise_on_fault:
+                for mid in self.ids:
+                    if readings[mid].hardware_error:
+                        raise MotorFault(mid, self.side(mid), readings[mid].hardware_error, self._state(readings))
+            return readings
+
+    def _state(self, readings: dict[int, MotorReading]) -> MotorState:
+        left, right = readings[self.left_id], readings[self.right_id]
+        return MotorState(
+            present_left=left.position,
+            present_right=right.position,
+            current_left_ma=left.current_ma,
+            current_right_ma=right.current_ma,
+            hardware_error_left=left.hardware_error,
+            hardware_error_right=right.hardware_error,
+        )
+
+    def read_state(self) -> MotorState:
+        """Present position, current and hardware error of both motors (one sync read).
+
+        Raises :class:`MotorFault` (with the decoded bits) if a motor reports a hardware error
+        and ``raise_on_fault`` is set.
+        """
+        return self._state(self.read_readings())
+
+    def open_fingers(self) -> None:
+        """Both goals to the profile's open position (θ = 0)."""
+        self.write_goals(self.open_position, self.open_position)
+
+    def _wait_open(self, tolerance: int = 30) -> bool:
+        deadline = time.monotonic() + self.open_wait_s
+        while time.monotonic() < deadline:
+            readings = self.read_readings(raise_on_fault=False)
+            if any(r.hardware_error for r in readings.values()):
+                return False  # in shutdown: it will not move
+            if all(abs(r.position - self.open_position) <= tolerance for r in readings.values()):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def close(self) -> None:
+        """Open the fingers, wait briefly for them, torque off, release the port. Idempotent.
+
+        Every step is tried even if an earlier one failed; the port is always released. The
+        first failure is raised afterwards.
+        """
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            problems: list[BaseException] = []
+            if self._port is not None:
+                try:
+                    self.open_fingers()
+                    self.opened_on_close = self._wait_open()
+                except MotorError as exc:
+                    problems.append(exc)
+                if not isinstance(problems[0] if problems else None, MotorsDisconnected):
+                    for mid in self.ids:
+                        try:
+                            self.write_register(mid, ADDR_TORQUE_ENABLE, 1, 0, check_alert=False)
+                        except MotorError as exc:
+                            problems.append(exc)
+                self._torque = False
+            self._close_port()
+            if problems:
+                raise problems[0]
+
+    def _close_port(self) -> None:
+        if self._port is not None:
+            try:
+                self._port.closePort()
+            except Exception:
+                pass
+        self._port = None
+
+    def __enter__(self) -> "DynamixelTendonMotors":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------- probe (doctor)
+
+
+def probe(port: str, ids: dict[str, int], *, baud: int, model_number: int = XM430_W350_T,
+          retries: int = 1) -> list[ProbeResult]:
+    """Ping each motor, read its model, firmware and hardware error. Changes nothing on the motors.
+
+    Raises :class:`MotorCommError` if the port cannot be opened.
+    """
+    import serial
+    import dynamixel_sdk as sdk
+
+    ph = sdk.PacketHandler(2.0)
+    port_h = sdk.PortHandler(port)
+    errors = (serial.SerialException, OSError)
+    try:
+        if not (port_h.openPort() and port_h.setBaudRate(baud)):
+            raise MotorCommError(f"cannot open {port} at {baud} baud")
+    except errors as exc:
+        raise MotorCommError(f"cannot open {port}: {exc}") from None
+    results = []
+    try:
+        for side, mid in ids.items():
+            def call(fn, *args):
+                out = None
+                for _ in range(retries + 1):
+                    port_h.is_using = False
+                    out = fn(port_h, mid, *args)
+                    if out[-2] == sdk.COMM_SUCCESS:
+                        return out
+                return out
+
+            try:
+                model, result, _ = call(ph.ping)
+                if result != sdk.COMM_SUCCESS:
+                    results.append(ProbeResult(mid, side, False, detail=ph.getTxRxResult(result)))
+                    continue
+                fw, r2, _ = call(ph.read1ByteTxRx, ADDR_FIRMWARE_VERSION)
+                hw, r3, _ = call(ph.read1ByteTxRx, ADDR_HARDWARE_ERROR_STATUS)
+            except errors as exc:
+                results.append(ProbeResult(mid, side, False, detail=f"port lost: {exc}"))
+                break
+            results.append(ProbeResult(
+                mid, side, True, model_number=model,
+                firmware=fw if r2 == sdk.COMM_SUCCESS else None,
+                hardware_error=hw if r3 == sdk.COMM_SUCCESS else None,
+                detail="model matches" if model == model_number else f"model {model}, expected {model_number}",
+            ))
+    finally:
+        try:
+            port_h.closePort()
+        except Exception:
+            pass
+    return results
