@@ -256,6 +256,8 @@ class CapBoardReader:
     ):
         if line_format not in LINE_FORMATS:
             raise ValueError(f"unknown line format {line_format!r}")
+        import termios
+
         import serial  # pyserial
 
         self.port = port
@@ -263,7 +265,7 @@ class CapBoardReader:
         self.baud = baud
         self.line_format = line_format
         self.counts_max = counts_max
-        self._serial_exc = (serial.SerialException, OSError)
+        self._serial_exc = (serial.SerialException, OSError, termios.error)
         self._lock = threading.Lock()
         self._first = threading.Event()
         self._stop = threading.Event()
@@ -301,12 +303,13 @@ class CapBoardReader:
         if not self._first.wait(first_line_timeout_s):
             got = self.bytes_received
             self.close()
-            hint = (
-                f"{got} bytes arrived but no valid {line_format} line with {self.n_electrodes} readings "
-                f"(wrong baud rate {baud}, line format or electrode count?)"
-                if got
-                else "nothing arrived (firmware not flashed, board not powered, or wrong port?)"
-            )
+            if self.garbage_lines or (got and not self.info_lines):
+                hint = (f"{got} bytes arrived but no valid {line_format} line with {self.n_electrodes} readings "
+                        f"(wrong baud rate {baud}, line format or electrode count?)")
+            elif self.info_lines:
+                hint = f"the board is alive ({self.last_info!r}) but sends no readings"
+            else:
+                hint = "nothing arrived (firmware not flashed, board not powered, or wrong port?)"
             raise SensorNoData(f"capacitance board on {port}: no data within {first_line_timeout_s:g} s: {hint}")
         with self._lock:
             if self._error is not None and self._newest is None:

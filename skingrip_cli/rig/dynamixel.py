@@ -272,9 +272,12 @@ class DynamixelTendonMotors:
         self._torque = False
         self.opened_on_close: bool | None = None
         """After :meth:`close`: whether both motors reached the open position before torque off."""
+        import termios
+
         import serial
 
-        self._serial_errors = (serial.SerialException, OSError)
+        # a hung-up port shows up as any of these (termios.error is not an OSError)
+        self._serial_errors = (serial.SerialException, OSError, termios.error)
         if connect:
             self.connect()
 
@@ -642,12 +645,14 @@ def probe(port: str, ids: dict[str, int], *, baud: int, model_number: int = XM43
 
     Raises :class:`MotorCommError` if the port cannot be opened.
     """
-    import serial
+    import termios
+
     import dynamixel_sdk as sdk
+    import serial
 
     ph = sdk.PacketHandler(2.0)
     port_h = sdk.PortHandler(port)
-    errors = (serial.SerialException, OSError)
+    errors = (serial.SerialException, OSError, termios.error)
     try:
         if not (port_h.openPort() and port_h.setBaudRate(baud)):
             raise MotorCommError(f"cannot open {port} at {baud} baud")

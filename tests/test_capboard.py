@@ -1,0 +1,243 @@
+"""Capacitance board: the line format, the parser, and the pyserial reader against the emulator."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from skingrip_cli.errors import FaultError
+from skingrip_cli.profiles import load_profile
+from skingrip_cli.rig.base import CapSample
+from skingrip_cli.rig.capboard import (
+    CapBoardReader,
+    CapLine,
+    InfoLine,
+    LineError,
+    SensorDisconnected,
+    SensorNoData,
+    SensorOpenError,
+    checksum,
+    format_line,
+    parse_line,
+)
+from skingrip_cli.rig.capboard_emulator import CapBoardEmulator
+
+
+def wait_until(pred, timeout=5.0, poll=0.01):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(poll)
+    return bool(pred())
+
+
+def constant(n, value=300.0):
+    return lambda: [value + i for i in range(n)]
+
+
+# ---------------------------------------------------------------- the format
+
+
+def test_format_line_matches_the_documented_example():
+    line = format_line(42, 4200, [512, 498, 530, 0, 0, 0, -2, 77])
+    body = b"SG,42,4200,512,498,530,0,0,0,-2,77"
+    assert line == b"$" + body + b"*%02X\r\n" % checksum(body)
+    assert line.startswith(b"$SG,42,4200,") and line.endswith(b"\r\n")
+
+
+def test_parse_valid_line_with_timeout_reading():
+    parsed = parse_line(format_line(7, 1234, [10, 20, -2, 40, 50, 60, 70, 80]), n_electrodes=8)
+    assert isinstance(parsed, CapLine)
+    assert parsed.seq == 7 and parsed.board_ms == 1234
+    assert parsed.values[:2] == (10.0, 20.0)
+    assert math.isnan(parsed.values[2])
+    assert parsed.codes == (3,)
+
+
+def test_parse_accepts_lowercase_checksum_and_bare_newline():
+    line = format_line(1, 2, [5, 6, 7, 8, 9, 10])
+    star = line.rfind(b"*")
+    lower = line[: star + 1] + line[star + 1: star + 3].lower() + b"\n"
+    assert parse_line(lower, n_electrodes=6).values == (5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
+
+
+@pytest.mark.parametrize(
+    "raw, reason",
+    [
+        (b"SG,1,2,3,4,5,6,7,8,9,10*00\r\n", "does not start"),
+        (b"$SG,1,2,3,4,5,6,7,8,9,10\r\n", "no checksum"),
+        (b"$SG,1,2,3,4,5,6,7,8,9,10*G1\r\n", "two hex"),
+        (b"", "empty"),
+        (b"\xff\xfe\x00garbage\r\n", "does not start"),
+        (b"$SG," + b"1," * 200 + b"1*00\r\n", "too long"),
+    ],
+)
+def test_parse_rejects_malformed_lines(raw, reason):
+    with pytest.raises(LineError, match=reason):
+        parse_line(raw, n_electrodes=8)
+
+
+def test_parse_rejects_bad_checksum_and_wrong_count():
+    good = format_line(3, 4, [1] * 8)
+    star = good.rfind(b"*")
+    bad = good[: star + 1] + b"%02X\r\n" % (int(good[star + 1: star + 3], 16) ^ 1)
+    with pytest.raises(LineError, match="checksum mismatch"):
+        parse_line(bad, n_electrodes=8)
+    with pytest.raises(LineError, match="7 readings, expected 8"):
+        parse_line(format_line(3, 4, [1] * 7), n_electrodes=8)
+    with pytest.raises(LineError, match="above the board's maximum"):
+        parse_line(format_line(3, 4, [70000] + [1] * 7), n_electrodes=8, counts_max=65535)
+
+
+def test_parse_info_line():
+    parsed = parse_line(b"# skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10\r\n")
+    assert parsed == InfoLine("skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10")
+
+
+def test_capsense_tsv_with_and_without_elapsed_ms():
+    with_ms = parse_line(b"12\t300\t-2\t310\r\n", n_electrodes=3, line_format="capsense-tsv")
+    assert with_ms.elapsed_ms == 12.0 and with_ms.values[0] == 300.0 and math.isnan(with_ms.values[1])
+    assert with_ms.codes == (2,) and with_ms.seq is None
+    plain = parse_line(b"300\t305\t310\n", n_electrodes=3, line_format="capsense-tsv")
+    assert plain.values == (300.0, 305.0, 310.0) and plain.elapsed_ms is None
+    with pytest.raises(LineError):
+        parse_line(b"300\t305\n", n_electrodes=3, line_format="capsense-tsv")
+    with pytest.raises(LineError):
+        parse_line(b"12\tabc\t305\t310\n", n_electrodes=3, line_format="capsense-tsv")
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seq=st.integers(0, 2**32 - 1),
+    ms=st.integers(0, 2**32 - 1),
+    values=st.lists(st.one_of(st.integers(0, 65535), st.just(-2)), min_size=1, max_size=16),
+)
+def test_format_parse_round_trip(seq, ms, values):
+    parsed = parse_line(format_line(seq, ms, values), n_electrodes=len(values))
+    assert parsed.seq == seq and parsed.board_ms == ms
+    for v, got in zip(values, parsed.values):
+        assert (math.isnan(got) if v < 0 else got == v)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=80))
+def test_parser_never_crashes_on_noise(raw):
+    try:
+        parse_line(raw, n_electrodes=8)
+    except LineError:
+        pass
+
+
+# ---------------------------------------------------------------- the reader over pyserial
+
+
+def test_reader_reads_newest_unread_sample():
+    with CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50) as emu:
+        with CapBoardReader(emu.path, 8, first_line_timeout_s=5) as reader:
+            assert wait_until(lambda: reader.samples >= 5)
+            before = time.monotonic()
+            s = reader.read()
+            assert isinstance(s, CapSample)
+            assert s.raw == tuple(300.0 + i for i in range(8))
+            assert s.t <= before  # host arrival time, monotonic clock
+            assert s.seq >= 4  # the newest, not the first: older unread samples are skipped
+            assert wait_until(lambda: reader.samples >= 10)
+            s2 = reader.read()
+            assert s2 is not None and s2.seq > s.seq and s2.t > s.t
+            emu.set_stale(True)  # the board goes quiet: once drained, read() says None
+            time.sleep(0.1)
+            reader.read()
+            assert reader.read() is None
+
+
+def test_reader_skips_garbage_and_turns_minus_two_into_nan():
+    with CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50) as emu:
+        with CapBoardReader(emu.path, 8) as reader:
+            emu.send_garbage(4)  # noise, partial, bad checksum, wrong field count
+            emu.timeout_reading(3, n=1000)
+            assert wait_until(lambda: reader.garbage_lines >= 4 and reader.invalid_readings >= 3)
+            assert wait_until(lambda: (s := reader.read()) is not None and math.isnan(s.raw[2]))
+            s = None
+            while s is None:
+                s = reader.read()
+            assert math.isnan(s.raw[2]) and s.raw[0] == 300.0
+            assert reader.connected
+
+
+def test_reader_measures_the_rate():
+    with CapBoardEmulator(constant(6), n_electrodes=6, rate_hz=20) as emu:
+        with CapBoardReader(emu.path, 6) as reader:
+            assert wait_until(lambda: reader.samples >= 12)
+            assert 10 <= reader.rate_hz <= 40
+
+
+def test_reader_reports_disconnect_as_typed_error():
+    with CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50) as emu:
+        reader = CapBoardReader(emu.path, 8)
+        assert wait_until(lambda: reader.samples >= 2)
+        emu.unplug()
+        assert wait_until(lambda: not reader.connected)
+        with pytest.raises(SensorDisconnected) as info:
+            reader.read()
+        assert isinstance(info.value, FaultError) and info.value.exit_code == 1
+        reader.close()
+
+
+def test_reader_times_out_when_the_board_says_nothing():
+    emu = CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50, banner=False)
+    emu.set_stale(True)
+    with emu:
+        with pytest.raises(SensorNoData, match="nothing arrived"):
+            CapBoardReader(emu.path, 8, first_line_timeout_s=0.3)
+
+
+def test_reader_wrong_electrode_count_is_no_data_with_a_hint():
+    with CapBoardEmulator(constant(6), n_electrodes=6, rate_hz=50) as emu:
+        with pytest.raises(SensorNoData, match="no valid skingrip-v1 line with 8 readings"):
+            CapBoardReader(emu.path, 8, first_line_timeout_s=0.4)
+
+
+def test_reader_open_error_on_missing_port(tmp_path):
+    with pytest.raises(SensorOpenError, match="cannot open"):
+        CapBoardReader(str(tmp_path / "ttyUSB9"), 8)
+
+
+def test_reader_counts_board_reset():
+    with CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50) as emu:
+        with CapBoardReader(emu.path, 8) as reader:
+            assert wait_until(lambda: reader.samples >= 3)
+            emu.reset_board()
+            assert wait_until(lambda: reader.board_resets == 1 and reader.info_lines >= 1)
+            assert "skingrip-v1" in reader.last_info
+
+
+def test_reader_capsense_tsv_from_profile_settings():
+    profile = load_profile("baseline")
+    emu = CapBoardEmulator(constant(6), n_electrodes=6, rate_hz=50, line_format="capsense-tsv")
+    with emu:
+        reader = CapBoardReader(emu.path, profile.n_electrodes, line_format="capsense-tsv")
+        try:
+            seqs = []
+            deadline = time.monotonic() + 5
+            while len(seqs) < 3 and time.monotonic() < deadline:
+                s = reader.read()
+                if s is not None:
+                    assert s.raw == tuple(300.0 + i for i in range(6))
+                    seqs.append(s.seq)
+                time.sleep(0.01)
+            assert len(seqs) == 3 and seqs == sorted(set(seqs))  # host-numbered, increasing
+        finally:
+            reader.close()
+
+
+def test_reader_from_profile_uses_profile_port_override():
+    profile = load_profile("skingrip")
+    with CapBoardEmulator.from_profile(profile, constant(8)) as emu:
+        with CapBoardReader.from_profile(profile, port=emu.path) as reader:
+            assert reader.n_electrodes == 8 and reader.baud == profile.capacitance.baud
+            assert wait_until(lambda: reader.read() is not None)

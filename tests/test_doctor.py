@@ -1,0 +1,160 @@
+"""skingrip doctor: passes against the emulators, names each missing part otherwise."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from skingrip_cli.doctor import (
+    FAIL,
+    LATENCY_UDEV_RULE,
+    PASS,
+    SKIP,
+    all_passed,
+    check_latency_timer,
+    check_motors,
+    check_port_access,
+    check_robot,
+    check_sensor_rate,
+    run_doctor,
+)
+from skingrip_cli.profiles import load_profile, load_robot_profile
+from skingrip_cli.rig.capboard_emulator import CapBoardEmulator
+from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
+from skingrip_cli.rig.stretch import StretchRobot
+from skingrip_cli.rig.stretch_standin import StretchStandIn
+
+SKINGRIP = load_profile("skingrip")
+BASELINE = load_profile("baseline")
+ROBOT = load_robot_profile()
+
+
+def counts8():
+    return [400.0] * 8
+
+
+@pytest.fixture
+def emulators():
+    cap = CapBoardEmulator.from_profile(SKINGRIP, counts8).start()
+    bus = DynamixelBusEmulator.from_profile(SKINGRIP.motors).start()
+    yield cap, bus
+    cap.stop()
+    bus.stop()
+
+
+def standin_robot(**kw):
+    return lambda: StretchRobot(StretchStandIn(**kw), ROBOT)
+
+
+def test_doctor_passes_against_the_emulators(emulators, tmp_path):
+    cap, bus = emulators
+    checks = run_doctor(SKINGRIP, ROBOT, capacitance_port=cap.path, motor_port=bus.path,
+                        robot_factory=standin_robot(), sensor_seconds=1.2, sysfs_root=tmp_path)
+    assert all_passed(checks), [c for c in checks if c.status == FAIL]
+    by_name = {(c.part.split(" ")[0], c.name): c for c in checks}
+    assert by_name[("capacitance", "sensor rate")].status == PASS
+    assert "Hz" in by_name[("capacitance", "sensor rate")].detail
+    assert by_name[("tendon", "motor 1 (left)")].status == PASS
+    assert "1020" in by_name[("tendon", "motor 2 (right)")].detail
+    assert by_name[("tendon", "latency timer")].status == SKIP  # a pty has none
+    assert by_name[("Stretch", "robot")].status == PASS
+
+
+def test_doctor_names_every_missing_part(tmp_path, monkeypatch):
+    monkeypatch.delenv("HELLO_FLEET_PATH", raising=False)
+    monkeypatch.delenv("HELLO_FLEET_ID", raising=False)
+    checks = run_doctor(SKINGRIP, ROBOT, capacitance_port=str(tmp_path / "ttyUSB0"),
+                        motor_port=str(tmp_path / "ttyUSB1"), sysfs_root=tmp_path)
+    assert not all_passed(checks)
+    failed = {c.part: c for c in checks if c.status == FAIL}
+    assert any(p.startswith("capacitance board (arduino-nano)") for p in failed)
+    assert any(p.startswith("tendon motors (U2D2)") for p in failed)
+    assert "Stretch RE1 robot" in failed and "HELLO_FLEET_PATH" in failed["Stretch RE1 robot"].detail
+    for c in failed.values():
+        assert c.fix, c
+    # the checks that need a missing port are skipped, not failed again
+    assert {c.name for c in checks if c.status == SKIP} == {"sensor rate", "motors"}
+
+
+def test_baseline_profile_has_no_motor_checks(tmp_path):
+    checks = run_doctor(BASELINE, capacitance_port=str(tmp_path / "ttyACM0"), check_robot_too=False)
+    assert [c.part.split(" ")[0] for c in checks] == ["capacitance", "capacitance"]
+    assert "teensy-lc" in checks[0].part
+
+
+def test_latency_timer(tmp_path):
+    port = tmp_path / "ttyUSB7"
+    port.write_text("")
+    timer = tmp_path / "sys" / "bus" / "usb-serial" / "devices" / "ttyUSB7" / "latency_timer"
+    timer.parent.mkdir(parents=True)
+    timer.write_text("16\n")
+    c = check_latency_timer("tendon motors", str(port), sysfs_root=tmp_path / "sys")
+    assert c.status == FAIL and "16 ms" in c.detail
+    assert LATENCY_UDEV_RULE in c.fix and str(timer) in c.fix
+    timer.write_text("1\n")
+    assert check_latency_timer("tendon motors", str(port), sysfs_root=tmp_path / "sys").status == PASS
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can open anything")
+def test_permission_failure_says_which_group(tmp_path):
+    port = tmp_path / "ttyUSB3"
+    port.write_text("")
+    port.chmod(0o000)
+    c = check_port_access("capacitance board", str(port))
+    assert c.status == FAIL and "usermod -aG" in c.fix
+    port.chmod(0o600)
+    assert check_port_access("capacitance board", str(port)).status == PASS
+
+
+def test_motor_check_reports_wrong_model_and_hardware_error():
+    with DynamixelBusEmulator((1, 2), model_number=1060) as emu:
+        emu.inject_overload(2)
+        checks = check_motors("tendon motors", emu.path, ids={"left": 1, "right": 2}, baud=57600)
+    assert [c.status for c in checks] == [FAIL, FAIL]
+    assert "model 1060" in checks[0].detail
+    with DynamixelBusEmulator((1,)) as emu:
+        emu.inject_overload(1)
+        checks = check_motors("tendon motors", emu.path, ids={"left": 1, "right": 2}, baud=57600)
+    assert checks[0].status == FAIL and "overload" in checks[0].detail
+    assert checks[1].status == FAIL and "does not answer" in checks[1].detail
+
+
+def test_sensor_rate_off_target_fails():
+    with CapBoardEmulator(counts8, n_electrodes=8, rate_hz=4) as cap:
+        c = check_sensor_rate("capacitance board", cap.path, n_electrodes=8, baud=115200, rate_hz=10, seconds=1.0)
+    assert c.status == FAIL and "expected 10 Hz" in c.detail
+
+
+def test_runstopped_robot_fails():
+    def factory():
+        body = StretchStandIn()
+        body.press_runstop()
+        return StretchRobot(body, ROBOT)
+
+    c = check_robot("Stretch RE1 robot", factory)
+    assert c.status == FAIL and "runstop" in c.detail and "release" in c.fix
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "skingrip_cli", "doctor", *args], capture_output=True, text=True,
+                          timeout=60)
+
+
+def test_cli_doctor_exit_codes(emulators, tmp_path):
+    cap, bus = emulators
+    ok = _cli("--capacitance-port", cap.path, "--motor-port", bus.path, "--no-robot", "--sensor-seconds", "1")
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert "FAIL" not in ok.stdout and "motor 2 (right)" in ok.stdout
+    bad = _cli("--capacitance-port", str(tmp_path / "ttyUSB0"), "--motor-port", str(tmp_path / "ttyUSB1"),
+               "--no-robot", "--json")
+    assert bad.returncode == 1
+    assert "Traceback" not in bad.stderr
+    import json
+
+    doc = json.loads(bad.stdout)
+    assert doc["ok"] is False
+    failed_parts = {c["part"].split(" ")[0] for c in doc["checks"] if c["status"] == "fail"}
+    assert failed_parts == {"capacitance", "tendon"}

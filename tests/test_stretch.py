@@ -1,0 +1,250 @@
+"""The Stretch adapter against the in-process stand-in; stretch_body stays out of the CLI."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from skingrip_cli.profiles import load_robot_profile
+from skingrip_cli.rig.base import Pose
+from skingrip_cli.rig.stretch import (
+    LimbFrame,
+    RobotError,
+    RobotFault,
+    RobotRunstopped,
+    StretchRobot,
+    StretchUnavailable,
+    fleet_problems,
+    hardware_robot,
+    joints_to_pose,
+    pose_to_joints,
+)
+from skingrip_cli.rig.stretch_standin import StretchStandIn
+
+PROFILE = load_robot_profile()
+FRAME = LimbFrame(center_lift_m=0.7, center_arm_m=0.25, radius_m=0.05)
+
+
+class Clock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+    def advance(self, dt):
+        self.t += dt
+
+
+@pytest.fixture
+def clock():
+    return Clock()
+
+
+@pytest.fixture
+def standin(clock):
+    return StretchStandIn(clock=clock, lift_m=0.85, arm_m=0.25)
+
+
+@pytest.fixture
+def robot(standin):
+    return StretchRobot(standin, PROFILE, FRAME)
+
+
+def run(clock, robot, seconds, dt=0.1):
+    for _ in range(int(round(seconds / dt))):
+        clock.advance(dt)
+        robot.body.update()
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    z=st.floats(-0.05, 0.2), x=st.floats(-0.1, 0.1), beta=st.floats(-1.2, 1.2),
+    alpha=st.floats(-1.5, 1.5), gamma=st.floats(-1.2, 1.2),
+)
+def test_pose_joint_mapping_inverts(z, x, beta, alpha, gamma):
+    pose = Pose(y=0.3, z=z, x=x, alpha=alpha, gamma=gamma, beta=beta)
+    back = joints_to_pose(pose_to_joints(pose, FRAME), 0.3, FRAME)
+    for name in ("z", "x", "alpha", "gamma", "beta"):
+        assert math.isclose(getattr(back, name), getattr(pose, name), abs_tol=1e-9)
+
+
+def test_mapping_at_beta_zero_is_the_plain_offsets():
+    j = pose_to_joints(Pose(z=0.1, x=0.02, gamma=0.3, alpha=-0.2), FRAME)
+    assert math.isclose(j.lift_m, 0.7 + 0.05 + 0.1) and math.isclose(j.arm_m, 0.25 + 0.02)
+    assert (j.wrist_roll_rad, j.wrist_yaw_rad, j.wrist_pitch_rad) == (0.3, -0.2, 0.0)
+    # beta = 60 deg orbits the tool around the limb axis at the same distance
+    j60 = pose_to_joints(Pose(z=0.1, beta=math.radians(60)), FRAME)
+    assert math.isclose(math.hypot(j60.lift_m - 0.7, j60.arm_m - 0.25), 0.15)
+    assert j60.arm_m > 0.25
+
+
+def test_command_moves_toward_the_pose(clock, robot, standin):
+    assert standin.started
+    target = Pose(y=0.2, z=0.06, x=0.01, alpha=0.1, gamma=-0.1, beta=0.2)
+    robot.command(target, y_velocity=0.04)
+    assert standin.pushes >= 1
+    run(clock, robot, 8.0)
+    got = robot.pose()
+    for name in ("y", "z", "x", "alpha", "gamma", "beta"):
+        assert math.isclose(getattr(got, name), getattr(target, name), abs_tol=1e-3), name
+    assert standin.base.last_translate_speed == pytest.approx(0.04)
+
+
+def test_base_moves_at_the_commanded_speed(clock, robot):
+    robot.command(Pose(y=0.5, z=0.1), y_velocity=0.04)
+    run(clock, robot, 2.0)
+    assert robot.pose().y == pytest.approx(0.08, abs=1e-6)  # 4 cm/s for 2 s, not further
+
+
+def test_stepper_commands_wait_for_push_command(clock, standin):
+    standin.startup()
+    standin.lift.move_to(0.5)
+    clock.advance(5)
+    assert standin.get_status()["lift"]["pos"] == pytest.approx(0.85)
+    standin.push_command()
+    clock.advance(5)
+    assert standin.get_status()["lift"]["pos"] == pytest.approx(0.5)
+
+
+def test_base_speed_is_clipped_and_said_so(clock, robot, standin):
+    robot.command(Pose(y=0.5, z=0.1), y_velocity=0.3)
+    assert "base" in robot.clipped
+    assert any("0.1" in n and "stowed" in n for n in robot.notes)
+    assert standin.base.last_translate_speed <= 0.1 + 1e-9
+    run(clock, robot, 1.0)
+    assert robot.pose().y <= 0.1 + 1e-6
+
+
+def test_targets_are_clipped_to_the_profile(robot):
+    robot.command(Pose(z=0.1, gamma=3.0), y_velocity=0.0)
+    assert "wrist_roll" in robot.clipped
+    assert robot.body.end_of_arm.motors["wrist_roll"].target == PROFILE.wrist_roll_rad.max
+
+
+def test_runstop_blocks_commands_but_not_back_away(clock, robot, standin):
+    standin.press_runstop()
+    assert robot.runstopped()
+    with pytest.raises(RobotRunstopped):
+        robot.command(Pose(z=0.0), y_velocity=0.04)
+    robot.back_away(0.05)  # a safe stop must not raise
+    standin.release_runstop()
+    assert not robot.runstopped()
+    robot.command(Pose(z=0.1), y_velocity=0.0)
+
+
+def test_joint_faults_block_commands(robot, standin):
+    standin.inject_guarded_event("lift")
+    assert any("lift" in f for f in robot.faults())
+    with pytest.raises(RobotFault, match="lift: guarded contact"):
+        robot.command(Pose(z=0.0), y_velocity=0.0)
+    standin.inject_guarded_event("lift", on=False)
+    standin.inject_wrist_error("wrist_roll", 0x20)
+    with pytest.raises(RobotFault, match="wrist_roll: hardware error 32 .overload"):
+        robot.command(Pose(z=0.0), y_velocity=0.0)
+
+
+def test_stop_halts_the_base(clock, robot):
+    robot.command(Pose(y=1.0, z=0.1), y_velocity=0.04)
+    run(clock, robot, 1.0)
+    robot.stop()
+    y = robot.pose().y
+    run(clock, robot, 2.0)
+    assert robot.pose().y == pytest.approx(y, abs=1e-6)
+    assert 0.03 < y < 0.05
+
+
+def test_back_away_raises_the_tool_along_the_approach_axis(clock, robot):
+    robot.command(Pose(z=0.02, beta=0.5), y_velocity=0.0)
+    run(clock, robot, 6.0)
+    robot.back_away(0.08)
+    run(clock, robot, 6.0)
+    p = robot.pose()
+    assert p.z == pytest.approx(0.10, abs=1e-3) and p.beta == pytest.approx(0.5, abs=1e-3)
+
+
+def test_close_stops_and_ends_communication(robot, standin):
+    robot.close()
+    assert standin.stopped
+    with pytest.raises(RobotError):
+        robot.command(Pose(), 0.0)
+    robot.close()
+
+
+def test_missing_wrist_joint_is_refused(clock):
+    body = StretchStandIn(clock=clock, wrist={"wrist_yaw": 0.0})
+    with pytest.raises(RobotError, match="no wrist_roll, wrist_pitch joint"):
+        StretchRobot(body, PROFILE, FRAME)
+
+
+def test_not_homed_is_refused(clock):
+    with pytest.raises(RobotError, match="not homed"):
+        StretchRobot(StretchStandIn(clock=clock, homed=False), PROFILE, FRAME)
+
+
+def test_fleet_problems(tmp_path):
+    assert len(fleet_problems({})) == 2
+    d = tmp_path / "stretch-re1-1001"
+    d.mkdir()
+    (d / "stretch_user_params.yaml").write_text("{}")
+    problems = fleet_problems({"HELLO_FLEET_PATH": str(tmp_path), "HELLO_FLEET_ID": "stretch-re1-1001"})
+    assert problems == [f"{d / 'stretch_configuration_params.yaml'} is missing (run RE1_migrate_params.py)"]
+    (d / "stretch_configuration_params.yaml").write_text("{}")
+    assert fleet_problems({"HELLO_FLEET_PATH": str(tmp_path), "HELLO_FLEET_ID": "stretch-re1-1001"}) == []
+
+
+def test_hardware_factory_checks_the_fleet_before_importing(monkeypatch):
+    monkeypatch.delenv("HELLO_FLEET_PATH", raising=False)
+    monkeypatch.delenv("HELLO_FLEET_ID", raising=False)
+    with pytest.raises(StretchUnavailable, match="HELLO_FLEET_PATH is not set"):
+        hardware_robot(PROFILE)
+    assert "stretch_body" not in sys.modules
+
+
+GUARD = textwrap.dedent(
+    """
+    import sys
+    attempts = []
+    class Guard:
+        def find_spec(self, name, path=None, target=None):
+            if name.split('.')[0] == 'stretch_body':
+                attempts.append(name)
+            return None
+    sys.meta_path.insert(0, Guard())
+    """
+)
+
+
+def _run_guarded(code: str) -> str:
+    script = GUARD + textwrap.dedent(code) + textwrap.dedent(
+        """
+        loaded = [m for m in sys.modules if m.split('.')[0] == 'stretch_body']
+        print('ATTEMPTS', attempts, 'LOADED', loaded)
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_import_and_help_never_import_stretch_body():
+    out = _run_guarded(
+        """
+        import skingrip_cli
+        import skingrip_cli.rig.stretch, skingrip_cli.rig.stretch_standin, skingrip_cli.doctor
+        from skingrip_cli.cli.app import main
+        for argv in (['--help'], ['doctor', '--help'], ['emulate', '--help']):
+            try:
+                main(argv)
+            except SystemExit as exc:
+                assert exc.code == 0, (argv, exc.code)
+        """
+    )
+    assert "ATTEMPTS [] LOADED []" in out
+    assert "doctor" in out and "emulate" in out
