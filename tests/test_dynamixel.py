@@ -127,11 +127,13 @@ def test_connect_pings_checks_model_and_configures(bus, motors):
 
 def test_eeprom_is_only_written_when_it_differs(bus):
     DynamixelTendonMotors.from_profile(PROFILE, port=bus.path).close()
-    writes = bus.instructions["write"]
+    eeprom = {a: n for a, n in bus.writes_by_address.items() if a < 64}
+    assert set(eeprom) == {9, 11, 38}  # return delay, operating mode, current limit: they differed
+    ram = bus.writes_by_address[64]
     DynamixelTendonMotors.from_profile(PROFILE, port=bus.path).close()
-    # second time round: torque off x2, goal current, profile velocity, goal position x2 each, torque on x2,
-    # close's torque off x2 -- but no EEPROM writes
-    assert bus.instructions["write"] - writes == 2 + 2 * 3 + 2 + 2
+    # second time round the EEPROM already holds the settings: not written again (RAM is)
+    assert {a: n for a, n in bus.writes_by_address.items() if a < 64} == eeprom
+    assert bus.writes_by_address[64] > ram
 
 
 def test_wrong_model_is_refused():

@@ -19,6 +19,13 @@ each status packet is collected with ``PacketHandler.readRx`` (exactly what
 (0x80) says the motor has a hardware error, which is then read from Hardware Error Status (70),
 decoded, and raised as :class:`MotorFault`.
 
+Protocol 2.0 has no transaction numbers, so a status packet that arrives late (a loaded host,
+a slow bus) can be taken for the answer to the next instruction. Hence: before every retry the
+driver waits ``drain_s`` and flushes the input; single-register reads go through
+``PacketHandler.txRxPacket`` and check that the status packet carries exactly the bytes asked
+for (``read1ByteTxRx`` would hand back a write acknowledgement's CRC byte as the value); the
+sync read checks its ten bytes; EEPROM settings are read back after writing.
+
 Communication failures (no status packet, corrupt status packet) are retried ``retries`` times,
 then raised as :class:`MotorCommError`; a lost port (USB unplugged) raises
 :class:`MotorsDisconnected` at once. A status packet with an error number (e.g. Access error
@@ -220,6 +227,8 @@ class DynamixelTendonMotors:
         profile_velocity: Profile Velocity (112), 0.229 rpm units.
         open_position: goal of both motors with the fingers open (``open_fingers``, ``close``).
         retries: extra attempts after a communication failure.
+        drain_s: before each retry, wait this long for a late status packet and drop it.
+        open_wait_s: how long :meth:`close` waits for the fingers to reach the open position.
         raise_on_fault: ``read_state`` raises :class:`MotorFault` on a hardware error (False:
             report it in ``MotorState.hardware_error_*`` only).
         connect: connect and configure now (else call :meth:`connect`).
@@ -240,6 +249,7 @@ class DynamixelTendonMotors:
         retries: int = 3,
         raise_on_fault: bool = True,
         open_wait_s: float = 1.5,
+        drain_s: float = 0.03,
         connect: bool = True,
     ):
         import dynamixel_sdk as sdk
@@ -261,6 +271,7 @@ class DynamixelTendonMotors:
         self.retries = max(0, int(retries))
         self.raise_on_fault = raise_on_fault
         self.open_wait_s = open_wait_s
+        self.drain_s = drain_s
         self.counters = _Counters()
         self.last_readings: dict[int, MotorReading] = {}
         self._lock = threading.RLock()
@@ -324,6 +335,18 @@ class DynamixelTendonMotors:
     def _lost(self, exc: BaseException, what: str) -> MotorsDisconnected:
         return MotorsDisconnected(f"tendon motors: port {self.port_name} lost during {what}: {exc}")
 
+    def _drain(self) -> None:
+        """Before a retry: let a late status packet (a busy host or bus) arrive, then drop it.
+
+        Protocol 2.0 has no transaction numbers; a status packet that arrives after the SDK gave
+        up waiting would otherwise be taken as the answer to the next instruction.
+        """
+        time.sleep(self.drain_s)
+        try:
+            self._port.clearPort()
+        except self._serial_errors:
+            pass
+
     def _txrx(self, what: str, motor_id: int, fn, *args, check_alert: bool = True, address: int | None = None):
         """Call an SDK TxRx function with retries; returns (value | None, error byte)."""
         sdk = self._sdk
@@ -331,11 +354,15 @@ class DynamixelTendonMotors:
         for attempt in range(1, self.retries + 2):
             if self._port is None:
                 raise MotorCommError(f"tendon motors: {what}: the port is closed", motor_id=motor_id)
+            if attempt > 1:
+                self._drain()
             self._port.is_using = False  # a previous exception may have left the SDK's flag set
             try:
                 out = fn(self._port, motor_id, *args)
             except self._serial_errors as exc:
                 raise self._lost(exc, what) from None
+            except (IndexError, ValueError):  # a status packet too short for what was asked
+                out = (None, sdk.COMM_RX_CORRUPT, 0)
             if len(out) == 3:
                 value, result, error = out
             else:
@@ -365,6 +392,26 @@ class DynamixelTendonMotors:
             motor_id=motor_id, result=result, attempts=self.retries + 1,
         )
 
+    def _read_tx_rx(self, port, motor_id: int, address: int, size: int):
+        """READ instruction through ``PacketHandler.txRxPacket``, checking the answer's length.
+
+        ``read1/2/4ByteTxRx`` slice the data out of whatever status packet came back; a late
+        answer to an earlier instruction (a write's, 0 data bytes) would give its CRC bytes as
+        the value. Here the status packet's LEN must be exactly INST + ERROR + ``size`` + CRC.
+        """
+        sdk = self._sdk
+        tx = [0] * 14
+        tx[4] = motor_id
+        tx[5], tx[6] = 7, 0  # LEN: INST + 4 parameters + CRC
+        tx[7] = sdk.INST_READ
+        tx[8], tx[9], tx[10], tx[11] = address & 0xFF, address >> 8, size & 0xFF, size >> 8
+        rx, result, error = self._ph.txRxPacket(port, tx)
+        if result != sdk.COMM_SUCCESS:
+            return None, result, error
+        if (rx[5] | rx[6] << 8) != size + 4:
+            return None, sdk.COMM_RX_CORRUPT, 0
+        return int.from_bytes(bytes(rx[9:9 + size]), "little"), result, error
+
     def _raise_fault(self, motor_id: int, state: MotorState | None = None) -> None:
         bits = self.hardware_error(motor_id)
         self.counters.faults[motor_id] = bits
@@ -373,25 +420,27 @@ class DynamixelTendonMotors:
     def hardware_error(self, motor_id: int) -> int:
         """Hardware Error Status (70) of one motor."""
         with self._lock:
-            value, _ = self._txrx("read of Hardware Error Status", motor_id, self._ph.read1ByteTxRx,
-                                  ADDR_HARDWARE_ERROR_STATUS, check_alert=False)
+            value, _ = self._txrx("read of Hardware Error Status", motor_id, self._read_tx_rx,
+                                  ADDR_HARDWARE_ERROR_STATUS, 1, check_alert=False)
             return int(value)
 
     def read_register(self, motor_id: int, address: int, size: int, *, signed: bool = False,
                       check_alert: bool = True) -> int:
         """Read a 1-, 2- or 4-byte register (with retries)."""
-        fn = {1: self._ph.read1ByteTxRx, 2: self._ph.read2ByteTxRx, 4: self._ph.read4ByteTxRx}[size]
+        if size not in (1, 2, 4):
+            raise ValueError("size must be 1, 2 or 4")
         with self._lock:
-            value, _ = self._txrx(f"read of address {address}", motor_id, fn, address, check_alert=check_alert,
-                                  address=address)
+            value, _ = self._txrx(f"read of address {address}", motor_id, self._read_tx_rx, address, size,
+                                  check_alert=check_alert, address=address)
         return to_signed(value, size) if signed else int(value)
 
     def write_register(self, motor_id: int, address: int, size: int, value: int, *, check_alert: bool = True) -> None:
         """Write a 1-, 2- or 4-byte register and check the status (with retries)."""
-        fn = {1: self._ph.write1ByteTxRx, 2: self._ph.write2ByteTxRx, 4: self._ph.write4ByteTxRx}[size]
-        raw = int(value) & ((1 << (8 * size)) - 1)
+        if size not in (1, 2, 4):
+            raise ValueError("size must be 1, 2 or 4")
+        data = list((int(value) & ((1 << (8 * size)) - 1)).to_bytes(size, "little"))
         with self._lock:
-            self._txrx(f"write of {value} to address {address}", motor_id, fn, address, raw,
+            self._txrx(f"write of {value} to address {address}", motor_id, self._ph.writeTxRx, address, size, data,
                        check_alert=check_alert, address=address)
 
     def ping(self, motor_id: int) -> int:
@@ -424,6 +473,9 @@ class DynamixelTendonMotors:
                             f"{self.baud} baud (powered? right ID and baud rate?)",
                             motor_id=mid, result=exc.result, attempts=exc.attempts,
                         ) from None
+                    if model != self.model_number:
+                        self._drain()
+                        model = self.ping(mid)  # a late packet can look like a ping answer: ask again
                     if model != self.model_number:
                         raise MotorModelMismatch(
                             f"tendon motor {mid} ({self.side(mid)}) is model {model}, the profile expects "
@@ -466,6 +518,9 @@ class DynamixelTendonMotors:
             return
         self.write_register(motor_id, address, size, value)
         got = self.read_register(motor_id, address, size)
+        if got != value:
+            self._drain()
+            got = self.read_register(motor_id, address, size)
         if got != value:
             raise MotorCommError(
                 f"tendon motor {motor_id} ({self.side(motor_id)}): address {address} reads {got} after writing {value}",
@@ -514,6 +569,8 @@ class DynamixelTendonMotors:
                 data, result, error = self._ph.readRx(self._port, mid, LEN_PRESENT)
                 if result != sdk.COMM_SUCCESS:
                     return result, None
+                if len(data) != LEN_PRESENT:  # someone else's (late) status packet
+                    return sdk.COMM_RX_CORRUPT, None
                 current, velocity, position = decode_present(data)
                 readings[mid] = MotorReading(mid, position, velocity, current, error)
         except self._serial_errors as exc:
@@ -531,6 +588,8 @@ class DynamixelTendonMotors:
             result = None
             readings = None
             for attempt in range(1, self.retries + 2):
+                if attempt > 1:
+                    self._drain()
                 result, readings = self._sync_read_once()
                 if readings is not None:
                     break

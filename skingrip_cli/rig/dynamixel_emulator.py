@@ -511,6 +511,8 @@ class DynamixelBusEmulator:
         self.baud_mismatch_bytes = 0
         self.instructions: collections.Counter[str] = collections.Counter()
         self.write_errors: collections.Counter[int] = collections.Counter()
+        self.writes_by_address: collections.Counter[int] = collections.Counter()
+        """WRITE / SYNC_WRITE instructions received, by start address (applied or refused)."""
         self.model_errors: list[BaseException] = []
 
     @classmethod
@@ -716,6 +718,7 @@ class DynamixelBusEmulator:
             if len(params) < 3:
                 return self._status(m, ERR_DATA_LENGTH)
             addr = params[0] | params[1] << 8
+            self.writes_by_address[addr] += 1
             err = m.write(addr, params[2:])
             if err:
                 self.write_errors[err] += 1
@@ -751,6 +754,7 @@ class DynamixelBusEmulator:
             rest = params[4:]
             if length < 1 or len(rest) % (length + 1):
                 return b""
+            self.writes_by_address[addr] += 1
             for i in range(0, len(rest), length + 1):
                 m = self.motors.get(rest[i])
                 if m is None:
