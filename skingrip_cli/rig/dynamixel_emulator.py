@@ -473,6 +473,8 @@ class DynamixelBusEmulator:
             changes through :meth:`set_present`, for a simulator that drives the fingers itself).
         clock: time source for the motion (default ``time.monotonic``).
         check_baud: ignore bytes sent at a baud rate other than the motors'.
+        wire_time: delay each answer by the time its bytes and the instruction's would take on
+            a real bus at the baud rate (10 bits a byte), for realistic tick timing.
     """
 
     def __init__(
@@ -486,6 +488,7 @@ class DynamixelBusEmulator:
         follow_goal: bool = True,
         clock: Callable[[], float] = time.monotonic,
         check_baud: bool = True,
+        wire_time: bool = False,
     ):
         if baud not in BAUD_INDEX:
             raise ValueError(f"baud must be one of {sorted(BAUD_INDEX)}")
@@ -498,6 +501,8 @@ class DynamixelBusEmulator:
         self.follow_goal = follow_goal
         self.clock = clock
         self.check_baud = check_baud
+        self.wire_time = wire_time
+        self.baud = baud
         self._last_t = clock()
         self._pty = PseudoTerminal()
         self._decoder = Decoder()
@@ -654,8 +659,12 @@ class DynamixelBusEmulator:
                 if client is not None and bus is not None and client != bus:
                     self.baud_mismatch_bytes += len(data)  # framing garbage on a real bus
                     continue
+            pending = len(data)
             for packet in self._decoder.feed(data):
                 out = self.handle(packet)
+                if self.wire_time:
+                    time.sleep((pending + len(out)) * 10.0 / self.baud)
+                    pending = 0
                 if out:
                     self._pty.write(out)
 
