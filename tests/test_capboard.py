@@ -241,3 +241,77 @@ def test_reader_from_profile_uses_profile_port_override():
         with CapBoardReader.from_profile(profile, port=emu.path) as reader:
             assert reader.n_electrodes == 8 and reader.baud == profile.capacitance.baud
             assert wait_until(lambda: reader.read() is not None)
+
+
+# ---------------------------------------------------------------- the firmware prints what the parser reads
+
+ARDUINO_STUB = r"""
+#include <cstdio>
+#include <cstdint>
+#include <cstring>
+#include <string>
+typedef uint8_t byte;
+static unsigned long fake_ms = 0;
+unsigned long millis() { return fake_ms++; }
+#define F(s) (s)
+struct FakeSerial {
+  std::string out;
+  void begin(long) {}
+  void print(const char *s) { out += s; }
+  explicit operator bool() const { return true; }
+  bool operator!() const { return false; }
+} Serial;
+int touchRead(uint8_t pin) { return 1000 + pin; }
+"""
+
+CAPSENSE_STUB = r"""
+#pragma once
+struct CapacitiveSensor {
+  uint8_t r; int calls = 0; unsigned long autocal = 0;
+  CapacitiveSensor(uint8_t, uint8_t receive) : r(receive) {}
+  void set_CS_AutocaL_Millis(unsigned long v) { autocal = v; }
+  void set_CS_Timeout_Millis(unsigned long) {}
+  long capacitiveSensorRaw(uint8_t samples) {
+    calls++;
+    if (r == 5 && calls % 2 == 0) return -2;   // electrode 3 times out every other reading
+    return 100L * r + samples;
+  }
+};
+"""
+
+MAIN = r"""
+int main() {
+  setup();
+  for (int i = 0; i < 5; i++) loop();
+  fputs(Serial.out.c_str(), stdout);
+  return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("sketch, n", [("skingrip_nano/skingrip_nano.ino", 8), ("baseline_teensylc/baseline_teensylc.ino", 6)])
+def test_firmware_prints_lines_the_parser_accepts(sketch, n, tmp_path):
+    import pathlib
+    import shutil
+    import subprocess
+
+    if shutil.which("g++") is None:
+        pytest.skip("no C++ compiler")
+    src = pathlib.Path(__file__).resolve().parents[1] / "firmware" / sketch
+    (tmp_path / "Arduino.h").write_text(ARDUINO_STUB)
+    (tmp_path / "CapacitiveSensor.h").write_text(CAPSENSE_STUB)
+    (tmp_path / "main.cpp").write_text(f'#include "Arduino.h"\n#include "{src}"\n' + MAIN)
+    exe = tmp_path / "fw"
+    subprocess.run(["g++", "-std=c++17", "-I", str(tmp_path), "-o", str(exe), str(tmp_path / "main.cpp")],
+                   check=True, capture_output=True, timeout=60)
+    out = subprocess.run([str(exe)], check=True, capture_output=True, timeout=10).stdout
+    lines = out.splitlines(keepends=True)
+    assert lines[0].startswith(b"# skingrip-v1") and lines[0].endswith(b"\r\n")
+    parsed = [parse_line(raw, n_electrodes=n, counts_max=65535) for raw in lines[1:]]
+    assert [p.seq for p in parsed] == [0, 1, 2, 3, 4]
+    assert all(isinstance(p, CapLine) for p in parsed)
+    if n == 8:
+        assert parsed[0].values[0] == 330.0  # receive pin 3, 30 samples
+        assert parsed[1].codes == (3,) and math.isnan(parsed[1].values[2])
+    else:
+        assert parsed[0].values == (1015.0, 1016.0, 1017.0, 1018.0, 1019.0, 1022.0)
