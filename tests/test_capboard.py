@@ -120,7 +120,7 @@ def test_capsense_tsv_with_and_without_elapsed_ms():
 def test_format_parse_round_trip(seq, ms, values):
     parsed = parse_line(format_line(seq, ms, values), n_electrodes=len(values))
     assert parsed.seq == seq and parsed.board_ms == ms
-    for v, got in zip(values, parsed.values):
+    for v, got in zip(values, parsed.values, strict=True):
         assert (math.isnan(got) if v < 0 else got == v)
 
 

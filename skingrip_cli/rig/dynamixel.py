@@ -190,6 +190,29 @@ def decode_present(data: Iterable[int]) -> tuple[int, int, int]:
     return current, velocity, position
 
 
+def read_checked(ph, port, motor_id: int, address: int, size: int):
+    """READ instruction through ``PacketHandler.txRxPacket``, checking the answer's length.
+
+    Returns ``(value | None, result, error)`` like the SDK's read functions. ``read1/2/4ByteTxRx``
+    slice the data out of whatever status packet came back; a late answer to an earlier
+    instruction (a write's, no data bytes) would give its CRC bytes as the value. Here the status
+    packet's LEN must be exactly INST + ERROR + ``size`` + CRC, else the answer counts as corrupt.
+    """
+    import dynamixel_sdk as sdk
+
+    tx = [0] * 14
+    tx[4] = motor_id
+    tx[5], tx[6] = 7, 0  # LEN: INST + 4 parameters + CRC
+    tx[7] = sdk.INST_READ
+    tx[8], tx[9], tx[10], tx[11] = address & 0xFF, address >> 8, size & 0xFF, size >> 8
+    rx, result, error = ph.txRxPacket(port, tx)
+    if result != sdk.COMM_SUCCESS:
+        return None, result, error
+    if (rx[5] | rx[6] << 8) != size + 4:
+        return None, sdk.COMM_RX_CORRUPT, 0
+    return int.from_bytes(bytes(rx[9:9 + size]), "little"), result, error
+
+
 @dataclass(frozen=True)
 class ProbeResult:
     """What ``probe`` found at one ID (doctor)."""
@@ -393,24 +416,7 @@ class DynamixelTendonMotors:
         )
 
     def _read_tx_rx(self, port, motor_id: int, address: int, size: int):
-        """READ instruction through ``PacketHandler.txRxPacket``, checking the answer's length.
-
-        ``read1/2/4ByteTxRx`` slice the data out of whatever status packet came back; a late
-        answer to an earlier instruction (a write's, 0 data bytes) would give its CRC bytes as
-        the value. Here the status packet's LEN must be exactly INST + ERROR + ``size`` + CRC.
-        """
-        sdk = self._sdk
-        tx = [0] * 14
-        tx[4] = motor_id
-        tx[5], tx[6] = 7, 0  # LEN: INST + 4 parameters + CRC
-        tx[7] = sdk.INST_READ
-        tx[8], tx[9], tx[10], tx[11] = address & 0xFF, address >> 8, size & 0xFF, size >> 8
-        rx, result, error = self._ph.txRxPacket(port, tx)
-        if result != sdk.COMM_SUCCESS:
-            return None, result, error
-        if (rx[5] | rx[6] << 8) != size + 4:
-            return None, sdk.COMM_RX_CORRUPT, 0
-        return int.from_bytes(bytes(rx[9:9 + size]), "little"), result, error
+        return read_checked(self._ph, port, motor_id, address, size)
 
     def _raise_fault(self, motor_id: int, state: MotorState | None = None) -> None:
         bits = self.hardware_error(motor_id)
@@ -717,25 +723,28 @@ def probe(port: str, ids: dict[str, int], *, baud: int, model_number: int = XM43
             raise MotorCommError(f"cannot open {port} at {baud} baud")
     except errors as exc:
         raise MotorCommError(f"cannot open {port}: {exc}") from None
+    def call(fn, mid, *args):
+        out = None
+        for attempt in range(retries + 1):
+            if attempt:
+                time.sleep(0.03)
+                port_h.clearPort()  # drop a late answer before asking again
+            port_h.is_using = False
+            out = fn(ph, port_h, mid, *args) if fn is read_checked else fn(port_h, mid, *args)
+            if out[-2] == sdk.COMM_SUCCESS:
+                return out
+        return out
+
     results = []
     try:
         for side, mid in ids.items():
-            def call(fn, *args):
-                out = None
-                for _ in range(retries + 1):
-                    port_h.is_using = False
-                    out = fn(port_h, mid, *args)
-                    if out[-2] == sdk.COMM_SUCCESS:
-                        return out
-                return out
-
             try:
-                model, result, _ = call(ph.ping)
+                model, result, _ = call(ph.ping, mid)
                 if result != sdk.COMM_SUCCESS:
                     results.append(ProbeResult(mid, side, False, detail=ph.getTxRxResult(result)))
                     continue
-                fw, r2, _ = call(ph.read1ByteTxRx, ADDR_FIRMWARE_VERSION)
-                hw, r3, _ = call(ph.read1ByteTxRx, ADDR_HARDWARE_ERROR_STATUS)
+                fw, r2, _ = call(read_checked, mid, ADDR_FIRMWARE_VERSION, 1)
+                hw, r3, _ = call(read_checked, mid, ADDR_HARDWARE_ERROR_STATUS, 1)
             except errors as exc:
                 results.append(ProbeResult(mid, side, False, detail=f"port lost: {exc}"))
                 break
