@@ -202,6 +202,33 @@ def test_reader_wrong_electrode_count_is_no_data_with_a_hint():
             CapBoardReader(emu.path, 8, first_line_timeout_s=0.4)
 
 
+def test_unpaced_emulator_prints_only_when_asked():
+    values = iter(range(1000))
+    with CapBoardEmulator(lambda: [float(next(values))] * 8, n_electrodes=8, paced=False) as emu:
+        emu.emit()  # before the reader opens: flushed away at open, as after a board reset
+        with CapBoardReader(emu.path, 8, first_line_timeout_s=None) as reader:
+            assert reader.read() is None
+            emu.emit()
+            assert wait_until(lambda: reader.samples >= 1)
+            time.sleep(0.2)
+            n = reader.samples
+            assert n <= 2 and emu.lines_sent == 2  # nothing on a timer
+            for _ in range(3):
+                emu.emit()
+            assert wait_until(lambda: reader.samples == n + 3)
+            assert reader.read().raw[0] == 4.0
+
+
+def test_emulator_keeps_a_failing_source_and_goes_quiet():
+    def broken():
+        raise RuntimeError("sim crashed")
+
+    with CapBoardEmulator(broken, n_electrodes=8, rate_hz=50, banner=False) as emu:
+        with pytest.raises(SensorNoData):
+            CapBoardReader(emu.path, 8, first_line_timeout_s=0.3)
+        assert isinstance(emu.error, RuntimeError) and emu.lines_sent == 0
+
+
 def test_reader_open_error_on_missing_port(tmp_path):
     with pytest.raises(SensorOpenError, match="cannot open"):
         CapBoardReader(str(tmp_path / "ttyUSB9"), 8)

@@ -191,6 +191,8 @@ def test_byte_stuffing_both_ways(bus, motors):
     motors.write_goals(-131073, 2048)
     assert wait_until(lambda: bus.goal_position(1) == -131073)
     # ... and the emulator stuffs a status packet whose present position is FF FF FD FF; the SDK unstuffs it.
+    wire = encode_status(1, 0, bytes(position_bytes(-131073)))
+    assert b"\xff\xff\xfd\xfd\xff" in wire and wire[5] == 3 + 4 + 1 + 1  # LEN counts the stuffed byte
     bus.follow_goal = False
     motors.open_wait_s = 0.1  # close() would wait for fingers that no longer follow
     motors.write_goals(2048, 2048)

@@ -236,7 +236,7 @@ class CapBoardReader:
 
     Opening the port resets an Arduino Nano (DTR), so the constructor flushes what was buffered
     and waits up to ``first_line_timeout_s`` for the first valid line (else
-    :class:`SensorNoData`). A background thread then reads lines; :meth:`read` returns the newest
+    :class:`SensorNoData`; None: do not wait, for an unpaced emulator that prints on demand). A background thread then reads lines; :meth:`read` returns the newest
     sample not yet returned (``CapSample.t`` = ``time.monotonic()`` when its line arrived).
     Garbage and partial lines are skipped and counted (:attr:`garbage_lines`); error codes
     (-2 timeout) arrive as NaN. If the port goes away, :meth:`read` raises
@@ -251,7 +251,7 @@ class CapBoardReader:
         baud: int = 115200,
         line_format: str = "skingrip-v1",
         counts_max: int | None = None,
-        first_line_timeout_s: float = 4.0,
+        first_line_timeout_s: float | None = 4.0,
         rate_window: int = 20,
     ):
         if line_format not in LINE_FORMATS:
@@ -300,7 +300,7 @@ class CapBoardReader:
             pass
         self._thread = threading.Thread(target=self._run, name=f"capboard {port}", daemon=True)
         self._thread.start()
-        if not self._first.wait(first_line_timeout_s):
+        if first_line_timeout_s is not None and not self._first.wait(first_line_timeout_s):
             got = self.bytes_received
             self.close()
             if self.garbage_lines or (got and not self.info_lines):

@@ -6,6 +6,9 @@ capacitance physics. The bytes are exactly what the firmware prints
 (:func:`skingrip_cli.rig.capboard.format_line` for ``skingrip-v1``), so the real
 :class:`~skingrip_cli.rig.capboard.CapBoardReader` reads it over pyserial unchanged.
 
+With ``paced=False`` nothing is printed until :meth:`CapBoardEmulator.emit` is called (a
+simulation running faster than real time emits one line per simulated 100 ms).
+
 Fault hooks (thread-safe, take effect from the next line): :meth:`set_stale` (stop printing,
 port stays open), :meth:`send_garbage`, :meth:`timeout_reading` (-2 for an electrode),
 :meth:`reset_board` (banner again, sequence from 0), :meth:`unplug` (hang the pty up).
@@ -36,6 +39,8 @@ class CapBoardEmulator:
         board: named in the boot banner.
         tsv_elapsed: capsense-tsv only: print the elapsed-ms field first.
         seed: for the garbage bytes.
+        paced: print on a timer at ``rate_hz`` (False: only when :meth:`emit` is called, so a
+            simulation that runs faster than real time decides when a line goes out).
     """
 
     def __init__(
@@ -49,6 +54,7 @@ class CapBoardEmulator:
         tsv_elapsed: bool = True,
         seed: int = 0,
         banner: bool = True,
+        paced: bool = True,
     ):
         if line_format not in LINE_FORMATS:
             raise ValueError(f"unknown line format {line_format!r}")
@@ -61,6 +67,8 @@ class CapBoardEmulator:
         self.board = board
         self.tsv_elapsed = tsv_elapsed
         self.banner = banner
+        self.paced = paced
+        self._emit_lock = threading.Lock()
         self._rng = random.Random(seed)
         self._pty = PseudoTerminal()
         self._lock = threading.Lock()
@@ -190,11 +198,9 @@ class CapBoardEmulator:
         return (f"# {self.line_format} board={self.board} electrodes={self.n_electrodes} "
                 f"rate_hz={self.rate_hz:g}\r\n").encode("ascii")
 
-    def _run(self) -> None:
-        period = 1.0 / self.rate_hz
-        next_t = time.monotonic()
-        while not self._stop.is_set() and not self._pty.closed:
-            self._pty.read(0)  # drain anything the client wrote; the board ignores it
+    def emit(self) -> bool:
+        """Print one line now (what the timer does each period). False if stale, failed or unplugged."""
+        with self._emit_lock:
             with self._lock:
                 stale = self._stale or self.error is not None
                 garbage, self._garbage = self._garbage, []
@@ -204,16 +210,28 @@ class CapBoardEmulator:
                 self._t0 = time.monotonic()
                 if self.banner:
                     self._pty.write(self._banner())
-            if not stale:
-                try:
-                    values = self._values()
-                except BaseException as exc:  # the caller's source failed: go silent, keep it
-                    self.error = exc
-                else:
-                    out = b"".join(self._garbage_line(k) for k in garbage) + self._data_line(values)
-                    self._pty.write(out)
-                    self._seq += 1
-                    self.lines_sent += 1
+            if stale or self._pty.closed:
+                return False
+            try:
+                values = self._values()
+            except BaseException as exc:  # the caller's source failed: go silent, keep it
+                self.error = exc
+                return False
+            out = b"".join(self._garbage_line(k) for k in garbage) + self._data_line(values)
+            self._pty.write(out)
+            self._seq += 1
+            self.lines_sent += 1
+            return True
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        next_t = time.monotonic()
+        while not self._stop.is_set() and not self._pty.closed:
+            self._pty.read(0)  # drain anything the client wrote; the board ignores it
+            if not self.paced:
+                self._stop.wait(0.05)
+                continue
+            self.emit()
             next_t += period
             delay = next_t - time.monotonic()
             if delay < -period:  # fell far behind (machine busy): don't burst, restart the schedule
