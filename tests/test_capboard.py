@@ -1,0 +1,344 @@
+"""Capacitance board: the line format, the parser, and the pyserial reader against the emulator."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from skingrip_cli.errors import FaultError
+from skingrip_cli.profiles import load_profile
+from skingrip_cli.rig.base import CapSample
+from skingrip_cli.rig.capboard import (
+    CapBoardReader,
+    CapLine,
+    InfoLine,
+    LineError,
+    SensorDisconnected,
+    SensorNoData,
+    SensorOpenError,
+    checksum,
+    format_line,
+    parse_line,
+)
+from skingrip_cli.rig.capboard_emulator import CapBoardEmulator
+
+
+def wait_until(pred, timeout=5.0, poll=0.01):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(poll)
+    return bool(pred())
+
+
+def constant(n, value=300.0):
+    return lambda: [value + i for i in range(n)]
+
+
+# ---------------------------------------------------------------- the format
+
+
+def test_format_line_matches_the_documented_example():
+    line = format_line(42, 4200, [512, 498, 530, 0, 0, 0, -2, 77])
+    body = b"SG,42,4200,512,498,530,0,0,0,-2,77"
+    assert line == b"$" + body + b"*%02X\r\n" % checksum(body)
+    assert line.startswith(b"$SG,42,4200,") and line.endswith(b"\r\n")
+
+
+def test_parse_valid_line_with_timeout_reading():
+    parsed = parse_line(format_line(7, 1234, [10, 20, -2, 40, 50, 60, 70, 80]), n_electrodes=8)
+    assert isinstance(parsed, CapLine)
+    assert parsed.seq == 7 and parsed.board_ms == 1234
+    assert parsed.values[:2] == (10.0, 20.0)
+    assert math.isnan(parsed.values[2])
+    assert parsed.codes == (3,)
+
+
+def test_parse_accepts_lowercase_checksum_and_bare_newline():
+    line = format_line(1, 2, [5, 6, 7, 8, 9, 10])
+    star = line.rfind(b"*")
+    lower = line[: star + 1] + line[star + 1: star + 3].lower() + b"\n"
+    assert parse_line(lower, n_electrodes=6).values == (5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
+
+
+@pytest.mark.parametrize(
+    "raw, reason",
+    [
+        (b"SG,1,2,3,4,5,6,7,8,9,10*00\r\n", "does not start"),
+        (b"$SG,1,2,3,4,5,6,7,8,9,10\r\n", "no checksum"),
+        (b"$SG,1,2,3,4,5,6,7,8,9,10*G1\r\n", "two hex"),
+        (b"", "empty"),
+        (b"\xff\xfe\x00garbage\r\n", "does not start"),
+        (b"$SG," + b"1," * 200 + b"1*00\r\n", "too long"),
+    ],
+)
+def test_parse_rejects_malformed_lines(raw, reason):
+    with pytest.raises(LineError, match=reason):
+        parse_line(raw, n_electrodes=8)
+
+
+def test_parse_rejects_bad_checksum_and_wrong_count():
+    good = format_line(3, 4, [1] * 8)
+    star = good.rfind(b"*")
+    bad = good[: star + 1] + b"%02X\r\n" % (int(good[star + 1: star + 3], 16) ^ 1)
+    with pytest.raises(LineError, match="checksum mismatch"):
+        parse_line(bad, n_electrodes=8)
+    with pytest.raises(LineError, match="7 readings, expected 8"):
+        parse_line(format_line(3, 4, [1] * 7), n_electrodes=8)
+    with pytest.raises(LineError, match="above the board's maximum"):
+        parse_line(format_line(3, 4, [70000] + [1] * 7), n_electrodes=8, counts_max=65535)
+
+
+def test_parse_info_line():
+    parsed = parse_line(b"# skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10\r\n")
+    assert parsed == InfoLine("skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10")
+
+
+def test_capsense_tsv_with_and_without_elapsed_ms():
+    with_ms = parse_line(b"12\t300\t-2\t310\r\n", n_electrodes=3, line_format="capsense-tsv")
+    assert with_ms.elapsed_ms == 12.0 and with_ms.values[0] == 300.0 and math.isnan(with_ms.values[1])
+    assert with_ms.codes == (2,) and with_ms.seq is None
+    plain = parse_line(b"300\t305\t310\n", n_electrodes=3, line_format="capsense-tsv")
+    assert plain.values == (300.0, 305.0, 310.0) and plain.elapsed_ms is None
+    with pytest.raises(LineError):
+        parse_line(b"300\t305\n", n_electrodes=3, line_format="capsense-tsv")
+    with pytest.raises(LineError):
+        parse_line(b"12\tabc\t305\t310\n", n_electrodes=3, line_format="capsense-tsv")
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seq=st.integers(0, 2**32 - 1),
+    ms=st.integers(0, 2**32 - 1),
+    values=st.lists(st.one_of(st.integers(0, 65535), st.just(-2)), min_size=1, max_size=16),
+)
+def test_format_parse_round_trip(seq, ms, values):
+    parsed = parse_line(format_line(seq, ms, values), n_electrodes=len(values))
+    assert parsed.seq == seq and parsed.board_ms == ms
+    for v, got in zip(values, parsed.values, strict=True):
+        assert (math.isnan(got) if v < 0 else got == v)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=80))
+def test_parser_never_crashes_on_noise(raw):
+    try:
+        parse_line(raw, n_electrodes=8)
+    except LineError:
+        pass
+
+
+# ---------------------------------------------------------------- the reader over pyserial
+
+
+def test_reader_reads_newest_unread_sample():
+    with CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50) as emu:
+        with CapBoardReader(emu.path, 8, first_line_timeout_s=5) as reader:
+            assert wait_until(lambda: reader.samples >= 5)
+            before = time.monotonic()
+            s = reader.read()
+            assert isinstance(s, CapSample)
+            assert s.raw == tuple(300.0 + i for i in range(8))
+            assert s.t <= before  # host arrival time, monotonic clock
+            assert s.seq >= 4  # the newest, not the first: older unread samples are skipped
+            assert wait_until(lambda: reader.samples >= 10)
+            s2 = reader.read()
+            assert s2 is not None and s2.seq > s.seq and s2.t > s.t
+            emu.set_stale(True)  # the board goes quiet: once drained, read() says None
+            time.sleep(0.1)
+            reader.read()
+            assert reader.read() is None
+
+
+def test_reader_skips_garbage_and_turns_minus_two_into_nan():
+    with CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50) as emu:
+        with CapBoardReader(emu.path, 8) as reader:
+            emu.send_garbage(4)  # noise, partial, bad checksum, wrong field count
+            emu.timeout_reading(3, n=1000)
+            assert wait_until(lambda: reader.garbage_lines >= 4 and reader.invalid_readings >= 3)
+            assert wait_until(lambda: (s := reader.read()) is not None and math.isnan(s.raw[2]))
+            s = None
+            while s is None:
+                s = reader.read()
+            assert math.isnan(s.raw[2]) and s.raw[0] == 300.0
+            assert reader.connected
+
+
+def test_reader_measures_the_rate():
+    with CapBoardEmulator(constant(6), n_electrodes=6, rate_hz=20) as emu:
+        with CapBoardReader(emu.path, 6) as reader:
+            assert wait_until(lambda: reader.samples >= 12)
+            assert 10 <= reader.rate_hz <= 40
+
+
+def test_reader_reports_disconnect_as_typed_error():
+    with CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50) as emu:
+        reader = CapBoardReader(emu.path, 8)
+        assert wait_until(lambda: reader.samples >= 2)
+        emu.unplug()
+        assert wait_until(lambda: not reader.connected)
+        with pytest.raises(SensorDisconnected) as info:
+            reader.read()
+        assert isinstance(info.value, FaultError) and info.value.exit_code == 1
+        reader.close()
+
+
+def test_reader_times_out_when_the_board_says_nothing():
+    emu = CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50, banner=False)
+    emu.set_stale(True)
+    with emu:
+        with pytest.raises(SensorNoData, match="nothing arrived"):
+            CapBoardReader(emu.path, 8, first_line_timeout_s=0.3)
+
+
+def test_reader_wrong_electrode_count_is_no_data_with_a_hint():
+    with CapBoardEmulator(constant(6), n_electrodes=6, rate_hz=50) as emu:
+        with pytest.raises(SensorNoData, match="no valid skingrip-v1 line with 8 readings"):
+            CapBoardReader(emu.path, 8, first_line_timeout_s=0.4)
+
+
+def test_unpaced_emulator_prints_only_when_asked():
+    values = iter(range(1000))
+    with CapBoardEmulator(lambda: [float(next(values))] * 8, n_electrodes=8, paced=False) as emu:
+        emu.emit()  # before the reader opens: flushed away at open, as after a board reset
+        with CapBoardReader(emu.path, 8, first_line_timeout_s=None) as reader:
+            assert reader.read() is None
+            emu.emit()
+            assert wait_until(lambda: reader.samples >= 1)
+            time.sleep(0.2)
+            n = reader.samples
+            assert n <= 2 and emu.lines_sent == 2  # nothing on a timer
+            for _ in range(3):
+                emu.emit()
+            assert wait_until(lambda: reader.samples == n + 3)
+            assert reader.read().raw[0] == 4.0
+
+
+def test_emulator_keeps_a_failing_source_and_goes_quiet():
+    def broken():
+        raise RuntimeError("sim crashed")
+
+    with CapBoardEmulator(broken, n_electrodes=8, rate_hz=50, banner=False) as emu:
+        with pytest.raises(SensorNoData):
+            CapBoardReader(emu.path, 8, first_line_timeout_s=0.3)
+        assert isinstance(emu.error, RuntimeError) and emu.lines_sent == 0
+
+
+def test_reader_open_error_on_missing_port(tmp_path):
+    with pytest.raises(SensorOpenError, match="cannot open"):
+        CapBoardReader(str(tmp_path / "ttyUSB9"), 8)
+
+
+def test_reader_counts_board_reset():
+    with CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50) as emu:
+        with CapBoardReader(emu.path, 8) as reader:
+            assert wait_until(lambda: reader.samples >= 3)
+            emu.reset_board()
+            assert wait_until(lambda: reader.board_resets == 1 and reader.info_lines >= 1)
+            assert "skingrip-v1" in reader.last_info
+
+
+def test_reader_capsense_tsv_from_profile_settings():
+    profile = load_profile("baseline")
+    emu = CapBoardEmulator(constant(6), n_electrodes=6, rate_hz=50, line_format="capsense-tsv")
+    with emu:
+        reader = CapBoardReader(emu.path, profile.n_electrodes, line_format="capsense-tsv")
+        try:
+            seqs = []
+            deadline = time.monotonic() + 5
+            while len(seqs) < 3 and time.monotonic() < deadline:
+                s = reader.read()
+                if s is not None:
+                    assert s.raw == tuple(300.0 + i for i in range(6))
+                    seqs.append(s.seq)
+                time.sleep(0.01)
+            assert len(seqs) == 3 and seqs == sorted(set(seqs))  # host-numbered, increasing
+        finally:
+            reader.close()
+
+
+def test_reader_from_profile_uses_profile_port_override():
+    profile = load_profile("skingrip")
+    with CapBoardEmulator.from_profile(profile, constant(8)) as emu:
+        with CapBoardReader.from_profile(profile, port=emu.path) as reader:
+            assert reader.n_electrodes == 8 and reader.baud == profile.capacitance.baud
+            assert wait_until(lambda: reader.read() is not None)
+
+
+# ---------------------------------------------------------------- the firmware prints what the parser reads
+
+ARDUINO_STUB = r"""
+#include <cstdio>
+#include <cstdint>
+#include <cstring>
+#include <string>
+typedef uint8_t byte;
+static unsigned long fake_ms = 0;
+unsigned long millis() { return fake_ms++; }
+#define F(s) (s)
+struct FakeSerial {
+  std::string out;
+  void begin(long) {}
+  void print(const char *s) { out += s; }
+  explicit operator bool() const { return true; }
+  bool operator!() const { return false; }
+} Serial;
+int touchRead(uint8_t pin) { return 1000 + pin; }
+"""
+
+CAPSENSE_STUB = r"""
+#pragma once
+struct CapacitiveSensor {
+  uint8_t r; int calls = 0; unsigned long autocal = 0;
+  CapacitiveSensor(uint8_t, uint8_t receive) : r(receive) {}
+  void set_CS_AutocaL_Millis(unsigned long v) { autocal = v; }
+  void set_CS_Timeout_Millis(unsigned long) {}
+  long capacitiveSensorRaw(uint8_t samples) {
+    calls++;
+    if (r == 5 && calls % 2 == 0) return -2;   // electrode 3 times out every other reading
+    return 100L * r + samples;
+  }
+};
+"""
+
+MAIN = r"""
+int main() {
+  setup();
+  for (int i = 0; i < 5; i++) loop();
+  fputs(Serial.out.c_str(), stdout);
+  return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("sketch, n", [("skingrip_nano/skingrip_nano.ino", 8), ("baseline_teensylc/baseline_teensylc.ino", 6)])
+def test_firmware_prints_lines_the_parser_accepts(sketch, n, tmp_path):
+    import pathlib
+    import shutil
+    import subprocess
+
+    if shutil.which("g++") is None:
+        pytest.skip("no C++ compiler")
+    src = pathlib.Path(__file__).resolve().parents[1] / "firmware" / sketch
+    (tmp_path / "Arduino.h").write_text(ARDUINO_STUB)
+    (tmp_path / "CapacitiveSensor.h").write_text(CAPSENSE_STUB)
+    (tmp_path / "main.cpp").write_text(f'#include "Arduino.h"\n#include "{src}"\n' + MAIN)
+    exe = tmp_path / "fw"
+    subprocess.run(["g++", "-std=c++17", "-I", str(tmp_path), "-o", str(exe), str(tmp_path / "main.cpp")],
+                   check=True, capture_output=True, timeout=60)
+    out = subprocess.run([str(exe)], check=True, capture_output=True, timeout=10).stdout
+    lines = out.splitlines(keepends=True)
+    assert lines[0].startswith(b"# skingrip-v1") and lines[0].endswith(b"\r\n")
+    parsed = [parse_line(raw, n_electrodes=n, counts_max=65535) for raw in lines[1:]]
+    assert [p.seq for p in parsed] == [0, 1, 2, 3, 4]
+    assert all(isinstance(p, CapLine) for p in parsed)
+    if n == 8:
+        assert parsed[0].values[0] == 330.0  # receive pin 3, 30 samples
+        assert parsed[1].codes == (3,) and math.isnan(parsed[1].values[2])
+    else:
+        assert parsed[0].values == (1015.0, 1016.0, 1017.0, 1018.0, 1019.0, 1022.0)
