@@ -22,7 +22,7 @@ control:
   window: 5
   step_m: 0.003                   # Delta_r = 3 mm per tick during Approach
   eta_s: 0.01                     # unused by the baseline (no Closure phase)
-  approach_max_m: 0.2
+  approach_max_m: 0.12             # give up (safe stop) after lowering this far without contact
   closure_max_s: 30
   gains:
     # K_p^r (4x4 diagonal) on [x_r, z_r, alpha_r, gamma_r] (eq. 3-4); x, z in m; alpha, gamma in rad.

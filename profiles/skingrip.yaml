@@ -39,7 +39,7 @@ control:
   window: 5                       # mean of C_{t-4:t}
   step_m: 0.003                   # Delta_s = 3 mm per tick during Approach
   eta_s: 0.01                     # Closure ends once ||e_s|| < eta_s
-  approach_max_m: 0.2
+  approach_max_m: 0.12             # give up (safe stop) after lowering this far without contact
   closure_max_s: 30
   gains:
     # K_p^theta (2x6): theta_t = theta_{t-1} + K_p^theta e_s, e_s = C_th^{s1} - C_norm(1..6).

@@ -128,6 +128,9 @@ def test_skingrip_motor_steps_follow_eq1(one):
         stepped = 0
         for prev, row in zip(rows, rows[1:]):
             step = np.array([row["theta_left"] - prev["theta_left"], row["theta_right"] - prev["theta_right"]])
+            if row["phase"] == "retract":  # the end of the trial: fingers open
+                assert row["theta_left"] == row["theta_right"] == 0.0
+                continue
             if row["phase"] not in ("closure", "cleaning", "rotate"):
                 assert np.all(step == 0.0)
                 continue
@@ -221,4 +224,32 @@ def test_twelve_participants_skingrip_cleans_more(tmp_path):
         for view in ("top", "side", "bottom"):
             assert table[("skingrip", limb)][view] > table[("baseline", limb)][view], (limb, view, table)
         assert table[("skingrip", limb)]["bottom"] - table[("baseline", limb)]["bottom"] >= 20
+    study.close()
+
+
+def test_an_approach_that_never_finds_the_skin_stops(tmp_path):
+    """A threshold the readings can never reach: the supervisor ends the approach, nothing hangs."""
+    study = _study(tmp_path)
+    slot = _slot_of(study, "P01", "baseline", "arm")
+    study.conn.execute("UPDATE calibrations SET thresholds=? WHERE effector='baseline'", ('{"r": [5, 5, 5, 5, 5, 5]}',))
+    r = run_trial(study, "P01", slot)
+    assert r.status == "aborted" and "approach lowered the tool" in r.reason
+    rows = A.read_samples(study, r.attempt_id)
+    assert rows[0]["z_m"] - min(row["z_m"] for row in rows) <= load_profile("baseline").control.approach_max_m + 0.01
+    study.close()
+
+
+def test_a_closure_that_never_converges_stops(tmp_path):
+    study = _study(tmp_path)
+    slot = _slot_of(study, "P01", "skingrip", "arm")
+    cal = study.conn.execute("SELECT thresholds FROM calibrations WHERE effector='skingrip'").fetchone()[0]
+    import json
+
+    th = json.loads(cal)
+    th["s1"] = [0.99, 0.2, 0.99, 0.2, 0.99, 0.2]  # no single finger bend meets these
+    study.conn.execute("UPDATE calibrations SET thresholds=? WHERE effector='skingrip'", (json.dumps(th),))
+    profile = load_profile("skingrip")
+    profile = profile.model_copy(update={"control": profile.control.model_copy(update={"closure_max_s": 5.0})})
+    r = run_trial(study, "P01", slot, profile=profile)
+    assert r.status == "aborted" and "closure did not reach" in r.reason, r.reason
     study.close()

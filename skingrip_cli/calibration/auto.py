@@ -27,7 +27,7 @@ OPEN_AIR_SAMPLES = 30
 CONTACT_SAMPLES = 15
 COMFORT_PRESS_M = 0.002  # the simulated participant's comfortable pressure
 FULL_CONTACT_PRESS_M = 0.0015  # every finger electrode pressing at least this much = full contact
-TIGHT_PRESS_M = 0.010
+TIGHT_PRESS_M = 0.015  # as deep as the supervisor ever lets the tool press (max_press_m)
 
 
 @dataclass(frozen=True)
@@ -40,8 +40,11 @@ class CalibrationResult:
     position_y_m: float
 
 
+SETTLE_BASE_SPEED = 0.05  # m/s along the limb while setting up a calibration pose
+
+
 def _settle(rig, pose: Pose, ticks: int = 200) -> None:
-    rig.robot.command(pose, 0.0)
+    rig.robot.command(pose, SETTLE_BASE_SPEED)
     for _ in range(ticks):
         rig.advance(rig.dt)
         p = rig.robot.pose()

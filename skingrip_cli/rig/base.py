@@ -72,7 +72,8 @@ class TendonMotors(Protocol):
 
 class Robot(Protocol):
     def command(self, pose: Pose, y_velocity: float) -> None:
-        """Move toward ``pose``; the base translates along the limb at ``y_velocity`` (m/s)."""
+        """Move toward ``pose``; the base moves along the limb toward ``pose.y`` at ``|y_velocity|``
+        m/s and stops there (0 holds the base where it is)."""
 
     def pose(self) -> Pose: ...
 

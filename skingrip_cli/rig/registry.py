@@ -18,10 +18,13 @@ class Rig:
     dt: float
     world: object | None = None  # the simulated body behind sim and emulated rigs
     _closers: list = field(default_factory=list)
+    _step: object | None = None  # how the emulated rig couples its emulators to the world
 
     def advance(self, dt: float) -> None:
         """Let ``dt`` of physics pass: the sim steps its world; on hardware time passes by itself."""
-        if self.world is not None:
+        if self._step is not None:
+            self._step(dt)
+        elif self.world is not None:
             self.world.advance(dt)
 
     def close(self) -> None:
@@ -40,7 +43,13 @@ def open_sim(profile, world) -> Rig:
     return rig
 
 
-BACKENDS = {"sim": open_sim}
+def open_emulated(profile, world) -> Rig:
+    from skingrip_cli.rig.emulated import open_emulated as factory
+
+    return factory(profile, world)
+
+
+BACKENDS = {"sim": open_sim, "emulated": open_emulated}
 
 
 def open_rig(name: str, profile, world=None) -> Rig:

@@ -29,6 +29,8 @@ class Limits:
     stale_ticks: int
     z_min: float  # the tool may not go below this (m, approach coordinate)
     max_press: float = 0.015  # below the height where the approach first found the skin
+    approach_max: float = 0.2  # m lowered without finding the skin
+    closure_max_ticks: int = 300  # Closure must reach ||e_s|| < eta_s within this many ticks
 
     @classmethod
     def from_profile(cls, profile, z_min: float) -> "Limits":
@@ -43,6 +45,8 @@ class Limits:
             stale_ticks=s.stale_ticks,
             z_min=z_min,
             max_press=s.max_press_m,
+            approach_max=profile.control.approach_max_m,
+            closure_max_ticks=max(1, int(round(profile.control.closure_max_s * rate))),
         )
 
 
@@ -95,6 +99,15 @@ class Supervisor:
         if self.contact_z is not None and z < self.contact_z - L.max_press:
             depth = (self.contact_z - z) * 1000
             return f"tool commanded {depth:.0f} mm below where it touched the skin (limit {L.max_press * 1000:.0f} mm)"
+        return None
+
+    def progress(self, phase: str, z_start: float, z: float, phase_ticks: int) -> str | None:
+        """Approach and Closure must end: no endless lowering, no endless squeezing."""
+        L = self.limits
+        if phase == "approach" and z_start - z > L.approach_max:
+            return f"approach lowered the tool {(z_start - z) * 100:.0f} cm without reaching its contact threshold (limit {L.approach_max * 100:.0f} cm)"
+        if phase == "closure" and phase_ticks > L.closure_max_ticks:
+            return f"closure did not reach ||e_s|| < eta_s within {L.closure_max_ticks} ticks"
         return None
 
     def motors(self, state) -> str | None:

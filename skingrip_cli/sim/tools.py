@@ -51,7 +51,7 @@ class SkinGripGeometry:
     palm_half = 0.015  # m: fingers start at x = ∓palm_half
     inner_x = 0.008  # electrodes 7, 8 at x = ∓inner_x on the palm
     tendon_offset = 0.012  # m: tendon to neutral axis
-    press_per_wrap = 0.03  # m of skin compression per unit of wrap ratio beyond 1
+    press_per_wrap = 0.02  # m of skin compression per unit of wrap ratio beyond 1
     electrode_s = (0.3, 0.6, 0.9)  # along each finger, fraction of its length (top, middle, bottom)
 
     def __init__(self, spool_radius_m: float):

@@ -91,7 +91,23 @@ class World:
         self.y_velocity = y_velocity
 
     # ----------------------------------------------------------- time
-    def advance(self, dt: float) -> None:
+    def advance(self, dt: float, pose: Pose | None = None) -> None:
+        """Let ``dt`` pass. ``pose``: where a robot outside the world (the emulated rig's stand-in)
+        put the tool; without it the world moves the tool toward its command itself."""
+        if pose is not None:
+            self.pose = pose
+        else:
+            self._move(dt)
+        if self.profile.motors is not None:
+            vmax = self.profile.motors.profile_velocity * 0.229 * TWO_PI / 60.0  # rad/s
+            step = np.clip(self.goal_theta - self.theta, -vmax * dt, vmax * dt)
+            self.theta = self.theta + step
+        if self.cleaning_on:
+            half, ang, strength = self.geometry.wipe(self.pose, self.theta, self.limb, self.t)
+            self.cream.wipe(self.pose.y, half, ang, strength)
+        self.t += dt
+
+    def _move(self, dt: float) -> None:
         s = self.settings
         p, q = self.pose, self.target
 
@@ -100,7 +116,8 @@ class World:
             lim = rate * dt
             return b if abs(d) <= lim else a + math.copysign(lim, d)
 
-        y = p.y + self.y_velocity * dt if self.y_velocity else toward(p.y, q.y, s.xy_speed_m_s)
+        # the base moves toward the commanded y at |y_velocity| and stops there; 0 holds it
+        y = toward(p.y, q.y, abs(self.y_velocity)) if self.y_velocity else p.y
         y = min(max(y, 0.0), self.limb.length)
         self.pose = Pose(
             y=y,
@@ -110,14 +127,6 @@ class World:
             gamma=toward(p.gamma, q.gamma, 1.0),
             beta=toward(p.beta, q.beta, s.beta_speed_rad_s),
         )
-        if self.profile.motors is not None:
-            vmax = self.profile.motors.profile_velocity * 0.229 * TWO_PI / 60.0  # rad/s
-            step = np.clip(self.goal_theta - self.theta, -vmax * dt, vmax * dt)
-            self.theta = self.theta + step
-        if self.cleaning_on:
-            half, ang, strength = self.geometry.wipe(self.pose, self.theta, self.limb, self.t)
-            self.cream.wipe(self.pose.y, half, ang, strength)
-        self.t += dt
 
     def place(self, pose: Pose, theta=None) -> None:
         """Put the tool somewhere directly (calibration set-up; no wiping)."""

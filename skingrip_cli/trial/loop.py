@@ -21,6 +21,7 @@ from skingrip_cli.rig.base import Pose
 
 ROTATE, RETRACT, DONE = "rotate", "retract", "done"
 BETA_TOL = 1e-4
+RETRACT_S = 1.0  # the end of a trial: fingers open (θ = 0) and the tool backs away
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ def theta_to_goal(theta: float, side: str, motors) -> int:
 class TrialLoop:
     """Call :meth:`tick` once per control period with the newest capacitance sample (or None)."""
 
-    def __init__(self, profile, calibration: Calibration, legs: list[Leg], z0: float, dt: float):
+    def __init__(self, profile, calibration: Calibration, legs: list[Leg], z0: float, dt: float, backoff_m: float | None = None):
         self.profile = profile
         self.effector = profile.effector
         self.cal = calibration
@@ -64,6 +65,7 @@ class TrialLoop:
             self.gains = B.gains_from_profile(profile)
             self.ctl = B.start(z0)
         self.retract_ticks = 0
+        self.backoff = profile.safety.backoff_m if backoff_m is None else backoff_m
 
     @property
     def leg(self) -> Leg:
@@ -107,8 +109,13 @@ class TrialLoop:
         c_norm = normalize(self.window.mean(), self.cal.c_min, self.cal.c_max)
         self.last_norm = c_norm
         if self.phase in (RETRACT, DONE):
+            if self.retract_ticks == 0:  # open the fingers, back the tool away from the limb
+                if self.effector == "skingrip":
+                    self.ctl = S.State(RETRACT, np.zeros(2), self.ctl.z + self.backoff, self.ctl.gamma, self.ctl.e_norm)
+                else:
+                    self.ctl = B.State(RETRACT, self.ctl.x, self.ctl.z + self.backoff, self.ctl.alpha, self.ctl.gamma)
             self.retract_ticks += 1
-            if self.retract_ticks > 1:
+            if self.retract_ticks >= max(1, int(round(RETRACT_S / self.dt))):
                 self.phase = DONE
             return self.pose(), 0.0, self.theta()
         prev_phase = self.ctl.phase

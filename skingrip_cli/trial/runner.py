@@ -18,6 +18,7 @@ import numpy as np
 from skingrip_cli.control.trajectory import plan
 from skingrip_cli.errors import FaultError, OperatorAbort, UsageError
 from skingrip_cli.profiles import load_profile
+from skingrip_cli.rig.base import Pose
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import calibrations, participants
@@ -86,13 +87,14 @@ def prepare(study: Study, pid: str, slot: int | None):
     return slot, row, measured[limb], cal
 
 
-def _open(study: Study, profile, pid: str, limb: str, measurement, slot: int, attempt_no: int, settings):
+def _open(study: Study, profile, pid: str, limb: str, measurement, slot: int, attempt_no: int, settings, start: Pose):
     from skingrip_cli.rig import registry
     from skingrip_cli.sim.setup import build_world
 
     world = None
     if study.rig in ("sim", "emulated"):
         world = build_world(study, profile, pid, limb, measurement, key=(1, slot, attempt_no), settings=settings)
+        world.place(Pose(y=start.y, z=world.clearance_z(), beta=start.beta))
     return registry.open_rig(study.rig, profile, world)
 
 
@@ -121,19 +123,16 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
     reason = None
     status = "completed"
     try:
-        rig = _open(study, profile, pid, limb, measurement, slot, attempt_no, settings)
+        rig = _open(study, profile, pid, limb, measurement, slot, attempt_no, settings, Pose(y=legs[0].y_from, beta=legs[0].beta))
         dt = rig.dt
         world = rig.world
-        z0 = world.clearance_z() if world is not None else rig.robot.pose().z
-        if world is not None:
-            from skingrip_cli.rig.base import Pose
-
-            world.place(Pose(y=legs[0].y_from, z=z0, beta=legs[0].beta))
+        z0 = rig.robot.pose().z
         loop = TrialLoop(profile, cal, legs, z0, dt)
         sup = Supervisor(Limits.from_profile(profile, z_min=-(world.limb.max_radius if world else 0.2)))
         A.record_event(study, attempt_id, pid, "trial_start", f"slot {slot} {effector} {limb} attempt {attempt_no} on {study.rig}", 0.0)
         trajectory = None
         phase = None
+        phase_ticks = 0
         n = profile.n_electrodes
         start = time.perf_counter()
         while not loop.done:
@@ -153,11 +152,13 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
             if tick_phase != phase:
                 A.record_event(study, attempt_id, pid, "phase", tick_phase, t_s)
                 phase = tick_phase
+                phase_ticks = 0
+            phase_ticks += 1
             pose, vy, theta = loop.tick(raw)
             norm = loop.last_norm
             if tick_phase == "approach" and loop.phase != "approach":
                 sup.touched(pose.z)
-            why = sup.contact(norm) or sup.command(theta, pose.z)
+            why = sup.contact(norm) or sup.command(theta, pose.z) or sup.progress(tick_phase, z0, pose.z, phase_ticks)
             if why:
                 raise FaultError(why)
             goals = None
