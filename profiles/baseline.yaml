@@ -39,3 +39,17 @@ safety:
   stale_ticks: 3
   backoff_m: 0.08
   max_press_m: 0.015              # never deeper than this below where the approach touched the skin
+
+calibration:                      # skingrip calibrate: refusals and the operator's step sizes
+  open_air_samples: 30            # C_min and noise from 3 s in open air at 10 Hz
+  noise_max_counts: 8             # open-air SD (spikes left out) above this: the electrode is noisy
+  drift_max_counts: 6             # open-air change over the window (slope x duration) above this: drifting
+  dead_sd_counts: 0.05            # a flat line (SD at or below this) is no signal: dead electrode
+  floor_counts: 5                 # open-air mean at or below this is no signal: dead electrode
+  spike_sigma: 8                  # samples this many robust SDs from the median are spikes, not noise
+  spikes_max_fraction: 0.1        # more spikes than this share of the samples: noisy
+  margin_sigma: 20                # C_max must exceed C_min by this many noise SDs
+  threshold_sigma: 3              # a threshold must sit this many noise SDs inside (C_min, C_max)
+  jog_z_m: 0.001                  # up/down arrows move the tool 1 mm (PgUp/PgDn 5 mm)
+  jog_x_m: 0.005                  # left/right arrows slide the tool 5 mm across the limb
+  rock_max_m: 0.03                # at most 3 cm from the centre

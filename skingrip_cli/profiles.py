@@ -112,6 +112,57 @@ class Safety(_Strict):
     """The tool may never go deeper than this below the height where the approach found the skin."""
 
 
+class CalibrationLimits(_Strict):
+    """The operator's calibration (``skingrip calibrate``): what the open-air and contact readings
+    must meet before a calibration may be saved, and the operator's step sizes."""
+
+    open_air_samples: Annotated[int, Field(ge=10, le=600)] = 30
+    """Samples recorded in open air for C_min and the noise (30 = 3 s at 10 Hz)."""
+    noise_max_counts: Pos = 8.0
+    """An electrode whose open-air SD (spikes excluded) is above this is too noisy to calibrate."""
+    drift_max_counts: Pos = 6.0
+    """An electrode whose open-air reading changes by more than this over the window (least-squares
+    slope × window duration) is drifting."""
+    dead_sd_counts: NonNeg = 0.05
+    """An open-air SD at or below this (a flat line) means no signal: the electrode is dead."""
+    floor_counts: NonNeg = 5.0
+    """An open-air mean at or below this means no signal: the electrode is dead."""
+    spike_sigma: Annotated[float, Field(ge=3)] = 8.0
+    """Open-air samples this many robust SDs from the median are spikes, left out of C_min and noise."""
+    spikes_max_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.1
+    """More spikes than this share of the open-air samples: the electrode is noisy."""
+    margin_sigma: Pos = 20.0
+    """C_max must exceed C_min by this many open-air noise SDs."""
+    threshold_sigma: Pos = 3.0
+    """A threshold must lie this many noise SDs above C_min (and below C_max): C_th in (0, 1)."""
+    jog_z_m: Annotated[float, Field(gt=0, le=0.01)] = 0.001
+    """↑/↓ move the tool this far along the approach axis; PgUp/PgDn five times as far."""
+    jog_x_m: Annotated[float, Field(gt=0, le=0.02)] = 0.005
+    """←/→ slide the baseline tool this far across the limb (rocking it over the electrodes)."""
+    rock_max_m: Annotated[float, Field(gt=0, le=0.1)] = 0.03
+    """How far across the limb the baseline tool may be slid from the centre."""
+    finger_step_rad: Annotated[float, Field(gt=0, le=1)] = 0.1
+    """+/- tighten or loosen both fingers by this tendon angle θ."""
+    close_step_rad: Annotated[float, Field(gt=0, le=1)] = 0.1
+    """Tight contact: the fingers close by this θ per tick until capacitance stops rising."""
+    plateau_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.01
+    """Capacitance has stopped rising once the finger electrodes' mean rose by less than this share
+    of its rise above C_min over the last ``plateau_ticks`` ticks."""
+    plateau_ticks: Annotated[int, Field(ge=2, le=50)] = 5
+    current_stop_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.75
+    """Closing (and tightening with +) stops once a motor draws this share of its current limit."""
+    hold_samples: Annotated[int, Field(ge=1, le=100)] = 10
+    """Tight contact is held this many samples after the fingers stop closing, then they open."""
+    arrive_tol_m: Annotated[float, Field(gt=0, le=0.01)] = 0.001
+    """The tool has arrived once within this of where it was sent."""
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.dead_sd_counts < self.noise_max_counts:
+            raise ValueError("dead_sd_counts must be below noise_max_counts")
+        return self
+
+
 class Profile(_Strict):
     name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")]
     effector: Literal["skingrip", "baseline"]
@@ -120,6 +171,7 @@ class Profile(_Strict):
     motors: TendonMotors | None = None
     control: Control
     safety: Safety = Safety()
+    calibration: CalibrationLimits = CalibrationLimits()
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -19,11 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skingrip_cli.calibration.checks import open_air_stats
 from skingrip_cli.control.normalize import normalize
 from skingrip_cli.errors import FaultError
 from skingrip_cli.rig.base import Pose
+from skingrip_cli.trial.loop import theta_to_goal
 
-OPEN_AIR_SAMPLES = 30
 CONTACT_SAMPLES = 15
 COMFORT_PRESS_M = 0.002  # the simulated participant's comfortable pressure
 FULL_CONTACT_PRESS_M = 0.0015  # every finger electrode pressing at least this much = full contact
@@ -63,11 +64,48 @@ def _collect(rig, n: int) -> np.ndarray:
     return np.asarray(rows)
 
 
-def _set_theta(rig, theta: np.ndarray) -> None:
+def set_theta(rig, theta) -> None:
+    """Send both fingers to tendon angles θ = (left, right), rad from open (shared with the
+    operator's calibration)."""
     m = rig.profile.motors
-    units = m.units_per_rev / (2 * math.pi)
-    goals = [int(round(m.open_position + m.close_direction[s] * t * units)) for s, t in zip(("left", "right"), theta)]
-    rig.motors.write_goals(*goals)
+    rig.motors.write_goals(theta_to_goal(theta[0], "left", m), theta_to_goal(theta[1], "right", m))
+
+
+TOO_TIGHT_PRESS_M = 0.005  # the simulated participant finds more than this uncomfortable
+
+
+def participant_report(world, step: str) -> str:
+    """What the simulated participant says about the contact they feel (``step``: ``tight`` or
+    ``thresholds``), by the same rules :func:`auto_calibrate` uses to answer for them."""
+    _, press = world.gaps()
+    if world.effector == "skingrip":
+        felt = press[:6]
+        if step == "thresholds":
+            if not np.any(felt > 0):
+                return "I don't feel the fingers yet"
+            if not np.all(felt >= FULL_CONTACT_PRESS_M):
+                return "the fingers are not all the way around yet"
+            if np.max(press) > TOO_TIGHT_PRESS_M:
+                return "too tight, please loosen"
+            return "comfortable, full contact"
+        felt = press
+    else:
+        felt = press[[1, 4]]  # the middle electrodes, under the centre of the tool
+        if step == "thresholds":
+            p = float(np.mean(felt))
+            if p <= 0:
+                return "I don't feel the tool yet"
+            if p < 0.5 * COMFORT_PRESS_M:
+                return "a bit more, I barely feel it"
+            if p > TOO_TIGHT_PRESS_M:
+                return "too hard, please ease off"
+            return "comfortable pressure"
+    p = float(np.max(felt))
+    if p <= 0:
+        return "I don't feel anything"
+    if p < 0.8 * TIGHT_PRESS_M:
+        return "firmer is still fine"
+    return "that is the most I can take"
 
 
 def auto_calibrate(rig, world, y_m: float) -> CalibrationResult:
@@ -81,8 +119,10 @@ def auto_calibrate(rig, world, y_m: float) -> CalibrationResult:
         if profile.motors is not None:
             rig.motors.open_fingers()
         _settle(rig, Pose(y=y_m, z=world.clearance_z()))
-        air = _collect(rig, OPEN_AIR_SAMPLES)
-        c_min, noise = air.mean(axis=0), air.std(axis=0, ddof=1)
+        air = open_air_stats(_collect(rig, profile.calibration.open_air_samples), profile.calibration, rig.dt)
+        if air.problems:
+            raise FaultError("calibration: " + "; ".join(air.problems))
+        c_min, noise = air.c_min, air.noise
 
         # 2. tight contact
         _settle(rig, Pose(y=y_m, z=surface + 0.004))
@@ -94,7 +134,7 @@ def auto_calibrate(rig, world, y_m: float) -> CalibrationResult:
             limit = profile.motors.current_limit_ma
             while theta[0] < profile.motors.theta_max_rad:
                 theta = theta + 0.1
-                _set_theta(rig, theta)
+                set_theta(rig, theta)
                 for _ in range(3):
                     rig.advance(rig.dt)
                 state = rig.motors.read_state()
@@ -131,7 +171,7 @@ def auto_calibrate(rig, world, y_m: float) -> CalibrationResult:
                 if theta[0] >= profile.motors.theta_max_rad:
                     raise FaultError("calibration: the fingers reached their tendon limit before full contact")
                 theta = theta + np.where(press[[0, 3]] >= 0, 0.02, 0.02)
-                _set_theta(rig, theta)
+                set_theta(rig, theta)
                 for _ in range(2):
                     rig.advance(rig.dt)
             norm = normalize(_collect(rig, 5).mean(axis=0), c_min, c_max)

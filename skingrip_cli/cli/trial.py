@@ -82,18 +82,22 @@ def calibrate(
     note: Annotated[Optional[str], typer.Option(help="Operator note stored with this calibration version.")] = None,
     study: StudyOpt = None,
 ):
-    """Calibrate C_min, C_max and the thresholds of one effector for a participant."""
+    """Calibrate C_min, C_max and the thresholds of one effector for a participant.
+
+    Without --auto the operator is guided step by step at the terminal (open air, tight contact,
+    thresholds at comfortable full contact, review and save)."""
     from skingrip_cli.calibration.service import calibrate_auto
-    from skingrip_cli.errors import UsageError
+    from skingrip_cli.cli.calibrate_tui import run_calibration, thresholds_text
     from skingrip_cli.study.study import open_study
 
     with open_study(study_dir(ctx, study)) as s:
         if not auto:
-            raise UsageError("the operator's interactive calibration is not built yet; on the sim or emulated rig use --auto")
+            code = run_calibration(s, participant, effector, note)
+            if code:
+                raise typer.Exit(code)
+            return
         cal = calibrate_auto(s, participant, effector, note)
-    th = cal.thresholds
-    shown = ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}=[{' '.join(f'{x:.2f}' for x in v)}]" for k, v in th.items())
-    typer.echo(f"Calibrated {participant} {effector}: version {cal.version} ({cal.method}, rig {cal.rig}); thresholds {shown}")
+    typer.echo(f"Calibrated {participant} {effector}: version {cal.version} ({cal.method}, rig {cal.rig}); thresholds {thresholds_text(cal.thresholds)}")
 
 
 @app.command("run-trial")

@@ -4,7 +4,7 @@ capacitance it produces and the cream it wipes. Deterministic for a seed; advanc
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -24,6 +24,14 @@ class SimSettings:
     lift_speed_m_s: float = 0.05
     beta_speed_rad_s: float = 0.5
     xy_speed_m_s: float = 0.05
+    electrode_faults: dict = field(default_factory=dict)
+    """Fault drills and test hooks: electrode number (1-based) -> ``dead`` (reads a flat 0),
+    ``invalid`` (NaN: the board's -2 timeout), ``noisy`` (+30 counts SD) or ``drifting``
+    (+4 counts/s)."""
+
+
+FAULT_NOISE_COUNTS = 30.0
+FAULT_DRIFT_COUNTS_S = 4.0
 
 
 class World:
@@ -66,7 +74,20 @@ class World:
     def read_counts(self) -> np.ndarray:
         gap, press = self.gaps()
         self.seq += 1
-        return self.cap.read(gap, press, self.t)
+        counts = self.cap.read(gap, press, self.t)
+        for electrode, fault in self.settings.electrode_faults.items():
+            i = electrode - 1
+            if fault == "dead":
+                counts[i] = 0.0
+            elif fault == "invalid":
+                counts[i] = math.nan
+            elif fault == "noisy":
+                counts[i] += self.rng.normal(0.0, FAULT_NOISE_COUNTS)
+            elif fault == "drifting":
+                counts[i] += FAULT_DRIFT_COUNTS_S * self.t
+            else:
+                raise ValueError(f"unknown electrode fault {fault!r}")
+        return counts
 
     # ----------------------------------------------------------- actuators
     def motor_state(self) -> MotorState:

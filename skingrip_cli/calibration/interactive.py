@@ -1,0 +1,611 @@
+"""The operator's calibration (paper Section IV, third paragraph), as a state machine.
+
+Four steps, each shown on screen with what to do and which keys do it:
+
+1. **Open air** — the tool away from the body: C_min (mean) and noise (SD) per electrode over
+   ``open_air_samples`` samples. Refuses to go on if an electrode is dead (no valid readings, a
+   flat line, or at the floor), noisy beyond ``noise_max_counts`` or drifting (least-squares slope
+   × window above ``drift_max_counts``).
+2. **Tight contact** — C_max per electrode: the highest level it held (median of the last
+   ``window`` samples, so one spike cannot set it). SkinGrip: the operator presses the palm in,
+   then the fingers close step by step until capacitance stops rising or the motor current nears
+   its limit, hold, and open; the operator can stop at any moment and the fingers open. Baseline:
+   the operator presses the tool in and slides it across the limb (rocking it over every
+   electrode) to the most the participant finds comfortable.
+3. **Thresholds** — the tool held centrally at neutral orientation (no roll, pitch or yaw). SkinGrip:
+   the operator tightens and loosens the fingers while the participant speaks; when they confirm
+   comfortable *full contact*, one key takes C_th^{s1} (electrodes 1-6), C_th^{s2} (7) and
+   C_th^{s3} (8) from the window mean of the last ``window`` samples, normalized. Baseline: at
+   comfortable pressure, C_th^r (1-6).
+4. **Review** — C_min, C_max, thresholds and noise per electrode; save, redo a step, or discard.
+
+:class:`Calibrator` is plain: it takes key names (:meth:`Calibrator.key`) and rig readings
+(:meth:`Calibrator.tick`) and returns where the tool and fingers should go and what to show
+(:meth:`Calibrator.view`). :class:`Session` runs it against a rig through the rig interfaces,
+one control tick per call, under the safety supervisor; the terminal lives in
+``skingrip_cli/cli/calibrate_tui.py``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from skingrip_cli.calibration.auto import CalibrationResult, set_theta
+from skingrip_cli.calibration.checks import (
+    OpenAir,
+    c_max_problems,
+    calibration_problems,
+    open_air_stats,
+    threshold_problems,
+    thresholds_from,
+)
+from skingrip_cli.control.normalize import normalize
+from skingrip_cli.errors import FaultError, UsageError
+from skingrip_cli.rig.base import MotorState, Pose
+
+STEPS = {1: "Open air", 2: "Tight contact", 3: "Thresholds", 4: "Review and save"}
+FINGER_KEYS = {"+": 1, "=": 1, "-": -1, "_": -1, "]": 5, "[": -5}  # finger steps per key (× finger_step_rad)
+MOTOR_TOL_UNITS = 25  # the fingers have arrived once each motor is this close to its goal
+
+
+# ---------------------------------------------------------------- what the machine sees and says
+
+
+@dataclass(frozen=True)
+class Site:
+    """Where the calibration happens. ``y`` along the limb (m); ``clear_z``: the tool well away from
+    the body; ``touch_z``: the tool's face just touching the skin at neutral orientation. Either
+    may be None when the rig cannot know (hardware): then the tool stays where the operator put it
+    and the operator jogs it onto the limb."""
+
+    y: float
+    clear_z: float | None = None
+    touch_z: float | None = None
+
+
+@dataclass(frozen=True)
+class Reading:
+    raw: tuple[float, ...] | None  # the newest capacitance sample, None if none arrived
+    pose: Pose
+    motors: MotorState | None = None
+    participant: str | None = None  # what the participant says, when the rig can tell (sim)
+
+
+@dataclass(frozen=True)
+class Command:
+    pose: Pose
+    theta: tuple[float, float] | None  # tendon angles θ (rad from open); None without motors
+
+
+@dataclass(frozen=True)
+class ElectrodeRow:
+    index: int
+    name: str
+    raw: float  # newest sample
+    mean: float  # window mean
+    norm: float  # window mean normalized (NaN until C_min and C_max are known)
+    scale: float  # full scale of the raw bar (counts, shared by every electrode)
+    c_min: float
+    c_max: float  # recorded, or the highest level so far during tight contact
+    noise: float
+
+
+@dataclass(frozen=True)
+class View:
+    step: int
+    title: str
+    doing: str  # what is happening now
+    todo: tuple[str, ...]  # what the operator should do next
+    keys: tuple[tuple[str, str], ...]
+    electrodes: tuple[ElectrodeRow, ...]
+    pose: Pose
+    theta: tuple[float, float] | None
+    motor_present: tuple[int, int] | None
+    motor_current: tuple[float, float] | None
+    participant: str | None
+    message: str | None
+    problems: tuple[str, ...]
+    progress: tuple[int, int] | None = None  # samples recorded / needed
+    review: dict | None = None  # {"rows": [...], "problems": [...]} in step 4
+
+
+@dataclass
+class _StepState:
+    phase: str
+    samples: list = field(default_factory=list)
+    levels: deque = field(default_factory=deque)
+    hold: int = 0
+
+
+class Calibrator:
+    """The calibration's state machine. Feed it :meth:`key` for every key the operator presses and
+    :meth:`tick` once per control tick with the rig's readings; send the returned
+    :class:`Command` to the rig; show :meth:`view`. ``outcome`` becomes ``save`` or ``discard``."""
+
+    def __init__(self, profile, site: Site, start: Pose):
+        self.profile = profile
+        self.site = site
+        self.lim = profile.calibration
+        self.n = profile.n_electrodes
+        self.skingrip = profile.effector == "skingrip"
+        self.dt = 1.0 / profile.control.rate_hz
+        self.names = [e.name for e in profile.electrodes]
+        self.recent: deque = deque(maxlen=profile.control.window)  # C_{t-4:t}
+        self.z_floor = site.touch_z - profile.safety.max_press_m if site.touch_z is not None else None
+        self.theta = np.zeros(2) if self.skingrip else None
+        self.target = Pose(y=site.y, z=start.z, x=start.x)
+        self.reading: Reading | None = None
+        self.raw_scale = 1.0  # the raw bars' common full scale, counts
+        # results
+        self.air: OpenAir | None = None
+        self.c_max: np.ndarray | None = None
+        self.th_raw: np.ndarray | None = None
+        self.c_max_run = np.full(self.n, -np.inf)
+        self.outcome: str | None = None
+        self.message: str | None = None
+        self.problems: tuple[str, ...] = ()
+        self.confirm_quit = False
+        self.tight_reason: str | None = None  # why the fingers stopped closing
+        self.back_to_review = False
+        self.step = 0
+        self.st = _StepState("")
+        self._enter(1)
+
+    # ------------------------------------------------------------ step changes
+    def _enter(self, step: int) -> None:
+        self.step = step
+        self.problems = ()
+        self.st = _StepState({1: "ready", 2: "position", 3: "adjust", 4: "review"}[step])
+        self.c_max_run = np.full(self.n, -np.inf)
+        if self.skingrip:
+            self.theta = np.zeros(2)  # every step starts with the fingers open
+        s = self.site
+        if step in (1, 4):
+            self._go(z=s.clear_z, x=0.0)
+        else:  # contact steps start at the skin, centred, at neutral orientation
+            self._go(z=s.touch_z, x=0.0)
+
+    def _go(self, z: float | None = None, x: float | None = None) -> None:
+        """Send the tool to (z, x) at neutral orientation; None keeps that coordinate."""
+        t = self.target
+        self.target = Pose(y=self.site.y, z=t.z if z is None else z, x=t.x if x is None else x)
+
+    @property
+    def full(self) -> bool:
+        return len(self.recent) == self.recent.maxlen
+
+    def window_mean(self) -> np.ndarray:
+        """Mean of the last ``window`` samples, ignoring invalid ones (as the controllers'
+        :class:`~skingrip_cli.control.normalize.Window`)."""
+        if not self.recent:
+            return np.full(self.n, np.nan)
+        with warnings.catch_warnings():  # a dead electrode's column is all NaN: its mean is NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nanmean(np.vstack(self.recent), axis=0)
+
+    def _finish_step(self) -> None:
+        if self.back_to_review or self.step == 3:
+            self.back_to_review = False
+            self._enter(4)
+        else:
+            self._enter(self.step + 1)
+
+    # ------------------------------------------------------------ inputs
+    def key(self, k: str) -> None:
+        """One key press: a character, or ``enter``, ``esc``, ``space``, ``up``, ``down``,
+        ``left``, ``right``, ``pgup``, ``pgdn``."""
+        if self.outcome is not None:
+            return
+        self.message = None
+        if self.confirm_quit:
+            self.confirm_quit = False
+            if k in ("q", "y"):
+                self.outcome = "discard"
+            else:
+                self.message = "not quitting: carry on"
+            return
+        if k == "q":
+            self.confirm_quit = True
+            self.message = "quit without saving anything? q or y: quit · any other key: carry on"
+            return
+        phase = self.st.phase
+        if phase == "refused":
+            if k == "r":
+                self._enter(self.step)
+            return
+        if k in ("up", "down", "pgup", "pgdn"):
+            self._jog_z(k)
+            return
+        getattr(self, f"_key_{self.step}")(k, phase)
+
+    def _jog_z(self, k: str) -> None:
+        if self.step not in (2, 3) or self.st.phase not in ("position", "adjust"):
+            self.message = ("wait until the fingers have opened, or stop them with Esc" if self.st.phase in ("closing", "holding")
+                            else "the tool moves with the arrows only while you position it in steps 2 and 3")
+            return
+        d = self.lim.jog_z_m * (5 if k in ("pgup", "pgdn") else 1) * (1 if k in ("up", "pgup") else -1)
+        z = self.target.z + d
+        if self.z_floor is not None and z < self.z_floor:
+            z = self.z_floor
+            self.message = f"the tool may press at most {self.profile.safety.max_press_m * 1000:.0f} mm into the limb"
+        self.target = replace(self.target, z=z)
+
+    def _arrived(self) -> bool:
+        r = self.reading
+        if r is None:
+            return False
+        tol = self.lim.arrive_tol_m
+        p, t = r.pose, self.target
+        if abs(p.z - t.z) > tol or abs(p.x - t.x) > tol or abs(p.y - t.y) > tol:
+            return False
+        if self.skingrip and r.motors is not None:
+            m = self.profile.motors
+            goal = [m.open_position + m.close_direction[s] * th * m.units_per_rev / (2 * math.pi) for s, th in zip(("left", "right"), self.theta)]
+            if abs(r.motors.present_left - goal[0]) > MOTOR_TOL_UNITS or abs(r.motors.present_right - goal[1]) > MOTOR_TOL_UNITS:
+                return False
+        return True
+
+    def _key_1(self, k: str, phase: str) -> None:
+        if k == "enter":
+            if phase == "ready":
+                if not self._arrived():
+                    self.message = "wait: the tool is still moving away from the body"
+                    return
+                self.st = _StepState("recording")
+            elif phase == "done":
+                self._finish_step()
+        elif k == "r" and phase == "done":
+            self._enter(1)
+
+    def _key_2(self, k: str, phase: str) -> None:
+        if self.skingrip:
+            if k in ("esc", "space", "s") and phase in ("closing", "holding"):
+                self._open_fingers("position")
+                self.message = "stopped: the fingers open; Enter closes them again"
+            elif k == "enter" and phase == "position":
+                if not self._arrived():
+                    self.message = "wait: the tool is still moving"
+                    return
+                self.c_max_run = np.full(self.n, -np.inf)
+                self.st = _StepState("closing")
+            elif k == "enter" and phase == "done":
+                self._finish_step()
+            elif k == "r" and phase == "done":
+                self._enter(2)
+            return
+        # baseline: the operator presses and rocks the tool; Enter records
+        if k in ("left", "right") and phase == "position":
+            x = self.target.x + self.lim.jog_x_m * (1 if k == "right" else -1)
+            if abs(x) > self.lim.rock_max_m + 1e-12:
+                self.message = f"at most {self.lim.rock_max_m * 100:.0f} cm from the centre"
+                return
+            self.target = replace(self.target, x=x)
+        elif k == "enter" and phase == "position":
+            self._record_c_max()
+        elif k == "enter" and phase == "done":
+            self._finish_step()
+        elif k == "r" and phase == "done":
+            self._enter(2)
+
+    def _key_3(self, k: str, phase: str) -> None:
+        if phase == "adjust":
+            if k in FINGER_KEYS and self.skingrip:
+                r = self.reading
+                step = self.lim.finger_step_rad * FINGER_KEYS[k]
+                if step > 0 and r is not None and r.motors is not None and self._current_high(r.motors):
+                    self.message = "the motors are near their current limit: loosen with -"
+                    return
+                self.theta = np.clip(self.theta + step, 0.0, self.profile.motors.theta_max_rad)
+            elif k in ("enter", "space"):
+                if not self.full:
+                    self.message = "wait: too few samples yet"
+                    return
+                self.th_raw = self.window_mean()
+                th = thresholds_from(self.th_raw, self.air.c_min, self.c_max, self.profile.effector)
+                problems = threshold_problems(th, self.air.c_min, self.c_max, self.air.noise, self.lim)
+                self._leave_contact()
+                if problems:
+                    self.problems = tuple(problems)
+                    self.th_raw = None
+                    self.st = _StepState("refused")
+                else:
+                    self.st = _StepState("done")
+        elif phase == "done":
+            if k == "enter":
+                self._finish_step()
+            elif k == "r":
+                self._enter(3)
+
+    def _key_4(self, k: str, phase: str) -> None:
+        if k in ("enter", "s"):
+            problems = calibration_problems(self.result(), self.lim, self.air.problems)
+            if problems:
+                self.problems = tuple(problems)
+                self.message = "cannot save: redo a step (1, 2 or 3) or quit with q"
+                return
+            self.outcome = "save"
+        elif k in ("1", "2", "3"):
+            self.back_to_review = True
+            self._enter(int(k))
+
+    # ------------------------------------------------------------ ticks
+    def tick(self, reading: Reading) -> Command:
+        """One control tick: take the readings, advance the step, say where the tool and fingers go."""
+        self.reading = reading
+        if reading.raw is not None:
+            raw = np.asarray(reading.raw, float)
+            self.recent.append(raw)
+            # the raw bars share one scale: the highest count so far, at least 4x the first reading
+            highest = float(np.nanmax(raw)) if np.isfinite(raw).any() else 0.0
+            if self.raw_scale == 1.0:
+                self.raw_scale = max(1.0, 4.0 * highest)
+            self.raw_scale = max(self.raw_scale, highest)
+            if self.full and self.step == 2:
+                # the level each electrode held: a median, so one spike cannot set C_max
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    self.c_max_run = np.fmax(self.c_max_run, np.nanmedian(np.vstack(self.recent), axis=0))
+        getattr(self, f"_tick_{self.step}", lambda r: None)(reading)
+        return Command(self.target, (float(self.theta[0]), float(self.theta[1])) if self.skingrip else None)
+
+    def _tick_1(self, r: Reading) -> None:
+        st = self.st
+        if st.phase != "recording":
+            return
+        if r.raw is not None:
+            st.samples.append(r.raw)
+        elif len(st.samples) == 0:
+            return
+        if len(st.samples) >= self.lim.open_air_samples:
+            self.air = open_air_stats(st.samples, self.lim, self.dt)
+            if self.air.problems:
+                self.problems = self.air.problems
+                self.st = _StepState("refused")
+            else:
+                self.st = _StepState("done")
+
+    def _current_high(self, m: MotorState) -> bool:
+        limit = self.lim.current_stop_fraction * self.profile.motors.current_limit_ma
+        return max(abs(m.current_left_ma), abs(m.current_right_ma)) >= limit
+
+    def _tick_2(self, r: Reading) -> None:
+        st = self.st
+        if not self.skingrip or st.phase not in ("closing", "holding", "opening"):
+            return
+        if st.phase == "opening":
+            if self._arrived():
+                self._check_c_max()
+            return
+        if st.phase == "holding":
+            st.hold += r.raw is not None
+            if st.hold >= self.lim.hold_samples:
+                self._record_c_max()
+            return
+        # closing: step by step until capacitance stops rising or the current nears its limit
+        why = None
+        if self.full:
+            # every finger electrode (1-6) touching (risen by the C_max margin) and levelled off
+            level = self.window_mean()[:6]
+            st.levels.append(level)
+            k = self.lim.plateau_ticks
+            if len(st.levels) > k:
+                rise_total = level - self.air.c_min[:6]
+                rise = level - st.levels[-k - 1]
+                touching = rise_total > self.lim.margin_sigma * self.air.noise[:6]
+                if np.all(touching) and np.all(rise < self.lim.plateau_fraction * rise_total):
+                    why = "capacitance stopped rising"
+        if why is None and r.motors is not None and self._current_high(r.motors):
+            why = f"the motor current reached {self.lim.current_stop_fraction * 100:.0f}% of its limit"
+        if why is None and self.theta[0] >= self.profile.motors.theta_max_rad:
+            why = "the fingers reached their tendon limit"
+        if why is None:
+            self.theta = np.minimum(self.theta + self.lim.close_step_rad, self.profile.motors.theta_max_rad)
+            return
+        self.message = f"tight contact: {why}; holding"
+        self.tight_reason = why
+        self.st = _StepState("holding")
+
+    def _record_c_max(self) -> None:
+        """Take C_max from the highest level each electrode held; SkinGrip then opens the fingers."""
+        self.c_max = self.c_max_run.copy()
+        if self.skingrip:
+            self._open_fingers("opening")
+        else:
+            self._check_c_max()
+
+    def _check_c_max(self) -> None:
+        problems = c_max_problems(self.air.c_min, self.c_max, self.air.noise, self.lim)
+        if problems:
+            self.problems = tuple(problems)
+            self.c_max = None
+            self.st = _StepState("refused")
+        else:
+            self.st = _StepState("done")
+            self.message = f"C_max recorded ({self.tight_reason})" if self.skingrip else "C_max recorded"
+        self._leave_contact()
+
+    def _open_fingers(self, phase: str) -> None:
+        if self.skingrip:
+            self.theta = np.zeros(2)
+        self.st = _StepState(phase)
+
+    def _leave_contact(self) -> None:
+        """Fingers open and the tool off the skin once a contact step has its reading."""
+        if self.skingrip:
+            self.theta = np.zeros(2)
+        if self.site.clear_z is not None:
+            self._go(z=self.site.clear_z, x=0.0)
+        elif self.target is not None:
+            self._go(z=self.target.z + self.profile.safety.backoff_m, x=0.0)
+
+    # ------------------------------------------------------------ results
+    def result(self) -> CalibrationResult:
+        if self.air is None or self.c_max is None or self.th_raw is None:
+            raise UsageError("the calibration is not complete: every step needs its reading")
+        th = thresholds_from(self.th_raw, self.air.c_min, self.c_max, self.profile.effector)
+        return CalibrationResult(self.profile.effector, tuple(map(float, self.air.c_min)), tuple(map(float, self.c_max)),
+                                 tuple(map(float, self.air.noise)), th, self.site.y)
+
+    def review_rows(self) -> list[dict]:
+        res = self.result()
+        th = res.thresholds
+        per = (list(th["s1"]) + [th["s2"], th["s3"]]) if self.skingrip else list(th["r"])
+        keys = ["s1"] * 6 + ["s2", "s3"] if self.skingrip else ["r"] * 6
+        return [
+            {"electrode": i + 1, "name": self.names[i], "c_min": res.c_min[i], "c_max": res.c_max[i], "noise": res.noise[i],
+             "drift": float(self.air.drift[i]), "threshold": per[i], "symbol": f"C_th^{keys[i]}"}
+            for i in range(self.n)
+        ]
+
+    # ------------------------------------------------------------ what to show
+    def view(self) -> View:
+        r = self.reading
+        mean = self.window_mean()
+        c_min = self.air.c_min if self.air is not None else np.full(self.n, np.nan)
+        if self.step == 2 and self.st.phase in ("position", "closing", "holding"):
+            c_max = self.c_max_run  # the highest level so far
+        else:
+            c_max = self.c_max if self.c_max is not None else np.full(self.n, np.nan)
+        noise = self.air.noise if self.air is not None else np.full(self.n, np.nan)
+        norm = normalize(mean, c_min, self.c_max) if (self.air is not None and self.c_max is not None) else np.full(self.n, np.nan)
+        raw = r.raw if r is not None and r.raw is not None else (np.nan,) * self.n
+        rows = tuple(
+            ElectrodeRow(i + 1, self.names[i], float(raw[i]), float(mean[i]), float(norm[i]), self.raw_scale,
+                         float(c_min[i]), float(c_max[i]) if np.isfinite(c_max[i]) else math.nan, float(noise[i]))
+            for i in range(self.n)
+        )
+        doing, todo, keys = self._guide()
+        progress = None
+        if self.step == 1 and self.st.phase == "recording":
+            progress = (len(self.st.samples), self.lim.open_air_samples)
+        if self.step == 2 and self.st.phase == "holding":
+            progress = (self.st.hold, self.lim.hold_samples)
+        review = None
+        if self.step == 4:
+            review = {"rows": self.review_rows(), "problems": calibration_problems(self.result(), self.lim, self.air.problems)}
+        motors = r.motors if r is not None else None
+        return View(
+            self.step, STEPS[self.step], doing, todo, keys, rows, r.pose if r is not None else Pose(),
+            (float(self.theta[0]), float(self.theta[1])) if self.skingrip else None,
+            (motors.present_left, motors.present_right) if motors else None,
+            (motors.current_left_ma, motors.current_right_ma) if motors else None,
+            r.participant if r is not None and self.step in (2, 3) else None,
+            self.message, self.problems, progress, review,
+        )
+
+    def _guide(self):
+        """(what is happening, what to do next, keys) for the current step and phase."""
+        ph = self.st.phase
+        moving = not self._arrived()
+        quit_key = ("q", "quit without saving")
+        jog = [("↑/↓", "raise/lower the tool 1 mm"), ("PgUp/PgDn", "5 mm")]
+        if ph == "refused":
+            return ("Refused: these readings cannot make a calibration.",
+                    ("Check the electrodes and cables, then redo this step (r), or quit (q): nothing is saved.",),
+                    (("r", "redo this step"), quit_key))
+        if self.step == 1:
+            if ph == "ready":
+                if moving:
+                    return ("The tool is moving away from the body; the fingers open.", ("Wait until the tool stops.",), (quit_key,))
+                return ("The tool is away from the body (open air).",
+                        ("Check that nothing touches or comes near the electrodes: no hands, no limb, no cloth.",
+                         f"Press Enter to record open air ({self.lim.open_air_samples} samples)."),
+                        (("Enter", "record open air"), quit_key))
+            if ph == "recording":
+                return ("Recording open air: keep everything away from the tool.", ("Wait.",), (quit_key,))
+            return ("Open air recorded: C_min and noise for every electrode.",
+                    ("Press Enter to go on to tight contact.",), (("Enter", "next step"), ("r", "redo open air"), quit_key))
+        if self.step == 2:
+            if self.skingrip:
+                if ph == "position":
+                    return (("The tool is moving onto the limb." if moving else "The palm rests on the limb; the fingers are open."),
+                            ("Press the palm into the limb with ↓ as firmly as the participant accepts (electrodes 7, 8),",
+                             "then press Enter: the fingers close step by step until capacitance stops rising or the motor current limit."),
+                            (*jog, ("Enter", "close the fingers"), quit_key))
+                if ph == "closing":
+                    return ("Closing the fingers step by step (tight contact)…", ("Watch the participant. Esc or space stops and opens the fingers.",),
+                            (("Esc/space", "STOP: open the fingers"), quit_key))
+                if ph == "holding":
+                    return ("Holding tight contact to record C_max…", ("Esc or space stops and opens the fingers.",),
+                            (("Esc/space", "STOP: open the fingers"), quit_key))
+                if ph == "opening":
+                    return ("C_max recorded; the fingers are opening.", ("Wait.",), (quit_key,))
+            else:
+                if ph == "position":
+                    return (("The tool is moving onto the limb." if moving else "The tool rests on the limb, centred, neutral orientation."),
+                            ("Press the tool in with ↓ to the most the participant finds comfortable, and slide it across the limb",
+                             "with ← and → so every electrode presses; the highest level of each is C_max. Then press Enter."),
+                            (*jog, ("←/→", f"slide {self.lim.jog_x_m * 1000:.0f} mm across the limb"), ("Enter", "record C_max"), quit_key))
+            return ("Tight contact recorded: C_max for every electrode.", ("Press Enter to go on to the thresholds.",),
+                    (("Enter", "next step"), ("r", "redo tight contact"), quit_key))
+        if self.step == 3:
+            if ph == "adjust":
+                if self.skingrip:
+                    return (("The tool is moving onto the limb." if moving else "The palm rests on the limb; tighten the fingers around it."),
+                            ("Tighten (+) and loosen (-) the fingers while the participant speaks. When they confirm",
+                             "comfortable FULL CONTACT all around the limb, press Enter to take C_th^s1, C_th^s2, C_th^s3."),
+                            (("+/-", f"tighten/loosen the fingers {self.lim.finger_step_rad:g} rad"), ("]/[", f"{5 * self.lim.finger_step_rad:g} rad"), *jog, ("Enter", "participant confirms: take thresholds"), quit_key))
+                return (("The tool is moving onto the limb." if moving else "The tool rests centrally on the limb at neutral orientation."),
+                        ("Lower (↓) or raise (↑) the tool while the participant speaks. At comfortable pressure,",
+                         "press Enter to take C_th^r (six electrodes)."),
+                        (*jog, ("Enter", "participant confirms: take thresholds"), quit_key))
+            return ("Thresholds taken; the tool backs away from the limb.", ("Press Enter to review.",),
+                    (("Enter", "review"), ("r", "redo the thresholds"), quit_key))
+        return ("Review the calibration below.",
+                ("Enter saves it as a new version; 1, 2 or 3 redoes that step; q discards it.",),
+                (("Enter", "save"), ("1/2/3", "redo a step"), ("q", "discard, save nothing")))
+
+
+# ---------------------------------------------------------------- running it on a rig
+
+
+class Session:
+    """Runs a :class:`Calibrator` on a rig, one control tick per :meth:`tick`, through the rig
+    interfaces only; the safety supervisor checks motor goals, current, hardware errors and the
+    press depth every tick. Sim and emulated rigs can say what the simulated participant feels
+    (``participant``: a function of the calibration step)."""
+
+    def __init__(self, rig, machine: Calibrator, participant=None):
+        from skingrip_cli.safety.supervisor import Limits, Supervisor
+
+        self.rig = rig
+        self.machine = machine
+        self.participant = participant
+        p = rig.profile
+        floor = machine.z_floor if machine.z_floor is not None else -0.2
+        self.sup = Supervisor(Limits.from_profile(p, z_min=floor))
+        if machine.site.touch_z is not None:
+            self.sup.touched(machine.site.touch_z)
+        self.stale = 0
+        self.ticks = 0
+
+    def tick(self, keys=()) -> View:
+        rig, m = self.rig, self.machine
+        for k in keys:
+            m.key(k)
+        sample = rig.capacitance.read()
+        self.stale = 0 if sample is not None else self.stale + 1
+        if self.stale >= rig.profile.safety.stale_ticks:
+            raise FaultError(f"the capacitance board sent nothing for {self.stale} ticks")
+        state = rig.motors.read_state() if rig.motors is not None else None
+        why = self.sup.motors(state)
+        if why:
+            raise FaultError(why)
+        said = None
+        if self.participant is not None and m.step in (2, 3):
+            said = self.participant("thresholds" if m.step == 3 else "tight")
+        cmd = m.tick(Reading(sample.raw if sample is not None else None, rig.robot.pose(), state, said))
+        why = self.sup.command(cmd.theta, cmd.pose.z)
+        if why:
+            raise FaultError(why)
+        if cmd.theta is not None:
+            set_theta(rig, cmd.theta)
+        rig.robot.command(cmd.pose, 0.0)
+        rig.advance(rig.dt)
+        self.ticks += 1
+        return m.view()

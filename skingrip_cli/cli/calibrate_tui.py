@@ -1,0 +1,152 @@
+"""The terminal side of the operator's calibration: keys in, a live view out, ticking at the
+profile's control rate in real time (the sim advances one tick per tick).
+
+The steps, their rules and what each screen says live in
+:mod:`skingrip_cli.calibration.interactive`; this module only reads keys, renders views and
+paces the loop.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import typer
+from rich.console import Console, Group
+from rich.table import Table
+from rich.text import Text
+
+from skingrip_cli.calibration.interactive import STEPS, View
+
+BAR = 16
+
+
+def bar(fraction: float, width: int = BAR) -> str:
+    if not math.isfinite(fraction):
+        return "·" * width
+    n = int(round(max(0.0, min(1.0, fraction)) * width))
+    return "█" * n + "·" * (width - n)
+
+
+def _num(v: float, fmt: str = "5.0f") -> str:
+    return format(v, fmt) if math.isfinite(v) else " " * (len(format(0.0, fmt)) - 1) + "—"
+
+
+def review(view: View) -> list:
+    """The review table: C_min, C_max, noise, drift and threshold per electrode, and what stops a save."""
+    t = Table(title="Calibration to save", box=None, pad_edge=False, padding=(0, 1), show_edge=False)
+    for col in ("#", "electrode", "C_min", "C_max", "noise SD", "drift", "threshold"):
+        t.add_column(col, justify="left" if col == "electrode" else "right", no_wrap=True)
+    for r in view.review["rows"]:
+        t.add_row(str(r["electrode"]), r["name"], f"{r['c_min']:.0f}", f"{r['c_max']:.0f}", f"{r['noise']:.1f}",
+                  f"{r['drift']:+.1f}", f"{r['symbol']} {r['threshold']:.3f}")
+    out = [t]
+    if view.review["problems"]:
+        out.append(Text("Cannot be saved:", style="bold red"))
+        out += [Text("  " + p, style="red") for p in view.review["problems"]]
+    else:
+        out.append(Text("Every check passed: C_max above C_min by the margin, thresholds in (0, 1).", style="green"))
+    return out
+
+
+def thresholds_text(th: dict) -> str:
+    return ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}=[{' '.join(f'{x:.2f}' for x in v)}]" for k, v in th.items())
+
+
+def render(view: View, header: str) -> Group:
+    """One frame: the step, what to do, every electrode (raw and normalized), motors, keys."""
+    steps = "  ".join((f"[{n}] {name}" if n == view.step else f" {n}  {name}") for n, name in STEPS.items())
+    parts = [Text(header, style="bold"), Text(steps), Text("")]
+    parts.append(Text(f"Step {view.step}/4 · {view.title}: {view.doing}", style="bold cyan"))
+    for line in view.todo:
+        parts.append(Text("→ " + line))
+    if view.progress:
+        got, need = view.progress
+        parts.append(Text(f"  recording {got}/{need} [{bar(got / need, 30)}]"))
+    if view.review is None:
+        t = Table(box=None, pad_edge=False, padding=(0, 1), show_edge=False)
+        for col, j in (("#", "right"), ("electrode", "left"), ("raw", "right"), ("raw bar", "left"), ("norm", "right"),
+                       ("normalized", "left"), ("C_min", "right"), ("C_max", "right"), ("SD", "right")):
+            t.add_column(col, justify=j, no_wrap=True)
+        for e in view.electrodes:
+            t.add_row(str(e.index), e.name, _num(e.raw), bar(e.raw / e.scale if e.scale > 0 else math.nan),
+                      _num(e.norm, "5.2f"), bar(e.norm), _num(e.c_min), _num(e.c_max), _num(e.noise, "4.1f"))
+        parts.append(t)
+    else:
+        parts += review(view)
+    p = view.pose
+    tool = f"tool z {p.z * 1000:6.1f} mm · x {p.x * 1000:+5.1f} mm"
+    if view.theta is not None:
+        motors = f"fingers θ L {view.theta[0]:.2f} R {view.theta[1]:.2f} rad"
+        if view.motor_present is not None:
+            motors += f" · motors L {view.motor_present[0]} R {view.motor_present[1]}"
+        if view.motor_current is not None:
+            motors += f" · current L {view.motor_current[0]:.0f} R {view.motor_current[1]:.0f} mA"
+        tool += " · " + motors
+    parts.append(Text(tool))
+    if view.participant:
+        parts.append(Text(f"Simulated participant says: \"{view.participant}\""))
+    if view.step != 4:
+        parts += [Text(pr, style="bold red") for pr in view.problems]
+    if view.message:
+        parts.append(Text(view.message, style="yellow"))
+    parts.append(Text("Keys: " + " · ".join(f"{k} {what}" for k, what in view.keys) + " · Ctrl-C stop, save nothing", style="bold"))
+    return Group(*parts)
+
+
+def run_calibration(study, pid: str, effector: str, note: str | None, settings=None) -> int:
+    """Run the operator's calibration at this terminal; returns the exit code (0 saved, 2 refused,
+    130 discarded or interrupted; 1 a safety stop). Nothing is saved unless the operator accepts."""
+    from rich.live import Live
+
+    from skingrip_cli.calibration.service import save_operator_calibration, start_operator_calibration
+    from skingrip_cli.cli.keys import KeyReader
+    from skingrip_cli.errors import FaultError, UsageError
+    from skingrip_cli.trial.runner import _safe_stop as safe_stop
+
+    if not sys.stdin.isatty():
+        raise UsageError("the operator's calibration needs a terminal (stdin is not one); on the sim or emulated rig use --auto")
+    session, setup = start_operator_calibration(study, pid, effector, settings)
+    rig, machine = session.rig, session.machine
+    header = f"Calibrate {pid} · {effector} · {setup.where()} · rig {study.rig}"
+    console = Console(highlight=False)
+    dt = rig.dt
+    try:
+        try:
+            with KeyReader(sys.stdin.fileno()) as keys, Live(console=console, auto_refresh=False, screen=True) as live:
+                start = time.monotonic()
+                while machine.outcome is None:
+                    due = start + (session.ticks + 1) * dt
+                    pressed: list[str] = []
+                    while (left := due - time.monotonic()) > 0:
+                        pressed += keys.read(left)
+                    live.update(render(session.tick(pressed), header), refresh=True)
+        except KeyboardInterrupt:
+            safe_stop(rig, rig.profile)
+            typer.echo("Interrupted (Ctrl-C): the fingers opened and the tool backed away; nothing was saved.", err=True)
+            return 130
+        except FaultError as exc:
+            safe_stop(rig, rig.profile)
+            typer.echo(f"Calibration stopped: {exc}. The fingers opened and the tool backed away; nothing was saved.", err=True)
+            return 1
+        if machine.outcome == "discard":
+            if machine.st.phase == "refused":
+                typer.echo(f"Calibration of {pid} {effector} refused, nothing saved: " + "; ".join(machine.problems), err=True)
+                return 2
+            typer.echo(f"Calibration of {pid} {effector} discarded by the operator; nothing was saved.", err=True)
+            return 130
+        console.print(Group(Text(header, style="bold"), *review(machine.view())))
+        if note is None:
+            try:
+                note = typer.prompt("Operator note for this version (Enter for none)", default="", show_default=False).strip() or None
+            except (KeyboardInterrupt, EOFError, typer.Abort):
+                typer.echo("\nInterrupted: nothing was saved.", err=True)
+                return 130
+        cal = save_operator_calibration(study, pid, session, note)
+    finally:
+        rig.close()
+    typer.echo(f"Saved {pid} {effector} calibration version {cal.version} (operator, rig {cal.rig}, {cal.created_at})"
+               + (f", note: {cal.note}" if cal.note else "") + f"; thresholds {thresholds_text(cal.thresholds)}")
+    typer.echo("Trials of this effector now use this version; `skingrip study status` shows it.")
+    return 0
