@@ -217,7 +217,9 @@ def main(argv: list[str] | None = None) -> None:
 
     command = typer.main.get_command(app)
     try:
-        command.main(args=argv, prog_name="skingrip", standalone_mode=False)
+        rv = command.main(args=argv, prog_name="skingrip", standalone_mode=False)
+        if isinstance(rv, int) and rv:  # typer.Exit(code) and Ctrl-C (130) come back as a return value here
+            sys.exit(rv)
     except SkingripError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(exc.exit_code)
