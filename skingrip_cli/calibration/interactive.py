@@ -145,7 +145,6 @@ class Calibrator:
         self.air: OpenAir | None = None
         self.c_max: np.ndarray | None = None
         self.th_raw: np.ndarray | None = None
-        self.c_max_run = np.full(self.n, -np.inf)
         self.outcome: str | None = None
         self.message: str | None = None
         self.problems: tuple[str, ...] = ()
@@ -161,7 +160,7 @@ class Calibrator:
         self.step = step
         self.problems = ()
         self.st = _StepState({1: "ready", 2: "position", 3: "adjust", 4: "review"}[step])
-        self.c_max_run = np.full(self.n, -np.inf)
+        self.c_max_run = self.held_level()
         if self.skingrip:
             self.theta = np.zeros(2)  # every step starts with the fingers open
         s = self.site
@@ -187,6 +186,15 @@ class Calibrator:
         with warnings.catch_warnings():  # a dead electrode's column is all NaN: its mean is NaN
             warnings.simplefilter("ignore", RuntimeWarning)
             return np.nanmean(np.vstack(self.recent), axis=0)
+
+    def held_level(self) -> np.ndarray:
+        """The level each electrode holds now: the median of the last ``window`` samples, so one
+        spike cannot set C_max (-inf before any sample)."""
+        if not self.recent:
+            return np.full(self.n, -np.inf)
+        with warnings.catch_warnings():  # a dead electrode's column is all NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nanmedian(np.vstack(self.recent), axis=0)
 
     def _finish_step(self) -> None:
         if self.back_to_review or self.step == 3:
@@ -235,7 +243,8 @@ class Calibrator:
             self.message = f"the tool may press at most {self.profile.safety.max_press_m * 1000:.0f} mm into the limb"
         self.target = replace(self.target, z=z)
 
-    def _arrived(self) -> bool:
+    def arrived(self) -> bool:
+        """The tool (and the fingers) have reached where they were sent."""
         r = self.reading
         if r is None:
             return False
@@ -253,7 +262,7 @@ class Calibrator:
     def _key_1(self, k: str, phase: str) -> None:
         if k == "enter":
             if phase == "ready":
-                if not self._arrived():
+                if not self.arrived():
                     self.message = "wait: the tool is still moving away from the body"
                     return
                 self.st = _StepState("recording")
@@ -268,10 +277,10 @@ class Calibrator:
                 self._open_fingers("position")
                 self.message = "stopped: the fingers open; Enter closes them again"
             elif k == "enter" and phase == "position":
-                if not self._arrived():
+                if not self.arrived():
                     self.message = "wait: the tool is still moving"
                     return
-                self.c_max_run = np.full(self.n, -np.inf)
+                self.c_max_run = self.held_level()
                 self.st = _StepState("closing")
             elif k == "enter" and phase == "done":
                 self._finish_step()
@@ -345,11 +354,8 @@ class Calibrator:
             if self.raw_scale == 1.0:
                 self.raw_scale = max(1.0, 4.0 * highest)
             self.raw_scale = max(self.raw_scale, highest)
-            if self.full and self.step == 2:
-                # the level each electrode held: a median, so one spike cannot set C_max
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    self.c_max_run = np.fmax(self.c_max_run, np.nanmedian(np.vstack(self.recent), axis=0))
+            if self.step == 2:
+                self.c_max_run = np.fmax(self.c_max_run, self.held_level())
         getattr(self, f"_tick_{self.step}", lambda r: None)(reading)
         return Command(self.target, (float(self.theta[0]), float(self.theta[1])) if self.skingrip else None)
 
@@ -378,7 +384,7 @@ class Calibrator:
         if not self.skingrip or st.phase not in ("closing", "holding", "opening"):
             return
         if st.phase == "opening":
-            if self._arrived():
+            if self.arrived():
                 self._check_c_max()
             return
         if st.phase == "holding":
@@ -435,12 +441,17 @@ class Calibrator:
         self.st = _StepState(phase)
 
     def _leave_contact(self) -> None:
-        """Fingers open and the tool off the skin once a contact step has its reading."""
+        """Once a contact step has its reading the fingers open and the tool stops pressing: after
+        tight contact it rests on the skin (where the thresholds step starts), after the
+        thresholds it goes away from the body. Without a known limb it backs away."""
         if self.skingrip:
             self.theta = np.zeros(2)
-        if self.site.clear_z is not None:
-            self._go(z=self.site.clear_z, x=0.0)
-        elif self.target is not None:
+        s = self.site
+        if self.step == 2 and s.touch_z is not None:
+            self._go(z=s.touch_z, x=0.0)
+        elif s.clear_z is not None:
+            self._go(z=s.clear_z, x=0.0)
+        else:
             self._go(z=self.target.z + self.profile.safety.backoff_m, x=0.0)
 
     # ------------------------------------------------------------ results
@@ -494,14 +505,14 @@ class Calibrator:
             (float(self.theta[0]), float(self.theta[1])) if self.skingrip else None,
             (motors.present_left, motors.present_right) if motors else None,
             (motors.current_left_ma, motors.current_right_ma) if motors else None,
-            r.participant if r is not None and self.step in (2, 3) else None,
+            r.participant if r is not None and self.st.phase in ("position", "closing", "holding", "adjust") else None,
             self.message, self.problems, progress, review,
         )
 
     def _guide(self):
         """(what is happening, what to do next, keys) for the current step and phase."""
         ph = self.st.phase
-        moving = not self._arrived()
+        moving = not self.arrived()
         quit_key = ("q", "quit without saving")
         jog = [("↑/↓", "raise/lower the tool 1 mm"), ("PgUp/PgDn", "5 mm")]
         if ph == "refused":
@@ -554,7 +565,7 @@ class Calibrator:
                         ("Lower (↓) or raise (↑) the tool while the participant speaks. At comfortable pressure,",
                          "press Enter to take C_th^r (six electrodes)."),
                         (*jog, ("Enter", "participant confirms: take thresholds"), quit_key))
-            return ("Thresholds taken; the tool backs away from the limb.", ("Press Enter to review.",),
+            return ("Thresholds taken; the fingers open and the tool goes away from the body.", ("Press Enter to review.",),
                     (("Enter", "review"), ("r", "redo the thresholds"), quit_key))
         return ("Review the calibration below.",
                 ("Enter saves it as a new version; 1, 2 or 3 redoes that step; q discards it.",),
@@ -609,3 +620,10 @@ class Session:
         rig.advance(rig.dt)
         self.ticks += 1
         return m.view()
+
+    def abort(self) -> None:
+        """Ctrl-C or a safety stop: stop the robot, open the fingers, back the tool away (the
+        trial runner's safe stop)."""
+        from skingrip_cli.trial.runner import _safe_stop
+
+        _safe_stop(self.rig, self.rig.profile)

@@ -95,15 +95,18 @@ def render(view: View, header: str) -> Group:
     return Group(*parts)
 
 
-def run_calibration(study, pid: str, effector: str, note: str | None, settings=None) -> int:
-    """Run the operator's calibration at this terminal; returns the exit code (0 saved, 2 refused,
-    130 discarded or interrupted; 1 a safety stop). Nothing is saved unless the operator accepts."""
+def run_calibration(study, pid: str, effector: str, note: str | None, settings=None):
+    """Run the operator's calibration at this terminal and save it if the operator accepts.
+
+    Returns the stored calibration. Raises CalibrationRefused (exit 2) if the operator quits on a
+    refusal, OperatorAbort (exit 130) on Ctrl-C or a discard, FaultError (exit 1) on a safety
+    stop; in each case nothing is saved and the fingers are open."""
     from rich.live import Live
 
+    from skingrip_cli.calibration.checks import CalibrationRefused
     from skingrip_cli.calibration.service import save_operator_calibration, start_operator_calibration
     from skingrip_cli.cli.keys import KeyReader
-    from skingrip_cli.errors import FaultError, UsageError
-    from skingrip_cli.trial.runner import _safe_stop as safe_stop
+    from skingrip_cli.errors import FaultError, OperatorAbort, UsageError
 
     if not sys.stdin.isatty():
         raise UsageError("the operator's calibration needs a terminal (stdin is not one); on the sim or emulated rig use --auto")
@@ -111,42 +114,36 @@ def run_calibration(study, pid: str, effector: str, note: str | None, settings=N
     rig, machine = session.rig, session.machine
     header = f"Calibrate {pid} · {effector} · {setup.where()} · rig {study.rig}"
     console = Console(highlight=False)
-    dt = rig.dt
     try:
         try:
             with KeyReader(sys.stdin.fileno()) as keys, Live(console=console, auto_refresh=False, screen=True) as live:
                 start = time.monotonic()
                 while machine.outcome is None:
-                    due = start + (session.ticks + 1) * dt
+                    due = start + (session.ticks + 1) * rig.dt
                     pressed: list[str] = []
                     while (left := due - time.monotonic()) > 0:
                         pressed += keys.read(left)
                     live.update(render(session.tick(pressed), header), refresh=True)
         except KeyboardInterrupt:
-            safe_stop(rig, rig.profile)
-            typer.echo("Interrupted (Ctrl-C): the fingers opened and the tool backed away; nothing was saved.", err=True)
-            return 130
+            session.abort()
+            raise OperatorAbort("interrupted (Ctrl-C): the fingers opened and the tool backed away; nothing was saved") from None
         except FaultError as exc:
-            safe_stop(rig, rig.profile)
-            typer.echo(f"Calibration stopped: {exc}. The fingers opened and the tool backed away; nothing was saved.", err=True)
-            return 1
+            session.abort()
+            raise FaultError(f"calibration stopped: {exc}; the fingers opened and the tool backed away; nothing was saved") from None
         if machine.outcome == "discard":
             if machine.st.phase == "refused":
-                typer.echo(f"Calibration of {pid} {effector} refused, nothing saved: " + "; ".join(machine.problems), err=True)
-                return 2
-            typer.echo(f"Calibration of {pid} {effector} discarded by the operator; nothing was saved.", err=True)
-            return 130
+                raise CalibrationRefused(f"calibration of {pid} {effector} refused, nothing saved: " + "; ".join(machine.problems))
+            raise OperatorAbort(f"calibration of {pid} {effector} discarded by the operator; nothing was saved")
         console.print(Group(Text(header, style="bold"), *review(machine.view())))
         if note is None:
             try:
                 note = typer.prompt("Operator note for this version (Enter for none)", default="", show_default=False).strip() or None
             except (KeyboardInterrupt, EOFError, typer.Abort):
-                typer.echo("\nInterrupted: nothing was saved.", err=True)
-                return 130
+                raise OperatorAbort("interrupted at the note: nothing was saved") from None
         cal = save_operator_calibration(study, pid, session, note)
     finally:
         rig.close()
     typer.echo(f"Saved {pid} {effector} calibration version {cal.version} (operator, rig {cal.rig}, {cal.created_at})"
                + (f", note: {cal.note}" if cal.note else "") + f"; thresholds {thresholds_text(cal.thresholds)}")
     typer.echo("Trials of this effector now use this version; `skingrip study status` shows it.")
-    return 0
+    return cal

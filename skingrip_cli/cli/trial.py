@@ -92,9 +92,7 @@ def calibrate(
 
     with open_study(study_dir(ctx, study)) as s:
         if not auto:
-            code = run_calibration(s, participant, effector, note)
-            if code:
-                raise typer.Exit(code)
+            run_calibration(s, participant, effector, note)
             return
         cal = calibrate_auto(s, participant, effector, note)
     typer.echo(f"Calibrated {participant} {effector}: version {cal.version} ({cal.method}, rig {cal.rig}); thresholds {thresholds_text(cal.thresholds)}")

@@ -26,8 +26,8 @@ class SimSettings:
     xy_speed_m_s: float = 0.05
     electrode_faults: dict = field(default_factory=dict)
     """Fault drills and test hooks: electrode number (1-based) -> ``dead`` (reads a flat 0),
-    ``invalid`` (NaN: the board's -2 timeout), ``noisy`` (+30 counts SD) or ``drifting``
-    (+4 counts/s)."""
+    ``invalid`` (NaN: the board's -2 timeout), ``noisy`` (+30 counts SD), ``drifting``
+    (+4 counts/s) or ``unresponsive`` (open-air counts whatever touches it)."""
 
 
 FAULT_NOISE_COUNTS = 30.0
@@ -85,6 +85,8 @@ class World:
                 counts[i] += self.rng.normal(0.0, FAULT_NOISE_COUNTS)
             elif fault == "drifting":
                 counts[i] += FAULT_DRIFT_COUNTS_S * self.t
+            elif fault == "unresponsive":  # the foil is off its lead: the channel reads open air whatever touches it
+                counts[i] = self.cap.base[i] + self.rng.normal(0.0, self.cap.noise)
             else:
                 raise ValueError(f"unknown electrode fault {fault!r}")
         return counts
