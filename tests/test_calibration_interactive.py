@@ -180,6 +180,9 @@ def test_trials_record_the_version_they_used_across_a_recalibration(tmp_path, ri
                          capture_output=True, text=True, check=True)
     me = next(p for p in json.loads(out.stdout)["participants"] if p["id"] == PID)
     assert me["calibrations"] == {"skingrip": 2}
+    table = subprocess.run([sys.executable, "-m", "skingrip_cli", "--study", str(study.root), "study", "status"],
+                           capture_output=True, text=True, check=True).stdout
+    assert any(line.split()[:1] == [PID] and "Sv2" in line for line in table.splitlines()), table
     assert [s_["state"] for s_ in me["slots"] if s_["slot"] in slots] == ["completed", "completed"]
 
 
@@ -229,3 +232,57 @@ def test_the_key_reader_names_arrows_pages_and_enter():
     assert keys == ["+", "up", "down", "right", "left", "pgup", "pgdn", "enter", "space", "esc"] and rest == ""
     assert parse_keys("\x1b[", final=False) == ([], "\x1b[")  # the rest of an arrow key is on its way
     assert parse_keys("q\x1b[1;5A]")[0] == ["q", "]"]  # unknown sequences are skipped, not typed
+
+
+def test_esc_stops_the_closing_fingers_at_once_and_opens_them(tmp_path, rig):
+    study = make_study(tmp_path, rig)
+    s = open_session(study, "skingrip")
+    m = s.machine
+    ticks_until(s, settled(1, "ready"))
+    ticks_until(s, phase("done"), ["enter"])
+    ticks_until(s, settled(2, "position"), ["enter"])
+    ticks_until(s, lambda m, v: m.theta[0] >= 1.0, ["enter"])
+    v = s.tick(["esc"])
+    assert m.st.phase == "position" and m.theta.tolist() == [0.0, 0.0] and m.c_max is None
+    assert v.message == "stopped: the fingers open; Enter closes them again"
+    ticks_until(s, lambda m, v: m.arrived() and m.reading.motors.present_left == 2048)
+    ticks_until(s, phase("done"), ["enter"])  # closing again runs to tight contact
+    assert m.c_max is not None and m.tight_reason
+    s.rig.close()
+
+
+def test_without_a_known_limb_the_operator_jogs_the_tool_onto_it(tmp_path, rig):
+    """The hardware path: the rig cannot say where the skin is, so nothing moves by itself."""
+    from skingrip_cli.calibration.interactive import Calibrator, Session, Site
+
+    study = make_study(tmp_path, rig)
+    sim = open_session(study, "baseline")
+    start = sim.rig.robot.pose()
+    s = Session(sim.rig, Calibrator(sim.rig.profile, Site(start.y), start))
+    m = s.machine
+    v = ticks_until(s, settled(1, "ready"))
+    assert v.pose == start
+    ticks_until(s, phase("done"), ["enter"])
+    ticks_until(s, settled(2, "position"), ["enter"])
+    assert s.rig.robot.pose().z == start.z  # the tool waits where the operator left it
+    surface = sim.machine.site.touch_z
+    presses = int(round((start.z - surface) / 0.005)) + 2  # PgDn: 5 mm, down to 10 mm into the limb
+    ticks_until(s, lambda m, v: m.arrived(), ["pgdn"] * presses)
+    assert s.rig.robot.pose().z == pytest.approx(start.z - presses * 0.005)
+    ticks_until(s, phase("done"), ["enter"])
+    assert m.c_max is not None and all(m.c_max > m.air.c_min + 100)
+    ticks_until(s, lambda m, v: m.arrived())  # without a known limb the tool backs straight up from where it pressed
+    assert s.rig.robot.pose().z == pytest.approx(start.z - presses * 0.005 + s.rig.profile.safety.backoff_m)
+    s.rig.close()
+
+
+def test_bad_input_is_refused_with_one_message_and_exit_2(tmp_path, rig):
+    study = make_study(tmp_path, rig)
+    child = spawn_calibrate(study.root, "gripper")
+    child.expect(r"error: effector 'gripper' is not in this study's protocol \(skingrip, baseline\)")
+    assert finish(child) == 2
+    out = subprocess.run([sys.executable, "-m", "skingrip_cli", "--study", str(study.root), "calibrate", "--participant", PID,
+                          "--effector", "skingrip"], stdin=subprocess.DEVNULL, capture_output=True, text=True)
+    assert out.returncode == 2 and out.stderr.strip().startswith("error: the operator's calibration needs a terminal")
+    assert "Traceback" not in out.stderr and out.stderr.count("\n") == 1
+    assert stored(study) == []

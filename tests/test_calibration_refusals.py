@@ -187,3 +187,21 @@ def test_refusal_at_the_terminal_exits_2_with_one_message_and_saves_nothing(tmp_
     assert finish(child) == 2
     assert stored(study) == []
     assert json.loads(json.dumps(stored(study))) == []
+
+
+def test_a_bad_calibration_section_in_a_profile_is_refused_with_file_line_and_key(tmp_path):
+    import subprocess
+    import sys
+
+    from skingrip_cli.resources import data_dir
+
+    text = (data_dir("profiles") / "skingrip.yaml").read_text()
+    bad = text.replace("  noise_max_counts: 8 ", "  noise_max_counts: -8 ").replace("  hold_samples: 10 ", "  hold_samples: 10\n  hold_sample: 3 ")
+    assert bad != text
+    path = tmp_path / "bad.yaml"
+    path.write_text(bad)
+    line = bad.splitlines().index(next(ln for ln in bad.splitlines() if ln.startswith("  noise_max_counts: -8"))) + 1
+    out = subprocess.run([sys.executable, "-m", "skingrip_cli", "profile", "validate", str(path)], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert f"{path}:{line}: calibration.noise_max_counts: Input should be greater than 0" in out.stderr, out.stderr
+    assert "calibration.hold_sample: unknown key" in out.stderr
