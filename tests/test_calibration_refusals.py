@@ -113,6 +113,8 @@ def test_recording_c_max_before_pressing_in_is_refused(tmp_path, rig):
     ticks_until(s, lambda m, v: True, ["enter", "enter"])  # next step, and Enter at once: the tool is still up
     problems = _refused(s)
     assert len(problems) == 6 and all("is not above C_min" in p and "by 20 noise SDs" in p for p in problems), problems
+    ticks_until(s, lambda m, v: m.arrived())
+    assert s.rig.robot.pose().z == s.machine.site.clear_z  # a refused step sends the tool away from the body
     _quit(s, study)
 
 

@@ -433,21 +433,21 @@ class Calibrator:
         else:
             self.st = _StepState("done")
             self.message = f"C_max recorded ({self.tight_reason})" if self.skingrip else "C_max recorded"
-        self._leave_contact()
+        self._leave_contact(rest=not problems)
 
     def _open_fingers(self, phase: str) -> None:
         if self.skingrip:
             self.theta = np.zeros(2)
         self.st = _StepState(phase)
 
-    def _leave_contact(self) -> None:
-        """Once a contact step has its reading the fingers open and the tool stops pressing: after
-        tight contact it rests on the skin (where the thresholds step starts), after the
-        thresholds it goes away from the body. Without a known limb it backs away."""
+    def _leave_contact(self, rest: bool = False) -> None:
+        """Once a contact step has its reading the fingers open and the tool stops pressing: with
+        ``rest`` (tight contact recorded) it rests on the skin, where the thresholds step starts;
+        else it goes away from the body. Without a known limb it backs away."""
         if self.skingrip:
             self.theta = np.zeros(2)
         s = self.site
-        if self.step == 2 and s.touch_z is not None:
+        if rest and s.touch_z is not None:
             self._go(z=s.touch_z, x=0.0)
         elif s.clear_z is not None:
             self._go(z=s.clear_z, x=0.0)
