@@ -47,6 +47,7 @@ from skingrip_cli.calibration.checks import (
 from skingrip_cli.control.normalize import normalize
 from skingrip_cli.errors import FaultError, UsageError
 from skingrip_cli.rig.base import MotorState, Pose
+from skingrip_cli.trial.loop import theta_to_goal
 
 STEPS = {1: "Open air", 2: "Tight contact", 3: "Thresholds", 4: "Review and save"}
 FINGER_KEYS = {"+": 1, "=": 1, "-": -1, "_": -1, "]": 5, "[": -5}  # finger steps per key (× finger_step_rad)
@@ -140,7 +141,7 @@ class Calibrator:
         self.theta = np.zeros(2) if self.skingrip else None
         self.target = Pose(y=site.y, z=start.z, x=start.x)
         self.reading: Reading | None = None
-        self.raw_scale = 1.0  # the raw bars' common full scale, counts
+        self.raw_scale: float | None = None  # the raw bars' common full scale, counts
         # results
         self.air: OpenAir | None = None
         self.c_max: np.ndarray | None = None
@@ -254,9 +255,9 @@ class Calibrator:
             return False
         if self.skingrip and r.motors is not None:
             m = self.profile.motors
-            goal = [m.open_position + m.close_direction[s] * th * m.units_per_rev / (2 * math.pi) for s, th in zip(("left", "right"), self.theta)]
-            if abs(r.motors.present_left - goal[0]) > MOTOR_TOL_UNITS or abs(r.motors.present_right - goal[1]) > MOTOR_TOL_UNITS:
-                return False
+            for present, side, th in ((r.motors.present_left, "left", self.theta[0]), (r.motors.present_right, "right", self.theta[1])):
+                if abs(present - theta_to_goal(th, side, m)) > MOTOR_TOL_UNITS:
+                    return False
         return True
 
     def _key_1(self, k: str, phase: str) -> None:
@@ -351,9 +352,7 @@ class Calibrator:
             self.recent.append(raw)
             # the raw bars share one scale: the highest count so far, at least 4x the first reading
             highest = float(np.nanmax(raw)) if np.isfinite(raw).any() else 0.0
-            if self.raw_scale == 1.0:
-                self.raw_scale = max(1.0, 4.0 * highest)
-            self.raw_scale = max(self.raw_scale, highest)
+            self.raw_scale = max(4.0 * highest if self.raw_scale is None else self.raw_scale, highest)
             if self.step == 2:
                 self.c_max_run = np.fmax(self.c_max_run, self.held_level())
         getattr(self, f"_tick_{self.step}", lambda r: None)(reading)
@@ -365,8 +364,6 @@ class Calibrator:
             return
         if r.raw is not None:
             st.samples.append(r.raw)
-        elif len(st.samples) == 0:
-            return
         if len(st.samples) >= self.lim.open_air_samples:
             self.air = open_air_stats(st.samples, self.lim, self.dt)
             if self.air.problems:
@@ -436,8 +433,7 @@ class Calibrator:
         self._leave_contact(rest=not problems)
 
     def _open_fingers(self, phase: str) -> None:
-        if self.skingrip:
-            self.theta = np.zeros(2)
+        self.theta = np.zeros(2)
         self.st = _StepState(phase)
 
     def _leave_contact(self, rest: bool = False) -> None:
@@ -462,8 +458,7 @@ class Calibrator:
         return CalibrationResult(self.profile.effector, tuple(map(float, self.air.c_min)), tuple(map(float, self.c_max)),
                                  tuple(map(float, self.air.noise)), th, self.site.y)
 
-    def review_rows(self) -> list[dict]:
-        res = self.result()
+    def review_rows(self, res: CalibrationResult) -> list[dict]:
         th = res.thresholds
         per = (list(th["s1"]) + [th["s2"], th["s3"]]) if self.skingrip else list(th["r"])
         keys = ["s1"] * 6 + ["s2", "s3"] if self.skingrip else ["r"] * 6
@@ -486,7 +481,7 @@ class Calibrator:
         norm = normalize(mean, c_min, self.c_max) if (self.air is not None and self.c_max is not None) else np.full(self.n, np.nan)
         raw = r.raw if r is not None and r.raw is not None else (np.nan,) * self.n
         rows = tuple(
-            ElectrodeRow(i + 1, self.names[i], float(raw[i]), float(mean[i]), float(norm[i]), self.raw_scale,
+            ElectrodeRow(i + 1, self.names[i], float(raw[i]), float(mean[i]), float(norm[i]), self.raw_scale or math.nan,
                          float(c_min[i]), float(c_max[i]) if np.isfinite(c_max[i]) else math.nan, float(noise[i]))
             for i in range(self.n)
         )
@@ -498,7 +493,8 @@ class Calibrator:
             progress = (self.st.hold, self.lim.hold_samples)
         review = None
         if self.step == 4:
-            review = {"rows": self.review_rows(), "problems": calibration_problems(self.result(), self.lim, self.air.problems)}
+            res = self.result()
+            review = {"rows": self.review_rows(res), "problems": calibration_problems(res, self.lim, self.air.problems)}
         motors = r.motors if r is not None else None
         return View(
             self.step, STEPS[self.step], doing, todo, keys, rows, r.pose if r is not None else Pose(),
@@ -514,7 +510,8 @@ class Calibrator:
         ph = self.st.phase
         moving = not self.arrived()
         quit_key = ("q", "quit without saving")
-        jog = [("↑/↓", "raise/lower the tool 1 mm"), ("PgUp/PgDn", "5 mm")]
+        mm = self.lim.jog_z_m * 1000
+        jog = [("↑/↓", f"raise/lower the tool {mm:g} mm"), ("PgUp/PgDn", f"{5 * mm:g} mm")]
         if ph == "refused":
             return ("Refused: these readings cannot make a calibration.",
                     ("Check the electrodes and cables, then redo this step (r), or quit (q): nothing is saved.",),
