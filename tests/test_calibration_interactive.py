@@ -7,6 +7,7 @@ import json
 import math
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pexpect
@@ -19,6 +20,7 @@ from calibration_helpers import (
 from skingrip_cli.calibration.service import calibrate_auto, save_operator_calibration
 from skingrip_cli.cli.keys import parse_keys
 from skingrip_cli.study.calibrations import latest_calibration
+from skingrip_cli.study.study import open_study
 from skingrip_cli.trial.runner import run_trial
 
 
@@ -96,32 +98,7 @@ def _baseline_at_terminal(child):
     child.send("\r")
 
 
-@pytest.mark.parametrize("effector", ["skingrip", "baseline"])
-def test_operator_calibrates_at_a_terminal_and_a_new_version_is_stored(tmp_path, rig, effector):
-    study = make_study(tmp_path, rig)
-    calibrate_auto(study, PID, effector)  # an earlier version that must be kept
-    child = spawn_calibrate(study.root, effector, *(["--note", "cuff on the left arm"] if effector == "baseline" else []))
-    (_skingrip_at_terminal if effector == "skingrip" else _baseline_at_terminal)(child)
-    child.expect("Calibration to save")
-    child.expect("Every check passed")
-    child.expect(r"Keys: Enter save · 1/2/3 redo a step · q discard")
-    child.send("\r")
-    if effector == "skingrip":
-        child.expect(r"Operator note for this version \(Enter for none\)")
-        child.send("first session, participant lying flat\r")
-    child.expect(rf"Saved {PID} {effector} calibration version 2 \(operator, rig {rig}")
-    assert finish(child) == 0
-    rows = stored(study, effector)
-    assert [(r["version"], r["method"]) for r in rows] == [(1, "auto"), (2, "operator")]
-    assert rows[1]["rig"] == rig and rows[1]["created_at"]
-    assert rows[1]["note"] == ("first session, participant lying flat" if effector == "skingrip" else "cuff on the left arm")
-    _check_stored(rows[1], effector)
-    assert stored(study, "baseline" if effector == "skingrip" else "skingrip") == []
-
-
-def test_ctrl_c_mid_calibration_opens_the_fingers_saves_nothing_and_exits_130(tmp_path, rig):
-    study = make_study(tmp_path, rig)
-    child = spawn_calibrate(study.root, "skingrip")
+def _ctrl_c_at_terminal(child):
     child.expect("Press Enter to record open air")
     child.send("\r")
     child.expect("Recording open air")
@@ -135,8 +112,80 @@ def test_ctrl_c_mid_calibration_opens_the_fingers_saves_nothing_and_exits_130(tm
     child.expect("Closing the fingers step by step")
     child.sendintr()
     child.expect(r"error: interrupted \(Ctrl-C\): the fingers opened and the tool backed away; nothing was saved")
-    assert finish(child) == 130
+
+
+SESSIONS = {  # name: (effector, extra arguments, the operator's keys, an auto calibration first)
+    "skingrip": ("skingrip", [], _skingrip_at_terminal, True),
+    "baseline": ("baseline", ["--note", "cuff on the left arm"], _baseline_at_terminal, True),
+    "ctrl_c": ("skingrip", [], _ctrl_c_at_terminal, False),
+}
+
+
+@pytest.fixture(scope="module", params=RIGS)
+def terminals(request, tmp_path_factory):
+    """The operator sessions at real pseudo-terminals, run side by side (each paces itself in
+    real time): {name: (study root, exit status or the exception its operator hit)}."""
+    rig = request.param
+    roots, out = {}, {}
+    for name, (effector, _, _, auto_first) in SESSIONS.items():
+        study = make_study(tmp_path_factory.mktemp(name), rig)
+        if auto_first:
+            calibrate_auto(study, PID, effector)  # an earlier version that must be kept
+        roots[name] = study.root
+        study.close()
+
+    def operate(name):
+        effector, extra, keys, _ = SESSIONS[name]
+        try:
+            child = spawn_calibrate(roots[name], effector, *extra)
+            keys(child)
+            if name != "ctrl_c":
+                child.expect("Calibration to save")
+                child.expect("Every check passed")
+                child.expect(r"Keys: Enter save · 1/2/3 redo a step · q discard")
+                child.send("\r")
+                if "--note" not in extra:
+                    child.expect(r"Operator note for this version \(Enter for none\)")
+                    child.send("first session, participant lying flat\r")
+                child.expect(rf"Saved {PID} {effector} calibration version 2 \(operator, rig {rig}")
+            out[name] = finish(child)
+        except BaseException as exc:  # reported by the test that reads it
+            out[name] = exc
+
+    threads = [threading.Thread(target=operate, args=(name,)) for name in SESSIONS]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    return rig, {name: (roots[name], out.get(name, TimeoutError(name))) for name in SESSIONS}
+
+
+def _session(terminals, name):
+    rig, runs = terminals
+    root, status = runs[name]
+    if isinstance(status, BaseException):
+        raise status
+    return rig, open_study(root), status
+
+
+@pytest.mark.parametrize("effector", ["skingrip", "baseline"])
+def test_operator_calibrates_at_a_terminal_and_a_new_version_is_stored(terminals, effector):
+    rig, study, status = _session(terminals, effector)
+    assert status == 0
+    rows = stored(study, effector)
+    assert [(r["version"], r["method"]) for r in rows] == [(1, "auto"), (2, "operator")]
+    assert rows[1]["rig"] == rig and rows[1]["created_at"]
+    assert rows[1]["note"] == ("first session, participant lying flat" if effector == "skingrip" else "cuff on the left arm")
+    _check_stored(rows[1], effector)
+    assert stored(study, "baseline" if effector == "skingrip" else "skingrip") == []
+    study.close()
+
+
+def test_ctrl_c_mid_calibration_opens_the_fingers_saves_nothing_and_exits_130(terminals):
+    _, study, status = _session(terminals, "ctrl_c")
+    assert status == 130
     assert stored(study) == []
+    study.close()
 
 
 def test_the_abort_opens_the_fingers_and_backs_the_tool_away(tmp_path, rig):
