@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from skingrip_cli.calibration.auto import CalibrationResult, set_theta
+from skingrip_cli.calibration.auto import SETTLE_BASE_SPEED, CalibrationResult, set_theta
 from skingrip_cli.calibration.checks import (
     OpenAir,
     c_max_problems,
@@ -613,7 +613,7 @@ class Session:
             raise FaultError(why)
         if cmd.theta is not None:
             set_theta(rig, cmd.theta)
-        rig.robot.command(cmd.pose, 0.0)
+        rig.robot.command(cmd.pose, SETTLE_BASE_SPEED)  # the base moves to the calibration site, then holds
         rig.advance(rig.dt)
         self.ticks += 1
         return m.view()
