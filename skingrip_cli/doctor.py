@@ -307,3 +307,43 @@ def run_doctor(
             robot_factory = lambda: hardware_robot(rp)  # noqa: E731
         checks.append(check_robot(rpart, robot_factory))
     return checks
+
+
+def doctor_for_study(study, *, sensor_seconds: float = 2.0, check_robot_too: bool = True) -> list[Check]:
+    """Every check for the study's rig, for each effector its protocol uses.
+
+    ``hardware``: the profiles' ports and the real Stretch. ``emulated``: the emulators are started
+    on pseudo-terminals and checked through the real drivers, as the trials will use them (the
+    robot is the stand-in behind the real adapter). ``sim``: nothing physical to check.
+    """
+    from skingrip_cli.profiles import load_profile, load_robot_profile
+
+    if study.rig == "sim":
+        return [Check("sim rig", "hardware", PASS, "the sim rig runs in process: no ports, motors or robot to check")]
+    checks: list[Check] = []
+    robot_profile = load_robot_profile()
+    for n, (effector, spec) in enumerate(study.protocol.effectors.items()):
+        profile = load_profile(spec.profile)
+        robot_too = check_robot_too and n == 0
+        if study.rig == "hardware":
+            checks += run_doctor(profile, robot_profile, check_robot_too=robot_too, sensor_seconds=sensor_seconds)
+            continue
+        from skingrip_cli.rig.capboard_emulator import CapBoardEmulator, slow_counts
+        from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
+
+        cap = CapBoardEmulator.from_profile(profile, slow_counts(profile.n_electrodes)).start()
+        bus = DynamixelBusEmulator.from_profile(profile.motors).start() if profile.motors is not None else None
+        try:
+            def standin():
+                from skingrip_cli.rig.stretch import StretchRobot
+                from skingrip_cli.rig.stretch_standin import StretchStandIn
+
+                return StretchRobot(StretchStandIn(), robot_profile)
+
+            checks += run_doctor(profile, robot_profile, capacitance_port=cap.path, motor_port=bus.path if bus else None,
+                                 robot_factory=standin, check_robot_too=robot_too, sensor_seconds=sensor_seconds)
+        finally:
+            cap.stop()
+            if bus is not None:
+                bus.stop()
+    return checks

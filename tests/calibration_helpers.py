@@ -14,7 +14,7 @@ from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
 
-RIGS = ["sim"]  # the lead adds "emulated" once that rig is merged
+RIGS = ["sim", "emulated"]
 PID = "P01"
 DOWN, UP, LEFT, RIGHT, PGUP = "\x1b[B", "\x1b[A", "\x1b[D", "\x1b[C", "\x1b[5~"
 

@@ -109,6 +109,7 @@ _MARK = {"pass": "PASS", "fail": "FAIL", "skip": "skip"}
 
 
 def doctor(
+    ctx: typer.Context,
     effector: EffectorOpt = Effector.skingrip,
     profile: ProfileOpt = None,
     robot_profile: Annotated[Optional[str], typer.Option("--robot-profile", help="Robot profile name or file.")] = None,
@@ -117,21 +118,36 @@ def doctor(
     robot: Annotated[bool, typer.Option("--robot/--no-robot", help="Check the Stretch too.")] = True,
     sensor_seconds: Annotated[float, typer.Option(help="How long to measure the sensor rate, s.")] = 2.0,
     json_out: JsonOpt = False,
+    study: Annotated[Optional[str], typer.Option("--study", help="Check this study's rig (else $SKINGRIP_STUDY, else the current directory, if it holds a study).")] = None,
 ):
     """Check ports, permissions, the USB latency timer, motor ping/model, sensor rate and the robot.
 
+    With a study (and no --profile/--effector/ports given) it checks that study's rig: the
+    emulators through the real drivers on the emulated rig, the real devices on the hardware rig.
     Exit 0 when every check passes, 1 otherwise; each failure says how to fix it.
     """
-    from skingrip_cli.doctor import all_passed, run_doctor
+    from skingrip_cli.doctor import all_passed, doctor_for_study, run_doctor
     from skingrip_cli.profiles import load_profile, load_robot_profile
+    from skingrip_cli.study.study import STUDY_FILE, find_study_dir, open_study
 
-    prof = load_profile(profile or effector.value)
-    rprof = load_robot_profile(robot_profile) if robot_profile else None
-    checks = run_doctor(prof, rprof, capacitance_port=capacitance_port, motor_port=motor_port,
-                        check_robot_too=robot, sensor_seconds=sensor_seconds)
+    from skingrip_cli.cli.app import study_dir
+
+    study = study_dir(ctx, study)
+    explicit = profile or capacitance_port or motor_port or robot_profile or effector != Effector.skingrip
+    root = find_study_dir(study)
+    if study or (not explicit and (root / STUDY_FILE).is_file()):
+        with open_study(root) as s:
+            target = f"study {s.root} (rig {s.rig})"
+            checks = doctor_for_study(s, sensor_seconds=sensor_seconds, check_robot_too=robot)
+    else:
+        prof = load_profile(profile or effector.value)
+        target = f"profile {prof.name}"
+        rprof = load_robot_profile(robot_profile) if robot_profile else None
+        checks = run_doctor(prof, rprof, capacitance_port=capacitance_port, motor_port=motor_port,
+                            check_robot_too=robot, sensor_seconds=sensor_seconds)
     ok = all_passed(checks)
     if json_out:
-        _emit({"ok": ok, "profile": prof.name, "checks": [c.to_dict() for c in checks]})
+        _emit({"ok": ok, "target": target, "checks": [c.to_dict() for c in checks]})
     else:
         for c in checks:
             typer.echo(f"{_MARK[c.status]}  {c.part}: {c.name}: {c.detail}")
@@ -139,7 +155,7 @@ def doctor(
                 typer.echo(f"      fix: {c.fix}")
         n_fail = sum(c.status == "fail" for c in checks)
         n_pass = sum(c.status == "pass" for c in checks)
-        typer.echo(f"{n_pass} passed, {n_fail} failed, {len(checks) - n_pass - n_fail} skipped")
+        typer.echo(f"{target}: {n_pass} passed, {n_fail} failed, {len(checks) - n_pass - n_fail} skipped")
     if not ok:
         from skingrip_cli.doctor import DoctorFailed
 

@@ -118,6 +118,9 @@ def open_emulated(profile, world):
 
     def step(dt: float) -> None:
         if bus is not None:  # the motors' goals bend the simulated fingers
+            # a sync write gets no reply: one round trip makes sure the bus has taken every
+            # packet sent so far before the physics reads its goals
+            motors.read_state()
             world.set_motor_goals(bus.goal_position(ids[0]), bus.goal_position(ids[1]))
         clock["t"] = world.t + dt
         body.update()
