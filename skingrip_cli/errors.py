@@ -40,3 +40,20 @@ class OperatorAbort(SkingripError):
     """The operator interrupted the work (exit 130)."""
 
     exit_code = 130
+
+
+class TrialLocked(StudyError):
+    """Another process is running a trial in this study (exit 2; nothing was written)."""
+
+
+class SensorDisconnected(FaultError):
+    """The capacitance board stopped answering: port gone, cable pulled, board reset (exit 1)."""
+
+
+class MotorCommError(FaultError):
+    """A tendon-motor transaction failed after the driver's bounded retries: no status packet
+    (timeout) or a corrupt one (CRC). Raised by ``TendonMotors.read_state`` and friends (exit 1)."""
+
+
+class MotorFault(FaultError):
+    """A tendon motor reports a hardware error (Hardware Error Status, address 70) (exit 1)."""

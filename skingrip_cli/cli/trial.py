@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Annotated, Optional
@@ -56,7 +58,7 @@ class LiveView:
         motors = f"motors L {s.motor_present[0]} R {s.motor_present[1]}" if s.motor_present else "no tendon motors"
         theta = f" · θ L {s.theta[0]:.2f} R {s.theta[1]:.2f} rad" if s.theta else ""
         prog = int(s.progress * 30)
-        t.caption = f"{motors}{theta}\nalong the limb y = {s.y_m * 100:5.1f} / {s.limb_length_m * 100:.1f} cm  [{'=' * prog}{' ' * (30 - prog)}] {s.progress * 100:3.0f}%  · Ctrl-C: safe stop"
+        t.caption = f"{motors}{theta}\nalong the limb y = {s.y_m * 100:5.1f} / {s.limb_length_m * 100:.1f} cm  [{'=' * prog}{' ' * (30 - prog)}] {s.progress * 100:3.0f}%  · q, Esc or Ctrl-C: safe stop"
         return t
 
     def __call__(self, s):
@@ -71,6 +73,90 @@ class LiveView:
         if now - self.last >= 0.1:
             self.live.update(self.render(s))
             self.last = now
+
+
+def _stop_summary(report: dict | None) -> str:
+    """One sentence on what the safe stop did."""
+    if not report:
+        return "Nothing had moved yet"
+    words = {"robot_stop": "the robot stopped", "open_fingers": "the fingers opened", "back_away": "the tool backed away"}
+    done = [w for k, w in words.items() if report.get(k) == "ok"]
+    failed = [f"{k.replace('_', ' ')} {v}" for k, v in report.items() if k in words and v != "ok"]
+    text = ", ".join(done) if done else "no step of the safe stop succeeded"
+    text = text[0].upper() + text[1:]
+    return text + ("" if not failed else " (" + "; ".join(failed) + ")")
+
+
+class AbortKeys:
+    """The operator's abort key in the live view: ``q`` or ``Esc`` asks for a safe stop.
+
+    A thread reads the terminal without blocking the trial (cbreak mode: keys arrive one by one,
+    Ctrl-C still raises KeyboardInterrupt); the trial's observer calls :meth:`check` every tick,
+    which raises OperatorAbort inside the loop, where the runner makes the safe stop. Only when
+    stdin is a terminal; the terminal's mode is restored on exit."""
+
+    def __init__(self, stream=None):
+        self.stream = stream if stream is not None else sys.stdin
+        self.key: str | None = None
+        self._stop = threading.Event()
+        self._thread = None
+        self._fd = None
+        self._saved = None
+
+    def __enter__(self):
+        try:
+            import termios
+            import tty
+
+            if not self.stream.isatty():
+                return self
+            self._fd = self.stream.fileno()
+            self._saved = termios.tcgetattr(self._fd)
+            tty.setcbreak(self._fd)
+        except (ImportError, OSError, ValueError, AttributeError):
+            self._fd = None
+            return self
+        self._thread = threading.Thread(target=self._read, name="skingrip-abort-keys", daemon=True)
+        self._thread.start()
+        return self
+
+    def _read(self):
+        import select
+
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([self._fd], [], [], 0.05)
+                if not ready:
+                    continue
+                data = os.read(self._fd, 64)
+            except OSError:
+                return
+            if not data:
+                return
+            if b"q" in data.lower():
+                self.key = "q"
+            elif data == b"\x1b":  # Esc alone; arrow keys send Esc [ A and the like
+                self.key = "Esc"
+            if self.key:
+                return
+
+    def check(self) -> None:
+        if self.key:
+            from skingrip_cli.errors import OperatorAbort
+
+            raise OperatorAbort(f"operator abort (key {self.key})")
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(1.0)
+        if self._saved is not None:
+            import termios
+
+            try:
+                termios.tcsetattr(self._fd, termios.TCSADRAIN, self._saved)
+            except OSError:
+                pass
 
 
 @app.command("calibrate")
@@ -106,31 +192,54 @@ def run_trial_cmd(
     realtime: Annotated[
         Optional[bool], typer.Option("--realtime/--fast", help="Pace ticks to the wall clock (default on hardware) or run as fast as possible (default on sim).")
     ] = None,
-    inject: Annotated[Optional[str], typer.Option("--inject", help="Fault drill FAULT@SECONDS (sim and emulated rigs).")] = None,
+    inject: Annotated[
+        Optional[list[str]],
+        typer.Option("--inject", help="Fault drill FAULT@SECONDS of trial time (sim and emulated rigs; repeatable). "
+                                      "Faults: sensor-disconnect, sensor-stale, sensor-garbage, electrode-saturated, motor-no-reply, "
+                                      "motor-crc, motor-overload, runstop, operator-abort, ctrl-c."),
+    ] = None,
     study: StudyOpt = None,
 ):
     """Run one slot of the participant's schedule as a new attempt, with a live view."""
     from skingrip_cli.errors import UsageError
+    from skingrip_cli.profiles import load_profile
+    from skingrip_cli.rig import registry
+    from skingrip_cli.safety.faults import parse_specs
+    from skingrip_cli.study.lock import trial_lock
     from skingrip_cli.study.study import open_study
     from skingrip_cli.trial.runner import prepare, run_trial
 
     if next_slot and slot is not None:
         raise UsageError("give --next or --slot N, not both")
-    if inject is not None:
-        raise UsageError("fault drills (--inject) are not built yet")
+    faults = parse_specs(inject) if inject else None
     with open_study(study_dir(ctx, study)) as s:
-        chosen, row, _, cal = prepare(s, participant, slot)
-        title = f"{participant} slot {chosen}: {row['effector']} on the {row['limb']} (rig {s.rig}, calibration v{cal.version})"
-        plain = not sys.stdout.isatty()
-        with LiveView(title, enabled=True, plain=plain) as view:
-            if plain:
-                typer.echo(title)
-            result = run_trial(s, participant, chosen, realtime=realtime, observer=view)
+        with trial_lock(s.root, f"run-trial --participant {participant}"):
+            chosen, row, _, cal = prepare(s, participant, slot)
+            if faults is not None:
+                profile = load_profile(s.protocol.effectors[row["effector"]].profile)
+                faults.check(s.rig, row["effector"], profile.motors is not None, registry.DRILLS.get(s.rig, frozenset()))
+            title = f"{participant} slot {chosen}: {row['effector']} on the {row['limb']} (rig {s.rig}, calibration v{cal.version})"
+            if faults is not None:
+                title += f" — DRILL {faults}"
+            plain = not sys.stdout.isatty()
+            with LiveView(title, enabled=True, plain=plain) as view, AbortKeys() as keys:
+                if plain:
+                    typer.echo(title)
+
+                def observe(snapshot):
+                    keys.check()
+                    view(snapshot)
+
+                result = run_trial(s, participant, chosen, realtime=realtime, observer=observe, faults=faults)
     clean = ", ".join(f"{k} {v:.1f}%" for k, v in result.cleaning.items())
+    if faults is not None and faults.pending:
+        typer.echo(f"Note: the drill {', '.join(str(i) for i in faults.pending)} never fired: the trial ended at {result.duration_s:.1f} s.",
+                   err=True)
     if result.status == "completed":
         typer.echo(f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
                    + (f"; simulated cleaning {clean}" if clean else ""))
         return
     typer.echo(f"Slot {result.slot} attempt {result.attempt} ABORTED after {result.duration_s:.1f} s: {result.reason}. "
-               "The robot stopped, the fingers opened and the tool backed away; every sample is kept.", err=True)
-    raise typer.Exit(130 if result.reason and result.reason.startswith("operator abort") else 1)
+               f"{_stop_summary(result.safe_stop)}; every sample is kept. "
+               f"Run the slot again with `skingrip run-trial --participant {participant} --slot {result.slot}`.", err=True)
+    raise typer.Exit(130 if result.by_operator else 1)

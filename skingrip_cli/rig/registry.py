@@ -18,6 +18,15 @@ class Rig:
     dt: float
     world: object | None = None  # the simulated body behind sim and emulated rigs
     _closers: list = field(default_factory=list)
+    injector: object | None = None  # fault drills: callable(rig, fault name); None = no drills
+
+    def inject(self, fault: str) -> None:
+        """Fault-drill hook: from now on ``fault`` (a name from :mod:`skingrip_cli.safety.faults`)
+        is present on this rig, latched until it is closed. The error then reaches the runner
+        through the normal interfaces. Backends without drills refuse (UsageError)."""
+        if self.injector is None:
+            raise UsageError(f"the {self.name} rig does not take fault drills")
+        self.injector(self, fault)
 
     def advance(self, dt: float) -> None:
         """Let ``dt`` of physics pass: the sim steps its world; on hardware time passes by itself."""
@@ -33,14 +42,25 @@ class Rig:
 
 
 def open_sim(profile, world) -> Rig:
-    from skingrip_cli.rig.sim import SimCapacitance, SimMotors, SimRobot
+    from skingrip_cli.rig.sim import SimCapacitance, SimMotors, SimRobot, inject
 
     motors = SimMotors(world) if profile.motors is not None else None
-    rig = Rig("sim", profile, SimCapacitance(world), motors, SimRobot(world), 1.0 / profile.control.rate_hz, world)
+    rig = Rig("sim", profile, SimCapacitance(world), motors, SimRobot(world), 1.0 / profile.control.rate_hz, world,
+              injector=inject)
     return rig
 
 
 BACKENDS = {"sim": open_sim}
+
+#: Fault drills each backend supports (names from skingrip_cli.safety.faults); none on hardware.
+DRILLS: dict[str, frozenset] = {
+    "sim": frozenset({"sensor-disconnect", "sensor-stale", "sensor-garbage", "electrode-saturated",
+                      "motor-no-reply", "motor-crc", "motor-overload", "runstop"}),
+}
+
+
+def available(name: str) -> bool:
+    return name in BACKENDS
 
 
 def open_rig(name: str, profile, world=None) -> Rig:

@@ -1,23 +1,39 @@
-"""The ``sim`` rig: the three interfaces over an in-process :class:`~skingrip_cli.sim.world.World`."""
+"""The ``sim`` rig: the three interfaces over an in-process :class:`~skingrip_cli.sim.world.World`.
+
+Fault drills (:mod:`skingrip_cli.safety.faults`) are applied by :func:`inject`; each part keeps
+its drill latched in ``fault`` until the rig is closed.
+"""
 
 from __future__ import annotations
 
 import time
 
+from skingrip_cli.errors import MotorCommError, SensorDisconnected, UsageError
 from skingrip_cli.rig.base import CapSample, MotorState, Pose
+
+OVERLOAD_BIT = 1 << 5  # Hardware Error Status (address 70) bit 5: overload
 
 
 class SimCapacitance:
     def __init__(self, world):
         self.world = world
         self.n_electrodes = world.cap.base.shape[0]
-        self.stale = False  # fault drill: stop producing samples
+        self.stale = False  # stop producing samples (the sensor-stale drill sets it)
+        self.fault: str | None = None  # sensor-disconnect, sensor-garbage, electrode-saturated
 
     def read(self) -> CapSample | None:
+        if self.fault == "sensor-disconnect":
+            raise SensorDisconnected("capacitance board disconnected: its port stopped answering (sim drill)")
         if self.stale:
             return None
-        raw = self.world.read_counts()
-        return CapSample(time.monotonic(), self.world.seq, tuple(float(v) for v in raw))
+        raw = [float(v) for v in self.world.read_counts()]
+        if self.fault == "sensor-garbage":  # every line unparsable: each reading invalid
+            raw = [float("nan")] * len(raw)
+        elif self.fault == "electrode-saturated":
+            from skingrip_cli.safety.faults import SATURATED_COUNTS
+
+            raw[0] = SATURATED_COUNTS
+        return CapSample(time.monotonic(), self.world.seq, tuple(raw))
 
     def close(self) -> None:
         pass
@@ -27,13 +43,29 @@ class SimMotors:
     def __init__(self, world):
         self.world = world
         self._goals = (world.profile.motors.open_position,) * 2
+        self.fault: str | None = None  # motor-no-reply, motor-crc, motor-overload
+
+    @property
+    def goals(self) -> tuple[int, int]:
+        """The last goal positions sent (motor units)."""
+        return self._goals
 
     def write_goals(self, left: int, right: int) -> None:
+        # a sync write gets no status packet: it reaches the motors even when their replies fail
         self._goals = (left, right)
         self.world.set_motor_goals(left, right)
 
     def read_state(self) -> MotorState:
-        return self.world.motor_state()
+        ids = self.world.profile.motors.ids
+        if self.fault == "motor-no-reply":
+            raise MotorCommError(f"tendon motors: no status packet from ID {ids.left} (left) after 3 tries (sim drill)")
+        if self.fault == "motor-crc":
+            raise MotorCommError(f"tendon motors: status packet from ID {ids.left} (left) failed its CRC 3 times (sim drill)")
+        state = self.world.motor_state()
+        if self.fault == "motor-overload":
+            state = MotorState(state.present_left, state.present_right, state.current_left_ma, state.current_right_ma,
+                               state.hardware_error_left | OVERLOAD_BIT, state.hardware_error_right)
+        return state
 
     def open_fingers(self) -> None:
         o = self.world.profile.motors.open_position
@@ -44,11 +76,20 @@ class SimMotors:
 
 
 class SimRobot:
+    """While the runstop is pressed the robot holds still and ignores motion commands, as the
+    Stretch does until the operator releases it."""
+
     def __init__(self, world):
         self.world = world
         self.runstop = False
 
+    def press_runstop(self) -> None:
+        self.runstop = True
+        self.world.command(self.world.pose, 0.0)
+
     def command(self, pose: Pose, y_velocity: float) -> None:
+        if self.runstop:
+            return
         self.world.command(pose, y_velocity)
 
     def pose(self) -> Pose:
@@ -61,8 +102,27 @@ class SimRobot:
         self.world.command(self.world.pose, 0.0)
 
     def back_away(self, distance_m: float) -> None:
+        if self.runstop:
+            return
         p = self.world.pose
         self.world.command(Pose(p.y, p.z + distance_m, p.x, p.alpha, 0.0, p.beta), 0.0)
 
     def close(self) -> None:
         pass
+
+
+def inject(rig, fault: str) -> None:
+    """The sim rig's drill hook (``Rig.inject``): latch ``fault`` on the part it breaks."""
+    if fault == "sensor-stale":
+        rig.capacitance.stale = True
+    elif fault in ("sensor-disconnect", "sensor-garbage", "electrode-saturated"):
+        rig.capacitance.fault = fault
+    elif fault in ("motor-no-reply", "motor-crc", "motor-overload"):
+        if rig.motors is None:
+            raise UsageError(f"the {rig.profile.effector} tool has no tendon motors for the {fault} drill")
+        rig.motors.fault = fault
+    elif fault == "runstop":
+        rig.robot.press_runstop()
+    else:
+        raise UsageError(f"the sim rig has no {fault!r} drill")
+

@@ -1,8 +1,13 @@
 """Rules the supervisor checks every tick, between the controllers and the rig.
 
-The controllers' outputs reach the rig only through :meth:`Supervisor.check`; any rule that
+The controllers' outputs reach the rig only after the supervisor's rules pass; any rule that
 fails names the reason, and the runner makes the safe stop (stop the robot, open the fingers,
-back the tool away, record why, keep every sample).
+back the tool away, record why, keep every sample). Each tick the runner checks, in order:
+:meth:`Supervisor.sensor` (fresh, valid capacitance), :meth:`Supervisor.contact` (tight contact,
+saturated electrodes), :meth:`Supervisor.progress` (approach depth, closure time),
+:meth:`Supervisor.command` (tendon limits, approach floor, press depth), :meth:`Supervisor.robot`
+(runstop) and :meth:`Supervisor.motors` (hardware error, current). Errors the rig raises
+(SensorDisconnected, MotorCommError, MotorFault) and the operator's abort stop the trial as well.
 """
 
 from __future__ import annotations
@@ -29,12 +34,20 @@ class Limits:
     stale_ticks: int
     z_min: float  # the tool may not go below this (m, approach coordinate)
     max_press: float = 0.015  # below the height where the approach first found the skin
+    saturation_norm: float = 3.0
+    """A single reading this far above C_max (normalized with C_min, C_max) is no contact the
+    calibration knows: a saturated or shorted electrode, or pressing far harder than full contact."""
+    saturation_ticks: int = 2  # such readings in a row stop at once (one is tolerated as a spike)
+    counts_max: float | None = None  # the board's largest count: a reading there is saturated
+    approach_max: float | None = None  # m the approach may lower the tool without finding the skin
+    closure_max_ticks: int | None = None  # ticks Closure may take to reach full contact
 
     @classmethod
     def from_profile(cls, profile, z_min: float) -> "Limits":
         m = profile.motors
         s = profile.safety
-        rate = profile.control.rate_hz
+        c = profile.control
+        rate = c.rate_hz
         return cls(
             theta_max=m.theta_max_rad if m else None,
             current_limit_ma=m.current_limit_ma if m else None,
@@ -43,15 +56,26 @@ class Limits:
             stale_ticks=s.stale_ticks,
             z_min=z_min,
             max_press=s.max_press_m,
+            counts_max=float(profile.capacitance.counts_max),
+            approach_max=c.approach_max_m,
+            closure_max_ticks=max(1, int(round(c.closure_max_s * rate))),
         )
 
 
 class Supervisor:
-    def __init__(self, limits: Limits):
+    """``c_min``/``c_max``: the calibration, for the saturation ceiling on single readings."""
+
+    def __init__(self, limits: Limits, c_min=None, c_max=None):
         self.limits = limits
         self.stale = 0
+        self.invalid = 0  # of the stale ticks, how many had a sample with invalid (NaN) readings
         self.tight = 0
+        self.saturated = 0
         self.contact_z: float | None = None  # where the approach found the skin
+        self.z0: float | None = None  # where the approach started
+        self.closure_ticks = 0
+        self.c_min = None if c_min is None else np.asarray(c_min, float)
+        self.c_max = None if c_max is None else np.asarray(c_max, float)
 
     def touched(self, z: float) -> None:
         """The approach ended at ``z``: from now on the tool may press at most ``max_press`` deeper."""
@@ -59,17 +83,55 @@ class Supervisor:
             self.contact_z = z
 
     def sensor(self, got_sample: bool, raw) -> str | None:
-        """Sensor freshness and validity."""
+        """Sensor freshness and validity: ``stale_ticks`` ticks in a row without a sample, or with a
+        sample holding invalid (NaN) readings, stop the trial; fewer are tolerated."""
         if got_sample and raw is not None and not any(math.isnan(v) for v in raw):
             self.stale = 0
+            self.invalid = 0
             return None
         self.stale += 1
+        if got_sample and raw is not None:
+            self.invalid += 1
         if self.stale >= self.limits.stale_ticks:
-            return f"sensor data stale for {self.stale} ticks (limit {self.limits.stale_ticks})"
+            if self.invalid == self.stale:
+                return f"sensor readings invalid for {self.stale} ticks in a row (limit {self.limits.stale_ticks})"
+            if self.invalid:
+                return (f"sensor data stale or invalid for {self.stale} ticks in a row ({self.invalid} invalid; "
+                        f"limit {self.limits.stale_ticks})")
+            return f"sensor data stale for {self.stale} ticks: no new sample (limit {self.limits.stale_ticks})"
         return None
 
-    def contact(self, c_norm) -> str | None:
-        """Any electrode pressing above the tight-contact limit for too long."""
+    def saturation(self, raw) -> str | None:
+        """A reading far above C_max (or at the board's ceiling) on ``saturation_ticks`` samples in a
+        row: the tight-contact rule's hard ceiling, which does not wait ``tight_contact_max_s``."""
+        L = self.limits
+        if raw is None:
+            return None
+        x = np.asarray(raw, float)
+        over = np.zeros(len(x), bool)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if self.c_min is not None and self.c_max is not None and len(self.c_min) == len(x):
+                inst = (x - self.c_min) / (self.c_max - self.c_min)
+                over |= np.nan_to_num(inst, nan=0.0) > L.saturation_norm
+            if L.counts_max is not None:
+                over |= np.nan_to_num(x, nan=0.0) >= L.counts_max
+        if not over.any():
+            self.saturated = 0
+            return None
+        self.saturated += 1
+        if self.saturated >= L.saturation_ticks:
+            i = int(np.nonzero(over)[0][0])
+            return (f"electrode {i + 1} saturated: it reads {x[i]:.0f} counts, far above its calibrated C_max "
+                    f"{'' if self.c_max is None else f'{self.c_max[i]:.0f} '}for {self.saturated} samples "
+                    "(tight contact cannot be excluded)")
+        return None
+
+    def contact(self, c_norm, raw=None) -> str | None:
+        """Any electrode pressing above the tight-contact limit for too long; with ``raw``, also
+        single readings far above C_max (:meth:`saturation`)."""
+        why = self.saturation(raw)
+        if why:
+            return why
         if c_norm is None or np.all(np.isnan(c_norm)):
             return None
         over = np.nonzero(np.nan_to_num(c_norm, nan=0.0) > self.limits.tight_norm)[0]
@@ -81,6 +143,25 @@ class Supervisor:
         else:
             self.tight = 0
         return None
+
+    def progress(self, phase: str, z: float) -> str | None:
+        """The profile's limits on the phases: the approach may lower the tool at most
+        ``approach_max_m`` without finding the skin; Closure may last at most ``closure_max_s``."""
+        L = self.limits
+        if phase == "approach":
+            if self.z0 is None:
+                self.z0 = z
+            if L.approach_max is not None and math.isfinite(z) and self.z0 - z > L.approach_max + 1e-9:
+                return (f"the approach lowered the tool {100 * (self.z0 - z):.0f} cm without finding the skin "
+                        f"(limit {100 * L.approach_max:.0f} cm)")
+        elif phase == "closure":
+            self.closure_ticks += 1
+            if L.closure_max_ticks is not None and self.closure_ticks > L.closure_max_ticks:
+                return f"Closure did not reach full contact within {L.closure_max_ticks} ticks"
+        return None
+
+    def robot(self, runstopped: bool) -> str | None:
+        return "robot runstop pressed" if runstopped else None
 
     def command(self, theta, z: float) -> str | None:
         """The controller's command: tendon limits and the approach floor."""

@@ -84,16 +84,34 @@ def next_slot(study: Study, pid: str) -> int | None:
     return r[0] if r else None
 
 
-def mark_interrupted(study: Study) -> list[dict]:
-    """Attempts left 'running' by a process that no longer exists become 'interrupted'."""
+def mark_interrupted(study: Study, *, lock_held: bool = False) -> list[dict]:
+    """Attempts left 'running' by a process that no longer runs them become 'interrupted'.
+
+    Nobody can be running a trial while the study's trial lock is free (or held by the caller,
+    ``lock_held``): then every 'running' attempt was cut short (a killed process, a power cut),
+    whatever its pid, which may have been reused since. Only while another process holds the
+    lock is an attempt of a live pid on this host left alone. Called by ``run-trial`` and by
+    ``study status`` (so the next command after a crash shows the slot as interrupted)."""
+    import sqlite3
+
+    from skingrip_cli.study import lock
+
+    rows = study.conn.execute("SELECT id, participant, slot, attempt, pid, hostname FROM attempts WHERE status='running'").fetchall()
+    if not rows:
+        return []
+    free = lock_held or lock.is_free(study.root) is True
     found = []
-    for r in study.conn.execute("SELECT id, participant, slot, attempt, pid, hostname FROM attempts WHERE status='running'").fetchall():
-        if r["hostname"] == socket.gethostname() and r["pid"] and _alive(r["pid"]):
+    for r in rows:
+        if not free and r["hostname"] == socket.gethostname() and r["pid"] and _alive(r["pid"]):
             continue
-        study.conn.execute(
-            "UPDATE attempts SET status='interrupted', abort_reason=COALESCE(abort_reason, 'process ended during the trial'), ended_at=? WHERE id=?",
-            (now(), r["id"]),
-        )
+        try:
+            study.conn.execute(
+                "UPDATE attempts SET status='interrupted', abort_reason=COALESCE(abort_reason, 'process ended during the trial'), ended_at=? "
+                "WHERE id=? AND status='running'",
+                (now(), r["id"]),
+            )
+        except sqlite3.OperationalError:  # a read-only copy of a study: report it as it stands
+            return found
         found.append(dict(r))
     return found
 

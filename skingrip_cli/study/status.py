@@ -26,6 +26,9 @@ def slot_state(attempt_statuses: list[str]) -> str:
 
 def study_status(study: Study) -> dict:
     """The stable document behind ``study status --json`` (see README, "JSON output")."""
+    from skingrip_cli.study.attempts import mark_interrupted
+
+    mark_interrupted(study)  # a trial cut short (killed process) shows as interrupted from now on
     conn = study.conn
     enrolled = {r["id"]: dict(r) for r in conn.execute("SELECT * FROM participants ORDER BY id")}
     limbs: dict[str, list[str]] = {}

@@ -3,13 +3,17 @@
 Each tick: read the newest capacitance sample → supervisor checks → controller step → supervisor
 checks the command → send it → read the motors back → store the tick (committed at once) →
 tell the observer. Paced to the wall clock (``realtime``) or as fast as it goes (``fast``).
-Any fault or Ctrl-C makes a safe stop: robot stopped, fingers opened, tool backed away, the
-reason recorded, every sample up to then kept.
+Any fault, the operator's key, Ctrl-C or SIGTERM makes a safe stop: robot stopped, fingers
+opened, tool backed away, the reason recorded (attempt ``aborted``, event ``safe_stop`` and a
+``safe_stop_report`` of what each step did), every sample up to then kept.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -42,6 +46,8 @@ class TrialResult:
     wall_s: float
     cleaning: dict = field(default_factory=dict)
     calibration_version: int | None = None
+    by_operator: bool = False  # aborted by the operator (key or Ctrl-C): exit 130, not 1
+    safe_stop: dict | None = None  # what each step of the safe stop did (aborted trials)
 
 
 @dataclass(frozen=True)
@@ -100,12 +106,27 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
               settings=None, faults=None, profile=None) -> TrialResult:
     """Run the slot (default: the next one) as a new attempt and record it.
 
-    ``settings`` tunes the simulated world (drift); ``profile`` replaces the effector's shipped
-    profile (tests use it to show that a flipped gain makes the loop fail)."""
-    A.mark_interrupted(study)
+    One trial at a time per study: the study's trial lock is held throughout (TrialLocked, exit 2,
+    when another process holds it). ``faults`` is a :class:`~skingrip_cli.safety.faults.FaultPlan`
+    of drills (sim and emulated rigs). ``settings`` tunes the simulated world (drift); ``profile``
+    replaces the effector's shipped profile (tests use it to show that a flipped gain makes the loop fail)."""
+    from skingrip_cli.study.lock import trial_lock
+
+    with trial_lock(study.root, f"run-trial --participant {pid}" + (f" --slot {slot}" if slot is not None else "")):
+        return _run_locked(study, pid, slot, realtime, observer, settings, faults, profile)
+
+
+def _run_locked(study: Study, pid: str, slot, realtime, observer, settings, faults, profile) -> TrialResult:
+    from skingrip_cli.rig import registry
+
+    A.mark_interrupted(study, lock_held=True)
     slot, row, measurement, stored_cal = prepare(study, pid, slot)
     effector, limb = row["effector"], row["limb"]
     profile = profile or load_profile(study.protocol.effectors[effector].profile)
+    if not registry.available(study.rig):
+        raise UsageError(f"the {study.rig!r} rig is not available in this build (known: {', '.join(registry.BACKENDS)})")
+    if faults is not None:
+        faults.check(study.rig, effector, profile.motors is not None, registry.DRILLS.get(study.rig, frozenset()))
     if realtime is None:
         realtime = study.rig == "hardware"
     from skingrip_cli.sim.setup import tool_margin
@@ -118,8 +139,15 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
     t_s = 0.0
     ticks = 0
     wall0 = time.perf_counter()
-    reason = None
-    status = "completed"
+    # until the loop finishes, the attempt counts as aborted: whatever ends it early, the safe stop runs
+    status, reason, by_operator = "aborted", "internal error: the trial ended unexpectedly", False
+    reraise = None
+    stop_report = None
+
+    def record_fault(injection, at_s):
+        A.record_event(study, attempt_id, pid, "fault_injected", f"{injection.fault} (drill planned at {injection.at_s:g} s)", at_s)
+
+    saved_signals = _trial_signals()
     try:
         rig = _open(study, profile, pid, limb, measurement, slot, attempt_no, settings)
         dt = rig.dt
@@ -130,15 +158,17 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
 
             world.place(Pose(y=legs[0].y_from, z=z0, beta=legs[0].beta))
         loop = TrialLoop(profile, cal, legs, z0, dt)
-        sup = Supervisor(Limits.from_profile(profile, z_min=-(world.limb.max_radius if world else 0.2)))
+        sup = Supervisor(Limits.from_profile(profile, z_min=-(world.limb.max_radius if world else 0.2)), cal.c_min, cal.c_max)
         A.record_event(study, attempt_id, pid, "trial_start", f"slot {slot} {effector} {limb} attempt {attempt_no} on {study.rig}", 0.0)
+        if faults is not None and faults.injections:
+            A.record_event(study, attempt_id, pid, "fault_plan", f"drill: {faults}", 0.0)
         trajectory = None
         phase = None
         n = profile.n_electrodes
         start = time.perf_counter()
         while not loop.done:
             if faults is not None:
-                faults.before_tick(t_s, rig)
+                faults.before_tick(t_s, rig, record_fault)
             sample = rig.capacitance.read()
             raw = sample.raw if sample is not None else None
             why = sup.sensor(sample is not None, raw)
@@ -157,7 +187,7 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
             norm = loop.last_norm
             if tick_phase == "approach" and loop.phase != "approach":
                 sup.touched(pose.z)
-            why = sup.contact(norm) or sup.command(theta, pose.z)
+            why = sup.contact(norm, raw) or sup.progress(loop.phase, pose.z) or sup.command(theta, pose.z)
             if why:
                 raise FaultError(why)
             goals = None
@@ -165,8 +195,9 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
             if rig.motors is not None and theta is not None:
                 goals = (theta_to_goal(theta[0], "left", profile.motors), theta_to_goal(theta[1], "right", profile.motors))
                 rig.motors.write_goals(*goals)
-            if rig.robot.runstopped():
-                raise FaultError("robot runstop pressed")
+            why = sup.robot(rig.robot.runstopped())
+            if why:
+                raise FaultError(why)
             rig.robot.command(pose, vy)
             if rig.motors is not None:
                 state = rig.motors.read_state()
@@ -197,50 +228,166 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
         cleaning = {}
         if world is not None:
             cleaning = world.cleaning_percent()
+        status, reason = "completed", None
     except KeyboardInterrupt:
-        status, reason = "aborted", "operator abort (Ctrl-C)"
+        status, reason, by_operator = "aborted", "operator abort (Ctrl-C)", True
     except OperatorAbort as exc:
-        status, reason = "aborted", str(exc) or "operator abort"
+        status, reason, by_operator = "aborted", str(exc) or "operator abort", True
     except FaultError as exc:
         status, reason = "aborted", str(exc)
+    except OSError as exc:  # a port or device error the driver did not type
+        status, reason = "aborted", f"communication failure: {type(exc).__name__}: {exc}"
     except Exception as exc:  # an unexpected failure mid-trial still ends in a safe stop
         status, reason = "aborted", f"internal error: {type(exc).__name__}: {exc}"
+    except BaseException as exc:  # SystemExit and the like: stop safely, record, then let it go on
+        status, reason, reraise = "aborted", f"process exiting ({type(exc).__name__})", exc
     finally:
-        if status != "completed" and rig is not None:
-            _safe_stop(rig, profile)
-        if rig is not None:
-            rig.close()
-    duration = ticks * (1.0 / profile.control.rate_hz)
-    if status == "completed":
-        A.finish_attempt(study, attempt_id, "completed", duration)
-        A.record_event(study, attempt_id, pid, "trial_end", "completed", duration)
-        if cleaning:
-            record_simulated_scores(study, pid, slot, attempt_no, world)
-    else:
-        A.record_event(study, attempt_id, pid, "safe_stop", reason, duration)
-        A.finish_attempt(study, attempt_id, "aborted", duration, reason)
-        cleaning = {}
+        _quiet_signals()  # from here to the end of the record, a second Ctrl-C cannot cut the stop short
+        try:
+            if status != "completed" and rig is not None:
+                stop_report = _safe_stop(rig, profile)
+        finally:
+            if rig is not None:
+                rig.close()
+    try:
+        duration = ticks * (1.0 / profile.control.rate_hz)
+        if faults is not None:
+            for inj in faults.pending:
+                A.record_event(study, attempt_id, pid, "fault_not_injected", f"{inj}: the trial ended at {duration:g} s", duration)
+        if status == "completed":
+            A.finish_attempt(study, attempt_id, "completed", duration)
+            A.record_event(study, attempt_id, pid, "trial_end", "completed", duration)
+            if cleaning:
+                record_simulated_scores(study, pid, slot, attempt_no, world)
+        else:
+            A.record_event(study, attempt_id, pid, "safe_stop", reason, duration)
+            if stop_report is not None:
+                A.record_event(study, attempt_id, pid, "safe_stop_report", json.dumps(stop_report, sort_keys=True), duration)
+            A.finish_attempt(study, attempt_id, "aborted", duration, reason)
+            cleaning = {}
+    finally:
+        _restore_signals(saved_signals)
+    if reraise is not None:
+        raise reraise
     return TrialResult(pid, slot, attempt_no, attempt_id, effector, limb, status, reason, ticks, duration,
-                       time.perf_counter() - wall0, cleaning, stored_cal.version)
+                       time.perf_counter() - wall0, cleaning, stored_cal.version, by_operator, stop_report)
 
 
-def _safe_stop(rig, profile) -> None:
-    """Stop the robot, open the fingers, back the tool away from the limb."""
-    for action in (rig.robot.stop,
-                   (lambda: rig.motors.open_fingers()) if rig.motors is not None else None,
-                   lambda: rig.robot.back_away(profile.safety.backoff_m)):
-        if action is None:
-            continue
+SAFE_STOP_OPEN_TRIES = 3
+SAFE_STOP_SETTLE_S = 3.0  # longest the safe stop waits for the fingers to open, then for the back-away
+
+
+def _safe_stop(rig, profile) -> dict:
+    """Stop the robot, open the fingers, back the tool away from the limb (in that order: the
+    fingers let go of the limb before the tool moves). Every step is tried whatever the others
+    did; returns what happened, for the ``safe_stop_report`` event.
+
+    With the runstop pressed the robot holds still and the tool is not backed away (see
+    :mod:`skingrip_cli.safety.faults`, "Runstop")."""
+    report: dict = {}
+
+    def attempt(name, action, tries=1):
+        err = None
+        for _ in range(tries):
+            try:
+                action()
+                report[name] = "ok"
+                return True
+            except Exception as exc:
+                err = exc
+        report[name] = f"failed: {type(err).__name__}: {err}"
+        return False
+
+    def z_now():
         try:
-            action()
+            return float(rig.robot.pose().z)
         except Exception:
-            pass
-    # let the sim's (or emulator's) physics carry the stop out
-    for _ in range(int(2.0 / rig.dt)):
+            return None
+
+    attempt("robot_stop", rig.robot.stop)
+    z_before = z_now()
+    if rig.motors is not None:
+        if attempt("open_fingers", rig.motors.open_fingers, SAFE_STOP_OPEN_TRIES):
+            _settle(rig, lambda: _fingers_open(rig, profile))
+    try:
+        runstopped = bool(rig.robot.runstopped())
+    except Exception:
+        runstopped = False
+    if runstopped:
+        report["back_away"] = "skipped: the runstop is pressed; the tool holds its position until it is released"
+    elif attempt("back_away", lambda: rig.robot.back_away(profile.safety.backoff_m)) and z_before is not None:
+        target = z_before + profile.safety.backoff_m
+        _settle(rig, lambda: (z := z_now()) is None or z >= target - 1e-3)
+    z_after = z_now()
+    report["z_before_m"], report["z_after_m"] = z_before, z_after
+    if rig.motors is not None:
         try:
+            st = rig.motors.read_state()
+            report["motor_present"] = [st.present_left, st.present_right]
+        except Exception as exc:
+            report["motor_present"] = f"unknown: {type(exc).__name__}: {exc}"
+    return report
+
+
+def _fingers_open(rig, profile, tol_units: int = 20) -> bool:
+    try:
+        st = rig.motors.read_state()
+    except Exception:
+        return False
+    o = profile.motors.open_position
+    return abs(st.present_left - o) <= tol_units and abs(st.present_right - o) <= tol_units
+
+
+def _settle(rig, done) -> None:
+    """Let the rig carry out the stop: the sim (and emulator) step their physics; on hardware
+    time passes by itself. Returns once ``done()`` or after SAFE_STOP_SETTLE_S."""
+    for _ in range(int(round(SAFE_STOP_SETTLE_S / rig.dt))):
+        try:
+            if done():
+                return
             rig.advance(rig.dt)
         except Exception:
-            break
+            return
+        if rig.world is None:
+            time.sleep(rig.dt)
+
+
+_SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def _trial_signals() -> dict:
+    """During a trial, SIGTERM and SIGHUP (a closed terminal, a dropped ssh) end it with a safe
+    stop instead of killing the process with the robot moving; Ctrl-C raises KeyboardInterrupt as
+    usual. Main thread only. Returns the handlers to put back afterwards."""
+    if not _main_thread():
+        return {}
+    saved = {sig: signal.getsignal(sig) for sig in _SIGNALS}
+
+    def handler(signum, frame):
+        raise FaultError(f"the process received {signal.Signals(signum).name} during the trial")
+
+    for sig in _SIGNALS:
+        if sig != signal.SIGINT:
+            signal.signal(sig, handler)
+    return saved
+
+
+def _quiet_signals() -> None:
+    """While the safe stop runs and the attempt is recorded, Ctrl-C, SIGTERM and SIGHUP are
+    ignored: nothing may cut the safe stop short."""
+    if _main_thread():
+        for sig in _SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+
+
+def _restore_signals(saved: dict) -> None:
+    if _main_thread():
+        for sig, h in saved.items():
+            signal.signal(sig, h if h is not None else signal.SIG_DFL)
 
 
 def record_simulated_scores(study: Study, pid: str, slot: int, attempt_no: int, world) -> None:
