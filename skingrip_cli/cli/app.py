@@ -217,7 +217,8 @@ def main(argv: list[str] | None = None) -> None:
 
     command = typer.main.get_command(app)
     try:
-        command.main(args=argv, prog_name="skingrip", standalone_mode=False)
+        # without standalone mode click *returns* the code of a typer.Exit raised by a command
+        code = command.main(args=argv, prog_name="skingrip", standalone_mode=False)
     except SkingripError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(exc.exit_code)
@@ -230,4 +231,4 @@ def main(argv: list[str] | None = None) -> None:
     except (typer.Abort, KeyboardInterrupt, EOFError):
         typer.echo("interrupted", err=True)
         sys.exit(130)
-    sys.exit(0)
+    sys.exit(code if isinstance(code, int) and not isinstance(code, bool) else 0)

@@ -213,6 +213,8 @@ def run_trial_cmd(
         raise UsageError("give --next or --slot N, not both")
     faults = parse_specs(inject) if inject else None
     with open_study(study_dir(ctx, study)) as s:
+        if faults is not None:
+            faults.check_rig(s.rig, registry.DRILLS.get(s.rig, frozenset()))
         with trial_lock(s.root, f"run-trial --participant {participant}"):
             chosen, row, _, cal = prepare(s, participant, slot)
             if faults is not None:

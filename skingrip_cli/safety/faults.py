@@ -179,15 +179,20 @@ class FaultPlan:
 
     def check(self, rig_name: str, effector: str, has_motors: bool, supported=frozenset()) -> None:
         """Refuse (UsageError, exit 2) before anything is written: drills on the hardware rig,
-        motor drills on a tool without motors, drills the rig backend does not support."""
+        drills the rig backend does not support (``supported``: ``registry.DRILLS[rig_name]``),
+        motor drills on a tool without motors."""
+        self.check_rig(rig_name, supported)
+        for inj in self.injections:
+            if not applies(inj.fault, has_motors):
+                raise UsageError(f"--inject {inj}: the {effector} tool has no tendon motors; motor drills apply to the skingrip")
+
+    def check_rig(self, rig_name: str, supported=frozenset()) -> None:
         if not self.injections:
             return
         if rig_name == "hardware":
             raise UsageError("fault drills (--inject) never run on the hardware rig: a participant is in the bed. "
                              "Rehearse them in a sim or emulated study")
         for inj in self.injections:
-            if not applies(inj.fault, has_motors):
-                raise UsageError(f"--inject {inj}: the {effector} tool has no tendon motors; motor drills apply to the skingrip")
             if inj.fault in RIG_FAULTS and inj.fault not in supported:
                 raise UsageError(f"--inject {inj}: the {rig_name} rig does not support the {inj.fault} drill"
                                  + (f" (it supports: {', '.join(sorted(supported))})" if supported else ""))
