@@ -34,12 +34,23 @@ class LimbMeasurement:
 def check_number(name: str, value, unit: str) -> float:
     try:
         x = float(value)
+    except OverflowError:  # an integer beyond any float: a number, and implausible
+        x = math.inf
     except (TypeError, ValueError):
-        raise UsageError(f"{name}: {value!r} is not a number") from None
+        raise UsageError(f"{name}: {_shown(value, True)} is not a number") from None
     lo, hi = RANGES[name if name in RANGES else "diameter_cm"]
     if not math.isfinite(x) or not lo <= x <= hi:
-        raise UsageError(f"{name}: {value} {unit} is implausible (expected {lo:g} to {hi:g} {unit})")
+        raise UsageError(f"{name}: {_shown(value)} {unit} is implausible (expected {lo:g} to {hi:g} {unit})")
     return x
+
+
+def _shown(value, as_repr: bool = False, limit: int = 40) -> str:
+    """The value as given, for a message; cut short (an int of 5000 digits cannot even be shown)."""
+    try:
+        text = repr(value) if as_repr else str(value)
+    except ValueError:
+        text = f"a {type(value).__name__} too long to show"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def parse_diameters(text: str | list, limb: str, sections: int) -> tuple[float, ...]:
