@@ -189,17 +189,25 @@ def test_a_port_error_is_a_communication_failure(tmp_path, broken):
     _stopped_safely(root, result, rig, 89)
 
 
-def test_sigterm_during_a_trial_makes_a_safe_stop(tmp_path, broken):
-    def outside(signum, frame):  # what SIGTERM does outside a trial here (the default would end pytest)
-        raise RuntimeError("SIGTERM reached the handler outside the trial")
+@pytest.mark.parametrize("signame,reason,operator", [
+    ("SIGTERM", "the process received SIGTERM during the trial", False),
+    ("SIGHUP", "the process received SIGHUP during the trial", False),  # the operator's terminal closed
+    ("SIGQUIT", "the process received SIGQUIT during the trial", False),
+    ("SIGTSTP", "operator abort (Ctrl-Z)", True),  # not a suspended process with the robot moving
+])
+def test_signals_during_a_trial_make_a_safe_stop(tmp_path, broken, signame, reason, operator):
+    sig = getattr(signal, signame)
 
-    previous = signal.signal(signal.SIGTERM, outside)
+    def outside(signum, frame):  # what the signal does outside a trial here (the default would end or stop pytest)
+        raise RuntimeError(f"{signame} reached the handler outside the trial")
+
+    previous = signal.signal(sig, outside)
     try:
-        root, result, rig = _run_broken(tmp_path, broken, 100, lambda rig: os.kill(os.getpid(), signal.SIGTERM))
-        assert signal.getsignal(signal.SIGTERM) is outside  # put back after the trial
+        root, result, rig = _run_broken(tmp_path, broken, 100, lambda rig: os.kill(os.getpid(), sig))
+        assert signal.getsignal(sig) is outside  # put back after the trial
     finally:
-        signal.signal(signal.SIGTERM, previous)
-    assert result.reason == "the process received SIGTERM during the trial"
+        signal.signal(sig, previous)
+    assert result.reason == reason and result.by_operator == operator
     _stopped_safely(root, result, rig, 99)
 
 
@@ -271,3 +279,26 @@ def test_the_abort_key_in_a_real_terminal(tmp_path, key, name):
     assert len(samples(root, att["id"])) >= 1
     report = json.loads(events(root, att["id"], "safe_stop_report")[0]["detail"])
     assert report["open_fingers"] == report["back_away"] == "ok"
+
+
+def test_a_short_burst_of_garbage_lines_is_ridden_out(tmp_path, broken):
+    """Invalid readings for fewer than stale_ticks ticks: the window mean skips them, the trial
+    completes, and those ticks are stored with their raw readings missing (NULL)."""
+    def two_garbage_lines(rig):
+        read = rig.capacitance.read
+        left = {"n": 2}
+
+        def garbled():
+            sample = read()
+            if left["n"] > 0:
+                left["n"] -= 1
+                return type(sample)(sample.t, sample.seq, (float("nan"),) * len(sample.raw))
+            return sample
+
+        rig.capacitance.read = garbled
+
+    root, result, rig = _run_broken(tmp_path, broken, 150, two_garbage_lines)
+    assert result.status == "completed", result.reason
+    rows = samples(root, result.attempt_id)
+    missing = [r["tick"] for r in rows if r["raw_1"] is None]
+    assert missing == [151, 152]

@@ -111,6 +111,9 @@ class AbortKeys:
             if not self.stream.isatty():
                 return self
             self._fd = self.stream.fileno()
+            if os.tcgetpgrp(self._fd) != os.getpgrp():  # in the background: touching the terminal would stop us
+                self._fd = None
+                return self
             self._saved = termios.tcgetattr(self._fd)
             tty.setcbreak(self._fd)
         except (ImportError, OSError, ValueError, AttributeError):

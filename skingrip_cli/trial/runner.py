@@ -3,8 +3,8 @@
 Each tick: read the newest capacitance sample → supervisor checks → controller step → supervisor
 checks the command → send it → read the motors back → store the tick (committed at once) →
 tell the observer. Paced to the wall clock (``realtime``) or as fast as it goes (``fast``).
-Any fault, the operator's key, Ctrl-C or SIGTERM makes a safe stop: robot stopped, fingers
-opened, tool backed away, the reason recorded (attempt ``aborted``, event ``safe_stop`` and a
+Any fault, the operator's key, Ctrl-C, Ctrl-Z, SIGTERM or SIGHUP makes a safe stop: robot
+stopped, fingers opened, tool backed away, the reason recorded (attempt ``aborted``, event ``safe_stop`` and a
 ``safe_stop_report`` of what each step did), every sample up to then kept.
 """
 
@@ -352,7 +352,7 @@ def _settle(rig, done) -> None:
             time.sleep(rig.dt)
 
 
-_SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP")) if s is not None)
+_SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT", "SIGTSTP")) if s is not None)
 
 
 def _main_thread() -> bool:
@@ -360,9 +360,10 @@ def _main_thread() -> bool:
 
 
 def _trial_signals() -> dict:
-    """During a trial, SIGTERM and SIGHUP (a closed terminal, a dropped ssh) end it with a safe
-    stop instead of killing the process with the robot moving; Ctrl-C raises KeyboardInterrupt as
-    usual. Main thread only. Returns the handlers to put back afterwards."""
+    """During a trial, SIGTERM, SIGHUP (a closed terminal, a dropped ssh) and SIGQUIT (Ctrl-\\)
+    end it with a safe stop instead of killing the process with the robot moving, and Ctrl-Z
+    (SIGTSTP) is an operator abort instead of suspending the process mid-motion; Ctrl-C raises
+    KeyboardInterrupt as usual. Main thread only. Returns the handlers to put back afterwards."""
     if not _main_thread():
         return {}
     saved = {sig: signal.getsignal(sig) for sig in _SIGNALS}
@@ -370,15 +371,18 @@ def _trial_signals() -> dict:
     def handler(signum, frame):
         raise FaultError(f"the process received {signal.Signals(signum).name} during the trial")
 
+    def suspend(signum, frame):
+        raise OperatorAbort("operator abort (Ctrl-Z)")
+
     for sig in _SIGNALS:
         if sig != signal.SIGINT:
-            signal.signal(sig, handler)
+            signal.signal(sig, suspend if sig == getattr(signal, "SIGTSTP", None) else handler)
     return saved
 
 
 def _quiet_signals() -> None:
-    """While the safe stop runs and the attempt is recorded, Ctrl-C, SIGTERM and SIGHUP are
-    ignored: nothing may cut the safe stop short."""
+    """While the safe stop runs and the attempt is recorded, Ctrl-C, SIGTERM, SIGHUP, SIGQUIT and
+    Ctrl-Z are ignored: nothing may cut the safe stop short."""
     if _main_thread():
         for sig in _SIGNALS:
             signal.signal(sig, signal.SIG_IGN)
