@@ -15,21 +15,55 @@ from skingrip_cli.errors import ConfigError
 KeyPath = tuple[Any, ...]
 
 
-def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Path, ctor) -> Any:
-    lines[path] = node.start_mark.line + 1
-    if isinstance(node, yaml.MappingNode):
-        out: dict[Any, Any] = {}
-        for key_node, value_node in node.value:
-            key = _plain(key_node, path + ("<key>",), {}, source, ctor)
-            if not isinstance(key, (str, int)):
-                raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path), "keys must be text")])
-            if key in out:
-                raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path + (key,)), "duplicate key")])
-            out[key] = _plain(value_node, path + (key,), lines, source, ctor)
-        return out
-    if isinstance(node, yaml.SequenceNode):
-        return [_plain(item, path + (i,), lines, source, ctor) for i, item in enumerate(node.value)]
-    return ctor.construct_object(node, deep=True)
+MAX_DEPTH = 64  # nesting deeper than this is no protocol or profile
+MAX_NODES = 100_000  # nodes after expanding aliases (a protocol has a few hundred): stops "billion laughs"
+
+
+def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Path, ctor, budget=None, active=None) -> Any:
+    budget = budget if budget is not None else [MAX_NODES]
+    active = active if active is not None else set()
+    line = node.start_mark.line + 1
+    budget[0] -= 1
+    if budget[0] < 0:
+        raise ConfigError(source, [(line, dotted(path), f"the document is too large once its aliases are expanded (over {MAX_NODES} values)")])
+    if len(path) > MAX_DEPTH:
+        raise ConfigError(source, [(line, dotted(path[:3]) + "...", f"nested deeper than {MAX_DEPTH} levels")])
+    lines[path] = line
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+        if id(node) in active:
+            raise ConfigError(source, [(line, dotted(path), "an alias refers to the node that contains it (a recursive alias)")])
+        active.add(id(node))
+        try:
+            if isinstance(node, yaml.MappingNode):
+                out: dict[Any, Any] = {}
+                for key_node, value_node in node.value:
+                    key = _plain(key_node, path + ("<key>",), {}, source, ctor, budget, active)
+                    if isinstance(key, bool):  # yes/no/on/off/true/false
+                        raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path),
+                                                    f"keys must be text: quote {key_node.value!r}, which YAML reads as {str(key).lower()}")])
+                    if not isinstance(key, (str, int)):
+                        raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path), "keys must be text")])
+                    if key in out:
+                        raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path + (key,)), "duplicate key")])
+                    out[key] = _plain(value_node, path + (key,), lines, source, ctor, budget, active)
+                return out
+            return [_plain(item, path + (i,), lines, source, ctor, budget, active) for i, item in enumerate(node.value)]
+        finally:
+            active.discard(id(node))
+    try:
+        value = ctor.construct_object(node, deep=True)
+    except yaml.YAMLError as exc:
+        raise ConfigError(source, [(line, dotted(path), f"invalid YAML value: {getattr(exc, 'problem', None) or exc}")]) from None
+    except Exception as exc:  # PyYAML's constructors on values their explicit tag does not fit (!!int abc, !!float ''), 5000-digit ints
+        shown = str(node.value) if len(str(node.value)) <= 30 else str(node.value)[:29] + "…"
+        kind = str(node.tag).rsplit(":", 1)[-1]
+        raise ConfigError(source, [(line, dotted(path), f"{shown!r} is not a valid {kind} ({type(exc).__name__})")]) from None
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            raise ConfigError(source, [(line, dotted(path), "not valid Unicode text (a lone surrogate escape like \\ud800)")]) from None
+    return value
 
 
 def dotted(path: KeyPath) -> str:
@@ -67,6 +101,8 @@ def parse(raw: bytes, source: str | Path) -> tuple[dict[str, Any], dict[KeyPath,
         raise ConfigError(source, [(line, "", "not UTF-8 text")]) from None
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
+    except RecursionError:  # PyYAML composes nested collections recursively
+        raise ConfigError(source, [(None, "", f"invalid YAML: nested far too deeply (more than {MAX_DEPTH} levels is no protocol or profile)")]) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark else None

@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import math
-import os
 import tempfile
 from pathlib import Path
 
@@ -159,6 +158,28 @@ def text_mutations(draw, source: bytes):
     return b"\n".join(lines)
 
 
+_TOKENS = [
+    "a", "b", "count", "-", "- ", ": ", ":", ", ", "\n", "\n  ", "\n    ", "[", "]", "{", "}", "? ", "'", '"', "#",
+    "!!int ", "!!float ", "!!str ", "!!bool ", "!!null ", "!!timestamp ", "!!binary ", "!!set ", "!!omap ", "!!map ", "!!seq ",
+    "!!python/object:os.system ", "!custom ", "&x ", "*x", "&y ", "*y", "<<: ", "~", "null", "true", "yes", ".nan", ".inf",
+    "-.inf", "0x1F", "0o17", "1_000", "190:20:30", "2001-12-14", "2001-13-45", "2001-12-14t21:59:43.10-05:00", "1e400",
+    "12345678901234567890123456789", "9" * 4400, '"\\ud800"', '"\\x00"', "\t", "|\n  ", ">\n  ", "---\n", "...\n",
+    "%YAML 1.1\n", "abc", "P{n:02d}", "é", "\u2028",
+]
+
+
+@st.composite
+def yaml_like(draw):
+    """Documents built from YAML's own tokens (tags, anchors, aliases, flow and block nesting,
+    odd scalars): the constructs random bytes almost never hit."""
+    parts = draw(st.lists(st.sampled_from(_TOKENS), max_size=30))
+    text = "a: " + "".join(parts)
+    if draw(st.booleans()):
+        depth = draw(st.integers(0, 100))  # around MAX_DEPTH; far deeper: test_hostile_yaml_is_refused
+        text += "\nb: " + "[" * depth + "]" * depth
+    return text.encode("utf-8", "surrogatepass")
+
+
 def _only_typed(call):
     try:
         call()
@@ -172,7 +193,7 @@ def _only_typed(call):
 
 
 @FUZZ
-@given(st.binary(max_size=400))
+@given(st.one_of(st.binary(max_size=400), yaml_like()))
 def test_yaml_parse_on_arbitrary_bytes(raw):
     exc = _only_typed(lambda: yamlfile.parse(raw, "fuzz.yaml"))
     assert exc is None or isinstance(exc, ConfigError)
@@ -208,6 +229,31 @@ def test_the_mutations_reach_the_validators(source, load):
 
     run()
     assert outcomes == {"valid", "yaml", "schema"}
+
+
+HOSTILE = {
+    "recursive alias": b"a: &x [*x]\n",
+    "deep flow nesting": b"a: " + b"[" * 5000 + b"]" * 5000 + b"\n",
+    "deep block nesting": b"".join(b" " * i + b"k:\n" for i in range(3000)),
+    "nested past MAX_DEPTH": b"a: " + b"[" * 100 + b"]" * 100 + b"\n",
+    "billion laughs": b"a: &a [1,1,1,1,1,1,1,1,1,1]\n" + b"".join(
+        b"%s: &%s [%s]\n" % (bytes([98 + i]), bytes([98 + i]), b",".join([b"*" + bytes([97 + i])] * 10)) for i in range(7)),
+    "5000-digit int": b"count: " + b"1" * 5000 + b"\n",
+    "bad !!int": b"a: !!int abc\n",
+    "empty !!float": b"(: !!float",
+    "bad !!timestamp": b"a: !!timestamp 2001-13-45\n",
+    "lone surrogate": b'a: "\\ud800"\n',
+    "boolean key": b"on: 1\n",
+    "python tag": b"a: !!python/object:os.system ls\n",
+}
+
+
+@pytest.mark.parametrize("raw", HOSTILE.values(), ids=HOSTILE.keys())
+def test_hostile_yaml_is_refused_quickly_with_a_typed_error(raw):
+    """What the fuzzers found (and the nesting too deep for them to reach quickly)."""
+    with pytest.raises(ConfigError) as info:
+        yamlfile.parse(raw, "hostile.yaml")
+    assert str(info.value).startswith("hostile.yaml") and len(str(info.value)) < 300
 
 
 # ------------------------------------------------------------------ enrollment values

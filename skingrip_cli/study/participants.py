@@ -77,7 +77,9 @@ def validate_demographics(age=None, sex=None, weight=None, height=None) -> dict:
     if age is not None:
         out["age_years"] = check_number("age_years", age, "years")
     if sex is not None:
-        s = str(sex).strip().lower()
+        if not isinstance(sex, str):
+            raise UsageError(f"sex: {_shown(sex, True)} is not one of {', '.join(SEXES)}")
+        s = sex.strip().lower()
         s = {"f": "female", "m": "male"}.get(s, s)
         if s not in SEXES:
             raise UsageError(f"sex: {sex!r} is not one of {', '.join(SEXES)}")
