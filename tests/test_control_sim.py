@@ -233,7 +233,7 @@ def test_an_approach_that_never_finds_the_skin_stops(tmp_path):
     slot = _slot_of(study, "P01", "baseline", "arm")
     study.conn.execute("UPDATE calibrations SET thresholds=? WHERE effector='baseline'", ('{"r": [5, 5, 5, 5, 5, 5]}',))
     r = run_trial(study, "P01", slot)
-    assert r.status == "aborted" and "approach lowered the tool" in r.reason
+    assert r.status == "aborted" and "the approach lowered the tool" in r.reason, r.reason
     rows = A.read_samples(study, r.attempt_id)
     assert rows[0]["z_m"] - min(row["z_m"] for row in rows) <= load_profile("baseline").control.approach_max_m + 0.01
     study.close()
@@ -251,5 +251,5 @@ def test_a_closure_that_never_converges_stops(tmp_path):
     profile = load_profile("skingrip")
     profile = profile.model_copy(update={"control": profile.control.model_copy(update={"closure_max_s": 5.0})})
     r = run_trial(study, "P01", slot, profile=profile)
-    assert r.status == "aborted" and "closure did not reach" in r.reason, r.reason
+    assert r.status == "aborted" and "Closure did not reach full contact" in r.reason, r.reason
     study.close()
