@@ -51,11 +51,12 @@ def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Pa
                 out: dict[Any, Any] = {}
                 for key_node, value_node in node.value:
                     key = _plain(key_node, path + ("<key>",), {}, source, ctor, budget, active)
+                    shown = key_node.value if isinstance(key_node, yaml.ScalarNode) else "<key>"
                     if isinstance(key, bool):  # yes/no/on/off/true/false
-                        raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path),
+                        raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path + (shown,)),
                                                     f"keys must be text: quote {key_node.value!r}, which YAML reads as {str(key).lower()}")])
                     if not isinstance(key, (str, int)):
-                        raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path), "keys must be text")])
+                        raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path + (shown,)), "keys must be text")])
                     if key in out:
                         raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path + (key,)), "duplicate key")])
                     lines[path + (key,)] = key_node.start_mark.line + 1  # the key's own line, not its value's
@@ -71,7 +72,7 @@ def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Pa
     except Exception as exc:  # PyYAML's constructors on values their explicit tag does not fit (!!int abc, !!float ''), 5000-digit ints
         shown = str(node.value) if len(str(node.value)) <= 30 else str(node.value)[:29] + "…"
         kind = str(node.tag).rsplit(":", 1)[-1]
-        raise ConfigError(source, [(line, dotted(path), f"{shown!r} is not a valid {kind} ({type(exc).__name__})")]) from None
+        raise ConfigError(source, [(line, dotted(path), f"invalid YAML value {shown!r}: not a valid {kind} ({type(exc).__name__})")]) from None
     if isinstance(value, str):
         try:
             value.encode("utf-8")

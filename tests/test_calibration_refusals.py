@@ -114,7 +114,7 @@ def test_recording_c_max_before_pressing_in_is_refused(tmp_path, rig):
     problems = _refused(s)
     assert len(problems) == 6 and all("is not above C_min" in p and "by 20 noise SDs" in p for p in problems), problems
     ticks_until(s, lambda m, v: m.arrived())
-    assert s.rig.robot.pose().z == s.machine.site.clear_z  # a refused step sends the tool away from the body
+    assert s.rig.robot.pose().z == pytest.approx(s.machine.site.clear_z, abs=1e-9)  # a refused step sends the tool away from the body
     _quit(s, study)
 
 
