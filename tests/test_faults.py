@@ -23,7 +23,7 @@ from skingrip_cli.safety.faults import FAULTS, FaultPlan, Injection, applies, pa
 
 from safety_support import FIRST, attempts, cli, events, make_study, samples, slot_of
 
-RIGS = ["sim"]
+RIGS = ["sim", "emulated"]
 EFFECTORS = ["skingrip", "baseline"]
 AT_S = 10.0  # cleaning, trajectory #1, for both tools in the pilot study (P01, seed 7)
 
@@ -77,7 +77,12 @@ def opened(monkeypatch):
 
 def _fingers(rig):
     """(goal positions last sent, actual θ of both fingers)."""
-    return tuple(rig.motors.goals), tuple(float(t) for t in rig.world.theta)
+    if rig.name == "emulated":  # what the motors on the bus were last told
+        ids = rig.profile.motors.ids
+        goals = (rig.bus.goal_position(ids.left), rig.bus.goal_position(ids.right))
+    else:
+        goals = tuple(rig.motors.goals)
+    return goals, tuple(float(t) for t in rig.world.theta)
 
 
 @pytest.mark.parametrize("rig,effector,fault", CASES)

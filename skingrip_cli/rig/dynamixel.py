@@ -603,9 +603,10 @@ class DynamixelTendonMotors:
                     self.counters.retries += 1
             if readings is None:
                 self.counters.failures += 1
+                hint = " (corrupt status packets: CRC or framing errors on the bus)" if result == self._sdk.COMM_RX_CORRUPT else ""
                 raise MotorCommError(
                     f"tendon motors on {self.port_name}: sync read failed after {self.retries + 1} attempts: "
-                    f"{self._ph.getTxRxResult(result)}", result=result, attempts=self.retries + 1)
+                    f"{self._ph.getTxRxResult(result)}{hint}", result=result, attempts=self.retries + 1)
             for mid, r in list(readings.items()):
                 number = r.error & ~ALERT_BIT
                 if number:
@@ -644,7 +645,20 @@ class DynamixelTendonMotors:
         return self._state(self.read_readings())
 
     def open_fingers(self) -> None:
-        """Both goals to the profile's open position (θ = 0)."""
+        """Both goals to the profile's open position (θ = 0).
+
+        A motor in a hardware error has turned its torque off (its Shutdown setting) and would
+        not move: it is rebooted and configured again first, so a safe stop can still open the
+        fingers. If the motors cannot be read the goals are written anyway (a sync write needs
+        no reply)."""
+        try:
+            faulted = [mid for mid in self.ids if self.hardware_error(mid)]
+        except MotorCommError:
+            faulted = []
+        if faulted:
+            for mid in faulted:
+                self.reboot(mid)
+            self.configure()
         self.write_goals(self.open_position, self.open_position)
 
     def _wait_open(self, tolerance: int = 30) -> bool:

@@ -509,6 +509,7 @@ class DynamixelBusEmulator:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._silent = False
+        self._mute = False
         self._corrupt_left: int | None = 0  # None: until cleared
         self.packets_received = 0
         self.status_sent = 0
@@ -589,10 +590,14 @@ class DynamixelBusEmulator:
 
     # -------------------------------------------------------------- fault hooks
 
-    def stop_answering(self, silent: bool = True) -> None:
-        """The bus goes quiet (power lost): packets are ignored. False: answer again."""
+    def stop_answering(self, silent: bool = True, *, still_obey: bool = False) -> None:
+        """The bus goes quiet (power lost): packets are ignored. False: answer again.
+
+        ``still_obey``: the motors still act on every instruction but their status packets are
+        lost (a broken return line): reads time out while writes still land."""
         with self._lock:
-            self._silent = silent
+            self._silent = silent and not still_obey
+            self._mute = silent and still_obey
 
     def corrupt_crc(self, n: int | None = 1) -> None:
         """The next ``n`` status packets carry a wrong CRC (None: every one until cleared)."""
@@ -681,11 +686,13 @@ class DynamixelBusEmulator:
                 return self._status(m, ERR_CRC) if m is not None else b""
             self.instructions[INSTRUCTION_NAMES.get(packet.instruction, hex(packet.instruction))] += 1
             if packet.id == BROADCAST_ID:
-                return self._broadcast(packet)
+                out = self._broadcast(packet)
+                return b"" if self._mute else out
             m = self.motors.get(packet.id)
             if m is None:
                 return b""
-            return self._unicast(m, packet)
+            out = self._unicast(m, packet)
+            return b"" if self._mute else out
 
     def _rekey(self) -> None:
         """A WRITE to the ID register moves the motor to its new ID."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import time
 
+from skingrip_cli.errors import FaultError
 from skingrip_cli.rig.base import Pose
 
 CENTER_LIFT_M = 0.6  # lift height with the tool face on the limb's axis (z = 0)
@@ -30,12 +31,26 @@ class EmulatedCapacitance:
         from skingrip_cli.rig.capboard import CapBoardReader
         from skingrip_cli.rig.capboard_emulator import CapBoardEmulator
 
-        self.board = CapBoardEmulator.from_profile(profile, world.read_counts, paced=False).start()
+        self.world = world
+        self.counts_max = profile.capacitance.counts_max
+        self.fault: str | None = None  # sensor-garbage or electrode-saturated drills
+        self.board = CapBoardEmulator.from_profile(profile, self._counts, paced=False).start()
         self.reader = CapBoardReader.from_profile(profile, port=self.board.path, first_line_timeout_s=None)
         self.n_electrodes = profile.n_electrodes
 
+    def _counts(self):
+        counts = self.world.read_counts()
+        if self.fault == "electrode-saturated":
+            counts = counts.copy()
+            counts[0] = self.counts_max
+        return counts
+
     def read(self):
         """The board prints this tick's line; the real reader parses it off the pty."""
+        if self.fault == "sensor-garbage":  # noise on the line and timed-out readings
+            self.board.send_garbage(2)
+            for i in range(1, self.n_electrodes + 1):
+                self.board.timeout_reading(i, 1)
         self.board.emit()
         deadline = time.monotonic() + SAMPLE_WAIT_S
         while True:
@@ -79,6 +94,33 @@ class OffsetRobot:
         self.adapter.close()
 
 
+def inject(rig, fault: str) -> None:
+    """The emulated rig's drill hook (``Rig.inject``): break the emulated device, so the fault
+    reaches the runner through the real drivers."""
+    from skingrip_cli.errors import UsageError
+
+    cap = rig.capacitance
+    if fault == "sensor-disconnect":
+        cap.board.unplug()
+    elif fault == "sensor-stale":
+        cap.board.set_stale(True)
+    elif fault in ("sensor-garbage", "electrode-saturated"):
+        cap.fault = fault
+    elif fault in ("motor-no-reply", "motor-crc", "motor-overload"):
+        if rig.bus is None:
+            raise UsageError(f"the {rig.profile.effector} tool has no tendon motors for the {fault} drill")
+        if fault == "motor-no-reply":
+            rig.bus.stop_answering(True, still_obey=True)
+        elif fault == "motor-crc":
+            rig.bus.corrupt_crc(None)
+        else:
+            rig.bus.inject_overload(rig.profile.motors.ids.left)
+    elif fault == "runstop":
+        rig.standin.press_runstop()
+    else:
+        raise UsageError(f"the emulated rig has no {fault!r} drill")
+
+
 def open_emulated(profile, world):
     from skingrip_cli.profiles import load_robot_profile
     from skingrip_cli.rig.registry import Rig
@@ -120,7 +162,10 @@ def open_emulated(profile, world):
         if bus is not None:  # the motors' goals bend the simulated fingers
             # a sync write gets no reply: one round trip makes sure the bus has taken every
             # packet sent so far before the physics reads its goals
-            motors.read_state()
+            try:
+                motors.read_state()
+            except FaultError:  # a motor drill: the physics goes on (the supervisor acts on it next tick)
+                time.sleep(0.002)
             world.set_motor_goals(bus.goal_position(ids[0]), bus.goal_position(ids[1]))
         clock["t"] = world.t + dt
         body.update()
@@ -130,7 +175,8 @@ def open_emulated(profile, world):
             bus.set_present(ids[0], position=st.present_left, current_ma=st.current_left_ma)
             bus.set_present(ids[1], position=st.present_right, current_ma=st.current_right_ma)
 
-    rig = Rig("emulated", profile, cap, motors, robot, 1.0 / profile.control.rate_hz, world, _closers=closers, _step=step)
+    rig = Rig("emulated", profile, cap, motors, robot, 1.0 / profile.control.rate_hz, world, _closers=closers, _step=step,
+              injector=inject)
     rig.bus = bus
     rig.standin = body
     return rig
