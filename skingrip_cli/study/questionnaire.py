@@ -85,7 +85,7 @@ def validate_response(spec: LikertSpec, value, item: str | None = None) -> int:
         n = value
     else:
         text = str(value).strip()
-        if not text.lstrip("+").isdigit():
+        if not (text.lstrip("+").isascii() and text.lstrip("+").isdigit()):  # "²" is a digit to str.isdigit, not to int()
             raise UsageError(f"{where}{value!r} is not a whole number from 1 to {spec.points}")
         n = int(text)
     if not 1 <= n <= spec.points:
@@ -247,7 +247,7 @@ def parse_preferred(spec: PreferenceSpec, value) -> str:
     """An effector by key (``skingrip``) or by its number in the protocol (1, 2)."""
     text = str(value or "").strip().lower()
     keys = [k for k, _ in spec.effectors]
-    if text.isdigit() and 1 <= int(text) <= len(keys):
+    if text.isascii() and text.isdigit() and 1 <= int(text) <= len(keys):
         return keys[int(text) - 1]
     if text in keys:
         return text
@@ -265,7 +265,7 @@ def parse_reasons(spec: PreferenceSpec, value) -> list[str]:
         t = str(p).strip().lower()
         if not t:
             continue
-        if t.isdigit() and 1 <= int(t) <= len(keys):
+        if t.isascii() and t.isdigit() and 1 <= int(t) <= len(keys):
             chosen.add(keys[int(t) - 1])
         elif t in keys:
             chosen.add(t)
