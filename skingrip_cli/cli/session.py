@@ -75,10 +75,12 @@ def session(
         raise UsageError("--calibration must be auto or operator")
     if not auto and not sys.stdin.isatty():
         raise UsageError("the guided session needs a person at a terminal; use --auto for an unattended simulated session")
-    with open_study(study_dir(ctx, study)) as s:
+    from skingrip_cli.study.lock import trial_lock
+
+    with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, f"session --participant {participant}"):
         if (auto or calibration == "auto") and s.rig == "hardware":
             raise UsageError("the simulated participant only exists on the sim and emulated rigs; drop --auto / --calibration auto")
-        A.mark_interrupted(s)
+        A.mark_interrupted(s, lock_held=True)
         typer.echo(f"Session for {participant} — study {s.root} (rig {s.rig}). Ctrl-C during a trial makes a safe stop.")
         later: set = set()
         retries: dict[int, int] = {}

@@ -208,8 +208,10 @@ def calibrate(
     from skingrip_cli.cli.calibrate_tui import thresholds_text
     from skingrip_cli.study.study import open_study
 
-    with open_study(study_dir(ctx, study)) as s:
-        if not auto:
+    from skingrip_cli.study.lock import trial_lock
+
+    with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, f"calibrate --participant {participant} --effector {effector}"):
+        if not auto:  # the robot moves: one trial or calibration at a time per study
             operator_calibration(s, participant, effector, note)
             return
         cal = calibrate_auto(s, participant, effector, note)

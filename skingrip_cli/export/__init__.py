@@ -118,6 +118,9 @@ def export_study(study, out, fmt: str = "csv", plots: bool = True, *, progress=N
     """Write the export of ``study`` to ``out`` (see module doc). ``progress(message)`` is called
     as each part is done, if given. Returns what was written."""
     fmt = check_format(fmt)  # refuses parquet without pyarrow before anything is written
+    from skingrip_cli.study.attempts import mark_interrupted
+
+    mark_interrupted(study)  # an attempt cut short by a killed process is exported as interrupted
     out = Path(out)
     replace = _check_out(out, study)
     say = progress or (lambda message: None)
