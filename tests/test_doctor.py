@@ -98,15 +98,49 @@ def test_latency_timer(tmp_path):
     assert check_latency_timer("tendon motors", str(port), sysfs_root=tmp_path / "sys").status == PASS
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root can open anything")
-def test_permission_failure_says_which_group(tmp_path):
-    port = tmp_path / "ttyUSB3"
-    port.write_text("")
-    port.chmod(0o000)
-    c = check_port_access("capacitance board", str(port))
-    assert c.status == FAIL and "usermod -aG" in c.fix
-    port.chmod(0o600)
-    assert check_port_access("capacitance board", str(port)).status == PASS
+def _access_as_unprivileged(port) -> dict:
+    """check_port_access as a user who is not root (root can open anything): a forked child
+    drops to uid/gid 65534 (nobody) and sends the result back through a pipe."""
+    import json
+
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: no exec, so it needs no access to the interpreter's files
+        try:
+            os.close(r)
+            os.setgid(65534)
+            os.setuid(65534)
+            os.write(w, json.dumps(check_port_access("capacitance board", port).to_dict()).encode())
+        finally:
+            os._exit(0)
+    os.close(w)
+    with os.fdopen(r) as f:
+        data = f.read()
+    os.waitpid(pid, 0)
+    return json.loads(data)
+
+
+def test_permission_failure_says_which_group():
+    import shutil
+    import tempfile
+
+    d = tempfile.mkdtemp()
+    try:
+        os.chmod(d, 0o755)
+        port = os.path.join(d, "ttyUSB3")
+        with open(port, "w"):
+            pass
+        os.chmod(port, 0o600)  # owned by the test user, not readable by the one checking
+        c = _access_as_unprivileged(port) if os.geteuid() == 0 else check_port_access("capacitance board", port).to_dict()
+        if os.geteuid() != 0:
+            os.chmod(port, 0o000)
+            c = check_port_access("capacitance board", port).to_dict()
+        assert c["status"] == FAIL and "usermod -aG" in c["fix"]
+        os.chmod(port, 0o666)
+        c = _access_as_unprivileged(port) if os.geteuid() == 0 else check_port_access("capacitance board", port).to_dict()
+        assert c["status"] == PASS
+    finally:
+        shutil.rmtree(d)
 
 
 def test_motor_check_reports_wrong_model_and_hardware_error():
