@@ -58,7 +58,8 @@ def cleaning_table(study) -> dict:
     return out
 
 
-def run_demo(out: Path | None = None, participants: int | None = None, protocol: str = "skingrip-study", seed: int | None = None):
+def run_demo(out: Path | None = None, participants: int | None = None, protocol: str = "skingrip-study", seed: int | None = None,
+             rig: str = "sim"):
     from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.export import export_study
     from skingrip_cli.sim.participant import answer_likert, answer_preference
@@ -73,10 +74,12 @@ def run_demo(out: Path | None = None, participants: int | None = None, protocol:
         out = Path.cwd() / f"skingrip-demo-{datetime.now():%Y%m%d-%H%M%S}"
     if seed is None:
         seed = loaded.protocol.randomization.seed or 0
-    study = init_study(out, loaded, rig="sim", seed=seed)
+    if rig not in ("sim", "emulated"):
+        raise UsageError("the demo runs on the sim or emulated rig (it has simulated participants)")
+    study = init_study(out, loaded, rig=rig, seed=seed)
     p = loaded.protocol
     total = n * len(p.effectors) * len(p.limbs) * p.repetitions
-    yield Event("created", f"Created study {out} on the sim rig (protocol {p.name!r}, seed {seed}).", out, total)
+    yield Event("created", f"Created study {out} on the {rig} rig (protocol {p.name!r}, seed {seed}).", out, total)
     with study:
         for index, pid in enumerate(ids[:n], start=1):
             sp = simulated_participant(pid, index, seed, p.measurements.sections)

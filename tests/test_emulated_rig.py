@@ -97,3 +97,14 @@ def test_doctor_names_every_missing_part_on_a_hardware_study(tmp_path):
     for part in ("/dev/ttyUSB0", "/dev/ttyUSB1", "/dev/ttyACM0", "Stretch RE1 robot"):
         assert part in r.stdout
     assert r.stdout.count("FAIL") >= 4
+
+
+def test_demo_on_the_emulated_rig(tmp_path):
+    r = _cli("demo", "--rig", "emulated", "--participants", "1", "--out", tmp_path / "d")
+    assert r.returncode == 0, r.stderr
+    assert "on the emulated rig" in r.stdout
+    import sqlite3
+
+    con = sqlite3.connect(tmp_path / "d" / "study.sqlite")
+    assert con.execute("SELECT DISTINCT rig, status FROM attempts").fetchall() == [("emulated", "completed")]
+    assert (tmp_path / "d" / "export" / "summary" / "summary.json").is_file()

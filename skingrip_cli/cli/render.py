@@ -144,4 +144,4 @@ def likert_summary(title: str, doc: dict) -> None:
     console.print(f"Preferences: {pref.get('preferred')} of {pref.get('n_answered')}; reasons "
                   + ", ".join(f"{k} {v['n']}" for k, v in pref.get("reasons", {}).items() if v["n"]) + f" — paper: {PAPER_PREFERENCE}")
     if doc.get("rehearsal"):
-        console.print("[dim]Rehearsal data: simulated participants on the sim rig, not study results.[/]")
+        console.print(f"[dim]Rehearsal data: simulated participants on the {doc.get('rig', 'sim')} rig, not study results.[/]")
