@@ -6,6 +6,7 @@ import os
 import socket
 
 from skingrip_cli.errors import StudyError
+from skingrip_cli.study.lock import process_alive
 from skingrip_cli.study.store import now
 from skingrip_cli.study.study import Study
 
@@ -102,7 +103,7 @@ def mark_interrupted(study: Study, *, lock_held: bool = False) -> list[dict]:
     free = lock_held or lock.is_free(study.root) is True
     found = []
     for r in rows:
-        if not free and r["hostname"] == socket.gethostname() and r["pid"] and _alive(r["pid"]):
+        if not free and r["hostname"] == socket.gethostname() and r["pid"] and (r["pid"] == os.getpid() or process_alive(r["pid"])):
             continue
         try:
             study.conn.execute(
@@ -114,15 +115,3 @@ def mark_interrupted(study: Study, *, lock_held: bool = False) -> list[dict]:
             return found
         found.append(dict(r))
     return found
-
-
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

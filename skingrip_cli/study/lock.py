@@ -63,7 +63,8 @@ def _s(v):
     return v if isinstance(v, str) else None
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether a process with this pid exists on this machine."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -83,7 +84,7 @@ def _message(root: Path, holder: Holder | None) -> str:
     if holder.started_at:
         who += f", since {holder.started_at}"
     note = ""
-    if holder.hostname == socket.gethostname() and not _alive(holder.pid):
+    if holder.hostname == socket.gethostname() and not process_alive(holder.pid):
         note = f"; pid {holder.pid} is no longer running, but a process it started still holds the lock"
     return (f"another trial is running in study {root}: {who}{note}. Wait for it to end, or stop it from its terminal "
             f"(q or Ctrl-C), then run this again ({where})")
