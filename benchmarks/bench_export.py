@@ -46,6 +46,40 @@ def timed(cmd) -> float:
     return time.perf_counter() - t
 
 
+def compare(study_root: Path, runs: int = 5, work: Path | None = None) -> dict:
+    """``skingrip export --no-plots`` of ``study_root`` against the plain dump, as fresh processes,
+    interleaved (the order alternates each run); medians in seconds and their ratio."""
+    base = Path(tempfile.mkdtemp(prefix="skingrip-bench-out-", dir=work))
+    skingrip = [sys.executable, "-m", "skingrip_cli", "--study", str(study_root), "export", "--no-plots", "--out"]
+    dump = [sys.executable, "-c", PLAIN_DUMP, str(Path(study_root) / "study.sqlite")]
+    ex_times, dump_times = [], []
+    try:
+        for i in range(runs):
+            for which in ((0, 1) if i % 2 == 0 else (1, 0)):  # interleaved, alternating order
+                out = base / f"out-{i}-{which}"
+                if which == 0:
+                    ex_times.append(timed(skingrip + [str(out)]))
+                else:
+                    out.mkdir()
+                    dump_times.append(timed(dump + [str(out)]))
+                shutil.rmtree(out, ignore_errors=True)
+    finally:
+        shutil.rmtree(base, ignore_errors=True)
+    me, md = statistics.median(ex_times), statistics.median(dump_times)
+    return {"export_s": me, "plain_dump_s": md, "export_ratio": me / md, "export_runs_s": ex_times, "plain_dump_runs_s": dump_times}
+
+
+def study_rows(study_root: Path) -> tuple[int, int]:
+    """(attempts, sample rows) of a study."""
+    import sqlite3
+
+    conn = sqlite3.connect(f"file:{Path(study_root) / 'study.sqlite'}?mode=ro", uri=True)
+    try:
+        return (conn.execute("SELECT COUNT(*) FROM attempts").fetchone()[0], conn.execute("SELECT COUNT(*) FROM samples").fetchone()[0])
+    finally:
+        conn.close()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -58,29 +92,12 @@ def main() -> None:
     try:
         t = time.perf_counter()
         fake = make_fake_study(base / "study", ticks=args.ticks)
-        import sqlite3
-
-        conn = sqlite3.connect(fake.root / "study.sqlite")
-        n_samples = conn.execute("SELECT COUNT(*) FROM samples").fetchone()[0]
-        n_attempts = conn.execute("SELECT COUNT(*) FROM attempts").fetchone()[0]
-        conn.close()
+        n_attempts, n_samples = study_rows(fake.root)
         print(f"fake study: {n_attempts} attempts, {n_samples} sample rows (built in {time.perf_counter() - t:.1f} s)")
-        skingrip = [sys.executable, "-m", "skingrip_cli", "--study", str(fake.root), "export", "--no-plots", "--out"]
-        dump = [sys.executable, "-c", PLAIN_DUMP, str(fake.root / "study.sqlite")]
-        ex_times, dump_times = [], []
-        for i in range(args.runs):
-            for which in ((0, 1) if i % 2 == 0 else (1, 0)):  # interleaved, alternating order
-                out = base / f"out-{i}-{which}"
-                if which == 0:
-                    ex_times.append(timed(skingrip + [str(out)]))
-                else:
-                    out.mkdir()
-                    dump_times.append(timed(dump + [str(out)]))
-                shutil.rmtree(out, ignore_errors=True)
-        me, md = statistics.median(ex_times), statistics.median(dump_times)
-        print(f"skingrip export --no-plots: median {me:.3f} s  (runs: {', '.join(f'{x:.3f}' for x in ex_times)})")
-        print(f"plain sqlite3 CSV dump:     median {md:.3f} s  (runs: {', '.join(f'{x:.3f}' for x in dump_times)})")
-        ratio = me / md
+        res = compare(fake.root, args.runs, base)
+        me, md, ratio = res["export_s"], res["plain_dump_s"], res["export_ratio"]
+        print(f"skingrip export --no-plots: median {me:.3f} s  (runs: {', '.join(f'{x:.3f}' for x in res['export_runs_s'])})")
+        print(f"plain sqlite3 CSV dump:     median {md:.3f} s  (runs: {', '.join(f'{x:.3f}' for x in res['plain_dump_runs_s'])})")
         print(f"ratio export / plain dump: {ratio:.2f} (goal <= 5): {'OK' if ratio <= 5 else 'over the goal'}")
     finally:
         shutil.rmtree(base, ignore_errors=True)

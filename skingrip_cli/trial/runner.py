@@ -99,11 +99,13 @@ def _open(study: Study, profile, pid: str, limb: str, measurement, slot: int, at
 
 
 def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool | None = None, observer=None,
-              settings=None, faults=None, profile=None) -> TrialResult:
+              settings=None, faults=None, profile=None, trace=None) -> TrialResult:
     """Run the slot (default: the next one) as a new attempt and record it.
 
     ``settings`` tunes the simulated world (drift); ``profile`` replaces the effector's shipped
-    profile (tests use it to show that a flipped gain makes the loop fail)."""
+    profile (tests use it to show that a flipped gain makes the loop fail). ``trace(event, data)``,
+    if given, is called inside every tick for timing: ``"tick"`` at its start (after the pacing
+    sleep), ``"sample"`` with the CapSample read, ``"goals"`` right after the motor goals are sent."""
     A.mark_interrupted(study)
     slot, row, measurement, stored_cal = prepare(study, pid, slot)
     effector, limb = row["effector"], row["limb"]
@@ -136,9 +138,13 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
         n = profile.n_electrodes
         start = time.perf_counter()
         while not loop.done:
+            if trace is not None:
+                trace("tick", None)
             if faults is not None:
                 faults.before_tick(t_s, rig)
             sample = rig.capacitance.read()
+            if trace is not None:
+                trace("sample", sample)
             raw = sample.raw if sample is not None else None
             why = sup.sensor(sample is not None, raw)
             if why:
@@ -166,6 +172,8 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
             if rig.motors is not None and theta is not None:
                 goals = (theta_to_goal(theta[0], "left", profile.motors), theta_to_goal(theta[1], "right", profile.motors))
                 rig.motors.write_goals(*goals)
+                if trace is not None:
+                    trace("goals", goals)
             if rig.robot.runstopped():
                 raise FaultError("robot runstop pressed")
             rig.robot.command(pose, vy)

@@ -1,0 +1,402 @@
+"""The performance figures of the Benchmarks issue, in one run.
+
+    .venv/bin/python benchmarks/run.py [--quick] [--json]
+
+* ``loop_jitter_p99_ms_10hz`` / ``_100hz``: p99 of |tick period - nominal| over a real-time
+  trial on the emulated rig (the real pyserial reader and dynamixel-sdk driver over
+  pseudo-terminals), at the paper's 10 Hz and at 100 Hz. A tick's period is measured between
+  the starts of consecutive ticks (``run_trial``'s ``trace("tick")``, right after the pacing sleep).
+* ``loop_drift_ms_10hz``: mean period error at 10 Hz (ticks are paced to deadlines
+  ``start + k*dt``, so it must be ~0).
+* ``sense_to_command_p99_ms``: from a capacitance sample's arrival at the host
+  (``CapSample.t``, stamped by the reader thread) to the motor goals having been written
+  (``trace("goals")``), pooled over the 10 Hz and 100 Hz trials.
+* ``sim_realtime_factor``: simulated trial seconds per wall second, every slot of the paper's
+  protocol in ``--fast`` mode (``benchmarks/sim_speed.py``).
+* ``cli_help_ratio``: ``skingrip --help`` wall time over a minimal typer app's ``--help``,
+  fresh processes, interleaved, median.
+* ``export_ratio``: ``skingrip export --no-plots`` of a demo study over a plain sqlite3 CSV
+  dump of the same rows (``benchmarks/bench_export.py``), interleaved, median.
+
+Each real-time trial runs in a throw-away emulated study (one simulated participant,
+calibrated once); the observer ends the trial (an operator abort) once the window is over.
+The full run repeats each measurement (rounds interleaved: 10 Hz, 100 Hz, then the other
+order) and reports the median over rounds; the per-round values come along. ``--quick`` is one
+short round of each (under a minute on 2 cores; CI runs it as a smoke check).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import bench_export  # noqa: E402
+import sim_speed  # noqa: E402
+from bench_emulated_tick import percentile  # noqa: E402
+
+GOALS = {
+    "loop_jitter_p99_ms_10hz": ("<=", 1.0),
+    "loop_jitter_p99_ms_100hz": ("<=", 1.0),
+    "loop_drift_ms_10hz": ("~0", 0.1),
+    "sense_to_command_p99_ms": ("<=", 5.0),
+    "sim_realtime_factor": (">=", 1000.0),
+    "cli_help_ratio": ("<=", 1.5),
+    "export_ratio": ("<=", 5.0),
+}
+
+MODES = {
+    #          10 Hz s, 100 Hz s, loop rounds, sim participants, sim repeats, help pairs, demo participants, export runs
+    "quick": dict(s10=10.0, s100=3.0, rounds=1, sim_participants=2, sim_repeats=1, help_runs=7, demo_participants=12, export_runs=3),
+    "full": dict(s10=60.0, s100=20.0, rounds=3, sim_participants=12, sim_repeats=3, help_runs=21, demo_participants=12, export_runs=7),
+}
+
+MINIMAL_TYPER_APP = '''import typer
+
+app = typer.Typer(SETTINGS)
+
+
+@app.command()
+def hello(name: str = "world"):
+    """Say hello."""
+    print(f"hello {name}")
+
+
+@app.command()
+def bye(name: str = "world"):
+    """Say goodbye."""
+    print(f"bye {name}")
+
+
+if __name__ == "__main__":
+    app()
+'''
+
+
+def _r(x, nd=3):
+    return None if x is None else round(float(x), nd)
+
+
+# ---------------------------------------------------------------- machine
+
+
+def machine_info() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    info = {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "platform": platform.platform(terse=True)}
+    try:
+        info["loadavg_start"] = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        pass
+    return info
+
+
+# ---------------------------------------------------------------- the real-time loop
+
+
+class EmulatedStudy:
+    """A throw-away study on the emulated rig with one calibrated simulated participant."""
+
+    def __init__(self, work: Path, seed: int = 5):
+        from skingrip_cli.calibration.service import calibrate_auto
+        from skingrip_cli.protocol import load_protocol
+        from skingrip_cli.resources import protocol_path
+        from skingrip_cli.sim.population import simulated_participant
+        from skingrip_cli.study import participants as P
+        from skingrip_cli.study.study import init_study
+
+        self.study = init_study(work / "emulated-study", load_protocol(protocol_path("skingrip-study")), rig="emulated", seed=seed)
+        self.pid = "P01"
+        sp = simulated_participant(self.pid, 1, seed)
+        P.enroll(self.study, self.pid, P.validate_demographics(sp.age_years, sp.sex, sp.weight_kg, sp.height_cm),
+                 [P.validate_limb(self.study, limb, *sp.limbs[limb]) for limb in ("arm", "leg")])
+        calibrate_auto(self.study, self.pid, "skingrip")
+        self.slot = self.study.conn.execute(
+            "SELECT slot FROM schedule WHERE participant=? AND effector='skingrip' AND limb='arm' ORDER BY slot LIMIT 1",
+            (self.pid,)).fetchone()[0]
+
+    def close(self) -> None:
+        self.study.close()
+
+
+def profile_at(rate_hz: float):
+    """The SkinGrip profile run at ``rate_hz``: the per-tick approach step and gains scaled by
+    10 Hz / rate so that the loop moves as fast per second as at the paper's 10 Hz."""
+    from skingrip_cli.profiles import load_profile
+
+    profile = load_profile("skingrip")
+    if rate_hz == profile.control.rate_hz:
+        return profile
+    k = profile.control.rate_hz / rate_hz
+    c = profile.control
+    gains = c.gains.model_copy(update={"K_theta": [[v * k for v in row] for row in c.gains.K_theta],
+                                       "K_s": [[v * k for v in row] for row in c.gains.K_s]})
+    return profile.model_copy(update={"control": c.model_copy(update={"rate_hz": rate_hz, "step_m": c.step_m * k, "gains": gains})})
+
+
+def realtime_loop(es: EmulatedStudy, rate_hz: float, seconds: float) -> dict:
+    """One real-time trial on the emulated rig, ended after ``seconds``; tick timing from the
+    runner's trace hook."""
+    from skingrip_cli.errors import OperatorAbort
+    from skingrip_cli.trial.runner import run_trial
+
+    profile = profile_at(rate_hz)
+    dt = 1.0 / rate_hz
+    ticks: list[dict] = []
+    phases: dict[str, int] = {}
+
+    def trace(event, data):
+        now = time.monotonic()
+        if event == "tick":
+            ticks.append({"start": now})
+        elif event == "sample":
+            ticks[-1]["read"] = now
+            if data is not None:
+                ticks[-1]["arrived"] = data.t
+        elif event == "goals":
+            ticks[-1]["goals"] = now
+
+    def observer(snap):
+        ticks[-1]["observed"] = time.monotonic()
+        phases[snap.phase] = phases.get(snap.phase, 0) + 1
+        if snap.t_s >= seconds - dt / 2:
+            raise OperatorAbort("benchmark window over")
+
+    result = run_trial(es.study, es.pid, es.slot, realtime=True, observer=observer, trace=trace, profile=profile)
+    starts = [t["start"] for t in ticks]
+    errors_ms = [(b - a - dt) * 1000.0 for a, b in zip(starts, starts[1:])]
+    jitter = [abs(e) for e in errors_ms]
+    lateness_ms = [(s - starts[0] - k * dt) * 1000.0 for k, s in enumerate(starts)]
+    s2c = [(t["goals"] - t["arrived"]) * 1000.0 for t in ticks if "goals" in t and "arrived" in t]
+    arrival = [(t["arrived"] - t["start"]) * 1000.0 for t in ticks if "arrived" in t]
+    busy = [(t["observed"] - t["start"]) * 1000.0 for t in ticks if "observed" in t]
+    out = {
+        "rate_hz": rate_hz,
+        "window_s": seconds,
+        "status": result.status,
+        "end": result.reason,
+        "ticks": len(starts),
+        "phases": phases,
+        "jitter_p50_ms": _r(percentile(jitter, 0.5)),
+        "jitter_p99_ms": _r(percentile(jitter, 0.99)),
+        "jitter_max_ms": _r(max(jitter)),
+        "drift_ms": _r(statistics.fmean(errors_ms), 4),
+        "lateness_p99_ms": _r(percentile(lateness_ms, 0.99)),
+        "lateness_max_ms": _r(max(lateness_ms)),
+        "periods_over_1ms": sum(1 for j in jitter if j > 1.0),
+        "tick_busy_p50_ms": _r(percentile(busy, 0.5)),
+        "tick_busy_p99_ms": _r(percentile(busy, 0.99)),
+        "tick_start_to_arrival_p50_ms": _r(percentile(arrival, 0.5)),
+        "tick_start_to_arrival_p99_ms": _r(percentile(arrival, 0.99)),
+        "sense_to_command_p50_ms": _r(percentile(s2c, 0.5)),
+        "sense_to_command_p99_ms": _r(percentile(s2c, 0.99)),
+        "sense_to_command_max_ms": _r(max(s2c)),
+    }
+    return out, s2c
+
+
+def sleep_floor(rate_hz: float, seconds: float) -> dict:
+    """The machine's floor: the same deadline pacing as the runner (``start + k*dt``) around no
+    work at all, in this process with no other threads running. What the loop cannot beat."""
+    dt = 1.0 / rate_hz
+    starts = []
+    start = time.perf_counter()
+    for k in range(1, int(round(seconds * rate_hz)) + 2):
+        starts.append(time.perf_counter())
+        delay = start + k * dt - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+    jitter = [abs(b - a - dt) * 1000.0 for a, b in zip(starts, starts[1:])]
+    return {"jitter_p50_ms": _r(percentile(jitter, 0.5)), "jitter_p99_ms": _r(percentile(jitter, 0.99)),
+            "jitter_max_ms": _r(max(jitter)), "periods_over_1ms": sum(1 for j in jitter if j > 1.0), "periods": len(jitter)}
+
+
+# ---------------------------------------------------------------- the CLI's --help
+
+
+def _timed(cmd) -> float:
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t
+
+
+def skingrip_command() -> list[str]:
+    script = Path(sys.executable).parent / "skingrip"
+    return [str(script)] if script.exists() else [sys.executable, "-m", "skingrip_cli"]
+
+
+def cli_help(work: Path, runs: int) -> dict:
+    """``skingrip --help`` against a minimal typer app's ``--help`` (``typer.Typer()``, two
+    commands): fresh processes, interleaved with the order rotating, one warm-up of each,
+    medians. Also against the same app with skingrip's settings (no rich help formatting,
+    no completion options): the stricter floor."""
+    apps = {}
+    for name, settings in (("minimal", ""), ("plain", "rich_markup_mode=None, add_completion=False")):
+        path = work / f"typer_app_{name}.py"
+        path.write_text(MINIMAL_TYPER_APP.replace("SETTINGS", settings))
+        apps[name] = [sys.executable, str(path), "--help"]
+    cmds = {"skingrip": skingrip_command() + ["--help"], **apps}
+    for cmd in cmds.values():
+        _timed(cmd)  # warm the page cache
+    times: dict[str, list[float]] = {k: [] for k in cmds}
+    names = list(cmds)
+    for i in range(runs):
+        for k in range(len(names)):  # interleaved, the order rotating each run
+            name = names[(i + k) % len(names)]
+            times[name].append(_timed(cmds[name]))
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {"skingrip_help_s": _r(med["skingrip"], 4), "minimal_typer_help_s": _r(med["minimal"], 4),
+            "plain_typer_help_s": _r(med["plain"], 4), "cli_help_ratio": _r(med["skingrip"] / med["minimal"]),
+            "cli_help_ratio_vs_plain_typer": _r(med["skingrip"] / med["plain"]), "runs": runs,
+            "command": " ".join([Path(cmds["skingrip"][0]).name, *cmds["skingrip"][1:]])}
+
+
+# ---------------------------------------------------------------- export
+
+
+def demo_study(work: Path, participants: int) -> Path:
+    """The demo study (``skingrip demo``'s library function: the paper's protocol on the sim rig,
+    ``participants`` of its 12), left before the demo's own export with figures."""
+    from skingrip_cli.demo import run_demo
+
+    out = work / "demo-study"
+    demo = run_demo(out=out, participants=participants)
+    for event in demo:
+        if event.kind == "summary":  # every trial and answer is stored; the export comes next
+            break
+    demo.close()
+    return out
+
+
+def export(work: Path, participants: int, runs: int) -> dict:
+    t = time.perf_counter()
+    root = demo_study(work, participants)
+    built = time.perf_counter() - t
+    attempts, samples = bench_export.study_rows(root)
+    res = bench_export.compare(root, runs, work)
+    return {"export_ratio": _r(res["export_ratio"]), "export_s": _r(res["export_s"]), "plain_dump_s": _r(res["plain_dump_s"]),
+            "export_runs_s": [_r(x) for x in res["export_runs_s"]], "plain_dump_runs_s": [_r(x) for x in res["plain_dump_runs_s"]],
+            "demo_participants": participants, "attempts": attempts, "sample_rows": samples, "demo_built_s": _r(built, 1)}
+
+
+# ---------------------------------------------------------------- all of it
+
+
+def run(mode: str, log=lambda msg: None) -> dict:
+    cfg = MODES[mode]
+    t0 = time.perf_counter()
+    doc: dict = {"mode": mode, "machine": machine_info()}
+    work = Path(tempfile.mkdtemp(prefix="skingrip-bench-"))
+    try:
+        log("real-time loop on the emulated rig ...")
+        es = EmulatedStudy(work)
+        rounds = {10.0: [], 100.0: []}
+        s2c: list[float] = []
+        try:
+            for i in range(cfg["rounds"]):
+                order = (10.0, 100.0) if i % 2 == 0 else (100.0, 10.0)
+                for rate in order:
+                    seconds = cfg["s10"] if rate == 10.0 else cfg["s100"]
+                    res, lat = realtime_loop(es, rate, seconds)
+                    res["sleep_floor"] = sleep_floor(rate, seconds)  # right after, same rate and length
+                    rounds[rate].append(res)
+                    s2c.extend(lat)
+                    log(f"  {rate:g} Hz round {i + 1}: jitter p99 {res['jitter_p99_ms']} ms (bare sleep loop: "
+                        f"{res['sleep_floor']['jitter_p99_ms']} ms), drift {res['drift_ms']} ms, "
+                        f"sense->command p99 {res['sense_to_command_p99_ms']} ms ({res['ticks']} ticks)")
+        finally:
+            es.close()
+
+        def med(rate, key):
+            return _r(statistics.median(r[key] for r in rounds[rate]), 4)
+
+        doc["loop_jitter_p99_ms_10hz"] = med(10.0, "jitter_p99_ms")
+        doc["loop_jitter_p99_ms_100hz"] = med(100.0, "jitter_p99_ms")
+        doc["loop_drift_ms_10hz"] = med(10.0, "drift_ms")
+        doc["loop_drift_ms_100hz"] = med(100.0, "drift_ms")
+        doc["sleep_floor_jitter_p99_ms_10hz"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[10.0]))
+        doc["sleep_floor_jitter_p99_ms_100hz"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[100.0]))
+        doc["sense_to_command_p99_ms"] = _r(percentile(s2c, 0.99))
+        doc["sense_to_command_p50_ms"] = _r(percentile(s2c, 0.5))
+        doc["loop"] = {"10hz": rounds[10.0], "100hz": rounds[100.0]}
+
+        log("sim realtime factor ...")
+        sims = [sim_speed.measure(cfg["sim_participants"]) for _ in range(cfg["sim_repeats"])]
+        doc["sim_realtime_factor"] = _r(statistics.median(s["sim_realtime_factor"] for s in sims), 1)
+        doc["sim"] = {"participants": cfg["sim_participants"], "repeats": sims}
+
+        log("cli --help ...")
+        helpdoc = cli_help(work, cfg["help_runs"])
+        doc["cli_help_ratio"] = helpdoc["cli_help_ratio"]
+        doc["cli_help"] = helpdoc
+
+        log("export ...")
+        exp = export(work, cfg["demo_participants"], cfg["export_runs"])
+        doc["export_ratio"] = exp["export_ratio"]
+        doc["export"] = exp
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    doc["goals_met"] = {k: met(k, doc[k]) for k in GOALS}
+    try:
+        doc["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        pass
+    doc["elapsed_s"] = _r(time.perf_counter() - t0, 1)
+    return doc
+
+
+def met(key: str, value) -> bool:
+    op, goal = GOALS[key]
+    if op == "<=":
+        return value <= goal
+    if op == ">=":
+        return value >= goal
+    return abs(value) <= goal
+
+
+def table(doc: dict) -> str:
+    rows = ["| figure | value | goal | met |", "|---|---|---|---|"]
+    for key, (op, goal) in GOALS.items():
+        rows.append(f"| `{key}` | {doc[key]} | {op} {goal:g} | {'yes' if doc['goals_met'][key] else 'no'} |")
+    return "\n".join(rows)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="one short round of each measurement (< 2 min on 2 cores)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    mode = "quick" if args.quick else "full"
+    log = (lambda msg: None) if args.json else (lambda msg: print(msg, flush=True))
+    doc = run(mode, log)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        m = doc["machine"]
+        print(f"\n{mode} run on {m['cpu']}, {m['cores']} cores, Python {m['python']}, load {m.get('loadavg_start')}: "
+              f"{doc['elapsed_s']} s\n")
+        print(table(doc))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

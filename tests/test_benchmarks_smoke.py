@@ -1,0 +1,35 @@
+"""CI's smoke check of the benchmarks: ``benchmarks/run.py --quick --json`` runs and prints every
+figure of the Benchmarks issue as a number. It asserts no timing (shared CI machines are noisy)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+KEYS = (
+    "loop_jitter_p99_ms_10hz",
+    "loop_jitter_p99_ms_100hz",
+    "loop_drift_ms_10hz",
+    "sense_to_command_p99_ms",
+    "sim_realtime_factor",
+    "cli_help_ratio",
+    "export_ratio",
+)
+
+
+def test_quick_benchmark_prints_every_figure():
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "run.py"), "--quick", "--json"],
+                          capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    doc = json.loads(proc.stdout)  # one JSON object, nothing else on stdout
+    for key in KEYS:
+        assert key in doc, key
+        value = doc[key]
+        assert isinstance(value, (int, float)) and not isinstance(value, bool), (key, value)
+        assert math.isfinite(value), (key, value)
+    assert doc["mode"] == "quick"
+    assert doc["loop"]["10hz"][0]["ticks"] > 1 and doc["loop"]["100hz"][0]["ticks"] > 1
