@@ -1,7 +1,8 @@
 """How many times faster than real time whole simulated trials run in --fast mode.
 
 Runs every slot of a number of simulated participants on the sim rig (calibration excluded) and
-prints simulated trial seconds per wall second, overall and per effector. ``--json`` prints one object.
+prints simulated trial seconds per wall second, overall and per effector (and per CPU second of
+this process, which other work on a shared machine disturbs less). ``--json`` prints one object.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ def measure(participants: int, seed: int = 20250) -> dict:
         study = init_study(Path(tmp) / "s", loaded, seed=seed)
         sim = {"skingrip": 0.0, "baseline": 0.0}
         wall = {"skingrip": 0.0, "baseline": 0.0}
+        cpu = 0.0
         with study:
             for k in range(1, participants + 1):
                 pid = f"P{k:02d}"
@@ -36,9 +38,10 @@ def measure(participants: int, seed: int = 20250) -> dict:
                 for e in ("skingrip", "baseline"):
                     calibrate_auto(study, pid, e)
                 for _ in range(8):
-                    t0 = time.perf_counter()
+                    c0, t0 = time.process_time(), time.perf_counter()
                     r = run_trial(study, pid, realtime=False)
                     wall[r.effector] += time.perf_counter() - t0
+                    cpu += time.process_time() - c0
                     sim[r.effector] += r.duration_s
     total_sim, total_wall = sum(sim.values()), sum(wall.values())
     return {
@@ -47,6 +50,8 @@ def measure(participants: int, seed: int = 20250) -> dict:
         "simulated_s": round(total_sim, 1),
         "wall_s": round(total_wall, 3),
         "sim_realtime_factor": round(total_sim / total_wall, 1),
+        "cpu_s": round(cpu, 3),
+        "sim_cpu_factor": round(total_sim / cpu, 1),  # per CPU second: what a busy machine takes away less
         "skingrip_realtime_factor": round(sim["skingrip"] / wall["skingrip"], 1),
         "baseline_realtime_factor": round(sim["baseline"] / wall["baseline"], 1),
     }

@@ -6,6 +6,7 @@ reading the code (DESIGN.md section 4).
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -253,16 +254,34 @@ def _resolve(name_or_path: str, kind: str) -> Path:
     return resources.data_dir(kind) / f"{name_or_path}.yaml"
 
 
+@functools.lru_cache(maxsize=16)
+def _parse(raw: bytes, path: Path):
+    return yamlfile.parse(raw, path)
+
+
+def _load(path: Path):
+    """(data, lines) of a profile file. Every trial loads its profile and the YAML parse is
+    what costs (~5 ms), so it is cached on the file's bytes; validation still builds a fresh
+    model each time (it copies, never shares or changes the cached data)."""
+    try:
+        raw = path.read_bytes()
+    except OSError:
+        yamlfile.load(path)  # raises the ConfigError that says why
+        raise
+    data, lines, _ = _parse(raw, path)
+    return data, lines
+
+
 def load_profile(name_or_path: str | Path) -> Profile:
     """A tool profile by name (``skingrip``) from the shipped profiles, or by path."""
     path = _resolve(str(name_or_path), "profiles")
-    data, lines, _ = yamlfile.load(path)
+    data, lines = _load(path)
     return yamlfile.validate(Profile, data, lines, path)
 
 
 def load_robot_profile(name_or_path: str | Path = "stretch-re1") -> RobotProfile:
     path = _resolve(str(name_or_path), "profiles")
-    data, lines, _ = yamlfile.load(path)
+    data, lines = _load(path)
     return yamlfile.validate(RobotProfile, data, lines, path)
 
 

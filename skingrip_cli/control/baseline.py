@@ -45,7 +45,7 @@ def gains_from_profile(profile) -> Gains:
 
 def alignment(c: np.ndarray, th: np.ndarray) -> np.ndarray:
     """Eq. (4): [x_r, z_r, α_r, γ_r] from the six normalized readings (index 0 = electrode 1)."""
-    c1, c2, c3, c4, c5, c6 = c[:6]
+    c1, c2, c3, c4, c5, c6 = np.asarray(c)[:6].tolist()  # plain floats: the same sums, faster than numpy scalars
     return np.array(
         [
             c1 - c3 + c4 - c6,

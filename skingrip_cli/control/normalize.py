@@ -31,8 +31,8 @@ class Window:
         return self._count >= self.size
 
     def mean(self) -> np.ndarray:
-        m = self._buf.mean(axis=0) if self.full else self._buf[: self._count].mean(axis=0)
+        rows = self._buf if self.full else self._buf[: self._count]
+        m = np.add.reduce(rows, axis=0) / len(rows)  # what rows.mean(axis=0) computes, without its overhead
         if np.isnan(m).any():
-            rows = self._buf if self.full else self._buf[: self._count]
             return np.nanmean(rows, axis=0)
         return m

@@ -57,47 +57,63 @@ class SkinGripGeometry:
     def __init__(self, spool_radius_m: float):
         self.spool = spool_radius_m
         self._s_el = np.array(self.electrode_s) * self.finger_length
+        self._s_el2 = (self._s_el ** 2).tolist()
         self._s_wipe = np.linspace(0.0, self.finger_length, 40)
+        self._s_wipe2 = self._s_wipe ** 2
         self._palm_x = np.linspace(-self.palm_half, self.palm_half, 7)
         self._palm_pts = np.array([-self.inner_x, self.inner_x, -self.palm_half, self.palm_half])
+        n = len(self._s_wipe)
+        self._wipe_rows = (slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + len(self._palm_x)))
 
     def _palm(self, pose, xs):
         """Palm points at lateral positions xs, rolled by γ about the palm centre (0, z)."""
         c, s = math.cos(pose.gamma), math.sin(pose.gamma)
         return xs * c, pose.z + xs * s
 
-    def _fingers(self, theta, base_gap, rho, s):
-        """Signed gap (m, < 0 pressing) along each finger at arc lengths s: shape (2, len(s))."""
-        kappa = np.maximum(np.asarray(theta, float), 0.0) * self.spool / self.tendon_offset / self.finger_length
-        w = kappa * rho
-        free = np.maximum(1.0 - w, 0.0)[:, None] * (s[None, :] ** 2) / (2.0 * rho[:, None])
-        pressed = np.maximum(w - 1.0, 0.0)[:, None] * self.press_per_wrap
-        return np.maximum(base_gap, 0.0)[:, None] + free - pressed
+    def _fingers(self, theta, d, r):
+        """Per finger (left, right) from θ and the signed distances ``d`` of the palm points (the
+        finger bases are d[2:4]): (b, ρ, f, p) with the signed gap (m, < 0 pressing) at arc
+        length s = (b + f s² / 2ρ) − p; b the gap at the base, ρ the radius it wraps, f = max(1 − w, 0)
+        the free curl and p = max(w − 1, 0) × press_per_wrap the press (w = κρ, κ = θ × spool /
+        tendon offset / L). Plain floats: two fingers are too few for arrays to pay off."""
+        out = []
+        for th, base in zip(theta, d[2:4].tolist()):
+            kappa = max(float(th), 0.0) * self.spool / self.tendon_offset / self.finger_length
+            b = max(base, 0.0)
+            rho = r + b
+            w = kappa * rho
+            out.append((b, rho, max(1.0 - w, 0.0), max(w - 1.0, 0.0) * self.press_per_wrap))
+        return out
 
     def _state(self, pose, limb, t):
         cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
         px, ph = self._palm(pose, self._palm_pts)
-        d = _signed_distance(px, ph, cx, ch, r)
-        base_gap = d[2:4]
-        rho = r + np.maximum(base_gap, 0.0)
-        base_angle = _angles(px[2:4], ph[2:4], cx, ch, 0.0)
-        return cx, ch, r, d, base_gap, rho, base_angle
+        return cx, ch, r, px, ph, _signed_distance(px, ph, cx, ch, r)
 
     def sense(self, pose, theta, limb, t):
-        _, _, _, d, base_gap, rho, _ = self._state(pose, limb, t)
-        g = np.concatenate([self._fingers(theta, base_gap, rho, self._s_el).ravel(), d[0:2]])
+        _, _, r, _, _, d = self._state(pose, limb, t)
+        g = [(b + f * s2 / (2.0 * rho)) - p for b, rho, f, p in self._fingers(theta, d, r) for s2 in self._s_el2]
+        g = np.array(g + d[0:2].tolist())
         return np.maximum(g, 0.0), np.maximum(-g, 0.0)
 
     def wipe(self, pose, theta, limb, t):
-        cx, ch, r, _, base_gap, rho, base_angle = self._state(pose, limb, t)
-        g = self._fingers(theta, base_gap, rho, self._s_wipe)
+        cx, ch, r, px4, ph4, d = self._state(pose, limb, t)
+        base_angle = _angles(px4[2:4], ph4[2:4], cx, ch, 0.0).tolist()
+        (b0, rho0, f0, p0), (b1, rho1, f1, p1) = self._fingers(theta, d, r)
+        left, right, palm = self._wipe_rows
+        n = 2 * len(self._s_wipe) + len(self._palm_x)
+        gaps, angles = np.empty(n), np.empty(n)
+        s, s2 = self._s_wipe, self._s_wipe2
+        gaps[left] = (b0 + f0 * s2 / (2.0 * rho0)) - p0
+        gaps[right] = (b1 + f1 * s2 / (2.0 * rho1)) - p1
         # finger points lie around the limb from their base: left goes to −angle, right to +angle
-        ang = np.vstack([base_angle[0] - self._s_wipe / rho[0], base_angle[1] + self._s_wipe / rho[1]])
+        angles[left] = base_angle[0] - s / rho0
+        angles[right] = base_angle[1] + s / rho1
         px, ph = self._palm(pose, self._palm_x)
-        dp = _signed_distance(px, ph, cx, ch, r)
-        angles = np.concatenate([ang.ravel(), _angles(px, ph, cx, ch, 0.0)]) + pose.beta
-        gaps = np.concatenate([g.ravel(), dp])
-        strength = np.clip(1.0 - gaps / FOAM_M, 0.0, 1.0)
+        gaps[palm] = _signed_distance(px, ph, cx, ch, r)
+        angles[palm] = _angles(px, ph, cx, ch, 0.0)
+        angles += pose.beta
+        strength = np.minimum(np.maximum(1.0 - gaps / FOAM_M, 0.0), 1.0)  # clip to 0..1
         keep = strength > 0
         return self.finger_width / 2, angles[keep], strength[keep]
 
@@ -140,7 +156,7 @@ class BaselineGeometry:
         cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
         xs = pose.x + self._wipe_u * math.cos(pose.alpha)
         g, top = self._gap(xs, np.full(len(xs), pose.z), cx, ch, r)
-        strength = np.clip(1.0 - g / FOAM_M, 0.0, 1.0)
+        strength = np.minimum(np.maximum(1.0 - g / FOAM_M, 0.0), 1.0)  # clip to 0..1
         keep = strength > 0
         ang = _angles(xs[keep], top[keep], cx, ch, pose.beta)
         return self.half_length, ang, strength[keep]

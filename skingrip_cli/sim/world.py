@@ -123,7 +123,7 @@ class World:
             self._move(dt)
         if self.profile.motors is not None:
             vmax = self.profile.motors.profile_velocity * 0.229 * TWO_PI / 60.0  # rad/s
-            step = np.clip(self.goal_theta - self.theta, -vmax * dt, vmax * dt)
+            step = np.minimum(np.maximum(self.goal_theta - self.theta, -vmax * dt), vmax * dt)  # clip to ±vmax dt
             self.theta = self.theta + step
         if self.cleaning_on:
             half, ang, strength = self.geometry.wipe(self.pose, self.theta, self.limb, self.t)
