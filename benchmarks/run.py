@@ -18,11 +18,15 @@
 * ``export_ratio``: ``skingrip export --no-plots`` of a demo study over a plain sqlite3 CSV
   dump of the same rows (``benchmarks/bench_export.py``), interleaved, median.
 
-Each real-time trial runs in a throw-away emulated study (one simulated participant,
-calibrated once); the observer ends the trial (an operator abort) once the window is over.
-The full run repeats each measurement (rounds interleaved: 10 Hz, 100 Hz, then the other
-order) and reports the median over rounds; the per-round values come along. ``--quick`` is one
-short round of each (under a minute on 2 cores; CI runs it as a smoke check).
+Each real-time trial runs in a throw-away emulated study (one simulated participant, its
+SkinGrip arm slot, calibrated once); the observer ends the trial (an operator abort) once the
+window is over. At 100 Hz the profile's per-tick approach step and gains are scaled by 1/10 so the
+tool moves as it does at 10 Hz. Right after each trial the same deadline pacing runs around no
+work at all for as long (``sleep_floor``): the machine's own scheduling floor, which a shared
+machine makes noisy. The full run repeats this in rounds (10 Hz then 100 Hz, then the other
+order) and reports the median over rounds (also pooled p99s); the per-round values come along.
+``--quick`` is one short round of each (well under two minutes on 2 cores; CI runs it as a
+smoke check). Without ``--json`` it prints progress and a table of the figures against the goals.
 """
 
 from __future__ import annotations
@@ -60,7 +64,8 @@ GOALS = {
 MODES = {
     #          10 Hz s, 100 Hz s, loop rounds, sim participants, sim repeats, help pairs, demo participants, export runs
     "quick": dict(s10=10.0, s100=3.0, rounds=1, sim_participants=2, sim_repeats=1, help_runs=7, demo_participants=12, export_runs=3),
-    "full": dict(s10=60.0, s100=20.0, rounds=3, sim_participants=12, sim_repeats=3, help_runs=21, demo_participants=12, export_runs=7),
+    # full: s10 = 60 s is longer than the trial (~32 s), so each 10 Hz round is one whole trial
+    "full": dict(s10=60.0, s100=20.0, rounds=4, sim_participants=12, sim_repeats=3, help_runs=21, demo_participants=12, export_runs=7),
 }
 
 MINIMAL_TYPER_APP = '''import typer
@@ -185,10 +190,10 @@ def realtime_loop(es: EmulatedStudy, rate_hz: float, seconds: float) -> dict:
     starts = [t["start"] for t in ticks]
     errors_ms = [(b - a - dt) * 1000.0 for a, b in zip(starts, starts[1:])]
     jitter = [abs(e) for e in errors_ms]
+    busy = [(t["observed"] - t["start"]) * 1000.0 for t in ticks if "observed" in t]
     lateness_ms = [(s - starts[0] - k * dt) * 1000.0 for k, s in enumerate(starts)]
     s2c = [(t["goals"] - t["arrived"]) * 1000.0 for t in ticks if "goals" in t and "arrived" in t]
     arrival = [(t["arrived"] - t["start"]) * 1000.0 for t in ticks if "arrived" in t]
-    busy = [(t["observed"] - t["start"]) * 1000.0 for t in ticks if "observed" in t]
     out = {
         "rate_hz": rate_hz,
         "window_s": seconds,
@@ -211,7 +216,7 @@ def realtime_loop(es: EmulatedStudy, rate_hz: float, seconds: float) -> dict:
         "sense_to_command_p99_ms": _r(percentile(s2c, 0.99)),
         "sense_to_command_max_ms": _r(max(s2c)),
     }
-    return out, s2c
+    return out, jitter, s2c
 
 
 def sleep_floor(rate_hz: float, seconds: float) -> dict:
@@ -310,15 +315,17 @@ def run(mode: str, log=lambda msg: None) -> dict:
         log("real-time loop on the emulated rig ...")
         es = EmulatedStudy(work)
         rounds = {10.0: [], 100.0: []}
+        pooled = {10.0: [], 100.0: []}
         s2c: list[float] = []
         try:
             for i in range(cfg["rounds"]):
                 order = (10.0, 100.0) if i % 2 == 0 else (100.0, 10.0)
                 for rate in order:
                     seconds = cfg["s10"] if rate == 10.0 else cfg["s100"]
-                    res, lat = realtime_loop(es, rate, seconds)
-                    res["sleep_floor"] = sleep_floor(rate, seconds)  # right after, same rate and length
+                    res, jit, lat = realtime_loop(es, rate, seconds)
+                    res["sleep_floor"] = sleep_floor(rate, (res["ticks"] - 1) / rate)  # right after, same rate and length
                     rounds[rate].append(res)
+                    pooled[rate].extend(jit)
                     s2c.extend(lat)
                     log(f"  {rate:g} Hz round {i + 1}: jitter p99 {res['jitter_p99_ms']} ms (bare sleep loop: "
                         f"{res['sleep_floor']['jitter_p99_ms']} ms), drift {res['drift_ms']} ms, "
@@ -333,6 +340,8 @@ def run(mode: str, log=lambda msg: None) -> dict:
         doc["loop_jitter_p99_ms_100hz"] = med(100.0, "jitter_p99_ms")
         doc["loop_drift_ms_10hz"] = med(10.0, "drift_ms")
         doc["loop_drift_ms_100hz"] = med(100.0, "drift_ms")
+        doc["loop_jitter_p99_ms_10hz_pooled"] = _r(percentile(pooled[10.0], 0.99))
+        doc["loop_jitter_p99_ms_100hz_pooled"] = _r(percentile(pooled[100.0], 0.99))
         doc["sleep_floor_jitter_p99_ms_10hz"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[10.0]))
         doc["sleep_floor_jitter_p99_ms_100hz"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[100.0]))
         doc["sense_to_command_p99_ms"] = _r(percentile(s2c, 0.99))
@@ -376,7 +385,8 @@ def met(key: str, value) -> bool:
 def table(doc: dict) -> str:
     rows = ["| figure | value | goal | met |", "|---|---|---|---|"]
     for key, (op, goal) in GOALS.items():
-        rows.append(f"| `{key}` | {doc[key]} | {op} {goal:g} | {'yes' if doc['goals_met'][key] else 'no'} |")
+        want = f"~0 (abs <= {goal:g})" if op == "~0" else f"{op} {goal:g}"
+        rows.append(f"| `{key}` | {doc[key]} | {want} | {'yes' if doc['goals_met'][key] else 'no'} |")
     return "\n".join(rows)
 
 
