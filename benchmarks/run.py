@@ -232,7 +232,7 @@ def sleep_floor(rate_hz: float, seconds: float) -> dict:
             time.sleep(delay)
     jitter = [abs(b - a - dt) * 1000.0 for a, b in zip(starts, starts[1:])]
     return {"jitter_p50_ms": _r(percentile(jitter, 0.5)), "jitter_p99_ms": _r(percentile(jitter, 0.99)),
-            "jitter_max_ms": _r(max(jitter)), "periods_over_1ms": sum(1 for j in jitter if j > 1.0), "periods": len(jitter)}
+            "jitter_max_ms": _r(max(jitter)), "periods_over_1ms": sum(1 for j in jitter if j > 1.0), "periods": len(jitter)}, jitter
 
 
 # ---------------------------------------------------------------- the CLI's --help
@@ -316,6 +316,7 @@ def run(mode: str, log=lambda msg: None) -> dict:
         es = EmulatedStudy(work)
         rounds = {10.0: [], 100.0: []}
         pooled = {10.0: [], 100.0: []}
+        pooled_floor = {10.0: [], 100.0: []}
         s2c: list[float] = []
         try:
             for i in range(cfg["rounds"]):
@@ -323,9 +324,10 @@ def run(mode: str, log=lambda msg: None) -> dict:
                 for rate in order:
                     seconds = cfg["s10"] if rate == 10.0 else cfg["s100"]
                     res, jit, lat = realtime_loop(es, rate, seconds)
-                    res["sleep_floor"] = sleep_floor(rate, (res["ticks"] - 1) / rate)  # right after, same rate and length
+                    res["sleep_floor"], floor = sleep_floor(rate, (res["ticks"] - 1) / rate)  # right after, same rate and length
                     rounds[rate].append(res)
                     pooled[rate].extend(jit)
+                    pooled_floor[rate].extend(floor)
                     s2c.extend(lat)
                     log(f"  {rate:g} Hz round {i + 1}: jitter p99 {res['jitter_p99_ms']} ms (bare sleep loop: "
                         f"{res['sleep_floor']['jitter_p99_ms']} ms), drift {res['drift_ms']} ms, "
@@ -344,6 +346,8 @@ def run(mode: str, log=lambda msg: None) -> dict:
         doc["loop_jitter_p99_ms_100hz_pooled"] = _r(percentile(pooled[100.0], 0.99))
         doc["sleep_floor_jitter_p99_ms_10hz"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[10.0]))
         doc["sleep_floor_jitter_p99_ms_100hz"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[100.0]))
+        doc["sleep_floor_jitter_p99_ms_10hz_pooled"] = _r(percentile(pooled_floor[10.0], 0.99))
+        doc["sleep_floor_jitter_p99_ms_100hz_pooled"] = _r(percentile(pooled_floor[100.0], 0.99))
         doc["sense_to_command_p99_ms"] = _r(percentile(s2c, 0.99))
         doc["sense_to_command_p50_ms"] = _r(percentile(s2c, 0.5))
         doc["loop"] = {"10hz": rounds[10.0], "100hz": rounds[100.0]}
@@ -405,6 +409,16 @@ def main(argv=None) -> int:
         print(f"\n{mode} run on {m['cpu']}, {m['cores']} cores, Python {m['python']}, load {m.get('loadavg_start')}: "
               f"{doc['elapsed_s']} s\n")
         print(table(doc))
+        print(f"\nbare sleep loop (the machine's floor), p99: {doc['sleep_floor_jitter_p99_ms_10hz']} ms at 10 Hz, "
+              f"{doc['sleep_floor_jitter_p99_ms_100hz']} ms at 100 Hz; loop p99 pooled over rounds: "
+              f"{doc['loop_jitter_p99_ms_10hz_pooled']} / {doc['loop_jitter_p99_ms_100hz_pooled']} ms")
+        sim = doc["sim"]["repeats"][0]
+        print(f"sim: {sim['trials']} trials, {sim['simulated_s']} simulated s; per CPU second "
+              f"{statistics.median(r['sim_cpu_factor'] for r in doc['sim']['repeats'])}")
+        print(f"cli --help: skingrip {doc['cli_help']['skingrip_help_s']} s, minimal typer app {doc['cli_help']['minimal_typer_help_s']} s, "
+              f"without rich help {doc['cli_help']['plain_typer_help_s']} s (ratio {doc['cli_help']['cli_help_ratio_vs_plain_typer']})")
+        e = doc["export"]
+        print(f"export: {e['attempts']} attempts, {e['sample_rows']} sample rows: {e['export_s']} s vs plain dump {e['plain_dump_s']} s")
     return 0
 
 
