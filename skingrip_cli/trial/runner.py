@@ -105,20 +105,23 @@ def _open(study: Study, profile, pid: str, limb: str, measurement, slot: int, at
 
 
 def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool | None = None, observer=None,
-              settings=None, faults=None, profile=None) -> TrialResult:
+              settings=None, faults=None, profile=None, trace=None) -> TrialResult:
     """Run the slot (default: the next one) as a new attempt and record it.
 
     One trial at a time per study: the study's trial lock is held throughout (TrialLocked, exit 2,
     when another process holds it). ``faults`` is a :class:`~skingrip_cli.safety.faults.FaultPlan`
     of drills (sim and emulated rigs). ``settings`` tunes the simulated world (drift); ``profile``
-    replaces the effector's shipped profile (tests use it to show that a flipped gain makes the loop fail)."""
+    replaces the effector's shipped profile (tests use it to show that a flipped gain makes the loop fail).
+    ``trace(event, data)``, if given, is called inside every tick for timing: ``"tick"`` at its
+    start (after the pacing sleep), ``"sample"`` with the CapSample read, ``"goals"`` right after
+    the motor goals are sent."""
     from skingrip_cli.study.lock import trial_lock
 
     with trial_lock(study.root, f"run-trial --participant {pid}" + (f" --slot {slot}" if slot is not None else "")):
-        return _run_locked(study, pid, slot, realtime, observer, settings, faults, profile)
+        return _run_locked(study, pid, slot, realtime, observer, settings, faults, profile, trace)
 
 
-def _run_locked(study: Study, pid: str, slot, realtime, observer, settings, faults, profile) -> TrialResult:
+def _run_locked(study: Study, pid: str, slot, realtime, observer, settings, faults, profile, trace) -> TrialResult:
     from skingrip_cli.rig import registry
 
     A.mark_interrupted(study, lock_held=True)
@@ -165,9 +168,13 @@ def _run_locked(study: Study, pid: str, slot, realtime, observer, settings, faul
         n = profile.n_electrodes
         start = time.perf_counter()
         while not loop.done:
+            if trace is not None:
+                trace("tick", None)
             if faults is not None:
                 faults.before_tick(t_s, rig, record_fault)
             sample = rig.capacitance.read()
+            if trace is not None:
+                trace("sample", sample)
             raw = sample.raw if sample is not None else None
             why = sup.sensor(sample is not None, raw)
             if why:
@@ -193,6 +200,8 @@ def _run_locked(study: Study, pid: str, slot, realtime, observer, settings, faul
             if rig.motors is not None and theta is not None:
                 goals = (theta_to_goal(theta[0], "left", profile.motors), theta_to_goal(theta[1], "right", profile.motors))
                 rig.motors.write_goals(*goals)
+                if trace is not None:
+                    trace("goals", goals)
             why = sup.robot(rig.robot.runstopped())
             if why:
                 raise FaultError(why)
