@@ -64,9 +64,8 @@ MODES = {
     #          10 Hz s, 100 Hz s, loop rounds, sim participants, sim repeats, help pairs, demo participants, export runs
     "quick": dict(s10=10.0, s100=3.0, rounds=1, sim_participants=2, sim_repeats=1, help_runs=7, demo_participants=12, export_runs=3),
     # full: s10 = 60 s is longer than the trial (~32 s), so each 10 Hz round is one whole trial.
-    # (Until the emulated rig applies a sync-written goal before its physics step, its auto
-    # calibration depends on thread timing and this trial may end in the supervisor's closure
-    # timeout at ~34 s instead; every tick's timing is measured all the same.)
+    # (The emulated rig makes one round trip on the bus before its physics reads the goals, so a
+    # sync-written goal always lands first: calibration and trials match the sim rig.)
     "full": dict(s10=60.0, s100=20.0, rounds=4, sim_participants=12, sim_repeats=3, help_runs=21, demo_participants=12, export_runs=7),
 }
 
