@@ -16,8 +16,7 @@ from pathlib import Path
 from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
-from skingrip_cli.sim.population import simulated_participant
-from skingrip_cli.study import participants as P
+from skingrip_cli.sim.participant import enroll_simulated
 from skingrip_cli.study.study import init_study
 from skingrip_cli.trial.runner import run_trial
 
@@ -32,9 +31,7 @@ def measure(participants: int, seed: int = 20250) -> dict:
         with study:
             for k in range(1, participants + 1):
                 pid = f"P{k:02d}"
-                sp = simulated_participant(pid, k, seed)
-                P.enroll(study, pid, P.validate_demographics(sp.age_years, sp.sex, sp.weight_kg, sp.height_cm),
-                         [P.validate_limb(study, limb, *sp.limbs[limb]) for limb in ("arm", "leg")])
+                enroll_simulated(study, pid)
                 for e in ("skingrip", "baseline"):
                     calibrate_auto(study, pid, e)
                 for _ in range(8):

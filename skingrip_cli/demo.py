@@ -12,8 +12,6 @@ from pathlib import Path
 from skingrip_cli import resources
 from skingrip_cli.errors import UsageError
 from skingrip_cli.protocol import load_protocol
-from skingrip_cli.sim.population import simulated_participant
-from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
 
 # The paper's results: cleaning (Section V-A), mean % over all views and the baseline's bottom view;
@@ -62,7 +60,7 @@ def run_demo(out: Path | None = None, participants: int | None = None, protocol:
              rig: str = "sim"):
     from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.export import export_study
-    from skingrip_cli.sim.participant import answer_likert, answer_preference
+    from skingrip_cli.sim.participant import answer_likert, answer_preference, enroll_simulated
     from skingrip_cli.trial.runner import run_trial
 
     loaded = load_protocol(resources.protocol_path(protocol))
@@ -81,11 +79,8 @@ def run_demo(out: Path | None = None, participants: int | None = None, protocol:
     total = n * len(p.effectors) * len(p.limbs) * p.repetitions
     yield Event("created", f"Created study {out} on the {rig} rig (protocol {p.name!r}, seed {seed}).", out, total)
     with study:
-        for index, pid in enumerate(ids[:n], start=1):
-            sp = simulated_participant(pid, index, seed, p.measurements.sections)
-            demographics = P.validate_demographics(sp.age_years, sp.sex, sp.weight_kg, sp.height_cm)
-            limbs = [P.validate_limb(study, limb, *sp.limbs[limb]) for limb in p.limbs]
-            P.enroll(study, pid, demographics, limbs)
+        for pid in ids[:n]:
+            limbs = enroll_simulated(study, pid)
             yield Event("enrolled", f"{pid}: enrolled (" + ", ".join(f"{m.limb} {m.length_cm:.1f} cm" for m in limbs) + ")")
             for effector in p.effectors:
                 cal = calibrate_auto(study, pid, effector)

@@ -27,3 +27,16 @@ def answer_preference(study, pid: str):
     preferred, reasons, text = answers.preference([k for k, _ in spec.reasons], means,
                                                   sim_seed(study.seed, participant_index(study, pid), 4))
     return Q.record_preference(study, pid, preferred, reasons, text)
+
+
+def enroll_simulated(study, pid: str, seed: int | None = None):
+    """Enroll ``pid`` as a simulated participant with plausible measurements (the cohort of
+    :mod:`skingrip_cli.sim.population`), deterministic for (seed, participant number)."""
+    from skingrip_cli.sim.population import simulated_participant
+    from skingrip_cli.study import participants as P
+
+    p = study.protocol
+    sp = simulated_participant(pid, participant_index(study, pid), study.seed if seed is None else seed, p.measurements.sections)
+    limbs = [P.validate_limb(study, limb, *sp.limbs[limb]) for limb in p.limbs]
+    P.enroll(study, pid, P.validate_demographics(sp.age_years, sp.sex, sp.weight_kg, sp.height_cm), limbs)
+    return limbs
