@@ -173,7 +173,7 @@ def auto_calibrate(rig, world, y_m: float) -> CalibrationResult:
                     break
                 if theta[0] >= profile.motors.theta_max_rad:
                     raise FaultError("calibration: the fingers reached their tendon limit before full contact")
-                theta = theta + np.where(press[[0, 3]] >= 0, 0.02, 0.02)
+                theta = theta + 0.02
                 set_theta(rig, theta)
                 for _ in range(2):
                     rig.advance(rig.dt)

@@ -403,12 +403,8 @@ def _restore_signals(saved: dict) -> None:
 
 def record_simulated_scores(study: Study, pid: str, slot: int, attempt_no: int, world) -> None:
     """The simulator's cameras score the cream, kept apart from operator scores (source 'simulator')."""
-    from skingrip_cli.study.store import now
+    from skingrip_cli.study.scores import record_score
 
     for view in VIEWS:
         before, after = world.cream.areas(view)
-        pct = 100.0 * (before - after) / before if before > 0 else 0.0
-        study.conn.execute(
-            "INSERT OR REPLACE INTO cleaning_scores VALUES (?,?,?,?,?,?,?,?,?)",
-            (pid, slot, attempt_no, view, "simulator", before, after, pct, now()),
-        )
+        record_score(study, pid, slot, attempt_no, view, before, after, source="simulator", replace=True)
