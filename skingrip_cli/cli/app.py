@@ -209,11 +209,15 @@ def demo(
 # ---------------------------------------------------------------- commands in other modules
 
 from skingrip_cli.cli import devices, hardware, register, results, session, trial  # noqa: E402,F401  (calibrate, run-trial, session; questionnaire, score, export)
+from skingrip_cli.cli import capture, label, segment  # noqa: E402
 
 results.register(app)
 hardware.register(app)  # emulate, doctor
 devices.register(app)  # devices set, show
 register.register(app)  # register
+capture.register(app)  # capture
+segment.register(app)  # segment
+label.register(app)  # label, label import
 
 # ---------------------------------------------------------------- entry point
 

@@ -150,6 +150,77 @@ MIGRATIONS: list[str] = [
     );
     ALTER TABLE attempts ADD COLUMN registration_id INTEGER REFERENCES registrations(id);
     """,
+    # 4: cameras and images (skingrip devices set --camera, capture, segment, label). Images and
+    # masks are files under the study (images/, masks/), each with a row and its sha256; a new
+    # take or a corrected mask is a new row, never an overwrite. Cleaning scores name the masks
+    # they came from; typed scores (the operator's own labelling) have none.
+    """
+    CREATE TABLE cameras (
+        id INTEGER PRIMARY KEY,
+        view TEXT NOT NULL,                  -- top, side or bottom
+        version INTEGER NOT NULL,
+        source TEXT NOT NULL,                -- what OpenCV opens: a device index, /dev/videoN or a URL
+        settings TEXT NOT NULL,              -- JSON: width, height, exposure, white balance, focus (automatic modes off)
+        set_at TEXT NOT NULL,
+        UNIQUE (view, version)
+    );
+    CREATE TABLE images (
+        id INTEGER PRIMARY KEY,
+        participant TEXT NOT NULL REFERENCES participants(id),
+        slot INTEGER NOT NULL,
+        attempt INTEGER NOT NULL,
+        view TEXT NOT NULL,
+        phase TEXT NOT NULL,                 -- before or after the trial
+        take INTEGER NOT NULL,               -- 1, then 2... for each retake (the newest counts)
+        path TEXT NOT NULL UNIQUE,           -- relative to the study directory (images/...)
+        sha256 TEXT NOT NULL,
+        width INTEGER NOT NULL,
+        height INTEGER NOT NULL,
+        captured_at TEXT NOT NULL,
+        rig TEXT NOT NULL,
+        camera_source TEXT NOT NULL,         -- the source it came from (sim:top on the sim rig)
+        camera_settings TEXT NOT NULL,       -- JSON: the settings asked for and what the camera reported
+        UNIQUE (participant, slot, attempt, view, phase, take)
+    );
+    CREATE TABLE masks (
+        id INTEGER PRIMARY KEY,
+        image_id INTEGER NOT NULL REFERENCES images(id),
+        source TEXT NOT NULL,                -- automatic, reviewed, imported, or truth (the sim's own, for checks)
+        reviewer TEXT,                       -- who reviewed or imported it (NULL for automatic and truth)
+        version INTEGER NOT NULL,            -- per image, 1, 2... across all sources
+        path TEXT NOT NULL UNIQUE,           -- relative to the study directory (masks/...)
+        sha256 TEXT NOT NULL,
+        cream_px INTEGER NOT NULL,
+        limb_px INTEGER,
+        created_at TEXT NOT NULL,
+        based_on INTEGER REFERENCES masks(id),  -- the mask a review corrected
+        note TEXT,
+        UNIQUE (image_id, version)
+    );
+    -- cleaning scores: the source names where the areas came from (typed: the operator's own
+    -- labelling, formerly "operator"; automatic, reviewed, imported: masks; simulator: the sim's
+    -- surface grid); reviewed and imported scores are per reviewer; mask-based scores name their masks
+    CREATE TABLE cleaning_scores_v4 (
+        participant TEXT NOT NULL,
+        slot INTEGER NOT NULL,
+        attempt INTEGER NOT NULL,
+        view TEXT NOT NULL,
+        source TEXT NOT NULL,
+        reviewer TEXT NOT NULL DEFAULT '',   -- '' for typed, automatic and simulator scores
+        area_before REAL NOT NULL,
+        area_after REAL NOT NULL,
+        percent REAL NOT NULL,
+        scored_at TEXT NOT NULL,
+        mask_before INTEGER REFERENCES masks(id),
+        mask_after INTEGER REFERENCES masks(id),
+        PRIMARY KEY (participant, slot, attempt, view, source, reviewer)
+    );
+    INSERT INTO cleaning_scores_v4 (participant, slot, attempt, view, source, reviewer, area_before, area_after, percent, scored_at)
+        SELECT participant, slot, attempt, view, CASE source WHEN 'operator' THEN 'typed' ELSE source END, '',
+               area_before, area_after, percent, scored_at FROM cleaning_scores;
+    DROP TABLE cleaning_scores;
+    ALTER TABLE cleaning_scores_v4 RENAME TO cleaning_scores;
+    """,
 ]
 
 SCHEMA_VERSION = len(MIGRATIONS)
