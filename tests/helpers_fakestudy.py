@@ -196,14 +196,14 @@ def _fill(conn, study, fake, rng, ids, preferences, likert=True, scores=True, sl
                         pct = 5.0
                     before = float(rng.uniform(900, 1500))
                     after = before * (1 - pct / 100)
-                    conn.execute("INSERT INTO cleaning_scores VALUES (?,?,?,?,?,?,?,?,?)",
+                    conn.execute("INSERT INTO cleaning_scores (participant, slot, attempt, view, source, area_before, area_after, percent, scored_at) VALUES (?,?,?,?,?,?,?,?,?)",
                                  (pid, slot, k, view, "simulator", before, after, (before - after) / before * 100, now()))
                     if (pid in fake_operator_all() or ((pid, slot) in OPERATOR_TOP_ONLY and view == "top")) and status == "completed" and not rehearsal_extra:
                         ob = float(rng.uniform(900, 1500))
                         op = float(np.clip(pct + rng.normal(0, 3), 0, 100))
                         oa = ob * (1 - op / 100)
-                        conn.execute("INSERT INTO cleaning_scores VALUES (?,?,?,?,?,?,?,?,?)",
-                                     (pid, slot, k, view, "operator", ob, oa, (ob - oa) / ob * 100, now()))
+                        conn.execute("INSERT INTO cleaning_scores (participant, slot, attempt, view, source, area_before, area_after, percent, scored_at) VALUES (?,?,?,?,?,?,?,?,?)",
+                                     (pid, slot, k, view, "typed", ob, oa, (ob - oa) / ob * 100, now()))
                 # Likert
                 for item in (("safety", "comfort", "cleaning_area", "reasonable_time") if likert else ()):
                     if status != "completed" or rehearsal_extra:

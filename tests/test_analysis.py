@@ -145,7 +145,7 @@ def test_cleaning_means_recomputed(shared):
             assert math.isclose(summary["cleaning"]["by_view"][eff][limb]["all_views"]["mean"], np.mean(allv))
     bv = summary["cleaning"]["by_view"]
     assert bv["skingrip"]["arm"]["bottom"]["mean"] > bv["baseline"]["arm"]["bottom"]["mean"] + 30
-    assert summary["cleaning"]["sources_used"]["operator"] >= 8 and summary["cleaning"]["sources_used"]["simulator"] > 80
+    assert summary["cleaning"]["sources_used"]["typed"] >= 8 and summary["cleaning"]["sources_used"]["simulator"] > 80
     # least-squares fits against the exported participant table
     parts = {p["participant"]: p for p in read_csv(out / "participants.csv")}
     pts = summary["cleaning"]["per_participant"]["baseline"]["arm"]

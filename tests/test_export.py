@@ -99,28 +99,31 @@ def test_trials_one_row_per_attempt(shared):
 def test_cleaning_recomputed_from_scores_and_source_rule(shared):
     fake, out = shared
     scores = read_csv(out / "cleaning_scores.csv")
-    assert {s["source"] for s in scores} == {"operator", "simulator"}
+    assert {s["source"] for s in scores} == {"typed", "simulator"}
     for s in scores:  # percent = (A_b - A_a) / A_b * 100
         ab, aa = float(s["area_before"]), float(s["area_after"])
         assert math.isclose(float(s["percent"]), (ab - aa) / ab * 100, rel_tol=1e-9)
     by_attempt = {}
     for s in scores:
         by_attempt.setdefault((s["participant"], s["slot"], s["attempt"]), {}).setdefault(s["source"], {})[s["view"]] = float(s["percent"])
-    for t in read_csv(out / "trials.csv"):
+    for t in read_csv(out / "trials.csv"):  # per view: typed over simulator
         srcs = by_attempt.get((t["participant"], t["slot"], t["attempt"]), {})
-        expected = "operator" if srcs.get("operator") else ("simulator" if srcs.get("simulator") else "")
-        assert t["cleaning_source"] == expected
-        vals = []
+        vals, used = [], []
         for v in ("top", "side", "bottom"):
+            expected = "typed" if v in srcs.get("typed", {}) else ("simulator" if v in srcs.get("simulator", {}) else "")
+            assert t[f"cleaning_{v}_source"] == expected, (t, v)
             got = t[f"cleaning_{v}"]
             want = srcs.get(expected, {}).get(v)
             assert (got == "" and want is None) or math.isclose(float(got), want), (t, v)
             if want is not None:
                 vals.append(want)
+                used.append(expected)
+        assert t["cleaning_source"] == " ".join(x for x in ("typed", "simulator") if x in used)
         if vals:
             assert math.isclose(float(t["cleaning_mean"]), sum(vals) / len(vals))
     p06 = next(t for t in read_csv(out / "trials.csv") if t["participant"] == "P06" and t["slot"] == "1")
-    assert p06["cleaning_source"] == "operator" and p06["cleaning_side"] == "" and p06["cleaning_sources_available"] == "operator simulator"
+    assert p06["cleaning_top_source"] == "typed" and p06["cleaning_side_source"] == "simulator"
+    assert p06["cleaning_source"] == "typed simulator" and p06["cleaning_sources_available"] == "typed simulator"
 
 
 def test_likert_long_with_explicit_skips(shared):

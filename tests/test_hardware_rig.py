@@ -289,7 +289,7 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
     assert r.returncode == 0, r.stderr
     trials = [t for t in csv.DictReader(open(out / "trials.csv")) if t["counted"] == "true"]
     assert [(t["slot"], t["status"], t["rig"]) for t in trials] == [(str(s), "completed", "hardware") for s in (1, 2, 3, 4)]
-    assert all(t["registration_version"] == "1" and t["cleaning_source"] == "operator" for t in trials)
+    assert all(t["registration_version"] == "1" and t["cleaning_source"] == "typed" for t in trials)
     hw["trials"] = trials
 
     # the same participant on the sim rig: the simulated participant calibrates, the same plan runs

@@ -55,14 +55,17 @@ def test_percent_cleaned_refuses(before, after, message):
 
 def test_record_score_keeps_sources_apart(small):
     with open_study(small.root) as s:
-        a = SC.record_score(s, "P01", 1, None, "top", 1000, 100, "operator")
+        a = SC.record_score(s, "P01", 1, None, "top", 1000, 100, "typed")
         b = SC.record_score(s, "P01", 1, None, "top", 1000, 250, "simulator")
         assert (a["percent"], b["percent"]) == (90.0, 75.0)
-        assert SC.attempt_scores(s, "P01", 1, 1) == {"operator": {"top": 90.0}, "simulator": {"top": 75.0}}
-        assert SC.choose_source(SC.attempt_scores(s, "P01", 1, 1)) == "operator"
-        assert SC.choose_source({"simulator": {"top": 1.0}}) == "simulator"
-        assert SC.choose_source({}) is None
-    assert [r[4] for r in score_rows(str(small.root))] == ["operator", "simulator"]
+        assert SC.attempt_scores(s, "P01", 1, 1) == {"typed": {"top": 90.0}, "simulator": {"top": 75.0}}
+        views = ("top", "side", "bottom")
+        assert SC.choose_by_view(SC.attempt_scores(s, "P01", 1, 1), views) == {"top": ("typed", 90.0)}
+        assert SC.choose_by_view({"simulator": {"top": 1.0, "side": 2.0}, "automatic": {"side": 3.0}}, views) == {
+            "top": ("simulator", 1.0), "side": ("automatic", 3.0)}
+        assert SC.choose_by_view({"typed": {"top": 5.0}, "reviewed": {"top": 6.0}, "imported": {"top": 7.0}}, views) == {"top": ("reviewed", 6.0)}
+        assert SC.choose_by_view({}, views) == {}
+    assert sorted(r[4] for r in score_rows(str(small.root))) == ["simulator", "typed"]
 
 
 def test_latest_attempt_by_default_and_explicit_attempt(small):
@@ -74,7 +77,7 @@ def test_latest_attempt_by_default_and_explicit_attempt(small):
 def test_replace_only_on_request(small):
     with open_study(small.root) as s:
         SC.record_score(s, "P01", 2, None, "bottom", 100, 50)
-        with pytest.raises(StudyError, match="already has an operator score for the bottom view"):
+        with pytest.raises(StudyError, match="already has a typed score for the bottom view"):
             SC.record_score(s, "P01", 2, None, "bottom", 100, 10)
         SC.record_score(s, "P01", 2, None, "bottom", 100, 10, replace=True)
     assert score_rows(str(small.root))[0][-1] == 90.0
@@ -83,13 +86,13 @@ def test_replace_only_on_request(small):
 def test_record_score_refusals_store_nothing(small):
     with open_study(small.root) as s:
         for args, exc, message in [
-            (("P01", 1, None, "front", 100, 10, "operator"), UsageError, "unknown view"),
+            (("P01", 1, None, "front", 100, 10, "typed"), UsageError, "unknown view"),
             (("P01", 1, None, "top", 100, 10, "camera"), UsageError, "unknown score source"),
-            (("P01", 1, None, "top", 100, 110, "operator"), UsageError, "larger than"),
-            (("P01", 5, None, "top", 100, 10, "operator"), StudyError, "no trial attempt"),
-            (("P01", 1, 4, "top", 100, 10, "operator"), StudyError, "no attempt 4"),
-            (("P01", 9, None, "top", 100, 10, "operator"), UsageError, "no slot 9"),
-            (("P07", 1, None, "top", 100, 10, "operator"), StudyError, "not enrolled"),
+            (("P01", 1, None, "top", 100, 110, "typed"), UsageError, "larger than"),
+            (("P01", 5, None, "top", 100, 10, "typed"), StudyError, "no trial attempt"),
+            (("P01", 1, 4, "top", 100, 10, "typed"), StudyError, "no attempt 4"),
+            (("P01", 9, None, "top", 100, 10, "typed"), UsageError, "no slot 9"),
+            (("P07", 1, None, "top", 100, 10, "typed"), StudyError, "not enrolled"),
         ]:
             with pytest.raises(exc, match=message):
                 SC.record_score(s, *args)
@@ -100,8 +103,8 @@ def test_cli_score(small, capsys):
     code, out, err = run(capsys, "--study", str(small.root), "score", "--participant", "P01", "--slot", "1", "--view", "Top",
                          "--before", "1250", "--after", "125")
     assert code == 0, err
-    assert "P01 slot 1 attempt 1 top view: 90.0 % cleaned (operator)" in out
-    assert score_rows(str(small.root)) == [("P01", 1, 1, "top", "operator", 1250.0, 125.0, 90.0)]
+    assert "P01 slot 1 attempt 1 top view: 90.0 % cleaned (typed)" in out
+    assert score_rows(str(small.root)) == [("P01", 1, 1, "top", "typed", 1250.0, 125.0, 90.0)]
 
 
 @pytest.mark.parametrize(

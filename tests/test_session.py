@@ -132,6 +132,6 @@ def test_session_through_a_terminal(tmp_path):
     assert first_slot[0][2:] == (6, 0)  # the answer after the wrong entry
     assert first_slot[1][2:] == (None, 1)  # the Ctrl-C
     assert sum(r[3] for r in likert) == 1
-    assert _rows(root, "SELECT view, source, percent FROM cleaning_scores WHERE source='operator'") == [("top", "operator", 90.0)]
+    assert _rows(root, "SELECT view, source, percent FROM cleaning_scores WHERE source='typed'") == [("top", "typed", 90.0)]
     pref = _rows(root, "SELECT preferred, reasons FROM preferences")
     assert pref and pref[0][0] in ("skingrip", "baseline")

@@ -13,6 +13,7 @@ import math
 from collections import Counter, defaultdict
 
 from skingrip_cli.analysis import statistics as S
+from skingrip_cli.study.scores import PREFERRED_SOURCE_ORDER
 
 
 def _key(r: dict) -> tuple[str, int, int]:
@@ -98,8 +99,10 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
     doc["cleaning"] = {
         "definition": "percent = (A_b - A_a) / A_b * 100 per camera view; all_views = mean over a trial's scored views, then over trials",
         "units": "%",
-        "sources_used": dict(sorted(Counter(t.get("cleaning_source") or "none" for t in counted).items())),
-        "source_rule": "per attempt the operator's labelling when the operator scored any view, else the simulator's",
+        "sources_used": dict(sorted(Counter(t.get(f"cleaning_{v}_source") or "none" for t in counted for v in views).items())),
+        "sources_used_counts": "counted trial views by the source their cleaning % came from",
+        "source_rule": "per slot and view the first source that scored it of " + ", ".join(PREFERRED_SOURCE_ORDER)
+                       + " (reviewed and imported: the primary reviewer's)",
         "by_view": by_view,
         "per_participant": per_participant,
         "fit_units": {"diameter": "% per cm of mean limb diameter", "length": "% per cm of limb length"},
@@ -208,7 +211,7 @@ def render_markdown(doc: dict, meta: dict) -> str:
 
     c = doc["cleaning"]
     out += ["## Cleaning (paper Fig. 5, fig:percentage)", "",
-            f"Mean cleaning % (SD, n trials) per view; {c['definition']}. Sources used: "
+            f"Mean cleaning % (SD, n trials) per view; {c['definition']}. Trial views by source: "
             + ", ".join(f"{k} {v}" for k, v in c["sources_used"].items()) + f" ({c['source_rule']}).", "",
             "| effector | limb | " + " | ".join(views) + " | all views |", "|---|---|" + "---|" * (len(views) + 1)]
     for eff in effectors:

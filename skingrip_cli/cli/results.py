@@ -110,7 +110,7 @@ def score(
     before: Annotated[str, typer.Option("--before", help="A_b: area of shaving cream before the trial (labelling units).", show_default=False)],
     after: Annotated[str, typer.Option("--after", help="A_a: area of shaving cream after the trial (same units).", show_default=False)],
     attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
-    replace: Annotated[bool, typer.Option("--replace", help="Replace an operator score already stored for this view.")] = False,
+    replace: Annotated[bool, typer.Option("--replace", help="Replace a typed score already stored for this view.")] = False,
     study: StudyOpt = None,
 ):
     """Record the operator's cleaning score of one camera view: percent = (A_b - A_a) / A_b * 100."""
@@ -118,8 +118,8 @@ def score(
     from skingrip_cli.study.study import open_study
 
     with open_study(_study_dir(ctx, study)) as s:
-        r = record_score(s, participant, slot, attempt, view, before, after, "operator", replace=replace)
-    typer.echo(f"Recorded {participant} slot {slot} attempt {r['attempt']} {r['view']} view: {r['percent']:.1f} % cleaned (operator).")
+        r = record_score(s, participant, slot, attempt, view, before, after, "typed", replace=replace)
+    typer.echo(f"Recorded {participant} slot {slot} attempt {r['attempt']} {r['view']} view: {r['percent']:.1f} % cleaned (typed).")
 
 
 def export(

@@ -63,7 +63,7 @@ def _scores(study, step, auto: bool) -> None:
             parts = text.replace(",", " ").split()
             if len(parts) != 2:
                 raise UsageError("give two areas: before after")
-            return record_score(study, step.participant, step.slot, step.attempt, view, parts[0], parts[1], source="operator")
+            return record_score(study, step.participant, step.slot, step.attempt, view, parts[0], parts[1], source="typed")
         ask_valid(f"  {view} view: shaving-cream area before and after (e.g. 812 95)", check, optional=True)
 
 

@@ -14,7 +14,7 @@ from skingrip_cli.rig.registry import BACKENDS
 from skingrip_cli.analysis.statistics import analysis_keys, is_rehearsal
 from skingrip_cli.export.writers import Column
 from skingrip_cli.protocol import VIEWS
-from skingrip_cli.study.scores import all_scores_by_attempt, choose_source
+from skingrip_cli.study.scores import PREFERRED_SOURCE_ORDER, SOURCE_LEVELS, all_scores_by_attempt, choose_by_view
 
 DEFAULT_ELECTRODES = {"skingrip": 8, "baseline": 6}
 MAX_ELECTRODES = 8
@@ -157,12 +157,14 @@ def trials_table(conn, ctx: ExportContext):
         Column("registration_version", "integer", "version of the limb's registration (where the limb lay for the robot) the attempt used; empty if none"),
         Column("thresholds", "string", "capacitance thresholds used (JSON: s1 = C_th^{s1} of electrodes 1-6, s2 = C_th^{s2}, s3 = C_th^{s3}; r = C_th^r of electrodes 1-6)", "1 (normalized capacitance)"),
     ]
+    rule = ("per view, the first source that scored it of " + ", ".join(PREFERRED_SOURCE_ORDER)
+            + " (reviewed and imported: the primary reviewer's, the first who reviewed in this study)")
     for v in ctx.views:
-        cols.append(Column(f"cleaning_{v}", "number", f"share of shaving cream removed in the {v} camera view, (A_b - A_a) / A_b * 100, from cleaning_source", "%"))
+        cols.append(Column(f"cleaning_{v}", "number", f"share of shaving cream removed in the {v} camera view, (A_b - A_a) / A_b * 100, from cleaning_{v}_source", "%"))
+        cols.append(Column(f"cleaning_{v}_source", "string", f"source of cleaning_{v}: {rule}", levels=SOURCE_LEVELS))
     cols += [
         Column("cleaning_mean", "number", "mean of the cleaning_* views that were scored", "%"),
-        Column("cleaning_source", "string", "source of the cleaning_* values: the operator's manual labelling whenever the operator scored any view of the attempt, else the simulator's; views are never mixed across sources",
-               levels={"operator": "manual labelling of the camera images", "simulator": "the simulator's surface grid"}),
+        Column("cleaning_source", "string", "the sources of the cleaning_* values, space separated, in order of preference (one word when every view came from the same source)"),
         Column("cleaning_sources_available", "string", "every source that scored this attempt, space separated (see cleaning_scores)"),
         Column("counted", "boolean", "true if the attempt enters the summary statistics: the latest completed attempt of its slot (in a hardware study only hardware attempts)"),
     ]
@@ -177,21 +179,23 @@ def trials_table(conn, ctx: ExportContext):
            LEFT JOIN registrations r ON r.id = a.registration_id"""
     ):
         by_source = scores.get((pid, slot, att), {})
-        src = choose_source(by_source)
-        chosen = by_source.get(src, {}) if src else {}
+        chosen = choose_by_view(by_source, ctx.views)
+        used = {src for src, _ in chosen.values()}
         row = {
             "attempt_id": aid, "participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb,
             "repetition": rep, "block": block, "trajectories": " ".join(str(t) for t in json.loads(traj)),
             "rig": rig, "rehearsal": is_rehearsal(rig), "status": status, "abort_reason": reason, "started_at": start,
             "ended_at": end, "duration_s": dur, "n_samples": nsamples.get(aid, 0), "calibration_version": cal_v,
-            "registration_version": reg_v, "thresholds": thr, "cleaning_source": src,
-            "cleaning_sources_available": " ".join(s for s in ("operator", "simulator") if by_source.get(s)) or None,
+            "registration_version": reg_v, "thresholds": thr,
+            "cleaning_source": " ".join(x for x in PREFERRED_SOURCE_ORDER if x in used) or None,
+            "cleaning_sources_available": " ".join(x for x in PREFERRED_SOURCE_ORDER if by_source.get(x)) or None,
         }
         vals = []
         for v in ctx.views:
-            row[f"cleaning_{v}"] = chosen.get(v)
-            if chosen.get(v) is not None:
-                vals.append(chosen[v])
+            src, pct = chosen.get(v, (None, None))
+            row[f"cleaning_{v}"], row[f"cleaning_{v}_source"] = pct, src
+            if pct is not None:
+                vals.append(pct)
         row["cleaning_mean"] = sum(vals) / len(vals) if vals else None
         rows.append(row)
     rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"]))
@@ -354,9 +358,12 @@ def cleaning_scores_table(conn, ctx: ExportContext):
         Column("limb", "string", "limb"),
         Column("repetition", "integer", "repetition"),
         Column("view", "string", "camera view", levels={v: f"{v} camera" for v in ctx.views}),
-        Column("source", "string", "who scored it", levels={"operator": "manual labelling of the camera images", "simulator": "the simulator's surface grid"}),
-        Column("area_before", "number", "A_b: area of shaving cream before the trial", "labelling units (pixels or cm², the same for before and after)"),
-        Column("area_after", "number", "A_a: area of shaving cream after the trial", "labelling units (pixels or cm², the same for before and after)"),
+        Column("source", "string", "where the areas came from", levels=SOURCE_LEVELS),
+        Column("reviewer", "string", "who reviewed or imported the masks (reviewed and imported scores), else empty"),
+        Column("area_before", "number", "A_b: area of shaving cream before the trial", "pixels of the mask for mask-based sources; typed: the operator's labelling units (the same for before and after)"),
+        Column("area_after", "number", "A_a: area of shaving cream after the trial", "as area_before"),
+        Column("mask_before", "string", "the before mask the score came from, relative to the export (masks/...); empty for typed and simulator scores"),
+        Column("mask_after", "string", "the after mask the score came from (masks/...)"),
         Column("percent", "number", "(A_b - A_a) / A_b * 100", "%"),
         Column("scored_at", "string", "when it was scored (UTC, ISO 8601)"),
         Column("rig", "string", "rig of the attempt scored"),
@@ -365,17 +372,20 @@ def cleaning_scores_table(conn, ctx: ExportContext):
     ]
     order = {v: i for i, v in enumerate(ctx.views)}
     rows = []
-    for pid, slot, att, view, src, ab, aa, pct, at, eff, limb, rep, rig in conn.execute(
-        """SELECT c.participant, c.slot, c.attempt, c.view, c.source, c.area_before, c.area_after, c.percent, c.scored_at,
-                  s.effector, s.limb, s.repetition, a.rig
+    for pid, slot, att, view, src, who, ab, aa, pct, at, eff, limb, rep, rig, mb, ma in conn.execute(
+        """SELECT c.participant, c.slot, c.attempt, c.view, c.source, c.reviewer, c.area_before, c.area_after, c.percent, c.scored_at,
+                  s.effector, s.limb, s.repetition, a.rig, mb.path, ma.path
            FROM cleaning_scores c JOIN schedule s ON s.participant = c.participant AND s.slot = c.slot
-           LEFT JOIN attempts a ON a.participant = c.participant AND a.slot = c.slot AND a.attempt = c.attempt"""
+           LEFT JOIN attempts a ON a.participant = c.participant AND a.slot = c.slot AND a.attempt = c.attempt
+           LEFT JOIN masks mb ON mb.id = c.mask_before LEFT JOIN masks ma ON ma.id = c.mask_after"""
     ):
         rows.append({"participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb, "repetition": rep, "view": view,
-                     "source": src, "area_before": ab, "area_after": aa, "percent": pct, "scored_at": at, "rig": rig,
-                     "rehearsal": is_rehearsal(rig), "counted": (pid, slot, att) in ctx.keys})
-    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], r["source"], order.get(r["view"], 9)))
-    return "Every cleaning score, long format, labelled by source (operator and simulator kept apart).", cols, rows
+                     "source": src, "reviewer": who or None, "area_before": ab, "area_after": aa, "mask_before": mb, "mask_after": ma,
+                     "percent": pct, "scored_at": at, "rig": rig, "rehearsal": is_rehearsal(rig), "counted": (pid, slot, att) in ctx.keys})
+    rank = {x: i for i, x in enumerate(PREFERRED_SOURCE_ORDER)}
+    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], rank.get(r["source"], 9),
+                             r["reviewer"] or "", order.get(r["view"], 9)))
+    return "Every cleaning score, long format, labelled by source and reviewer (sources kept apart).", cols, rows
 
 
 def registrations_table(conn, ctx: ExportContext):

@@ -1,10 +1,17 @@
 """Cleaning scores (paper Section V-A): the share of shaving cream a trial wiped off, per camera view.
 
 ``percent = (A_b - A_a) / A_b * 100`` with A_b, A_a the areas of shaving cream before and after
-the trial, from manual labelling of the top, side and bottom camera images (any unit, the same
-for both). Scores from the operator's labelling (source ``operator``) and from the simulator's
-surface grid (source ``simulator``) are stored side by side, never mixed: each row names its
-source. Nothing here prints.
+the trial in the top, side and bottom camera images. Every row names its source:
+
+* ``reviewed``  - masks corrected and saved on the review page (per reviewer)
+* ``imported``  - masks labelled elsewhere (labelme, COCO) and imported (per reviewer)
+* ``automatic`` - the automatic masks computed at capture
+* ``typed``     - areas the operator typed from their own labelling (any unit, the same for both)
+* ``simulator`` - the sim rig's surface grid (rehearsals: what the simulated cameras should see)
+
+Mask-based rows name the two masks they came from. The analysis takes, per slot and view, the
+first source of :data:`PREFERRED_SOURCE_ORDER` that scored it (for reviewed and imported, the
+primary reviewer's: the first who reviewed in this study). Nothing here prints.
 """
 
 from __future__ import annotations
@@ -17,11 +24,17 @@ from skingrip_cli.study.questionnaire import resolve_attempt
 from skingrip_cli.study.store import now
 from skingrip_cli.study.study import Study
 
-SOURCES = ("operator", "simulator")
-"""operator: manual labelling of the camera images; simulator: the sim rig's surface grid."""
-
-PREFERRED_SOURCE_ORDER = ("operator", "simulator")
-"""When an attempt has scores from both sources, analysis and export use the operator's."""
+PREFERRED_SOURCE_ORDER = ("reviewed", "imported", "automatic", "typed", "simulator")
+"""Per slot and view, the analysis uses the first of these that scored it."""
+SOURCES = PREFERRED_SOURCE_ORDER
+MASK_SOURCES = ("reviewed", "imported", "automatic")
+SOURCE_LEVELS = {
+    "reviewed": "masks corrected on the review page (skingrip label)",
+    "imported": "masks labelled elsewhere and imported (labelme, COCO)",
+    "automatic": "the automatic cream masks computed at capture",
+    "typed": "areas typed by the operator from their own labelling",
+    "simulator": "the simulator's surface grid (rehearsal)",
+}
 
 
 def _area(name: str, value) -> float:
@@ -70,7 +83,7 @@ def record_score(
     view: str,
     before,
     after,
-    source: str = "operator",
+    source: str = "typed",
     *,
     replace: bool = False,
 ) -> dict:
@@ -86,12 +99,12 @@ def record_score(
     with conn:
         conn.execute("BEGIN IMMEDIATE")
         old = conn.execute(
-            "SELECT percent FROM cleaning_scores WHERE participant=? AND slot=? AND attempt=? AND view=? AND source=?",
+            "SELECT percent FROM cleaning_scores WHERE participant=? AND slot=? AND attempt=? AND view=? AND source=? AND reviewer=''",
             (pid, slot, attempt, view, source),
         ).fetchone()
         if old is not None and not replace:
             raise StudyError(
-                f"{pid} slot {slot} attempt {attempt} already has {'an' if source == 'operator' else 'a'} {source} score for the {view} view "
+                f"{pid} slot {slot} attempt {attempt} already has a {source} score for the {view} view "
                 f"({old['percent']:.1f} %); nothing was changed (use --replace to replace it)"
             )
         conn.execute(
@@ -103,29 +116,52 @@ def record_score(
             "area_before": float(before), "area_after": float(after), "percent": pct}
 
 
+def record_mask_score(study: Study, pid: str, slot: int, attempt: int, score) -> None:
+    """Store (or update, after a mask changed) a mask-based score: a
+    :class:`~skingrip_cli.imaging.scoring.ViewScore`. The masks themselves keep every version."""
+    if score.source not in MASK_SOURCES:
+        raise UsageError(f"{score.source!r} is not a mask source")
+    with study.conn as conn:
+        conn.execute(
+            "INSERT OR REPLACE INTO cleaning_scores (participant, slot, attempt, view, source, reviewer, area_before, area_after,"
+            " percent, scored_at, mask_before, mask_after) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+            (pid, slot, attempt, score.view, score.source, score.reviewer, float(score.before_px), float(score.after_px),
+             score.percent, now(), score.mask_before, score.mask_after),
+        )
+
+
+PRIMARY_REVIEWER_SQL = "(SELECT reviewer FROM masks WHERE reviewer IS NOT NULL GROUP BY reviewer ORDER BY MIN(id) LIMIT 1)"
+"""The study's primary reviewer: whoever reviewed or imported masks first. Other reviewers'
+scores are kept (agreement) but not analysed."""
+
+
 def attempt_scores(study: Study, pid: str, slot: int, attempt: int) -> dict[str, dict[str, float]]:
-    """{source: {view: percent}} for one attempt."""
-    out: dict[str, dict[str, float]] = {}
-    for r in study.conn.execute(
-        "SELECT view, source, percent FROM cleaning_scores WHERE participant=? AND slot=? AND attempt=?", (pid, slot, attempt)
-    ):
-        out.setdefault(r["source"], {})[r["view"]] = r["percent"]
+    """{source: {view: percent}} for one attempt (reviewed and imported: the primary reviewer's)."""
+    return all_scores_by_attempt(study.conn, (pid, slot, attempt)).get((pid, slot, attempt), {})
+
+
+def choose_by_view(by_source: dict[str, dict[str, float]], views) -> dict[str, tuple[str, float]]:
+    """{view: (source, percent)}: per view the first source of PREFERRED_SOURCE_ORDER that scored
+    it. A view no source scored is absent."""
+    out = {}
+    for v in views:
+        for s in PREFERRED_SOURCE_ORDER:
+            if v in by_source.get(s, {}):
+                out[v] = (s, by_source[s][v])
+                break
     return out
 
 
-def choose_source(by_source: dict[str, dict[str, float]]) -> str | None:
-    """The source an attempt's cleaning % is reported from: the operator's labelling whenever the
-    operator scored any view of it, else the simulator's. Views are never mixed across sources
-    (a view the chosen source did not score stays empty)."""
-    for s in PREFERRED_SOURCE_ORDER:
-        if by_source.get(s):
-            return s
-    return None
-
-
-def all_scores_by_attempt(conn) -> dict[tuple[str, int, int], dict[str, dict[str, float]]]:
-    """{(participant, slot, attempt): {source: {view: percent}}} for the whole study."""
+def all_scores_by_attempt(conn, only: tuple[str, int, int] | None = None) -> dict[tuple[str, int, int], dict[str, dict[str, float]]]:
+    """{(participant, slot, attempt): {source: {view: percent}}} for the whole study (or one
+    attempt); reviewed and imported scores are the primary reviewer's."""
+    q = ("SELECT participant, slot, attempt, view, source, percent FROM cleaning_scores"
+         f" WHERE (reviewer = '' OR reviewer = {PRIMARY_REVIEWER_SQL})")
+    args: tuple = ()
+    if only is not None:
+        q += " AND participant=? AND slot=? AND attempt=?"
+        args = only
     out: dict = {}
-    for r in conn.execute("SELECT participant, slot, attempt, view, source, percent FROM cleaning_scores"):
+    for r in conn.execute(q, args):
         out.setdefault((r[0], r[1], r[2]), {}).setdefault(r[4], {})[r[3]] = r[5]
     return out

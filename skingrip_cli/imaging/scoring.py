@@ -1,0 +1,88 @@
+"""Cleaning scores from masks: (A_b - A_a) / A_b per view, from the before and after masks of
+one attempt (paper Section V-A), recorded with the masks they came from.
+
+A score of a source (automatic, reviewed, imported) needs the newest take of both images of the
+view and a mask of that source on each (for reviewed and imported: the same reviewer's). A view
+whose before mask has no cream (A_b = 0) is not scored; :func:`rescore` says why, so the
+caller can list it as outstanding ("check the image"). Nothing here prints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from skingrip_cli.imaging import store as IS
+from skingrip_cli.study.study import Study
+
+
+@dataclass(frozen=True)
+class ViewScore:
+    view: str
+    source: str
+    reviewer: str
+    before_px: int
+    after_px: int
+    percent: float
+    mask_before: int
+    mask_after: int
+
+
+@dataclass(frozen=True)
+class Unscored:
+    view: str
+    source: str
+    reviewer: str
+    reason: str
+
+
+def pair(study: Study, pid: str, slot: int, attempt: int, view: str) -> tuple[IS.ImageRow | None, IS.ImageRow | None]:
+    """The newest before and after takes of one view of an attempt (None where missing)."""
+    found = {i.phase: i for i in IS.current_images(study, pid, slot, attempt) if i.view == view}
+    return found.get("before"), found.get("after")
+
+
+def view_score(study: Study, pid: str, slot: int, attempt: int, view: str, source: str,
+               reviewer: str | None = None) -> ViewScore | Unscored | None:
+    """The score of one view from ``source``'s masks; None when a mask or an image is missing."""
+    before, after = pair(study, pid, slot, attempt, view)
+    if before is None or after is None:
+        return None
+    mb = IS.latest_mask(study, before.id, source, reviewer)
+    ma = IS.latest_mask(study, after.id, source, reviewer)
+    if mb is None or ma is None:
+        return None
+    who = (reviewer or "").strip() if source in IS.REVIEWER_SOURCES else ""
+    if mb.cream_px <= 0:
+        return Unscored(view, source, who, f"no cream seen in the {view} view before the trial ({before.path}): "
+                                           "check the image (cream on? camera aimed?) and review its mask")
+    if ma.cream_px > mb.cream_px:
+        return Unscored(view, source, who, f"the {view} view shows more cream after the trial ({ma.cream_px} px) than "
+                                           f"before ({mb.cream_px} px): review both masks")
+    pct = (mb.cream_px - ma.cream_px) / mb.cream_px * 100.0
+    return ViewScore(view, source, who, mb.cream_px, ma.cream_px, pct, mb.id, ma.id)
+
+
+def rescore(study: Study, pid: str, slot: int, attempt: int, views=None) -> tuple[list[ViewScore], list[Unscored]]:
+    """(Re)compute and store every mask-based score the attempt's masks allow: automatic, and
+    reviewed/imported per reviewer. Returns what was scored and what could not be."""
+    from skingrip_cli.protocol import VIEWS
+    from skingrip_cli.study.scores import record_mask_score
+
+    scored: list[ViewScore] = []
+    unscored: list[Unscored] = []
+    who = IS.reviewers(study)
+    for view in views or VIEWS:
+        for source, reviewer in [("automatic", None)] + [(s, r) for s in IS.REVIEWER_SOURCES for r in who]:
+            got = view_score(study, pid, slot, attempt, view, source, reviewer)
+            if isinstance(got, ViewScore):
+                record_mask_score(study, pid, slot, attempt, got)
+                scored.append(got)
+            elif isinstance(got, Unscored):
+                unscored.append(got)
+    return scored, unscored
+
+
+def rescore_image(study: Study, image_id: int) -> tuple[list[ViewScore], list[Unscored]]:
+    """After a new mask of an image: rescore that image's view of its attempt."""
+    img = IS.get_image(study, image_id)
+    return rescore(study, img.participant, img.slot, img.attempt, views=(img.view,))

@@ -1,0 +1,275 @@
+"""Images and masks in the study: files under ``images/`` and ``masks/`` with a row each.
+
+Nothing is overwritten. A retake is a new image row (``take`` 2, 3...; the newest take of a
+view counts); a corrected mask is a new mask row (``version`` 2, 3... per image) whose
+``based_on`` names the mask it corrected. Every file's sha256 is stored with it, so an export or
+``study verify`` can tell a file changed behind the tool's back. Paths in the rows are relative
+to the study directory. Nothing here prints.
+
+Mask sources:
+
+* ``automatic`` - :func:`skingrip_cli.imaging.segment.segment`, computed at capture
+* ``reviewed``  - saved on the review page (``skingrip label``) by a named reviewer
+* ``imported``  - labels made elsewhere (labelme, COCO) imported by a named reviewer
+* ``truth``     - the sim rig's own true cream mask (rehearsals only: checks the automatic one)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from skingrip_cli.errors import StudyError, UsageError
+from skingrip_cli.protocol import VIEWS
+from skingrip_cli.study.store import now
+from skingrip_cli.study.study import Study
+
+PHASES = ("before", "after")
+MASK_SOURCES = ("automatic", "reviewed", "imported", "truth")
+REVIEWER_SOURCES = ("reviewed", "imported")
+"""Sources whose masks belong to a reviewer (kept apart per reviewer)."""
+IMAGES_DIR, MASKS_DIR = "images", "masks"
+
+
+@dataclass(frozen=True)
+class ImageRow:
+    id: int
+    participant: str
+    slot: int
+    attempt: int
+    view: str
+    phase: str
+    take: int
+    path: str
+    sha256: str
+    width: int
+    height: int
+    captured_at: str
+    rig: str
+    camera_source: str
+    camera_settings: dict
+
+
+@dataclass(frozen=True)
+class MaskRow:
+    id: int
+    image_id: int
+    source: str
+    reviewer: str | None
+    version: int
+    path: str
+    sha256: str
+    cream_px: int
+    limb_px: int | None
+    created_at: str
+    based_on: int | None
+    note: str | None
+
+
+def _image(r) -> ImageRow:
+    return ImageRow(r["id"], r["participant"], r["slot"], r["attempt"], r["view"], r["phase"], r["take"], r["path"],
+                    r["sha256"], r["width"], r["height"], r["captured_at"], r["rig"], r["camera_source"],
+                    json.loads(r["camera_settings"]))
+
+
+def _mask(r) -> MaskRow:
+    return MaskRow(r["id"], r["image_id"], r["source"], r["reviewer"], r["version"], r["path"], r["sha256"], r["cream_px"],
+                   r["limb_px"], r["created_at"], r["based_on"], r["note"])
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def encode_png(array: np.ndarray) -> bytes:
+    """Lossless PNG bytes of a BGR image or a mask (bool masks are stored 0/255)."""
+    import cv2
+
+    a = array.astype(np.uint8) * 255 if array.dtype == bool else array
+    ok, buf = cv2.imencode(".png", a)
+    if not ok:
+        raise ValueError("could not encode the image as PNG")
+    return buf.tobytes()
+
+
+def _write_new(path: Path, data: bytes) -> None:
+    """Write a file that must not exist yet (images and masks are never overwritten), durably."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "xb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def check_view(view: str) -> str:
+    v = str(view or "").strip().lower()
+    if v not in VIEWS:
+        raise UsageError(f"unknown view {view!r}: choose one of {', '.join(VIEWS)}")
+    return v
+
+
+def check_phase(phase: str) -> str:
+    p = str(phase or "").strip().lower()
+    if p not in PHASES:
+        raise UsageError(f"--when must be before or after (got {phase!r})")
+    return p
+
+
+def image_name(pid: str, slot: int, attempt: int, view: str, phase: str, take: int) -> str:
+    return f"{pid}_slot-{slot}_attempt-{attempt}_{view}_{phase}" + (f"_take-{take}" if take > 1 else "") + ".png"
+
+
+def add_image(study: Study, pid: str, slot: int, attempt: int, view: str, phase: str, image: np.ndarray, *,
+              camera_source: str, camera_settings: dict) -> ImageRow:
+    """Store one captured image (a new take if the view already has one for this attempt and phase)."""
+    view, phase = check_view(view), check_phase(phase)
+    data = encode_png(image)
+    conn = study.conn
+    with conn:
+        conn.execute("BEGIN IMMEDIATE")
+        take = conn.execute("SELECT COALESCE(MAX(take), 0) + 1 FROM images WHERE participant=? AND slot=? AND attempt=? AND view=? AND phase=?",
+                            (pid, slot, attempt, view, phase)).fetchone()[0]
+        rel = f"{IMAGES_DIR}/{pid}/{image_name(pid, slot, attempt, view, phase, take)}"
+        _write_new(study.root / rel, data)
+        try:
+            cur = conn.execute(
+                "INSERT INTO images (participant, slot, attempt, view, phase, take, path, sha256, width, height, captured_at, rig,"
+                " camera_source, camera_settings) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                (pid, slot, attempt, view, phase, take, rel, sha256_bytes(data), int(image.shape[1]), int(image.shape[0]), now(),
+                 study.rig, camera_source, json.dumps(camera_settings, sort_keys=True)),
+            )
+        except BaseException:
+            (study.root / rel).unlink(missing_ok=True)
+            raise
+    return get_image(study, cur.lastrowid)
+
+
+def add_mask(study: Study, image_id: int, mask: np.ndarray, source: str, *, reviewer: str | None = None,
+             limb: np.ndarray | None = None, based_on: int | None = None, note: str | None = None) -> MaskRow:
+    """Store a new mask version for an image. Refuses a mask whose size is not the image's, an
+    unknown source, and a reviewed or imported mask without a reviewer."""
+    if source not in MASK_SOURCES:
+        raise UsageError(f"unknown mask source {source!r}: choose one of {', '.join(MASK_SOURCES)}")
+    if source in REVIEWER_SOURCES and not (reviewer or "").strip():
+        raise UsageError(f"a {source} mask needs the reviewer's name (--reviewer)")
+    img = get_image(study, image_id)
+    mask = np.asarray(mask)
+    if mask.ndim != 2 or mask.shape != (img.height, img.width):
+        got = "x".join(str(n) for n in reversed(mask.shape[:2])) if mask.ndim >= 2 else str(mask.shape)
+        raise UsageError(f"the mask is {got} pixels but image {img.path} is {img.width}x{img.height}; nothing was stored")
+    m = mask.astype(bool)
+    data = encode_png(m)
+    conn = study.conn
+    with conn:
+        conn.execute("BEGIN IMMEDIATE")
+        version = conn.execute("SELECT COALESCE(MAX(version), 0) + 1 FROM masks WHERE image_id=?", (image_id,)).fetchone()[0]
+        stem = Path(img.path).stem
+        who = f"_{_safe(reviewer)}" if reviewer else ""
+        rel = f"{MASKS_DIR}/{img.participant}/{stem}_mask-{version}_{source}{who}.png"
+        _write_new(study.root / rel, data)
+        try:
+            cur = conn.execute(
+                "INSERT INTO masks (image_id, source, reviewer, version, path, sha256, cream_px, limb_px, created_at, based_on, note)"
+                " VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                (image_id, source, reviewer.strip() if reviewer else None, version, rel, sha256_bytes(data), int(m.sum()),
+                 int(np.asarray(limb, bool).sum()) if limb is not None else None, now(), based_on, note),
+            )
+        except BaseException:
+            (study.root / rel).unlink(missing_ok=True)
+            raise
+    return get_mask(study, cur.lastrowid)
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-." else "-" for c in name.strip())[:40]
+
+
+def get_image(study: Study, image_id: int) -> ImageRow:
+    r = study.conn.execute("SELECT * FROM images WHERE id=?", (image_id,)).fetchone()
+    if r is None:
+        raise StudyError(f"no image {image_id} in this study")
+    return _image(r)
+
+
+def get_mask(study: Study, mask_id: int) -> MaskRow:
+    r = study.conn.execute("SELECT * FROM masks WHERE id=?", (mask_id,)).fetchone()
+    if r is None:
+        raise StudyError(f"no mask {mask_id} in this study")
+    return _mask(r)
+
+
+def image_by_name(study: Study, name: str) -> ImageRow | None:
+    """The image whose stored file is called ``name`` (a base name, as labelling tools record it)."""
+    base = Path(str(name).replace("\\", "/")).name
+    for r in study.conn.execute("SELECT * FROM images WHERE path LIKE ?", (f"%/{base}",)):
+        if Path(r["path"]).name == base:
+            return _image(r)
+    return None
+
+
+def current_images(study: Study, pid: str | None = None, slot: int | None = None, attempt: int | None = None) -> list[ImageRow]:
+    """The newest take of every (participant, slot, attempt, view, phase), in study order."""
+    q = ("SELECT i.* FROM images i WHERE i.take = (SELECT MAX(take) FROM images j WHERE j.participant=i.participant"
+         " AND j.slot=i.slot AND j.attempt=i.attempt AND j.view=i.view AND j.phase=i.phase)")
+    args: list = []
+    for col, v in (("participant", pid), ("slot", slot), ("attempt", attempt)):
+        if v is not None:
+            q += f" AND i.{col}=?"
+            args.append(v)
+    rows = [_image(r) for r in study.conn.execute(q, args)]
+    order = {v: k for k, v in enumerate(VIEWS)}
+    return sorted(rows, key=lambda i: (i.participant, i.slot, i.attempt, order.get(i.view, 9), i.phase != "before"))
+
+
+def masks_of(study: Study, image_id: int) -> list[MaskRow]:
+    return [_mask(r) for r in study.conn.execute("SELECT * FROM masks WHERE image_id=? ORDER BY version", (image_id,))]
+
+
+def latest_mask(study: Study, image_id: int, source: str, reviewer: str | None = None) -> MaskRow | None:
+    """The newest mask of ``source`` for an image (of that reviewer, for reviewed and imported)."""
+    q, args = "SELECT * FROM masks WHERE image_id=? AND source=?", [image_id, source]
+    if source in REVIEWER_SOURCES:
+        q += " AND reviewer=?"
+        args.append((reviewer or "").strip())
+    r = study.conn.execute(q + " ORDER BY version DESC LIMIT 1", args).fetchone()
+    return _mask(r) if r else None
+
+
+def reviewers(study: Study) -> list[str]:
+    """Everyone who reviewed or imported masks, first reviewer first (the primary reviewer)."""
+    return [r[0] for r in study.conn.execute(
+        "SELECT reviewer FROM masks WHERE reviewer IS NOT NULL GROUP BY reviewer ORDER BY MIN(id)")]
+
+
+def load_mask(study: Study, mask: MaskRow) -> np.ndarray:
+    """The stored mask as a bool array (checks the file's sha256 against its row)."""
+    import cv2
+
+    path = study.root / mask.path
+    data = path.read_bytes()
+    if sha256_bytes(data) != mask.sha256:
+        raise StudyError(f"{mask.path} changed after it was stored (sha256 differs); restore it from a backup")
+    a = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    return a > 127
+
+
+def load_image(study: Study, image: ImageRow) -> np.ndarray:
+    import cv2
+
+    data = (study.root / image.path).read_bytes()
+    if sha256_bytes(data) != image.sha256:
+        raise StudyError(f"{image.path} changed after it was stored (sha256 differs); restore it from a backup")
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
