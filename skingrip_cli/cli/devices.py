@@ -1,5 +1,5 @@
-"""``skingrip devices set|show``: the study's ports for each end effector. Call :func:`register`
-with the root typer app.
+"""``skingrip devices set|show``: the study's ports for each end effector and its cameras (one
+per view). Call :func:`register` with the root typer app.
 
 Thin: parse, call one library function (:mod:`skingrip_cli.study.devices`), render.
 """
@@ -13,7 +13,7 @@ from typing import Annotated, Optional
 
 import typer
 
-devices_app = typer.Typer(help="The study's serial ports for each end effector (instead of the profiles' defaults).",
+devices_app = typer.Typer(help="The study's serial ports for each end effector (instead of the profiles' defaults) and its cameras.",
                           no_args_is_help=True)
 
 StudyOpt = Annotated[
@@ -35,26 +35,71 @@ def _describe(c) -> str:
     return ", ".join(parts)
 
 
+def _camera_args(cameras: list[str], size: Optional[str], exposure, white_balance, focus):
+    """``--camera VIEW=SOURCE`` options and the settings options as set_study_devices takes them."""
+    from skingrip_cli.errors import UsageError
+
+    out: dict[str, str] = {}
+    for item in cameras or []:
+        view, sep, source = item.partition("=")
+        if not sep or not view:
+            raise UsageError(f"--camera {item!r}: give VIEW=SOURCE (e.g. --camera top=/dev/video0); nothing was changed")
+        if view in out:
+            raise UsageError(f"--camera {view} is given twice; nothing was changed")
+        out[view] = source
+    changes: dict = {}
+    if size is not None:
+        w, sep, h = size.lower().partition("x")
+        if not (sep and w.isdigit() and h.isdigit()):
+            raise UsageError(f"--camera-size {size!r}: give WIDTHxHEIGHT (e.g. 1280x720); nothing was changed")
+        changes |= {"width": int(w), "height": int(h)}
+    for key, value in (("exposure", exposure), ("white_balance_k", white_balance), ("focus", focus)):
+        if value is not None:
+            changes[key] = value
+    return out, (changes or None)
+
+
+def _describe_camera(c) -> str:
+    st = c.settings
+    return (f"{c.view} camera {c.source} ({st.width}x{st.height}, exposure {st.exposure:g}, white balance "
+            f"{st.white_balance_k} K, focus {st.focus:g}; automatic modes off; version {c.version})")
+
+
 @devices_app.command("set")
 def devices_set(
     ctx: typer.Context,
     effector: Annotated[Optional[str], typer.Option("--effector", help="skingrip or baseline (default: the protocol's first effector).", show_default=False)] = None,
     capacitance_port: Annotated[Optional[str], typer.Option("--capacitance-port", help="The capacitance board's port; /dev/serial/by-id/... is best.", show_default=False)] = None,
     motor_port: Annotated[Optional[str], typer.Option("--motor-port", help="The tendon motors' (U2D2's) port; /dev/serial/by-id/... is best.", show_default=False)] = None,
+    camera: Annotated[Optional[list[str]], typer.Option("--camera", help="VIEW=SOURCE, once per view (top, side, bottom); SOURCE is what OpenCV opens: a device index (0), /dev/videoN or a URL (http://host/video.mjpg).", show_default=False)] = None,
+    camera_size: Annotated[Optional[str], typer.Option("--camera-size", help="WIDTHxHEIGHT the cameras capture (default 1280x720).", show_default=False)] = None,
+    camera_exposure: Annotated[Optional[float], typer.Option("--camera-exposure", help="Fixed exposure, V4L2 units of 100 µs (default 156); automatic exposure is off.", show_default=False)] = None,
+    camera_white_balance: Annotated[Optional[int], typer.Option("--camera-white-balance", help="Fixed white balance in kelvin (default 4600); automatic white balance is off.", show_default=False)] = None,
+    camera_focus: Annotated[Optional[float], typer.Option("--camera-focus", help="Fixed focus, the driver's units (default 30); autofocus is off.", show_default=False)] = None,
     by_id_dir: Annotated[str, typer.Option("--serial-by-id", hidden=True, help="Where the stable names are (for tests).")] = "/dev/serial/by-id",
     study: StudyOpt = None,
 ):
-    """Record the ports of one end effector's devices in the study (a new version; earlier ones are
-    kept). A port not given keeps its current setting. A device may be unplugged now: it is stored
-    with a warning."""
-    from skingrip_cli.study.devices import port_notes, set_devices
+    """Record the ports of one end effector's devices and/or the cameras in the study (a new
+    version; earlier ones are kept). A port or camera not given keeps its current setting; camera
+    settings without --camera apply to every camera set. A device may be unplugged now: it is
+    stored with a warning."""
+    from skingrip_cli.study.devices import port_notes, set_study_devices
     from skingrip_cli.study.study import open_study
 
+    cameras, settings = _camera_args(camera, camera_size, camera_exposure, camera_white_balance, camera_focus)
     with open_study(_study_dir(ctx, study)) as s:
-        c = set_devices(s, effector, capacitance_port, motor_port)
-        typer.echo(f"{c.effector} devices of study {s.root}: {_describe(c)}")
-        for kind, message in port_notes(c, by_id_dir=by_id_dir):
-            typer.echo(f"{kind}: {message}", err=kind == "warning")
+        c, cams = set_study_devices(s, effector, capacitance_port, motor_port, cameras, settings)
+        if c is not None:
+            typer.echo(f"{c.effector} devices of study {s.root}: {_describe(c)}")
+            for kind, message in port_notes(c, by_id_dir=by_id_dir):
+                typer.echo(f"{kind}: {message}", err=kind == "warning")
+        if cams is not None:
+            typer.echo(f"cameras of study {s.root}:")
+            for cam in cams.values():
+                typer.echo(f"  {_describe_camera(cam)}")
+            missing = [v for v in ("top", "side", "bottom") if v not in cams]
+            if missing:
+                typer.echo(f"warning: no camera set for {', '.join(missing)} (--camera {missing[0]}=SOURCE)", err=True)
 
 
 @devices_app.command("show")
@@ -64,7 +109,7 @@ def devices_show(
     study: StudyOpt = None,
 ):
     """Every effector of the protocol with its capacitance and motor ports, and where each came
-    from: the study (devices set) or the profile's default."""
+    from: the study (devices set) or the profile's default; and the study's cameras."""
     from skingrip_cli.study.devices import devices_document
     from skingrip_cli.study.study import open_study
 
@@ -84,6 +129,18 @@ def devices_show(
             typer.echo(f"  {' ' * len(effector)}  no tendon motors")
         if d["set_at"]:
             typer.echo(f"  {' ' * len(effector)}  set {d['set_at']}")
+    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.protocol import VIEWS
+    from skingrip_cli.study.devices import CameraConfig
+
+    typer.echo("  cameras:")
+    for view in VIEWS:
+        cam = doc["cameras"].get(view)
+        if cam is None:
+            typer.echo(f"    {view}: not set (skingrip devices set --camera {view}=SOURCE)")
+        else:
+            c = CameraConfig(view, cam["source"], CameraSettings.from_dict(cam["settings"]), cam["version"], cam["set_at"])
+            typer.echo(f"    {_describe_camera(c)}, set {cam['set_at']}")
 
 
 def register(app: typer.Typer) -> None:

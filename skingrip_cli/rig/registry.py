@@ -98,6 +98,7 @@ class RigBackend:
     rehearsal: bool = True  # its data are rehearsal data, never study data
     needs_devices: bool = False  # it opens the study's device ports
     needs_registration: bool = False  # a trial needs the limb's registration
+    cameras: str = "simulated"  # its cameras (imaging.sources): "simulated" renders, "mjpeg" streams of them, "devices" the study's
     description: str = ""
 
     def open(self, profile, world=None, *, devices=None, frame=None) -> Rig:
@@ -130,12 +131,12 @@ def _open_hardware(profile, world=None, *, devices=None, frame=None) -> Rig:
 BACKENDS: dict[str, RigBackend] = {
     b.name: b
     for b in (
-        RigBackend("sim", _open_sim, ALL_RIG_DRILLS, simulated_world=True,
+        RigBackend("sim", _open_sim, ALL_RIG_DRILLS, simulated_world=True, cameras="simulated",
                    description="physics model in process"),
-        RigBackend("emulated", _open_emulated, ALL_RIG_DRILLS, simulated_world=True,
+        RigBackend("emulated", _open_emulated, ALL_RIG_DRILLS, simulated_world=True, cameras="mjpeg",
                    description="the real drivers against wire-level emulators fed by the simulation"),
         RigBackend("hardware", _open_hardware, frozenset(), realtime=True, rehearsal=False, needs_devices=True,
-                   needs_registration=True, description="the study's boards, motors and the Stretch RE1"),
+                   needs_registration=True, cameras="devices", description="the study's boards, motors and the Stretch RE1"),
     )
 }
 

@@ -8,14 +8,20 @@ shipped profiles to run a study. A port not set in the study falls back to the p
 Ports are stored as given: a ``/dev/serial/by-id/...`` name is the recommended form (it stays the
 same across reboots and replugging), but any absolute path or pyserial URL is accepted, and a
 device may be unplugged while the study is set up. :func:`port_notes` says what the operator
-should know about a port (missing now; a stable name exists). Nothing here prints.
+should know about a port (missing now; a stable name exists).
+
+The study's cameras (one per view: top, side, bottom) are recorded the same way in the
+``cameras`` table: what OpenCV opens (a device index, ``/dev/videoN`` or a URL) and the fixed
+capture settings (:class:`~skingrip_cli.imaging.camera.CameraSettings`), one new version per
+change. Nothing here prints.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from skingrip_cli.errors import UsageError
@@ -109,11 +115,12 @@ def set_at(study, effector: str) -> str | None:
 
 def devices_document(study) -> dict:
     """The stable document behind ``devices show --json`` (and ``devices`` in ``study status``):
-    every effector of the protocol, in protocol order."""
+    every effector of the protocol, in protocol order, and the cameras set in the study (by
+    view, in the protocol's view order)."""
     out = {}
     for effector in study.protocol.effectors:
         out[effector] = device_config(study, effector).to_dict() | {"set_at": set_at(study, effector)}
-    return {"effectors": out}
+    return {"effectors": out, "cameras": {view: c.to_dict() for view, c in camera_config(study).items()}}
 
 
 # ---------------------------------------------------------------- writing
@@ -154,7 +161,7 @@ def set_devices(study, effector: str | None, capacitance_port: str | None, motor
     profile = _profile(study, effector)
     if capacitance_port is None and motor_port is None:
         hint = "--capacitance-port PORT" + (" and/or --motor-port PORT" if profile.motors is not None else "")
-        raise UsageError(f"nothing to set: give {hint}; nothing was changed")
+        raise UsageError(f"nothing to set: give {hint} (or --camera VIEW=SOURCE); nothing was changed")
     if motor_port is not None and profile.motors is None:
         raise UsageError(
             f"the {effector} tool (profile {profile.name}) has no tendon motors, so it takes no --motor-port; nothing was changed"
@@ -186,6 +193,159 @@ def set_devices(study, effector: str | None, capacitance_port: str | None, motor
             (effector, version, cap, mot, now()),
         )
     return new
+
+
+# ---------------------------------------------------------------- cameras
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """One view's camera as the study records it."""
+
+    view: str
+    source: str
+    """What OpenCV opens: a device index (``0``), a ``/dev/...`` path or a URL."""
+    settings: object
+    """:class:`~skingrip_cli.imaging.camera.CameraSettings`."""
+    version: int
+    set_at: str | None = None
+
+    def to_dict(self) -> dict:
+        return {"source": self.source, "settings": self.settings.to_dict(), "version": self.version, "set_at": self.set_at}
+
+
+CAMERA_FIX = "skingrip devices set --camera top=SOURCE --camera side=SOURCE --camera bottom=SOURCE"
+"""The command that records the cameras (SOURCE: a device index, /dev/videoN or a URL)."""
+
+
+def camera_config(study) -> dict:
+    """``{view: CameraConfig}`` of the views whose camera is set in the study (the newest
+    version of each), in the protocol's view order; views never set are absent."""
+    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.protocol import VIEWS
+
+    rows = study.conn.execute(
+        "SELECT c.* FROM cameras c JOIN (SELECT view, MAX(version) AS v FROM cameras GROUP BY view) m "
+        "ON c.view = m.view AND c.version = m.v"
+    ).fetchall()
+    by_view = {r["view"]: r for r in rows}
+    out = {}
+    for view in (*VIEWS, *sorted(set(by_view) - set(VIEWS))):
+        r = by_view.get(view)
+        if r is not None:
+            out[view] = CameraConfig(view, r["source"], CameraSettings.from_dict(json.loads(r["settings"])),
+                                     int(r["version"]), r["set_at"])
+    return out
+
+
+def check_camera_source(view: str, source) -> str:
+    """A camera source is what OpenCV opens: all digits (a device index), a ``/dev/...`` path
+    (``/dev/video0``, ``/dev/v4l/by-id/...``) or a URL with a scheme (``http://host/video.mjpg``,
+    ``rtsp://...``). It need not be reachable now."""
+    if not isinstance(source, str) or not source.strip():
+        raise UsageError(f"the {view} camera's source is empty; give a device index (0), /dev/videoN or a URL "
+                         f"(--camera {view}=SOURCE); nothing was changed")
+    if source != source.strip() or not source.isprintable():
+        raise UsageError(f"the {view} camera's source {source!r} holds whitespace or control characters; nothing was changed")
+    if not (source.isdigit() or source.startswith("/dev/") or re.match(r"^[a-zA-Z][a-zA-Z0-9+.-]*://\S+$", source)):
+        raise UsageError(
+            f"the {view} camera's source {source!r} is not a device index (0), a /dev path (/dev/video0) or a URL "
+            "with a scheme (http://host/video.mjpg); nothing was changed"
+        )
+    return source
+
+
+def set_cameras(study, cameras: dict, settings=None) -> dict:
+    """Record the study's cameras (a new version for each view that changes; the earlier ones
+    are kept) and return :func:`camera_config`.
+
+    ``cameras`` is ``{view: source}`` (may be empty when only the settings change). ``settings``
+    is a :class:`~skingrip_cli.imaging.camera.CameraSettings` (every named view gets it), a
+    mapping of the fields to change (``{"exposure": 200}``: the rest stay each view's current
+    ones), or None (each view keeps its settings; a new view gets the defaults). Settings without
+    cameras apply to every camera already set. Refuses, with :class:`UsageError` and nothing
+    written: a view that is not top, side or bottom, a source that is not a device index, a /dev
+    path or a URL, two views on one source, invalid settings, and nothing to set."""
+    _write_cameras(study, _plan_cameras(study, cameras, settings))
+    return camera_config(study)
+
+
+def set_study_devices(study, effector: str | None = None, capacitance_port: str | None = None,
+                      motor_port: str | None = None, cameras: dict | None = None, camera_settings=None):
+    """``skingrip devices set``: an effector's ports (:func:`set_devices`) and/or the cameras
+    (:func:`set_cameras`), all checked before anything is written (a refusal leaves the study as
+    it was). Returns ``(DeviceConfig or None, {view: CameraConfig} or None)``: None for the part
+    not asked for."""
+    want_cameras = bool(cameras) or camera_settings is not None
+    want_ports = capacitance_port is not None or motor_port is not None or not want_cameras
+    plan = _plan_cameras(study, cameras or {}, camera_settings) if want_cameras else None
+    config = set_devices(study, effector, capacitance_port, motor_port) if want_ports else None
+    if plan is not None:
+        _write_cameras(study, plan)
+    return config, (camera_config(study) if want_cameras else None)
+
+
+def _plan_cameras(study, cameras: dict, settings) -> list[tuple[str, str, object]]:
+    """The ``(view, source, settings)`` rows :func:`set_cameras` would write (only the views that
+    change); raises :class:`UsageError` for anything it refuses. Writes nothing."""
+    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.protocol import VIEWS
+
+    cameras = dict(cameras or {})
+    for view in cameras:
+        if view not in VIEWS:
+            raise UsageError(f"unknown camera view {view!r}: the views are {', '.join(VIEWS)}; nothing was changed")
+    for view, source in cameras.items():
+        check_camera_source(view, source)
+    if not cameras and settings is None:
+        raise UsageError(f"nothing to set: give --camera VIEW=SOURCE (e.g. {CAMERA_FIX}); nothing was changed")
+    current = camera_config(study)
+    if not cameras and not current:
+        raise UsageError(f"no camera is set in this study to apply the settings to: give {CAMERA_FIX}; nothing was changed")
+    changes = {}
+    if settings is not None and not isinstance(settings, CameraSettings):
+        changes = dict(settings)
+        unknown = set(changes) - set(CameraSettings().to_dict())
+        if unknown:
+            raise UsageError(f"unknown camera settings {', '.join(sorted(unknown))}; nothing was changed")
+    new: dict[str, tuple[str, CameraSettings]] = {}
+    for view in (cameras or current):
+        old = current.get(view)
+        source = cameras.get(view, old.source if old else None)
+        if isinstance(settings, CameraSettings):
+            chosen = settings
+        else:
+            chosen = replace(old.settings if old else CameraSettings(), **changes)  # validates (UsageError)
+        new[view] = (source, chosen)
+    final = {v: c.source for v, c in current.items()} | {v: src for v, (src, _) in new.items()}
+    seen: dict[str, str] = {}
+    for view in VIEWS:
+        src = final.get(view)
+        if src is None:
+            continue
+        key = os.path.realpath(src) if src.startswith("/") else src
+        if key in seen:
+            raise UsageError(f"the {seen[key]} and {view} cameras cannot share one source ({src}); nothing was changed")
+        seen[key] = view
+    return [(view, source, chosen) for view, (source, chosen) in new.items()
+            if view not in current or (current[view].source, current[view].settings) != (source, chosen)]
+
+
+def _write_cameras(study, plan) -> None:
+    if not plan:
+        return  # already the study's setting: no new version
+    from skingrip_cli.study.store import now
+
+    conn = study.conn
+    stamp = now()
+    with conn:
+        conn.execute("BEGIN IMMEDIATE")
+        for view, source, chosen in plan:
+            version = conn.execute("SELECT COALESCE(MAX(version), 0) + 1 FROM cameras WHERE view=?", (view,)).fetchone()[0]
+            conn.execute(
+                "INSERT INTO cameras (view, version, source, settings, set_at) VALUES (?,?,?,?,?)",
+                (view, version, source, json.dumps(chosen.to_dict(), sort_keys=True), stamp),
+            )
 
 
 # ---------------------------------------------------------------- stable names
