@@ -1,0 +1,203 @@
+"""The automatic cream mask: the limb first, then the cream on it (OpenCV operations only).
+
+1. **The limb** against the bed sheet and the limb holder. Both are blue (a pale blue sheet,
+   blue foam pads); skin of every tone is warm and the cream is neutral, so in CIELAB the limb is
+   where b* is clearly above the sheet's (the image's median b*: the sheet fills most of the
+   view). The mask is opened and closed, small components are dropped and holes are filled.
+2. **The cream** on the limb: shaving cream is neutral, skin is warm at every tone, from very
+   light (nearly as bright as the cream, so brightness alone fails) to very dark (nearly neutral
+   in CIELAB, but clearly warm in chromaticity). The feature is the chromaticity warmth
+   ``(R - B) / (R + G + B)``, which the shading across the limb does not change, plus the
+   lightness for the darker tones. An Otsu threshold over the limb's pixels splits skin and
+   cream; it is kept only if the two classes are really apart (else the limb is one class:
+   all skin unless it is neutral and bright), so a clean limb gets no invented cream.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from skingrip_cli.errors import UsageError
+
+LIMB_B_ABOVE_SHEET = 4.5  # b* above the image's median (the sheet) that is limb
+MIN_LIMB_AREA = 800  # px: smaller warm blobs are not the limb
+WHITE_B, WHITE_R = 11.0, 10.0  # whiteness = 11 B - 10 R: cream ~ +200 (lit), skin <= ~+50 at every tone
+MIN_SEPARATION = 0.012  # warmth between the skin and cream classes' medians for two classes
+SEPARATION_SHARE = 0.3  # ... and at least this share of the skin's warmth
+CREAM_NOT_DARKER = 0.75  # the cream class's brightness at least this share of the skin's
+NEUTRAL_WARMTH = 0.012  # a one-class limb below this warmth is all cream
+LOCAL_SIGMA = 6.0  # px: the neighbourhood of the local class means
+MIN_CREAM_BLOB = 6  # px: smaller cream specks are noise
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    limb: np.ndarray  # H×W bool
+    cream: np.ndarray  # H×W bool (inside limb)
+
+    @property
+    def cream_px(self) -> int:
+        return int(np.count_nonzero(self.cream))
+
+    @property
+    def limb_px(self) -> int:
+        return int(np.count_nonzero(self.limb))
+
+
+def _fill_holes(mask: np.ndarray) -> np.ndarray:
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    out = np.zeros_like(mask)
+    cv2.drawContours(out, contours, -1, 255, thickness=cv2.FILLED)
+    return out
+
+
+def _drop_small(mask: np.ndarray, min_area: int) -> np.ndarray:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    keep = np.zeros(n, np.uint8)
+    keep[1:] = (stats[1:, cv2.CC_STAT_AREA] >= min_area).astype(np.uint8) * 255
+    return keep[labels]
+
+
+def _two_class_threshold(vals: np.ndarray) -> tuple[float, float, float]:
+    """Otsu over the values (scaled to 8 bits over their range), then refined to the midpoint of
+    the two classes' medians (Otsu leans towards a small class); returns (t, low, high medians)."""
+    lo, hi = float(np.percentile(vals, 0.2)), float(np.percentile(vals, 99.8))
+    span = max(hi - lo, 1e-6)
+    v8 = np.clip((vals - lo) / span * 255.0, 0, 255).astype(np.uint8).reshape(-1, 1)
+    t8, _ = cv2.threshold(v8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    t = lo + (t8 + 0.5) / 255.0 * span
+    low_m = high_m = float(np.median(vals))
+    for _ in range(4):
+        low, high = vals[vals <= t], vals[vals > t]
+        if low.size == 0 or high.size == 0:
+            break
+        low_m, high_m = float(np.median(low)), float(np.median(high))
+        t = 0.5 * (low_m + high_m)
+    return t, low_m, high_m
+
+
+def find_limb(lab: np.ndarray) -> np.ndarray:
+    """The limb (uint8 0/255) from a float CIELAB image."""
+    b = lab[..., 2]
+    sheet_b = float(np.median(b))
+    mask = cv2.threshold(b, sheet_b + LIMB_B_ABOVE_SHEET, 255, cv2.THRESH_BINARY)[1].astype(np.uint8)
+    k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k3)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k3)
+    mask = _drop_small(mask, MIN_LIMB_AREA)
+    return _fill_holes(mask)
+
+
+def segment(image_bgr: np.ndarray) -> Segmentation:
+    """The limb and the cream on it in one BGR image."""
+    img = np.asarray(image_bgr)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ValueError("segment() needs an H×W×3 uint8 BGR image")
+    f = cv2.GaussianBlur(img, (3, 3), 0).astype(np.float32)
+    lab = cv2.cvtColor(f / 255.0, cv2.COLOR_BGR2Lab)
+    limb = find_limb(lab)
+    limb_b = limb > 0
+    cream = np.zeros(limb.shape, np.uint8)
+    if np.count_nonzero(limb_b) < MIN_LIMB_AREA:
+        return Segmentation(limb_b, cream > 0)
+
+    # 1) which pixels are cream, from the warmth (R - B) / (R + G + B): shading does not change
+    # it. Channels are smoothed inside the limb only (normalised convolution: the blue sheet and
+    # holder do not bleed in), and the limb's outer ring (mixed with them) is left out.
+    f = img.astype(np.float32)
+    inner = cv2.erode(limb, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
+    inner_b = inner > 0
+    if np.count_nonzero(inner_b) < MIN_LIMB_AREA // 2:
+        return Segmentation(limb_b, cream > 0)
+    w_in = inner_b.astype(np.float32)
+    den = np.maximum(cv2.GaussianBlur(w_in, (5, 5), 1.0), 1e-3)
+    sm = cv2.GaussianBlur(f * w_in[..., None], (5, 5), 1.0) / den[..., None]
+    total = sm[..., 0] + sm[..., 1] + sm[..., 2] + 3.0
+    warmth = (sm[..., 2] - sm[..., 0]) / total
+    vals = warmth[inner_b]
+    t, cream_w, skin_w = _two_class_threshold(vals)
+    bright = total
+    cand = (warmth <= t) & inner_b
+    two = False
+    if skin_w - cream_w > max(MIN_SEPARATION, SEPARATION_SHARE * skin_w) and np.any(cand) and np.any(inner_b & ~cand):
+        # cream is the brightest thing on a limb: a 'cream' class darker than the skin is shading
+        two = float(np.median(bright[cand])) >= CREAM_NOT_DARKER * float(np.median(bright[inner_b & ~cand]))
+    if not two:
+        cand = inner_b if float(np.median(vals)) < NEUTRAL_WARMTH else np.zeros_like(inner_b)
+    else:
+        # 2) where the edges are, from a linear feature (a pixel half cream, half skin lands half
+        # way, unlike a ratio, which the brighter half dominates): whiteness 11 B - 10 R, over the
+        # local shading (the brightness of the skin around the pixel), against the levels of the
+        # cream's and the skin's cores over the whole image
+        white = cv2.addWeighted(sm[..., 0], WHITE_B, sm[..., 2], -WHITE_R, 0.0)
+        k5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+        cand8 = cand.astype(np.uint8)
+        skin_core = (inner_b & (cv2.dilate(cand8, k5) == 0)).astype(np.float32)
+        ds = cv2.GaussianBlur(skin_core, (0, 0), LOCAL_SIGMA)
+        shade = cv2.GaussianBlur(bright * skin_core, (0, 0), LOCAL_SIGMA) / np.maximum(ds, 1e-6)
+        near = ds > 0.02
+        rel = white / np.maximum(shade, 1.0)
+        cream_core = cv2.erode(cand8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))) > 0
+        if not np.any(cream_core & near):
+            cream_core = cand
+        sel_c, sel_s = cream_core & near, (skin_core > 0) & near
+        if np.any(sel_c) and np.any(sel_s):
+            level_c, level_s = float(np.median(rel[sel_c])), float(np.median(rel[sel_s]))
+            if level_c > level_s:
+                cand = np.where(near, rel > 0.5 * (level_c + level_s), cand) & inner_b
+    cream = cand.astype(np.uint8) * 255
+    k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    cream = cv2.morphologyEx(cream, cv2.MORPH_OPEN, k3)
+    cream = _drop_small(cream, MIN_CREAM_BLOB)
+    # the limb's outer ring (mixed with the sheet or the holder) takes its neighbours' class
+    ring = cv2.subtract(limb, inner)
+    grown = cv2.dilate(cream, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    cream = cv2.bitwise_or(cream, cv2.bitwise_and(grown, ring))
+    cream = cv2.bitwise_and(cream, limb)
+    return Segmentation(limb_b, cream > 0)
+
+
+# ---------------------------------------------------------------- files
+
+
+def read_image(path) -> np.ndarray:
+    """A BGR uint8 image from ``path``; UsageError if it is missing or not an image."""
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"{p}: no such image file")
+    data = np.fromfile(str(p), dtype=np.uint8)
+    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if img is None:
+        raise UsageError(f"{p}: not an image OpenCV can read (PNG, JPEG, ...)")
+    return img
+
+
+def write_mask(path, mask: np.ndarray) -> None:
+    """Write a boolean mask as a PNG (0/255, one channel)."""
+    p = Path(path)
+    ok, buf = cv2.imencode(".png", np.where(np.asarray(mask, bool), 255, 0).astype(np.uint8))
+    if not ok:  # pragma: no cover - PNG encoding of a uint8 array does not fail
+        raise UsageError(f"{p}: could not encode the mask")
+    try:
+        p.write_bytes(buf.tobytes())
+    except OSError as exc:
+        raise UsageError(f"{p}: cannot write the mask ({exc.strerror or exc})") from None
+
+
+def read_mask(path, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """A boolean mask from a PNG (non-zero = set); UsageError if it is not an image or, with
+    ``shape`` (height, width), not that size."""
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"{p}: no such mask file")
+    data = np.fromfile(str(p), dtype=np.uint8)
+    m = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    if m is None:
+        raise UsageError(f"{p}: not an image OpenCV can read")
+    if shape is not None and tuple(m.shape[:2]) != tuple(shape[:2]):
+        raise UsageError(f"{p}: mask is {m.shape[1]}×{m.shape[0]} px, the image is {shape[1]}×{shape[0]}")
+    return m > 0
