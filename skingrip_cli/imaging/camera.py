@@ -285,15 +285,47 @@ def frame_problem(frames) -> str | None:
     return None
 
 
+DRAIN_MAX_S = 3.0
+"""How long :func:`drain` may spend skipping the frames a stream buffered."""
+LIVE_READ_S = 0.025
+"""Two grabs in a row that each wait at least this long got frames the camera just sent (the
+buffer is empty); a buffered frame takes a few ms (more on a busy machine, hence two)."""
+
+
+def drain(capture, max_s: float = DRAIN_MAX_S) -> int:
+    """Skip the frames a network stream has buffered (FFmpeg and the sockets hold seconds of
+    them while nobody reads), so the next read is the camera's current picture: grab without
+    decoding until two grabs in a row had to wait for the camera, at most ``max_s``. Returns how
+    many were skipped; stops at a failed grab (the checks then report the dead stream)."""
+    import time
+
+    fn = getattr(capture, "grab", None)
+    if fn is None:
+        return 0
+    skipped = slow = 0
+    deadline = time.monotonic() + max_s
+    while time.monotonic() < deadline:
+        t = time.monotonic()
+        if not fn():
+            break
+        skipped += 1
+        slow = slow + 1 if time.monotonic() - t >= LIVE_READ_S else 0
+        if slow >= 2:
+            break
+    return skipped
+
+
 def grab(capture, view: str, source: str, settings: CameraSettings | None = None) -> Frame:
     """Read ``settings.warmup_frames`` frames and drop them, read the one to keep, check them
     (:func:`frame_problem`) and return it with what the camera reported. Works with any
-    capture-like object (``cv2.VideoCapture``, the sim's cameras). A problem raises
-    :class:`CameraError` naming ``view`` and ``source``."""
+    capture-like object (``cv2.VideoCapture``, the sim's cameras). A network stream (``source``
+    a URL) is first drained of the frames it buffered (:func:`drain`), so the kept frame is the
+    current one. A problem raises :class:`CameraError` naming ``view`` and ``source``."""
     settings = settings or CameraSettings()
     if capture is None or (hasattr(capture, "isOpened") and not capture.isOpened()):
         raise CameraError(view, source, "is not open: check its cable and power, and the source "
                                         "(skingrip devices set --camera)")
+    skipped = drain(capture) if is_url(str(source)) else 0
     frames: list = []
     for _ in range(settings.warmup_frames + 1):
         try:
@@ -313,4 +345,5 @@ def grab(capture, view: str, source: str, settings: CameraSettings | None = None
     reported = reported_settings(capture, settings)
     reported["frame"] = {"width": int(image.shape[1]), "height": int(image.shape[0])}
     reported["frames_read"] = len(frames)
+    reported["stale_frames_skipped"] = skipped
     return Frame(image=image, reported=reported)
