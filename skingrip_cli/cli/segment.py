@@ -1,7 +1,45 @@
-"""skingrip segment (being built)."""
+"""``skingrip segment IMAGE``: the automatic cream mask of one image (the limb, then the cream on it).
+
+Prints one line (or, with ``--json``, ``{"cream_px", "limb_px", "width", "height"}``); with
+``--mask-out FILE`` also writes the cream mask as a PNG (0/255). A missing file or one that is not
+an image exits 2 with one message. OpenCV is imported only when the command runs.
+"""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+
+def segment(
+    image: Annotated[Path, typer.Argument(help="The image (PNG, JPEG...) of one camera view.", show_default=False)],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    mask_out: Annotated[Optional[Path], typer.Option("--mask-out", help="Write the cream mask here (PNG, 0/255).", show_default=False)] = None,
+):
+    """Segment the cream on the limb in IMAGE automatically and print its area in pixels."""
+    from skingrip_cli.imaging.segment import read_image, segment as run_segment, write_mask
+
+    img = read_image(image)
+    seg = run_segment(img)
+    if mask_out is not None:
+        write_mask(mask_out, seg.cream)
+    height, width = img.shape[:2]
+    if as_json:
+        doc = {"image": str(image), "cream_px": seg.cream_px, "limb_px": seg.limb_px, "width": width, "height": height}
+        if mask_out is not None:
+            doc["mask"] = str(mask_out)
+        typer.echo(json.dumps(doc))
+        return
+    share = 100.0 * seg.cream_px / seg.limb_px if seg.limb_px else 0.0
+    line = f"{image}: cream {seg.cream_px} px on a limb of {seg.limb_px} px ({share:.1f} %), image {width}x{height}"
+    if mask_out is not None:
+        line += f"; mask written to {mask_out}"
+    typer.echo(line)
+
 
 def register(app) -> None:
-    """Add the command(s) of this module to the skingrip app."""
+    """Add ``segment`` to the skingrip app."""
+    app.command("segment")(segment)

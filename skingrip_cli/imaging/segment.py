@@ -83,7 +83,7 @@ def _two_class_threshold(vals: np.ndarray) -> tuple[float, float, float]:
 def find_limb(lab: np.ndarray) -> np.ndarray:
     """The limb (uint8 0/255) from a float CIELAB image."""
     b = lab[..., 2]
-    sheet_b = float(np.median(b))
+    sheet_b = float(np.median(b[::4, ::4]))
     mask = cv2.threshold(b, sheet_b + LIMB_B_ABOVE_SHEET, 255, cv2.THRESH_BINARY)[1].astype(np.uint8)
     k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k3)
@@ -101,9 +101,20 @@ def segment(image_bgr: np.ndarray) -> Segmentation:
     lab = cv2.cvtColor(f / 255.0, cv2.COLOR_BGR2Lab)
     limb = find_limb(lab)
     limb_b = limb > 0
-    cream = np.zeros(limb.shape, np.uint8)
+    cream = np.zeros(limb.shape, bool)
     if np.count_nonzero(limb_b) < MIN_LIMB_AREA:
-        return Segmentation(limb_b, cream > 0)
+        return Segmentation(limb_b, cream)
+    x, y, w, h = cv2.boundingRect(limb)
+    m = 8  # px around the limb's box: the smoothing's reach
+    x0, y0 = max(0, x - m), max(0, y - m)
+    x1, y1 = min(img.shape[1], x + w + m), min(img.shape[0], y + h + m)
+    cream[y0:y1, x0:x1] = _cream_on(np.ascontiguousarray(img[y0:y1, x0:x1]), np.ascontiguousarray(limb[y0:y1, x0:x1]))
+    return Segmentation(limb_b, cream)
+
+
+def _cream_on(img: np.ndarray, limb: np.ndarray) -> np.ndarray:
+    """The cream (bool) on the limb (uint8 0/255) of a BGR image (cropped to the limb)."""
+    cream = np.zeros(limb.shape, bool)
 
     # 1) which pixels are cream, from the warmth (R - B) / (R + G + B): shading does not change
     # it. Channels are smoothed inside the limb only (normalised convolution: the blue sheet and
@@ -112,7 +123,7 @@ def segment(image_bgr: np.ndarray) -> Segmentation:
     inner = cv2.erode(limb, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
     inner_b = inner > 0
     if np.count_nonzero(inner_b) < MIN_LIMB_AREA // 2:
-        return Segmentation(limb_b, cream > 0)
+        return cream
     w_in = inner_b.astype(np.float32)
     den = np.maximum(cv2.GaussianBlur(w_in, (5, 5), 1.0), 1e-3)
     sm = cv2.GaussianBlur(f * w_in[..., None], (5, 5), 1.0) / den[..., None]
@@ -158,7 +169,7 @@ def segment(image_bgr: np.ndarray) -> Segmentation:
     grown = cv2.dilate(cream, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
     cream = cv2.bitwise_or(cream, cv2.bitwise_and(grown, ring))
     cream = cv2.bitwise_and(cream, limb)
-    return Segmentation(limb_b, cream > 0)
+    return cream > 0
 
 
 # ---------------------------------------------------------------- files
