@@ -60,6 +60,8 @@ def run_demo(out: Path | None = None, participants: int | None = None, protocol:
              rig: str = "sim"):
     from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.export import export_study
+    from skingrip_cli.imaging.capture import capture
+    from skingrip_cli.study.attempts import next_slot
     from skingrip_cli.sim.participant import answer_likert, answer_preference, enroll_simulated
     from skingrip_cli.trial.runner import run_trial
 
@@ -88,7 +90,12 @@ def run_demo(out: Path | None = None, participants: int | None = None, protocol:
                 cal = calibrate_auto(study, pid, effector)
                 yield Event("calibrated", f"{pid}: {effector} calibrated (v{cal.version}, simulated participant)")
             for _ in range(len(p.effectors) * len(p.limbs) * p.repetitions):
-                result = run_trial(study, pid, None, realtime=False)
+                slot = next_slot(study, pid)
+                if p.cream.sections:
+                    capture(study, pid, slot, "before")
+                result = run_trial(study, pid, slot, realtime=False)
+                if p.cream.sections:
+                    capture(study, pid, slot, "after", attempt=result.attempt)
                 if result.status == "completed":
                     answer_likert(study, pid, result.slot, result.attempt, result.effector, result.cleaning)
                 yield Event("trial", f"{pid} slot {result.slot}: {result.effector} {result.limb} {result.status}", result)

@@ -80,9 +80,8 @@ def test_session_through_a_terminal(tmp_path):
     prompts = [
         r"\[Enter = go, q = stop the session\]",
         r"Answer \(1-7, s to skip\): ",
-        r"Cleaning scores from the camera images now\? \[y/N\] ",
-        r"top view: shaving-cream area before and after",
-        r"(side|bottom) view: shaving-cream area before and after",
+        r"Keep these images\? \[Enter = keep, r = retake them all\] ",
+        r"typed cleaning scores from your own labelling now\? \[y/N\] ",
         r"Preferred end effector",
         r"Reasons \(numbers",
         r"Own reason",
@@ -90,7 +89,7 @@ def test_session_through_a_terminal(tmp_path):
         pexpect.EOF,
     ]
     answers = 0
-    scored = False
+    kept = 0
     while True:
         i = child.expect(prompts)
         if i == 0:
@@ -108,17 +107,15 @@ def test_session_through_a_terminal(tmp_path):
             else:
                 child.sendline("7")
         elif i == 2:
-            child.sendline("n" if scored else "y")
+            kept += 1
+            child.sendline("r" if kept == 1 else "")  # the first before images are retaken once
         elif i == 3:
-            child.sendline("800 80")
-            scored = True
+            raise AssertionError("every view was scored from the images: no typed scores should be asked for")
         elif i == 4:
-            child.sendline("")
-        elif i == 5:
             child.sendline("1")
-        elif i == 6:
+        elif i == 5:
             child.sendline("1,3")
-        elif i == 7:
+        elif i == 6:
             child.sendline("")
         else:
             break
@@ -132,6 +129,13 @@ def test_session_through_a_terminal(tmp_path):
     assert first_slot[0][2:] == (6, 0)  # the answer after the wrong entry
     assert first_slot[1][2:] == (None, 1)  # the Ctrl-C
     assert sum(r[3] for r in likert) == 1
-    assert _rows(root, "SELECT view, source, percent FROM cleaning_scores WHERE source='typed'") == [("top", "typed", 90.0)]
+    assert kept == 9  # before and after images of four slots, the first before images twice
+    # slot 1's before images were retaken: take 2 of every view, and its scores use take 2
+    assert _rows(root, "SELECT view, MAX(take) FROM images WHERE slot=1 AND phase='before' GROUP BY view ORDER BY view") == [
+        ("bottom", 2), ("side", 2), ("top", 2)]
+    used = _rows(root, "SELECT i.take FROM cleaning_scores c JOIN masks m ON m.id = c.mask_before JOIN images i ON i.id = m.image_id"
+                       " WHERE c.slot=1 AND c.source='automatic'")
+    assert used == [(2,), (2,), (2,)]
+    assert _rows(root, "SELECT COUNT(*) FROM cleaning_scores WHERE source='automatic'") == [(12,)]
     pref = _rows(root, "SELECT preferred, reasons FROM preferences")
     assert pref and pref[0][0] in ("skingrip", "baseline")

@@ -11,6 +11,10 @@
                                    with the Wilcoxon p of the paired trials (N pairs).
 * ``capacitance_traces.png``     — Fig. 3c-d (fig:cap): normalized electrodes over time of one
                                    SkinGrip and one baseline trial, controller phases shaded.
+* ``cleaning_images.png``        — Fig. 4b (fig:setup b): one trial per effector, top, side and
+                                   bottom views before and after, the cream masks outlined.
+
+The cleaning figures name the score sources they use (per trial view, see trials.cleaning_*_source).
 """
 
 from __future__ import annotations
@@ -39,6 +43,11 @@ def _name(eff: str) -> str:
 
 def _subtitle(doc: dict) -> str:
     return "REHEARSAL DATA (" + doc["rig"] + " rig)" if doc.get("rehearsal") else "study data (hardware)"
+
+
+def _sources(doc: dict) -> str:
+    used = doc.get("cleaning", {}).get("sources_used", {})
+    return "scores: " + (", ".join(f"{k} {v}" for k, v in used.items() if k != "none") or "none") + " trial views"
 
 
 def _no_data(ax, text="no counted data"):
@@ -76,7 +85,7 @@ def cleaning_by_view(doc: dict, meta: dict, path: Path) -> str:
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("cleaning (%)  mean ± SD over trials")
     axes[0][-1].legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"Cleaning % per view (paper Fig. 5a, fig:percentage) — {_subtitle(doc)}", fontsize=10)
+    fig.suptitle(f"Cleaning % per view (paper Fig. 5a, fig:percentage) — {_subtitle(doc)}\n{_sources(doc)}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -117,7 +126,8 @@ def cleaning_vs(doc: dict, meta: dict, path: Path, what: str) -> str:
         if any_data:
             ax.legend(fontsize=7, loc="lower left")
     axes[0][0].set_ylabel("cleaning over all views (%)\nparticipant mean")
-    fig.suptitle(f"Cleaning % vs limb {what} with least-squares fits (paper {fig_ref}, fig:percentage) — {_subtitle(doc)}", fontsize=10)
+    fig.suptitle(f"Cleaning % vs limb {what} with least-squares fits (paper {fig_ref}, fig:percentage) — {_subtitle(doc)}\n{_sources(doc)}",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -260,8 +270,49 @@ def capacitance_traces(doc: dict, traces: list[dict], path: Path) -> str:
     return "Normalized capacitance of every electrode over one SkinGrip and one baseline trial, phases shaded (paper Fig. 3c-d)"
 
 
-def render_all(doc: dict, meta: dict, likert_counted: list[dict], traces: list[dict], outdir: Path) -> list[dict]:
-    """Draw every figure into ``outdir``; returns [{"file", "title"}] in order."""
+def cleaning_images(doc: dict, meta: dict, examples: list[dict], root: Path, path: Path) -> str:
+    """Paper Fig. 4b: per effector one trial's six images (views × before/after), masks outlined."""
+    plt = _plt()
+    import cv2
+    import numpy as np
+
+    views = list(meta["views"])
+    rows = [(ex, phase) for ex in examples for phase in ("before", "after")]
+    fig, axes = plt.subplots(max(len(rows), 1), len(views), figsize=(3.3 * len(views), 2.0 * max(len(rows), 1) + 0.6), squeeze=False)
+    for r, (ex, phase) in enumerate(rows):
+        for c, view in enumerate(views):
+            ax = axes[r][c]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            im = ex["images"].get((view, phase))
+            if im is None:
+                _no_data(ax, "no image")
+                continue
+            img = cv2.imread(str(root / im["image"]), cv2.IMREAD_COLOR)
+            if im.get("mask"):
+                mask = cv2.imread(str(root / im["mask"]), cv2.IMREAD_GRAYSCALE)
+                contours, _ = cv2.findContours((mask > 127).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+                cv2.drawContours(img, contours, -1, (255, 0, 255), 2)
+            ax.imshow(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+            title = f"{view} {phase}"
+            if phase == "after" and ex["cleaning"].get(view) is not None:
+                title += f": {ex['cleaning'][view]:.1f} % cleaned ({ex['sources'][view]})"
+            ax.set_title(title, fontsize=8)
+            if c == 0:
+                ax.set_ylabel(f"{_name(ex['effector'])}\n{ex['participant']} slot {ex['slot']} ({ex['limb']})", fontsize=8)
+    if not rows:
+        _no_data(axes[0][0], "no trial with all six images")
+    fig.suptitle(f"Before and after cleaning, three views, cream outlined (paper Fig. 4b, fig:setup) — {_subtitle(doc)}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return "Before and after images of one trial per effector, top, side and bottom views, cream masks outlined (paper Fig. 4b)"
+
+
+def render_all(doc: dict, meta: dict, likert_counted: list[dict], traces: list[dict], outdir: Path, *,
+               examples: list[dict] | None = None, root: Path | None = None) -> list[dict]:
+    """Draw every figure into ``outdir``; returns [{"file", "title"}] in order. ``examples``
+    (trials with images, files under ``root``) add the before/after figure."""
     outdir.mkdir(parents=True, exist_ok=True)
     made = []
 
@@ -275,6 +326,8 @@ def render_all(doc: dict, meta: dict, likert_counted: list[dict], traces: list[d
     add("likert_radar.png", likert_radar, doc, meta)
     add("likert_boxplot.png", likert_boxplot, doc, meta, likert_counted)
     add("capacitance_traces.png", capacitance_traces, doc, traces)
+    if examples:
+        add("cleaning_images.png", cleaning_images, doc, meta, examples, root)
     return made
 
 

@@ -45,18 +45,24 @@ def still_registered(study, pid: str, limb: str, effector: str | None) -> bool:
 
 
 def _scores(study, step, auto: bool) -> None:
-    """Cleaning scores from the operator's labelling, if they have them now."""
+    """Typed cleaning scores from the operator's own labelling, for the views the cameras did not
+    score (a camera that failed, or no cameras set), if they have them now."""
     from skingrip_cli.cli.prompts import ask_valid
     from skingrip_cli.errors import UsageError
-    from skingrip_cli.study.scores import record_score
+    from skingrip_cli.study.scores import MASK_SOURCES, attempt_scores, record_score
 
     if auto:
         return
-    answer = input("Cleaning scores from the camera images now? [y/N] ").strip().lower()
+    by_source = attempt_scores(study, step.participant, step.slot, step.attempt)
+    views = [v for v in ("top", "side", "bottom") if not any(v in by_source.get(s, {}) for s in MASK_SOURCES)]
+    if not views:
+        return
+    answer = input(f"The {', '.join(views)} view{'s' if len(views) > 1 else ''} have no score from the images: "
+                   "typed cleaning scores from your own labelling now? [y/N] ").strip().lower()
     if answer not in ("y", "yes"):
         typer.echo(f"  later: skingrip score --participant {step.participant} --slot {step.slot} --view top|side|bottom --before A --after A")
         return
-    for view in ("top", "side", "bottom"):
+    for view in views:
         def check(text, view=view):
             if not text.strip():
                 return None
@@ -83,6 +89,7 @@ def session(
     final questionnaire. Resumes where the participant left off; an aborted slot is offered again."""
     from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.cli import prompts
+    from skingrip_cli.cli.capture import take_images
     from skingrip_cli.cli.questionnaire_prompt import ask_likert, ask_preference
     from skingrip_cli.cli.trial import LiveView
     from skingrip_cli.errors import UsageError
@@ -172,16 +179,20 @@ def session(
                     return
                 if not simulated and not still_registered(s, participant, step.limb, step.effector):
                     continue  # registered again: ask for the next step afresh
+                take_images(s, participant, step.slot, "before", not auto)
                 plain = not sys.stdout.isatty()
                 with LiveView(f"{participant} {what} (rig {s.rig})", enabled=True, plain=plain) as view:
                     result = run_trial(s, participant, step.slot, realtime=realtime, observer=view)
                 if result.status == "completed":
                     typer.echo(f"Slot {result.slot} completed ({result.duration_s:.1f} s).")
+                    take_images(s, participant, result.slot, "after", not auto, attempt=result.attempt)
                 else:
                     from skingrip_cli.cli.trial import stop_summary, offer_back_away
 
                     typer.echo(f"Slot {result.slot} ABORTED: {result.reason}. {stop_summary(result.safe_stop)}.", err=True)
                     offer_back_away(s, result)
+                    if result.ticks > 0:
+                        take_images(s, participant, result.slot, "after", not auto, attempt=result.attempt)
                     if result.reason and result.reason.startswith("operator abort") and not auto:
                         if not _confirm(f"Offer slot {result.slot} again as a new attempt?", auto):
                             return

@@ -237,9 +237,13 @@ def run_trial_cmd(
                                       "motor-crc, motor-overload, runstop, operator-abort, ctrl-c."),
     ] = None,
     questionnaire: Annotated[bool, typer.Option("--questionnaire/--no-questionnaire", help="Ask the Likert questionnaire when the trial completes.")] = True,
+    images: Annotated[bool, typer.Option("--images/--no-images", help="Take the before and after images of the three cameras (when the protocol applies cream).")] = True,
     study: StudyOpt = None,
 ):
-    """Run one slot of the participant's schedule as a new attempt, with a live view."""
+    """Run one slot of the participant's schedule as a new attempt, with a live view; the cameras
+    take the before images first (at a terminal: once the cream is on) and the after images once
+    the tool has backed away."""
+    from skingrip_cli.cli.capture import take_images
     from skingrip_cli.errors import UsageError
     from skingrip_cli.profiles import load_profile
     from skingrip_cli.rig import registry
@@ -268,6 +272,8 @@ def run_trial_cmd(
             title = f"{participant} slot {chosen}: {row['effector']} on the {row['limb']} (rig {s.rig}, calibration v{cal.version})"
             if faults is not None:
                 title += f" — DRILL {faults}"
+            if images:
+                take_images(s, participant, chosen, "before", sys.stdin.isatty() and not auto)
             plain = not sys.stdout.isatty()
             with LiveView(title, enabled=True, plain=plain) as view, AbortKeys() as keys:
                 if plain:
@@ -285,13 +291,17 @@ def run_trial_cmd(
         if result.status == "completed":
             typer.echo(f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
                        + (f"; simulated cleaning {clean}" if clean else ""))
+            if images:
+                take_images(s, participant, result.slot, "after", sys.stdin.isatty() and not auto, attempt=result.attempt)
             if questionnaire:
                 after_trial_questionnaire(s, result, auto)
             return
-    typer.echo(f"Slot {result.slot} attempt {result.attempt} ABORTED after {result.duration_s:.1f} s: {result.reason}. "
-               f"{stop_summary(result.safe_stop)}; every sample is kept. "
-               f"Run the slot again with `skingrip run-trial --participant {participant} --slot {result.slot}`.", err=True)
-    offer_back_away(s, result)
+        typer.echo(f"Slot {result.slot} attempt {result.attempt} ABORTED after {result.duration_s:.1f} s: {result.reason}. "
+                   f"{stop_summary(result.safe_stop)}; every sample is kept. "
+                   f"Run the slot again with `skingrip run-trial --participant {participant} --slot {result.slot}`.", err=True)
+        offer_back_away(s, result)
+        if images and result.ticks > 0:
+            take_images(s, participant, result.slot, "after", sys.stdin.isatty() and not auto, attempt=result.attempt)
     raise typer.Exit(130 if result.by_operator else 1)
 
 

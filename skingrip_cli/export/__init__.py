@@ -5,6 +5,8 @@ Layout of an export directory::
     dataset_description.json          tool version, protocol name + sha256, seed, rig, export time
     participants.csv / .json          one table + JSON sidecar each (column descriptions, units, levels)
     trials.csv, likert.csv, preferences.csv, calibrations.csv, events.csv, cleaning_scores.csv (+ .json)
+    images.csv, masks.csv (+ .json)   every camera image and cream mask, files under images/ and masks/
+    images/<P>/..., masks/<P>/...     the PNG files themselves (hard links where the file system allows)
     samples/<P>/<P>_slot-<N>_attempt-<K>_samples.csv (+ .json: SamplingFrequency, units, protocol hash)
     summary/summary.json, summary/summary.md, summary/figures/*.png
 
@@ -115,6 +117,41 @@ def _pick_traces(conn, ctx: T.ExportContext, trials: list[dict]) -> list[dict]:
     return out
 
 
+def _link_files(src_root: Path, dst_root: Path, rels: list[str]) -> int:
+    """Put the study's image and mask files into the export (hard links when the file system
+    allows, else copies): they are never changed in place, so a link is as good as a copy."""
+    n = 0
+    for rel in dict.fromkeys(r for r in rels if r):
+        src, dst = src_root / rel, dst_root / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.link(src, dst)
+        except OSError:
+            shutil.copy2(src, dst)
+        n += 1
+    return n
+
+
+def _pick_examples(images: list[dict], trials: list[dict], ctx: T.ExportContext) -> list[dict]:
+    """For the before/after figure (paper Fig. 4b): per effector, the first counted trial (arm
+    first) that has a current image of every view before and after it."""
+    have: dict = {}
+    for im in images:
+        if im["current"]:
+            have.setdefault((im["participant"], im["slot"], im["attempt"]), {})[(im["view"], im["when"])] = im
+    out = []
+    for eff in ctx.effectors:
+        cands = [t for t in trials if t["effector"] == eff and len(have.get((t["participant"], t["slot"], t["attempt"]), {})) == 2 * len(ctx.views)]
+        cands.sort(key=lambda t: (not t["counted"], t["limb"] != "arm", ctx.pid_rank(t["participant"]), t["slot"], t["attempt"]))
+        if cands:
+            t = cands[0]
+            out.append({"effector": eff, "participant": t["participant"], "slot": t["slot"], "attempt": t["attempt"], "limb": t["limb"],
+                        "cleaning": {v: t.get(f"cleaning_{v}") for v in ctx.views},
+                        "sources": {v: t.get(f"cleaning_{v}_source") for v in ctx.views},
+                        "images": have[(t["participant"], t["slot"], t["attempt"])]})
+    return out
+
+
 def export_study(study, out, fmt: str = "csv", plots: bool = True, *, progress=None) -> ExportResult:
     """Write the export of ``study`` to ``out`` (see module doc). ``progress(message)`` is called
     as each part is done, if given. Returns what was written."""
@@ -180,6 +217,10 @@ def _write_export(study, root: Path, fmt: str, plots: bool, say) -> ExportResult
             if write_attempt_samples(conn, root, ctx, trial, fmt):
                 n_samples += 1
         say(f"samples written for {n_samples} attempts")
+        n_files = _link_files(study.root, root, [r["image"] for r in data["images"]] + [r["mask"] for r in data["masks"]])
+        if n_files:
+            say(f"{n_files} image and mask files")
+        examples = _pick_examples(data["images"], data["trials"], ctx) if plots else []
         traces = _pick_traces(conn, ctx, data["trials"]) if plots else []
         schema_version = conn.execute("PRAGMA user_version").fetchone()[0]
         conn.execute("COMMIT")
@@ -215,7 +256,7 @@ def _write_export(study, root: Path, fmt: str, plots: bool, say) -> ExportResult
         from skingrip_cli.analysis.figures import render_all
 
         counted_likert = [r for r in data["likert"] if r["counted"]]
-        figures = render_all(doc, meta, counted_likert, traces, sdir / "figures")
+        figures = render_all(doc, meta, counted_likert, traces, sdir / "figures", examples=examples, root=root)
         doc["figures"] = figures
         say(f"{len(figures)} figures drawn")
     write_json(sdir / "summary.json", doc)

@@ -412,6 +412,93 @@ def registrations_table(conn, ctx: ExportContext):
     return "Limb registrations: where each limb lay for the robot, per version.", cols, rows
 
 
+# ---------------------------------------------------------------- images and masks
+
+
+MASK_LEVELS = {
+    "automatic": "the automatic cream mask computed at capture",
+    "reviewed": "corrected and saved on the review page (skingrip label)",
+    "imported": "labelled elsewhere (labelme, COCO) and imported",
+    "truth": "the simulator's own true cream mask (rehearsal; checks the automatic one)",
+}
+
+
+def _primary_reviewer(conn) -> str | None:
+    r = conn.execute("SELECT reviewer FROM masks WHERE reviewer IS NOT NULL GROUP BY reviewer ORDER BY MIN(id) LIMIT 1").fetchone()
+    return r[0] if r else None
+
+
+def images_table(conn, ctx: ExportContext):
+    cols = [
+        Column("participant", "string", "pseudonymous participant ID"),
+        Column("slot", "integer", "slot of the trial"),
+        Column("attempt", "integer", "attempt of the slot"),
+        Column("view", "string", "camera view", levels={v: f"{v} camera" for v in ctx.views}),
+        Column("when", "string", "taken before the trial (cream on) or after it (tool backed away)", levels={"before": "before", "after": "after"}),
+        Column("take", "integer", "1, then 2... for each retake of the same view"),
+        Column("current", "boolean", "true for the newest take of its view and phase: the one scored"),
+        Column("image", "string", "the image file, relative to the export (images/...), lossless PNG"),
+        Column("sha256", "string", "sha256 of the image file"),
+        Column("width", "integer", "image width", "px"),
+        Column("height", "integer", "image height", "px"),
+        Column("captured_at", "string", "when it was taken (UTC, ISO 8601)"),
+        Column("rig", "string", "rig it was taken on", levels={n: b.description for n, b in BACKENDS.items()}),
+        Column("camera_source", "string", "the camera it came from (what OpenCV opened; sim:VIEW on the sim rig)"),
+        Column("camera_settings", "string", "JSON: the settings asked for (automatic exposure, white balance and focus off) and what the camera reported"),
+        Column("mask", "string", "the cream mask used for this image (masks/..., PNG 0/255): the primary reviewer's reviewed, else imported, else automatic"),
+        Column("mask_source", "string", "where that mask came from", levels={k: v for k, v in MASK_LEVELS.items() if k != "truth"}),
+        Column("mask_version", "integer", "version of that mask among the image's masks (see masks)"),
+        Column("mask_reviewer", "string", "who reviewed or imported it; empty for automatic"),
+        Column("cream_px", "integer", "area of cream in that mask", "px"),
+        Column("rehearsal", "boolean", REHEARSAL_DESC),
+    ]
+    primary = _primary_reviewer(conn)
+    masks: dict[int, list] = {}
+    for r in conn.execute("SELECT image_id, source, reviewer, version, path, cream_px FROM masks ORDER BY version"):
+        masks.setdefault(r[0], []).append(r)
+    rank = {"reviewed": 0, "imported": 1, "automatic": 2}
+    rows = []
+    for (iid, pid, slot, att, view, phase, take, path, sha, w, h, at, rig, src, settings, newest) in conn.execute(
+        """SELECT i.id, i.participant, i.slot, i.attempt, i.view, i.phase, i.take, i.path, i.sha256, i.width, i.height,
+                  i.captured_at, i.rig, i.camera_source, i.camera_settings,
+                  i.take = (SELECT MAX(take) FROM images j WHERE j.participant=i.participant AND j.slot=i.slot
+                            AND j.attempt=i.attempt AND j.view=i.view AND j.phase=i.phase)
+           FROM images i"""
+    ):
+        usable = [m for m in masks.get(iid, []) if m[1] == "automatic" or (m[1] in ("reviewed", "imported") and m[2] == primary)]
+        best = min(usable, key=lambda m: (rank[m[1]], -m[3])) if usable else None
+        rows.append({"participant": pid, "slot": slot, "attempt": att, "view": view, "when": phase, "take": take,
+                     "current": bool(newest), "image": path, "sha256": sha, "width": w, "height": h, "captured_at": at,
+                     "rig": rig, "camera_source": src, "camera_settings": settings,
+                     "mask": best[4] if best else None, "mask_source": best[1] if best else None,
+                     "mask_version": best[3] if best else None, "mask_reviewer": best[2] if best else None,
+                     "cream_px": best[5] if best else None, "rehearsal": is_rehearsal(rig)})
+    order = {v: i for i, v in enumerate(ctx.views)}
+    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], order.get(r["view"], 9),
+                             r["when"] != "before", r["take"]))
+    return "Every camera image with the cream mask its scores use; files under images/ and masks/.", cols, rows
+
+
+def masks_table(conn, ctx: ExportContext):
+    cols = [
+        Column("image", "string", "the image the mask belongs to (images/...)"),
+        Column("version", "integer", "version among the image's masks (1, 2...; a correction is a new version, never an overwrite)"),
+        Column("source", "string", "where the mask came from", levels=MASK_LEVELS),
+        Column("reviewer", "string", "who reviewed or imported it; empty for automatic and truth"),
+        Column("mask", "string", "the mask file, relative to the export (masks/..., PNG 0/255)"),
+        Column("sha256", "string", "sha256 of the mask file"),
+        Column("cream_px", "integer", "area of cream in the mask", "px"),
+        Column("limb_px", "integer", "area of the limb found (automatic and truth masks)", "px"),
+        Column("based_on", "string", "the mask a review corrected (masks/...), else empty"),
+        Column("created_at", "string", "when it was made (UTC, ISO 8601)"),
+    ]
+    rows = [dict(zip(("image", "version", "source", "reviewer", "mask", "sha256", "cream_px", "limb_px", "based_on", "created_at"), r))
+            for r in conn.execute("SELECT i.path, m.version, m.source, m.reviewer, m.path, m.sha256, m.cream_px, m.limb_px, b.path,"
+                                  " m.created_at FROM masks m JOIN images i ON i.id = m.image_id LEFT JOIN masks b ON b.id = m.based_on"
+                                  " ORDER BY i.path, m.version")]
+    return "Every cream mask of every image, all versions and sources.", cols, rows
+
+
 TABLES = [
     ("participants", participants_table),
     ("trials", trials_table),
@@ -421,5 +508,7 @@ TABLES = [
     ("registrations", registrations_table),
     ("events", events_table),
     ("cleaning_scores", cleaning_scores_table),
+    ("images", images_table),
+    ("masks", masks_table),
 ]
 """In this order: ``trials`` fills ``ctx.keys`` that ``likert`` uses."""

@@ -4,7 +4,10 @@ one attempt (paper Section V-A), recorded with the masks they came from.
 A score of a source (automatic, reviewed, imported) needs the newest take of both images of the
 view and a mask of that source on each (for reviewed and imported: the same reviewer's). A view
 whose before mask has no cream (A_b = 0) is not scored; :func:`rescore` says why, so the
-caller can list it as outstanding ("check the image"). Nothing here prints.
+caller can list it as outstanding ("check the image"). A view where the trial wiped nothing
+can measure a little more cream after than before (the masks' own noise): it is recorded as
+measured, a small negative percentage, not refused (typed areas are refused, as a typo is likelier
+there). Nothing here prints.
 """
 
 from __future__ import annotations
@@ -55,9 +58,6 @@ def view_score(study: Study, pid: str, slot: int, attempt: int, view: str, sourc
     if mb.cream_px <= 0:
         return Unscored(view, source, who, f"no cream seen in the {view} view before the trial ({before.path}): "
                                            "check the image (cream on? camera aimed?) and review its mask")
-    if ma.cream_px > mb.cream_px:
-        return Unscored(view, source, who, f"the {view} view shows more cream after the trial ({ma.cream_px} px) than "
-                                           f"before ({mb.cream_px} px): review both masks")
     pct = (mb.cream_px - ma.cream_px) / mb.cream_px * 100.0
     return ViewScore(view, source, who, mb.cream_px, ma.cream_px, pct, mb.id, ma.id)
 

@@ -293,6 +293,10 @@ def _run_locked(study: Study, pid: str, slot, realtime, observer, settings, faul
                 rig.close()
     try:
         duration = ticks * (1.0 / profile.control.rate_hz)
+        if rig.world is not None:  # what the simulated cameras will see after the trial
+            from skingrip_cli.imaging.capture import save_sim_cream
+
+            save_sim_cream(study, pid, slot, attempt_no, rig.world.cream.cream)
         if faults is not None:
             for inj in faults.pending:
                 A.record_event(study, attempt_id, pid, "fault_not_injected", f"{inj}: the trial ended at {duration:g} s", duration)

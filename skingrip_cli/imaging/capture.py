@@ -1,0 +1,222 @@
+"""Taking the before and after images of one attempt, one per view, and measuring them.
+
+Which attempt: before images belong to the attempt about to be run (the slot's next attempt,
+unless its latest attempt is still running) and after images to the slot's latest attempt. An
+after image needs the attempt's before images: without them no view can be scored, so it is
+refused with nothing stored. Each image is stored losslessly with its camera settings and
+sha256; its automatic cream mask is computed at once (and, on rigs with a simulated participant,
+the true mask beside it); once both images of a view exist the automatic score is recorded.
+
+On the sim and emulated rigs the cameras look at the simulated limb: before a trial, its cream
+as applied; after it, the cream the trial left, which the trial saved (:func:`save_sim_cream`).
+Nothing here prints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from skingrip_cli.errors import StudyError, UsageError
+from skingrip_cli.imaging import store as IS
+from skingrip_cli.protocol import VIEWS
+from skingrip_cli.study.study import Study
+
+SIM_CREAM_DIR = "sim/cream"
+
+
+@dataclass(frozen=True)
+class Taken:
+    view: str
+    image: IS.ImageRow
+    automatic: IS.MaskRow
+    limb_px: int
+
+
+@dataclass
+class CaptureReport:
+    participant: str
+    slot: int
+    attempt: int
+    phase: str
+    taken: list[Taken] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    """view -> why its camera gave no image (the message names the view and what to check)."""
+    scored: list = field(default_factory=list)
+    unscored: list = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return not self.failed
+
+
+# ---------------------------------------------------------------- which attempt
+
+
+def target_attempt(study: Study, pid: str, slot: int, phase: str, attempt: int | None = None) -> int:
+    from skingrip_cli.study import attempts as A
+    from skingrip_cli.study.questionnaire import resolve_attempt
+
+    phase = IS.check_phase(phase)
+    if attempt is not None:
+        if phase == "before":
+            return int(attempt)
+        return resolve_attempt(study, pid, slot, attempt)
+    latest = A.latest_attempt(study, pid, slot)
+    if phase == "before":
+        if latest is not None and latest["status"] == "running":
+            return int(latest["attempt"])
+        return A.next_attempt_number(study, pid, slot)
+    return resolve_attempt(study, pid, slot, None)
+
+
+def _check_after(study: Study, pid: str, slot: int, attempt: int) -> None:
+    if not [i for i in IS.current_images(study, pid, slot, attempt) if i.phase == "before"]:
+        raise UsageError(
+            f"{pid} slot {slot} attempt {attempt} has no before images: an after image cannot be scored without one; "
+            f"nothing was stored (before images are taken with the cream on, before the trial: "
+            f"skingrip capture --participant {pid} --slot {slot} --when before)"
+        )
+
+
+# ---------------------------------------------------------------- the simulated limb's cream
+
+
+def sim_cream_path(study: Study, pid: str, slot: int, attempt: int) -> Path:
+    return study.root / SIM_CREAM_DIR / pid / f"{pid}_slot-{slot}_attempt-{attempt}_cream.npy"
+
+
+def save_sim_cream(study: Study, pid: str, slot: int, attempt: int, cream: np.ndarray) -> None:
+    """Keep the cream a simulated trial left, for its after images (at the trial's end)."""
+    path = sim_cream_path(study, pid, slot, attempt)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npy")
+    np.save(tmp, np.asarray(cream, np.float32))
+    tmp.replace(path)
+
+
+def sim_scene(study: Study, pid: str, slot: int, attempt: int, phase: str):
+    """The simulated limb as the cameras see it before or after an attempt."""
+    from skingrip_cli.imaging.scene import Scene, skin_tone_for
+    from skingrip_cli.sim.cleaning import CreamGrid
+    from skingrip_cli.sim.setup import participant_index, sim_seed
+    from skingrip_cli.study import attempts as A
+    from skingrip_cli.study.participants import limb_measurements
+
+    row = A.slot_row(study, pid, slot)
+    limb = row["limb"]
+    m = limb_measurements(study, pid)[limb]
+    p = study.protocol
+    if phase == "before":
+        cream = CreamGrid(m.length_cm / 100.0, p.measurements.sections, p.cream.sections).initial
+    else:
+        path = sim_cream_path(study, pid, slot, attempt)
+        if not path.exists():
+            raise StudyError(f"{pid} slot {slot} attempt {attempt}: the simulated trial left no record of its cream, "
+                             "so there is nothing for the simulated cameras to see")
+        cream = np.load(path).astype(float)
+    index = participant_index(study, pid)
+    return Scene(m.length_cm / 100.0, tuple(d / 100.0 for d in m.diameters_cm), cream, skin_tone_for(index),
+                 sim_seed(study.seed, index, 6, 1 if limb == "arm" else 2))
+
+
+def frame_seed(study: Study, pid: str, slot: int, attempt: int, phase: str, take: int) -> int:
+    """The simulated cameras' noise for one capture: deterministic for the study's seed."""
+    from skingrip_cli.sim.setup import participant_index, sim_seed
+
+    return sim_seed(study.seed, participant_index(study, pid), 7, slot, attempt, IS.PHASES.index(phase), take)
+
+
+# ---------------------------------------------------------------- capture
+
+
+def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | None = None, views=None) -> CaptureReport:
+    """Take and store one image per view (after the camera's warm-up frames), with its automatic
+    mask; a camera that fails is reported in ``failed`` and the others still run."""
+    from skingrip_cli.imaging.camera import CameraError
+    from skingrip_cli.imaging.segment import segment
+    from skingrip_cli.imaging.sources import open_cameras
+    from skingrip_cli.rig import registry
+    from skingrip_cli.study.participants import require_participant
+    from skingrip_cli.trial.runner import resolve_slot
+
+    require_participant(study, pid)
+    slot = resolve_slot(study, pid, slot)
+    phase = IS.check_phase(phase)
+    views = [IS.check_view(v) for v in (views or VIEWS)]
+    attempt = target_attempt(study, pid, slot, phase, attempt)
+    if phase == "after":
+        _check_after(study, pid, slot, attempt)
+    simulated = registry.backend(study.rig).simulated_world
+    scene = sim_scene(study, pid, slot, attempt, phase) if simulated else None
+    report = CaptureReport(pid, slot, attempt, phase)
+    take = 1 + max((i.take for i in IS.current_images(study, pid, slot, attempt) if i.phase == phase), default=0)
+    seed = frame_seed(study, pid, slot, attempt, phase, take)
+    with open_cameras(study, (lambda: scene) if simulated else None, views=views, seed=seed) as cameras:
+        for view in views:
+            cam = cameras[view]
+            try:
+                frame = cam.grab()
+            except CameraError as exc:
+                report.failed[view] = str(exc)
+                continue
+            settings = {"asked": cam.settings.to_dict(), "reported": frame.reported}
+            image = IS.add_image(study, pid, slot, attempt, view, phase, frame.image, camera_source=cam.source_label,
+                                 camera_settings=settings)
+            seg = segment(frame.image)
+            auto = IS.add_mask(study, image.id, seg.cream, "automatic", limb=seg.limb)
+            if scene is not None:
+                _store_truth(study, image, scene, view, frame.image.shape)
+            report.taken.append(Taken(view, image, auto, seg.limb_px))
+    if phase == "after" or any(i.phase == "after" for i in IS.current_images(study, pid, slot, attempt)):
+        from skingrip_cli.imaging.scoring import rescore
+
+        report.scored, report.unscored = rescore(study, pid, slot, attempt, views=[t.view for t in report.taken])
+    return report
+
+
+def _store_truth(study: Study, image: IS.ImageRow, scene, view: str, shape) -> None:
+    """The sim's own true mask of the image (the scene's, whatever the frame's noise)."""
+    from skingrip_cli.imaging.scene import render_view
+
+    truth = render_view(scene, view, 0)
+    if truth.cream.shape == tuple(shape[:2]):
+        IS.add_mask(study, image.id, truth.cream, "truth", limb=truth.limb)
+
+
+# ---------------------------------------------------------------- what is outstanding
+
+
+@dataclass(frozen=True)
+class Outstanding:
+    participant: str
+    slot: int
+    attempt: int
+    view: str
+    what: str
+
+
+def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
+    """Images and scores still missing for completed attempts: a view without a before or an
+    after image, or with both but no score from any mask source (e.g. no cream seen before)."""
+    from skingrip_cli.study.scores import all_scores_by_attempt
+
+    if not study.protocol.cream.sections:
+        return []
+    q = "SELECT participant, slot, attempt FROM attempts WHERE status='completed'"
+    rows = study.conn.execute(q + (" AND participant=?" if pid else "") + " ORDER BY participant, slot, attempt",
+                              (pid,) if pid else ()).fetchall()
+    scores = all_scores_by_attempt(study.conn)
+    out = []
+    for p, slot, att in rows:
+        have = {(i.view, i.phase) for i in IS.current_images(study, p, slot, att)}
+        by_source = scores.get((p, slot, att), {})
+        for view in VIEWS:
+            missing = [ph for ph in IS.PHASES if (view, ph) not in have]
+            if missing:
+                out.append(Outstanding(p, slot, att, view, " and ".join(missing) + " image" + ("s" if len(missing) > 1 else "")))
+            elif not any(view in by_source.get(s, {}) for s in ("reviewed", "imported", "automatic", "typed")):
+                out.append(Outstanding(p, slot, att, view, "a score (no cream seen before the trial? review the masks)"))
+    return out
