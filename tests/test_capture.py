@@ -143,3 +143,22 @@ def test_a_camera_that_fails_is_named_and_the_other_views_are_kept(tmp_path, cli
         got = IS.current_images(s, "P01", 1, 1)
         assert sorted(i.view for i in got) == ["side", "top"]
         assert all(i.camera_source.startswith("http://127.0.0.1:") and i.width == 320 for i in got)
+
+
+def test_on_the_emulated_rig_the_images_come_through_opencv_from_an_mjpeg_stream(tmp_path, cli):
+    root = tmp_path / "emu"
+    with init_study(root, load_protocol(protocol_path("pilot")), rig="emulated", seed=5) as s:
+        enroll_simulated(s, "P01")
+    r = cli("--study", root, "capture", "--participant", "P01", "--slot", "1", "--when", "before", "--json")
+    assert r.code == 0, r.output
+    got = json.loads(r.out)["images"]
+    assert [i["view"] for i in got] == ["top", "side", "bottom"]
+    with open_study(root) as s:
+        for im in IS.current_images(s, "P01", 1, 1):
+            assert im.camera_source.startswith("http://127.0.0.1:") and im.camera_source.endswith(f"/{im.view}.mjpg")
+            assert im.camera_settings["reported"]["backend"] != "SimCamera"
+            auto, truth = (IS.latest_mask(s, im.id, k) for k in ("automatic", "truth"))
+            # through JPEG the automatic mask still finds the simulated cream
+            from skingrip_cli.imaging.quality import dice
+
+            assert dice(IS.load_mask(s, auto), IS.load_mask(s, truth)) > 0.9

@@ -1,0 +1,65 @@
+"""The demo's images in the export: images/ and masks/ files, the images and masks tables, mask-based
+scores that can be recomputed from the exported masks, and the before/after figure (Fig. 4b)."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+
+import cv2
+import pytest
+
+from skingrip_cli.demo import run_demo
+
+
+def _csv(path):
+    with open(path, newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "study"
+    for _ in run_demo(out=out, participants=1):
+        pass
+    return out / "export"
+
+
+def test_every_image_and_mask_is_exported_with_its_sha256(demo):
+    images = _csv(demo / "images.csv")
+    # one participant, eight trials, three views, before and after
+    assert len([i for i in images if i["current"] == "true"]) == 8 * 3 * 2
+    for im in images:
+        data = (demo / im["image"]).read_bytes()
+        assert hashlib.sha256(data).hexdigest() == im["sha256"]
+        assert im["mask"] and (demo / im["mask"]).exists() and im["mask_source"] == "automatic"
+        mask = cv2.imread(str(demo / im["mask"]), cv2.IMREAD_GRAYSCALE)
+        assert mask.shape == (int(im["height"]), int(im["width"])) and int((mask > 127).sum()) == int(im["cream_px"])
+    masks = _csv(demo / "masks.csv")
+    assert {m["source"] for m in masks} == {"automatic", "truth"}
+    for m in masks:
+        assert hashlib.sha256((demo / m["mask"]).read_bytes()).hexdigest() == m["sha256"]
+    sidecar = json.loads((demo / "images.json").read_text())
+    assert {"image", "mask", "sha256", "mask_source", "mask_version", "when"} <= set(sidecar)
+
+
+def test_each_mask_based_score_is_recomputed_from_the_exported_masks(demo):
+    scores = [s for s in _csv(demo / "cleaning_scores.csv") if s["source"] == "automatic"]
+    assert len(scores) == 8 * 3
+    for s in scores:
+        a_b = int((cv2.imread(str(demo / s["mask_before"]), cv2.IMREAD_GRAYSCALE) > 127).sum())
+        a_a = int((cv2.imread(str(demo / s["mask_after"]), cv2.IMREAD_GRAYSCALE) > 127).sum())
+        assert float(s["percent"]) == pytest.approx((a_b - a_a) / a_b * 100, abs=1e-9)
+    trials = [t for t in _csv(demo / "trials.csv") if t["counted"] == "true"]
+    assert trials and all(t[f"cleaning_{v}_source"] == "automatic" for t in trials for v in ("top", "side", "bottom"))
+    summary = json.loads((demo / "summary" / "summary.json").read_text())
+    assert summary["cleaning"]["sources_used"] == {"automatic": len(trials) * 3}
+
+
+def test_the_before_and_after_figure_is_drawn(demo):
+    fig = demo / "summary" / "figures" / "cleaning_images.png"
+    img = cv2.imread(str(fig))
+    assert img is not None and img.shape[0] > 600 and img.shape[1] > 800
+    summary = json.loads((demo / "summary" / "summary.json").read_text())
+    assert any(f["file"] == "figures/cleaning_images.png" and "Fig. 4b" in f["title"] for f in summary["figures"])
