@@ -1,0 +1,284 @@
+"""The review page in a real headless browser (Playwright driving Debian's Chromium): brush,
+eraser, polygon, undo and save store new reviewed mask versions and rescore; a second reviewer;
+the token; bad posts; ``skingrip label`` serving until Ctrl-C."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import signal
+import subprocess
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import skingrip_executable
+from skingrip_cli.imaging import store as IS
+from skingrip_cli.imaging.agreement import agreement_summary
+from skingrip_cli.imaging.review import ReviewServer
+from skingrip_cli.study.study import open_study
+from test_label_import import H, W, image_study, mask_files, mask_rows, name_of
+
+CHROMIUM = "/usr/bin/chromium"
+SCREENSHOT = "/tmp/label-page.png"
+RADIUS = 12  # the page's default brush radius, image pixels
+
+
+@pytest.fixture
+def istudy(tmp_path) -> Path:
+    return image_study(tmp_path / "study")
+
+
+@pytest.fixture(scope="module")
+def browser():
+    assert os.path.exists(CHROMIUM), f"{CHROMIUM} is missing: install Debian's chromium (apt-get install chromium; .ci/run does)"
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        yield b
+        b.close()
+
+
+def open_page(browser, url):
+    page = browser.new_page(viewport={"width": 1280, "height": 800})
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    page.goto(url)
+    page.wait_for_selector("body[data-ready='1']", state="attached", timeout=10_000)
+    return page, errors
+
+
+def saved(page, n):
+    page.wait_for_selector(f"body[data-saves='{n}']", state="attached", timeout=10_000)
+
+
+def to_screen(page, phase):
+    box = page.locator(f"#canvas-{phase}").bounding_box()
+    sx, sy = box["width"] / W, box["height"] / H
+    return lambda x, y: (box["x"] + x * sx, box["y"] + y * sy)
+
+
+def stroke(page, phase, x0, y0, x1, y1):
+    at = to_screen(page, phase)
+    page.mouse.move(*at(x0, y0))
+    page.mouse.down()
+    page.mouse.move(*at(x1, y1), steps=25)
+    page.mouse.up()
+
+
+def capsule(length):
+    return 2 * RADIUS * length + math.pi * RADIUS ** 2
+
+
+def newest(s, name):
+    return IS.masks_of(s, IS.image_by_name(s, name).id)[-1]
+
+
+def test_review_page_tools_save_and_second_reviewer(istudy, browser):
+    with open_study(istudy) as s:
+        auto_b = IS.latest_mask(s, IS.image_by_name(s, name_of("top", "before")).id, "automatic")
+        auto_a = IS.latest_mask(s, IS.image_by_name(s, name_of("top", "after")).id, "automatic")
+    with ReviewServer(istudy, "alice") as srv:
+        assert srv.url.startswith("http://127.0.0.1:") and f"token={srv.token}" in srv.url
+        page, errors = open_page(browser, srv.url)
+        assert page.text_content("#progress") == "0 of 6 images reviewed"
+        assert "pair 1 of 3" in page.text_content("#pair-title") and "top view" in page.text_content("#pair-title")
+        keys = page.text_content("footer")
+        for what in ("brush", "eraser", "polygon", "smaller / larger brush", "undo", "save the pair", "next pair", "previous pair"):
+            assert what in keys
+        assert "automatic 92.9 %" in page.text_content("#score")
+
+        # brush: one stroke kept, a second one undone
+        page.keyboard.press("e")
+        page.keyboard.press("b")
+        assert "active" in page.get_attribute("#tool-brush", "class")
+        stroke(page, "after", 40, 30, 200, 30)
+        stroke(page, "after", 40, 215, 200, 215)
+        assert "unsaved" in page.text_content("#pair-title")
+        page.keyboard.press("z")
+        page.keyboard.press("s")
+        saved(page, 1)
+        with open_study(istudy) as s:
+            mb, ma = newest(s, name_of("top", "before")), newest(s, name_of("top", "after"))
+            assert (ma.source, ma.reviewer, ma.version, ma.based_on) == ("reviewed", "alice", 2, auto_a.id)
+            assert (mb.source, mb.reviewer, mb.version, mb.based_on) == ("reviewed", "alice", 2, auto_b.id)
+            assert mb.cream_px == auto_b.cream_px  # saved unchanged: the before is reviewed too
+            grown = ma.cream_px - auto_a.cream_px
+            assert abs(grown - capsule(160)) < 0.08 * capsule(160), grown
+            m = IS.load_mask(s, ma)
+            assert m[30, 120] and not m[215, 120]  # the undone stroke is not in it
+            row = s.conn.execute("SELECT * FROM cleaning_scores WHERE source='reviewed' AND reviewer='alice' AND view='top'").fetchone()
+            assert row["percent"] == pytest.approx((mb.cream_px - ma.cream_px) / mb.cream_px * 100)
+            assert (row["mask_before"], row["mask_after"]) == (mb.id, ma.id)
+        assert f"{row['percent']:.1f} %" in page.text_content("#score")
+        assert f"{ma.cream_px} px cream" in page.text_content("#info-after")
+        assert page.text_content("#progress") == "2 of 6 images reviewed"
+
+        # eraser inside the painted band, then a polygon in an empty corner (Enter fills it)
+        page.keyboard.press("e")
+        stroke(page, "after", 70, 30, 130, 30)
+        page.keyboard.press("p")
+        at = to_screen(page, "after")
+        for x, y in ((230, 190), (300, 190), (300, 230), (230, 230)):
+            page.mouse.click(*at(x, y))
+        page.keyboard.press("Enter")
+        # an abandoned polygon (Esc) changes nothing
+        page.mouse.click(*at(20, 200))
+        page.mouse.click(*at(60, 200))
+        page.keyboard.press("Escape")
+        page.keyboard.press("s")
+        saved(page, 2)
+        with open_study(istudy) as s:
+            v3 = newest(s, name_of("top", "after"))
+            assert (v3.version, v3.based_on, v3.reviewer) == (3, ma.id, "alice")
+            assert newest(s, name_of("top", "before")).id == mb.id  # the unchanged before is not saved again
+            m3 = IS.load_mask(s, v3)
+            assert m3[210, 265] and not m3[30, 100] and m3[30, 170] and not m3[200, 40]
+            expected = ma.cream_px - capsule(60) + 70 * 40
+            assert abs(v3.cream_px - expected) < 250, (v3.cream_px, expected)
+            pct = s.conn.execute("SELECT percent FROM cleaning_scores WHERE source='reviewed' AND reviewer='alice' AND view='top'").fetchone()[0]
+            assert pct == pytest.approx((mb.cream_px - v3.cream_px) / mb.cream_px * 100)
+            assert IS.load_mask(s, ma)[30, 100]  # version 2 is still there, unchanged
+        page.keyboard.press("s")
+        assert page.text_content("#status") == "nothing to save: this pair is already saved"
+
+        # the other pairs, saved as they are
+        page.keyboard.press("n")
+        assert "pair 2 of 3" in page.text_content("#pair-title")
+        page.keyboard.press("s")
+        saved(page, 3)
+        page.keyboard.press("ArrowRight")
+        page.keyboard.press("s")
+        saved(page, 4)
+        assert page.text_content("#progress") == "6 of 6 images reviewed"
+        page.keyboard.press("ArrowLeft")
+        page.keyboard.press("ArrowLeft")
+        assert "pair 1 of 3" in page.text_content("#pair-title")
+        page.keyboard.press("]")
+        assert page.text_content("#size") == str(RADIUS + 2)
+        page.mouse.move(*at(150, 120))
+        page.screenshot(path=SCREENSHOT)
+        assert errors == []
+        page.close()
+
+    # a second reviewer starts from the automatic masks, not from alice's
+    with ReviewServer(istudy, "bob") as srv:
+        page, errors = open_page(browser, srv.url)
+        assert page.text_content("#progress") == "0 of 6 images reviewed"
+        assert f"{auto_a.cream_px} px cream" in page.text_content("#info-after")
+        stroke(page, "after", 40, 30, 120, 30)
+        page.keyboard.press("s")
+        saved(page, 1)
+        for k in (2, 3):
+            page.keyboard.press("n")
+            page.keyboard.press("s")
+            saved(page, k)
+        assert page.text_content("#progress") == "6 of 6 images reviewed"
+        assert errors == []
+        page.close()
+    with open_study(istudy) as s:
+        doc = agreement_summary(s)
+    pair = next(p for p in doc["pairs"] if (p["a"], p["b"]) == ("alice", "bob"))
+    assert pair["dice"]["n"] == 6 and 0 < pair["dice"]["min"] < 0.99 and pair["dice"]["median"] == 1.0
+    assert pair["icc"]["n"] == 3 and isinstance(pair["icc"]["value"], float)
+    assert Path(SCREENSHOT).stat().st_size > 10_000
+
+
+def http(url, data=None, headers=None):
+    req = urllib.request.Request(url, data=data, headers=headers or {}, method="POST" if data is not None else "GET")
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, e.read()
+
+
+def png(a) -> bytes:
+    return IS.encode_png(a)
+
+
+def test_token_is_required_on_every_route(istudy):
+    with ReviewServer(istudy, "alice") as srv:
+        b = srv.base_url
+        body = json.dumps({"mask": "data:image/png;base64," + base64.b64encode(png(np.zeros((H, W), bool))).decode()}).encode()
+        for path in ("/", "/static/review.js", "/api/state", "/api/image/1.png", "/api/mask/1.png"):
+            assert http(b + path)[0] == 403, path
+            assert http(b + path + "?token=wrong")[0] == 403, path
+            assert http(b + path + "?token=" + srv.token)[0] == 200, path
+        code, text = http(b + "/api/image/1/mask", body, {"Content-Type": "application/json"})
+        assert code == 403 and b"token" in text
+        assert http(b + "/api/state", headers={"X-Review-Token": srv.token})[0] == 200
+        html = http(srv.url)[1].decode()
+        assert "https://" not in html and "http://" not in html  # nothing from the network
+    assert [r[2] for r in mask_rows(istudy)] == ["automatic"] * 6
+
+
+def test_bad_posts_are_refused_and_store_nothing(istudy):
+    rows, files = mask_rows(istudy), mask_files(istudy)
+    with ReviewServer(istudy, "alice") as srv:
+        def post(image_id, payload, based_on=None):
+            url = f"{srv.base_url}/api/image/{image_id}/mask?token={srv.token}"
+            if isinstance(payload, bytes):
+                return http(url + (f"&based_on={based_on}" if based_on else ""), payload, {"Content-Type": "image/png"})
+            return http(url, json.dumps(payload).encode(), {"Content-Type": "application/json"})
+
+        def data_url(b):
+            return "data:image/png;base64," + base64.b64encode(b).decode()
+
+        good = png(np.zeros((H, W), bool))
+        cases = [
+            (post(1, {"mask": data_url(png(np.zeros((H, W + 1), bool)))}), "the mask is 321x240 pixels but the image is 320x240"),
+            (post(1, png(np.zeros((100, 100), bool))), "the mask is 100x100 pixels"),
+            (post(999, {"mask": data_url(good)}), "no image 999"),
+            (post(1, {"mask": data_url(b"GIF89a....")}), "not a PNG"),
+            (post(1, b"\xff\xd8\xff\xe0 jpeg"), "not a PNG"),
+            (post(1, {"mask": "data:image/png;base64,@@@"}), "not valid base64"),
+            (post(1, {"mask": "hello"}), "expected a data URL"),
+            (post(1, {"mask": data_url(good), "based_on": 2}), "mask 2 belongs to another image"),
+            (post(1, {"mask": data_url(good), "based_on": 777}), "no mask 777"),
+            (post(1, good, based_on="x"), "based_on must be a mask id"),
+        ]
+        for (code, body), message in cases:
+            assert code == 400, (code, body)
+            assert message in json.loads(body)["error"], body
+        assert mask_rows(istudy) == rows and mask_files(istudy) == files
+        # a good raw-bytes post is stored (RGBA PNGs count opaque bright pixels)
+        rgba = np.zeros((H, W, 4), np.uint8)
+        rgba[10:20, 10:30] = (255, 255, 255, 255)
+        rgba[30:40, 10:30] = (255, 255, 255, 0)  # transparent: not cream
+        ok, buf = cv2.imencode(".png", rgba)
+        code, body = post(1, buf.tobytes(), based_on=1)
+        assert code == 200, body
+        doc = json.loads(body)
+        assert (doc["cream_px"], doc["based_on"], doc["version"], doc["reviewer"]) == (200, 1, 2, "alice")
+        assert doc["progress"]["text"] == "1 of 6 images reviewed"
+    assert len(mask_rows(istudy)) == len(rows) + 1
+
+
+def test_label_serves_until_ctrl_c(istudy, cli):
+    env = {k: v for k, v in os.environ.items() if k not in ("SKINGRIP_STUDY", "SKINGRIP_OPERATOR")}
+    proc = subprocess.Popen([skingrip_executable(), "label", "--study", str(istudy), "--reviewer", "alice", "--no-browser",
+                             "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("Review page for alice: http://127.0.0.1:"), line + proc.stderr.read()
+        url = line.split(": ", 1)[1].strip()
+        code, body = http(url)
+        assert code == 200 and b"Cream mask review" in body
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert out.strip().endswith("review server stopped") and "Traceback" not in err
+    r = cli("label", "--study", istudy, "--no-browser")
+    assert r.code == 2 and "--reviewer" in r.err
