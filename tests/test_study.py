@@ -182,7 +182,7 @@ def test_init_add_status_json(tmp_path, exe):
     assert r.code == 0, r.output
     doc = json.loads(r.out)
     assert set(doc) == {"study", "protocol", "protocol_sha256", "seed", "rig", "tool_version", "enrolled",
-                        "planned_participants", "slot_counts", "participants", "devices"}  # fmt: skip
+                        "planned_participants", "slot_counts", "participants", "devices", "images"}  # fmt: skip
     assert doc["study"] == str(root)
     assert doc["protocol_sha256"] == sha256_text(SRC) and doc["seed"] == 20250 and doc["rig"] == "sim"
     assert doc["enrolled"] == 1 and doc["planned_participants"] == 12

@@ -87,4 +87,19 @@ def study_status(study: Study) -> dict:
         "slot_counts": counts,
         "participants": participants,
         "devices": devices_document(study)["effectors"],
+        "images": _images_document(study),
+    }
+
+
+def _images_document(study: Study) -> dict:
+    """How many images and reviewed masks the study holds, and what is still outstanding
+    (completed attempts missing an image or a score of a view)."""
+    from skingrip_cli.imaging.capture import outstanding
+
+    conn = study.conn
+    return {
+        "images": conn.execute("SELECT COUNT(*) FROM images").fetchone()[0],
+        "reviewed": conn.execute("SELECT COUNT(DISTINCT image_id) FROM masks WHERE source='reviewed'").fetchone()[0],
+        "outstanding": [{"participant": o.participant, "slot": o.slot, "attempt": o.attempt, "view": o.view, "missing": o.what}
+                        for o in outstanding(study)],
     }
