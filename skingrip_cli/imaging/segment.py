@@ -120,7 +120,7 @@ def _cream_on(img: np.ndarray, limb: np.ndarray) -> np.ndarray:
     # it. Channels are smoothed inside the limb only (normalised convolution: the blue sheet and
     # holder do not bleed in), and the limb's outer ring (mixed with them) is left out.
     f = img.astype(np.float32)
-    inner = cv2.erode(limb, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3)))
+    inner = cv2.erode(limb, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
     inner_b = inner > 0
     if np.count_nonzero(inner_b) < MIN_LIMB_AREA // 2:
         return cream
@@ -166,7 +166,7 @@ def _cream_on(img: np.ndarray, limb: np.ndarray) -> np.ndarray:
     cream = _drop_small(cream, MIN_CREAM_BLOB)
     # the limb's outer ring (mixed with the sheet or the holder) takes its neighbours' class
     ring = cv2.subtract(limb, inner)
-    grown = cv2.dilate(cream, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    grown = cv2.dilate(cream, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
     cream = cv2.bitwise_or(cream, cv2.bitwise_and(grown, ring))
     cream = cv2.bitwise_and(cream, limb)
     return cream > 0
