@@ -1,0 +1,151 @@
+"""How well the automatic cream masks match the truth, per skin tone and overall.
+
+    python benchmarks/segmentation.py [--json] [--seed N]
+    python benchmarks/segmentation.py --study DIR [--json]
+
+Without ``--study``: the demo's 12 simulated participants (``simulated_participant(pid, index,
+seed)``, tone ``skin_tone_for(index)``), each limb (arm, leg) rendered in every view before a
+trial (the initial cream) and after one wiped like the SkinGrip (most cream gone, some left near
+the bottom) and like the rigid baseline (the top wiped, the sides and bottom mostly left); the
+automatic masks (``segment``) against the sim cameras' true masks. Prints, per tone and overall,
+the median and worst Dice (over every image), the median and worst cleaning % error (over every
+before/after pair, points), and the time to render and to segment one image.
+
+With ``--study DIR``: the automatic and 'truth' masks already stored in a study (tables
+``images`` and ``masks``, schema 4; the newest take of each image, the newest mask of each
+source), per participant and overall.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sqlite3
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from skingrip_cli.imaging.quality import compare_pair, evaluate  # noqa: E402
+from skingrip_cli.imaging.scene import SKIN_TONES, Scene, render_view, skin_tone_for, wipe_like  # noqa: E402
+from skingrip_cli.imaging.segment import read_mask, segment  # noqa: E402
+
+VIEWS = ("top", "side", "bottom")
+DEMO_SEED = 20250
+
+
+def simulated(seed: int, participants: int = 12):
+    from skingrip_cli.sim.cleaning import CreamGrid
+    from skingrip_cli.sim.population import simulated_participant
+
+    groups: dict[str, list] = {}
+    t_render, t_seg = [], []
+    for index in range(1, participants + 1):
+        pid = f"P{index:02d}"
+        sp = simulated_participant(pid, index, seed=seed)
+        tone = skin_tone_for(index)
+        for k, (limb, (length_cm, diam_cm)) in enumerate(sorted(sp.limbs.items())):
+            length, diam = length_cm / 100.0, tuple(d / 100.0 for d in diam_cm)
+            texture = seed * 100 + index * 10 + k
+            for e, effector in enumerate(("skingrip", "baseline")):
+                g = CreamGrid(length, 5, [2, 3, 4])
+                before = g.cream.copy()
+                wipe_like(g, effector, np.random.default_rng([seed, index, k, e]))
+                for v, view in enumerate(VIEWS):
+                    fs = texture * 100 + e * 10 + v
+                    t0 = time.perf_counter()
+                    rb = render_view(Scene(length, diam, before, tone, texture), view, 2 * fs)
+                    t1 = time.perf_counter()
+                    ra = render_view(Scene(length, diam, g.cream.copy(), tone, texture), view, 2 * fs + 1)
+                    t2 = time.perf_counter()
+                    sb = segment(rb.image)
+                    t3 = time.perf_counter()
+                    sa = segment(ra.image)
+                    t4 = time.perf_counter()
+                    t_render.append(t2 - t1)  # a cached view (the first render of a view builds it)
+                    t_seg += [t3 - t2, t4 - t3]
+                    groups.setdefault(SKIN_TONES[tone][0], []).append(compare_pair(sb.cream, rb.cream, sa.cream, ra.cream))
+    timing = {"render_ms_median": 1000 * statistics.median(t_render), "segment_ms_median": 1000 * statistics.median(t_seg)}
+    return groups, timing
+
+
+def from_study(study: Path):
+    db = study / "study.db"
+    if not db.is_file():
+        found = sorted(study.glob("*.db")) + sorted(study.glob("*.sqlite"))
+        if not found:
+            raise SystemExit(f"{study}: no study database")
+        db = found[0]
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    con.row_factory = sqlite3.Row
+    rows = con.execute(
+        """SELECT i.id, i.participant, i.slot, i.attempt, i.view, i.phase, i.take, m.source, m.path, m.version,
+                  i.width, i.height
+           FROM images i JOIN masks m ON m.image_id = i.id
+           WHERE m.source IN ('automatic', 'truth')
+           ORDER BY i.participant, i.slot, i.attempt, i.view, i.phase, i.take, m.version"""
+    ).fetchall()
+    newest: dict[tuple, dict] = {}  # (participant, slot, attempt, view, phase) -> newest take's masks
+    takes: dict[tuple, int] = {}
+    for r in rows:
+        key = (r["participant"], r["slot"], r["attempt"], r["view"], r["phase"])
+        if r["take"] < takes.get(key, 0):
+            continue
+        if r["take"] > takes.get(key, 0):
+            takes[key] = r["take"]
+            newest[key] = {}
+        newest[key][r["source"]] = (study / r["path"], (r["height"], r["width"]))  # rows by version: the last wins
+    groups: dict[str, list] = {}
+    for (pid, slot, attempt, view, phase), masks in sorted(newest.items()):
+        if phase != "before":
+            continue
+        after = newest.get((pid, slot, attempt, view, "after"))
+        if not after or not {"automatic", "truth"} <= masks.keys() or not {"automatic", "truth"} <= after.keys():
+            continue
+        m = {src: read_mask(*masks[src]) for src in ("automatic", "truth")}
+        a = {src: read_mask(*after[src]) for src in ("automatic", "truth")}
+        groups.setdefault(pid, []).append(compare_pair(m["automatic"], m["truth"], a["automatic"], a["truth"]))
+    return groups
+
+
+def report(groups: dict[str, list]) -> dict:
+    out = {name: evaluate(pairs).as_dict() for name, pairs in groups.items()}
+    out["overall"] = evaluate([p for pairs in groups.values() for p in pairs]).as_dict()
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--study", type=Path, help="evaluate the masks stored in this study instead")
+    ap.add_argument("--seed", type=int, default=DEMO_SEED, help="the simulated cohort's seed")
+    ap.add_argument("--participants", type=int, default=12)
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    timing = {}
+    if args.study:
+        groups = from_study(args.study)
+        if not groups:
+            print(f"{args.study}: no before/after pairs with both automatic and truth masks", file=sys.stderr)
+            return 1
+    else:
+        groups, timing = simulated(args.seed, args.participants)
+    doc = {"mode": "study" if args.study else "simulated", "groups": report(groups), **timing}
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    print(f"{'group':<10} {'pairs':>5} {'Dice med':>9} {'Dice min':>9} {'err med':>8} {'err worst':>9}  (cleaning % error in points)")
+    for name, s in doc["groups"].items():
+        print(f"{name:<10} {s['pairs']:>5} {s['dice_median']:>9.3f} {s['dice_min']:>9.3f} "
+              f"{s['cleaning_error_median']:>8.2f} {s['cleaning_error_worst']:>9.2f}")
+    for k, v in timing.items():
+        print(f"{k}: {v:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
