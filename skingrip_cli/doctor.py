@@ -410,9 +410,67 @@ def _port_fix(check: Check, study, config) -> Check:
                               "(ls -l /dev/serial/by-id/ shows the stable names)")
 
 
+# ---------------------------------------------------------------- cameras
+
+
+def check_camera(handle) -> Check:
+    """One view's camera (:class:`skingrip_cli.imaging.sources.CameraHandle`): it opened, and a
+    grab delivers frames that are not black, saturated or frozen. Part ``camera top (SOURCE)``."""
+    from skingrip_cli.imaging.camera import CameraError
+
+    part = f"camera {handle.view} ({handle.source_label})"
+    fix = "skingrip devices set --camera {v}=SOURCE records another source".format(v=handle.view)
+    if handle.error is not None:
+        return Check(part, "camera", FAIL, handle.error.problem, fix=fix)
+    try:
+        frame = handle.grab()
+    except CameraError as exc:
+        return Check(part, "camera", FAIL, exc.problem, fix=fix)
+    img = frame.image
+    size = f"{img.shape[1]}x{img.shape[0]}"
+    asked = f"{handle.settings.width}x{handle.settings.height}"
+    rep = frame.reported.get("reported", {})
+    note = ""
+    if handle.source_label.startswith("/dev/") or handle.source_label.isdigit():
+        if size != asked:
+            note = f"; asked for {asked}"
+        refused = [k for k, want in (("auto_exposure", 1.0), ("auto_wb", 0.0), ("autofocus", 0.0))
+                   if rep.get(k) is not None and rep.get(k) != want]
+        if refused:
+            note += f"; reports {', '.join(f'{k} {rep[k]:g}' for k in refused)} (automatic mode not off?)"
+    return Check(part, "camera", PASS, f"delivers {size} frames (mean intensity {float(img.mean()):.0f} of 255, "
+                                       f"not black, saturated or frozen){note}")
+
+
+def camera_checks(study, scene_fn=None, *, open_timeout_ms: int | None = None, read_timeout_ms: int | None = None) -> list[Check]:
+    """A check per view of the study's rig's cameras (:func:`skingrip_cli.imaging.sources.open_cameras`):
+    the simulated cameras on sim, their MJPEG streams read through OpenCV on emulated, the
+    study's configured cameras on hardware (none configured: one skipped check naming
+    ``skingrip devices set --camera``; some views only: a failed one). ``scene_fn`` defaults to a
+    neutral scene."""
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.imaging.sources import open_cameras
+
+    from skingrip_cli.study.devices import CAMERA_FIX, camera_config
+
+    if study.rig == "hardware" and not camera_config(study):
+        # not a failure of the rig (its ports and robot may be fine), but no images can be taken
+        # until they are set: the trial refuses then, naming the same command
+        return [Check("cameras", "camera", SKIP,
+                      f"no cameras set in this study, so no images can be taken yet; set them with "
+                      f"skingrip --study {study.root} {CAMERA_FIX[len('skingrip '):]}",
+                      fix=f"skingrip --study {study.root} {CAMERA_FIX[len('skingrip '):]}")]
+    try:
+        with open_cameras(study, scene_fn, open_timeout_ms=open_timeout_ms, read_timeout_ms=read_timeout_ms) as cams:
+            return [check_camera(h) for h in cams.values()]
+    except UsageError as exc:  # some views set, others not
+        return [Check("cameras", "camera", FAIL, str(exc), fix=f"skingrip --study {study.root} {CAMERA_FIX[len('skingrip '):]}")]
+
+
 def doctor_for_study(study, *, sensor_seconds: float = 2.0, check_robot_too: bool = True,
                      by_id_dir: str | Path = "/dev/serial/by-id", sysfs_root: str | Path = "/sys",
-                     robot_factory: Callable[[], object] | None = None) -> list[Check]:
+                     robot_factory: Callable[[], object] | None = None, cameras: bool = True,
+                     scene_fn=None) -> list[Check]:
     """Every check for the study's rig, for each effector its protocol uses.
 
     ``hardware``: the study's devices (:func:`skingrip_cli.study.devices.device_config`: the ports
@@ -420,7 +478,17 @@ def doctor_for_study(study, *, sensor_seconds: float = 2.0, check_robot_too: boo
     stable names in ``by_id_dir``, and the real Stretch (or ``robot_factory``). ``emulated``: the emulators are started
     on pseudo-terminals and checked through the real drivers, as the trials will use them (the
     robot is the stand-in behind the real adapter). ``sim``: nothing physical to check.
+    Then (``cameras``) a check per camera view (:func:`camera_checks`; ``scene_fn`` what the
+    simulated cameras photograph, a neutral scene by default).
     """
+    checks = _doctor_rig(study, sensor_seconds=sensor_seconds, check_robot_too=check_robot_too, by_id_dir=by_id_dir,
+                         sysfs_root=sysfs_root, robot_factory=robot_factory)
+    if cameras:
+        checks += camera_checks(study, scene_fn)
+    return checks
+
+
+def _doctor_rig(study, *, sensor_seconds, check_robot_too, by_id_dir, sysfs_root, robot_factory) -> list[Check]:
     from skingrip_cli.profiles import load_profile, load_robot_profile
 
     if study.rig == "sim":

@@ -331,3 +331,56 @@ def test_permission_failure_gives_the_dialout_group_and_a_udev_rule():
         assert 'ATTRS{idVendor}=="1a86", ATTRS{idProduct}=="7523"' in nano and 'ATTRS{idVendor}=="0403", ATTRS{idProduct}=="6001"' in nano
     finally:
         shutil.rmtree(d)
+
+
+# ---------------------------------------------------------------- cameras
+
+
+def test_doctor_checks_each_simulated_camera(tmp_path):
+    from conftest import PILOT_PROTOCOL
+    from skingrip_cli.protocol import load_protocol
+    from skingrip_cli.study.study import init_study
+
+    s = init_study(tmp_path / "sim", load_protocol(PILOT_PROTOCOL), rig="sim", seed=4)
+    try:
+        checks = doctor_for_study(s)
+    finally:
+        s.close()
+    cams = [c for c in checks if c.name == "camera"]
+    assert [c.part for c in cams] == ["camera top (sim:top)", "camera side (sim:side)", "camera bottom (sim:bottom)"]
+    assert all(c.status == PASS and "not black, saturated or frozen" in c.detail for c in cams), cams
+    assert all_passed(checks)
+
+
+def test_doctor_reports_a_failing_camera_by_view(hw_study):
+    import numpy as np
+
+    from skingrip_cli.doctor import camera_checks
+    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.imaging.mjpeg import MjpegServer
+    from skingrip_cli.study.devices import set_cameras
+
+    missing = camera_checks(hw_study)  # none set: skipped (no images yet), naming the command
+    assert len(missing) == 1 and missing[0].status == SKIP and missing[0].part == "cameras"
+    assert "devices set --camera top=SOURCE" in missing[0].detail and "devices set --camera top=SOURCE" in missing[0].fix
+    set_cameras(hw_study, {"top": "0"})
+    partly = camera_checks(hw_study)  # some views only: failed, naming the rest
+    assert [c.status for c in partly] == [FAIL] and "for side, bottom" in partly[0].detail
+
+    rng = np.random.default_rng(0)
+    frame = lambda: np.clip(110 + rng.normal(0, 5, (48, 64, 3)), 0, 255).astype(np.uint8)  # noqa: E731
+    with MjpegServer({"top": frame, "side": frame}) as server:
+        server.set_fault("side", "frozen")
+        dead = f"http://127.0.0.1:{server.port}/bottom.mjpg"
+        set_cameras(hw_study, {"top": server.url("top"), "side": server.url("side"), "bottom": dead},
+                    CameraSettings(warmup_frames=3))
+        checks = camera_checks(hw_study, open_timeout_ms=1500, read_timeout_ms=1500)
+    by_part = {c.part: c for c in checks}
+    assert list(by_part) == [f"camera top ({server.url('top')})", f"camera side ({server.url('side')})", f"camera bottom ({dead})"]
+    top, side, bottom = checks
+    assert top.status == PASS and "delivers 64x48 frames" in top.detail
+    assert side.status == FAIL and side.detail.startswith("the image is frozen") and "--camera side=SOURCE" in side.fix
+    assert bottom.status == FAIL and bottom.detail.startswith("the stream does not open")
+    from skingrip_cli.doctor import DoctorFailed
+
+    assert "camera side" in str(DoctorFailed(checks)) and "camera bottom" in str(DoctorFailed(checks))

@@ -73,6 +73,8 @@ class MjpegServer:
         self._server = None
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
+        self._active = 0  # streams being served now
+        self._idle = threading.Condition()
         self.port: int | None = None
 
     # ------------------------------------------------------------ lifecycle
@@ -97,9 +99,13 @@ class MjpegServer:
             return
         self._stopping.set()  # open streams end at their next frame
         self._server.shutdown()
-        self._server.server_close()
         if self._thread is not None:
             self._thread.join(timeout=5)
+        # wait for the streams' threads to leave OpenCV (a daemon thread still rendering or encoding
+        # when the interpreter exits aborts the process from OpenCV's C++ runtime)
+        with self._idle:
+            self._idle.wait_for(lambda: self._active == 0, timeout=5)
+        self._server.server_close()
         self._server = None
         self._thread = None
 
@@ -167,6 +173,16 @@ class MjpegServer:
             return data
 
     def _stream(self, view: str):
+        with self._idle:
+            self._active += 1
+        try:
+            yield from self._frames(view)
+        finally:
+            with self._idle:
+                self._active -= 1
+                self._idle.notify_all()
+
+    def _frames(self, view: str):
         period = 1.0 / self.fps if self.fps > 0 else 0.0
         next_t = time.monotonic()
         while not self._stopping.is_set():
