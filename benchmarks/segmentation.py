@@ -75,12 +75,11 @@ def simulated(seed: int, participants: int = 12):
 
 
 def from_study(study: Path):
-    db = study / "study.db"
+    from skingrip_cli.study.study import DB_FILE
+
+    db = study / DB_FILE
     if not db.is_file():
-        found = sorted(study.glob("*.db")) + sorted(study.glob("*.sqlite"))
-        if not found:
-            raise SystemExit(f"{study}: no study database")
-        db = found[0]
+        raise SystemExit(f"{study}: no study database ({DB_FILE})")
     con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
     con.row_factory = sqlite3.Row
     rows = con.execute(
