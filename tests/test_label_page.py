@@ -60,6 +60,10 @@ def saved(page, n):
     page.wait_for_selector(f"body[data-saves='{n}']", state="attached", timeout=10_000)
 
 
+def shown(page, index):
+    page.wait_for_selector(f"body[data-pair='{index}']", state="attached", timeout=10_000)
+
+
 def to_screen(page, phase):
     box = page.locator(f"#canvas-{phase}").bounding_box()
     sx, sy = box["width"] / W, box["height"] / H
@@ -152,15 +156,18 @@ def test_review_page_tools_save_and_second_reviewer(istudy, browser):
 
         # the other pairs, saved as they are
         page.keyboard.press("n")
+        shown(page, 1)
         assert "pair 2 of 3" in page.text_content("#pair-title")
         page.keyboard.press("s")
         saved(page, 3)
         page.keyboard.press("ArrowRight")
+        shown(page, 2)
         page.keyboard.press("s")
         saved(page, 4)
         assert page.text_content("#progress") == "6 of 6 images reviewed"
         page.keyboard.press("ArrowLeft")
         page.keyboard.press("ArrowLeft")
+        shown(page, 0)
         assert "pair 1 of 3" in page.text_content("#pair-title")
         page.keyboard.press("]")
         assert page.text_content("#size") == str(RADIUS + 2)
@@ -177,17 +184,31 @@ def test_review_page_tools_save_and_second_reviewer(istudy, browser):
         stroke(page, "after", 40, 30, 120, 30)
         page.keyboard.press("s")
         saved(page, 1)
-        for k in (2, 3):
-            page.keyboard.press("n")
-            page.keyboard.press("s")
-            saved(page, k)
+        page.keyboard.press("n")  # side view: a polygon closed by a double-click
+        shown(page, 1)
+        page.keyboard.press("p")
+        at = to_screen(page, "after")
+        for x, y in ((230, 190), (300, 190), (300, 230)):
+            page.mouse.click(*at(x, y))
+        page.mouse.dblclick(*at(230, 230))
+        page.keyboard.press("s")
+        saved(page, 2)
+        page.keyboard.press("n")
+        shown(page, 2)
+        page.keyboard.press("s")
+        saved(page, 3)
         assert page.text_content("#progress") == "6 of 6 images reviewed"
         assert errors == []
         page.close()
     with open_study(istudy) as s:
+        side_auto = IS.latest_mask(s, IS.image_by_name(s, name_of("side", "after")).id, "automatic")
+        side_bob = IS.latest_mask(s, side_auto.image_id, "reviewed", "bob")
+        assert abs(side_bob.cream_px - side_auto.cream_px - 70 * 40) < 150, side_bob.cream_px - side_auto.cream_px
+        assert IS.load_mask(s, side_bob)[210, 265]
         doc = agreement_summary(s)
     pair = next(p for p in doc["pairs"] if (p["a"], p["b"]) == ("alice", "bob"))
     assert pair["dice"]["n"] == 6 and 0 < pair["dice"]["min"] < 0.99 and pair["dice"]["median"] == 1.0
+    assert sorted(d["dice"] < 1 for d in pair["dice"]["per_image"]) == [False] * 4 + [True] * 2
     assert pair["icc"]["n"] == 3 and isinstance(pair["icc"]["value"], float)
     assert Path(SCREENSHOT).stat().st_size > 10_000
 

@@ -20,7 +20,8 @@ from typing import Annotated, Optional
 import typer
 
 label_app = typer.Typer(
-    help="Review cream masks in a local page, import labels, reviewer agreement.",
+    help="skingrip label --reviewer NAME serves the review page of the study's cream masks until Ctrl-C; "
+         "label import brings in labelme/COCO labels; label agreement compares reviewers.",
     invoke_without_command=True,
     no_args_is_help=False,
 )

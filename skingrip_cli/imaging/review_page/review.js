@@ -336,11 +336,14 @@ async function showPair() {
     const e = editorFor(doc);
     box.appendChild(e.canvas);
     fitCanvas(e, box);
+  }
+  for (const e of currentEditors()) {
     try {
       await e.ready;
     } catch (err) {
       setStatus(String(err.message || err), true);
     }
+    if (ui.pairs[ui.index] !== p) return; // moved on meanwhile
     showInfo(e);
     e.render();
   }
