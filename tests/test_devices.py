@@ -217,3 +217,79 @@ def test_an_older_study_gains_the_devices_table(tmp_path):
         assert {"effector", "version", "capacitance_port", "motor_port", "set_at"} <= set(cols)
     finally:
         conn.close()
+
+
+# ---------------------------------------------------------------- cameras
+
+
+def test_cameras_set_then_show_round_trip(hw, exe, ports):
+    r = exe("--study", hw, "devices", "set", "--camera", "top=0", "--camera", "side=/dev/video2",
+            "--camera", "bottom=http://10.0.0.5/video.mjpg", "--camera-exposure", "200", "--camera-size", "1920x1080")
+    assert r.code == 0, r.output
+    assert "top camera 0 (1920x1080, exposure 200" in r.out and "warning" not in r.err
+    cams = show(exe, hw)["cameras"]
+    assert {v: c["source"] for v, c in cams.items()} == {"top": "0", "side": "/dev/video2", "bottom": "http://10.0.0.5/video.mjpg"}
+    assert cams["top"]["settings"] == {"width": 1920, "height": 1080, "exposure": 200.0, "white_balance_k": 4600,
+                                       "focus": 30.0, "warmup_frames": 5}
+    assert all(c["version"] == 1 and c["set_at"] for c in cams.values())
+    # settings alone apply to every camera; a port with a camera in one command; each change a new version
+    cap, _ = ports
+    assert exe("--study", hw, "devices", "set", "--camera-focus", "12").code == 0
+    r = exe("--study", hw, "devices", "set", "--capacitance-port", cap, "--camera", "side=/dev/video4")
+    assert r.code == 0, r.output
+    assert cap in r.out and "side camera /dev/video4" in r.out
+    doc = show(exe, hw)
+    assert doc["effectors"]["skingrip"]["capacitance_port"] == cap
+    assert doc["cameras"]["side"]["source"] == "/dev/video4" and doc["cameras"]["side"]["version"] == 3
+    assert doc["cameras"]["top"]["settings"]["focus"] == 12.0 and doc["cameras"]["top"]["version"] == 2
+    rows = db_rows(hw, "SELECT view, version, source FROM cameras ORDER BY id")
+    assert rows[:3] == [("top", 1, "0"), ("side", 1, "/dev/video2"), ("bottom", 1, "http://10.0.0.5/video.mjpg")]
+    assert len(rows) == 7 and rows[-1] == ("side", 3, "/dev/video4")
+    text = exe("--study", hw, "devices", "show")
+    assert text.code == 0 and "top camera 0 (1920x1080" in text.out and "side camera /dev/video4" in text.out
+
+
+def test_camera_library_api(hw):
+    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.study.devices import camera_config, set_cameras
+
+    with open_study(hw) as s:
+        assert camera_config(s) == {}
+        got = set_cameras(s, {"bottom": "rtsp://cam/stream", "top": "1"}, None)
+        assert list(got) == ["top", "bottom"]  # view order
+        assert got["top"].source == "1" and got["top"].settings == CameraSettings() and got["top"].version == 1
+        set_cameras(s, {"top": "1"}, None)  # the same again: no new version
+        assert s.conn.execute("SELECT COUNT(*) FROM cameras").fetchone()[0] == 2
+        got = set_cameras(s, {}, {"white_balance_k": 5000})
+        assert got["top"].settings == CameraSettings(white_balance_k=5000) == got["bottom"].settings
+        assert got["top"].version == got["bottom"].version == 2
+        got = set_cameras(s, {"side": "/dev/video0"}, CameraSettings(640, 480))
+        assert got["side"].settings == CameraSettings(640, 480) and got["top"].version == 2
+        with pytest.raises(UsageError, match="cannot share one source"):
+            set_cameras(s, {"side": "1"}, None)  # top's
+        assert camera_config(s)["side"].source == "/dev/video0"
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--camera", "top=foo"], "the top camera's source 'foo' is not a device index (0), a /dev path"),
+        (["--camera", "top="], "the top camera's source is empty"),
+        (["--camera", "left=0"], "unknown camera view 'left'"),
+        (["--camera", "top"], "give VIEW=SOURCE"),
+        (["--camera", "top=0", "--camera", "side=0"], "the top and side cameras cannot share one source (0)"),
+        (["--camera", "top=0", "--camera-size", "big"], "--camera-size 'big': give WIDTHxHEIGHT"),
+        (["--camera", "top=0", "--camera-exposure", "-5"], "exposure -5.0 must be a number >= 0"),
+        (["--camera-exposure", "100"], "no camera is set in this study"),
+        (["--capacitance-port", "/dev/ttyUSB5", "--camera", "top=bad"], "the top camera's source 'bad'"),  # the port is not stored either
+    ],
+)
+def test_camera_refusals_exit_2_and_write_nothing(hw, exe, args, message):
+    before = snapshot(hw)
+    r = exe("--study", hw, "devices", "set", *args)
+    assert r.code == 2, r.output
+    assert message in r.err
+    assert r.err.startswith("error: ") and len(r.err.strip().splitlines()) == 1 and "Traceback" not in r.err
+    assert r.out == ""
+    assert snapshot(hw) == before
+    assert db_rows(hw, "SELECT COUNT(*) FROM cameras") == [(0,)] and db_rows(hw, "SELECT COUNT(*) FROM devices") == [(0,)]
