@@ -9,7 +9,6 @@ import time
 import urllib.error
 import urllib.request
 
-import cv2
 import numpy as np
 import pytest
 
