@@ -29,6 +29,7 @@ from very light to very dark.
 from __future__ import annotations
 
 import math
+import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Callable
@@ -319,25 +320,59 @@ def cream_coverage(scene: Scene, view: str) -> np.ndarray:
     return np.where(m.limb, c, 0.0).astype(np.float32)
 
 
-def render_view(scene: Scene, view: str, frame_seed: int) -> Rendered:
-    """One frame of ``view``'s camera: the image and its true visible cream and limb masks."""
+_bases: "OrderedDict[tuple, tuple]" = OrderedDict()
+_NOISE_SLACK = 1 << 16
+_noise_bank: dict[int, np.ndarray] = {}
+
+
+def _noise(shape: tuple[int, ...], offset: int) -> np.ndarray:
+    """Sensor noise (Gaussian, NOISE_SD) for one frame: a window, starting at ``offset``, into a
+    bank drawn once from a fixed seed. Consecutive frames take different windows, so no two
+    frames are identical, at a fraction of the cost of drawing ~1M normals per frame."""
+    n = int(np.prod(shape))
+    bank = _noise_bank.get(n)
+    if bank is None:
+        bank = np.random.default_rng(np.random.SeedSequence([2024, 14])).standard_normal(n + _NOISE_SLACK, dtype=np.float32)
+        bank *= NOISE_SD
+        _noise_bank.clear()
+        _noise_bank[n] = bank
+    return bank[offset:offset + n].reshape(shape)
+
+
+def _base(scene: Scene, view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The frame before its per-frame light and noise: the blurred image and the true cream and
+    limb masks. A Scene is a snapshot, so this is kept per scene object (a camera reading the same
+    scene over and over, as the warm-up frames and a stream do, renders it once)."""
+    key = (id(scene), view)
+    got = _bases.get(key)
+    if got is not None and got[0]() is scene:
+        _bases.move_to_end(key)
+        return got[1]
     m = _model(scene, view)
     c = cream_coverage(scene, view)
     cream = m.limb & (m.n < c)
-    img = np.where(cream[..., None], m.cream, m.skin)
+    img = np.where(cream[..., None], m.cream, m.skin).astype(np.float32)
+    # the blur is linear and the light's gains act per channel, so blurring first is the same image
+    value = (cv2.GaussianBlur(img, (0, 0), BLUR_SIGMA), cream, m.limb)
+    _bases[key] = (weakref.ref(scene), value)
+    while len(_bases) > _CACHE_SIZE:
+        _bases.popitem(last=False)
+    return value
+
+
+def render_view(scene: Scene, view: str, frame_seed: int) -> Rendered:
+    """One frame of ``view``'s camera: the image and its true visible cream and limb masks."""
+    blurred, cream, limb = _base(scene, view)
     rng = np.random.default_rng(np.random.SeedSequence([int(frame_seed), 13]))
     gain = 1.0 + GAIN_SD * rng.standard_normal()
     temp = TEMP_SD * rng.standard_normal()
     # in sRGB a linear gain g is about g ** (1 / 2.2)
     gains = np.array([(1 - temp), 1.0, (1 + temp)], np.float32) * gain  # BGR: warmer = more red, less blue
-    img = img * np.power(gains, 1 / 2.2)[None, None, :]
-    img = cv2.GaussianBlur(img, (0, 0), BLUR_SIGMA)
-    noise = np.empty(img.shape, np.float32)
-    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))  # cv2's RNG is per thread: seed it from the frame
-    cv2.randn(noise, 0.0, NOISE_SD)
-    img += noise
-    out = np.clip(img + 0.5, 0, 255).astype(np.uint8)
-    return Rendered(out, cream, m.limb.copy())
+    img = blurred * np.power(gains, 1 / 2.2).astype(np.float32)[None, None, :]
+    img += _noise(img.shape, int(rng.integers(0, _NOISE_SLACK)))
+    img += 0.5
+    np.clip(img, 0, 255, out=img)
+    return Rendered(img.astype(np.uint8), cream.copy(), limb.copy())
 
 
 class SimCamera:

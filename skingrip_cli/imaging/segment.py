@@ -30,6 +30,9 @@ MIN_SEPARATION = 0.012  # warmth between the skin and cream classes' medians for
 SEPARATION_SHARE = 0.3  # ... and at least this share of the skin's warmth
 CREAM_NOT_DARKER = 0.75  # the cream class's brightness at least this share of the skin's
 NEUTRAL_WARMTH = 0.012  # a one-class limb below this warmth is all cream
+TAIL_GAP = 0.010  # a one-class limb: pixels this much less warm than its median may be cream
+TAIL_SDS = 5.0  # ... and at least this many of the skin's own SDs less warm
+TAIL_MIN_BLOB = 40  # px: ... in patches at least this large (cream left behind, not the skin's noise)
 LOCAL_SIGMA = 6.0  # px: the neighbourhood of the local class means
 MIN_CREAM_BLOB = 6  # px: smaller cream specks are noise
 
@@ -138,8 +141,19 @@ def _cream_on(img: np.ndarray, limb: np.ndarray) -> np.ndarray:
         # cream is the brightest thing on a limb: a 'cream' class darker than the skin is shading
         two = float(np.median(bright[cand])) >= CREAM_NOT_DARKER * float(np.median(bright[inner_b & ~cand]))
     if not two:
-        cand = inner_b if float(np.median(vals)) < NEUTRAL_WARMTH else np.zeros_like(inner_b)
-    else:
+        skin_med = float(np.median(vals))
+        if skin_med < NEUTRAL_WARMTH:
+            cand = inner_b
+        else:
+            # a little cream on a mostly clean limb: too few pixels for two classes, but cream is
+            # still neutral, at least TAIL_GAP less warm than the skin (the lightest tone's gap
+            # is ~0.02) and not darker than the skin
+            spread = 1.4826 * float(np.median(np.abs(vals - skin_med)))  # the skin's own noise (robust SD)
+            gap = max(TAIL_GAP, TAIL_SDS * spread)
+            cand = inner_b & (warmth < skin_med - gap) & (bright >= CREAM_NOT_DARKER * float(np.median(bright[inner_b])))
+            cand = _drop_small(cand.astype(np.uint8) * 255, TAIL_MIN_BLOB) > 0
+            two = bool(np.any(cand))
+    if two:
         # 2) where the edges are, from a linear feature (a pixel half cream, half skin lands half
         # way, unlike a ratio, which the brighter half dominates): whiteness 11 B - 10 R, over the
         # local shading (the brightness of the skin around the pixel), against the levels of the
