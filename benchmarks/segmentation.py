@@ -89,6 +89,7 @@ def from_study(study: Path):
            WHERE m.source IN ('automatic', 'truth')
            ORDER BY i.participant, i.slot, i.attempt, i.view, i.phase, i.take, m.version"""
     ).fetchall()
+    tone_of = _tones(study)
     newest: dict[tuple, dict] = {}  # (participant, slot, attempt, view, phase) -> newest take's masks
     takes: dict[tuple, int] = {}
     for r in rows:
@@ -108,8 +109,19 @@ def from_study(study: Path):
             continue
         m = {src: read_mask(*masks[src]) for src in ("automatic", "truth")}
         a = {src: read_mask(*after[src]) for src in ("automatic", "truth")}
-        groups.setdefault(pid, []).append(compare_pair(m["automatic"], m["truth"], a["automatic"], a["truth"]))
+        groups.setdefault(tone_of.get(pid, pid), []).append(compare_pair(m["automatic"], m["truth"], a["automatic"], a["truth"]))
     return groups
+
+
+def _tones(study: Path) -> dict[str, str]:
+    """Each simulated participant's skin tone (the sim's cameras render participant k in tone
+    skin_tone_for(k))."""
+    from skingrip_cli.imaging.scene import SKIN_TONES, skin_tone_for
+    from skingrip_cli.study.study import open_study
+
+    with open_study(study) as s:
+        ids = s.protocol.participants.ids()
+    return {pid: SKIN_TONES[skin_tone_for(k)][0] for k, pid in enumerate(ids, start=1)}
 
 
 def report(groups: dict[str, list]) -> dict:

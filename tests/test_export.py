@@ -19,7 +19,7 @@ from skingrip_cli.errors import UsageError
 from skingrip_cli.export import export_study
 from skingrip_cli.study.study import open_study
 
-TABLES = ["participants", "trials", "likert", "preferences", "calibrations", "registrations", "events", "cleaning_scores"]
+TABLES = ["participants", "trials", "likert", "preferences", "calibrations", "registrations", "events", "cleaning_scores", "images", "masks"]
 
 
 @pytest.fixture(scope="module")

@@ -63,3 +63,26 @@ def test_the_before_and_after_figure_is_drawn(demo):
     assert img is not None and img.shape[0] > 600 and img.shape[1] > 800
     summary = json.loads((demo / "summary" / "summary.json").read_text())
     assert any(f["file"] == "figures/cleaning_images.png" and "Fig. 4b" in f["title"] for f in summary["figures"])
+
+
+def test_the_automatic_masks_match_the_simulated_truth(demo):
+    """On the sim rig the true cream is known: per image Dice, per view the cleaning % error."""
+    import numpy as np
+
+    from skingrip_cli.imaging.quality import dice
+
+    masks = _csv(demo / "masks.csv")
+    by_image = {}
+    for m in masks:
+        by_image.setdefault(m["image"], {})[m["source"]] = (cv2.imread(str(demo / m["mask"]), cv2.IMREAD_GRAYSCALE) > 127)
+    dices = [dice(d["automatic"], d["truth"]) for d in by_image.values()]
+    assert np.median(dices) >= 0.95
+    errors = []
+    for im in _csv(demo / "images.csv"):
+        if im["when"] != "before":
+            continue
+        before = by_image[im["image"]]
+        after = by_image[im["image"].replace("_before", "_after")]
+        pct = {k: (before[k].sum() - after[k].sum()) / before[k].sum() * 100 for k in ("automatic", "truth")}
+        errors.append(abs(pct["automatic"] - pct["truth"]))
+    assert len(errors) == 24 and np.median(errors) <= 2.0 and max(errors) <= 5.0, sorted(errors)
