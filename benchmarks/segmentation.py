@@ -58,7 +58,6 @@ def simulated(seed: int, participants: int = 12):
                 wipe_like(g, effector, np.random.default_rng([seed, index, k, e]))
                 for v, view in enumerate(VIEWS):
                     fs = texture * 100 + e * 10 + v
-                    t0 = time.perf_counter()
                     rb = render_view(Scene(length, diam, before, tone, texture), view, 2 * fs)
                     t1 = time.perf_counter()
                     ra = render_view(Scene(length, diam, g.cream.copy(), tone, texture), view, 2 * fs + 1)

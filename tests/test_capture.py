@@ -13,7 +13,7 @@ import pytest
 from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.errors import UsageError
 from skingrip_cli.imaging import store as IS
-from skingrip_cli.imaging.capture import capture, outstanding
+from skingrip_cli.imaging.capture import outstanding
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
 from skingrip_cli.sim.participant import enroll_simulated
@@ -114,15 +114,20 @@ def test_bad_capture_requests_exit_2_with_nothing_stored(sim_study, cli, args, m
     assert not (sim_study / "images").exists()
 
 
-def test_a_camera_that_fails_is_named_and_the_other_views_are_kept(tmp_path, cli):
-    """On the hardware rig: two cameras stream (MJPEG, read through OpenCV), the bottom one is dead."""
-    from skingrip_cli.imaging.mjpeg import MjpegServer
+def _hardware_study(tmp_path):
     from skingrip_cli.study import participants as P
 
     root = tmp_path / "hw"
     with init_study(root, load_protocol(protocol_path("pilot")), rig="hardware", seed=2) as s:
         P.enroll(s, "P01", P.validate_demographics(30, "f", 70, 170),
                  [P.validate_limb(s, "arm", 50, "6,7,8,9,10"), P.validate_limb(s, "leg", 40, "8,9,10,11,11")])
+    return root
+
+
+def _streams():
+    """Three network cameras of a plain scene (MJPEG on 127.0.0.1), read through OpenCV."""
+    from skingrip_cli.imaging.mjpeg import MjpegServer
+
     rng = np.random.default_rng(1)
 
     def frame():
@@ -130,11 +135,21 @@ def test_a_camera_that_fails_is_named_and_the_other_views_are_kept(tmp_path, cli
         cv2.rectangle(img, (40, 90), (280, 150), (150, 170, 200), -1)
         return np.clip(img + rng.normal(0, 3, img.shape), 0, 255).astype(np.uint8)
 
-    with MjpegServer({"top": frame, "side": frame, "bottom": frame}) as server:
+    return MjpegServer({"top": frame, "side": frame, "bottom": frame})
+
+
+def _set_cameras(cli, root, server):
+    r = cli("--study", root, "devices", "set", "--camera", f"top={server.url('top')}", "--camera", f"side={server.url('side')}",
+            "--camera", f"bottom={server.url('bottom')}", "--camera-size", "320x240")
+    assert r.code == 0, r.output
+
+
+def test_a_camera_that_fails_is_named_and_the_other_views_are_kept(tmp_path, cli):
+    """On the hardware rig: two cameras stream (MJPEG, read through OpenCV), the bottom one is dead."""
+    root = _hardware_study(tmp_path)
+    with _streams() as server:
         server.set_fault("bottom", "dead")
-        r = cli("--study", root, "devices", "set", "--camera", f"top={server.url('top')}", "--camera", f"side={server.url('side')}",
-                "--camera", f"bottom={server.url('bottom')}", "--camera-size", "320x240")
-        assert r.code == 0, r.output
+        _set_cameras(cli, root, server)
         r = cli("--study", root, "capture", "--participant", "P01", "--slot", "1", "--when", "before")
     assert r.code == 1
     assert "bottom NO IMAGE" in r.out and "bottom" in r.out.split("NO IMAGE:")[1]
@@ -143,6 +158,31 @@ def test_a_camera_that_fails_is_named_and_the_other_views_are_kept(tmp_path, cli
         got = IS.current_images(s, "P01", 1, 1)
         assert sorted(i.view for i in got) == ["side", "top"]
         assert all(i.camera_source.startswith("http://127.0.0.1:") and i.width == 320 for i in got)
+
+
+def test_at_the_terminal_a_failed_camera_is_retaken_or_gone_without_only_when_the_operator_says(tmp_path, cli, monkeypatch, capsys):
+    from skingrip_cli.cli.capture import take_images
+    from skingrip_cli.errors import OperatorAbort
+
+    root = _hardware_study(tmp_path)
+    asked = []
+    answers = iter(["r", "y", "q"])
+    monkeypatch.setattr("builtins.input", lambda prompt="": asked.append(prompt) or next(answers))
+    with _streams() as server:
+        server.set_fault("bottom", "black")
+        _set_cameras(cli, root, server)
+        with open_study(root) as s:
+            report = take_images(s, "P01", 1, "before", True)  # r: the bottom view again (still black), then y
+            assert list(report.failed) == ["bottom"] and "black" in report.failed["bottom"]
+            with pytest.raises(OperatorAbort, match="the bottom camera gave no image"):
+                take_images(s, "P01", 1, "before", True)  # q: the operator stops
+            takes = s.conn.execute("SELECT view, COUNT(*) FROM images GROUP BY view ORDER BY view").fetchall()
+    assert asked[0] == "The bottom camera gave no image. [r = retake bottom, y = go on without the bottom view, q = stop] "
+    assert len(asked) == 3
+    # the retake asked for the bottom view only; the second call took top and side again (take 2)
+    assert [tuple(t) for t in takes] == [("side", 2), ("top", 2)]
+    out = capsys.readouterr().out
+    assert out.count("bottom NO IMAGE") == 3
 
 
 def test_on_the_emulated_rig_the_images_come_through_opencv_from_an_mjpeg_stream(tmp_path, cli):

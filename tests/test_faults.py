@@ -97,7 +97,7 @@ def test_fault_drill_ends_in_a_safe_stop(tmp_path, capsys, opened, rig, effector
     profile = load_profile(effector)
     dt = 1.0 / profile.control.rate_hz
 
-    code, out, err = cli(capsys, "--study", root, "run-trial", "--participant", pid, "--next", "--inject", f"{fault}@{AT_S:g}")
+    code, out, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", pid, "--next", "--inject", f"{fault}@{AT_S:g}")
 
     assert code == (130 if fault in OPERATOR else 1), err
     assert "ABORTED" in err and REASON[fault] in err
@@ -138,7 +138,7 @@ def test_fault_drill_ends_in_a_safe_stop(tmp_path, capsys, opened, rig, effector
         assert report["open_fingers"] == "ok"
 
     # the slot runs again as attempt 2 and completes
-    code, out, err = cli(capsys, "--study", root, "run-trial", "--participant", pid, "--next")
+    code, out, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", pid, "--next")
     assert code == 0, err
     assert f"Slot {slot} attempt 2 completed" in out
     again = attempts(root, slot, pid)
@@ -159,7 +159,7 @@ def test_faults_in_other_phases_stop_within_3_ticks(tmp_path, capsys, opened, fa
     root = make_study(tmp_path / "study")
     opened.clear()
     slot = slot_of(root, "skingrip")
-    code, _, err = cli(capsys, "--study", root, "run-trial", "--participant", "P01", "--slot", slot, "--inject", f"{fault}@{at_s:g}")
+    code, _, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--slot", slot, "--inject", f"{fault}@{at_s:g}")
     assert code == (130 if fault in OPERATOR else 1), err
     [att] = attempts(root, slot)
     assert att["status"] == "aborted" and REASON[fault] in att["abort_reason"]
@@ -175,7 +175,7 @@ def test_faults_in_other_phases_stop_within_3_ticks(tmp_path, capsys, opened, fa
 def test_two_drills_in_one_trial_the_first_one_stops_it(tmp_path, capsys, opened):
     root = make_study(tmp_path / "study")
     slot = slot_of(root, "skingrip")
-    code, _, err = cli(capsys, "--study", root, "run-trial", "--participant", "P01", "--slot", slot,
+    code, _, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--slot", slot,
                        "--inject", "motor-crc@12", "--inject", "sensor-disconnect@9.5")
     assert code == 1
     [att] = attempts(root, slot)
@@ -188,7 +188,7 @@ def test_two_drills_in_one_trial_the_first_one_stops_it(tmp_path, capsys, opened
 def test_a_drill_after_the_trial_ends_is_reported_and_the_trial_completes(tmp_path, capsys, opened):
     root = make_study(tmp_path / "study")
     slot = slot_of(root, "skingrip")
-    code, out, err = cli(capsys, "--study", root, "run-trial", "--participant", "P01", "--slot", slot, "--inject", "runstop@900")
+    code, out, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--slot", slot, "--inject", "runstop@900")
     assert code == 0
     assert "never fired" in err and "runstop@900" in err
     [att] = attempts(root, slot)
@@ -217,7 +217,7 @@ def _nothing_written(root):
 ])
 def test_malformed_or_unknown_drills_are_refused(tmp_path, capsys, spec, message):
     root = make_study(tmp_path / "study")
-    code, out, err = cli(capsys, "--study", root, "run-trial", "--participant", "P01", "--next", "--inject", spec)
+    code, out, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--next", "--inject", spec)
     assert code == 2
     assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     _nothing_written(root)
@@ -225,7 +225,7 @@ def test_malformed_or_unknown_drills_are_refused(tmp_path, capsys, spec, message
 
 def test_motor_drills_are_refused_for_the_baseline(tmp_path, capsys):
     root = make_study(tmp_path / "study")
-    code, _, err = cli(capsys, "--study", root, "run-trial", "--participant", "P01", "--slot", slot_of(root, "baseline"),
+    code, _, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--slot", slot_of(root, "baseline"),
                        "--inject", "motor-overload@3")
     assert code == 2 and "no tendon motors" in err
     _nothing_written(root)
@@ -233,7 +233,7 @@ def test_motor_drills_are_refused_for_the_baseline(tmp_path, capsys):
 
 def test_drills_are_refused_on_the_hardware_rig(tmp_path, capsys):
     root = make_study(tmp_path / "study", rig="hardware", calibrate=False)
-    code, _, err = cli(capsys, "--study", root, "run-trial", "--participant", "P01", "--next", "--inject", "runstop@3")
+    code, _, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--next", "--inject", "runstop@3")
     assert code == 2 and "hardware" in err and len(err.strip().splitlines()) == 1
     _nothing_written(root)
     # the library refuses too, whoever calls it

@@ -267,7 +267,7 @@ def test_the_abort_key_in_a_real_terminal(tmp_path, key, name):
     import pexpect
 
     root = make_study(tmp_path / "study")
-    program, *args = skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--next", "--realtime")
+    program, *args = skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--next", "--realtime", "--no-images")
     child = pexpect.spawn(program, args, env=dict(os.environ, TERM="xterm"), timeout=30, encoding="utf-8", dimensions=(40, 100))
     try:
         child.expect("approach")  # the live view is up; the trial is running

@@ -155,12 +155,11 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
     take = 1 + max((i.take for i in IS.current_images(study, pid, slot, attempt) if i.phase == phase), default=0)
     seed = frame_seed(study, pid, slot, attempt, phase, take)
     with open_cameras(study, (lambda: scene) if simulated else None, views=views, seed=seed) as cameras:
+        frames = _grab_all(cameras, views)
         for view in views:
-            cam = cameras[view]
-            try:
-                frame = cam.grab()
-            except CameraError as exc:
-                report.failed[view] = str(exc)
+            cam, frame = cameras[view], frames[view]
+            if isinstance(frame, CameraError):
+                report.failed[view] = str(frame)
                 continue
             settings = {"asked": cam.settings.to_dict(), "reported": frame.reported}
             image = IS.add_image(study, pid, slot, attempt, view, phase, frame.image, camera_source=cam.source_label,
@@ -175,6 +174,23 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
 
         report.scored, report.unscored = rescore(study, pid, slot, attempt, views=[t.view for t in report.taken])
     return report
+
+
+def _grab_all(cameras, views) -> dict:
+    """Every view's frame at the same moment: the cameras are read side by side (OpenCV waits for
+    frames outside the GIL), a CameraError standing for a view's missing frame."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from skingrip_cli.imaging.camera import CameraError
+
+    def one(view):
+        try:
+            return cameras[view].grab()
+        except CameraError as exc:
+            return exc
+
+    with ThreadPoolExecutor(max_workers=len(views)) as pool:
+        return dict(zip(views, pool.map(one, views)))
 
 
 def _store_truth(study: Study, image: IS.ImageRow, scene, view: str, shape) -> None:

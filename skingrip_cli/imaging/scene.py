@@ -29,6 +29,7 @@ from very light to very dark.
 from __future__ import annotations
 
 import math
+import threading
 import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -321,6 +322,7 @@ def cream_coverage(scene: Scene, view: str) -> np.ndarray:
 
 
 _bases: "OrderedDict[tuple, tuple]" = OrderedDict()
+_CACHE_LOCK = threading.RLock()
 _NOISE_SLACK = 1 << 16
 _noise_bank: dict[int, np.ndarray] = {}
 
@@ -342,22 +344,24 @@ def _noise(shape: tuple[int, ...], offset: int) -> np.ndarray:
 def _base(scene: Scene, view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The frame before its per-frame light and noise: the blurred image and the true cream and
     limb masks. A Scene is a snapshot, so this is kept per scene object (a camera reading the same
-    scene over and over, as the warm-up frames and a stream do, renders it once)."""
-    key = (id(scene), view)
-    got = _bases.get(key)
-    if got is not None and got[0]() is scene:
-        _bases.move_to_end(key)
-        return got[1]
-    m = _model(scene, view)
-    c = cream_coverage(scene, view)
-    cream = m.limb & (m.n < c)
-    img = np.where(cream[..., None], m.cream, m.skin).astype(np.float32)
-    # the blur is linear and the light's gains act per channel, so blurring first is the same image
-    value = (cv2.GaussianBlur(img, (0, 0), BLUR_SIGMA), cream, m.limb)
-    _bases[key] = (weakref.ref(scene), value)
-    while len(_bases) > _CACHE_SIZE:
-        _bases.popitem(last=False)
-    return value
+    scene over and over, as the warm-up frames and a stream do, renders it once). The caches are
+    shared by the cameras of a capture, read side by side in threads: one lock guards them."""
+    with _CACHE_LOCK:
+        key = (id(scene), view)
+        got = _bases.get(key)
+        if got is not None and got[0]() is scene:
+            _bases.move_to_end(key)
+            return got[1]
+        m = _model(scene, view)
+        c = cream_coverage(scene, view)
+        cream = m.limb & (m.n < c)
+        img = np.where(cream[..., None], m.cream, m.skin).astype(np.float32)
+        # the blur is linear and the light's gains act per channel, so blurring first is the same image
+        value = (cv2.GaussianBlur(img, (0, 0), BLUR_SIGMA), cream, m.limb)
+        _bases[key] = (weakref.ref(scene), value)
+        while len(_bases) > _CACHE_SIZE:
+            _bases.popitem(last=False)
+        return value
 
 
 def render_view(scene: Scene, view: str, frame_seed: int) -> Rendered:

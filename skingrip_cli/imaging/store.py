@@ -26,6 +26,7 @@ import numpy as np
 
 from skingrip_cli.errors import StudyError, UsageError
 from skingrip_cli.protocol import VIEWS
+from skingrip_cli.study.scores import check_view
 from skingrip_cli.study.store import now
 from skingrip_cli.study.study import Study
 
@@ -112,13 +113,6 @@ def _write_new(path: Path, data: bytes) -> None:
         f.write(data)
         f.flush()
         os.fsync(f.fileno())
-
-
-def check_view(view: str) -> str:
-    v = str(view or "").strip().lower()
-    if v not in VIEWS:
-        raise UsageError(f"unknown view {view!r}: choose one of {', '.join(VIEWS)}")
-    return v
 
 
 def check_phase(phase: str) -> str:
