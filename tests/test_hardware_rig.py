@@ -81,6 +81,9 @@ def hw(tmp_path_factory):
         r = _cli("--study", root, "devices", "set", "--effector", "baseline", "--capacitance-port",
                  eff["baseline"]["capacitance"]["port"])
         assert r.returncode == 0, r.stderr
+        cameras = [a for v, url in bench.doc["cameras"].items() for a in ("--camera", f"{v}={url}")]
+        r = _cli("--study", root, "devices", "set", *cameras, "--camera-size", "640x480")  # the bench's network cameras
+        assert r.returncode == 0, r.stderr
         env = {**os.environ, **bench.doc["robot"]["env"], "TERM": "xterm-256color", "COLUMNS": "120", "LINES": "40"}
         env.pop("NO_COLOR", None)
         yield {"root": root, "bench": bench, "env": env, "base": base}
@@ -229,15 +232,15 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
         r"Register P01's (\w+) before its first use",
         r"Calibrate the (\w+) before its first trial",
         r"Answer \(1-7, s to skip\): ",
-        r"Cleaning scores from the camera images now\? \[y/N\] ",
-        r"(top|side|bottom) view: shaving-cream area before and after",
+        r"Keep these images\? \[Enter = keep, r = retake them all\] ",
+        r"typed cleaning scores from your own labelling now\? \[y/N\] ",
         r"Preferred end effector",
         r"Reasons \(numbers",
         r"Own reason",
         r"every slot completed and every questionnaire answered",
         r"ABORTED",
     ]
-    areas, screens, aborts = {}, [], []
+    screens, aborts = [], []
     while True:
         i = child.expect(prompts, timeout=240)
         if i == 0:
@@ -247,6 +250,9 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
             bench.say("cream")
             child.sendline("")
         elif i == 1:
+            child.sendline("")
+            child.expect(r"Before images of P01 slot \d attempt \d:(.*?)Keep these images\?", timeout=60)
+            assert child.match.group(1).count("(automatic mask)") == 3, child.match.group(1)
             child.sendline("")
             child.expect(r"trajectory #1")
             _wait(child, 8.0)
@@ -260,12 +266,10 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
             (_skingrip_calibration if child.match.group(1) == "skingrip" else _baseline_calibration)(child, bench)
         elif i == 4:
             child.sendline("6")
-        elif i == 5:
-            areas = bench.say("status")["cream_area"]
-            child.sendline("y")
+        elif i == 5:  # the after images, once the tool has backed away
+            child.sendline("")
         elif i == 6:
-            a = areas[child.match.group(1)]
-            child.sendline(f"{a['before']:.1f} {a['after']:.1f}")
+            raise AssertionError("the cameras scored every view: no typed scores should be asked for")
         elif i == 7:
             child.sendline("1")
         elif i == 8:
@@ -289,7 +293,9 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
     assert r.returncode == 0, r.stderr
     trials = [t for t in csv.DictReader(open(out / "trials.csv")) if t["counted"] == "true"]
     assert [(t["slot"], t["status"], t["rig"]) for t in trials] == [(str(s), "completed", "hardware") for s in (1, 2, 3, 4)]
-    assert all(t["registration_version"] == "1" and t["cleaning_source"] == "typed" for t in trials)
+    assert all(t["registration_version"] == "1" and t["cleaning_source"] == "automatic" for t in trials)
+    images = [i for i in csv.DictReader(open(out / "images.csv")) if i["current"] == "true"]
+    assert len(images) >= 4 * 3 * 2 and all(i["camera_source"].startswith("http://127.0.0.1:") for i in images)
     hw["trials"] = trials
 
     # the same participant on the sim rig: the simulated participant calibrates, the same plan runs
@@ -312,7 +318,7 @@ def _trial_in_a_terminal(hw, slot):
     bench.say(f"mount {row[0]}")
     bench.say(f"place {row[1]}")
     bench.say("cream")
-    child = _spawn(hw, "run-trial", "--participant", PID, "--slot", str(slot), "--no-questionnaire", timeout=120)
+    child = _spawn(hw, "run-trial", "--participant", PID, "--slot", str(slot), "--no-questionnaire", "--no-images", timeout=120)
     child.expect(r"still where it was registered")
     child.sendline("")
     child.expect(r"trajectory #1", timeout=120)
@@ -376,7 +382,7 @@ def test_a_wrong_port_is_refused_before_anything_is_written(hw):
     assert _cli("--study", hw["root"], "devices", "set", "--effector", "skingrip", "--capacitance-port",
                 "/dev/ttyUSB-not-here").returncode == 0
     try:
-        r = _cli("--study", hw["root"], "run-trial", "--participant", PID, "--slot", "1", "--no-questionnaire", env=hw["env"])
+        r = _cli("--study", hw["root"], "run-trial", "--participant", PID, "--slot", "1", "--no-questionnaire", "--no-images", env=hw["env"])
     finally:
         assert _cli("--study", hw["root"], "devices", "set", "--effector", "skingrip", "--capacitance-port", real).returncode == 0
     assert r.returncode == 1, r.stderr

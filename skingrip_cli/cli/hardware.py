@@ -161,6 +161,7 @@ def _emulate_bench(ctx_study, participant, effectors, fleet, json_out):
                                + (f", tendon motors {d['motors']['port']}" if d["motors"] else ""))
                 typer.echo("Stretch RE1 (Dex Wrist) boards: " + ", ".join(f"{k} {v}" for k, v in doc["robot"]["ports"].items()))
                 typer.echo("set: " + " ".join(f"{k}={v}" for k, v in doc["robot"]["env"].items()))
+                typer.echo("cameras: skingrip devices set " + " ".join(f"--camera {v}={u}" for v, u in doc["cameras"].items()))
                 typer.echo("serving; control lines on stdin (mount E, place LIMB, cream, runstop press|release, status, "
                            "motion); Ctrl-C stops", err=True)
                 sys.stdout.flush()

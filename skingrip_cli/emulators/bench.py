@@ -7,6 +7,9 @@ rehearsed end to end (``skingrip emulate --robot stretch-re1 --study DIR --parti
 * each tool's capacitance board (:class:`~skingrip_cli.rig.capboard_emulator.CapBoardEmulator`,
   paced at its profile's rate) and, for the SkinGrip, its tendon motors
   (:class:`~skingrip_cli.rig.dynamixel_emulator.DynamixelBusEmulator`);
+* the three cameras (top, side, bottom) as MJPEG streams on 127.0.0.1
+  (:class:`~skingrip_cli.imaging.mjpeg.MjpegServer`), showing the placed limb and the cream on it
+  now, as network cameras would; set them with ``skingrip devices set --camera VIEW=URL``;
 * the simulated participant's limbs (:func:`~skingrip_cli.sim.setup.build_world`, one world per
   tool and limb), lying where :data:`~skingrip_cli.rig.stretch.SIM_TRUE_FRAME` says: the tool's
   pose comes from the joints stretch_body moves, the capacitance the tool reads and the fingers'
@@ -69,6 +72,12 @@ class Bench:
         self._thread: threading.Thread | None = None
         self._last_y: float | None = None
         self._direction = 0
+        from skingrip_cli.imaging.capture import scene_params
+
+        self.cameras = None
+        self._scene_params = {limb: scene_params(study, pid, limb) for limb in self.measured}  # read here: cameras serve from threads
+        self._scene_key: tuple | None = None
+        self._scene_now = None
 
     # ------------------------------------------------------------ the world
 
@@ -167,6 +176,22 @@ class Bench:
                     # what the participant in the bed would tell the operator during a calibration
                     "participant_says": {step: participant_report(w, step) for step in ("tight", "thresholds")}}
 
+    def scene(self):
+        """What the cameras see now: the placed limb and its cream (a new snapshot only when the
+        cream changed)."""
+        import hashlib
+
+        from skingrip_cli.imaging.scene import Scene
+
+        with self.lock:
+            w = self.world()
+            cream = w.cream.cream
+            key = (self.limb, self.mounted, hashlib.blake2b(cream.tobytes(), digest_size=16).digest())
+            if key != self._scene_key:
+                self._scene_now = Scene(cream=cream.copy(), **self._scene_params[self.limb])
+                self._scene_key = key
+            return self._scene_now
+
     # ------------------------------------------------------------ lifecycle
 
     def start(self) -> "Bench":
@@ -179,6 +204,12 @@ class Bench:
                 self.capboards[e] = CapBoardEmulator.from_profile(prof, self._counts(e)).start()
                 if prof.motors is not None:
                     self.buses[e] = DynamixelBusEmulator.from_profile(prof.motors, follow_goal=False).start()
+            from skingrip_cli.imaging.mjpeg import MjpegServer
+            from skingrip_cli.imaging.scene import SimCamera
+            from skingrip_cli.protocol import VIEWS
+
+            self.cameras = MjpegServer({v: SimCamera(self.scene, v, self.study.seed) for v in VIEWS})
+            self.cameras.start()
             self._thread = threading.Thread(target=self._run, name="bench-physics", daemon=True)
             self._thread.start()
         except BaseException:
@@ -192,6 +223,8 @@ class Bench:
             self._thread.join(timeout=2.0)
         for emu in (*self.capboards.values(), *self.buses.values()):
             emu.stop()
+        if self.cameras is not None:
+            self.cameras.stop()
         self.boards.stop()
 
     def document(self) -> dict:
@@ -202,6 +235,7 @@ class Bench:
                           for e in self.effectors},
             "robot": {"model": "stretch-re1", "tool": "tool_stretch_dex_wrist" if self.boards.dex_wrist else "tool_stretch_gripper",
                       "ports": self.boards.ports, "fleet_dir": str(self.boards.fleet_dir), "env": self.boards.env},
+            "cameras": {v: self.cameras.url(v) for v in ("top", "side", "bottom")} if self.cameras else {},
             "participant": self.pid, "mounted": self.mounted, "limb": self.limb,
         }
 

@@ -97,19 +97,36 @@ def save_sim_cream(study: Study, pid: str, slot: int, attempt: int, cream: np.nd
     tmp.replace(path)
 
 
+def scene_params(study: Study, pid: str, limb: str) -> dict:
+    """What the simulated cameras need of ``pid``'s ``limb`` besides its cream: its measurements,
+    the participant's skin tone and their skin's own texture (keyword arguments of a Scene)."""
+    from skingrip_cli.imaging.scene import skin_tone_for
+    from skingrip_cli.sim.setup import participant_index, sim_seed
+    from skingrip_cli.study.participants import limb_measurements
+
+    m = limb_measurements(study, pid)[limb]
+    index = participant_index(study, pid)
+    return {"length_m": m.length_cm / 100.0, "diameters_m": tuple(d / 100.0 for d in m.diameters_cm),
+            "tone": skin_tone_for(index), "texture_seed": sim_seed(study.seed, index, 6, 1 if limb == "arm" else 2)}
+
+
+def limb_scene(study: Study, pid: str, limb: str, cream: np.ndarray):
+    """The simulated ``limb`` of ``pid`` with ``cream`` on it, as the simulated cameras see it."""
+    from skingrip_cli.imaging.scene import Scene
+
+    return Scene(cream=np.asarray(cream, float), **scene_params(study, pid, limb))
+
+
 def sim_scene(study: Study, pid: str, slot: int, attempt: int, phase: str):
     """The simulated limb as the cameras see it before or after an attempt."""
-    from skingrip_cli.imaging.scene import Scene, skin_tone_for
     from skingrip_cli.sim.cleaning import CreamGrid
-    from skingrip_cli.sim.setup import participant_index, sim_seed
     from skingrip_cli.study import attempts as A
     from skingrip_cli.study.participants import limb_measurements
 
-    row = A.slot_row(study, pid, slot)
-    limb = row["limb"]
-    m = limb_measurements(study, pid)[limb]
+    limb = A.slot_row(study, pid, slot)["limb"]
     p = study.protocol
     if phase == "before":
+        m = limb_measurements(study, pid)[limb]
         cream = CreamGrid(m.length_cm / 100.0, p.measurements.sections, p.cream.sections).initial
     else:
         path = sim_cream_path(study, pid, slot, attempt)
@@ -117,9 +134,7 @@ def sim_scene(study: Study, pid: str, slot: int, attempt: int, phase: str):
             raise StudyError(f"{pid} slot {slot} attempt {attempt}: the simulated trial left no record of its cream, "
                              "so there is nothing for the simulated cameras to see")
         cream = np.load(path).astype(float)
-    index = participant_index(study, pid)
-    return Scene(m.length_cm / 100.0, tuple(d / 100.0 for d in m.diameters_cm), cream, skin_tone_for(index),
-                 sim_seed(study.seed, index, 6, 1 if limb == "arm" else 2))
+    return limb_scene(study, pid, limb, cream)
 
 
 def frame_seed(study: Study, pid: str, slot: int, attempt: int, phase: str, take: int) -> int:
