@@ -86,3 +86,40 @@ def test_the_automatic_masks_match_the_simulated_truth(demo):
         pct = {k: (before[k].sum() - after[k].sum()) / before[k].sum() * 100 for k in ("automatic", "truth")}
         errors.append(abs(pct["automatic"] - pct["truth"]))
     assert len(errors) == 24 and np.median(errors) <= 2.0 and max(errors) <= 5.0, sorted(errors)
+
+
+def test_a_reviewers_masks_are_scored_and_their_agreement_reported(demo, tmp_path):
+    from skingrip_cli.export import export_study
+    from skingrip_cli.imaging import store as IS
+    from skingrip_cli.imaging.scoring import rescore
+    from skingrip_cli.study.study import open_study
+
+    with open_study(demo.parent) as s:
+        images = IS.current_images(s, "P01", 1, 1)
+        for im in images:  # alice confirms every image of slot 1, and adds a patch of cream to the top view after
+            auto = IS.latest_mask(s, im.id, "automatic")
+            m = IS.load_mask(s, auto)
+            if (im.view, im.phase) == ("top", "after"):
+                m[200:220, 300:340] = True
+            IS.add_mask(s, im.id, m, "reviewed", reviewer="alice", based_on=auto.id)
+        rescore(s, "P01", 1, 1)
+        export_study(s, tmp_path / "export", plots=False)
+    summary = json.loads((tmp_path / "export" / "summary" / "summary.json").read_text())
+    [pair] = summary["mask_agreement"]["pairs"]
+    assert (pair["a"], pair["b"]) == ("automatic", "alice") and pair["dice"]["n"] == 6
+    assert pair["dice"]["min"] < 1.0 and pair["dice"]["median"] == 1.0
+    assert "| automatic vs alice |" in (tmp_path / "export" / "summary" / "summary.md").read_text()
+    trial = next(t for t in _csv(tmp_path / "export" / "trials.csv") if t["slot"] == "1")
+    assert trial["cleaning_top_source"] == "reviewed" and trial["cleaning_side_source"] == "reviewed"
+    top = next(r for r in _csv(tmp_path / "export" / "cleaning_scores.csv")
+               if r["slot"] == "1" and r["view"] == "top" and r["source"] == "reviewed")
+    assert top["reviewer"] == "alice" and float(trial["cleaning_top"]) == pytest.approx(float(top["percent"]))
+    auto = next(r for r in _csv(tmp_path / "export" / "cleaning_scores.csv")
+                if r["slot"] == "1" and r["view"] == "top" and r["source"] == "automatic")
+    assert float(top["area_after"]) == float(auto["area_after"]) + 20 * 40 - _overlap(tmp_path / "export", auto)
+
+
+def _overlap(root, automatic):
+    """Pixels of the added patch the automatic mask already had."""
+    a = cv2.imread(str(root / automatic["mask_after"]), cv2.IMREAD_GRAYSCALE) > 127
+    return int(a[200:220, 300:340].sum())

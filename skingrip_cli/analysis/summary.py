@@ -260,7 +260,25 @@ def render_markdown(doc: dict, meta: dict) -> str:
         out.append(f"| {p['reasons'][k]['text']} | {p['reasons'][k]['n']} |")
     if p["free_text"]:
         out += ["", "Own reasons:"] + [f"- {x['participant']}: {x['text']}" for x in p["free_text"]]
+    out += _agreement_lines(doc.get("mask_agreement"))
     figs = doc.get("figures")
     if figs:
         out += ["", "## Figures", ""] + [f"- `{f['file']}`: {f['title']}" for f in figs]
     return "\n".join(out) + "\n"
+
+
+def _agreement_lines(ag: dict | None) -> list[str]:
+    """The cream masks' agreement (skingrip label agreement): between reviewers and against the
+    automatic masks, Dice per image and ICC(2,1) on cleaning %."""
+    if not ag or not ag.get("pairs"):
+        return []
+    out = ["", "## Cream masks: agreement", "",
+           f"Reviewers: {', '.join(ag['reviewers'])}; {ag['images']} images. Dice per image (median, min, n) and "
+           "ICC(2,1) (two-way random, absolute agreement, single rater) on cleaning % over the views both scored.", "",
+           "| masks | Dice median | Dice min | images | ICC(2,1) | views |", "|---|---|---|---|---|---|"]
+    for pr in ag["pairs"]:
+        d, c = pr["dice"], pr["icc"]
+        fmt = (lambda x: "-" if x is None else f"{x:.3f}")
+        out.append(f"| {pr['a']} vs {pr['b']} | {fmt(d.get('median'))} | {fmt(d.get('min'))} | {d.get('n', 0)} | "
+                   f"{fmt(c.get('value'))} | {c.get('n', 0)} |")
+    return out

@@ -247,8 +247,11 @@ def _write_export(study, root: Path, fmt: str, plots: bool, say) -> ExportResult
 
     from skingrip_cli.analysis.summary import build_summary, render_markdown
 
+    from skingrip_cli.imaging.agreement import agreement_summary
+
     meta = _meta(study, ctx)
     doc = build_summary(data, meta)
+    doc["mask_agreement"] = agreement_summary(study)
     sdir = root / "summary"
     sdir.mkdir()
     figures = []
