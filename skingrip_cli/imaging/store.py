@@ -115,6 +115,17 @@ def _write_new(path: Path, data: bytes) -> None:
         os.fsync(f.fileno())
 
 
+def _file_and_row(study: Study, rel: str, data: bytes, sql: str, params: tuple) -> int:
+    """Inside the caller's transaction: write the new file, then its row; if the row fails, the
+    file goes too (a file without a row would be an orphan no export lists)."""
+    _write_new(study.root / rel, data)
+    try:
+        return study.conn.execute(sql, params).lastrowid
+    except BaseException:
+        (study.root / rel).unlink(missing_ok=True)
+        raise
+
+
 def check_phase(phase: str) -> str:
     p = str(phase or "").strip().lower()
     if p not in PHASES:
@@ -137,18 +148,12 @@ def add_image(study: Study, pid: str, slot: int, attempt: int, view: str, phase:
         take = conn.execute("SELECT COALESCE(MAX(take), 0) + 1 FROM images WHERE participant=? AND slot=? AND attempt=? AND view=? AND phase=?",
                             (pid, slot, attempt, view, phase)).fetchone()[0]
         rel = f"{IMAGES_DIR}/{pid}/{image_name(pid, slot, attempt, view, phase, take)}"
-        _write_new(study.root / rel, data)
-        try:
-            cur = conn.execute(
-                "INSERT INTO images (participant, slot, attempt, view, phase, take, path, sha256, width, height, captured_at, rig,"
-                " camera_source, camera_settings) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-                (pid, slot, attempt, view, phase, take, rel, sha256_bytes(data), int(image.shape[1]), int(image.shape[0]), now(),
-                 study.rig, camera_source, json.dumps(camera_settings, sort_keys=True)),
-            )
-        except BaseException:
-            (study.root / rel).unlink(missing_ok=True)
-            raise
-    return get_image(study, cur.lastrowid)
+        row_id = _file_and_row(study, rel, data,
+                               "INSERT INTO images (participant, slot, attempt, view, phase, take, path, sha256, width, height, captured_at,"
+                               " rig, camera_source, camera_settings) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                               (pid, slot, attempt, view, phase, take, rel, sha256_bytes(data), int(image.shape[1]), int(image.shape[0]),
+                                now(), study.rig, camera_source, json.dumps(camera_settings, sort_keys=True)))
+    return get_image(study, row_id)
 
 
 def add_mask(study: Study, image_id: int, mask: np.ndarray, source: str, *, reviewer: str | None = None,
@@ -173,18 +178,12 @@ def add_mask(study: Study, image_id: int, mask: np.ndarray, source: str, *, revi
         stem = Path(img.path).stem
         who = f"_{_safe(reviewer)}" if reviewer else ""
         rel = f"{MASKS_DIR}/{img.participant}/{stem}_mask-{version}_{source}{who}.png"
-        _write_new(study.root / rel, data)
-        try:
-            cur = conn.execute(
-                "INSERT INTO masks (image_id, source, reviewer, version, path, sha256, cream_px, limb_px, created_at, based_on, note)"
-                " VALUES (?,?,?,?,?,?,?,?,?,?,?)",
-                (image_id, source, reviewer.strip() if reviewer else None, version, rel, sha256_bytes(data), int(m.sum()),
-                 int(np.asarray(limb, bool).sum()) if limb is not None else None, now(), based_on, note),
-            )
-        except BaseException:
-            (study.root / rel).unlink(missing_ok=True)
-            raise
-    return get_mask(study, cur.lastrowid)
+        row_id = _file_and_row(study, rel, data,
+                               "INSERT INTO masks (image_id, source, reviewer, version, path, sha256, cream_px, limb_px, created_at,"
+                               " based_on, note) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                               (image_id, source, reviewer.strip() if reviewer else None, version, rel, sha256_bytes(data), int(m.sum()),
+                                int(np.asarray(limb, bool).sum()) if limb is not None else None, now(), based_on, note))
+    return get_mask(study, row_id)
 
 
 def _safe(name: str) -> str:
