@@ -270,3 +270,26 @@ def test_empty_study_exports_a_summary(tmp_path):
     summ = json.loads((tmp_path / "exp" / "summary" / "summary.json").read_text())
     assert summ["likert"]["tests"]["safety"]["trials"]["n_pairs"] == 0
     assert summ["cleaning"]["by_view"]["skingrip"]["arm"]["top"]["mean"] is None
+
+
+def test_too_few_pairs_run_no_test_and_say_so():
+    few = S.paired_test([7, 6, 7, 7, 6], [5, 5, 6, 4, 5])
+    assert few["p"] is None and few["W"] is None and few["effect_size"]["r"] is None
+    assert few["note"] == "too few pairs (N = 5, fewer than 6): no test run" and few["median_x"] == 7.0
+    enough = S.paired_test([7, 6, 7, 7, 6, 7], [5, 5, 6, 4, 5, 5])
+    assert enough["p"] is not None and enough["note"] is None
+
+
+def test_the_box_plot_and_summary_say_too_few_pairs(tmp_path):
+    """One participant: N = 1 pair per item at the participant level and 4 trial pairs: no p anywhere."""
+    from skingrip_cli.demo import run_demo
+
+    for _ in run_demo(out=tmp_path / "d", participants=1):
+        pass
+    summary = json.loads((tmp_path / "d" / "export" / "summary" / "summary.json").read_text())
+    for item, t in summary["likert"]["tests"].items():
+        assert t["participants"]["n_pairs"] == 1 and t["participants"]["p"] is None
+        assert t["participants"]["note"].startswith("too few pairs")
+        assert t["trials"]["p"] is None and t["trials"]["n_pairs"] == 4
+    md = (tmp_path / "d" / "export" / "summary" / "summary.md").read_text()
+    assert "too few pairs: no test" in md and "p = 1.000" not in md

@@ -84,6 +84,23 @@ def test_typer_exit_code_is_kept(cli, monkeypatch):
     assert cli("protocol", "validate", STUDY_PROTOCOL).code == 3
 
 
+def test_an_operator_abort_in_run_trial_ends_with_its_own_message_and_no_stray_line(tmp_path, cli):
+    from skingrip_cli.calibration.service import calibrate_auto
+    from skingrip_cli.protocol import load_protocol
+    from skingrip_cli.resources import protocol_path
+    from skingrip_cli.sim.participant import enroll_simulated
+    from skingrip_cli.study.study import init_study
+
+    with init_study(tmp_path / "s", load_protocol(protocol_path("pilot")), seed=4) as s:
+        enroll_simulated(s, "P01")
+        for e in s.protocol.effectors:
+            calibrate_auto(s, "P01", e)
+    r = cli("--study", tmp_path / "s", "run-trial", "--participant", "P01", "--next", "--no-images", "--inject", "operator-abort@2")
+    assert r.code == 130
+    lines = r.err.strip().splitlines()
+    assert "ABORTED" in lines[0] and "interrupted" not in lines, r.err
+
+
 def test_demo_creates_a_study_with_three_enrolled_participants(tmp_path, exe):
     out = tmp_path / "demo"
     r = exe("demo", "--out", out, "--participants", "3")
@@ -97,6 +114,7 @@ def test_demo_creates_a_study_with_three_enrolled_participants(tmp_path, exe):
         assert len(json.loads(d)) == 5 and all(3 <= x <= 30 for x in json.loads(d))
     assert db_rows(out, "SELECT COUNT(*) FROM schedule") == [(96,)]
     assert "P03" in r.out and "Safety" in r.out and "Cleaning" in r.out and (out / "export" / "summary" / "summary.json").is_file()
+    assert "{'" not in r.out and "Preferences of 3 participants: SkinGrip " in " ".join(r.out.split())  # no raw Python dicts
     status = exe("--study", out, "study", "status", "--json")
     assert json.loads(status.out)["enrolled"] == 3
 

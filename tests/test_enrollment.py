@@ -187,11 +187,11 @@ def test_prompting_through_a_terminal_asks_again_after_a_wrong_answer(study):
             ("Arm: 5 section diameters, wrist to shoulder", "6,7,8"),  # three values: asked again
         ],
     )
-    child.expect_exact("give 5 values (one per section, cm, comma separated), got 3; try again")
+    child.expect_exact("give 5 values (one per section, cm, separated by commas or spaces), got 3; try again")
     _converse(
         child,
         [
-            ("Arm: 5 section diameters, wrist to shoulder", "6,7,8,9,10"),
+            ("Arm: 5 section diameters, wrist to shoulder", "6 7 8 9 10"),  # spaces, as people type them
             ("Lower leg length, ankle to knee (cm)", ""),  # skipped: the leg is measured later
         ],
     )
@@ -202,6 +202,13 @@ def test_prompting_through_a_terminal_asks_again_after_a_wrong_answer(study):
     assert db_rows(study, "SELECT id, age_years, sex, weight_kg, height_cm FROM participants") == [("P02", 31.0, "male", 80.0, None)]
     rows = db_rows(study, "SELECT participant, limb, length_cm, diameters_cm FROM limb_measurements")
     assert [(p, limb, length, json.loads(d)) for p, limb, length, d in rows] == [("P02", "arm", 50.0, [6, 7, 8, 9, 10])]
+
+
+@pytest.mark.parametrize("text", ["6,7,8,9,10", "6 7 8 9 10", "6, 7, 8, 9, 10", " 6  7 8 9\t10 "])
+def test_diameters_are_separated_by_commas_or_spaces(text):
+    from skingrip_cli.study.participants import parse_diameters
+
+    assert parse_diameters(text, "arm", 5) == (6.0, 7.0, 8.0, 9.0, 10.0)
 
 
 def test_prompting_asks_only_for_what_is_missing(study):

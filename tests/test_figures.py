@@ -84,3 +84,11 @@ def test_agg_backend_is_used():
     )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env={"MPLBACKEND": "TkAgg", "PATH": ""})
     assert "backend agg" in p.stdout.lower(), p.stdout + p.stderr
+
+
+def test_every_phase_of_the_trial_loop_has_its_own_colour():
+    from skingrip_cli.analysis.figures import PHASE_COLORS
+    from skingrip_cli.trial.loop import RETRACT, ROTATE
+
+    phases = ("approach", "closure", "cleaning", ROTATE, RETRACT)
+    assert set(phases) <= set(PHASE_COLORS) and len({PHASE_COLORS[p] for p in phases}) == len(phases)

@@ -45,12 +45,13 @@ def test_percent_cleaned(before, after, pct):
 
 @pytest.mark.parametrize(
     "before, after, message",
-    [(100, 120, "larger than --before"), (0, 0, "positive"), (-5, 0, "positive"), (100, -1, "must not be negative"),
+    [(100, 120, r"the area after \(120\) is larger than the area before \(100\)"), (0, 0, "positive"), (-5, 0, "positive"), (100, -1, "must not be negative"),
      ("abc", 1, "not a number"), (100, "nan", "finite"), ("inf", 1, "finite"), (True, 0, "not an area")],
 )
 def test_percent_cleaned_refuses(before, after, message):
-    with pytest.raises(UsageError, match=message):
+    with pytest.raises(UsageError, match=message) as err:
         SC.percent_cleaned(before, after)
+    assert "--" not in str(err.value)  # the session's prompt asks for the areas too: no flags in the message
 
 
 def test_record_score_keeps_sources_apart(small):
@@ -110,7 +111,7 @@ def test_cli_score(small, capsys):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--slot", "1", "--view", "top", "--before", "100", "--after", "101"], "larger than --before"),
+        (["--slot", "1", "--view", "top", "--before", "100", "--after", "101"], "larger than the area before"),
         (["--slot", "1", "--view", "top", "--before", "0", "--after", "0"], "positive"),
         (["--slot", "1", "--view", "top", "--before", "100", "--after", "-3"], "must not be negative"),
         (["--slot", "1", "--view", "inside", "--before", "100", "--after", "3"], "unknown view"),

@@ -24,7 +24,8 @@ from pathlib import Path
 
 COLORS = {"skingrip": "#1f77b4", "baseline": "#ff7f0e"}
 NAMES = {"skingrip": "SkinGrip (Ours)", "baseline": "Baseline"}
-PHASE_COLORS = {"approach": "#dddddd", "closure": "#ffe8b0", "cleaning": "#d8f0d8"}
+PHASE_COLORS = {"approach": "#dddddd", "closure": "#ffe8b0", "cleaning": "#d8f0d8", "rotate": "#dde6f7", "retract": "#f3dcef"}
+"""One colour per phase of the trial loop (skingrip_cli.trial.loop): none shares the grey."""
 LIMB_NAMES = {"arm": "Arm", "leg": "Lower leg"}
 
 
@@ -209,6 +210,8 @@ def likert_boxplot(doc: dict, meta: dict, likert_counted: list[dict], path: Path
             p = t["p"]
             ptxt = "p < 0.001" if p < 0.001 else f"p = {p:.3f}"
             ax.text(k, points + 0.35, f"{ptxt}\n(N = {t['n_pairs']} pairs)", ha="center", fontsize=7)
+        elif t and str(t.get("note") or "").startswith("too few pairs"):
+            ax.text(k, points + 0.35, f"too few pairs\n(N = {t['n_pairs']}): no test", ha="center", fontsize=7, color="grey")
     ax.set_xticks(range(len(items)), [label for _, label, _ in items])
     ax.set_ylim(0.5, points + 1.3)
     ax.set_yticks(range(1, points + 1), [f"{i} {l}" for i, l in enumerate(meta["scale_labels"], 1)], fontsize=7)

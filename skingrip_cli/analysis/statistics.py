@@ -303,16 +303,33 @@ def participant_medians(likert: list[dict], keys: set, item: str) -> dict:
     return {"pairs": pairs, "dropped": dropped}
 
 
+MIN_PAIRS = 6
+"""Below this many pairs no signed-rank test is run: with N <= 5 no two-sided p can fall below
+0.05 (the smallest exact p is 2 / 2^N), so a p would only mislead; the summary and the figure
+say "too few pairs" instead."""
+
+
+def paired_test(x, y) -> dict:
+    """:func:`wilcoxon_signed_rank`, run only with at least MIN_PAIRS pairs; below that the
+    medians and counts are reported with W and p empty and the note "too few pairs"."""
+    t = wilcoxon_signed_rank(x, y)
+    if t["n_pairs"] < MIN_PAIRS:
+        t.update(W=None, p=None, z=None, method=None, method_verified=None, r_plus=None, r_minus=None,
+                 note=f"too few pairs (N = {t['n_pairs']}, fewer than {MIN_PAIRS}): no test run")
+        t["effect_size"]["r"] = None
+    return t
+
+
 def likert_tests(likert: list[dict], keys: set, items: list[str]) -> dict:
     """{item: {"trials": test, "participants": test}} (see module doc)."""
     out = {}
     for item in items:
         pt = paired_trials(likert, keys, item)
         pm = participant_medians(likert, keys, item)
-        t = wilcoxon_signed_rank([p[1] for p in pt["pairs"]], [p[2] for p in pt["pairs"]])
+        t = paired_test([p[1] for p in pt["pairs"]], [p[2] for p in pt["pairs"]])
         t["unit"] = "trial pairs (participant, limb, repetition)"
         t["dropped_pairs"] = [list(k) for k in pt["dropped"]]
-        m = wilcoxon_signed_rank([p[1] for p in pm["pairs"]], [p[2] for p in pm["pairs"]])
+        m = paired_test([p[1] for p in pm["pairs"]], [p[2] for p in pm["pairs"]])
         m["unit"] = "participants (median over each participant's trials per effector)"
         m["dropped_participants"] = pm["dropped"]
         out[item] = {"trials": t, "participants": m}

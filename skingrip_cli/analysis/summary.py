@@ -250,8 +250,9 @@ def render_markdown(doc: dict, meta: dict) -> str:
             for unit in ("trials", "participants"):
                 x = t[unit]
                 es = x["effect_size"]["r"]
+                few = str(x.get("note") or "").startswith("too few pairs")
                 out.append(f"| {labels.get(item, item)} | {unit} | {x['n_pairs']} | {x['n_nonzero']} | {_f(x['W'])} | "
-                           f"{x['method'] or '–'} | {_p(x['p'])} | {_f(es, 2)} |")
+                           f"{'too few pairs: no test' if few else (x['method'] or '–')} | {_p(x['p'])} | {_f(es, 2)} |")
         out.append("")
     p = doc["preferences"]
     out += ["## Preferences", "", f"{p['n_answered']} participants answered. Preferred: "

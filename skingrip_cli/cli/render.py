@@ -81,6 +81,10 @@ def status(doc: dict) -> None:
                   + " ".join(f"{m} {k}" for k, m in STATE_MARK.items()) + "[/]")
 
 
+def _effector_name(key: str) -> str:
+    return {"skingrip": "SkinGrip", "baseline": "baseline"}.get(key, key)
+
+
 def demo(events) -> None:
     """Render the demo's progress events with a progress bar over the trials."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -140,7 +144,7 @@ def likert_summary(title: str, doc: dict) -> None:
         for level in ("trials", "participants"):
             t = lk.get("tests", {}).get(key, {}).get(level) or {}
             if t.get("p") is None:
-                cells.append("-")
+                cells.append(f"too few pairs (N={t['n_pairs']})" if str(t.get("note") or "").startswith("too few") else "-")
             else:
                 r = (t.get("effect_size") or {}).get("r")
                 cells.append(f"W={t.get('W'):g} n={t.get('n_nonzero')}\np={t['p']:.2g} r={r if r is None else format(r, '+.2f')}")
@@ -153,7 +157,9 @@ def likert_summary(title: str, doc: dict) -> None:
         parts.append(f"{eff} {limb} {a if a is not None else '-'} (paper {ref})")
     console.print("Radar areas, units²: " + "; ".join(parts))
     pref = doc.get("preferences", {})
-    console.print(f"Preferences: {pref.get('preferred')} of {pref.get('n_answered')}; reasons "
-                  + ", ".join(f"{k} {v['n']}" for k, v in pref.get("reasons", {}).items() if v["n"]) + f" — paper: {PAPER_PREFERENCE}")
+    preferred = ", ".join(f"{_effector_name(k)} {v}" for k, v in (pref.get("preferred") or {}).items()) or "none"
+    reasons = ", ".join(f"{v.get('text', k).lower()} {v['n']}" for k, v in pref.get("reasons", {}).items() if v["n"]) or "none"
+    console.print(f"Preferences of {pref.get('n_answered')} participants: {preferred}; reasons: {reasons} — paper: {PAPER_PREFERENCE}",
+                  highlight=False)
     if doc.get("rehearsal"):
         console.print(f"[dim]Rehearsal data: simulated participants on the {doc.get('rig', 'sim')} rig, not study results.[/]")

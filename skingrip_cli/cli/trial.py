@@ -302,7 +302,9 @@ def run_trial_cmd(
         offer_back_away(s, result)
         if images and result.ticks > 0:
             take_images(s, participant, result.slot, "after", sys.stdin.isatty() and not auto, attempt=result.attempt)
-    raise typer.Exit(130 if result.by_operator else 1)
+    # SystemExit, not typer.Exit: typer turns Ctrl-C into Exit(130), which main() follows with
+    # "interrupted"; this stop has already said why, in the ABORTED line
+    raise SystemExit(130 if result.by_operator else 1)
 
 
 def offer_back_away(study, result) -> None:

@@ -54,9 +54,16 @@ def _shown(value, as_repr: bool = False, limit: int = 40) -> str:
 
 
 def parse_diameters(text: str | list | tuple, limb: str, sections: int) -> tuple[float, ...]:
-    parts = list(text) if isinstance(text, (list, tuple)) else [p.strip() for p in str(text).split(",")]
+    """``sections`` diameters (cm) from a list or a text separated by commas or by spaces
+    (``6,7,8,9,10``, ``6, 7, 8, 9, 10``, ``6 7 8 9 10``); with commas an empty value (a doubled
+    or trailing comma) counts, and is refused."""
+    if isinstance(text, (list, tuple)):
+        parts = list(text)
+    else:
+        t = str(text).strip()
+        parts = [p.strip() for p in t.split(",")] if "," in t else t.split()
     if len(parts) != sections:
-        raise UsageError(f"{limb} diameters: give {sections} values (one per section, cm, comma separated), got {len(parts)}")
+        raise UsageError(f"{limb} diameters: give {sections} values (one per section, cm, separated by commas or spaces), got {len(parts)}")
     return tuple(check_number("diameter_cm", p, "cm") for p in parts)
 
 

@@ -39,26 +39,28 @@ SOURCE_LEVELS = {
 
 def _area(name: str, value) -> float:
     if isinstance(value, bool):
-        raise UsageError(f"{name}: {value!r} is not an area")
+        raise UsageError(f"the area {name}: {value!r} is not an area")
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise UsageError(f"{name}: {value!r} is not a number") from None
+        raise UsageError(f"the area {name}: {value!r} is not a number") from None
     if not math.isfinite(x):
-        raise UsageError(f"{name}: {value!r} is not a finite number")
+        raise UsageError(f"the area {name}: {value!r} is not a finite number")
     return x
 
 
 def percent_cleaned(before, after) -> float:
-    """(A_b - A_a) / A_b * 100. Refuses A_b <= 0, A_a < 0 and A_a > A_b (cream cannot grow)."""
-    a_b = _area("--before", before)
-    a_a = _area("--after", after)
+    """(A_b - A_a) / A_b * 100. Refuses A_b <= 0, A_a < 0 and A_a > A_b (cream cannot grow).
+    The messages name the areas, not the command's flags: the session's prompt asks for them too."""
+    a_b = _area("before", before)
+    a_a = _area("after", after)
     if a_b <= 0:
-        raise UsageError(f"--before must be a positive area of shaving cream (got {before}); a view without cream cannot be scored")
+        raise UsageError(f"the area before must be a positive area of shaving cream (got {before}); a view without cream cannot be scored")
     if a_a < 0:
-        raise UsageError(f"--after must not be negative (got {after})")
+        raise UsageError(f"the area after must not be negative (got {after})")
     if a_a > a_b:
-        raise UsageError(f"--after ({after}) is larger than --before ({before}): the area of cream cannot grow during a trial")
+        raise UsageError(f"the area after ({after}) is larger than the area before ({before}): the area of cream cannot grow "
+                         "during a trial (before comes first)")
     return (a_b - a_a) / a_b * 100.0
 
 
