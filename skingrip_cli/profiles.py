@@ -273,10 +273,7 @@ class RobotProfile(_Strict):
 
 
 def _resolve(name_or_path: str, kind: str) -> Path:
-    p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        return p
-    return resources.data_dir(kind) / f"{name_or_path}.yaml"
+    return resources.shipped(name_or_path, kind)
 
 
 @functools.lru_cache(maxsize=16)

@@ -15,8 +15,20 @@ def data_dir(kind: str) -> Path:
     return _PKG.parent / kind
 
 
-def protocol_path(name: str) -> Path:
-    p = Path(name)
+def shipped(name_or_path: str | Path, kind: str) -> Path:
+    """A file the operator named: a path as given (a YAML file, or anything that exists), else the
+    shipped ``kind`` (``protocols``, ``profiles``) of that name (``pilot``, ``skingrip``), else the
+    path as given (so the error names what the operator typed)."""
+    p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         return p
-    return data_dir("protocols") / f"{name}.yaml"
+    candidate = data_dir(kind) / f"{name_or_path}.yaml"
+    return candidate if candidate.is_file() else p
+
+
+def shipped_names(kind: str) -> list[str]:
+    return sorted(f.stem for f in data_dir(kind).glob("*.yaml"))
+
+
+def protocol_path(name: str) -> Path:
+    return shipped(name, "protocols")

@@ -216,3 +216,14 @@ def test_ci_script_installs_and_runs_the_readme_test_command():
     assert "venv" in text
     assert re.search(r'^\s*(python -m )?pip install (--quiet )?-e "\.\[test\]"', text, re.M)
     assert re.search(r"^\s*(\S*/)?(python -m )?pytest\b", text, re.M)
+
+
+def test_shipped_protocols_and_profiles_are_found_by_name(tmp_path, cli):
+    assert cli("protocol", "validate", "pilot").code == 0
+    assert cli("protocol", "schedule", "skingrip-study", "--json").code == 0
+    assert cli("profile", "validate", "skingrip").code == 0 and cli("profile", "validate", "stretch-re1").code == 0
+    r = cli("study", "init", tmp_path / "s", "--protocol", "pilot")
+    assert r.code == 0, r.output
+    assert "protocol_source" in (tmp_path / "s" / "study.yaml").read_text()
+    r = cli("protocol", "validate", "no-such-protocol")
+    assert r.code == 2 and "no-such-protocol" in r.err and "file not found" in r.err

@@ -10,6 +10,7 @@ from typing import Annotated, Optional
 import typer
 
 from skingrip_cli import __version__
+from skingrip_cli.resources import shipped
 
 app = typer.Typer(
     name="skingrip",
@@ -62,11 +63,11 @@ def study_dir(ctx: typer.Context, study: Optional[Path]) -> Optional[Path]:
 
 
 @protocol_app.command("validate")
-def protocol_validate(file: Annotated[Path, typer.Argument(help="Protocol YAML file.")]):
+def protocol_validate(file: Annotated[Path, typer.Argument(help="Protocol YAML file, or a shipped protocol by name (pilot, skingrip-study).")]):
     """Validate a protocol file: exit 0 if valid, 2 with file, line and key of each problem."""
     from skingrip_cli.protocol import load_protocol
 
-    loaded = load_protocol(file)
+    loaded = load_protocol(shipped(file, "protocols"))
     p = loaded.protocol
     n_slots = len(p.effectors) * len(p.limbs) * p.repetitions
     typer.echo(
@@ -77,7 +78,7 @@ def protocol_validate(file: Annotated[Path, typer.Argument(help="Protocol YAML f
 
 @protocol_app.command("schedule")
 def protocol_schedule(
-    file: Annotated[Path, typer.Argument(help="Protocol YAML file.")],
+    file: Annotated[Path, typer.Argument(help="Protocol YAML file, or a shipped protocol by name (pilot, skingrip-study).")],
     seed: Annotated[Optional[int], typer.Option(help="Study seed (default: the protocol's randomization.seed, else 0).")] = None,
     json_out: JsonOpt = False,
 ):
@@ -86,7 +87,7 @@ def protocol_schedule(
     from skingrip_cli.protocol import load_protocol
     from skingrip_cli.schedule_doc import schedule_document
 
-    loaded = load_protocol(file)
+    loaded = load_protocol(shipped(file, "protocols"))
     doc = schedule_document(loaded, seed)
     if json_out:
         render.print_json(doc)
@@ -98,11 +99,11 @@ def protocol_schedule(
 
 
 @profile_app.command("validate")
-def profile_validate(file: Annotated[Path, typer.Argument(help="Profile YAML file.")]):
+def profile_validate(file: Annotated[Path, typer.Argument(help="Profile YAML file, or a shipped profile by name (skingrip, baseline, stretch-re1).")]):
     """Validate a tool or robot profile: exit 0 if valid, 2 with file, line and key of each problem."""
     from skingrip_cli.profiles import validate_any
 
-    profile = validate_any(file)
+    profile = validate_any(shipped(file, "profiles"))
     typer.echo(f"{file}: valid profile {profile.name!r}")
 
 
@@ -113,7 +114,7 @@ def profile_validate(file: Annotated[Path, typer.Argument(help="Profile YAML fil
 def study_init(
     ctx: typer.Context,
     directory: Annotated[Path, typer.Argument(help="New study directory.")],
-    protocol: Annotated[Path, typer.Option("--protocol", help="Protocol YAML file to freeze into the study.")],
+    protocol: Annotated[Path, typer.Option("--protocol", help="Protocol YAML file to freeze into the study, or a shipped protocol by name (pilot, skingrip-study).")],
     rig: Annotated[str, typer.Option(help="sim (default), emulated or hardware.")] = "sim",
     seed: Annotated[Optional[int], typer.Option(help="Study seed (default: the protocol's, else random).")] = None,
 ):
@@ -121,7 +122,7 @@ def study_init(
     from skingrip_cli.protocol import load_protocol
     from skingrip_cli.study.study import init_study
 
-    loaded = load_protocol(protocol)
+    loaded = load_protocol(shipped(protocol, "protocols"))
     if seed is None:
         seed = loaded.protocol.randomization.seed
     s = init_study(directory, loaded, rig=rig, seed=seed)
