@@ -488,11 +488,38 @@ def doctor_for_study(study, *, sensor_seconds: float = 2.0, check_robot_too: boo
     return checks
 
 
+def _doctor_sim(study) -> list[Check]:
+    """What the sim rig can check: the profiles its simulated tools and robot are built from
+    (the cameras follow), and where the device checks are."""
+    from skingrip_cli.errors import SkingripError
+    from skingrip_cli.profiles import load_profile, load_robot_profile
+
+    checks = [Check("sim rig", "hardware", PASS,
+                    "the sim rig runs in process: nothing is plugged in. The device checks (ports, permissions, USB latency "
+                    "timer, motor ping and model, sensor rate, robot) run on a study made with --rig emulated (the real "
+                    "drivers against emulated boards) or --rig hardware (the devices themselves)")]
+    for key, eff in study.protocol.effectors.items():
+        try:
+            prof = load_profile(eff.profile)
+        except SkingripError as exc:
+            checks.append(Check(f"{key} profile {eff.profile!r}", "profile", FAIL, str(exc)))
+            continue
+        motors = f", tendon motors IDs {prof.motors.ids.left} and {prof.motors.ids.right}" if prof.motors else ", no motors"
+        checks.append(Check(f"{key} profile {eff.profile!r}", "profile", PASS,
+                            f"valid: {prof.n_electrodes} electrodes at {prof.control.rate_hz:g} Hz{motors}"))
+    try:
+        robot = load_robot_profile()
+        checks.append(Check(f"robot profile {robot.name!r}", "profile", PASS, "valid"))
+    except SkingripError as exc:
+        checks.append(Check("robot profile", "profile", FAIL, str(exc)))
+    return checks
+
+
 def _doctor_rig(study, *, sensor_seconds, check_robot_too, by_id_dir, sysfs_root, robot_factory) -> list[Check]:
     from skingrip_cli.profiles import load_profile, load_robot_profile
 
     if study.rig == "sim":
-        return [Check("sim rig", "hardware", PASS, "the sim rig runs in process: no ports, motors or robot to check")]
+        return _doctor_sim(study)
     checks: list[Check] = []
     robot_profile = load_robot_profile()
     if study.rig == "hardware":

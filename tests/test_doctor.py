@@ -384,3 +384,15 @@ def test_doctor_reports_a_failing_camera_by_view(hw_study):
     from skingrip_cli.doctor import DoctorFailed
 
     assert "camera side" in str(DoctorFailed(checks)) and "camera bottom" in str(DoctorFailed(checks))
+
+
+def test_doctor_on_the_sim_rig_says_what_it_checks_and_where_the_device_checks_are(tmp_path, cli):
+    assert cli("study", "init", tmp_path / "s", "--protocol", "pilot").code == 0
+    r = cli("--study", tmp_path / "s", "doctor")
+    assert r.code == 0, r.output
+    lines = r.out.splitlines()
+    assert any(line.startswith("PASS  skingrip profile 'skingrip'") and "8 electrodes at 10 Hz" in line for line in lines)
+    assert any(line.startswith("PASS  baseline profile 'baseline'") and "no motors" in line for line in lines)
+    assert any(line.startswith("PASS  robot profile 'stretch-re1'") for line in lines)
+    assert sum(line.startswith("PASS  camera ") for line in lines) == 3
+    assert "--rig emulated" in r.out and "--rig hardware" in r.out and "7 passed, 0 failed" in r.out
