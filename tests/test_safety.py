@@ -304,3 +304,35 @@ def test_a_short_burst_of_garbage_lines_is_ridden_out(tmp_path, broken):
     rows = samples(root, result.attempt_id)
     missing = [r["tick"] for r in rows if r["raw_1"] is None]
     assert missing == [151, 152]
+
+
+def test_at_a_terminal_the_sim_runs_in_real_time_and_the_last_frame_is_the_final_state(tmp_path):
+    """An operator at a terminal watches a sim trial as it would run on the robot; a --fast
+    trial's live view ends on where the trial ended (retract, 100 %), not on its last redraw."""
+    import re
+
+    import pexpect
+
+    root = make_study(tmp_path / "study")
+    program, *args = skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--next", "--no-images", "--no-questionnaire")
+    child = pexpect.spawn(program, args, env=dict(os.environ, TERM="xterm"), timeout=30, encoding="utf-8", dimensions=(40, 100))
+    try:
+        child.expect("Running in real time, as on the robot")
+        child.expect("approach")
+        child.send("q")  # in real time the trial is still near its start: the operator stops it
+        child.expect(pexpect.EOF)
+    finally:
+        child.close()
+    assert child.exitstatus == 130
+    [att] = attempts(root, 1)
+    assert att["abort_reason"] == "operator abort (key q)" and att["duration_s"] < 20
+
+    program, *args = skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--slot", "1", "--fast", "--no-images",
+                                  "--no-questionnaire")
+    child = pexpect.spawn(program, args, env=dict(os.environ, TERM="xterm"), timeout=60, encoding="utf-8", dimensions=(40, 100))
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+    screen = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", child.before)
+    last = screen[screen.rindex("trajectory #"):]
+    assert "phase retract" in last and "100%" in last, last[:400]

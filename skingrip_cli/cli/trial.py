@@ -33,6 +33,7 @@ class LiveView:
         self.live = None
         self.last = 0.0
         self.last_phase = None
+        self.latest = None  # the newest snapshot, drawn when the view closes
 
     def __enter__(self):
         if self.enabled and not self.plain:
@@ -44,6 +45,8 @@ class LiveView:
 
     def __exit__(self, *exc):
         if self.live is not None:
+            if self.latest is not None:  # the last frame shows where the trial ended, not the last redraw
+                self.live.update(self.render(self.latest))
             self.live.__exit__(*exc)
 
     def render(self, s):
@@ -68,6 +71,7 @@ class LiveView:
     def __call__(self, s):
         if not self.enabled:
             return
+        self.latest = s
         now = time.monotonic()
         if self.plain:
             if s.phase != self.last_phase or now - self.last > 2.0:
@@ -228,7 +232,7 @@ def run_trial_cmd(
     slot: Annotated[Optional[int], typer.Option("--slot", help="Run this slot (a new attempt if it ran before).")] = None,
     auto: Annotated[bool, typer.Option("--auto", help="Unattended: no prompts; plain progress without a terminal.")] = False,
     realtime: Annotated[
-        Optional[bool], typer.Option("--realtime/--fast", help="Pace ticks to the wall clock (default on hardware) or run as fast as possible (default on sim).")
+        Optional[bool], typer.Option("--realtime/--fast", help="Pace ticks to the wall clock (default on hardware, and at a terminal) or run as fast as possible (default on sim and emulated without a terminal or with --auto).")
     ] = None,
     inject: Annotated[
         Optional[list[str]],
@@ -258,6 +262,9 @@ def run_trial_cmd(
     with open_study(study_dir(ctx, study)) as s:
         if faults is not None:
             faults.check_rig(s.rig, registry.backend(s.rig).drills)
+        if realtime is None and not auto and sys.stdin.isatty() and sys.stdout.isatty() and not registry.backend(s.rig).realtime:
+            realtime = True  # an operator at a terminal watches the trial as it would run on the robot
+            typer.echo("Running in real time, as on the robot (--fast runs it at full speed).")
         with trial_lock(s.root, f"run-trial --participant {participant}"):
             chosen, row, _, cal = prepare(s, participant, slot)
             if faults is not None:
