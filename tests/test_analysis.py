@@ -141,8 +141,10 @@ def test_cleaning_means_recomputed(shared):
                 vals = [float(t[f"cleaning_{v}"]) for t in rows if t[f"cleaning_{v}"] != ""]
                 cell = summary["cleaning"]["by_view"][eff][limb][v]
                 assert cell["n"] == len(vals) and math.isclose(cell["mean"], np.mean(vals)) and math.isclose(cell["sd"], np.std(vals, ddof=1))
-            allv = [float(t["cleaning_mean"]) for t in rows]
+            allv = [float(t["cleaning_mean"]) for t in rows if t["cleaning_complete"] == "true"]
             assert math.isclose(summary["cleaning"]["by_view"][eff][limb]["all_views"]["mean"], np.mean(allv))
+            assert summary["cleaning"]["by_view"][eff][limb]["incomplete_trials"] == sum(
+                1 for t in rows if t["status"] == "completed" and t["cleaning_complete"] == "false")
     bv = summary["cleaning"]["by_view"]
     assert bv["skingrip"]["arm"]["bottom"]["mean"] > bv["baseline"]["arm"]["bottom"]["mean"] + 30
     assert summary["cleaning"]["sources_used"]["typed"] >= 8 and summary["cleaning"]["sources_used"]["simulator"] > 80

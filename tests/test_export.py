@@ -119,8 +119,10 @@ def test_cleaning_recomputed_from_scores_and_source_rule(shared):
                 vals.append(want)
                 used.append(expected)
         assert t["cleaning_source"] == " ".join(x for x in ("typed", "simulator") if x in used)
-        if vals:
-            assert math.isclose(float(t["cleaning_mean"]), sum(vals) / len(vals))
+        if len(vals) == 3:  # the all-views mean needs every view
+            assert math.isclose(float(t["cleaning_mean"]), sum(vals) / len(vals)) and t["cleaning_complete"] == "true"
+        else:
+            assert t["cleaning_mean"] == "" and t["cleaning_complete"] == "false"
     p06 = next(t for t in read_csv(out / "trials.csv") if t["participant"] == "P06" and t["slot"] == "1")
     assert p06["cleaning_top_source"] == "typed" and p06["cleaning_side_source"] == "simulator"
     assert p06["cleaning_source"] == "typed simulator" and p06["cleaning_sources_available"] == "typed simulator"
@@ -324,3 +326,22 @@ def test_parquet_without_pyarrow_says_how_to_install(tmp_path):
     assert "pip install skingrip-cli[parquet]" in p.stderr and "Traceback" not in p.stderr
     assert p.stderr.count("\n") == 1
     assert not out.exists() and sorted(x.name for x in tmp_path.iterdir()) == ["s"]
+
+
+def test_a_partly_scored_trial_is_incomplete_and_left_out_of_the_all_views_mean(tmp_path):
+    """Issue: a slot typed on top and side only got a 2-view mean beside 3-view ones."""
+    from skingrip_cli.study.scores import record_score
+
+    fake = make_fake_study(tmp_path / "fake", n_participants=1, ticks=5, slots_run=2)
+    with open_study(fake.root) as s:
+        s.conn.execute("DELETE FROM cleaning_scores WHERE participant='P01' AND slot=1")
+        s.conn.commit()
+        record_score(s, "P01", 1, None, "top", 1000, 100)
+        record_score(s, "P01", 1, None, "side", 1000, 120)
+        export_study(s, tmp_path / "out", plots=False)
+    t = next(r for r in read_csv(tmp_path / "out" / "trials.csv") if r["participant"] == "P01" and r["slot"] == "1" and r["counted"] == "true")
+    assert (t["cleaning_top"], t["cleaning_side"], t["cleaning_bottom"]) == ("90.0", "88.0", "")
+    assert t["cleaning_mean"] == "" and t["cleaning_complete"] == "false"
+    summary = json.loads((tmp_path / "out" / "summary" / "summary.json").read_text())
+    assert summary["cleaning"]["by_view"][t["effector"]][t["limb"]]["incomplete_trials"] >= 1
+    assert "without a score for every view" in (tmp_path / "out" / "summary" / "summary.md").read_text()

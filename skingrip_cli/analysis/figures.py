@@ -80,6 +80,10 @@ def cleaning_by_view(doc: dict, meta: dict, path: Path) -> str:
         if not any_data:
             _no_data(ax)
         ax.set_xticks(x, [v.replace("all_views", "all views").capitalize() for v in views])
+        left_out = sum(doc["cleaning"]["by_view"][eff][limb].get("incomplete_trials", 0) for eff in effs)
+        if left_out:
+            ax.text(len(views) - 1, 104, f"{left_out} incomplete trial{'s' if left_out > 1 else ''} left out", ha="center", fontsize=7,
+                    color="grey")
         ax.set_title(LIMB_NAMES.get(limb, limb))
         ax.set_xlabel("camera view")
         ax.set_ylim(0, 110)

@@ -70,6 +70,7 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
             rows = [t for t in counted if t["effector"] == eff and (limb == "all" or t["limb"] == limb)]
             cell = {v: S.mean_sd([_num(t.get(f"cleaning_{v}")) for t in rows]) for v in views}
             cell["all_views"] = S.mean_sd([_num(t.get("cleaning_mean")) for t in rows])
+            cell["incomplete_trials"] = sum(1 for t in rows if t.get("status") == "completed" and not _bool(t.get("cleaning_complete")))
             by_view[eff][limb] = cell
     pinfo = {p["participant"]: p for p in participants}
     per_participant: dict = {}
@@ -97,7 +98,8 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
             fits["diameter"][eff][limb] = S.linear_fit([q["diameter_mean_cm"] for q in points], [q["cleaning_mean"] for q in points])
             fits["length"][eff][limb] = S.linear_fit([q["length_cm"] for q in points], [q["cleaning_mean"] for q in points])
     doc["cleaning"] = {
-        "definition": "percent = (A_b - A_a) / A_b * 100 per camera view; all_views = mean over a trial's scored views, then over trials",
+        "definition": "percent = (A_b - A_a) / A_b * 100 per camera view; all_views = mean of a trial's three views (only trials "
+                      "with every view scored; incomplete_trials counts the others), then over trials",
         "units": "%",
         "sources_used": dict(sorted(Counter(t.get(f"cleaning_{v}_source") or "none" for t in counted for v in views).items())),
         "sources_used_counts": "counted trial views by the source their cleaning % came from",
@@ -192,6 +194,10 @@ def _p(p) -> str:
     return "< 0.001" if p < 0.001 else f"{p:.3f}"
 
 
+def _bool(v) -> bool:
+    return v is True or str(v).lower() == "true"
+
+
 def render_markdown(doc: dict, meta: dict) -> str:
     effectors = list(meta["effectors"])
     limbs = list(meta["limbs"])
@@ -219,6 +225,10 @@ def render_markdown(doc: dict, meta: dict) -> str:
             cell = c["by_view"][eff][limb]
             out.append(f"| {eff} | {limb} | " + " | ".join(
                 f"{_f(cell[v]['mean'])} ({_f(cell[v]['sd'])}, {cell[v]['n']})" for v in views + ["all_views"]) + " |")
+    missing = sum(c["by_view"][e]["all"]["incomplete_trials"] for e in effectors)
+    if missing:
+        out += ["", f"{missing} counted trial{'s' if missing > 1 else ''} without a score for every view "
+                "(left out of all views; see trials.cleaning_complete and study status)."]
     out += ["", "Least-squares fits of a participant's mean cleaning % against their limb size (slope, r²):", "",
             "| effector | limb | vs mean diameter (%/cm) | vs length (%/cm) |", "|---|---|---|---|"]
     for eff in effectors:

@@ -163,7 +163,8 @@ def trials_table(conn, ctx: ExportContext):
         cols.append(Column(f"cleaning_{v}", "number", f"share of shaving cream removed in the {v} camera view, (A_b - A_a) / A_b * 100, from cleaning_{v}_source", "%"))
         cols.append(Column(f"cleaning_{v}_source", "string", f"source of cleaning_{v}: {rule}", levels=SOURCE_LEVELS))
     cols += [
-        Column("cleaning_mean", "number", "mean of the cleaning_* views that were scored", "%"),
+        Column("cleaning_mean", "number", "mean of the three views' cleaning %; empty unless every view was scored (see cleaning_complete)", "%"),
+        Column("cleaning_complete", "boolean", "true if every camera view has a cleaning % (an incomplete trial is left out of the all-views figures and listed as outstanding)"),
         Column("cleaning_source", "string", "the sources of the cleaning_* values, space separated, in order of preference (one word when every view came from the same source)"),
         Column("cleaning_sources_available", "string", "every source that scored this attempt, space separated (see cleaning_scores)"),
         Column("counted", "boolean", "true if the attempt enters the summary statistics: the latest completed attempt of its slot (in a hardware study only hardware attempts)"),
@@ -196,7 +197,9 @@ def trials_table(conn, ctx: ExportContext):
             row[f"cleaning_{v}"], row[f"cleaning_{v}_source"] = pct, src
             if pct is not None:
                 vals.append(pct)
-        row["cleaning_mean"] = sum(vals) / len(vals) if vals else None
+        complete = len(vals) == len(ctx.views)
+        row["cleaning_mean"] = sum(vals) / len(vals) if complete else None
+        row["cleaning_complete"] = complete
         rows.append(row)
     rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"]))
     ctx.keys = analysis_keys(rows, ctx.study_rig)
