@@ -237,7 +237,7 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
         r"Preferred end effector",
         r"Reasons \(numbers",
         r"Own reason",
-        r"every slot completed and every questionnaire answered",
+        r"every slot completed, every questionnaire answered and every view scored",
         r"ABORTED",
     ]
     screens, aborts = [], []

@@ -169,10 +169,23 @@ def test_ask_likert_reasks_bad_answers_and_records_skips(small):
     assert "Cleaning Area recorded as skipped" in text
     assert rows(small.root_str) == [("P01", 1, 1, "cleaning_area", None, 1), ("P01", 1, 1, "comfort", None, 1),
                                     ("P01", 1, 1, "reasonable_time", 5, 0), ("P01", 1, 1, "safety", 7, 0)]
-    # asked again: nothing left to ask
+    # asked again: two items were skipped; the operator may leave them (n) ...
+    lines.clear()
     with open_study(small.root) as s:
-        again = ask_likert(s, "P01", 1, input=scripted([])[0], output=lines.append)
+        again = ask_likert(s, "P01", 1, input=scripted(["n"])[0], output=lines.append)
     assert again.recorded == {} and again.kept == ITEMS
+    assert "every item is answered except Comfort, Cleaning Area, skipped before" in lines[0]
+    assert "skingrip questionnaire --participant P01 --slot 1" in lines[-1]
+    # ... or ask them now: only the skipped ones are asked, the answers replace the skips
+    with open_study(small.root) as s:
+        inp, prompts = scripted(["y", "6", "4"])
+        now = ask_likert(s, "P01", 1, input=inp, output=lines.append)
+    assert now.recorded == {"comfort": 6, "cleaning_area": 4} and len(prompts) == 3
+    assert rows(small.root_str) == [("P01", 1, 1, "cleaning_area", 4, 0), ("P01", 1, 1, "comfort", 6, 0),
+                                    ("P01", 1, 1, "reasonable_time", 5, 0), ("P01", 1, 1, "safety", 7, 0)]
+    with open_study(small.root) as s:
+        done = ask_likert(s, "P01", 1, input=scripted([])[0], output=lines.append)
+    assert done.recorded == {} and lines[-1].endswith("every item is already answered.")
 
 
 def test_ask_likert_ctrl_c_twice_stops_and_leaves_the_rest_unanswered(small):

@@ -85,7 +85,7 @@ def test_session_through_a_terminal(tmp_path):
         r"Preferred end effector",
         r"Reasons \(numbers",
         r"Own reason",
-        r"every slot completed and every questionnaire answered",
+        r"every slot completed; still open: 1 questionnaire item skipped \(ask again with skingrip questionnaire --participant P01 --slot N\)\.",
         pexpect.EOF,
     ]
     answers = 0

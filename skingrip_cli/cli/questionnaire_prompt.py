@@ -80,10 +80,24 @@ def ask_likert(
     stored = Q.likert_answers(study, pid, slot, attempt)
     outcome = LikertOutcome(pid, slot, attempt)
     todo = [i for i in spec.items if replace or i.key not in stored]
-    outcome.kept = [i.key for i in spec.items if i not in todo]
     if not todo:
-        output(f"{pid} slot {slot} attempt {attempt}: every item is already answered or skipped.")
-        return outcome
+        skipped = [i for i in spec.items if stored[i.key].skipped]
+        if not skipped:
+            output(f"{pid} slot {slot} attempt {attempt}: every item is already answered.")
+            outcome.kept = [i.key for i in spec.items]
+            return outcome
+        names = ", ".join(i.label for i in skipped)
+        output(f"{pid} slot {slot} attempt {attempt}: every item is answered except {names}, skipped before.")
+        try:
+            again = input(f"Ask {'it' if len(skipped) == 1 else 'them'} now? [y/N] ").strip().lower() in ("y", "yes")
+        except (EOFError, KeyboardInterrupt):
+            again = False
+        if not again:
+            output(f"  Left skipped; ask later with `skingrip questionnaire --participant {pid} --slot {slot}`.")
+            outcome.kept = [i.key for i in spec.items]
+            return outcome
+        todo = skipped
+    outcome.kept = [i.key for i in spec.items if i not in todo]
     output(f"Questionnaire: {pid}, slot {slot} ({row['effector']}, {row['limb']}), attempt {attempt}.")
     output(f"Answer 1-{spec.points}; s skips an item; Ctrl-C skips it too, twice in a row stops.")
     interrupted_last = False

@@ -44,6 +44,24 @@ def still_registered(study, pid: str, limb: str, effector: str | None) -> bool:
         typer.echo("  press Enter (yes), r (register again) or q (stop)")
 
 
+def session_end_text(study, pid: str) -> str:
+    """How the participant's session ended: every slot done, and what is still open (skipped
+    questionnaire items, images or scores outstanding) with where it is listed."""
+    from skingrip_cli.imaging.capture import outstanding
+
+    skipped = study.conn.execute("SELECT COUNT(*) FROM likert WHERE participant=? AND skipped=1", (pid,)).fetchone()[0]
+    missing = outstanding(study, pid)
+    if not skipped and not missing:
+        return f"{pid}: every slot completed, every questionnaire answered and every view scored."
+    open_items = []
+    if skipped:
+        open_items.append(f"{skipped} questionnaire item{'s' if skipped > 1 else ''} skipped "
+                          "(ask again with skingrip questionnaire --participant " + pid + " --slot N)")
+    if missing:
+        open_items.append(f"{len(missing)} view{'s' if len(missing) > 1 else ''} without images or a score (skingrip study status)")
+    return f"{pid}: every slot completed; still open: " + "; ".join(open_items) + "."
+
+
 def _scores(study, step, auto: bool) -> None:
     """Typed cleaning scores from the operator's own labelling, for the views the cameras did not
     score (a camera that failed, or no cameras set), if they have them now."""
@@ -206,5 +224,5 @@ def session(
                 else:
                     ask_preference(s, participant, input=input, output=typer.echo)
                 continue
-            typer.echo(f"{participant}: every slot completed and every questionnaire answered.")
+            typer.echo(session_end_text(s, participant))
             return
