@@ -195,6 +195,10 @@ def test_prompting_through_a_terminal_asks_again_after_a_wrong_answer(study):
             ("Lower leg length, ankle to knee (cm)", ""),  # skipped: the leg is measured later
         ],
     )
+    child.expect_exact("About to enroll P02:")
+    child.expect_exact("age 31 years, sex male, weight 80 kg")
+    child.expect_exact("arm: length 50 cm, diameters 6, 7, 8, 9, 10 cm")
+    _converse(child, [("Save P02? [y/n]", "maybe"), ("y saves, n saves nothing", "y")])  # only y or n
     child.expect_exact("Enrolled P02 (arm measured).")
     child.expect(pexpect.EOF)
     child.close()
@@ -220,6 +224,7 @@ def test_prompting_asks_only_for_what_is_missing(study):
             ("Arm: 5 section diameters, wrist to shoulder", "6,6.5,7,7.5,8"),
             ("Lower leg length, ankle to knee (cm)", "37"),
             ("Lower leg: 5 section diameters, ankle to knee", "8,9,10,11,11"),
+            ("Save P03? [y/n]", "y"),
         ],
     )
     child.expect_exact("Enrolled P03 (arm, leg measured).")
@@ -228,6 +233,17 @@ def test_prompting_asks_only_for_what_is_missing(study):
     assert child.exitstatus == 0
     assert db_rows(study, "SELECT age_years, sex, weight_kg, height_cm FROM participants") == [(44.0, "female", 60.0, 165.0)]
     assert db_rows(study, "SELECT limb, length_cm FROM limb_measurements ORDER BY limb") == [("arm", 48.0), ("leg", 37.0)]
+
+
+def test_the_review_before_saving_can_refuse_and_nothing_is_stored(study):
+    child = _spawn(study, "P05", "--age", "50", "--sex", "male", "--weight", "90", "--height", "180", "--arm-length", "52",
+                   "--arm-diameters", "6,7,8,9,10", "--leg-length", "40", "--leg-diameters", "8 9 10 11 11", "--prompt")
+    _converse(child, [("Save P05? [y/n]", "n")])
+    child.expect_exact("Nothing was saved; enroll P05 again with `skingrip participant add P05`.")
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+    assert db_rows(study, "SELECT COUNT(*) FROM participants") == [(0,)]
 
 
 def test_ctrl_c_at_a_prompt_exits_130_and_stores_nothing(study):

@@ -183,6 +183,9 @@ def participant_add(
         given = {"age": age, "sex": sex, "weight": weight, "height": height}
         limbs_given = {"arm": (arm_length, arm_diameters), "leg": (leg_length, leg_diameters)}
         demographics, limbs = prompts.enrollment(s, given, limbs_given, ask)
+        if ask and not prompts.review_enrollment(participant_id, demographics, limbs):
+            typer.echo(f"Nothing was saved; enroll {participant_id} again with `skingrip participant add {participant_id}`.")
+            return
         P.enroll(s, participant_id, demographics, limbs)
         measured = ", ".join(m.limb for m in limbs) or "no limbs yet"
         typer.echo(f"Enrolled {participant_id} ({measured} measured).")

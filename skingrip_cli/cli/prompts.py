@@ -62,8 +62,30 @@ def enrollment(study, given: dict, limbs_given: dict, ask: bool):
         if length is None:
             continue
         diameters = diameters_given.get(limb) or ask_valid(
-            f"{spec.label}: {n} section diameters, {spec.start} to {spec.end} (cm, comma separated)",
+            f"{spec.label}: {n} section diameters, {spec.start} to {spec.end} (cm, commas or spaces)",
             lambda a, limb=limb: P.parse_diameters(a, limb, n),
         )
         limbs.append(P.LimbMeasurement(limb, length, diameters))
     return demographics, limbs
+
+
+def review_enrollment(pid: str, demographics: dict, limbs: list) -> bool:
+    """Show what is about to be stored and ask y or n (only y saves)."""
+    import typer
+
+    shown = {"age_years": "age {} years", "sex": "sex {}", "weight_kg": "weight {} kg", "height_cm": "height {} cm"}
+    typer.echo(f"About to enroll {pid}:")
+    typer.echo("  " + (", ".join(fmt.format(f"{demographics[k]:g}" if isinstance(demographics[k], float) else demographics[k])
+                                 for k, fmt in shown.items() if demographics.get(k) is not None) or "no demographics"))
+    for m in limbs:
+        typer.echo(f"  {m.limb}: length {m.length_cm:g} cm, diameters " + ", ".join(f"{d:g}" for d in m.diameters_cm) + " cm")
+    while True:
+        try:
+            a = input(f"Save {pid}? [y/n] ").strip().lower()
+        except EOFError:
+            return False
+        if a in ("y", "yes"):
+            return True
+        if a in ("n", "no"):
+            return False
+        typer.echo("  y saves, n saves nothing")

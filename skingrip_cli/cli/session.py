@@ -139,6 +139,9 @@ def session(
                     raise UsageError(f"{participant} is not enrolled; add them with `skingrip participant add {participant}`")
                 typer.echo(f"{participant} is not enrolled yet: demographics and limb measurements first.")
                 demographics, limbs = prompts.enrollment(s, {"age": None, "sex": None, "weight": None, "height": None}, {}, True)
+                if not prompts.review_enrollment(participant, demographics, limbs):
+                    typer.echo("Nothing was saved; the session asks again.")
+                    continue
                 P.enroll(s, participant, demographics, limbs)
                 continue
             if step.kind == "measure":
