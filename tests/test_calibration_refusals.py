@@ -29,11 +29,14 @@ def rig(request):
     return request.param
 
 
-def _refused(session):
+REDO_OR_QUIT = {"r": "redo this step", "q": "quit without saving"}
+
+
+def _refused(session, keys=REDO_OR_QUIT):
     m = session.machine
     assert m.st.phase == "refused"
     v = m.view()
-    assert v.doing.startswith("Refused") and dict(v.keys) == {"r": "redo this step", "q": "quit without saving"}
+    assert v.doing.startswith("Refused") and dict(v.keys) == keys
     return list(m.problems)
 
 
@@ -127,6 +130,7 @@ def test_a_threshold_at_or_below_zero_is_refused(tmp_path, rig):
     problems = _refused(s)
     assert problems and all(p.startswith("C_th^r of electrode") and "outside (0, 1)" in p for p in problems), problems
     assert s.machine.th_raw is None
+    assert "comfortable full contact, then redo this step (r)" in " ".join(s.machine.view().todo)
     _quit(s, study)
 
 
@@ -136,10 +140,15 @@ def test_a_threshold_at_or_above_one_is_refused(tmp_path, rig):
     do_open_air(s)
     do_tight(s, press=0)  # the palm only rests on the skin in tight contact ...
     do_thresholds(s, press=10)  # ... but presses 10 mm in when the thresholds are taken
-    problems = _refused(s)
+    problems = _refused(s, {"2": "redo tight contact (step 2)", **REDO_OR_QUIT})
     assert any(p.startswith("C_th^s2 of electrode 7") for p in problems), problems
     assert any(p.startswith("C_th^s3 of electrode 8") for p in problems), problems
-    _quit(s, study)
+    # the advice names the step to redo and what to do differently, not the cables
+    advice = " ".join(s.machine.view().todo)
+    assert "C_max from step 2 was too low" in advice and "electrodes 7 and 8" in advice and "press or slide further" in advice
+    assert "cables" not in advice
+    s.machine.key("2")  # straight back to tight contact
+    assert (s.machine.step, s.machine.st.phase) == (2, "position")
 
 
 def test_saving_re_checks_everything_and_refuses_with_exit_2(tmp_path, rig):

@@ -29,6 +29,7 @@ one control tick per call, under the safety supervisor; the terminal lives in
 from __future__ import annotations
 
 import math
+import re
 import warnings
 from collections import deque
 from dataclasses import dataclass, field, replace
@@ -55,6 +56,54 @@ MOTOR_TOL_UNITS = 25  # the fingers have arrived once each motor is this close t
 
 
 # ---------------------------------------------------------------- what the machine sees and says
+
+
+_THRESHOLD = re.compile(r"C_th\^\w+ of electrode (\d+) is (-?[\d.]+|nan|inf)")
+
+
+def _threshold_electrodes(problems, high: bool) -> list[int]:
+    """Electrodes whose threshold was refused for being too close to 1 (``high``) or to 0."""
+    out = []
+    for p in problems:
+        m = _THRESHOLD.search(p)
+        if m:
+            v = float(m.group(2))
+            if (v >= 0.5) == high:
+                out.append(int(m.group(1)))
+    return out
+
+
+def c_max_too_low(problems) -> bool:
+    """A threshold at or above 1: comfortable contact read more than tight contact did, so C_max
+    (step 2) was recorded with too little contact."""
+    return bool(_threshold_electrodes(problems, high=True))
+
+
+def refusal_advice(step: int, problems) -> tuple[tuple[str, ...], tuple[tuple[str, str], ...]]:
+    """What to do after a refusal: which step to redo and what to do differently (the problems
+    are listed above it)."""
+    redo = (("r", "redo this step"),)
+    if step == 1:
+        return (("Check the electrodes and cables (a dead, noisy or drifting electrode is named above), "
+                 "then redo open air (r), or quit (q): nothing is saved.",), redo)
+    if step == 2:
+        return (("C_max must rise clearly above open air on every electrode: press or slide further into tight contact "
+                 "so every electrode named above presses on the skin, then redo tight contact (r).",), redo)
+    high = _threshold_electrodes(problems, high=True)
+    low = _threshold_electrodes(problems, high=False)
+    lines = []
+    keys = redo
+    if high:
+        names = " and ".join(str(e) for e in high)
+        lines.append(f"Electrode{'s' if len(high) > 1 else ''} {names} read{'' if len(high) > 1 else 's'} as much at comfortable contact "
+                     f"as at tight contact: C_max from step 2 was too low. Redo step 2 (2): press or slide further so electrode"
+                     f"{'s' if len(high) > 1 else ''} {names} press{'' if len(high) > 1 else 'es'}, then take the thresholds again.")
+        keys = (("2", "redo tight contact (step 2)"),) + redo
+    if low:
+        names = " and ".join(str(e) for e in low)
+        lines.append(f"Electrode{'s' if len(low) > 1 else ''} {names} barely change{'' if len(low) > 1 else 's'} at comfortable contact: "
+                     "bring the tool into comfortable full contact, then redo this step (r).")
+    return tuple(lines) or ("Redo this step (r), or quit (q): nothing is saved.",), keys
 
 
 @dataclass(frozen=True)
@@ -226,6 +275,8 @@ class Calibrator:
         if phase == "refused":
             if k == "r":
                 self._enter(self.step)
+            elif k == "2" and self.step == 3 and c_max_too_low(self.problems):
+                self._enter(2)
             return
         if k in ("up", "down", "pgup", "pgdn"):
             self._jog_z(k)
@@ -513,9 +564,8 @@ class Calibrator:
         mm = self.lim.jog_z_m * 1000
         jog = [("↑/↓", f"raise/lower the tool {mm:g} mm"), ("PgUp/PgDn", f"{5 * mm:g} mm")]
         if ph == "refused":
-            return ("Refused: these readings cannot make a calibration.",
-                    ("Check the electrodes and cables, then redo this step (r), or quit (q): nothing is saved.",),
-                    (("r", "redo this step"), quit_key))
+            advice, keys = refusal_advice(self.step, self.problems)
+            return ("Refused: these readings cannot make a calibration.", advice, keys + (quit_key,))
         if self.step == 1:
             if ph == "ready":
                 if moving:
