@@ -118,14 +118,14 @@ def operator_calibration(study, effector, settings=None):
 # ---------------------------------------------------------------- the operator at a terminal
 
 
-def spawn_calibrate(study_dir, effector, *extra):
+def spawn_calibrate(study_dir, effector, *extra, rows: int = 40, cols: int = 120):
     import pexpect
 
-    env = dict(os.environ, TERM="xterm-256color", COLUMNS="120", LINES="40")
+    env = dict(os.environ, TERM="xterm-256color", COLUMNS=str(cols), LINES=str(rows))
     env.pop("NO_COLOR", None)
     return pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(study_dir), "calibrate", "--participant", PID,
                                           "--effector", effector, *extra],
-                         env=env, dimensions=(40, 120), encoding="utf-8", timeout=20)
+                         env=env, dimensions=(rows, cols), encoding="utf-8", timeout=20)
 
 
 def finish(child) -> int:

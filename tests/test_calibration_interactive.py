@@ -336,3 +336,35 @@ def test_bad_input_is_refused_with_one_message_and_exit_2(tmp_path, rig):
     assert out.returncode == 2 and out.stderr.strip().startswith("error: the operator's calibration needs a terminal")
     assert "Traceback" not in out.stderr and out.stderr.count("\n") == 1
     assert stored(study) == []
+
+
+@pytest.mark.parametrize("cols", [80, 200])
+def test_the_calibration_screen_shows_every_number_in_full_at_any_width(tmp_path, cols):
+    """At 80×24 the numbers the operator calibrates by come first and whole; the bars shrink."""
+    import re
+
+    import pexpect
+
+    study = make_study(tmp_path, "sim")
+    root = study.root
+    study.close()
+    child = spawn_calibrate(root, "skingrip", rows=24, cols=cols)
+    try:
+        child.expect("Press Enter to record open air")
+        child.send("\r")
+        child.expect("Open air recorded")
+        child.expect("Keys:")
+        screen = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "\n", child.before)
+        child.send("q")
+        child.send("y")
+        child.expect(pexpect.EOF)
+    finally:
+        child.close()
+    rows = [line for line in screen.splitlines() if re.match(r"^\s*[1-8] (left|right)_\w+\s", line)]
+    assert len({r.split()[1] for r in rows}) == 8, screen
+    for r in rows:
+        assert "…" not in r and len(r.rstrip()) <= cols, r
+        fields = r.split()
+        assert re.fullmatch(r"\d+", fields[2]) and re.fullmatch(r"\d+", fields[4]) and re.fullmatch(r"\d+\.\d", fields[6]), r
+        bars = [f for f in fields[7:] if set(f) <= {"█", "·"}]
+        assert len(bars) == 2 and all(4 <= len(b) <= 16 for b in bars), r

@@ -54,8 +54,36 @@ def thresholds_text(th: dict) -> str:
     return ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}=[{' '.join(f'{x:.2f}' for x in v)}]" for k, v in th.items())
 
 
-def render(view: View, header: str) -> Group:
-    """One frame: the step, what to do, every electrode (raw and normalized), motors, keys."""
+NUMBERS = (("#", 2), ("electrode", 12), ("raw", 6), ("norm", 5), ("C_min", 6), ("C_max", 6), ("SD", 5))
+"""The electrode table's columns the operator calibrates by, with their widths: always shown in
+full, first; the two bars share whatever width is left."""
+
+
+def electrode_table(view: View, width: int | None = None) -> Table:
+    """Every electrode: the numbers first (never cut), then the raw and normalized bars, as wide as
+    the terminal leaves room for (up to BAR; left out below 4 characters). One space between columns."""
+    names = max([len(e.name) for e in view.electrodes] + [NUMBERS[1][1]])
+    widths = [names if col == "electrode" else w for col, w in NUMBERS]
+    fixed = sum(widths) + len(widths) + 1  # the columns, a space after each, and one before the bars' second
+    room = ((width or 200) - 1 - fixed) // 2
+    bars = min(BAR, room) if room >= 4 else 0
+    t = Table(box=None, pad_edge=False, padding=(0, 1, 0, 0), show_edge=False)
+    for (col, _), w in zip(NUMBERS, widths):
+        t.add_column(col, justify="left" if col == "electrode" else "right", no_wrap=True, width=w)
+    if bars:
+        t.add_column("raw bar", justify="left", no_wrap=True, width=bars)
+        t.add_column("normalized", justify="left", no_wrap=True, width=bars)
+    for e in view.electrodes:
+        cells = [str(e.index), e.name, _num(e.raw), _num(e.norm, "5.2f"), _num(e.c_min), _num(e.c_max), _num(e.noise, "4.1f")]
+        if bars:
+            cells += [bar(e.raw / e.scale if e.scale > 0 else math.nan, bars), bar(e.norm, bars)]
+        t.add_row(*cells)
+    return t
+
+
+def render(view: View, header: str, width: int | None = None) -> Group:
+    """One frame: the step, what to do, every electrode (numbers, then raw and normalized bars as
+    wide as ``width`` leaves room for), motors, keys."""
     steps = "  ".join((f"[{n}] {name}" if n == view.step else f" {n}  {name}") for n, name in STEPS.items())
     parts = [Text(header, style="bold"), Text(steps), Text("")]
     parts.append(Text(f"Step {view.step}/4 · {view.title}: {view.doing}", style="bold cyan"))
@@ -65,14 +93,7 @@ def render(view: View, header: str) -> Group:
         got, need = view.progress
         parts.append(Text(f"  recording {got}/{need} [{bar(got / need, 30)}]"))
     if view.review is None:
-        t = Table(box=None, pad_edge=False, padding=(0, 1), show_edge=False)
-        for col, j in (("#", "right"), ("electrode", "left"), ("raw", "right"), ("raw bar", "left"), ("norm", "right"),
-                       ("normalized", "left"), ("C_min", "right"), ("C_max", "right"), ("SD", "right")):
-            t.add_column(col, justify=j, no_wrap=True)
-        for e in view.electrodes:
-            t.add_row(str(e.index), e.name, _num(e.raw), bar(e.raw / e.scale if e.scale > 0 else math.nan),
-                      _num(e.norm, "5.2f"), bar(e.norm), _num(e.c_min), _num(e.c_max), _num(e.noise, "4.1f"))
-        parts.append(t)
+        parts.append(electrode_table(view, width))
     else:
         parts += review(view)
     p = view.pose
@@ -125,7 +146,7 @@ def run_calibration(study, pid: str, effector: str, note: str | None, settings=N
                     pressed: list[str] = keys.read(0.0)
                     while (left := due - time.monotonic()) > 0:
                         pressed += keys.read(left)
-                    live.update(render(session.tick(pressed), header), refresh=True)
+                    live.update(render(session.tick(pressed), header, console.width), refresh=True)
         except KeyboardInterrupt:
             session.abort()
             raise OperatorAbort("interrupted (Ctrl-C): the fingers opened and the tool backed away; nothing was saved") from None
