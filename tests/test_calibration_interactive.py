@@ -264,14 +264,19 @@ def test_quit_asks_once_more_and_every_view_names_what_to_do_and_the_keys(tmp_pa
     assert dict(v.keys)["Enter"] == "record open air" and "Press Enter to record open air" in " ".join(v.todo)
     m.key("q")
     assert m.outcome is None and "quit without saving" in m.message
-    m.key("x")
+    assert dict(m.view().keys) == {"y": "quit, save nothing", "n": "carry on"}  # only y or n now
+    for k in ("x", "enter", "q", "up"):  # text typed now is not read as keys: nothing happens, the question stays
+        m.key(k)
+        assert m.outcome is None and m.confirm_quit and m.message == "quit without saving anything? y: quit · n: carry on"
+    assert m.st.phase == "ready"  # the Enter did not record open air
+    m.key("n")
     assert m.outcome is None and m.message == "not quitting: carry on"
     ticks_until(s, phase("done"), ["enter"])
     v = ticks_until(s, settled(2, "position"), ["enter"])
     assert dict(v.keys)["Enter"] == "close the fingers" and "↑/↓" in dict(v.keys) and v.todo
     assert len(v.electrodes) == 8 and v.theta == (0.0, 0.0) and v.motor_present == (2048, 2048)
     m.key("q")
-    m.key("q")
+    m.key("y")
     assert m.outcome == "discard"
     s.rig.close()
     assert stored(study) == []

@@ -45,7 +45,7 @@ def _quit(session, study):
     m.key("enter")  # nothing but r or q gets past a refusal
     assert m.st.phase == "refused" and m.outcome is None
     m.key("q")
-    m.key("q")
+    m.key("y")
     assert m.outcome == "discard"
     session.rig.close()
     assert stored(study) == []
@@ -192,8 +192,8 @@ def test_refusal_at_the_terminal_exits_2_with_one_message_and_saves_nothing(tmp_
     child.expect("is not above C_min")
     child.expect(r"Keys: r redo this step · q quit without saving")
     child.send("q")
-    child.expect(r"quit without saving anything\? q or y: quit")
-    child.send("q")
+    child.expect(r"quit without saving anything\? y: quit · n: carry on")
+    child.send("y")
     child.expect(r"error: calibration of P01 baseline refused, nothing saved: electrode 1: C_max \d+ is not above C_min")
     assert finish(child) == 2
     assert stored(study) == []

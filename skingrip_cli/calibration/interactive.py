@@ -50,6 +50,7 @@ from skingrip_cli.errors import FaultError, UsageError
 from skingrip_cli.rig.base import MotorState, Pose
 from skingrip_cli.trial.loop import theta_to_goal
 
+QUIT_QUESTION = "quit without saving anything? y: quit · n: carry on"
 STEPS = {1: "Open air", 2: "Tight contact", 3: "Thresholds", 4: "Review and save"}
 FINGER_KEYS = {"+": 1, "=": 1, "-": -1, "_": -1, "]": 5, "[": -5}  # finger steps per key (× finger_step_rad)
 MOTOR_TOL_UNITS = 25  # the fingers have arrived once each motor is this close to its goal
@@ -260,16 +261,19 @@ class Calibrator:
         if self.outcome is not None:
             return
         self.message = None
-        if self.confirm_quit:
-            self.confirm_quit = False
-            if k in ("q", "y"):
+        if self.confirm_quit:  # a confirmation takes only y or n: nothing else typed now acts (nor moves anything)
+            if k == "y":
+                self.confirm_quit = False
                 self.outcome = "discard"
-            else:
+            elif k == "n":
+                self.confirm_quit = False
                 self.message = "not quitting: carry on"
+            else:
+                self.message = QUIT_QUESTION
             return
         if k == "q":
             self.confirm_quit = True
-            self.message = "quit without saving anything? q or y: quit · any other key: carry on"
+            self.message = QUIT_QUESTION
             return
         phase = self.st.phase
         if phase == "refused":
@@ -537,6 +541,8 @@ class Calibrator:
             for i in range(self.n)
         )
         doing, todo, keys = self._guide()
+        if self.confirm_quit:
+            keys = (("y", "quit, save nothing"), ("n", "carry on"))
         progress = None
         if self.step == 1 and self.st.phase == "recording":
             progress = (len(self.st.samples), self.lim.open_air_samples)
