@@ -69,7 +69,7 @@ def run_scenario(emu: StretchBoardsEmulator, body: str, on_sync=None, timeout: f
     script = PRELUDE + textwrap.dedent(body)
     env = {**os.environ, **emu.env, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-c", script], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
     info: dict = {}
     out: dict | None = None
     deadline = time.monotonic() + timeout
@@ -95,6 +95,10 @@ def run_scenario(emu: StretchBoardsEmulator, body: str, on_sync=None, timeout: f
         if proc.poll() is None:
             proc.kill()
             proc.wait(5)
+        try:  # what stretch_body forked survives its parent's kill -9: take the whole session down
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
     if out is None:
         pytest.fail(f"scenario produced no result (rc={proc.returncode}):\n{proc.stderr.read()[-4000:]}")
     return out, info
