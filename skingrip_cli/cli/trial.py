@@ -279,8 +279,9 @@ def run_trial_cmd(
             title = f"{participant} slot {chosen}: {row['effector']} on the {row['limb']} (rig {s.rig}, calibration v{cal.version})"
             if faults is not None:
                 title += f" — DRILL {faults}"
+            ask = sys.stdin.isatty() and not auto  # the operator at a terminal sees the images and may retake
             if images:
-                take_images(s, participant, chosen, "before", sys.stdin.isatty() and not auto)
+                take_images(s, participant, chosen, "before", ask)
             plain = not sys.stdout.isatty()
             with LiveView(title, enabled=True, plain=plain) as view, AbortKeys() as keys:
                 if plain:
@@ -299,7 +300,7 @@ def run_trial_cmd(
             typer.echo(f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
                        + (f"; simulated cleaning {clean}" if clean else ""))
             if images:
-                take_images(s, participant, result.slot, "after", sys.stdin.isatty() and not auto, attempt=result.attempt)
+                take_images(s, participant, result.slot, "after", ask, attempt=result.attempt)
             if questionnaire:
                 after_trial_questionnaire(s, result, auto)
             return
@@ -308,7 +309,7 @@ def run_trial_cmd(
                    f"Run the slot again with `skingrip run-trial --participant {participant} --slot {result.slot}`.", err=True)
         offer_back_away(s, result)
         if images and result.ticks > 0:
-            take_images(s, participant, result.slot, "after", sys.stdin.isatty() and not auto, attempt=result.attempt)
+            take_images(s, participant, result.slot, "after", ask, attempt=result.attempt)
     # SystemExit, not typer.Exit: typer turns Ctrl-C into Exit(130), which main() follows with
     # "interrupted"; this stop has already said why, in the ABORTED line
     raise SystemExit(130 if result.by_operator else 1)

@@ -14,7 +14,7 @@ from skingrip_cli.rig.registry import BACKENDS
 from skingrip_cli.analysis.statistics import analysis_keys, is_rehearsal
 from skingrip_cli.export.writers import Column
 from skingrip_cli.protocol import VIEWS
-from skingrip_cli.study.scores import PREFERRED_SOURCE_ORDER, SOURCE_LEVELS, all_scores_by_attempt, choose_by_view
+from skingrip_cli.study.scores import PREFERRED_SOURCE_ORDER, PRIMARY_REVIEWER_SQL, SOURCE_LEVELS, all_scores_by_attempt, choose_by_view
 
 DEFAULT_ELECTRODES = {"skingrip": 8, "baseline": 6}
 MAX_ELECTRODES = 8
@@ -426,11 +426,6 @@ MASK_LEVELS = {
 }
 
 
-def _primary_reviewer(conn) -> str | None:
-    r = conn.execute("SELECT reviewer FROM masks WHERE reviewer IS NOT NULL GROUP BY reviewer ORDER BY MIN(id) LIMIT 1").fetchone()
-    return r[0] if r else None
-
-
 def images_table(conn, ctx: ExportContext):
     cols = [
         Column("participant", "string", "pseudonymous participant ID"),
@@ -455,7 +450,7 @@ def images_table(conn, ctx: ExportContext):
         Column("cream_px", "integer", "area of cream in that mask", "px"),
         Column("rehearsal", "boolean", REHEARSAL_DESC),
     ]
-    primary = _primary_reviewer(conn)
+    primary = conn.execute(f"SELECT {PRIMARY_REVIEWER_SQL}").fetchone()[0]
     masks: dict[int, list] = {}
     for r in conn.execute("SELECT image_id, source, reviewer, version, path, cream_px FROM masks ORDER BY version"):
         masks.setdefault(r[0], []).append(r)

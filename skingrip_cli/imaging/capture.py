@@ -232,7 +232,7 @@ class Outstanding:
 def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
     """Images and scores still missing for completed attempts: a view without a before or an
     after image, or with both but no score from any mask source (e.g. no cream seen before)."""
-    from skingrip_cli.study.scores import all_scores_by_attempt
+    from skingrip_cli.study.scores import MASK_SOURCES, all_scores_by_attempt
 
     if not study.protocol.cream.sections:
         return []
@@ -248,6 +248,6 @@ def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
             missing = [ph for ph in IS.PHASES if (view, ph) not in have]
             if missing:
                 out.append(Outstanding(p, slot, att, view, " and ".join(missing) + " image" + ("s" if len(missing) > 1 else "")))
-            elif not any(view in by_source.get(s, {}) for s in ("reviewed", "imported", "automatic", "typed")):
+            elif not any(view in by_source.get(s, {}) for s in (*MASK_SOURCES, "typed")):
                 out.append(Outstanding(p, slot, att, view, "a score (no cream seen before the trial? review the masks)"))
     return out

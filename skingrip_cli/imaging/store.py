@@ -26,7 +26,7 @@ import numpy as np
 
 from skingrip_cli.errors import StudyError, UsageError
 from skingrip_cli.protocol import VIEWS
-from skingrip_cli.study.scores import check_view
+from skingrip_cli.study.scores import REVIEWERS_SQL, check_view
 from skingrip_cli.study.store import now
 from skingrip_cli.study.study import Study
 
@@ -243,26 +243,26 @@ def latest_mask(study: Study, image_id: int, source: str, reviewer: str | None =
 
 def reviewers(study: Study) -> list[str]:
     """Everyone who reviewed or imported masks, first reviewer first (the primary reviewer)."""
-    return [r[0] for r in study.conn.execute(
-        "SELECT reviewer FROM masks WHERE reviewer IS NOT NULL GROUP BY reviewer ORDER BY MIN(id)")]
+    return [r[0] for r in study.conn.execute(REVIEWERS_SQL)]
+
+
+def _verified(study: Study, rel: str, sha256: str) -> np.ndarray:
+    """A stored file's bytes, refused if they no longer match the sha256 stored with its row."""
+    data = (study.root / rel).read_bytes()
+    if sha256_bytes(data) != sha256:
+        raise StudyError(f"{rel} changed after it was stored (sha256 differs); restore it from a backup")
+    return np.frombuffer(data, np.uint8)
 
 
 def load_mask(study: Study, mask: MaskRow) -> np.ndarray:
     """The stored mask as a bool array (checks the file's sha256 against its row)."""
     import cv2
 
-    path = study.root / mask.path
-    data = path.read_bytes()
-    if sha256_bytes(data) != mask.sha256:
-        raise StudyError(f"{mask.path} changed after it was stored (sha256 differs); restore it from a backup")
-    a = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
-    return a > 127
+    return cv2.imdecode(_verified(study, mask.path, mask.sha256), cv2.IMREAD_GRAYSCALE) > 127
 
 
 def load_image(study: Study, image: ImageRow) -> np.ndarray:
+    """The stored image, BGR (checks the file's sha256 against its row)."""
     import cv2
 
-    data = (study.root / image.path).read_bytes()
-    if sha256_bytes(data) != image.sha256:
-        raise StudyError(f"{image.path} changed after it was stored (sha256 differs); restore it from a backup")
-    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    return cv2.imdecode(_verified(study, image.path, image.sha256), cv2.IMREAD_COLOR)

@@ -132,7 +132,9 @@ def record_mask_score(study: Study, pid: str, slot: int, attempt: int, score) ->
         )
 
 
-PRIMARY_REVIEWER_SQL = "(SELECT reviewer FROM masks WHERE reviewer IS NOT NULL GROUP BY reviewer ORDER BY MIN(id) LIMIT 1)"
+REVIEWERS_SQL = "SELECT reviewer FROM masks WHERE reviewer IS NOT NULL GROUP BY reviewer ORDER BY MIN(id)"
+"""Everyone who reviewed or imported masks, in the order they first did."""
+PRIMARY_REVIEWER_SQL = f"({REVIEWERS_SQL} LIMIT 1)"
 """The study's primary reviewer: whoever reviewed or imported masks first. Other reviewers'
 scores are kept (agreement) but not analysed."""
 
