@@ -10,9 +10,9 @@ import functools
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PlainValidator, field_validator, model_validator
 
-from skingrip_cli import resources, yamlfile
+from skingrip_cli import effectors, resources, yamlfile
 from skingrip_cli.errors import ConfigError
 from skingrip_cli.yamlfile import FieldError
 
@@ -87,11 +87,17 @@ class BaselineGains(_Strict):
     """K_p^r (4×4 diagonal): [x, z, α, γ]_t = [x, z, α, γ]_{t-1} + K_p^r [x_r, z_r, α_r, γ_r] (eq. 3)."""
 
 
-def _gains_kind(v) -> str:
-    """Which gains a ``gains:`` mapping means, so errors name only that kind's keys."""
+def _gains(v):
+    """A ``gains:`` mapping as the registered effector's gains model whose keys it uses (the
+    first registered tool's when none match), so errors name only that kind's keys."""
+    tools = effectors.all_effectors()
+    kinds = [t.gains_type for t in tools]
+    if isinstance(v, tuple(kinds)):
+        return v
     if isinstance(v, dict):
-        return "baseline" if "K_r" in v else "skingrip"
-    return "baseline" if isinstance(v, BaselineGains) else "skingrip"
+        kind = next((k for k in kinds if set(v) & set(k.model_fields)), kinds[0])
+        return kind.model_validate(v)
+    return kinds[0].model_validate(v)
 
 
 class Control(_Strict):
@@ -109,10 +115,8 @@ class Control(_Strict):
     """SkinGrip: the most eq. (1) may move a finger's goal in one tick (None: no limit). The
     readings it acts on are a window mean, late by about half the window: an unlimited step
     closes the fingers past full contact before the window says so."""
-    gains: Annotated[
-        Annotated[SkinGripGains, Tag("skingrip")] | Annotated[BaselineGains, Tag("baseline")],
-        Discriminator(_gains_kind),
-    ]
+    gains: Annotated[BaseModel, PlainValidator(_gains)]
+    """The effector's gains (its record's ``gains_type``: SkinGrip K_theta and K_s, baseline K_r)."""
 
 
 class Safety(_Strict):
@@ -181,7 +185,8 @@ class CalibrationLimits(_Strict):
 
 class Profile(_Strict):
     name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")]
-    effector: Literal["skingrip", "baseline"]
+    effector: str
+    """A registered end effector (:mod:`skingrip_cli.effectors`): ``skingrip`` or ``baseline``."""
     electrodes: Annotated[list[Electrode], Field(min_length=1, max_length=16)]
     capacitance: CapacitanceBoard
     motors: TendonMotors | None = None
@@ -189,24 +194,28 @@ class Profile(_Strict):
     safety: Safety = Safety()
     calibration: CalibrationLimits = CalibrationLimits()
 
+    @field_validator("effector")
+    @classmethod
+    def _registered(cls, name: str) -> str:
+        known = effectors.names()
+        if name not in known:
+            listed = [repr(n) for n in known]
+            raise ValueError("Input should be " + (", ".join(listed[:-1]) + " or " if len(listed) > 1 else "") + listed[-1])
+        return name
+
     @model_validator(mode="after")
     def _consistent(self):
         for i, e in enumerate(self.electrodes):
             if e.index != i + 1:
                 raise FieldError(("electrodes", i, "index"), f"electrodes must be numbered 1..N in order: expected {i + 1}")
-        roles = [e.role for e in self.electrodes]
-        if self.effector == "skingrip":
-            _check_roles(roles, ["finger"] * 6 + ["inner"] * 2, "a skingrip profile has 8 electrodes: 6 finger (1-6) then 2 inner (7, 8)")
-            if self.motors is None:
-                raise FieldError(("motors",), "a skingrip profile needs its tendon motors")
-            if not isinstance(self.control.gains, SkinGripGains):
-                raise FieldError(("control", "gains"), "a skingrip profile needs K_theta and K_s")
-        else:
-            _check_roles(roles, ["grid"] * 6, "a baseline profile has 6 grid electrodes")
-            if self.motors is not None:
-                raise FieldError(("motors",), "the baseline tool has no tendon motors")
-            if not isinstance(self.control.gains, BaselineGains):
-                raise FieldError(("control", "gains"), "a baseline profile needs K_r")
+        tool = effectors.get(self.effector)
+        _check_roles([e.role for e in self.electrodes], list(tool.roles), tool.roles_message)
+        if tool.motors and self.motors is None:
+            raise FieldError(("motors",), f"a {tool.name} profile needs its tendon motors")
+        if not tool.motors and self.motors is not None:
+            raise FieldError(("motors",), f"the {tool.name} tool has no tendon motors")
+        if not isinstance(self.control.gains, tool.gains_type):
+            raise FieldError(("control", "gains"), tool.gains_message)
         return self
 
     @property

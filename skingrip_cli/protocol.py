@@ -12,10 +12,9 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from skingrip_cli import yamlfile
+from skingrip_cli import effectors, yamlfile
 from skingrip_cli.yamlfile import FieldError
 
-EFFECTORS = ("skingrip", "baseline")
 LIMBS = ("arm", "leg")
 VIEWS = ("top", "side", "bottom")
 
@@ -166,11 +165,12 @@ class Protocol(_Strict):
 
     @field_validator("effectors")
     @classmethod
-    def _known_effectors(cls, effectors):
-        for name in effectors:
-            if name not in EFFECTORS:
-                raise ValueError(f"unknown effector {name!r} (known: {', '.join(EFFECTORS)})")
-        return effectors
+    def _known_effectors(cls, listed):
+        known = effectors.names()
+        for name in listed:
+            if name not in known:
+                raise ValueError(f"unknown effector {name!r} (known: {', '.join(known)})")
+        return listed
 
     @field_validator("limbs")
     @classmethod

@@ -76,7 +76,7 @@ def do_tight(s, press=10, rock=True):
     """From open air done: tight contact pressing ``press`` mm (baseline rocked across the limb)."""
     ticks_until(s, settled(2, "position"), ["enter"])
     ticks_until(s, lambda m, v: m.arrived(), ["down"] * press if press >= 0 else ["up"] * -press)
-    if not s.machine.skingrip and rock:
+    if not s.machine.fingers and rock:
         for k in ["left"] * 4 + ["right"] * 8 + ["left"] * 4:
             ticks_until(s, lambda m, v: m.arrived(), [k])
     return ticks_until(s, phase("done", "refused"), ["enter"])
@@ -89,7 +89,7 @@ def do_thresholds(s, press=None):
     comfortable = lambda m, v: (v.participant or "").startswith("comfortable")
     if press is not None:
         ticks_until(s, lambda m, v: m.arrived(), ["down"] * press if press >= 0 else ["up"] * -press)
-    elif s.machine.skingrip:
+    elif s.machine.fingers:
         ticks_until(s, lambda m, v: m.arrived(), ["down"] * 2 + ["]"] * 7)
         for _ in range(40):
             v = ticks_until(s, lambda m, v: m.arrived(), ["+"])

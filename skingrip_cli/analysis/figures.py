@@ -25,8 +25,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-COLORS = {"skingrip": "#1f77b4", "baseline": "#ff7f0e"}
-NAMES = {"skingrip": "SkinGrip (Ours)", "baseline": "Baseline"}
+from skingrip_cli import effectors
+
 PHASE_COLORS = {"approach": "#dddddd", "closure": "#ffe8b0", "cleaning": "#d8f0d8", "rotate": "#dde6f7", "retract": "#f3dcef"}
 """One colour per phase of the trial loop (skingrip_cli.trial.loop): none shares the grey."""
 LIMB_NAMES = {"arm": "Arm", "leg": "Lower leg"}
@@ -43,7 +43,15 @@ def _plt():
 
 
 def _name(eff: str) -> str:
-    return NAMES.get(eff, eff)
+    """The effector's name in figures (its record's display name)."""
+    tool = effectors.find(eff)
+    return tool.display_name if tool else eff
+
+
+def _colour(eff: str) -> str | None:
+    """The effector's colour in figures (its record's), None (matplotlib's next) for an unknown one."""
+    tool = effectors.find(eff)
+    return tool.colour if tool else None
 
 
 def _subtitle(doc: dict) -> str:
@@ -77,7 +85,7 @@ def cleaning_by_view(doc: dict, meta: dict, path: Path) -> str:
             sds = [c["sd"] or 0.0 for c in cells]
             any_data |= any(c["mean"] is not None for c in cells)
             pos = x - 0.4 + width * (j + 0.5)
-            bars = ax.bar(pos, means, width, yerr=sds, capsize=3, color=COLORS.get(eff), label=_name(eff), edgecolor="black", linewidth=0.5)
+            bars = ax.bar(pos, means, width, yerr=sds, capsize=3, color=_colour(eff), label=_name(eff), edgecolor="black", linewidth=0.5)
             for b, c in zip(bars, cells):
                 if c["mean"] is not None:
                     ax.text(b.get_x() + b.get_width() / 2, 2, f"{c['mean']:.1f}", ha="center", va="bottom", fontsize=7, color="white", rotation=90)
@@ -120,11 +128,11 @@ def cleaning_vs(doc: dict, meta: dict, path: Path, what: str) -> str:
             any_data = True
             xs = np.array([p[key] for p in pts])
             ys = np.array([p["cleaning_mean"] for p in pts])
-            ax.scatter(xs, ys, color=COLORS.get(eff), s=22, zorder=3, label=f"{_name(eff)} (participants)")
+            ax.scatter(xs, ys, color=_colour(eff), s=22, zorder=3, label=f"{_name(eff)} (participants)")
             fit = doc["cleaning"]["fits"][what][eff][limb]
             if fit["slope"] is not None:
                 gx = np.linspace(xs.min(), xs.max(), 20)
-                ax.plot(gx, fit["slope"] * gx + fit["intercept"], color=COLORS.get(eff), lw=1.5,
+                ax.plot(gx, fit["slope"] * gx + fit["intercept"], color=_colour(eff), lw=1.5,
                         label=f"{_name(eff)} fit: {round(fit['slope'], 1) + 0.0:+.1f} %/cm, r² {fit['r2']:.2f}" if fit["r2"] is not None else f"{_name(eff)} fit")
         if not any_data:
             _no_data(ax)
@@ -162,9 +170,9 @@ def likert_radar(doc: dict, meta: dict, path: Path) -> str:
             a = angles + angles[:1]
             v = list(r["medians"]) + r["medians"][:1]
             medians = " / ".join(f"{m:g}" for m in r["medians"])
-            ax.plot(a, v, color=COLORS.get(eff), lw=2, marker="o", ms=4,
+            ax.plot(a, v, color=_colour(eff), lw=2, marker="o", ms=4,
                     label=f"{_name(eff)}: medians {medians}; area {r['paper_units2']:.1f} units²")
-            ax.fill(a, v, color=COLORS.get(eff), alpha=0.2)
+            ax.fill(a, v, color=_colour(eff), alpha=0.2)
         ax.set_theta_offset(math.pi / 2)
         ax.set_theta_direction(-1)
         ax.set_xticks(angles, items, fontsize=8)
@@ -207,7 +215,7 @@ def likert_boxplot(doc: dict, meta: dict, likert_counted: list[dict], path: Path
             bp = ax.boxplot([d for _, d in nonempty], positions=[p for p, _ in nonempty], widths=width * 0.85, patch_artist=True,
                             medianprops={"color": "black", "lw": 1.5}, flierprops={"markersize": 3})
             for b in bp["boxes"]:
-                b.set_facecolor(COLORS.get(eff))
+                b.set_facecolor(_colour(eff))
                 b.set_alpha(0.75)
             handles.append(bp["boxes"][0])
     ax.legend(handles, [_name(e) for e in effs][: len(handles)], loc="lower left", fontsize=8)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skingrip_cli import effectors
 from skingrip_cli.calibration.checks import open_air_stats
 from skingrip_cli.control.normalize import normalize
 from skingrip_cli.errors import FaultError
@@ -92,19 +93,38 @@ def participant_report(world, step: str) -> str:
     """What the simulated participant says about the contact they feel (``step``: ``tight`` or
     ``thresholds``), by the same rules :func:`auto_calibrate` uses to answer for them."""
     _, press = world.gaps()
-    if world.effector == "skingrip":
-        felt = press[:6]
-        if step == "thresholds":
-            if not np.any(felt > 0):
-                return "I don't feel the fingers yet"
-            if not np.all(felt >= FULL_CONTACT_PRESS_M):
-                return "the fingers are not all the way around yet"
-            if np.max(press) > TOO_TIGHT_PRESS_M:
-                return "too tight, please loosen"
-            return "comfortable, full contact"
-        felt = press
-    else:
-        felt = press[[1, 4]]  # the middle electrodes, under the centre of the tool
+    return effectors.get(world.effector).participant_report(press, step)
+
+
+def _tight_report(felt) -> str:
+    p = float(np.max(felt))
+    if p <= 0:
+        return "I don't feel anything"
+    if p < 0.8 * TIGHT_PRESS_M:
+        return "firmer is still fine"
+    return "that is the most I can take"
+
+
+def fingers_report(press, step: str) -> str:
+    """The SkinGrip's fingers (electrodes 1-6) wrapped around the limb."""
+    felt = press[:6]
+    if step == "thresholds":
+        if not np.any(felt > 0):
+            return "I don't feel the fingers yet"
+        if not np.all(felt >= FULL_CONTACT_PRESS_M):
+            return "the fingers are not all the way around yet"
+        if np.max(press) > TOO_TIGHT_PRESS_M:
+            return "too tight, please loosen"
+        return "comfortable, full contact"
+    return _tight_report(press)
+
+
+def flat_report(centre: tuple[int, ...]):
+    """A flat tool: what the participant feels under the ``centre`` electrodes (0-based)."""
+    idx = list(centre)
+
+    def report(press, step: str) -> str:
+        felt = press[idx]
         if step == "thresholds":
             p = float(np.mean(felt))
             if p <= 0:
@@ -114,18 +134,76 @@ def participant_report(world, step: str) -> str:
             if p > TOO_TIGHT_PRESS_M:
                 return "too hard, please ease off"
             return "comfortable pressure"
-    p = float(np.max(felt))
-    if p <= 0:
-        return "I don't feel anything"
-    if p < 0.8 * TIGHT_PRESS_M:
-        return "firmer is still fine"
-    return "that is the most I can take"
+        return _tight_report(felt)
+
+    return report
+
+
+def close_fingers_tight(rig, y_m: float, surface: float) -> np.ndarray:
+    """Tight contact of the fingers: close them step by step until capacitance stops rising (or
+    the motor current limit); C_max; then open them again."""
+    profile = rig.profile
+    theta = np.zeros(2)
+    last = None
+    flat = 0
+    limit = profile.motors.current_limit_ma
+    while theta[0] < profile.motors.theta_max_rad:
+        theta = theta + 0.1
+        set_theta(rig, theta)
+        for _ in range(3):
+            rig.advance(rig.dt)
+        state = rig.motors.read_state()
+        level = _collect(rig, 1)[0][:6].mean()
+        if last is not None and level - last < 0.001 * last:
+            flat += 1
+        else:
+            flat = 0
+        last = level
+        if flat >= 5 or max(state.current_left_ma, state.current_right_ma) >= 0.9 * limit:
+            break
+    c_max = _collect(rig, CONTACT_SAMPLES).mean(axis=0)
+    rig.motors.open_fingers()
+    for _ in range(30):
+        rig.advance(rig.dt)
+    return c_max
+
+
+def rock_tight(rig, y_m: float, surface: float) -> np.ndarray:
+    """Tight contact of a flat tool: on a round limb it presses its outer electrodes only when
+    rocked across the limb, so each electrode's highest reading over a sideways sweep."""
+    levels = []
+    for x in (-0.02, 0.0, 0.02):
+        _settle(rig, Pose(y=y_m, z=surface - TIGHT_PRESS_M, x=x))
+        levels.append(_collect(rig, CONTACT_SAMPLES).mean(axis=0))
+    return np.max(levels, axis=0)
+
+
+def close_fingers_comfortable(rig, world, y_m: float, surface: float) -> None:
+    """Comfortable full contact of the fingers: tightened from open until every finger electrode touches."""
+    _settle(rig, Pose(y=y_m, z=surface - COMFORT_PRESS_M))
+    theta = np.zeros(2)
+    while True:
+        _, press = world.gaps()
+        if np.all(press[:6] >= FULL_CONTACT_PRESS_M):
+            break
+        if theta[0] >= rig.profile.motors.theta_max_rad:
+            raise FaultError("calibration: the fingers reached their tendon limit before full contact")
+        theta = theta + 0.02
+        set_theta(rig, theta)
+        for _ in range(2):
+            rig.advance(rig.dt)
+
+
+def press_comfortable(rig, world, y_m: float, surface: float) -> None:
+    """Comfortable contact of a flat tool: held centrally at neutral orientation at comfortable pressure."""
+    _settle(rig, Pose(y=y_m, z=surface - COMFORT_PRESS_M))
 
 
 def auto_calibrate(rig, world, y_m: float) -> CalibrationResult:
     """Calibrate at ``y_m`` along the limb. ``world`` is the simulated participant's body: it says
     how firmly each electrode touches (what a person would report)."""
     profile = rig.profile
+    tool = effectors.get(profile.effector)
     surface = world.surface_z(y_m)
     world.cleaning_on = False
     try:
@@ -141,60 +219,13 @@ def auto_calibrate(rig, world, y_m: float) -> CalibrationResult:
         # 2. tight contact
         _settle(rig, Pose(y=y_m, z=surface + 0.004))
         _settle(rig, Pose(y=y_m, z=surface - TIGHT_PRESS_M))
-        if profile.motors is not None:
-            theta = np.zeros(2)
-            last = None
-            flat = 0
-            limit = profile.motors.current_limit_ma
-            while theta[0] < profile.motors.theta_max_rad:
-                theta = theta + 0.1
-                set_theta(rig, theta)
-                for _ in range(3):
-                    rig.advance(rig.dt)
-                state = rig.motors.read_state()
-                level = _collect(rig, 1)[0][:6].mean()
-                if last is not None and level - last < 0.001 * last:
-                    flat += 1
-                else:
-                    flat = 0
-                last = level
-                if flat >= 5 or max(state.current_left_ma, state.current_right_ma) >= 0.9 * limit:
-                    break
-            c_max = _collect(rig, CONTACT_SAMPLES).mean(axis=0)
-        else:
-            # a flat tool on a round limb presses its outer electrodes only when rocked across
-            # the limb: take each electrode's highest reading over a sideways sweep
-            levels = []
-            for x in (-0.02, 0.0, 0.02):
-                _settle(rig, Pose(y=y_m, z=surface - TIGHT_PRESS_M, x=x))
-                levels.append(_collect(rig, CONTACT_SAMPLES).mean(axis=0))
-            c_max = np.max(levels, axis=0)
-        if profile.motors is not None:
-            rig.motors.open_fingers()
-            for _ in range(30):
-                rig.advance(rig.dt)
+        c_max = tool.tight_contact(rig, y_m, surface)
 
         # 3. comfortable full contact
-        if profile.effector == "skingrip":
-            _settle(rig, Pose(y=y_m, z=surface - COMFORT_PRESS_M))
-            theta = np.zeros(2)
-            while True:
-                _, press = world.gaps()
-                if np.all(press[:6] >= FULL_CONTACT_PRESS_M):
-                    break
-                if theta[0] >= profile.motors.theta_max_rad:
-                    raise FaultError("calibration: the fingers reached their tendon limit before full contact")
-                theta = theta + 0.02
-                set_theta(rig, theta)
-                for _ in range(2):
-                    rig.advance(rig.dt)
-            norm = normalize(_collect(rig, 5).mean(axis=0), c_min, c_max)
-            thresholds = {"s1": [float(v) for v in norm[:6]], "s2": float(norm[6]), "s3": float(norm[7])}
+        tool.comfortable_contact(rig, world, y_m, surface)
+        thresholds = tool.thresholds_from_norm(normalize(_collect(rig, 5).mean(axis=0), c_min, c_max))
+        if profile.motors is not None:
             rig.motors.open_fingers()
-        else:
-            _settle(rig, Pose(y=y_m, z=surface - COMFORT_PRESS_M))
-            norm = normalize(_collect(rig, 5).mean(axis=0), c_min, c_max)
-            thresholds = {"r": [float(v) for v in norm[:6]]}
         _settle(rig, Pose(y=y_m, z=world.clearance_z()))
     finally:
         world.cleaning_on = True

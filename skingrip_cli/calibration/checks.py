@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skingrip_cli import effectors
 from skingrip_cli.control.normalize import normalize
 from skingrip_cli.errors import UsageError
 
@@ -78,11 +79,12 @@ def c_max_problems(c_min, c_max, noise, limits) -> list[str]:
     return out
 
 
-def threshold_problems(thresholds: dict, c_min, c_max, noise, limits) -> list[str]:
-    """Every threshold in (0, 1), ``threshold_sigma`` noise SDs clear of both ends."""
+def threshold_problems(thresholds: dict, c_min, c_max, noise, limits, effector: str) -> list[str]:
+    """Every threshold of ``effector``'s calibration in (0, 1), ``threshold_sigma`` noise SDs clear of both ends."""
     out = []
+    tool = effectors.get(effector)
     for key, values in thresholds.items():
-        idx = {"s1": range(6), "s2": [6], "s3": [7], "r": range(6)}[key]
+        idx = tool.threshold_of(key).electrodes
         vals = values if isinstance(values, list) else [values]
         for i, v in zip(idx, vals):
             span = c_max[i] - c_min[i]
@@ -95,12 +97,10 @@ def threshold_problems(thresholds: dict, c_min, c_max, noise, limits) -> list[st
 def thresholds_from(raw_mean, c_min, c_max, effector: str) -> dict:
     """Normalized thresholds from the raw window mean at comfortable full contact."""
     norm = normalize(np.asarray(raw_mean, float), np.asarray(c_min, float), np.asarray(c_max, float))
-    if effector == "skingrip":
-        return {"s1": [float(v) for v in norm[:6]], "s2": float(norm[6]), "s3": float(norm[7])}
-    return {"r": [float(v) for v in norm[:6]]}
+    return effectors.get(effector).thresholds_from_norm(norm)
 
 
 def calibration_problems(result, limits, dead: tuple[str, ...] = ()) -> list[str]:
     """Everything that stops a calibration from being saved."""
     return list(dead) + c_max_problems(result.c_min, result.c_max, result.noise, limits) + threshold_problems(
-        result.thresholds, result.c_min, result.c_max, result.noise, limits)
+        result.thresholds, result.c_min, result.c_max, result.noise, limits, result.effector)

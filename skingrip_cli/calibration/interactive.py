@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from skingrip_cli import effectors
 from skingrip_cli.calibration.auto import SETTLE_BASE_SPEED, CalibrationResult, set_theta
 from skingrip_cli.calibration.checks import (
     OpenAir,
@@ -183,12 +184,13 @@ class Calibrator:
         self.site = site
         self.lim = profile.calibration
         self.n = profile.n_electrodes
-        self.skingrip = profile.effector == "skingrip"
+        self.tool = effectors.get(profile.effector)
+        self.fingers = self.tool.motors  # tendon-driven fingers: they close onto the limb for contact
         self.dt = 1.0 / profile.control.rate_hz
         self.names = [e.name for e in profile.electrodes]
         self.recent: deque = deque(maxlen=profile.control.window)  # C_{t-4:t}
         self.z_floor = site.touch_z - profile.safety.max_press_m if site.touch_z is not None else None
-        self.theta = np.zeros(2) if self.skingrip else None
+        self.theta = np.zeros(2) if self.fingers else None
         self.target = Pose(y=site.y, z=start.z, x=start.x)
         self.reading: Reading | None = None
         self.raw_scale: float | None = None  # the raw bars' common full scale, counts
@@ -212,7 +214,7 @@ class Calibrator:
         self.problems = ()
         self.st = _StepState({1: "ready", 2: "position", 3: "adjust", 4: "review"}[step])
         self.c_max_run = self.held_level()
-        if self.skingrip:
+        if self.fingers:
             self.theta = np.zeros(2)  # every step starts with the fingers open
         s = self.site
         if step in (1, 4):
@@ -308,7 +310,7 @@ class Calibrator:
         p, t = r.pose, self.target
         if abs(p.z - t.z) > tol or abs(p.x - t.x) > tol or abs(p.y - t.y) > tol:
             return False
-        if self.skingrip and r.motors is not None:
+        if self.fingers and r.motors is not None:
             m = self.profile.motors
             for present, side, th in ((r.motors.present_left, "left", self.theta[0]), (r.motors.present_right, "right", self.theta[1])):
                 if abs(present - theta_to_goal(th, side, m)) > MOTOR_TOL_UNITS:
@@ -328,7 +330,7 @@ class Calibrator:
             self._enter(1)
 
     def _key_2(self, k: str, phase: str) -> None:
-        if self.skingrip:
+        if self.fingers:
             if k in ("esc", "space", "s") and phase in ("closing", "holding"):
                 self._open_fingers("position")
                 self.message = "stopped: the fingers open; Enter closes them again"
@@ -359,7 +361,7 @@ class Calibrator:
 
     def _key_3(self, k: str, phase: str) -> None:
         if phase == "adjust":
-            if k in FINGER_KEYS and self.skingrip:
+            if k in FINGER_KEYS and self.fingers:
                 r = self.reading
                 step = self.lim.finger_step_rad * FINGER_KEYS[k]
                 if step > 0 and r is not None and r.motors is not None and self._current_high(r.motors):
@@ -372,7 +374,7 @@ class Calibrator:
                     return
                 self.th_raw = self.window_mean()
                 th = thresholds_from(self.th_raw, self.air.c_min, self.c_max, self.profile.effector)
-                problems = threshold_problems(th, self.air.c_min, self.c_max, self.air.noise, self.lim)
+                problems = threshold_problems(th, self.air.c_min, self.c_max, self.air.noise, self.lim, self.profile.effector)
                 self._leave_contact()
                 if problems:
                     self.problems = tuple(problems)
@@ -411,7 +413,7 @@ class Calibrator:
             if self.step == 2:
                 self.c_max_run = np.fmax(self.c_max_run, self.held_level())
         getattr(self, f"_tick_{self.step}", lambda r: None)(reading)
-        return Command(self.target, (float(self.theta[0]), float(self.theta[1])) if self.skingrip else None)
+        return Command(self.target, (float(self.theta[0]), float(self.theta[1])) if self.fingers else None)
 
     def _tick_1(self, r: Reading) -> None:
         st = self.st
@@ -433,7 +435,7 @@ class Calibrator:
 
     def _tick_2(self, r: Reading) -> None:
         st = self.st
-        if not self.skingrip or st.phase not in ("closing", "holding", "opening"):
+        if not self.fingers or st.phase not in ("closing", "holding", "opening"):
             return
         if st.phase == "opening":
             if self.arrived():
@@ -471,7 +473,7 @@ class Calibrator:
     def _record_c_max(self) -> None:
         """Take C_max from the highest level each electrode held; SkinGrip then opens the fingers."""
         self.c_max = self.c_max_run.copy()
-        if self.skingrip:
+        if self.fingers:
             self._open_fingers("opening")
         else:
             self._check_c_max()
@@ -484,7 +486,7 @@ class Calibrator:
             self.st = _StepState("refused")
         else:
             self.st = _StepState("done")
-            self.message = f"C_max recorded ({self.tight_reason})" if self.skingrip else "C_max recorded"
+            self.message = f"C_max recorded ({self.tight_reason})" if self.fingers else "C_max recorded"
         self._leave_contact(rest=not problems)
 
     def _open_fingers(self, phase: str) -> None:
@@ -495,7 +497,7 @@ class Calibrator:
         """Once a contact step has its reading the fingers open and the tool stops pressing: with
         ``rest`` (tight contact recorded) it rests on the skin, where the thresholds step starts;
         else it goes away from the body. Without a known limb it backs away."""
-        if self.skingrip:
+        if self.fingers:
             self.theta = np.zeros(2)
         s = self.site
         if rest and s.touch_z is not None:
@@ -515,8 +517,8 @@ class Calibrator:
 
     def review_rows(self, res: CalibrationResult) -> list[dict]:
         th = res.thresholds
-        per = (list(th["s1"]) + [th["s2"], th["s3"]]) if self.skingrip else list(th["r"])
-        keys = ["s1"] * 6 + ["s2", "s3"] if self.skingrip else ["r"] * 6
+        per = self.tool.per_electrode(th)
+        keys = {i: t.key for t in self.tool.threshold_keys for i in t.electrodes}
         return [
             {"electrode": i + 1, "name": self.names[i], "c_min": res.c_min[i], "c_max": res.c_max[i], "noise": res.noise[i],
              "drift": float(self.air.drift[i]), "threshold": per[i], "symbol": f"C_th^{keys[i]}"}
@@ -555,7 +557,7 @@ class Calibrator:
         motors = r.motors if r is not None else None
         return View(
             self.step, STEPS[self.step], doing, todo, keys, rows, r.pose if r is not None else Pose(),
-            (float(self.theta[0]), float(self.theta[1])) if self.skingrip else None,
+            (float(self.theta[0]), float(self.theta[1])) if self.fingers else None,
             (motors.present_left, motors.present_right) if motors else None,
             (motors.current_left_ma, motors.current_right_ma) if motors else None,
             r.participant if r is not None and self.st.phase in ("position", "closing", "holding", "adjust") else None,
@@ -585,7 +587,7 @@ class Calibrator:
             return ("Open air recorded: C_min and noise for every electrode.",
                     ("Press Enter to go on to tight contact.",), (("Enter", "next step"), ("r", "redo open air"), quit_key))
         if self.step == 2:
-            if self.skingrip:
+            if self.fingers:
                 if ph == "position":
                     return (("The tool is moving onto the limb." if moving else "The palm rests on the limb; the fingers are open."),
                             ("Press the palm into the limb with ↓ as firmly as the participant accepts (electrodes 7, 8),",
@@ -609,7 +611,7 @@ class Calibrator:
                     (("Enter", "next step"), ("r", "redo tight contact"), quit_key))
         if self.step == 3:
             if ph == "adjust":
-                if self.skingrip:
+                if self.fingers:
                     return (("The tool is moving onto the limb." if moving else "The palm rests on the limb; tighten the fingers around it."),
                             ("Tighten (+) and loosen (-) the fingers while the participant speaks. When they confirm",
                              "comfortable FULL CONTACT all around the limb, press Enter to take C_th^s1, C_th^s2, C_th^s3."),

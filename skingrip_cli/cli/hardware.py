@@ -15,10 +15,12 @@ from typing import Annotated, Optional
 
 import typer
 
+from skingrip_cli import effectors
 
-class Effector(str, enum.Enum):
-    skingrip = "skingrip"
-    baseline = "baseline"
+
+Effector = enum.Enum("Effector", {name: name for name in effectors.names()}, type=str)
+"""The --effector choices: the registered end effectors."""
+DEFAULT_EFFECTOR = Effector("skingrip")
 
 
 EffectorOpt = Annotated[Effector, typer.Option("--effector", help="Which end effector's devices.")]
@@ -38,7 +40,7 @@ class RobotModel(str, enum.Enum):
 
 
 def emulate(
-    effector: Annotated[list[Effector], typer.Option("--effector", help="Which end effector's devices (repeat with --robot for both tools).")] = [Effector.skingrip],  # noqa: B006
+    effector: Annotated[list[Effector], typer.Option("--effector", help="Which end effector's devices (repeat with --robot for both tools).")] = [DEFAULT_EFFECTOR],  # noqa: B006
     profile: ProfileOpt = None,
     seed: Annotated[int, typer.Option(help="Seed of the built-in capacitance source.")] = 0,
     robot: Annotated[Optional[RobotModel], typer.Option("--robot", help="Also serve the robot's own boards (for the real stretch_body), with every device coupled to one simulated participant.")] = None,
@@ -185,7 +187,7 @@ _MARK = {"pass": "PASS", "fail": "FAIL", "skip": "skip"}
 
 def doctor(
     ctx: typer.Context,
-    effector: EffectorOpt = Effector.skingrip,
+    effector: EffectorOpt = DEFAULT_EFFECTOR,
     profile: ProfileOpt = None,
     robot_profile: Annotated[Optional[str], typer.Option("--robot-profile", help="Robot profile name or file.")] = None,
     capacitance_port: Annotated[Optional[str], typer.Option("--capacitance-port", help="Override the profile's board port.")] = None,
@@ -208,7 +210,7 @@ def doctor(
     from skingrip_cli.cli.app import study_dir
 
     study = study_dir(ctx, study)
-    explicit = profile or capacitance_port or motor_port or robot_profile or effector != Effector.skingrip
+    explicit = profile or capacitance_port or motor_port or robot_profile or effector != DEFAULT_EFFECTOR
     root = find_study_dir(study)
     if study or (not explicit and (root / STUDY_FILE).is_file()):
         with open_study(root) as s:

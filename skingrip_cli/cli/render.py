@@ -122,7 +122,10 @@ def incidents(rows: list[dict]) -> None:
 
 
 def _effector_name(key: str) -> str:
-    return {"skingrip": "SkinGrip", "baseline": "baseline"}.get(key, key)
+    from skingrip_cli import effectors
+
+    tool = effectors.find(key)
+    return tool.short_name if tool else key
 
 
 def demo(events) -> None:

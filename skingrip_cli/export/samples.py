@@ -1,7 +1,8 @@
 """Per-attempt samples: ``samples/<participant>/<participant>_slot-<N>_attempt-<K>_samples.csv``
 (or .parquet) with a JSON sidecar giving ``SamplingFrequency``, units per column and the
 protocol hash. Only the columns that apply to the effector are written: raw_1..raw_N and
-norm_1..norm_N for its N electrodes, and the tendon-motor columns only for the SkinGrip.
+norm_1..norm_N for its N electrodes, and the tendon-motor columns only for a tool with motors
+(its effector record's ``sample_columns``).
 
 CSV rows go straight from the sqlite cursor to the csv writer (no per-cell Python work)."""
 
@@ -9,10 +10,29 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from skingrip_cli.effectors import find as find_effector
 from skingrip_cli.export.tables import ExportContext
 from skingrip_cli.export.writers import Column, stream_csv, table_sidecar, write_json, write_parquet
 
 MOTOR_UNITS = "motor units (4096 per turn; Dynamixel Present/Goal Position)"
+
+
+OPTIONAL_COLUMNS = {c.name: c for c in (
+    Column("theta_left", "number", "theta of the left tendon motor, controller state of eq. 1", "rad"),
+    Column("theta_right", "number", "theta of the right tendon motor, controller state of eq. 1", "rad"),
+    Column("motor_goal_left", "integer", "goal position sent to the left motor", MOTOR_UNITS),
+    Column("motor_goal_right", "integer", "goal position sent to the right motor", MOTOR_UNITS),
+    Column("motor_present_left", "integer", "present position of the left motor", MOTOR_UNITS),
+    Column("motor_present_right", "integer", "present position of the right motor", MOTOR_UNITS),
+    Column("motor_current_left_ma", "number", "present current of the left motor", "mA"),
+    Column("motor_current_right_ma", "number", "present current of the right motor", "mA"),
+)}
+"""The sample columns only some tools fill (their record's ``sample_columns``)."""
+
+
+def _filled(effector: str) -> tuple[str, ...]:
+    tool = find_effector(effector)
+    return tool.sample_columns if tool else ()  # a tool this version does not know: the columns every tool fills
 
 
 def sample_columns(effector: str, n_electrodes: int) -> list[Column]:
@@ -26,17 +46,7 @@ def sample_columns(effector: str, n_electrodes: int) -> list[Column]:
         cols.append(Column(f"raw_{i}", "number", f"raw capacitance of electrode {i}", "counts (CapacitiveSensor / touchRead units)"))
     for i in range(1, n_electrodes + 1):
         cols.append(Column(f"norm_{i}", "number", f"C_norm of electrode {i}: (mean of the last samples - C_min) / (C_max - C_min)", "1 (normalized)"))
-    if effector == "skingrip":
-        cols += [
-            Column("theta_left", "number", "theta of the left tendon motor, controller state of eq. 1", "rad"),
-            Column("theta_right", "number", "theta of the right tendon motor, controller state of eq. 1", "rad"),
-            Column("motor_goal_left", "integer", "goal position sent to the left motor", MOTOR_UNITS),
-            Column("motor_goal_right", "integer", "goal position sent to the right motor", MOTOR_UNITS),
-            Column("motor_present_left", "integer", "present position of the left motor", MOTOR_UNITS),
-            Column("motor_present_right", "integer", "present position of the right motor", MOTOR_UNITS),
-            Column("motor_current_left_ma", "number", "present current of the left motor", "mA"),
-            Column("motor_current_right_ma", "number", "present current of the right motor", "mA"),
-        ]
+    cols += [OPTIONAL_COLUMNS[name] for name in _filled(effector)]
     cols += [
         Column("y_m", "number", "tool position along the limb from its start (wrist/ankle)", "m"),
         Column("z_m", "number", "tool height along the approach axis above the limb surface", "m"),

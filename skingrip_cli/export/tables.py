@@ -11,6 +11,7 @@ import json
 from dataclasses import dataclass, field
 
 from skingrip_cli.rig.registry import BACKENDS
+from skingrip_cli.effectors import all_effectors, find as find_effector
 from skingrip_cli.analysis.statistics import COUNTED_RULE, counted_attempts, is_rehearsal
 from skingrip_cli.export.writers import Column
 from skingrip_cli.protocol import VIEWS
@@ -19,7 +20,6 @@ from skingrip_cli.study.incidents import CATEGORIES, SEVERITIES, SOURCES as INCI
 from skingrip_cli.study.records import DEVIATION_KINDS, NOTE_TARGETS, attempt_facts
 from skingrip_cli.study.scores import PREFERRED_SOURCE_ORDER, PRIMARY_REVIEWER_SQL, SOURCE_LEVELS, all_scores_by_attempt, choose_by_view
 
-DEFAULT_ELECTRODES = {"skingrip": 8, "baseline": 6}
 MAX_ELECTRODES = 8
 ATTEMPT_STATUSES = {
     "running": "the trial was in progress when the export was made",
@@ -67,6 +67,12 @@ class ExportContext:
             return len(self.participant_order)
 
 
+def _default_electrodes(effector: str) -> int:
+    """The registered tool's electrode count, else the most any tool has."""
+    tool = find_effector(effector)
+    return tool.n_electrodes if tool else MAX_ELECTRODES
+
+
 def context_for(study) -> ExportContext:
     from skingrip_cli.profiles import load_profile
 
@@ -78,7 +84,7 @@ def context_for(study) -> ExportContext:
             info = EffectorInfo(key, eff.label, eff.profile, prof.n_electrodes, float(prof.control.rate_hz),
                                 f"profile {eff.profile!r}: electrodes, control.rate_hz")
         except Exception:  # a profile that cannot be loaded must not block an export of recorded data
-            info = EffectorInfo(key, eff.label, eff.profile, DEFAULT_ELECTRODES.get(key, MAX_ELECTRODES), 10.0,
+            info = EffectorInfo(key, eff.label, eff.profile, _default_electrodes(key), 10.0,
                                 f"profile {eff.profile!r} could not be loaded; defaults used")
         effectors[key] = info
     return ExportContext(
@@ -310,8 +316,14 @@ def preferences_table(conn, ctx: ExportContext):
 # ---------------------------------------------------------------- calibrations
 
 
-THRESHOLD_KEYS = (("s1", 6, "C_th^{s1}: SkinGrip finger electrode"), ("s2", None, "C_th^{s2}: SkinGrip left inner electrode 7"),
-                  ("s3", None, "C_th^{s3}: SkinGrip right inner electrode 8"), ("r", 6, "C_th^r: baseline electrode"))
+def threshold_keys() -> list[tuple[str, int | None, str]]:
+    """(key, electrodes or None for a single number, label) of every registered tool's
+    calibration thresholds, each key once, the shipped tools' first."""
+    out: dict[str, tuple[str, int | None, str]] = {}
+    for tool in all_effectors():
+        for t in tool.threshold_keys:
+            out.setdefault(t.key, (t.key, len(t.electrodes) if len(t.electrodes) > 1 else None, t.label))
+    return list(out.values())
 
 
 def calibrations_table(conn, ctx: ExportContext):
@@ -330,7 +342,8 @@ def calibrations_table(conn, ctx: ExportContext):
     for what, desc in (("c_min", "C_min, raw reading without contact"), ("c_max", "C_max, raw reading at comfortable full contact"), ("noise", "noise (SD) of the raw reading")):
         for i in range(1, MAX_ELECTRODES + 1):
             cols.append(Column(f"{what}_{i}", "number", f"{desc}, electrode {i} (empty beyond the effector's electrodes)", "counts"))
-    for key, n, desc in THRESHOLD_KEYS:
+    keys = threshold_keys()
+    for key, n, desc in keys:
         if n:
             for i in range(1, n + 1):
                 cols.append(Column(f"threshold_{key}_{i}", "number", f"{desc} {i}", "1 (normalized capacitance)"))
@@ -347,7 +360,7 @@ def calibrations_table(conn, ctx: ExportContext):
             for i, v in enumerate(json.loads(text)[:MAX_ELECTRODES], 1):
                 row[f"{what}_{i}"] = v
         t = json.loads(thr) if thr else {}
-        for key, n, _ in THRESHOLD_KEYS:
+        for key, n, _ in keys:
             v = t.get(key)
             if n and isinstance(v, list):
                 for i, x in enumerate(v[:n], 1):

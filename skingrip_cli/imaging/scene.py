@@ -38,6 +38,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from skingrip_cli import effectors
 from skingrip_cli.sim.cleaning import VIEW_ANGLE
 from skingrip_cli.sim.limb import Limb
 
@@ -422,19 +423,21 @@ class SimCamera:
 
 def wipe_like(grid, effector: str, rng: np.random.Generator, passes: int = 3) -> None:
     """Wipe a :class:`~skingrip_cli.sim.cleaning.CreamGrid` roughly as a trial would:
-    ``skingrip`` wraps around the limb (most cream gone, some left near the bottom), ``baseline``
-    (the rigid tool) wipes the top, leaving the sides and bottom mostly covered. For checking the
+    a tool whose record's ``wipe_pattern`` is ``wrap`` (``skingrip``) wraps around the limb (most
+    cream gone, some left near the bottom), a ``flat`` one (``baseline``, the rigid tool) wipes the
+    top, leaving the sides and bottom mostly covered. For checking the
     cameras and the segmentation over realistic after-trial scenes, not a model of the tools."""
     n_phi = grid.n_phi
     phi = (np.arange(n_phi) + 0.5) * 2 * math.pi / n_phi
     step = 0.01
+    wrap = effectors.get(effector).wipe_pattern == "wrap"
     for _ in range(passes):
         grid.new_pass()
         tilt = rng.normal(0.0, 0.15)
         for y in np.arange(step / 2, grid.length, step):
             if rng.random() < 0.06:  # a missed stretch
                 continue
-            if effector == "skingrip":
+            if wrap:
                 bottom = np.clip(np.cos(phi - math.pi), 0, None) ** 2
                 strength = 0.97 - (0.55 + 0.2 * rng.random()) * bottom + rng.normal(0, 0.04, n_phi)
                 grid.wipe(float(y), step / 2 + 0.002, phi, np.clip(strength, 0, 1))

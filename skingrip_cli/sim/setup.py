@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from skingrip_cli import effectors
 from skingrip_cli.sim.world import SimSettings, World
 
 
@@ -31,9 +32,9 @@ def build_world(study, profile, pid: str, limb: str, measurement, key: tuple[int
     # the tool's electrodes are the same physical sensor in every session of this participant
     from skingrip_cli.sim.capacitance import CapacitanceModel
 
-    sensor_rng = np.random.default_rng(sim_seed(study.seed, participant_index(study, pid), 0 if profile.effector == "skingrip" else 1))
-    small = (6, 7) if profile.effector == "skingrip" else ()
-    model = CapacitanceModel(profile.n_electrodes, sensor_rng, small=small)
+    tool = effectors.get(profile.effector)
+    sensor_rng = np.random.default_rng(sim_seed(study.seed, participant_index(study, pid), tool.sensor_key))
+    model = CapacitanceModel(profile.n_electrodes, sensor_rng, small=tool.small_electrodes)
     model.rng = world.rng
     world.cap = model
     return world
@@ -41,6 +42,4 @@ def build_world(study, profile, pid: str, limb: str, measurement, key: tuple[int
 
 def tool_margin(profile) -> float:
     """Half the tool's length along the limb: how far inside each end of the limb it travels."""
-    from skingrip_cli.sim.tools import BaselineGeometry, SkinGripGeometry
-
-    return SkinGripGeometry.finger_width / 2 if profile.effector == "skingrip" else BaselineGeometry.half_length
+    return effectors.get(profile.effector).margin_m

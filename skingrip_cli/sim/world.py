@@ -8,11 +8,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from skingrip_cli import effectors
 from skingrip_cli.rig.base import MotorState, Pose
 from skingrip_cli.sim.capacitance import CapacitanceModel
 from skingrip_cli.sim.cleaning import CreamGrid
 from skingrip_cli.sim.limb import Drift, Limb
-from skingrip_cli.sim.tools import BaselineGeometry, SkinGripGeometry
 
 TWO_PI = 2 * math.pi
 
@@ -42,13 +42,9 @@ class World:
         self.limb = Limb(limb_length_cm / 100.0, np.asarray(diameters_cm) / 100.0, drift)
         self.profile = profile
         self.effector = profile.effector
-        if self.effector == "skingrip":
-            m = profile.motors
-            self.geometry = SkinGripGeometry(m.spool_radius_m)
-            self.cap = CapacitanceModel(8, self.rng, small=(6, 7))
-        else:
-            self.geometry = BaselineGeometry()
-            self.cap = CapacitanceModel(6, self.rng)
+        tool = effectors.get(self.effector)
+        self.geometry = tool.geometry(profile)
+        self.cap = CapacitanceModel(tool.n_electrodes, self.rng, small=tool.small_electrodes)
         self.cream = CreamGrid(self.limb.length, sections, cream_sections)
         self.t = 0.0
         self.seq = 0

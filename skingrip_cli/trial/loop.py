@@ -13,8 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skingrip_cli.control import baseline as B
-from skingrip_cli.control import skingrip as S
+from skingrip_cli import effectors
 from skingrip_cli.control.normalize import Window, normalize
 from skingrip_cli.control.trajectory import Leg
 from skingrip_cli.rig.base import Pose
@@ -44,6 +43,7 @@ class TrialLoop:
     def __init__(self, profile, calibration: Calibration, legs: list[Leg], z0: float, dt: float, backoff_m: float | None = None):
         self.profile = profile
         self.effector = profile.effector
+        self.tool = effectors.get(profile.effector)
         self.cal = calibration
         self.legs = legs
         self.dt = dt
@@ -55,15 +55,9 @@ class TrialLoop:
         self.beta = legs[0].beta
         self.ticks = 0
         self.last_norm = np.full(self.n, np.nan)
-        if self.effector == "skingrip":
-            t = calibration.thresholds
-            self.th = S.Thresholds(tuple(t["s1"]), float(t["s2"]), float(t["s3"]))
-            self.gains = S.gains_from_profile(profile)
-            self.ctl = S.start(z0)
-        else:
-            self.th = np.asarray(calibration.thresholds["r"], float)
-            self.gains = B.gains_from_profile(profile)
-            self.ctl = B.start(z0)
+        self.th = self.tool.controller_thresholds(calibration.thresholds)
+        self.gains = self.tool.gains(profile)
+        self.ctl = self.tool.start(z0)
         self.retract_ticks = 0
         self.backoff = profile.safety.backoff_m if backoff_m is None else backoff_m
 
@@ -76,13 +70,10 @@ class TrialLoop:
         return self.phase == DONE
 
     def theta(self) -> np.ndarray | None:
-        return self.ctl.theta if self.effector == "skingrip" else None
+        return self.tool.theta(self.ctl)
 
     def pose(self) -> Pose:
-        c = self.ctl
-        if self.effector == "skingrip":
-            return Pose(y=self.y, z=c.z, gamma=c.gamma, beta=self.beta)
-        return Pose(y=self.y, z=c.z, x=c.x, alpha=c.alpha, gamma=c.gamma, beta=self.beta)
+        return self.tool.pose(self.ctl, self.y, self.beta)
 
     def progress(self) -> float:
         """0..1 over the whole trial's cleaning distance."""
@@ -93,10 +84,7 @@ class TrialLoop:
         return min(1.0, done / total) if total else 1.0
 
     def _control(self, c_norm: np.ndarray) -> None:
-        if self.effector == "skingrip":
-            self.ctl = S.step(self.ctl, c_norm, self.th, self.gains)
-        else:
-            self.ctl = B.step(self.ctl, c_norm, self.th, self.gains)
+        self.ctl = self.tool.step(self.ctl, c_norm, self.th, self.gains)
 
     def tick(self, raw) -> tuple[Pose, float, np.ndarray | None]:
         """Advance one tick. Returns the pose to command, the y velocity and θ (or None)."""
@@ -110,10 +98,7 @@ class TrialLoop:
         self.last_norm = c_norm
         if self.phase in (RETRACT, DONE):
             if self.retract_ticks == 0:  # open the fingers, back the tool away from the limb
-                if self.effector == "skingrip":
-                    self.ctl = S.State(RETRACT, np.zeros(2), self.ctl.z + self.backoff, self.ctl.gamma, self.ctl.e_norm)
-                else:
-                    self.ctl = B.State(RETRACT, self.ctl.x, self.ctl.z + self.backoff, self.ctl.alpha, self.ctl.gamma)
+                self.ctl = self.tool.retract(self.ctl, self.backoff)
             self.retract_ticks += 1
             if self.retract_ticks >= max(1, int(round(RETRACT_S / self.dt))):
                 self.phase = DONE
