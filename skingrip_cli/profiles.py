@@ -286,7 +286,13 @@ class RobotProfile(_Strict):
 
 
 def _resolve(name_or_path: str, kind: str) -> Path:
-    return resources.shipped(name_or_path, kind)
+    """The shipped profile of that name or the path, else a registered tool's profile of that name."""
+    path = resources.shipped(name_or_path, kind)
+    if not path.exists():
+        for folder in effectors.profile_dirs():
+            if (folder / f"{name_or_path}.yaml").is_file():
+                return folder / f"{name_or_path}.yaml"
+    return path
 
 
 @functools.lru_cache(maxsize=16)

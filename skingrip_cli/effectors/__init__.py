@@ -14,8 +14,10 @@ one module with its record plus its profile: ``register(Effector(...))``.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from pathlib import Path
+from typing import Any
 
 BUILTIN = {
     "skingrip": "skingrip_cli.effectors.skingrip:SKINGRIP",
@@ -91,6 +93,9 @@ class Effector:
     """Half the tool's length along the limb: how far inside each end of the limb it travels."""
     wipe_pattern: str = "flat"
     """Which cream pattern the imaging tests paint for it: ``wrap`` (around the limb) or ``flat``."""
+    profiles_dir: Path | None = None
+    """A folder of this tool's profiles, for a tool from outside the package (protocols name
+    profiles; the shipped ones are found in the package's ``profiles`` folder)."""
 
     @property
     def n_electrodes(self) -> int:
@@ -153,6 +158,11 @@ def find(name: str) -> Effector | None:
         return get(name)
     except KeyError:
         return None
+
+
+def profile_dirs() -> list[Path]:
+    """The profile folders registered tools bring (the shipped tools bring none)."""
+    return [t.profiles_dir for t in _REGISTERED.values() if t.profiles_dir is not None]
 
 
 def all_effectors() -> list[Effector]:
