@@ -61,8 +61,11 @@ class ToyGeometry(BaselineGeometry):
     """The baseline's flat face with two electrodes, 1 cm either side of its centre."""
 
     n = 2
-    grid_u = (0.010, -0.010)
-    grid_v = (0.0, 0.0)
+
+    def __init__(self):
+        super().__init__()
+        self._u = np.array([0.010, -0.010])  # across the limb
+        self._v = np.zeros(2)  # along it
 
 
 TOY = Effector(
