@@ -515,6 +515,9 @@ class Calibrator:
         return CalibrationResult(self.profile.effector, tuple(map(float, self.air.c_min)), tuple(map(float, self.c_max)),
                                  tuple(map(float, self.air.noise)), th, self.site.y)
 
+    def _threshold_symbols(self) -> str:
+        return ", ".join(f"C_th^{t.key}" for t in self.tool.threshold_keys)
+
     def review_rows(self, res: CalibrationResult) -> list[dict]:
         th = res.thresholds
         per = self.tool.per_electrode(th)
@@ -614,11 +617,11 @@ class Calibrator:
                 if self.fingers:
                     return (("The tool is moving onto the limb." if moving else "The palm rests on the limb; tighten the fingers around it."),
                             ("Tighten (+) and loosen (-) the fingers while the participant speaks. When they confirm",
-                             "comfortable FULL CONTACT all around the limb, press Enter to take C_th^s1, C_th^s2, C_th^s3."),
+                             "comfortable FULL CONTACT all around the limb, press Enter to take " + self._threshold_symbols() + "."),
                             (("+/-", f"tighten/loosen the fingers {self.lim.finger_step_rad:g} rad"), ("]/[", f"{5 * self.lim.finger_step_rad:g} rad"), *jog, ("Enter", "participant confirms: take thresholds"), quit_key))
                 return (("The tool is moving onto the limb." if moving else "The tool rests centrally on the limb at neutral orientation."),
                         ("Lower (↓) or raise (↑) the tool while the participant speaks. At comfortable pressure,",
-                         "press Enter to take C_th^r (six electrodes)."),
+                         f"press Enter to take {self._threshold_symbols()} ({self.n} electrodes)."),
                         (*jog, ("Enter", "participant confirms: take thresholds"), quit_key))
             return ("Thresholds taken; the fingers open and the tool goes away from the body.", ("Press Enter to review.",),
                     (("Enter", "review"), ("r", "redo the thresholds"), quit_key))
