@@ -3,8 +3,6 @@ Stretch adapter against the wire-level emulators, fed by the simulator."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import json
 import subprocess
 import sys
@@ -14,7 +12,7 @@ import pytest
 from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
-from skingrip_cli.rig import registry
+from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import participants as P
@@ -32,32 +30,25 @@ def emulated(tmp_path):
     study.close()
 
 
-@pytest.fixture()
-def opened_rigs(monkeypatch):
-    """Keep each emulated rig the runner opens, to look at its emulators afterwards."""
-    rigs = []
-    real = registry.BACKENDS["emulated"]
-
-    def keep(profile, world, **kw):
-        rig = real.opener(profile, world, **kw)
-        rigs.append(rig)
-        return rig
-
-    monkeypatch.setitem(registry.BACKENDS, "emulated", dataclasses.replace(real, opener=keep))
-    return rigs
-
-
-def test_calibrate_and_run_both_effectors_on_the_emulated_rig(emulated, opened_rigs):
+def test_calibrate_and_run_both_effectors_on_the_emulated_rig(emulated):
     for effector in ("skingrip", "baseline"):
         cal = calibrate_auto(emulated, "P01", effector)
         assert cal.rig == "emulated"
+    opened_rigs = []
+
+    def keep(*args, **kw):  # the study's own rig, kept to look at its emulators afterwards
+        rig = open_study_rig(*args, **kw)
+        opened_rigs.append(rig)
+        return rig
+
     for slot in (1, 3):
-        r = run_trial(emulated, "P01", slot)
+        r = run_trial(emulated, "P01", slot, open_rig=keep)
         assert r.status == "completed", r.reason
         att = A.attempt(emulated, r.attempt_id)
         assert att["rig"] == "emulated"
         rows = A.read_samples(emulated, r.attempt_id)
         rig = opened_rigs[-1]
+        assert len(opened_rigs) == (1 if slot == 1 else 2)
         if r.effector == "skingrip":
             # every tick's present positions came back through a sync read of the real driver
             assert rig.bus.instructions["sync_read"] >= len(rows)

@@ -5,14 +5,12 @@ within 3 ticks of the fault, exited 1 (130 for the operator), recorded the attem
 with the reason and the fault as an event, kept every sample up to the fault, ended with the
 fingers open and the tool backed away, and that the slot then runs again as attempt 2.
 
-The ``rig`` axis has only 'sim' today; add 'emulated' to RIGS once its backend registers drills
-(registry.BACKENDS['emulated'].drills) and give `_fingers` a way to read the emulator's goal positions.
+The ``rig`` axis covers every backend that registers drills (``registry.BACKENDS[name].drills``).
 """
 
 from __future__ import annotations
 
-import dataclasses
-
+import functools
 import json
 import math
 
@@ -20,8 +18,9 @@ import pytest
 
 from skingrip_cli.errors import UsageError
 from skingrip_cli.profiles import load_profile
-from skingrip_cli.rig import registry
+from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.safety.faults import FAULTS, FaultPlan, Injection, applies, parse_spec, parse_specs
+from skingrip_cli.trial import runner
 
 from safety_support import FIRST, attempts, cli, events, make_study, samples, slot_of
 
@@ -56,24 +55,25 @@ def test_the_matrix_covers_every_fault_and_skips_only_motor_faults_on_the_baseli
 
 @pytest.fixture
 def opened(monkeypatch):
-    """Watches the rigs the runner opens (the real backend, unchanged): keeps each rig and the
-    tool's actual height when the safe stop began (the moment ``robot.stop`` is called)."""
+    """Watches the rigs the command's trials open (the study's rig, unchanged, through the runner's
+    rig factory): keeps each rig and the tool's actual height when the safe stop began (the
+    moment ``robot.stop`` is called)."""
     seen = []
-    for name, backend in list(registry.BACKENDS.items()):
-        def spy(profile, world, _factory=backend.opener, **kw):
-            rig = _factory(profile, world, **kw)
-            rig.z_at_stop = []
-            stop = rig.robot.stop
 
-            def watched_stop():
-                rig.z_at_stop.append(rig.robot.pose().z)
-                stop()
+    def spy(*args, **kw):
+        rig = open_study_rig(*args, **kw)
+        rig.z_at_stop = []
+        stop = rig.robot.stop
 
-            rig.robot.stop = watched_stop
-            seen.append(rig)
-            return rig
+        def watched_stop():
+            rig.z_at_stop.append(rig.robot.pose().z)
+            stop()
 
-        monkeypatch.setitem(registry.BACKENDS, name, dataclasses.replace(backend, opener=spy))
+        rig.robot.stop = watched_stop
+        seen.append(rig)
+        return rig
+
+    monkeypatch.setattr(runner, "run_trial", functools.partial(runner.run_trial, open_rig=spy))
     return seen
 
 
@@ -91,7 +91,7 @@ def _fingers(rig):
 def test_fault_drill_ends_in_a_safe_stop(tmp_path, capsys, opened, rig, effector, fault):
     pid = FIRST[effector]  # whose next slot is this effector's
     root = make_study(tmp_path / "study", rig=rig, pids=(pid,))
-    opened.clear()  # calibration opened rigs too
+    opened.clear()
     slot = slot_of(root, effector, pid=pid)
     assert slot == 1
     profile = load_profile(effector)

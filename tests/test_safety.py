@@ -4,8 +4,6 @@ the operator's q / Esc key in the live view (a real terminal, through pexpect)."
 
 from __future__ import annotations
 
-import dataclasses
-
 import json
 import os
 import signal
@@ -14,8 +12,8 @@ import numpy as np
 import pytest
 
 from skingrip_cli.profiles import load_profile
-from skingrip_cli.rig import registry
 from skingrip_cli.rig.base import MotorState
+from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study.study import open_study
 from skingrip_cli.trial.runner import run_trial
@@ -123,14 +121,13 @@ def test_command_motor_and_robot_rules():
 
 
 @pytest.fixture
-def broken(monkeypatch):
-    """Registers a sim backend whose capacitance read misbehaves at a chosen tick (a test double of
-    a backend, through the registry; the sim itself is unchanged)."""
+def broken():
+    """A rig factory for ``run_trial`` (``broken["open_rig"]``): the study's sim rig, whose
+    capacitance read misbehaves at a chosen tick (the sim itself is unchanged)."""
     state = {"rigs": [], "at": None, "action": None}
-    real = registry.BACKENDS["sim"]
 
-    def factory(profile, world, **kw):
-        rig = real.opener(profile, world, **kw)
+    def factory(*args, **kw):
+        rig = open_study_rig(*args, **kw)
         read = rig.capacitance.read
         calls = {"n": 0}
 
@@ -144,7 +141,7 @@ def broken(monkeypatch):
         state["rigs"].append(rig)
         return rig
 
-    monkeypatch.setitem(registry.BACKENDS, "sim", dataclasses.replace(real, opener=factory))
+    state["open_rig"] = factory
     return state
 
 
@@ -154,7 +151,7 @@ def _run_broken(tmp_path, broken, at, action):
     broken["at"], broken["action"] = at, action
     study = open_study(root)
     try:
-        result = run_trial(study, "P01", slot_of(root, "skingrip"))
+        result = run_trial(study, "P01", slot_of(root, "skingrip"), open_rig=broken["open_rig"])
     finally:
         study.close()
     return root, result, broken["rigs"][0]
@@ -238,7 +235,7 @@ def test_system_exit_mid_trial_stops_safely_records_and_goes_on(tmp_path, broken
     broken["rigs"].clear()
     broken["at"], broken["action"] = 80, _raise(SystemExit(3))
     with open_study(root) as study, pytest.raises(SystemExit):
-        run_trial(study, "P01", 1)
+        run_trial(study, "P01", 1, open_rig=broken["open_rig"])
     [att] = attempts(root, 1)
     assert att["status"] == "aborted" and att["abort_reason"] == "process exiting (SystemExit)"
     rig = broken["rigs"][0]

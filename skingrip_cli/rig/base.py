@@ -1,4 +1,5 @@
-"""The three small interfaces every rig backend implements (sim, emulated, hardware).
+"""The three small interfaces every rig backend implements (sim, emulated, hardware); an
+opened rig (:class:`skingrip_cli.rig.rig.Rig`) holds one of each.
 
 Controllers never see these; the trial runner reads sensors and sends commands through them.
 """
@@ -86,3 +87,4 @@ class Robot(Protocol):
         """Raise the tool away from the limb along the approach axis."""
 
     def close(self) -> None: ...
+

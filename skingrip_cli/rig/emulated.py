@@ -22,8 +22,19 @@ current physics, so trials run faster than real time and still cross a real seri
 from __future__ import annotations
 
 import time
+from contextlib import ExitStack
+from typing import TYPE_CHECKING
 
-from skingrip_cli.errors import FaultError
+from skingrip_cli.errors import FaultError, UsageError
+from skingrip_cli.rig.base import Pose, TendonMotors
+from skingrip_cli.rig.rig import Rig, closing
+
+if TYPE_CHECKING:
+    from skingrip_cli.profiles import Profile
+    from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
+    from skingrip_cli.rig.stretch import LimbFrame, StretchRobot, Wrist
+    from skingrip_cli.rig.stretch_standin import StretchStandIn
+    from skingrip_cli.sim.world import World
 
 SAMPLE_WAIT_S = 0.25  # how long a tick waits for the board's line to cross the pty
 
@@ -55,47 +66,103 @@ class EmulatedCapacitance:
         self.reader.close()
 
 
-def inject(rig, fault: str) -> None:
-    """The emulated rig's drill hook (``Rig.inject``): break the emulated device, so the fault
-    reaches the runner through the real drivers."""
-    from skingrip_cli.errors import UsageError
+class EmulatedRig(Rig):
+    """The real drivers over the emulators, coupled to the world each tick (:meth:`advance`).
 
-    cap = rig.capacitance
-    if fault == "sensor-disconnect":
-        cap.board.unplug()
-    elif fault == "sensor-stale":
-        cap.board.set_stale(True)
-    elif fault in ("sensor-garbage", "electrode-saturated"):
-        cap.fault = fault
-    elif fault in ("motor-no-reply", "motor-crc", "motor-overload"):
-        if rig.bus is None:
-            raise UsageError(f"the {rig.profile.effector} tool has no tendon motors for the {fault} drill")
-        if fault == "motor-no-reply":
-            rig.bus.stop_answering(True, still_obey=True)
-        elif fault == "motor-crc":
-            rig.bus.corrupt_crc(None)
+    ``bus``: the Dynamixel bus emulator (None for a tool without motors), ``standin``: the
+    Stretch stand-in; the drills break them (:meth:`inject`) and tests read what reached them."""
+
+    name = "emulated"
+    capacitance: EmulatedCapacitance
+    robot: StretchRobot
+    world: World
+
+    def __init__(self, profile: Profile, capacitance: EmulatedCapacitance, motors: TendonMotors | None,
+                 robot: StretchRobot, *, world: World,
+                 bus: DynamixelBusEmulator | None, standin: StretchStandIn, wrist: Wrist, clock: _WorldClock,
+                 resources: ExitStack):
+        super().__init__(profile, capacitance, motors, robot, world=world, resources=resources)
+        self.bus = bus
+        self.standin = standin
+        self._wrist = wrist
+        self._clock = clock
+        self._ids = (profile.motors.ids.left, profile.motors.ids.right) if profile.motors is not None else ()
+
+    def _true_pose(self) -> Pose:
+        from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, Joints, joints_to_pose
+
+        st = self.standin.get_status()
+        eoa = st["end_of_arm"]
+        j = Joints(st["lift"]["pos"], st["arm"]["pos"], eoa["wrist_roll"]["pos"], eoa["wrist_yaw"]["pos"],
+                   eoa["wrist_pitch"]["pos"])
+        return joints_to_pose(j, self.standin.base.x, SIM_TRUE_FRAME, self._wrist, self.robot.commanded_beta)
+
+    def advance(self, dt: float) -> None:
+        """The motors' goals bend the simulated fingers, the stand-in's joints move the tool, the
+        world steps, and the present positions and currents come back to the bus."""
+        world, bus, ids = self.world, self.bus, self._ids
+        if bus is not None and self.motors is not None:
+            # a sync write gets no reply: one round trip makes sure the bus has taken every
+            # packet sent so far before the physics reads its goals
+            try:
+                self.motors.read_state()
+            except FaultError:  # a motor drill: the physics goes on (the supervisor acts on it next tick)
+                time.sleep(0.002)
+            world.set_motor_goals(bus.goal_position(ids[0]), bus.goal_position(ids[1]))
+        self._clock.t = world.t + dt
+        self.standin.update()
+        world.advance(dt, pose=self._true_pose())
+        if bus is not None:  # present position and current come back from the physics
+            st = world.motor_state()
+            bus.set_present(ids[0], position=st.present_left, current_ma=st.current_left_ma)
+            bus.set_present(ids[1], position=st.present_right, current_ma=st.current_right_ma)
+
+    def inject(self, fault: str) -> None:
+        """Break the emulated device, so the fault reaches the runner through the real drivers."""
+        cap = self.capacitance
+        if fault == "sensor-disconnect":
+            cap.board.unplug()
+        elif fault == "sensor-stale":
+            cap.board.set_stale(True)
+        elif fault in ("sensor-garbage", "electrode-saturated"):
+            cap.fault = fault
+        elif fault in ("motor-no-reply", "motor-crc", "motor-overload"):
+            if self.bus is None or self.profile.motors is None:
+                raise UsageError(f"the {self.profile.effector} tool has no tendon motors for the {fault} drill")
+            if fault == "motor-no-reply":
+                self.bus.stop_answering(True, still_obey=True)
+            elif fault == "motor-crc":
+                self.bus.corrupt_crc(None)
+            else:
+                self.bus.inject_overload(self.profile.motors.ids.left)
+        elif fault == "runstop":
+            self.standin.press_runstop()
         else:
-            rig.bus.inject_overload(rig.profile.motors.ids.left)
-    elif fault == "runstop":
-        rig.standin.press_runstop()
-    else:
-        raise UsageError(f"the emulated rig has no {fault!r} drill")
+            raise UsageError(f"the emulated rig has no {fault!r} drill")
 
 
-def open_emulated(profile, world, frame=None):
+class _WorldClock:
+    """The stand-in's time source: the simulation's clock, moved on by the rig each tick."""
+
+    def __init__(self, t: float):
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def open_emulated(profile: Profile, world: World, *, devices=None, frame: LimbFrame | None = None) -> EmulatedRig:
     """The emulated rig: emulators on pseudo-terminals, then the hardware rig's own driver
     composition (:func:`~skingrip_cli.rig.hardware.open_driver_stack`) on their ports, with the
     stand-in as the robot body. ``frame``: the limb's registration (None: the true frame)."""
     from skingrip_cli.profiles import load_robot_profile
     from skingrip_cli.rig.capboard_emulator import CapBoardEmulator
-    from skingrip_cli.rig.hardware import close_all, open_driver_stack
-    from skingrip_cli.rig.registry import Rig
-    from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, Joints, Wrist, joints_to_pose, pose_to_joints
+    from skingrip_cli.rig.hardware import open_driver_stack
+    from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, Wrist, pose_to_joints
     from skingrip_cli.rig.stretch_standin import StretchStandIn
 
     robot_profile = load_robot_profile()
     wrist = Wrist.from_profile(robot_profile)
-    closers: list = []
     bus = None
     counts_max = profile.capacitance.counts_max
     holder: dict = {}
@@ -108,58 +175,25 @@ def open_emulated(profile, world, frame=None):
             c[0] = counts_max
         return c
 
-    try:
+    with ExitStack() as resources:  # closed (last opened first) if anything fails to open
         board = CapBoardEmulator.from_profile(profile, counts, paced=False).start()
-        closers.append(board.stop)
+        closing(resources, board.stop)
         if profile.motors is not None:
             from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
 
             bus = DynamixelBusEmulator.from_profile(profile.motors, follow_goal=False).start()
-            closers.append(bus.stop)
+            closing(resources, bus.stop)
         # the simulated limb is where it really is: its start at odometry 0, its axis on the true frame
         start = pose_to_joints(world.pose, SIM_TRUE_FRAME, wrist)
-        clock = {"t": world.t}
-        body = StretchStandIn(clock=lambda: clock["t"], lift_m=start.lift_m, arm_m=start.arm_m, base_x_m=world.pose.y,
+        clock = _WorldClock(world.t)
+        body = StretchStandIn(clock=clock, lift_m=start.lift_m, arm_m=start.arm_m, base_x_m=world.pose.y,
                               wrist={"wrist_roll": start.wrist_roll_rad, "wrist_yaw": start.wrist_yaw_rad,
                                      "wrist_pitch": start.wrist_pitch_rad})
         stack = open_driver_stack(profile, robot_profile, capacitance_port=board.path,
                                   motor_port=bus.path if bus else None, body=body,
-                                  frame=frame or SIM_TRUE_FRAME, closers=closers,
+                                  frame=frame or SIM_TRUE_FRAME, resources=resources,
                                   reader_kwargs={"first_line_timeout_s": None}, motor_kwargs={"open_wait_s": 0.0})
-    except BaseException:
-        close_all(closers)
-        raise
-    cap = EmulatedCapacitance(board, stack.reader, profile)
-    holder["cap"] = cap
-    motors, robot = stack.motors, stack.robot
-    ids = (profile.motors.ids.left, profile.motors.ids.right) if profile.motors is not None else ()
-
-    def true_pose():
-        st = body.get_status()
-        eoa = st["end_of_arm"]
-        j = Joints(st["lift"]["pos"], st["arm"]["pos"], eoa["wrist_roll"]["pos"], eoa["wrist_yaw"]["pos"],
-                   eoa["wrist_pitch"]["pos"])
-        return joints_to_pose(j, body.base.x, SIM_TRUE_FRAME, wrist, robot.commanded_beta)
-
-    def step(dt: float) -> None:
-        if bus is not None:  # the motors' goals bend the simulated fingers
-            # a sync write gets no reply: one round trip makes sure the bus has taken every
-            # packet sent so far before the physics reads its goals
-            try:
-                motors.read_state()
-            except FaultError:  # a motor drill: the physics goes on (the supervisor acts on it next tick)
-                time.sleep(0.002)
-            world.set_motor_goals(bus.goal_position(ids[0]), bus.goal_position(ids[1]))
-        clock["t"] = world.t + dt
-        body.update()
-        world.advance(dt, pose=true_pose())
-        if bus is not None:  # present position and current come back from the physics
-            st = world.motor_state()
-            bus.set_present(ids[0], position=st.present_left, current_ma=st.current_left_ma)
-            bus.set_present(ids[1], position=st.present_right, current_ma=st.current_right_ma)
-
-    rig = Rig("emulated", profile, cap, motors, robot, 1.0 / profile.control.rate_hz, world, _closers=closers, _step=step,
-              injector=inject)
-    rig.bus = bus
-    rig.standin = body
-    return rig
+        cap = EmulatedCapacitance(board, stack.reader, profile)
+        holder["cap"] = cap
+        return EmulatedRig(profile, cap, stack.motors, stack.robot, world=world, bus=bus, standin=body, wrist=wrist,
+                           clock=clock, resources=resources.pop_all())

@@ -11,29 +11,40 @@ every emulated trial also runs this composition.
 
 from __future__ import annotations
 
+import time
+from contextlib import ExitStack
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import FaultError, SkingripError, UsageError
+from skingrip_cli.rig.rig import Rig, closing
+
+if TYPE_CHECKING:
+    from skingrip_cli.profiles import Profile, RobotProfile
+    from skingrip_cli.rig.capboard import CapBoardReader
+    from skingrip_cli.rig.dynamixel import DynamixelTendonMotors
+    from skingrip_cli.rig.stretch import LimbFrame, StretchRobot
+    from skingrip_cli.study.devices import DeviceConfig
 
 
 @dataclass
 class DriverStack:
-    reader: object  # CapBoardReader
-    motors: object | None  # DynamixelTendonMotors
-    robot: object  # StretchRobot
+    reader: CapBoardReader
+    motors: DynamixelTendonMotors | None
+    robot: StretchRobot
 
 
-def open_driver_stack(profile, robot_profile, *, capacitance_port: str, motor_port: str | None, body, frame,
-                      closers: list, reader_kwargs: dict | None = None, motor_kwargs: dict | None = None,
-                      startup: bool = True) -> DriverStack:
-    """Open the reader, the motors and the robot adapter in that order, appending each one's
-    ``close`` to ``closers`` as soon as it is open (the caller closes them in reverse, whatever
-    failed)."""
+def open_driver_stack(profile: Profile, robot_profile: RobotProfile, *, capacitance_port: str, motor_port: str | None,
+                      body, frame: LimbFrame, resources: ExitStack, reader_kwargs: dict | None = None,
+                      motor_kwargs: dict | None = None, startup: bool = True) -> DriverStack:
+    """Open the reader, the motors and the robot adapter in that order, each one's ``close``
+    joining ``resources`` as soon as it is open (the caller closes them, last opened first,
+    whatever failed)."""
     from skingrip_cli.rig.capboard import CapBoardReader
     from skingrip_cli.rig.stretch import StretchRobot
 
     reader = CapBoardReader.from_profile(profile, port=capacitance_port, **(reader_kwargs or {}))
-    closers.append(reader.close)
+    closing(resources, reader.close)
     motors = None
     if profile.motors is not None:
         from skingrip_cli.rig.dynamixel import DynamixelTendonMotors
@@ -42,28 +53,52 @@ def open_driver_stack(profile, robot_profile, *, capacitance_port: str, motor_po
             raise UsageError(f"the {profile.effector} tool needs its tendon motors' port: "
                              f"skingrip devices set --effector {profile.effector} --motor-port PORT")
         motors = DynamixelTendonMotors.from_profile(profile.motors, port=motor_port, **(motor_kwargs or {}))
-        closers.append(motors.close)
+        closing(resources, motors.close)
     robot = StretchRobot(body, robot_profile, frame, startup=startup)
-    closers.append(robot.close)
+    closing(resources, robot.close)
     return DriverStack(reader, motors, robot)
 
 
-def close_all(closers: list) -> None:
-    for c in reversed(closers):
-        try:
-            c()
-        except Exception:  # closing must never mask the reason we are closing
-            pass
+class HardwareRig(Rig):
+    """The study's boards, motors and robot: physics happens by itself, so :meth:`advance` waits
+    for the wall clock; a loop's start arms the tendon motors' Bus Watchdog; no fault drills."""
+
+    name = "hardware"
+    motors: DynamixelTendonMotors | None
+
+    def __init__(self, profile: Profile, stack: DriverStack, resources: ExitStack):
+        super().__init__(profile, stack.reader, stack.motors, stack.robot, resources=resources)
+        self._next_t: float | None = None
+
+    def start_loop(self) -> None:
+        """A control loop starts ticking now: the tendon motors' Bus Watchdog is armed (a few
+        missed ticks and they stop by themselves, if this process dies or hangs); the driver
+        disarms it when it closes."""
+        if self.motors is not None:
+            from skingrip_cli.rig.dynamixel import watchdog_timeout_for_rate
+
+            self.motors.arm_watchdog(watchdog_timeout_for_rate(1.0 / self.dt))
+
+    def advance(self, dt: float) -> None:
+        """Time passes by itself: wait until ``dt`` after the previous call (deadline-paced, so a
+        slow tick does not make the next one late)."""
+        now = time.monotonic()
+        target = now + dt if self._next_t is None else self._next_t + dt
+        if target < now:  # more than a period late: start counting again from now
+            target = now
+        if target > now:
+            time.sleep(target - now)
+        self._next_t = target
 
 
-def open_hardware(profile, devices, frame):
+def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None = None,
+                  frame: LimbFrame | None = None) -> HardwareRig:
     """The real boards, motors and Stretch for ``profile``'s tool.
 
     ``devices``: the study's :class:`~skingrip_cli.study.devices.DeviceConfig` for the effector;
     ``frame``: the limb's registration as a :class:`~skingrip_cli.rig.stretch.LimbFrame`.
     Refuses (exit 2, nothing moved) without either."""
     from skingrip_cli.profiles import load_robot_profile
-    from skingrip_cli.rig.registry import Rig
     from skingrip_cli.rig.stretch import stretch_body_robot
 
     if devices is None:
@@ -72,18 +107,13 @@ def open_hardware(profile, devices, frame):
                          + (" --motor-port PORT" if profile.motors is not None else ""))
     if frame is None:
         raise UsageError("the hardware rig needs to know where the limb is: skingrip register --participant ID --limb LIMB")
-    closers: list = []
     try:
-        body = stretch_body_robot()
-        stack = open_driver_stack(profile, load_robot_profile(), capacitance_port=devices.capacitance_port,
-                                  motor_port=devices.motor_port, body=body, frame=frame, closers=closers)
+        with ExitStack() as resources:  # closed (last opened first) if anything fails to open
+            body = stretch_body_robot()
+            stack = open_driver_stack(profile, load_robot_profile(), capacitance_port=devices.capacitance_port,
+                                      motor_port=devices.motor_port, body=body, frame=frame, resources=resources)
+            return HardwareRig(profile, stack, resources.pop_all())
     except SkingripError as exc:
-        close_all(closers)
         hint = (f"; nothing moved and nothing was recorded. Check the {profile.effector} tool's ports "
                 "(skingrip devices show) and run skingrip doctor")
         raise (UsageError if isinstance(exc, UsageError) else FaultError)(f"{exc}{hint}") from None
-    except BaseException:
-        close_all(closers)
-        raise
-    return Rig("hardware", profile, stack.reader, stack.motors, stack.robot, 1.0 / profile.control.rate_hz, None,
-               _closers=closers, realtime=True, watchdog=True)

@@ -1,15 +1,22 @@
 """The ``sim`` rig: the three interfaces over an in-process :class:`~skingrip_cli.sim.world.World`.
 
-Fault drills (:mod:`skingrip_cli.safety.faults`) are applied by :func:`inject`; each part keeps
-its drill latched in ``fault`` until the rig is closed.
+Fault drills (:mod:`skingrip_cli.safety.faults`) are applied by :meth:`SimRig.inject`; each part
+keeps its drill latched until the rig is closed.
 """
 
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import MotorCommError, SensorDisconnected, UsageError
-from skingrip_cli.rig.base import CapSample, MotorState, Pose
+from skingrip_cli.rig.base import CapSample, MotorState, Pose, Robot
+from skingrip_cli.rig.rig import Rig
+
+if TYPE_CHECKING:
+    from skingrip_cli.profiles import Profile
+    from skingrip_cli.rig.stretch import LimbFrame
+    from skingrip_cli.sim.world import World
 
 OVERLOAD_BIT = 1 << 5  # Hardware Error Status (address 70) bit 5: overload
 
@@ -111,18 +118,36 @@ class SimRobot:
         pass
 
 
-def inject(rig, fault: str) -> None:
-    """The sim rig's drill hook (``Rig.inject``): latch ``fault`` on the part it breaks."""
-    if fault == "sensor-stale":
-        rig.capacitance.stale = True
-    elif fault in ("sensor-disconnect", "sensor-garbage", "electrode-saturated"):
-        rig.capacitance.fault = fault
-    elif fault in ("motor-no-reply", "motor-crc", "motor-overload"):
-        if rig.motors is None:
-            raise UsageError(f"the {rig.profile.effector} tool has no tendon motors for the {fault} drill")
-        rig.motors.fault = fault
-    elif fault == "runstop":
-        rig.robot.press_runstop()
-    else:
-        raise UsageError(f"the sim rig has no {fault!r} drill")
+class SimRig(Rig):
+    """The sim rig: its parts over the world, its drills latched on the part each breaks."""
 
+    name = "sim"
+    capacitance: SimCapacitance
+    motors: SimMotors | None
+
+    def __init__(self, profile: Profile, world: World, frame: LimbFrame | None = None):
+        from skingrip_cli.rig.stretch import FramedSimRobot
+
+        self._body = SimRobot(world)
+        robot: Robot = self._body if frame is None else FramedSimRobot(self._body, frame)
+        super().__init__(profile, SimCapacitance(world), SimMotors(world) if profile.motors is not None else None, robot,
+                         world=world)
+
+    def inject(self, fault: str) -> None:
+        if fault == "sensor-stale":
+            self.capacitance.stale = True
+        elif fault in ("sensor-disconnect", "sensor-garbage", "electrode-saturated"):
+            self.capacitance.fault = fault
+        elif fault in ("motor-no-reply", "motor-crc", "motor-overload"):
+            if self.motors is None:
+                raise UsageError(f"the {self.profile.effector} tool has no tendon motors for the {fault} drill")
+            self.motors.fault = fault
+        elif fault == "runstop":
+            self._body.press_runstop()
+        else:
+            raise UsageError(f"the sim rig has no {fault!r} drill")
+
+
+def open_sim(profile: Profile, world: World, *, devices=None, frame: LimbFrame | None = None) -> SimRig:
+    """The sim rig over ``world``; ``frame``: the limb's registration (None: the true frame)."""
+    return SimRig(profile, world, frame)

@@ -10,15 +10,17 @@ from skingrip_cli.study.lock import process_alive
 from skingrip_cli.study.store import now
 from skingrip_cli.study.study import Study
 
-N_MAX = 8
+N_MAX = 8  # electrodes a tool may have: the samples table's raw_* and norm_* columns
+RAW_COLUMNS = tuple(f"raw_{i}" for i in range(1, N_MAX + 1))  # electrode 1 first
+NORM_COLUMNS = tuple(f"norm_{i}" for i in range(1, N_MAX + 1))
 SAMPLE_COLUMNS = (
-    ["tick", "t_s", "trajectory", "phase"]
-    + [f"raw_{i}" for i in range(1, N_MAX + 1)]
-    + [f"norm_{i}" for i in range(1, N_MAX + 1)]
+    ["tick", "t_s", "trajectory", "phase", *RAW_COLUMNS, *NORM_COLUMNS]
     + ["theta_left", "theta_right", "motor_goal_left", "motor_goal_right", "motor_present_left", "motor_present_right",
        "motor_current_left_ma", "motor_current_right_ma", "y_m", "z_m", "x_m", "alpha_rad", "gamma_rad", "beta_rad"]
 )
-_INSERT = f"INSERT INTO samples (attempt_id, {', '.join(SAMPLE_COLUMNS)}) VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 1))})"
+_UNSET = dict.fromkeys(SAMPLE_COLUMNS)
+_INSERT = (f"INSERT INTO samples (attempt_id, {', '.join(SAMPLE_COLUMNS)}) "
+           f"VALUES (:attempt_id, {', '.join(':' + c for c in SAMPLE_COLUMNS)})")
 
 
 def slot_row(study: Study, pid: str, slot: int) -> dict:
@@ -57,9 +59,13 @@ def start_attempt(study: Study, pid: str, slot: int, calibration_id: int | None,
     return attempt_id, number
 
 
-def record_sample(study: Study, attempt_id: int, values: tuple) -> None:
-    """One tick, committed at once (autocommit)."""
-    study.conn.execute(_INSERT, (attempt_id, *values))
+def record_sample(study: Study, attempt_id: int, row: dict) -> None:
+    """One tick, committed at once (autocommit). ``row`` maps column names (SAMPLE_COLUMNS) to
+    values; a column it leaves out is stored NULL (the electrodes a tool does not have)."""
+    unknown = row.keys() - _UNSET.keys()
+    if unknown:
+        raise ValueError(f"samples have no column {', '.join(sorted(unknown))}")
+    study.conn.execute(_INSERT, {**_UNSET, **row, "attempt_id": attempt_id})
 
 
 def record_event(study: Study, attempt_id: int | None, pid: str | None, kind: str, detail: str | None = None, t_s: float | None = None) -> None:

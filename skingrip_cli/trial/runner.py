@@ -16,19 +16,27 @@ import signal
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from skingrip_cli.control.trajectory import plan
 from skingrip_cli.errors import FaultError, OperatorAbort, ProcessStopped, SafetyStop, UsageError
 from skingrip_cli.profiles import load_profile
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.rig.base import MotorState, Pose
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import calibrations, participants
 from skingrip_cli.study.incidents import INCIDENT_KINDS, open_safety_draft
 from skingrip_cli.study.study import Study
 from skingrip_cli.trial.loop import Calibration, TrialLoop, theta_to_goal
+
+if TYPE_CHECKING:
+    from skingrip_cli.profiles import Profile
+    from skingrip_cli.rig.rig import Rig
+    from skingrip_cli.safety.faults import FaultPlan
+
+    RigOpener = Callable[..., Rig]  # open_study_rig(study, profile, world, *, devices, registration)
 
 VIEWS = ("top", "side", "bottom")
 
@@ -134,16 +142,6 @@ def _start_records(study: Study, prep: Prepared, pid: str, note: str | None):
     return write
 
 
-def _open(study: Study, profile, pid: str, limb: str, measurement, slot: int, attempt_no: int, settings, start: Pose,
-          devices=None, reg=None):
-    from skingrip_cli.rig.study_rig import open_study_rig, simulated_world
-
-    world = simulated_world(study, profile, pid, limb, measurement, key=(1, slot, attempt_no), settings=settings)
-    if world is not None:
-        world.place(Pose(y=start.y, z=world.clearance_z(), beta=start.beta))
-    return open_study_rig(study, profile, world, devices=devices, registration=reg)
-
-
 def _check_plan(rig, legs) -> None:
     """Refuse (exit 2, before the attempt exists) a plan whose beta the robot's wrist cannot reach."""
     check = getattr(rig.robot, "check_betas", None)
@@ -165,7 +163,7 @@ def _go_to_start(rig, legs, measurement) -> None:
 
 def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool | None = None, observer=None,
               settings=None, faults=None, profile=None, trace=None, reason: str | None = None, counts: bool = False,
-              note: str | None = None) -> TrialResult:
+              note: str | None = None, open_rig: RigOpener | None = None) -> TrialResult:
     """Run the slot (default: the next one) as a new attempt and record it.
 
     A protocol deviation (a completed slot again, a slot out of order) needs ``reason`` and is
@@ -176,39 +174,72 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
     when another process holds it). ``faults`` is a :class:`~skingrip_cli.safety.faults.FaultPlan`
     of drills (sim and emulated rigs). ``settings`` tunes the simulated world (drift); ``profile``
     replaces the effector's shipped profile (tests use it to show that a flipped gain makes the loop fail).
+    ``open_rig(study, profile, world, *, devices, registration)`` opens the rig (default: the
+    study's, :func:`~skingrip_cli.rig.study_rig.open_study_rig`; tests wrap it to watch or break the rig).
     ``trace(event, data)``, if given, is called inside every tick for timing: ``"tick"`` at its
     start (after the pacing sleep), ``"sample"`` with the CapSample read, ``"goals"`` right after
     the motor goals are sent."""
+    from skingrip_cli.rig.study_rig import open_study_rig
     from skingrip_cli.study.lock import trial_lock
 
     with trial_lock(study.root, f"run-trial --participant {pid}" + (f" --slot {slot}" if slot is not None else "")):
         A.mark_interrupted(study, lock_held=True)
         prep = prepare(study, pid, slot, reason, counts)
-        return _run_locked(study, pid, prep, realtime, observer, settings, faults, profile, trace, note)
+        run = _start(study, pid, prep, realtime, observer, settings, faults, profile, trace, note, open_rig or open_study_rig)
+        return _run_and_record(run)
 
 
-def _run_locked(study: Study, pid: str, prep: Prepared, realtime, observer, settings, faults, profile, trace, note) -> TrialResult:
+@dataclass
+class _Run:
+    """One started attempt: what its ticks need, and how far it got (``ticks``, ``t_s``)."""
+
+    study: Study
+    pid: str
+    prep: Prepared
+    profile: Profile
+    rig: Rig
+    legs: list
+    cal: Calibration
+    attempt_id: int
+    attempt_no: int
+    realtime: bool
+    faults: FaultPlan | None
+    observer: Callable | None
+    trace: Callable | None
+    ticks: int = 0
+    t_s: float = 0.0
+    trajectory: int | None = None  # the trajectory and phase of the last tick (their events mark each change)
+    phase: str | None = None
+
+    def event(self, kind: str, detail: str | None, t_s: float | None) -> None:
+        A.record_event(self.study, self.attempt_id, self.pid, kind, detail, t_s)
+
+
+def _start(study: Study, pid: str, prep: Prepared, realtime, observer, settings, faults, profile, trace, note,
+           open_rig: RigOpener) -> _Run:
+    """Check the drills, open the rig, then create the attempt (the rig opens before the attempt
+    exists: a port, robot or plan it refuses leaves nothing written)."""
     from skingrip_cli.rig import registry
+    from skingrip_cli.rig.study_rig import rig_setup, simulated_world
+    from skingrip_cli.sim.setup import tool_margin
 
-    slot, row, measurement, stored_cal = prep.slot, prep.row, prep.measurement, prep.calibration
-    effector, limb = row["effector"], row["limb"]
+    slot, measurement, stored_cal = prep.slot, prep.measurement, prep.calibration
+    effector, limb = prep.row["effector"], prep.row["limb"]
     profile = profile or load_profile(study.protocol.effectors[effector].profile)
     rig_backend = registry.backend(study.rig)
     if faults is not None:
         faults.check(study.rig, effector, profile.motors is not None, rig_backend.drills)
     if realtime is None:
         realtime = rig_backend.realtime
-    from skingrip_cli.rig.study_rig import rig_setup
-    from skingrip_cli.sim.setup import tool_margin
-
     devices, reg = rig_setup(study, effector, pid, limb)
     legs = plan(study.protocol, effector, measurement.length_cm / 100.0, tool_margin(profile))
     cal = Calibration(np.asarray(stored_cal.c_min), np.asarray(stored_cal.c_max), stored_cal.thresholds, stored_cal.id, stored_cal.version)
 
-    # the rig opens before the attempt exists: a port, robot or plan it refuses leaves nothing written
     attempt_no = A.next_attempt_number(study, pid, slot)
-    rig = _open(study, profile, pid, limb, measurement, slot, attempt_no, settings, Pose(y=legs[0].y_from, beta=legs[0].beta),
-                devices, reg)
+    world = simulated_world(study, profile, pid, limb, measurement, key=(1, slot, attempt_no), settings=settings)
+    if world is not None:
+        world.place(Pose(y=legs[0].y_from, z=world.clearance_z(), beta=legs[0].beta))
+    rig = open_rig(study, profile, world, devices=devices, registration=reg)
     try:
         _check_plan(rig, legs)
         attempt_id, started_no = A.start_attempt(study, pid, slot, stored_cal.id, reg.id if reg is not None else None,
@@ -217,156 +248,206 @@ def _run_locked(study: Study, pid: str, prep: Prepared, realtime, observer, sett
     except BaseException:
         rig.close()
         raise
-    t_s = 0.0
-    ticks = 0
+    return _Run(study, pid, prep, profile, rig, legs, cal, attempt_id, attempt_no, bool(realtime), faults, observer, trace)
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """How a trial ended: completed, or aborted with a reason (``failure``: what ended it early,
+    its type gives the abort's kind; ``reraise``: a SystemExit and the like, to let go on)."""
+
+    status: str
+    reason: str | None
+    by_operator: bool = False
+    failure: BaseException | None = None
+    reraise: BaseException | None = None
+
+
+def _run_and_record(run: _Run) -> TrialResult:
+    """The loop, the safe stop if it ended early (nothing can cut it short), the rig closed, then
+    the attempt's end recorded."""
     wall0 = time.perf_counter()
     # until the loop finishes, the attempt counts as aborted: whatever ends it early, the safe stop runs
-    status, reason, by_operator = "aborted", "internal error: the trial ended unexpectedly", False
-    failure: BaseException | None = None  # what ended the trial early: its type gives the abort's kind
-    reraise = None
+    outcome = _Outcome("aborted", "internal error: the trial ended unexpectedly")
+    cleaning: dict = {}
     stop_report = None
-
-    def record_fault(injection, at_s):
-        A.record_event(study, attempt_id, pid, "fault_injected", f"{injection.fault} (drill planned at {injection.at_s:g} s)", at_s)
-
     saved_signals = _trial_signals()
     try:
-        _go_to_start(rig, legs, measurement)
-        rig.start_loop()
-        dt = rig.dt
-        world = rig.world
-        z0 = rig.robot.pose().z
-        loop = TrialLoop(profile, cal, legs, z0, dt)
-        sup = Supervisor(Limits.from_profile(profile, z_min=-(world.limb.max_radius if world else max(measurement.diameters_cm) / 200.0)),
-                         cal.c_min, cal.c_max)
-        A.record_event(study, attempt_id, pid, "trial_start", f"slot {slot} {effector} {limb} attempt {attempt_no} on {study.rig}", 0.0)
-        if faults is not None and faults.injections:
-            A.record_event(study, attempt_id, pid, "fault_plan", f"drill: {faults}", 0.0)
-        trajectory = None
-        phase = None
-        n = profile.n_electrodes
-        start = time.perf_counter()
-        while not loop.done:
-            if trace is not None:
-                trace("tick", None)
-            if faults is not None:
-                faults.before_tick(t_s, rig, record_fault)
-            sample = rig.capacitance.read()
-            if trace is not None:
-                trace("sample", sample)
-            raw = sample.raw if sample is not None else None
-            why = sup.sensor(sample is not None, raw)
-            if why:
-                raise SafetyStop(why)
-            tick_phase = loop.phase
-            if loop.trajectory != trajectory:
-                trajectory = loop.trajectory
-                if world is not None:
-                    world.new_pass()
-                A.record_event(study, attempt_id, pid, "trajectory_start", f"#{trajectory} beta {math.degrees(loop.leg.beta):+.0f} deg", t_s)
-            if tick_phase != phase:
-                A.record_event(study, attempt_id, pid, "phase", tick_phase, t_s)
-                phase = tick_phase
-            pose, vy, theta = loop.tick(raw)
-            norm = loop.last_norm
-            if tick_phase == "approach" and loop.phase != "approach":
-                sup.touched(pose.z)
-            stop = sup.contact(norm, raw) or sup.progress(loop.phase, pose.z) or sup.command(theta, pose.z)
-            goals = None
-            state = None
-            if not stop and rig.motors is not None and theta is not None:
-                goals = (theta_to_goal(theta[0], "left", profile.motors), theta_to_goal(theta[1], "right", profile.motors))
-                rig.motors.write_goals(*goals)
-                if trace is not None:
-                    trace("goals", goals)
-            stop = stop or sup.robot(rig.robot.runstopped())
-            if not stop:
-                rig.robot.command(pose, vy)
-                if rig.motors is not None:
-                    state = rig.motors.read_state()
-                    stop = sup.motors(state)
-            ticks += 1
-            # the tick is stored before a safety rule stops the trial: its readings are the reason
-            raw_cols = list(raw if raw is not None else [None] * n) + [None] * (8 - n)
-            norm_cols = [None if not math.isfinite(v) else float(v) for v in norm] + [None] * (8 - n)
-            A.record_sample(
-                study, attempt_id,
-                (ticks, t_s, trajectory, tick_phase, *raw_cols, *norm_cols,
-                 *((float(theta[0]), float(theta[1])) if theta is not None else (None, None)),
-                 *(goals if goals else (None, None)),
-                 *((state.present_left, state.present_right) if state else (None, None)),
-                 *((state.current_left_ma, state.current_right_ma) if state else (None, None)),
-                 pose.y, pose.z, pose.x, pose.alpha, pose.gamma, pose.beta),
-            )
-            if stop:
-                raise SafetyStop(stop)
-            if observer is not None:
-                observer(Snapshot(t_s, ticks, trajectory, tick_phase, tuple(raw or ()), tuple(norm), tuple(theta) if theta is not None else None,
-                                  (state.present_left, state.present_right) if state else None, pose.y, measurement.length_cm / 100.0, loop.progress()))
-            rig.advance(dt)
-            t_s = ticks * dt
-            if realtime:
-                delay = start + ticks * dt - time.perf_counter()
-                if delay > 0:
-                    time.sleep(delay)
-        cleaning = {}
-        if world is not None:
-            cleaning = world.cleaning_percent()
-        status, reason = "completed", None
-    except KeyboardInterrupt:
-        status, reason, by_operator = "aborted", "operator abort (Ctrl-C)", True
-    except OperatorAbort as exc:
-        status, reason, by_operator = "aborted", str(exc) or "operator abort", True
-    except FaultError as exc:
-        status, reason, failure = "aborted", str(exc), exc
-    except OSError as exc:  # a port or device error the driver did not type
-        status, reason, failure = "aborted", f"communication failure: {type(exc).__name__}: {exc}", exc
-    except Exception as exc:  # an unexpected failure mid-trial still ends in a safe stop
-        from skingrip_cli.rig.stretch import is_thread_service_exit
-
-        if is_thread_service_exit(exc):  # stretch_body's own SIGINT handler got in: still the operator's Ctrl-C
-            status, reason, by_operator = "aborted", "operator abort (Ctrl-C)", True
-        else:
-            status, reason, failure = "aborted", f"internal error: {type(exc).__name__}: {exc}", exc
-    except BaseException as exc:  # SystemExit and the like: stop safely, record, then let it go on
-        status, reason, reraise, failure = "aborted", f"process exiting ({type(exc).__name__})", exc, exc
+        cleaning = _run_loop(run)
+        outcome = _Outcome("completed", None)
+    except BaseException as exc:
+        outcome = _aborted(exc)
     finally:
         _quiet_signals()  # from here to the end of the record, a second Ctrl-C cannot cut the stop short
         try:
-            if status != "completed" and rig is not None:
-                stop_report = _safe_stop(rig, profile)
+            if outcome.status != "completed":
+                stop_report = _safe_stop(run.rig, run.profile)
         finally:
-            if rig is not None:
-                rig.close()
+            run.rig.close()
     try:
-        duration = ticks * (1.0 / profile.control.rate_hz)
-        if rig.world is not None:  # what the simulated cameras will see after the trial
-            from skingrip_cli.imaging.capture import save_sim_cream
-
-            save_sim_cream(study, pid, slot, attempt_no, rig.world.cream.cream)
-        if faults is not None:
-            for inj in faults.pending:
-                A.record_event(study, attempt_id, pid, "fault_not_injected", f"{inj}: the trial ended at {duration:g} s", duration)
-        if status == "completed":
-            A.finish_attempt(study, attempt_id, "completed", duration)
-            A.record_event(study, attempt_id, pid, "trial_end", "completed", duration)
-            if cleaning:
-                record_simulated_scores(study, pid, slot, attempt_no, world)
-        else:
-            A.record_event(study, attempt_id, pid, "safe_stop", reason, duration)
-            if stop_report is not None:
-                A.record_event(study, attempt_id, pid, "safe_stop_report", json.dumps(stop_report, sort_keys=True), duration)
-            kind = A.abort_kind(failure, by_operator)
-            A.finish_attempt(study, attempt_id, "aborted", duration, reason, kind)
-            if kind in INCIDENT_KINDS:  # a safe stop the operator did not ask for: a draft incident to complete or dismiss
-                open_safety_draft(study, pid, slot, attempt_no, reason)
-            cleaning = {}
+        duration = run.ticks * (1.0 / run.profile.control.rate_hz)
+        cleaning = _finish(run, outcome, duration, cleaning, stop_report)
     finally:
         _restore_signals(saved_signals)
-    if reraise is not None:
-        raise reraise
-    return TrialResult(pid, slot, attempt_no, attempt_id, effector, limb, status, reason, ticks, duration,
-                       time.perf_counter() - wall0, cleaning, stored_cal.version, by_operator, stop_report)
+    if outcome.reraise is not None:
+        raise outcome.reraise
+    prep = run.prep
+    return TrialResult(run.pid, prep.slot, run.attempt_no, run.attempt_id, prep.row["effector"], prep.row["limb"],
+                       outcome.status, outcome.reason, run.ticks, duration, time.perf_counter() - wall0, cleaning,
+                       prep.calibration.version, outcome.by_operator, stop_report)
+
+
+def _aborted(exc: BaseException) -> _Outcome:
+    """What ended the trial early, as the attempt's outcome."""
+    if isinstance(exc, KeyboardInterrupt):
+        return _Outcome("aborted", "operator abort (Ctrl-C)", True)
+    if isinstance(exc, OperatorAbort):
+        return _Outcome("aborted", str(exc) or "operator abort", True)
+    if isinstance(exc, FaultError):
+        return _Outcome("aborted", str(exc), failure=exc)
+    if isinstance(exc, OSError):  # a port or device error the driver did not type
+        return _Outcome("aborted", f"communication failure: {type(exc).__name__}: {exc}", failure=exc)
+    if isinstance(exc, Exception):  # an unexpected failure mid-trial still ends in a safe stop
+        from skingrip_cli.rig.stretch import is_thread_service_exit
+
+        if is_thread_service_exit(exc):  # stretch_body's own SIGINT handler got in: still the operator's Ctrl-C
+            return _Outcome("aborted", "operator abort (Ctrl-C)", True)
+        return _Outcome("aborted", f"internal error: {type(exc).__name__}: {exc}", failure=exc)
+    # SystemExit and the like: stop safely, record, then let it go on
+    return _Outcome("aborted", f"process exiting ({type(exc).__name__})", failure=exc, reraise=exc)
+
+
+def _run_loop(run: _Run) -> dict:
+    """Move to the start, then tick until the loop is done; returns the simulated cleaning
+    percentages (empty without a simulated world). Raises whatever ends the trial early."""
+    rig, measurement = run.rig, run.prep.measurement
+    _go_to_start(rig, run.legs, measurement)
+    rig.start_loop()
+    world = rig.world
+    loop = TrialLoop(run.profile, run.cal, run.legs, rig.robot.pose().z, rig.dt)
+    z_min = -(world.limb.max_radius if world else max(measurement.diameters_cm) / 200.0)
+    sup = Supervisor(Limits.from_profile(run.profile, z_min=z_min), run.cal.c_min, run.cal.c_max)
+    prep = run.prep
+    run.event("trial_start", f"slot {prep.slot} {prep.row['effector']} {prep.row['limb']} attempt {run.attempt_no} "
+              f"on {run.study.rig}", 0.0)
+    if run.faults is not None and run.faults.injections:
+        run.event("fault_plan", f"drill: {run.faults}", 0.0)
+    start = time.perf_counter()
+    while not loop.done:
+        _tick(run, loop, sup)
+        rig.advance(rig.dt)
+        run.t_s = run.ticks * rig.dt
+        if run.realtime:
+            delay = start + run.ticks * rig.dt - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+    return world.cleaning_percent() if world is not None else {}
+
+
+def _tick(run: _Run, loop: TrialLoop, sup: Supervisor) -> None:
+    """One tick: read the sample, check it, step the controller, check and send the command, read
+    the motors back, store the tick (before a safety rule stops the trial: its readings are the
+    reason), tell the observer. Raises SafetyStop when a rule stops the trial."""
+    rig, profile, trace, t_s = run.rig, run.profile, run.trace, run.t_s
+    if trace is not None:
+        trace("tick", None)
+    if run.faults is not None:
+        run.faults.before_tick(t_s, rig, lambda inj, at_s: run.event(
+            "fault_injected", f"{inj.fault} (drill planned at {inj.at_s:g} s)", at_s))
+    sample = rig.capacitance.read()
+    if trace is not None:
+        trace("sample", sample)
+    raw = sample.raw if sample is not None else None
+    why = sup.sensor(sample is not None, raw)
+    if why:
+        raise SafetyStop(why)
+    tick_phase = loop.phase
+    if loop.trajectory != run.trajectory:
+        run.trajectory = loop.trajectory
+        if rig.world is not None:
+            rig.world.new_pass()
+        run.event("trajectory_start", f"#{run.trajectory} beta {math.degrees(loop.leg.beta):+.0f} deg", t_s)
+    if tick_phase != run.phase:
+        run.event("phase", tick_phase, t_s)
+        run.phase = tick_phase
+    pose, vy, theta = loop.tick(raw)
+    norm = loop.last_norm
+    if tick_phase == "approach" and loop.phase != "approach":
+        sup.touched(pose.z)
+    stop = sup.contact(norm, raw) or sup.progress(loop.phase, pose.z) or sup.command(theta, pose.z)
+    goals = None
+    state = None
+    if not stop and rig.motors is not None and theta is not None:
+        goals = (theta_to_goal(theta[0], "left", profile.motors), theta_to_goal(theta[1], "right", profile.motors))
+        rig.motors.write_goals(*goals)
+        if trace is not None:
+            trace("goals", goals)
+    stop = stop or sup.robot(rig.robot.runstopped())
+    if not stop:
+        rig.robot.command(pose, vy)
+        if rig.motors is not None:
+            state = rig.motors.read_state()
+            stop = sup.motors(state)
+    run.ticks += 1
+    A.record_sample(run.study, run.attempt_id, sample_row(run.ticks, t_s, run.trajectory, tick_phase, raw, norm, theta,
+                                                          goals, state, pose))
+    if stop:
+        raise SafetyStop(stop)
+    if run.observer is not None:
+        run.observer(Snapshot(t_s, run.ticks, run.trajectory, tick_phase, tuple(raw or ()), tuple(norm),
+                              tuple(theta) if theta is not None else None,
+                              (state.present_left, state.present_right) if state else None, pose.y,
+                              run.prep.measurement.length_cm / 100.0, loop.progress()))
+
+
+def sample_row(tick: int, t_s: float, trajectory: int | None, phase: str, raw, norm, theta, goals: tuple[int, int] | None,
+               state: MotorState | None, pose: Pose) -> dict:
+    """One tick's stored record, by column (:data:`~skingrip_cli.study.attempts.SAMPLE_COLUMNS`):
+    raw counts as read (None: no sample), normalized values (None where not finite), the
+    fingers' θ, the goals sent, the motors read back, the pose commanded. Electrodes the tool
+    does not have, and what this tick did not send or read, are left out (stored NULL)."""
+    row: dict = {"tick": tick, "t_s": t_s, "trajectory": trajectory, "phase": phase,
+                 "y_m": pose.y, "z_m": pose.z, "x_m": pose.x, "alpha_rad": pose.alpha, "gamma_rad": pose.gamma,
+                 "beta_rad": pose.beta}
+    if raw is not None:
+        row.update(zip(A.RAW_COLUMNS, raw, strict=False))
+    row.update(zip(A.NORM_COLUMNS, (float(v) if math.isfinite(v) else None for v in norm), strict=False))
+    if theta is not None:
+        row["theta_left"], row["theta_right"] = float(theta[0]), float(theta[1])
+    if goals:
+        row["motor_goal_left"], row["motor_goal_right"] = goals
+    if state:
+        row["motor_present_left"], row["motor_present_right"] = state.present_left, state.present_right
+        row["motor_current_left_ma"], row["motor_current_right_ma"] = state.current_left_ma, state.current_right_ma
+    return row
+
+
+def _finish(run: _Run, outcome: _Outcome, duration: float, cleaning: dict, stop_report: dict | None) -> dict:
+    """Record the attempt's end: the simulated cream for the cameras, drills that never fired,
+    then completed (with the simulator's scores) or the safe stop, its report, the abort's kind
+    and a draft incident for a stop the operator did not ask for. Returns the cleaning kept."""
+    study, pid, slot, rig = run.study, run.pid, run.prep.slot, run.rig
+    if rig.world is not None:  # what the simulated cameras will see after the trial
+        from skingrip_cli.imaging.capture import save_sim_cream
+
+        save_sim_cream(study, pid, slot, run.attempt_no, rig.world.cream.cream)
+    if run.faults is not None:
+        for inj in run.faults.pending:
+            run.event("fault_not_injected", f"{inj}: the trial ended at {duration:g} s", duration)
+    if outcome.status == "completed":
+        A.finish_attempt(study, run.attempt_id, "completed", duration)
+        run.event("trial_end", "completed", duration)
+        if cleaning:
+            record_simulated_scores(study, pid, slot, run.attempt_no, rig.world)
+        return cleaning
+    run.event("safe_stop", outcome.reason, duration)
+    if stop_report is not None:
+        run.event("safe_stop_report", json.dumps(stop_report, sort_keys=True), duration)
+    kind = A.abort_kind(outcome.failure, outcome.by_operator)
+    A.finish_attempt(study, run.attempt_id, "aborted", duration, outcome.reason, kind)
+    if kind in INCIDENT_KINDS:  # a safe stop the operator did not ask for: a draft incident to complete or dismiss
+        open_safety_draft(study, pid, slot, run.attempt_no, outcome.reason)
+    return {}
 
 
 SAFE_STOP_OPEN_TRIES = 3
