@@ -86,7 +86,7 @@ class EmulatedRig(Rig):
         self.standin = standin
         self._wrist = wrist
         self._clock = clock
-        self._ids = (profile.motors.ids.left, profile.motors.ids.right) if profile.motors is not None else ()
+        self._ids = (profile.motors.ids.left, profile.motors.ids.right) if profile.motors is not None else None
 
     def _true_pose(self) -> Pose:
         from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, Joints, joints_to_pose
@@ -101,7 +101,7 @@ class EmulatedRig(Rig):
         """The motors' goals bend the simulated fingers, the stand-in's joints move the tool, the
         world steps, and the present positions and currents come back to the bus."""
         world, bus, ids = self.world, self.bus, self._ids
-        if bus is not None and self.motors is not None:
+        if bus is not None and ids is not None and self.motors is not None:
             # a sync write gets no reply: one round trip makes sure the bus has taken every
             # packet sent so far before the physics reads its goals
             try:
@@ -112,7 +112,7 @@ class EmulatedRig(Rig):
         self._clock.t = world.t + dt
         self.standin.update()
         world.advance(dt, pose=self._true_pose())
-        if bus is not None:  # present position and current come back from the physics
+        if bus is not None and ids is not None:  # present position and current come back from the physics
             st = world.motor_state()
             bus.set_present(ids[0], position=st.present_left, current_ma=st.current_left_ma)
             bus.set_present(ids[1], position=st.present_right, current_ma=st.current_right_ma)

@@ -17,8 +17,8 @@ The pieces:
   ``fault_injected``) and applied: rig faults through the rig's hook ``rig.inject(name)``,
   operator faults by raising what the operator's key or Ctrl-C would raise.
 
-The rig hook contract (``Rig.inject(name)``, see :mod:`skingrip_cli.rig.registry`), for every
-backend that registers drills:
+The rig hook contract (:meth:`skingrip_cli.rig.rig.Rig.inject`, which each backend's rig class
+overrides), for every backend that registers drills:
 
 - ``inject`` is called between two ticks, never during one; from then on the fault is present
   and stays present (latched) until the rig is closed, unless the table below says otherwise.

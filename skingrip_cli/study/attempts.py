@@ -54,6 +54,7 @@ def start_attempt(study: Study, pid: str, slot: int, calibration_id: int | None,
              study.operator),
         )
         attempt_id = cur.lastrowid
+        assert attempt_id is not None  # an INSERT always gives its row id
         if on_start is not None:
             on_start(conn, number)
     return attempt_id, number
@@ -172,7 +173,7 @@ def mark_interrupted(study: Study, *, lock_held: bool = False) -> list[dict]:
     if not rows:
         return []
     free = lock_held or lock.is_free(study.root) is True
-    found = []
+    found: list[dict] = []
     for r in rows:
         if not free and r["hostname"] == socket.gethostname() and r["pid"] and (r["pid"] == os.getpid() or process_alive(r["pid"])):
             continue
