@@ -10,6 +10,7 @@ The ``rig`` axis covers every backend that registers drills (``registry.BACKENDS
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -18,8 +19,9 @@ import pytest
 
 from skingrip_cli.errors import UsageError
 from skingrip_cli.profiles import load_profile
+from skingrip_cli.rig import registry
 from skingrip_cli.rig.study_rig import open_study_rig
-from skingrip_cli.safety.faults import FAULTS, FaultPlan, Injection, applies, parse_spec, parse_specs
+from skingrip_cli.safety.faults import FAULTS, RIG_FAULTS, FaultPlan, Injection, applies, parse_spec, parse_specs
 from skingrip_cli.trial import runner
 
 from safety_support import FIRST, attempts, cli, events, make_study, samples, slot_of
@@ -239,14 +241,15 @@ def test_drills_are_refused_on_the_hardware_rig(tmp_path, capsys):
     # the library refuses too, whoever calls it
     plan = parse_specs(["runstop@3"])
     with pytest.raises(UsageError, match="hardware"):
-        plan.check("hardware", "skingrip", True, frozenset(FAULTS))
+        plan.check(dataclasses.replace(registry.backend("hardware"), drills=RIG_FAULTS), "skingrip", True)
 
 
 def test_a_rig_without_the_drill_refuses_it_before_the_trial():
     plan = parse_specs("sensor-garbage@1")
     with pytest.raises(UsageError, match="does not support the sensor-garbage drill"):
-        plan.check("emulated", "skingrip", True, frozenset({"sensor-stale"}))
-    parse_specs("operator-abort@1").check("emulated", "baseline", False, frozenset())  # operator drills need no rig support
+        plan.check(dataclasses.replace(registry.backend("emulated"), drills=frozenset({"sensor-stale"})), "skingrip", True)
+    no_drills = dataclasses.replace(registry.backend("emulated"), drills=frozenset())
+    parse_specs("operator-abort@1").check(no_drills, "baseline", False)  # operator drills need no rig support
 
 
 # ------------------------------------------------------------------ the parser and the plan

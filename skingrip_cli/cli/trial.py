@@ -250,16 +250,16 @@ def prepare_with_reason(study, pid: str, slot, reason, counts: bool, faults, *, 
     if one is needed, asked at a terminal (``ask``) once every other check has passed."""
     from skingrip_cli.profiles import load_profile
     from skingrip_cli.rig import registry
-    from skingrip_cli.study.attempts import slot_row
+    from skingrip_cli.study.attempts import resolve_slot, slot_row
     from skingrip_cli.study.participants import require_active
-    from skingrip_cli.trial.runner import prepare, resolve_slot
+    from skingrip_cli.trial.runner import prepare
 
     require_active(study, pid)  # a withdrawn participant's refusal says so, before which slot is next
     target = resolve_slot(study, pid, slot)
     if faults is not None:
         effector = slot_row(study, pid, target)["effector"]
         profile = load_profile(study.protocol.effectors[effector].profile)
-        faults.check(study.rig, effector, profile.motors is not None, registry.backend(study.rig).drills)
+        faults.check(registry.backend(study.rig), effector, profile.motors is not None)
     return with_reason(lambda why: prepare(study, pid, target, why, counts), reason, ask, yes)
 
 
@@ -306,7 +306,7 @@ def run_trial_cmd(
     faults = parse_specs(inject) if inject else None
     with open_study(study_dir(ctx, study)) as s:
         if faults is not None:
-            faults.check_rig(s.rig, registry.backend(s.rig).drills)
+            faults.check_rig(registry.backend(s.rig))
         if realtime is None and not auto and sys.stdin.isatty() and sys.stdout.isatty() and not registry.backend(s.rig).realtime:
             realtime = True  # an operator at a terminal watches the trial as it would run on the robot
             typer.echo("Running in real time, as on the robot (--fast runs it at full speed).")

@@ -17,10 +17,7 @@ from skingrip_cli.rig.emulated import open_emulated
 from skingrip_cli.rig.hardware import open_hardware
 from skingrip_cli.rig.rig import Rig
 from skingrip_cli.rig.sim import open_sim
-
-#: Every drill that involves a rig part (operator drills need no rig support).
-ALL_RIG_DRILLS = frozenset({"sensor-disconnect", "sensor-stale", "sensor-garbage", "electrode-saturated",
-                            "motor-no-reply", "motor-crc", "motor-overload", "runstop"})
+from skingrip_cli.safety.faults import RIG_FAULTS
 
 
 @dataclass(frozen=True)
@@ -36,7 +33,7 @@ class RigBackend:
 
     name: str
     opener: Callable[..., Rig]
-    drills: frozenset = frozenset()
+    drills: frozenset[str] = frozenset()  # the fault drills it takes (safety.faults.RIG_FAULTS)
     simulated_world: bool = False  # it runs a simulated participant (the world, --auto answers, true cream)
     realtime: bool = False  # trials are paced to the wall clock by default
     rehearsal: bool = True  # its data are rehearsal data, never study data
@@ -52,9 +49,9 @@ class RigBackend:
 BACKENDS: dict[str, RigBackend] = {
     b.name: b
     for b in (
-        RigBackend("sim", open_sim, ALL_RIG_DRILLS, simulated_world=True, cameras="simulated",
+        RigBackend("sim", open_sim, RIG_FAULTS, simulated_world=True, cameras="simulated",
                    description="physics model in process"),
-        RigBackend("emulated", open_emulated, ALL_RIG_DRILLS, simulated_world=True, cameras="mjpeg",
+        RigBackend("emulated", open_emulated, RIG_FAULTS, simulated_world=True, cameras="mjpeg",
                    description="the real drivers against wire-level emulators fed by the simulation"),
         RigBackend("hardware", open_hardware, frozenset(), realtime=True, rehearsal=False, needs_devices=True,
                    needs_registration=True, cameras="devices", description="the study's boards, motors and the Stretch RE1"),

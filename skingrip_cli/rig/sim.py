@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 from skingrip_cli.errors import MotorCommError, SensorDisconnected, UsageError
 from skingrip_cli.rig.base import CapSample, MotorState, Pose, Robot
 from skingrip_cli.rig.rig import Rig
+from skingrip_cli.safety.faults import SATURATED_COUNTS
 
 if TYPE_CHECKING:
     from skingrip_cli.profiles import Profile
@@ -37,8 +38,6 @@ class SimCapacitance:
         if self.fault == "sensor-garbage":  # every line unparsable: each reading invalid
             raw = [float("nan")] * len(raw)
         elif self.fault == "electrode-saturated":
-            from skingrip_cli.safety.faults import SATURATED_COUNTS
-
             raw[0] = SATURATED_COUNTS
         return CapSample(time.monotonic(), self.world.seq, tuple(raw))
 

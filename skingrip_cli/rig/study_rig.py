@@ -45,11 +45,20 @@ def simulated_world(study, profile, pid: str, limb: str, measurement, key: tuple
     return build_world(study, profile, pid, limb, measurement, key=key, settings=settings)
 
 
+def limb_frame(reg, robot_profile):
+    """The :class:`~skingrip_cli.rig.stretch.LimbFrame` of a stored registration: with the tool
+    pointing down and its face on the top line at the start, the limb's axis lies the start
+    radius (and the tool's length) below the registered lift."""
+    from skingrip_cli.rig.stretch import LimbFrame
+
+    return LimbFrame(center_lift_m=reg.lift_m - reg.radius_m - robot_profile.tool_length_m, center_arm_m=reg.arm_m,
+                     radius_m=0.0, y_sign=reg.y_sign, base_x0_m=reg.base_x_m, direction_rad=reg.direction_rad)
+
+
 def open_study_rig(study, profile, world, *, devices=None, registration=None, frame=None):
     """The study's rig for ``profile``'s tool; the registration (if any) becomes the robot's limb
     frame (``frame`` overrides it: a provisional frame while registering)."""
     from skingrip_cli.profiles import load_robot_profile
-    from skingrip_cli.registration import limb_frame
     from skingrip_cli.rig import registry
 
     if frame is None and registration is not None:

@@ -27,8 +27,8 @@ overrides), for every backend that registers drills:
   packets, its stand-in robot reports the runstop) so the *real* drivers see it, and the error
   reaches the runner through the normal interfaces (``CapacitanceSource.read``,
   ``TendonMotors.read_state``, ``Robot.runstopped``), not through ``inject`` itself.
-- A backend lists the drills it supports in its record (``registry.BACKENDS[name].drills``); a plan naming one it does
-  not support is refused before the trial starts (exit 2).
+- A backend lists the drills it supports in its record (``registry.BACKENDS[name].drills``, from
+  :data:`RIG_FAULTS`); a plan naming one it does not support is refused before the trial starts (exit 2).
 
 What each drill does, and what must happen:
 
@@ -77,6 +77,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from skingrip_cli.errors import OperatorAbort, UsageError
 
@@ -115,6 +116,19 @@ FAULTS: dict[str, Fault] = {
 RIG_FAULTS = frozenset(n for n, f in FAULTS.items() if f.part != OPERATOR)
 
 _SPEC = re.compile(r"^([a-z][a-z0-9-]*)@([0-9]+(?:\.[0-9]*)?|\.[0-9]+)$")
+
+
+class DrillSupport(Protocol):
+    """What a plan is checked against: a rig backend's record (``registry.RigBackend``)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def rehearsal(self) -> bool: ...  # its data are rehearsal data (False: drills never run there)
+
+    @property
+    def drills(self) -> frozenset[str]: ...  # the rig drills it takes
 
 
 @dataclass(frozen=True)
@@ -177,26 +191,25 @@ class FaultPlan:
     def pending(self) -> list[Injection]:
         return list(self._pending)
 
-    def check(self, rig_name: str, effector: str, has_motors: bool, supported=frozenset()) -> None:
+    def check(self, backend: DrillSupport, effector: str, has_motors: bool) -> None:
         """Refuse (UsageError, exit 2) before anything is written: drills on the hardware rig,
-        drills the rig backend does not support (``supported``: its ``RigBackend.drills``),
-        motor drills on a tool without motors."""
-        self.check_rig(rig_name, supported)
+        drills the rig backend does not support, motor drills on a tool without motors.
+        ``backend``: the study's rig's record (:class:`~skingrip_cli.rig.registry.RigBackend`)."""
+        self.check_rig(backend)
         for inj in self.injections:
             if not applies(inj.fault, has_motors):
                 raise UsageError(f"--inject {inj}: the {effector} tool has no tendon motors; motor drills apply to the skingrip")
 
-    def check_rig(self, rig_name: str, supported=frozenset()) -> None:
+    def check_rig(self, backend: DrillSupport) -> None:
         if not self.injections:
             return
-        from skingrip_cli.rig.registry import backend
-
-        if not backend(rig_name).rehearsal:
+        if not backend.rehearsal:
             raise UsageError("fault drills (--inject) never run on the hardware rig: a participant is in the bed. "
                              "Rehearse them in a sim or emulated study")
+        supported = backend.drills
         for inj in self.injections:
             if inj.fault in RIG_FAULTS and inj.fault not in supported:
-                raise UsageError(f"--inject {inj}: the {rig_name} rig does not support the {inj.fault} drill"
+                raise UsageError(f"--inject {inj}: the {backend.name} rig does not support the {inj.fault} drill"
                                  + (f" (it supports: {', '.join(sorted(supported))})" if supported else ""))
 
     def due(self, t_s: float) -> list[Injection]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import socket
 
-from skingrip_cli.errors import StudyError
+from skingrip_cli.errors import StudyError, UsageError
 from skingrip_cli.study.lock import process_alive
 from skingrip_cli.study.store import now
 from skingrip_cli.study.study import Study
@@ -29,6 +29,18 @@ def slot_row(study: Study, pid: str, slot: int) -> dict:
         n = study.conn.execute("SELECT COUNT(*) FROM schedule WHERE participant=?", (pid,)).fetchone()[0]
         raise StudyError(f"{pid} has no slot {slot} (slots 1..{n})")
     return dict(r)
+
+
+def resolve_slot(study: Study, pid: str, slot: int | None) -> int:
+    """``slot`` if the participant has it (else StudyError), or None: their next slot (UsageError
+    once every slot is done)."""
+    if slot is not None:
+        slot_row(study, pid, slot)
+        return slot
+    nxt = next_slot(study, pid)
+    if nxt is None:
+        raise UsageError(f"{pid} has completed every slot")
+    return nxt
 
 
 _NEXT_ATTEMPT = "SELECT COALESCE(MAX(attempt), 0) + 1 FROM attempts WHERE participant=? AND slot=?"

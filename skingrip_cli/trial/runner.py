@@ -77,16 +77,6 @@ class Snapshot:
     progress: float
 
 
-def resolve_slot(study: Study, pid: str, slot: int | None) -> int:
-    if slot is not None:
-        A.slot_row(study, pid, slot)
-        return slot
-    nxt = A.next_slot(study, pid)
-    if nxt is None:
-        raise UsageError(f"{pid} has completed every slot")
-    return nxt
-
-
 @dataclass(frozen=True)
 class Prepared:
     """What ``prepare`` found a trial of the slot needs and may do."""
@@ -108,7 +98,7 @@ def prepare(study: Study, pid: str, slot: int | None, reason: str | None = None,
 
     participants.require_active(study, pid)
     records.require_consent(study, pid)
-    slot = resolve_slot(study, pid, slot)
+    slot = A.resolve_slot(study, pid, slot)
     row = A.slot_row(study, pid, slot)
     deviations = records.trial_deviations(study, pid, slot)
     if counts and not any(d.kind == "repeat_completed_slot" for d in deviations):
@@ -228,7 +218,7 @@ def _start(study: Study, pid: str, prep: Prepared, realtime, observer, settings,
     profile = profile or load_profile(study.protocol.effectors[effector].profile)
     rig_backend = registry.backend(study.rig)
     if faults is not None:
-        faults.check(study.rig, effector, profile.motors is not None, rig_backend.drills)
+        faults.check(rig_backend, effector, profile.motors is not None)
     if realtime is None:
         realtime = rig_backend.realtime
     devices, reg = rig_setup(study, effector, pid, limb)
