@@ -5,20 +5,22 @@ from __future__ import annotations
 import os
 import socket
 
-from skingrip_cli.errors import StudyError
+from skingrip_cli.errors import StudyError, UsageError
 from skingrip_cli.study.lock import process_alive
 from skingrip_cli.study.store import now
 from skingrip_cli.study.study import Study
 
-N_MAX = 8
+N_MAX = 8  # electrodes a tool may have: the samples table's raw_* and norm_* columns
+RAW_COLUMNS = tuple(f"raw_{i}" for i in range(1, N_MAX + 1))  # electrode 1 first
+NORM_COLUMNS = tuple(f"norm_{i}" for i in range(1, N_MAX + 1))
 SAMPLE_COLUMNS = (
-    ["tick", "t_s", "trajectory", "phase"]
-    + [f"raw_{i}" for i in range(1, N_MAX + 1)]
-    + [f"norm_{i}" for i in range(1, N_MAX + 1)]
+    ["tick", "t_s", "trajectory", "phase", *RAW_COLUMNS, *NORM_COLUMNS]
     + ["theta_left", "theta_right", "motor_goal_left", "motor_goal_right", "motor_present_left", "motor_present_right",
        "motor_current_left_ma", "motor_current_right_ma", "y_m", "z_m", "x_m", "alpha_rad", "gamma_rad", "beta_rad"]
 )
-_INSERT = f"INSERT INTO samples (attempt_id, {', '.join(SAMPLE_COLUMNS)}) VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 1))})"
+_UNSET = dict.fromkeys(SAMPLE_COLUMNS)
+_INSERT = (f"INSERT INTO samples (attempt_id, {', '.join(SAMPLE_COLUMNS)}) "
+           f"VALUES (:attempt_id, {', '.join(':' + c for c in SAMPLE_COLUMNS)})")
 
 
 def slot_row(study: Study, pid: str, slot: int) -> dict:
@@ -27,6 +29,18 @@ def slot_row(study: Study, pid: str, slot: int) -> dict:
         n = study.conn.execute("SELECT COUNT(*) FROM schedule WHERE participant=?", (pid,)).fetchone()[0]
         raise StudyError(f"{pid} has no slot {slot} (slots 1..{n})")
     return dict(r)
+
+
+def resolve_slot(study: Study, pid: str, slot: int | None) -> int:
+    """``slot`` if the participant has it (else StudyError), or None: their next slot (UsageError
+    once every slot is done)."""
+    if slot is not None:
+        slot_row(study, pid, slot)
+        return slot
+    nxt = next_slot(study, pid)
+    if nxt is None:
+        raise UsageError(f"{pid} has completed every slot")
+    return nxt
 
 
 _NEXT_ATTEMPT = "SELECT COALESCE(MAX(attempt), 0) + 1 FROM attempts WHERE participant=? AND slot=?"
@@ -52,14 +66,19 @@ def start_attempt(study: Study, pid: str, slot: int, calibration_id: int | None,
              study.operator),
         )
         attempt_id = cur.lastrowid
+        assert attempt_id is not None  # an INSERT always gives its row id
         if on_start is not None:
             on_start(conn, number)
     return attempt_id, number
 
 
-def record_sample(study: Study, attempt_id: int, values: tuple) -> None:
-    """One tick, committed at once (autocommit)."""
-    study.conn.execute(_INSERT, (attempt_id, *values))
+def record_sample(study: Study, attempt_id: int, row: dict) -> None:
+    """One tick, committed at once (autocommit). ``row`` maps column names (SAMPLE_COLUMNS) to
+    values; a column it leaves out is stored NULL (the electrodes a tool does not have)."""
+    unknown = row.keys() - _UNSET.keys()
+    if unknown:
+        raise ValueError(f"samples have no column {', '.join(sorted(unknown))}")
+    study.conn.execute(_INSERT, {**_UNSET, **row, "attempt_id": attempt_id})
 
 
 def record_event(study: Study, attempt_id: int | None, pid: str | None, kind: str, detail: str | None = None, t_s: float | None = None) -> None:
@@ -166,7 +185,7 @@ def mark_interrupted(study: Study, *, lock_held: bool = False) -> list[dict]:
     if not rows:
         return []
     free = lock_held or lock.is_free(study.root) is True
-    found = []
+    found: list[dict] = []
     for r in rows:
         if not free and r["hostname"] == socket.gethostname() and r["pid"] and (r["pid"] == os.getpid() or process_alive(r["pid"])):
             continue
