@@ -51,8 +51,8 @@ def main(argv=None) -> int:
         doc = json.loads("".join(lines))
         cap_port, mot_port = doc["capacitance"]["port"], doc["motors"]["port"]
     else:
-        from skingrip_cli.rig.capboard_emulator import CapBoardEmulator, slow_counts
-        from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
+        from skingrip_cli.emulators.capboard import CapBoardEmulator, slow_counts
+        from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
 
         cap_emu = CapBoardEmulator.from_profile(profile, slow_counts(8)).start()
         bus_emu = DynamixelBusEmulator.from_profile(profile.motors, wire_time=args.wire_time).start()

@@ -199,7 +199,9 @@ def check_serial_port(part: str, port: str, *, latency: bool = False, sysfs_root
 
 def check_motors(part: str, port: str, *, ids: dict[str, int], baud: int, model_number: int = 1020) -> list[Check]:
     """Each motor answers a ping with the right model and no hardware error (changes nothing)."""
-    from skingrip_cli.rig.dynamixel import MotorCommError, decode_hardware_error, probe
+    from skingrip_cli.dynamixel_facts import decode_hardware_error
+    from skingrip_cli.errors import MotorCommError
+    from skingrip_cli.rig.dynamixel import probe
 
     try:
         results = probe(port, ids, baud=baud, model_number=model_number)
@@ -229,7 +231,8 @@ def check_sensor_rate(part: str, port: str, *, n_electrodes: int, baud: int, lin
                       rate_hz: float = 10.0, seconds: float = 2.0, tolerance: float = 0.2,
                       first_line_timeout_s: float = 4.0) -> Check:
     """Valid lines arrive, at ``rate_hz`` ± ``tolerance`` (relative)."""
-    from skingrip_cli.rig.capboard import CapBoardReader, SensorError
+    from skingrip_cli.errors import SensorError
+    from skingrip_cli.rig.capboard import CapBoardReader
 
     try:
         reader = CapBoardReader(port, n_electrodes, baud=baud, line_format=line_format,
@@ -538,15 +541,15 @@ def _doctor_rig(study, *, sensor_seconds, check_robot_too, by_id_dir, sysfs_root
                 robot_factory=robot_factory, check_robot_too=robot_too, sensor_seconds=sensor_seconds,
                 sysfs_root=sysfs_root)]
             continue
-        from skingrip_cli.rig.capboard_emulator import CapBoardEmulator, slow_counts
-        from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
+        from skingrip_cli.emulators.capboard import CapBoardEmulator, slow_counts
+        from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
 
         cap = CapBoardEmulator.from_profile(profile, slow_counts(profile.n_electrodes)).start()
         bus = DynamixelBusEmulator.from_profile(profile.motors).start() if profile.motors is not None else None
         try:
             def standin():
+                from skingrip_cli.emulators.stretch_standin import StretchStandIn
                 from skingrip_cli.rig.stretch import StretchRobot
-                from skingrip_cli.rig.stretch_standin import StretchStandIn
 
                 return StretchRobot(StretchStandIn(), robot_profile)
 

@@ -1,5 +1,11 @@
 """Typed errors. The CLI maps each to one message and an exit code (DESIGN.md section 6)."""
 
+from __future__ import annotations
+
+from typing import Iterable
+
+from skingrip_cli.dynamixel_facts import PACKET_ERRORS, decode_hardware_error
+
 
 class SkingripError(Exception):
     """An expected error: one clear message, no traceback."""
@@ -63,14 +69,95 @@ class TrialLocked(StudyError):
     """Another process is running a trial in this study (exit 2; nothing was written)."""
 
 
-class SensorDisconnected(FaultError):
-    """The capacitance board stopped answering: port gone, cable pulled, board reset (exit 1)."""
+# ---------------------------------------------------------------- the capacitance board
 
 
-class MotorCommError(FaultError):
+class SensorError(FaultError):
+    """The capacitance board failed (exit 1)."""
+
+
+class SensorOpenError(SensorError):
+    """The board's serial port could not be opened."""
+
+
+class SensorNoData(SensorError):
+    """The port opened but no valid line arrived in time."""
+
+
+class SensorDisconnected(SensorError):
+    """The board stopped answering: port gone, cable pulled (USB unplugged, port closed under us)."""
+
+
+# ---------------------------------------------------------------- the tendon motors
+
+
+class MotorError(FaultError):
+    """The tendon motors failed (exit 1)."""
+
+
+class MotorCommError(MotorError):
     """A tendon-motor transaction failed after the driver's bounded retries: no status packet
-    (timeout) or a corrupt one (CRC). Raised by ``TendonMotors.read_state`` and friends (exit 1)."""
+    (timeout) or a corrupt one (CRC), or the port could not be used. Raised by
+    ``TendonMotors.read_state`` and friends."""
+
+    def __init__(self, message: str, *, motor_id: int | None = None, result: int | None = None, attempts: int = 0):
+        self.motor_id = motor_id
+        self.result = result
+        self.attempts = attempts
+        super().__init__(message)
 
 
-class MotorFault(FaultError):
-    """A tendon motor reports a hardware error (Hardware Error Status, address 70) (exit 1)."""
+class MotorsDisconnected(MotorCommError):
+    """The serial port went away (U2D2 unplugged)."""
+
+
+class MotorRefused(MotorError):
+    """A motor answered with an error number (access, data range, ...)."""
+
+    def __init__(self, message: str, *, motor_id: int, address: int | None, error_number: int):
+        self.motor_id = motor_id
+        self.address = address
+        self.error_number = error_number
+        self.error_name = PACKET_ERRORS.get(error_number, f"error {error_number}")
+        super().__init__(message)
+
+
+class MotorModelMismatch(MotorError):
+    """A motor answered with another model number than the profile's."""
+
+
+class MotorFault(MotorError):
+    """A tendon motor reports a hardware error (Hardware Error Status, address 70). ``state``: the
+    motors' :class:`~skingrip_cli.rig.base.MotorState` at that read, if there was one."""
+
+    def __init__(self, motor_id: int, side: str, bits: int, state=None):
+        self.motor_id = motor_id
+        self.side = side
+        self.bits = bits
+        self.names = decode_hardware_error(bits)
+        self.state = state
+        names = ", ".join(self.names) or "unknown bits"
+        super().__init__(
+            f"tendon motor {motor_id} ({side}) hardware error 0x{bits:02X}: {names}. The motor shuts its torque "
+            "off; remove the cause, then power-cycle or reboot it"
+        )
+
+
+class MotorWatchdogTripped(MotorError):
+    """A motor's Bus Watchdog (98) ran out: it got no instruction in time, stopped, and refuses goals."""
+
+    def __init__(self, motor_ids: Iterable[int], sides: Iterable[str], timeout_s: float | None = None):
+        self.motor_ids = tuple(motor_ids)
+        self.sides = tuple(sides)
+        self.timeout_s = timeout_s
+        which = ", ".join(f"{mid} ({side})" for mid, side in zip(self.motor_ids, self.sides))
+        after = f" for more than {timeout_s:.2f} s" if timeout_s else ""
+        super().__init__(
+            f"tendon motor {which}: Bus Watchdog tripped (no instruction from the host{after}): the motor "
+            "stopped where it was and refuses goal positions. Find why the control loop stalled; "
+            "disarm_watchdog() clears it (then arm it again before moving)"
+        )
+
+
+class MotorGoalError(MotorError):
+    """A goal position outside the motor's range was asked for."""

@@ -20,7 +20,7 @@ RIGS = ["sim", "emulated"]
 def reach_m(rig: str) -> float:
     """How close a rig's tool comes to a target: the sim exactly, the emulated Stretch's steppers
     within their settling distance (as real steppers, they stop near a target, not on it)."""
-    from skingrip_cli.rig.stretch_standin import SETTLE_M
+    from skingrip_cli.emulators.stretch_standin import SETTLE_M
 
     return SETTLE_M + 1e-6 if rig == "emulated" else 1e-6
 PID = "P01"

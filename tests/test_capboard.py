@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from waiting import wait_until
-from skingrip_cli.errors import FaultError
+from skingrip_cli.emulators.capboard import CapBoardEmulator
+from skingrip_cli.errors import FaultError, SensorDisconnected, SensorNoData, SensorOpenError
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.rig.base import CapSample
 from skingrip_cli.rig.capboard import (
@@ -18,14 +19,10 @@ from skingrip_cli.rig.capboard import (
     CapLine,
     InfoLine,
     LineError,
-    SensorDisconnected,
-    SensorNoData,
-    SensorOpenError,
     checksum,
     format_line,
     parse_line,
 )
-from skingrip_cli.rig.capboard_emulator import CapBoardEmulator
 
 
 

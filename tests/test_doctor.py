@@ -21,11 +21,11 @@ from skingrip_cli.doctor import (
     check_sensor_rate,
     run_doctor,
 )
+from skingrip_cli.emulators.capboard import CapBoardEmulator
+from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
+from skingrip_cli.emulators.stretch_standin import StretchStandIn
 from skingrip_cli.profiles import load_profile, load_robot_profile
-from skingrip_cli.rig.capboard_emulator import CapBoardEmulator
-from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
 from skingrip_cli.rig.stretch import StretchRobot
-from skingrip_cli.rig.stretch_standin import StretchStandIn
 
 SKINGRIP = load_profile("skingrip")
 BASELINE = load_profile("baseline")

@@ -9,24 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from waiting import wait_until
-from skingrip_cli.errors import FaultError
-from skingrip_cli.profiles import load_profile
-from skingrip_cli.rig.dynamixel import (
-    ADDR_CURRENT_LIMIT,
-    ADDR_OPERATING_MODE,
-    MotorCommError,
-    MotorFault,
-    MotorGoalError,
-    MotorModelMismatch,
-    MotorRefused,
-    MotorsDisconnected,
-    DynamixelTendonMotors,
-    decode_hardware_error,
-    decode_present,
-    position_bytes,
-    to_signed,
-)
-from skingrip_cli.rig.dynamixel_emulator import (
+from skingrip_cli.dynamixel_facts import decode_hardware_error
+from skingrip_cli.emulators.dynamixel import (
     Decoder,
     DynamixelBusEmulator,
     crc16,
@@ -34,6 +18,24 @@ from skingrip_cli.rig.dynamixel_emulator import (
     encode_status,
     stuff,
     unstuff,
+)
+from skingrip_cli.errors import (
+    FaultError,
+    MotorCommError,
+    MotorFault,
+    MotorGoalError,
+    MotorModelMismatch,
+    MotorRefused,
+    MotorsDisconnected,
+)
+from skingrip_cli.profiles import load_profile
+from skingrip_cli.rig.dynamixel import (
+    ADDR_CURRENT_LIMIT,
+    ADDR_OPERATING_MODE,
+    DynamixelTendonMotors,
+    decode_present,
+    position_bytes,
+    to_signed,
 )
 
 PROFILE = load_profile("skingrip").motors

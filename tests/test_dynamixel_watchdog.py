@@ -14,18 +14,7 @@ import dynamixel_sdk as sdk
 import pytest
 
 from waiting import wait_until
-from skingrip_cli.errors import FaultError
-from skingrip_cli.profiles import load_profile
-from skingrip_cli.rig.dynamixel import (
-    ADDR_BUS_WATCHDOG,
-    ADDR_GOAL_POSITION,
-    DEFAULT_WATCHDOG_TIMEOUT_S,
-    DynamixelTendonMotors,
-    MotorWatchdogTripped,
-    watchdog_timeout_for_rate,
-    watchdog_units,
-)
-from skingrip_cli.rig.dynamixel_emulator import (
+from skingrip_cli.emulators.dynamixel import (
     BROADCAST_ID,
     INST_SYNC_READ,
     INST_SYNC_WRITE,
@@ -34,6 +23,16 @@ from skingrip_cli.rig.dynamixel_emulator import (
     DynamixelBusEmulator,
     encode,
     velocity_units_to_ticks_per_s,
+)
+from skingrip_cli.errors import FaultError, MotorWatchdogTripped
+from skingrip_cli.profiles import load_profile
+from skingrip_cli.rig.dynamixel import (
+    ADDR_BUS_WATCHDOG,
+    ADDR_GOAL_POSITION,
+    DEFAULT_WATCHDOG_TIMEOUT_S,
+    DynamixelTendonMotors,
+    watchdog_timeout_for_rate,
+    watchdog_units,
 )
 
 PROFILE = load_profile("skingrip").motors

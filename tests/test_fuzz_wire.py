@@ -11,11 +11,11 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from skingrip_cli.emulators.dynamixel import Decoder, DynamixelBusEmulator, encode
 from skingrip_cli.errors import SkingripError
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
 from skingrip_cli.rig.capboard import CapLine, InfoLine, LineError, format_line, parse_line
-from skingrip_cli.rig.dynamixel_emulator import Decoder, DynamixelBusEmulator, encode
 from skingrip_cli.study import questionnaire as Q
 from skingrip_cli.study.study import init_study
 

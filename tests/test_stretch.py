@@ -28,7 +28,7 @@ from skingrip_cli.rig.stretch import (
     joints_to_pose,
     pose_to_joints,
 )
-from skingrip_cli.rig.stretch_standin import SETTLE_M, StretchStandIn
+from skingrip_cli.emulators.stretch_standin import SETTLE_M, StretchStandIn
 
 PROFILE = load_robot_profile()
 FRAME = LimbFrame(center_lift_m=0.7, center_arm_m=0.25, radius_m=0.05)
@@ -275,7 +275,7 @@ def test_import_and_help_never_import_stretch_body():
     out = _run_guarded(
         """
         import skingrip_cli
-        import skingrip_cli.rig.stretch, skingrip_cli.rig.stretch_standin, skingrip_cli.doctor
+        import skingrip_cli.rig.stretch, skingrip_cli.emulators.stretch_standin, skingrip_cli.doctor
         from skingrip_cli.cli.app import main
         for argv in (['--help'], ['doctor', '--help'], ['emulate', '--help']):
             try:

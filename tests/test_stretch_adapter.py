@@ -15,10 +15,10 @@ import textwrap
 import pytest
 
 from skingrip_cli.emulators.stretch import StretchBoardsEmulator
+from skingrip_cli.emulators.stretch_standin import StretchStandIn
 from skingrip_cli.profiles import load_robot_profile
 from skingrip_cli.rig.base import Pose
 from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, RobotConfigError, RobotFault, RobotRunstopped, StretchRobot
-from skingrip_cli.rig.stretch_standin import StretchStandIn
 
 PROFILE = load_robot_profile()
 

@@ -64,9 +64,9 @@ def emulate(
 
         raise UsageError("give one --effector (several only with --robot)")
     effector = effector[0]
+    from skingrip_cli.emulators.capboard import CapBoardEmulator, slow_counts
+    from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
     from skingrip_cli.profiles import load_profile
-    from skingrip_cli.rig.capboard_emulator import CapBoardEmulator, slow_counts
-    from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
 
     prof = load_profile(profile or effector.value)
     emulators: list = []

@@ -4,9 +4,9 @@ rehearsed end to end (``skingrip emulate --robot stretch-re1 --study DIR --parti
 
 * the Stretch's own boards (:class:`~skingrip_cli.emulators.stretch.robot.StretchBoardsEmulator`),
   for the unmodified stretch_body;
-* each tool's capacitance board (:class:`~skingrip_cli.rig.capboard_emulator.CapBoardEmulator`,
+* each tool's capacitance board (:class:`~skingrip_cli.emulators.capboard.CapBoardEmulator`,
   paced at its profile's rate) and, for the SkinGrip, its tendon motors
-  (:class:`~skingrip_cli.rig.dynamixel_emulator.DynamixelBusEmulator`);
+  (:class:`~skingrip_cli.emulators.dynamixel.DynamixelBusEmulator`);
 * the three cameras (top, side, bottom) as MJPEG streams on 127.0.0.1
   (:class:`~skingrip_cli.imaging.mjpeg.MjpegServer`), showing the placed limb and the cream on it
   now, as network cameras would; set them with ``skingrip devices set --camera VIEW=URL``;
@@ -195,8 +195,8 @@ class Bench:
     # ------------------------------------------------------------ lifecycle
 
     def start(self) -> "Bench":
-        from skingrip_cli.rig.capboard_emulator import CapBoardEmulator
-        from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
+        from skingrip_cli.emulators.capboard import CapBoardEmulator
+        from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
 
         try:
             self.boards.start()

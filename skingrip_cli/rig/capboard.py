@@ -44,7 +44,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
-from skingrip_cli.errors import FaultError
+from skingrip_cli.errors import SensorDisconnected, SensorError, SensorNoData, SensorOpenError
 from skingrip_cli.rig.base import CapSample
 
 LINE_FORMATS = ("skingrip-v1", "capsense-tsv")
@@ -69,22 +69,6 @@ class LineError(ValueError):
         self.reason = reason
         self.line = bytes(line[:MAX_LINE])
         super().__init__(f"{reason}: {self.line!r}")
-
-
-class SensorError(FaultError):
-    """The capacitance board failed (exit 1)."""
-
-
-class SensorOpenError(SensorError):
-    """The board's serial port could not be opened."""
-
-
-class SensorNoData(SensorError):
-    """The port opened but no valid line arrived in time."""
-
-
-class SensorDisconnected(SensorError):
-    """The board went away (USB unplugged, port closed under us)."""
 
 
 # ---------------------------------------------------------------- parsing

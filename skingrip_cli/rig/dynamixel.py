@@ -59,7 +59,25 @@ import time
 from dataclasses import dataclass, field
 from typing import Iterable
 
-from skingrip_cli.errors import FaultError
+from skingrip_cli.dynamixel_facts import (
+    ALERT_BIT,
+    CURRENT_UNIT_MA,
+    PACKET_ERRORS,
+    VELOCITY_UNIT_RPM,
+    WATCHDOG_TRIPPED,
+    WATCHDOG_UNIT_S,
+    XM430_W350_MODEL,
+)
+from skingrip_cli.errors import (
+    MotorCommError,
+    MotorError,
+    MotorFault,
+    MotorGoalError,
+    MotorModelMismatch,
+    MotorRefused,
+    MotorsDisconnected,
+    MotorWatchdogTripped,
+)
 from skingrip_cli.rig.base import MotorState
 
 # ---------------------------------------------------------------- XM430-W350-T control table
@@ -86,18 +104,8 @@ LEN_PRESENT = 10  # 126..135: current (2) + velocity (4) + position (4)
 
 OPERATING_MODES = {"current": 0, "velocity": 1, "position": 3, "extended_position": 4,
                    "current_based_position": 5, "pwm": 16}
-HARDWARE_ERROR_BITS = {0: "input_voltage", 2: "overheating", 3: "motor_encoder", 4: "electrical_shock",
-                       5: "overload"}
-PACKET_ERRORS = {1: "result fail", 2: "instruction", 3: "CRC", 4: "data range", 5: "data length",
-                 6: "data limit", 7: "access"}
-ALERT_BIT = 0x80
-CURRENT_UNIT_MA = 2.69
-VELOCITY_UNIT_RPM = 0.229
 POSITION_MIN, POSITION_MAX = -1_048_575, 1_048_575
-XM430_W350_T = 1020
-WATCHDOG_UNIT_S = 0.020  # Bus Watchdog (98): unit 20 ms
 WATCHDOG_MAX_UNITS = 127  # 2.54 s
-WATCHDOG_TRIPPED = -1  # Bus Watchdog (98) reads 0xFF after a trip: "Bus Watchdog Error"
 DEFAULT_WATCHDOG_TIMEOUT_S = 0.5
 """Bus Watchdog timeout for a 10 Hz control loop: five missed ticks (25 units of 20 ms)."""
 WATCHDOG_MISSED_TICKS = 5
@@ -123,11 +131,6 @@ def watchdog_timeout_for_rate(rate_hz: float, missed_ticks: int = WATCHDOG_MISSE
     return watchdog_units(wanted) * WATCHDOG_UNIT_S
 
 
-def decode_hardware_error(bits: int) -> tuple[str, ...]:
-    """Names of the set bits of Hardware Error Status (address 70)."""
-    return tuple(name for bit, name in HARDWARE_ERROR_BITS.items() if bits & (1 << bit))
-
-
 def to_signed(value: int, size: int) -> int:
     """A ``size``-byte register value as two's complement."""
     nbits = 8 * size
@@ -138,78 +141,6 @@ def to_signed(value: int, size: int) -> int:
 def position_bytes(value: int) -> list[int]:
     """Goal Position as the four little-endian bytes the sync write carries (two's complement)."""
     return list((int(value) & 0xFFFFFFFF).to_bytes(4, "little"))
-
-
-# ---------------------------------------------------------------- errors
-
-
-class MotorError(FaultError):
-    """The tendon motors failed (exit 1)."""
-
-
-class MotorCommError(MotorError):
-    """No valid answer from a motor after the retries (or the port could not be used)."""
-
-    def __init__(self, message: str, *, motor_id: int | None = None, result: int | None = None, attempts: int = 0):
-        self.motor_id = motor_id
-        self.result = result
-        self.attempts = attempts
-        super().__init__(message)
-
-
-class MotorsDisconnected(MotorCommError):
-    """The serial port went away (U2D2 unplugged)."""
-
-
-class MotorRefused(MotorError):
-    """A motor answered with an error number (access, data range, ...)."""
-
-    def __init__(self, message: str, *, motor_id: int, address: int | None, error_number: int):
-        self.motor_id = motor_id
-        self.address = address
-        self.error_number = error_number
-        self.error_name = PACKET_ERRORS.get(error_number, f"error {error_number}")
-        super().__init__(message)
-
-
-class MotorModelMismatch(MotorError):
-    """A motor answered with another model number than the profile's."""
-
-
-class MotorFault(MotorError):
-    """A motor reports a hardware error (Hardware Error Status, address 70)."""
-
-    def __init__(self, motor_id: int, side: str, bits: int, state: MotorState | None = None):
-        self.motor_id = motor_id
-        self.side = side
-        self.bits = bits
-        self.names = decode_hardware_error(bits)
-        self.state = state
-        names = ", ".join(self.names) or "unknown bits"
-        super().__init__(
-            f"tendon motor {motor_id} ({side}) hardware error 0x{bits:02X}: {names}. The motor shuts its torque "
-            "off; remove the cause, then power-cycle or reboot it"
-        )
-
-
-class MotorWatchdogTripped(MotorError):
-    """A motor's Bus Watchdog (98) ran out: it got no instruction in time, stopped, and refuses goals."""
-
-    def __init__(self, motor_ids: Iterable[int], sides: Iterable[str], timeout_s: float | None = None):
-        self.motor_ids = tuple(motor_ids)
-        self.sides = tuple(sides)
-        self.timeout_s = timeout_s
-        which = ", ".join(f"{mid} ({side})" for mid, side in zip(self.motor_ids, self.sides))
-        after = f" for more than {timeout_s:.2f} s" if timeout_s else ""
-        super().__init__(
-            f"tendon motor {which}: Bus Watchdog tripped (no instruction from the host{after}): the motor "
-            "stopped where it was and refuses goal positions. Find why the control loop stalled; "
-            "disarm_watchdog() clears it (then arm it again before moving)"
-        )
-
-
-class MotorGoalError(MotorError):
-    """A goal position outside the motor's range was asked for."""
 
 
 # ---------------------------------------------------------------- readings
@@ -327,7 +258,7 @@ class DynamixelTendonMotors:
         left_id: int = 1,
         right_id: int = 2,
         baud: int = 57600,
-        model_number: int = XM430_W350_T,
+        model_number: int = XM430_W350_MODEL,
         operating_mode: str = "current_based_position",
         current_limit_ma: float | None = None,
         profile_velocity: int | None = None,
@@ -888,7 +819,7 @@ class DynamixelTendonMotors:
 # ---------------------------------------------------------------- probe (doctor)
 
 
-def probe(port: str, ids: dict[str, int], *, baud: int, model_number: int = XM430_W350_T,
+def probe(port: str, ids: dict[str, int], *, baud: int, model_number: int = XM430_W350_MODEL,
           retries: int = 1) -> list[ProbeResult]:
     """Ping each motor, read its model, firmware and hardware error. Changes nothing on the motors.
 

@@ -1,14 +1,14 @@
 """The ``emulated`` rig: the real drivers against wire-level emulators fed by the sim's physics.
 
 * capacitance: :class:`~skingrip_cli.rig.capboard.CapBoardReader` (pyserial) reading a
-  :class:`~skingrip_cli.rig.capboard_emulator.CapBoardEmulator` on a pseudo-terminal that
+  :class:`~skingrip_cli.emulators.capboard.CapBoardEmulator` on a pseudo-terminal that
   prints the firmware's line format with the simulated counts;
 * tendon motors: :class:`~skingrip_cli.rig.dynamixel.DynamixelTendonMotors` (dynamixel-sdk,
-  Protocol 2.0) talking to a :class:`~skingrip_cli.rig.dynamixel_emulator.DynamixelBusEmulator`
+  Protocol 2.0) talking to a :class:`~skingrip_cli.emulators.dynamixel.DynamixelBusEmulator`
   whose goal positions bend the simulated fingers and whose present positions and currents
   come back from the simulation;
 * robot: :class:`~skingrip_cli.rig.stretch.StretchRobot` over the in-process
-  :class:`~skingrip_cli.rig.stretch_standin.StretchStandIn`, on the simulation's clock; the
+  :class:`~skingrip_cli.emulators.stretch_standin.StretchStandIn`, on the simulation's clock; the
   simulated tool's pose comes from the stand-in's joints through the limb's true frame
   (:data:`~skingrip_cli.rig.stretch.SIM_TRUE_FRAME`), the adapter works in the registered one.
 
@@ -86,12 +86,12 @@ def open_emulated(profile, world, frame=None):
     """The emulated rig: emulators on pseudo-terminals, then the hardware rig's own driver
     composition (:func:`~skingrip_cli.rig.hardware.open_driver_stack`) on their ports, with the
     stand-in as the robot body. ``frame``: the limb's registration (None: the true frame)."""
+    from skingrip_cli.emulators.capboard import CapBoardEmulator
+    from skingrip_cli.emulators.stretch_standin import StretchStandIn
     from skingrip_cli.profiles import load_robot_profile
-    from skingrip_cli.rig.capboard_emulator import CapBoardEmulator
     from skingrip_cli.rig.hardware import close_all, open_driver_stack
     from skingrip_cli.rig.registry import Rig
     from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, Joints, Wrist, joints_to_pose, pose_to_joints
-    from skingrip_cli.rig.stretch_standin import StretchStandIn
 
     robot_profile = load_robot_profile()
     wrist = Wrist.from_profile(robot_profile)
@@ -112,7 +112,7 @@ def open_emulated(profile, world, frame=None):
         board = CapBoardEmulator.from_profile(profile, counts, paced=False).start()
         closers.append(board.stop)
         if profile.motors is not None:
-            from skingrip_cli.rig.dynamixel_emulator import DynamixelBusEmulator
+            from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
 
             bus = DynamixelBusEmulator.from_profile(profile.motors, follow_goal=False).start()
             closers.append(bus.stop)

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import time
 
+from skingrip_cli.dynamixel_facts import OVERLOAD_BIT
 from skingrip_cli.errors import MotorCommError, SensorDisconnected, UsageError
 from skingrip_cli.rig.base import CapSample, MotorState, Pose
-
-OVERLOAD_BIT = 1 << 5  # Hardware Error Status (address 70) bit 5: overload
 
 
 class SimCapacitance:

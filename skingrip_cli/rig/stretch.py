@@ -6,7 +6,7 @@
 ``lift.move_to(x_m, v_m=None, a_m=None)``, ``arm.move_to(...)``,
 ``end_of_arm.move_to(joint, x_r, v_r=None, a_r=None)`` and the ``status`` dictionary. The real
 one comes from :func:`hardware_robot`, the only place ``stretch_body`` is imported;
-:mod:`skingrip_cli.rig.stretch_standin` is an in-process stand-in that reproduces the behaviours
+:mod:`skingrip_cli.emulators.stretch_standin` is an in-process stand-in that reproduces the behaviours
 below, and ``skingrip emulate --robot stretch-re1`` serves emulated boards to the real package.
 
 Pose -> joints (:func:`pose_to_joints`). The limb lies along the base's direction of travel:
@@ -76,6 +76,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from skingrip_cli.dynamixel_facts import HARDWARE_ERROR_BITS
 from skingrip_cli.errors import FaultError, UsageError
 from skingrip_cli.rig.base import Pose
 
@@ -376,9 +377,7 @@ class StretchRobot:
                     out.append(f"{name}: guarded contact (pushed against something)")
         for joint, st in s.get("end_of_arm", {}).items():
             if isinstance(st, dict) and st.get("hardware_error"):
-                bits = [k[: -len("_error")] for k in ("input_voltage_error", "overheating_error",
-                                                        "motor_encoder_error", "electrical_shock_error",
-                                                        "overload_error") if st.get(k)]
+                bits = [name for name in HARDWARE_ERROR_BITS.values() if st.get(f"{name}_error")]
                 out.append(f"{joint}: hardware error {st['hardware_error']} ({', '.join(bits) or 'see status'})")
         return out
 

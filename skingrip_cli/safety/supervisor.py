@@ -17,8 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Hardware Error Status bits (XM430, address 70)
-HW_ERROR_BITS = {0: "input voltage", 2: "overheating", 3: "motor encoder", 4: "electrical shock", 5: "overload"}
+from skingrip_cli.dynamixel_facts import decode_hardware_error
 
 TIGHT_CONTACT = "tight-contact"
 MOTOR_CURRENT = "motor current"
@@ -28,10 +27,6 @@ def grip_stop(reason: str | None) -> bool:
     """True if a trial's stop came from the grip itself: tight contact, or the fingers' motor
     current at its limit. Calibrating on the limb being washed is the usual remedy."""
     return bool(reason) and (f"above the {TIGHT_CONTACT} limit" in reason or f"{MOTOR_CURRENT} " in reason)
-
-
-def decode_hardware_error(value: int) -> list[str]:
-    return [name for bit, name in HW_ERROR_BITS.items() if value & (1 << bit)]
 
 
 @dataclass(frozen=True)
@@ -191,7 +186,8 @@ class Supervisor:
             return None
         for side, err in (("left", state.hardware_error_left), ("right", state.hardware_error_right)):
             if err:
-                return f"{side} motor hardware error: {', '.join(decode_hardware_error(err)) or hex(err)}"
+                names = ", ".join(name.replace("_", " ") for name in decode_hardware_error(err))
+                return f"{side} motor hardware error: {names or hex(err)}"
         L = self.limits
         if L.current_limit_ma is not None:
             for side, cur in (("left", state.current_left_ma), ("right", state.current_right_ma)):

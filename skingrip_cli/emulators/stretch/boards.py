@@ -22,8 +22,8 @@ import threading
 from dataclasses import dataclass
 from typing import Callable
 
+from skingrip_cli.emulators.pty import PtyDevice
 from skingrip_cli.emulators.stretch.framing import FrameSplitter, RpcServer, decode_frame, encode_frame
-from skingrip_cli.rig.pty import PseudoTerminal
 
 # Firmware strings an RE1 reports after the current firmware update (stretch_firmware Common.h:
 # FIRMWARE_VERSION_HR "Stepper.v0.7.5p5", FIRMWARE_VERSION "Pimu.v0.7.0p5", "Wacc.v0.5.1p3").
@@ -47,7 +47,7 @@ def _cstr(s: str, n: int = 20) -> bytes:
 # ============================================================== serving
 
 
-class Board:
+class Board(PtyDevice):
     """One USB board: a pty, a thread that decodes frames and answers them through an RpcServer.
 
     ``lock`` is the fleet's lock: RPC handling and the physics step never interleave.
@@ -56,38 +56,24 @@ class Board:
     name = "board"
 
     def __init__(self, lock: threading.RLock, clock: Callable[[], float]):
+        super().__init__()
         self.lock = lock
         self.clock = clock
         self.t0 = clock()
-        self.pty = PseudoTerminal()
         self.server = RpcServer(self._handle_locked)
         self._splitter = FrameSplitter()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self.rpc_counts: dict[int, int] = {}
         self.errors: list[BaseException] = []
-
-    @property
-    def path(self) -> str:
-        return self.pty.path
 
     def timestamp_us(self) -> int:
         return int((self.clock() - self.t0) * 1e6)
 
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name=f"stretch-{self.name}", daemon=True)
-        self._thread.start()
+    def _thread_name(self) -> str:
+        return f"stretch-{self.name}"
 
-    def stop(self) -> None:
-        self._stop.set()
-        self.pty.close()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        self.pty.release()
-
-    def _run(self) -> None:
-        while not self._stop.is_set() and not self.pty.closed:
-            data = self.pty.read(0.05)
+    def serve(self) -> None:
+        while self.serving:
+            data = self._pty.read(0.05)
             if not data:
                 continue
             for block in self._splitter.feed(data):
@@ -100,7 +86,7 @@ class Board:
                     self.errors.append(exc)
                     answer = None
                 if answer is not None:
-                    self.pty.write(encode_frame(answer))
+                    self._pty.write(encode_frame(answer))
 
     def _handle_locked(self, rpc: bytes) -> bytes:
         with self.lock:

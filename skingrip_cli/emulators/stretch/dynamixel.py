@@ -1,5 +1,5 @@
 """The RE1's two Dynamixel chains (hello-dynamixel-wrist, hello-dynamixel-head) on the project's
-Protocol 2.0 bus emulator (:mod:`skingrip_cli.rig.dynamixel_emulator`), configured, not edited.
+Protocol 2.0 bus emulator (:mod:`skingrip_cli.emulators.dynamixel`), configured, not edited.
 
 What stretch_body needs beyond an XM430 control table (from stretch_body 0.7.31):
 
@@ -20,7 +20,8 @@ What stretch_body needs beyond an XM430 control table (from stretch_body 0.7.31)
 
 from __future__ import annotations
 
-from skingrip_cli.rig import dynamixel_emulator as dxe
+from skingrip_cli.dynamixel_facts import ERR_ACCESS, ERR_DATA_LENGTH, ERR_DATA_RANGE
+from skingrip_cli.emulators import dynamixel as dxe
 
 XL430_W250_MODEL = 1060
 HELLO_CALIBRATED_ADDR = 661
@@ -45,9 +46,9 @@ class StretchServo(dxe.EmulatedXM430):
     def read(self, address: int, length: int):
         if address >= dxe.TABLE_SIZE:
             if length < 1:
-                return dxe.ERR_DATA_LENGTH, b""
+                return ERR_DATA_LENGTH, b""
             if address + length > EXTENDED_TABLE_END:
-                return dxe.ERR_ACCESS, b""
+                return ERR_ACCESS, b""
             off = address - dxe.TABLE_SIZE
             return 0, bytes(self.extra[off: off + length])
         return super().read(address, length)
@@ -55,15 +56,15 @@ class StretchServo(dxe.EmulatedXM430):
     def write(self, address: int, data: bytes) -> int:
         if address >= dxe.TABLE_SIZE:
             if not data or address + len(data) > EXTENDED_TABLE_END:
-                return dxe.ERR_ACCESS if data else dxe.ERR_DATA_LENGTH
+                return ERR_ACCESS if data else ERR_DATA_LENGTH
             off = address - dxe.TABLE_SIZE
             self.extra[off: off + len(data)] = data
             return 0
         if self.is_xl430:
             if address in (38, 102):
-                return dxe.ERR_ACCESS
+                return ERR_ACCESS
             if address <= 11 < address + len(data) and data[11 - address] not in XL430_MODES:
-                return dxe.ERR_DATA_RANGE
+                return ERR_DATA_RANGE
         return super().write(address, data)
 
     def reboot(self) -> None:

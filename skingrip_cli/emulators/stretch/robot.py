@@ -31,10 +31,10 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from skingrip_cli.dynamixel_facts import XM430_W350_MODEL
 from skingrip_cli.emulators.stretch.boards import Pimu, Stepper, Wacc
 from skingrip_cli.emulators.stretch.dynamixel import XL430_W250_MODEL, StretchDynamixelBus
 from skingrip_cli.emulators.stretch.fleet import write_fleet
-from skingrip_cli.rig.dynamixel_emulator import XM430_W350_MODEL
 
 TICKS_PER_RAD = 4096 / (2 * math.pi)
 

@@ -22,13 +22,13 @@ import threading
 import time
 from typing import Callable, Sequence
 
+from skingrip_cli.emulators.pty import PtyDevice
 from skingrip_cli.rig.capboard import LINE_FORMATS, format_line
-from skingrip_cli.rig.pty import PseudoTerminal
 
 GARBAGE_KINDS = ("noise", "partial", "checksum", "fields")
 
 
-class CapBoardEmulator:
+class CapBoardEmulator(PtyDevice):
     """An emulated Arduino Nano / Teensy LC capacitance board on a pty.
 
     Args:
@@ -42,6 +42,8 @@ class CapBoardEmulator:
         paced: print on a timer at ``rate_hz`` (False: only when :meth:`emit` is called, so a
             simulation that runs faster than real time decides when a line goes out).
     """
+
+    thread_name = "capboard-emulator"
 
     def __init__(
         self,
@@ -60,6 +62,7 @@ class CapBoardEmulator:
             raise ValueError(f"unknown line format {line_format!r}")
         if rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
+        super().__init__()
         self.counts = counts
         self.n_electrodes = int(n_electrodes)
         self.rate_hz = float(rate_hz)
@@ -70,10 +73,7 @@ class CapBoardEmulator:
         self.paced = paced
         self._emit_lock = threading.Lock()
         self._rng = random.Random(seed)
-        self._pty = PseudoTerminal()
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._stale = False
         self._garbage: list[str] = []
         self._timeouts: dict[int, int] = {}
@@ -89,36 +89,6 @@ class CapBoardEmulator:
         board = profile.capacitance
         return cls(counts, n_electrodes=profile.n_electrodes, rate_hz=board.rate_hz,
                    line_format=board.line_format, board=board.board, **kwargs)
-
-    @property
-    def path(self) -> str:
-        """The device path to open (``/dev/pts/N``)."""
-        return self._pty.path
-
-    @property
-    def unplugged(self) -> bool:
-        return self._pty.closed
-
-    # -------------------------------------------------------------- lifecycle
-
-    def start(self) -> "CapBoardEmulator":
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name=f"capboard-emulator {self.path}", daemon=True)
-            self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._pty.close()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=2.0)
-        self._pty.release()
-
-    def __enter__(self) -> "CapBoardEmulator":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     # -------------------------------------------------------------- fault hooks
 
@@ -146,10 +116,6 @@ class CapBoardEmulator:
         """The board restarts: prints its banner again and counts lines from 0."""
         with self._lock:
             self._reset = True
-
-    def unplug(self) -> None:
-        """Pull the USB cable: the pty is hung up; the reader sees a disconnect."""
-        self._pty.close()
 
     # -------------------------------------------------------------- output
 
@@ -223,10 +189,10 @@ class CapBoardEmulator:
             self.lines_sent += 1
             return True
 
-    def _run(self) -> None:
+    def serve(self) -> None:
         period = 1.0 / self.rate_hz
         next_t = time.monotonic()
-        while not self._stop.is_set() and not self._pty.closed:
+        while self.serving:
             self._pty.read(0)  # drain anything the client wrote; the board ignores it
             if not self.paced:
                 self._stop.wait(0.05)

@@ -2,7 +2,9 @@
 
 This plays the motors, so it has its own packet codec written from the Protocol 2.0 description
 (it never imports dynamixel_sdk; the driver side, :mod:`skingrip_cli.rig.dynamixel`, uses the
-SDK unpatched, and the tests drive one through the other).
+SDK unpatched, and the tests drive one through the other). The status error numbers, the Alert
+bit, the Hardware Error Status bits and the units are the e-Manual's, from
+:mod:`skingrip_cli.dynamixel_facts`, which the driver reads too.
 
 Wire format (instruction and status packets)::
 
@@ -83,7 +85,23 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
-from skingrip_cli.rig.pty import PseudoTerminal
+from skingrip_cli.dynamixel_facts import (
+    ALERT_BIT,
+    CURRENT_UNIT_MA,
+    ERR_ACCESS,
+    ERR_CRC,
+    ERR_DATA_LENGTH,
+    ERR_DATA_LIMIT,
+    ERR_DATA_RANGE,
+    ERR_INSTRUCTION,
+    ERR_RESULT_FAIL,
+    OVERLOAD_BIT,
+    VELOCITY_UNIT_RPM,
+    WATCHDOG_TRIPPED,
+    WATCHDOG_UNIT_S,
+    XM430_W350_MODEL,
+)
+from skingrip_cli.emulators.pty import PtyDevice
 
 # ---------------------------------------------------------------- codec
 
@@ -112,16 +130,6 @@ INSTRUCTION_NAMES = {
     INST_SYNC_WRITE: "sync_write", INST_FAST_SYNC_READ: "fast_sync_read",
     INST_BULK_READ: "bulk_read", INST_BULK_WRITE: "bulk_write",
 }
-
-ERR_RESULT_FAIL = 1
-ERR_INSTRUCTION = 2
-ERR_CRC = 3
-ERR_DATA_RANGE = 4
-ERR_DATA_LENGTH = 5
-ERR_DATA_LIMIT = 6
-ERR_ACCESS = 7
-ERR_ALERT = 0x80
-
 
 def _crc_table() -> list[int]:
     table = []
@@ -265,7 +273,6 @@ def _ro(name, address, size, default=0, signed=False):
     return Register(name, address, size, False, default, signed=signed)
 
 
-XM430_W350_MODEL = 1020
 EEPROM_END = 64
 TABLE_SIZE = 148
 XM430_REGISTERS: tuple[Register, ...] = (
@@ -328,12 +335,7 @@ REGISTERS_BY_NAME = {r.name: r for r in XM430_REGISTERS}
 BAUD_RATES = {0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000, 6: 4_000_000, 7: 4_500_000}
 BAUD_INDEX = {v: k for k, v in BAUD_RATES.items()}
 POSITION_MODES = (3, 4, 5)  # position, extended position, current-based position
-CURRENT_UNIT_MA = 2.69
-VELOCITY_UNIT_RPM = 0.229
 UNITS_PER_REV = 4096
-HW_OVERLOAD = 0x20
-WATCHDOG_UNIT_S = 0.020  # Bus Watchdog (98) unit: 20 ms
-WATCHDOG_ERROR = -1  # Bus Watchdog (98) reads 0xFF after a trip
 GOAL_VALUES = frozenset({"goal_pwm", "goal_current", "goal_velocity", "goal_position"})
 """Read-only while the Bus Watchdog Error is set (e-Manual, Bus Watchdog(98))."""
 
@@ -399,7 +401,7 @@ class EmulatedXM430:
         return self.get("hardware_error_status")
 
     def error_byte(self, error: int = 0) -> int:
-        return error | (ERR_ALERT if self.hardware_error else 0)
+        return error | (ALERT_BIT if self.hardware_error else 0)
 
     def read(self, address: int, length: int) -> tuple[int, bytes]:
         if length < 1:
@@ -427,7 +429,7 @@ class EmulatedXM430:
             return ERR_DATA_LENGTH  # a register written in part
         if self.torque and address < EEPROM_END:
             return ERR_ACCESS  # EEPROM is locked while torque is on
-        tripped = self.get("bus_watchdog") == WATCHDOG_ERROR
+        tripped = self.get("bus_watchdog") == WATCHDOG_TRIPPED
         if tripped and any(reg.name in GOAL_VALUES for reg in regs):
             return ERR_DATA_RANGE  # Bus Watchdog Error: goal values are read-only (e-Manual, Bus Watchdog(98))
         values = {}
@@ -500,7 +502,7 @@ class EmulatedXM430:
 
     def watchdog_trip(self) -> None:
         """No instruction for longer than Bus Watchdog x 20 ms: stop here, hold, report -1."""
-        self._set("bus_watchdog", WATCHDOG_ERROR)
+        self._set("bus_watchdog", WATCHDOG_TRIPPED)
         self.watchdog_hold = self.present_exact
         self.set_present(velocity_units=0)
 
@@ -540,7 +542,7 @@ class EmulatedXM430:
 PresentModel = Callable[[int, int, float], "tuple[float, float]"]
 
 
-class DynamixelBusEmulator:
+class DynamixelBusEmulator(PtyDevice):
     """A Dynamixel bus on a pty: XM430-W350-T motors at ``ids``, answering Protocol 2.0.
 
     Args:
@@ -559,6 +561,8 @@ class DynamixelBusEmulator:
         motion_log_size: how many entries :meth:`motion_log` keeps (the oldest are dropped).
     """
 
+    thread_name = "dynamixel-emulator"
+
     def __init__(
         self,
         ids: Iterable[int] = (1, 2),
@@ -575,6 +579,7 @@ class DynamixelBusEmulator:
     ):
         if baud not in BAUD_INDEX:
             raise ValueError(f"baud must be one of {sorted(BAUD_INDEX)}")
+        super().__init__()
         self._lock = threading.RLock()
         self.motors: dict[int, EmulatedXM430] = {}
         for i in ids:
@@ -587,10 +592,7 @@ class DynamixelBusEmulator:
         self.wire_time = wire_time
         self.baud = baud
         self._last_t = clock()
-        self._pty = PseudoTerminal()
         self._decoder = Decoder()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._silent = False
         self._mute = False
         self._corrupt_left: int | None = 0  # None: until cleared
@@ -617,31 +619,6 @@ class DynamixelBusEmulator:
         kwargs.setdefault("present_position", motors_profile.open_position)
         return cls((motors_profile.ids.left, motors_profile.ids.right), baud=motors_profile.baud,
                    model_number=motors_profile.model_number, **kwargs)
-
-    @property
-    def path(self) -> str:
-        return self._pty.path
-
-    # -------------------------------------------------------------- lifecycle
-
-    def start(self) -> "DynamixelBusEmulator":
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name=f"dynamixel-emulator {self.path}", daemon=True)
-            self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._pty.close()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=2.0)
-        self._pty.release()
-
-    def __enter__(self) -> "DynamixelBusEmulator":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     # -------------------------------------------------------------- state for a simulator
 
@@ -684,7 +661,7 @@ class DynamixelBusEmulator:
 
     def watchdog_tripped(self, motor_id: int) -> bool:
         """Bus Watchdog (98) is in its error state (-1)."""
-        return self.register(motor_id, "bus_watchdog") == WATCHDOG_ERROR
+        return self.register(motor_id, "bus_watchdog") == WATCHDOG_TRIPPED
 
     def motion_log(self, motor_id: int | None = None, since: float | None = None) -> list[tuple[float, int, int]]:
         """``(time, motor id, present position)`` for every change of Present Position, oldest first.
@@ -723,7 +700,7 @@ class DynamixelBusEmulator:
 
     def inject_overload(self, motor_id: int) -> None:
         """Hardware error bit 5 (overload): Alert bit in every status; torque off (Shutdown)."""
-        self.inject_hardware_error(motor_id, HW_OVERLOAD)
+        self.inject_hardware_error(motor_id, OVERLOAD_BIT)
 
     def inject_hardware_error(self, motor_id: int, bits: int) -> None:
         with self._lock:
@@ -735,10 +712,6 @@ class DynamixelBusEmulator:
         with self._lock:
             self._silent = False
             self._corrupt_left = 0
-
-    def unplug(self) -> None:
-        """Pull the U2D2's USB cable: the pty hangs up."""
-        self._pty.close()
 
     # -------------------------------------------------------------- motion
 
@@ -799,8 +772,8 @@ class DynamixelBusEmulator:
             if self.present_model is None or any(m.get("bus_watchdog") > 0 for m in self.motors.values()):
                 self._advance()
 
-    def _run(self) -> None:
-        while not self._stop.is_set() and not self._pty.closed:
+    def serve(self) -> None:
+        while self.serving:
             data = self._pty.read(self.poll_s)
             self._tick()
             if not data:

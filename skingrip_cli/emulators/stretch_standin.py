@@ -40,6 +40,8 @@ import threading
 import time
 from typing import Callable
 
+from skingrip_cli.dynamixel_facts import HARDWARE_ERROR_BITS, OVERLOAD_BIT
+
 SENTRY = {"limit_vel_m": 0.1, "limit_accel_m": 0.15, "max_arm_extension_m": 0.03, "max_lift_height_m": 0.3,
           "min_wrist_yaw_rad": 2.54}
 BASE_MAX_VEL_M = 0.3
@@ -446,13 +448,10 @@ class StretchStandIn:
             self.update()
             self.base.blocked = on
 
-    def inject_wrist_error(self, joint: str, bits: int = 0x20) -> None:
+    def inject_wrist_error(self, joint: str, bits: int = OVERLOAD_BIT) -> None:
         """A wrist Dynamixel reports Hardware Error Status ``bits`` (0x20 overload)."""
         with self.lock:
             st = self.end_of_arm.motors[joint].status
             st["hardware_error"] = bits
-            st["input_voltage_error"] = int(bool(bits & 1))
-            st["overheating_error"] = int(bool(bits & 4))
-            st["motor_encoder_error"] = int(bool(bits & 8))
-            st["electrical_shock_error"] = int(bool(bits & 16))
-            st["overload_error"] = int(bool(bits & 32))
+            for bit, name in HARDWARE_ERROR_BITS.items():
+                st[f"{name}_error"] = int(bool(bits & (1 << bit)))

@@ -1,4 +1,10 @@
-"""A pseudo-terminal pair for the wire-level emulators (capacitance board, Dynamixel bus).
+"""A pseudo-terminal pair for the wire-level emulators, and the device base they share.
+
+:class:`PtyDevice` is one emulated USB serial device: a pty pair, one serving thread, the
+start / stop lifecycle and the context manager. The capacitance board
+(:mod:`skingrip_cli.emulators.capboard`), the Dynamixel bus (:mod:`skingrip_cli.emulators.dynamixel`)
+and the Stretch's Hello Robot boards (:mod:`skingrip_cli.emulators.stretch.boards`) subclass it
+and write only what they do with the bytes (:meth:`PtyDevice.serve`).
 
 The emulator owns the master side; the slave path (``/dev/pts/N``) is what pyserial and the
 Dynamixel SDK open, exactly as they would open ``/dev/ttyUSB0``. The slave is put in raw mode
@@ -139,3 +145,65 @@ class PseudoTerminal:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+class PtyDevice:
+    """An emulated serial device on a :class:`PseudoTerminal`, served by one thread.
+
+    Subclasses implement :meth:`serve`, which runs in the thread and loops while
+    :attr:`serving`. ``thread_name`` names the thread (the device path is appended unless the
+    subclass overrides :meth:`_thread_name`).
+    """
+
+    thread_name = "pty-device"
+
+    def __init__(self) -> None:
+        self._pty = PseudoTerminal()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def path(self) -> str:
+        """The device path a client opens (``/dev/pts/N``), as it would open ``/dev/ttyUSB0``."""
+        return self._pty.path
+
+    @property
+    def unplugged(self) -> bool:
+        return self._pty.closed
+
+    @property
+    def serving(self) -> bool:
+        """Neither stopped nor unplugged: :meth:`serve` keeps looping while this holds."""
+        return not self._stop.is_set() and not self._pty.closed
+
+    def _thread_name(self) -> str:
+        return f"{self.thread_name} {self.path}"
+
+    def start(self):
+        """Start serving (once; a second call does nothing). Returns the device."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self.serve, name=self._thread_name(), daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving, hang the pty up, wait for the thread (2 s at most) and close everything."""
+        self._stop.set()
+        self._pty.close()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        self._pty.release()
+
+    def unplug(self) -> None:
+        """Pull the USB cable: the pty hangs up and the client's next read fails."""
+        self._pty.close()
+
+    def serve(self) -> None:  # pragma: no cover - overridden
+        """The thread's loop: read the client's bytes, answer them, until not :attr:`serving`."""
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
