@@ -142,6 +142,31 @@ def study(tmp_path, cli) -> Path:
     return root
 
 
+@pytest.fixture
+def bus():
+    """The SkinGrip profile's two tendon motors on an emulated Dynamixel bus, served."""
+    from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
+    from skingrip_cli.profiles import load_profile
+
+    with DynamixelBusEmulator.from_profile(load_profile("skingrip").motors) as emu:
+        yield emu
+
+
+@pytest.fixture
+def motors(bus):
+    """The real driver (dynamixel-sdk) connected to :func:`bus`; closed afterwards."""
+    from skingrip_cli.errors import FaultError
+    from skingrip_cli.profiles import load_profile
+    from skingrip_cli.rig.dynamixel import DynamixelTendonMotors
+
+    m = DynamixelTendonMotors.from_profile(load_profile("skingrip").motors, port=bus.path)
+    yield m
+    try:
+        m.close()
+    except FaultError:
+        pass
+
+
 def db_rows(root: Path, sql: str, params=()) -> list[tuple]:
     """Read the study database directly (read-only), bypassing the library."""
     conn = sqlite3.connect(f"file:{root / 'study.sqlite'}?mode=ro", uri=True)

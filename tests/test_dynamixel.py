@@ -42,23 +42,6 @@ PROFILE = load_profile("skingrip").motors
 
 
 
-@pytest.fixture
-def bus():
-    emu = DynamixelBusEmulator.from_profile(PROFILE).start()
-    yield emu
-    emu.stop()
-
-
-@pytest.fixture
-def motors(bus):
-    m = DynamixelTendonMotors.from_profile(PROFILE, port=bus.path)
-    yield m
-    try:
-        m.close()
-    except FaultError:
-        pass
-
-
 # ---------------------------------------------------------------- codec (emulator side)
 
 

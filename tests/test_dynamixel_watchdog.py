@@ -24,7 +24,7 @@ from skingrip_cli.emulators.dynamixel import (
     encode,
     velocity_units_to_ticks_per_s,
 )
-from skingrip_cli.errors import FaultError, MotorWatchdogTripped
+from skingrip_cli.errors import MotorWatchdogTripped
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.rig.dynamixel import (
     ADDR_BUS_WATCHDOG,
@@ -167,23 +167,6 @@ def test_motion_log_records_changes_only(clocked):
 
 
 # ---------------------------------------------------------------- the driver (real SDK over the pty)
-
-
-@pytest.fixture
-def bus():
-    emu = DynamixelBusEmulator.from_profile(PROFILE).start()
-    yield emu
-    emu.stop()
-
-
-@pytest.fixture
-def motors(bus):
-    m = DynamixelTendonMotors.from_profile(PROFILE, port=bus.path)
-    yield m
-    try:
-        m.close()
-    except FaultError:
-        pass
 
 
 def test_timeout_rounding():
