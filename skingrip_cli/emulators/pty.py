@@ -29,6 +29,7 @@ import select
 import termios
 import threading
 import tty
+from typing import Self
 
 # termios speed constants -> baud, to tell which baud rate the client opened the port at.
 _SPEEDS: dict[int, int] = {}
@@ -179,7 +180,7 @@ class PtyDevice:
     def _thread_name(self) -> str:
         return f"{self.thread_name} {self.path}"
 
-    def start(self):
+    def start(self) -> Self:
         """Start serving (once; a second call does nothing). Returns the device."""
         if self._thread is None:
             self._thread = threading.Thread(target=self.serve, name=self._thread_name(), daemon=True)
@@ -202,7 +203,7 @@ class PtyDevice:
         """The thread's loop: read the client's bytes, answer them, until not :attr:`serving`."""
         raise NotImplementedError
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self.start()
 
     def __exit__(self, *exc) -> None:
