@@ -9,24 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from waiting import wait_until
-from skingrip_cli.errors import FaultError
-from skingrip_cli.profiles import load_profile
-from skingrip_cli.rig.dynamixel import (
-    ADDR_CURRENT_LIMIT,
-    ADDR_OPERATING_MODE,
-    MotorCommError,
-    MotorFault,
-    MotorGoalError,
-    MotorModelMismatch,
-    MotorRefused,
-    MotorsDisconnected,
-    DynamixelTendonMotors,
-    decode_hardware_error,
-    decode_present,
-    position_bytes,
-    to_signed,
-)
-from skingrip_cli.rig.dynamixel_emulator import (
+from skingrip_cli.dynamixel_facts import decode_hardware_error
+from skingrip_cli.emulators.dynamixel import (
     Decoder,
     DynamixelBusEmulator,
     crc16,
@@ -35,26 +19,27 @@ from skingrip_cli.rig.dynamixel_emulator import (
     stuff,
     unstuff,
 )
+from skingrip_cli.errors import (
+    FaultError,
+    MotorCommError,
+    MotorFault,
+    MotorGoalError,
+    MotorModelMismatch,
+    MotorRefused,
+    MotorsDisconnected,
+)
+from skingrip_cli.profiles import load_profile
+from skingrip_cli.rig.dynamixel import (
+    ADDR_CURRENT_LIMIT,
+    ADDR_OPERATING_MODE,
+    DynamixelTendonMotors,
+    decode_present,
+    position_bytes,
+    to_signed,
+)
 
 PROFILE = load_profile("skingrip").motors
 
-
-
-@pytest.fixture
-def bus():
-    emu = DynamixelBusEmulator.from_profile(PROFILE).start()
-    yield emu
-    emu.stop()
-
-
-@pytest.fixture
-def motors(bus):
-    m = DynamixelTendonMotors.from_profile(PROFILE, port=bus.path)
-    yield m
-    try:
-        m.close()
-    except FaultError:
-        pass
 
 
 # ---------------------------------------------------------------- codec (emulator side)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING
 
+from skingrip_cli.dynamixel_facts import OVERLOAD_BIT
 from skingrip_cli.errors import MotorCommError, SensorDisconnected, UsageError
 from skingrip_cli.rig.base import CapSample, MotorState, Pose, Robot
 from skingrip_cli.rig.rig import Rig
@@ -18,8 +19,6 @@ if TYPE_CHECKING:
     from skingrip_cli.profiles import Profile
     from skingrip_cli.rig.stretch import LimbFrame
     from skingrip_cli.sim.world import World
-
-OVERLOAD_BIT = 1 << 5  # Hardware Error Status (address 70) bit 5: overload
 
 
 class SimCapacitance:
