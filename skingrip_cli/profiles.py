@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import functools
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, Sequence
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
@@ -58,7 +58,7 @@ class TendonMotors(_Strict):
     model_number: Literal[1020] = 1020
     port: Annotated[str, Field(min_length=1)]
     baud: Literal[9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000] = 57600
-    protocol: Literal[2.0] = 2.0
+    protocol: Literal[2.0] = 2.0  # type: ignore[valid-type]  # pydantic checks a float literal; PEP 586 allows none
     ids: MotorIds
     operating_mode: Literal["position", "extended_position", "current_based_position"] = "current_based_position"
     spool_radius_m: Annotated[float, Field(gt=0, le=0.05)]
@@ -72,7 +72,7 @@ class TendonMotors(_Strict):
     current_limit_ma: Annotated[float, Field(gt=0, le=2300)]
     profile_velocity: Annotated[int, Field(ge=0, le=32767)] = 200
     units_per_rev: Literal[4096] = 4096
-    current_unit_ma: Literal[2.69] = 2.69
+    current_unit_ma: Literal[2.69] = 2.69  # type: ignore[valid-type]  # as protocol above
 
 
 class SkinGripGains(_Strict):
@@ -214,7 +214,7 @@ class Profile(_Strict):
         return len(self.electrodes)
 
 
-def _check_roles(roles: list[str], expected: list[str], message: str) -> None:
+def _check_roles(roles: Sequence[str], expected: Sequence[str], message: str) -> None:
     """Point at the first electrode whose role is wrong, else at the list (wrong count)."""
     for i, (got, want) in enumerate(zip(roles, expected)):
         if got != want:

@@ -29,7 +29,7 @@ MAX_DEPTH = 64  # nesting deeper than this is no protocol or profile
 MAX_NODES = 100_000  # nodes after expanding aliases (a protocol has a few hundred): stops "billion laughs"
 
 
-def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Path, ctor, budget=None, active=None) -> Any:
+def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: str | Path, ctor, budget=None, active=None) -> Any:
     budget = budget if budget is not None else [MAX_NODES]
     active = active if active is not None else set()
     line = node.start_mark.line + 1
@@ -120,8 +120,8 @@ def parse(raw: bytes, source: str | Path) -> tuple[dict[str, Any], dict[KeyPath,
         raise ConfigError(source, [(None, "", f"invalid YAML: nested far too deeply (more than {MAX_DEPTH} levels is no protocol or profile)")]) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
-        line = mark.line + 1 if mark else None
-        raise ConfigError(source, [(line, "", f"invalid YAML: {exc.problem or exc.context}")]) from None
+        at = mark.line + 1 if mark else None
+        raise ConfigError(source, [(at, "", f"invalid YAML: {exc.problem or exc.context}")]) from None
     except yaml.reader.ReaderError as exc:  # a control character: no mark, only a position
         line = text[: exc.position].count("\n") + 1
         what = f"U+{exc.character:04X}" if isinstance(exc.character, int) else repr(exc.character)

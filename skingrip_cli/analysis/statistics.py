@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 from collections import defaultdict
 
 import numpy as np
@@ -191,7 +192,7 @@ def wilcoxon_signed_rank(x, y, *, zero_method: str = "wilcox") -> dict:
     d = x - y
     n = len(d)
     n_zero = int(np.sum(d == 0))
-    out = {
+    out: dict[str, Any] = {
         "n_pairs": n,
         "n_nonzero": n - n_zero,
         "n_zero": n_zero,

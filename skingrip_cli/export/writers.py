@@ -11,7 +11,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable, Sequence
 
 from skingrip_cli.errors import UsageError
 
@@ -28,7 +28,7 @@ class Column:
     levels: dict | None = None
 
     def sidecar(self) -> dict:
-        d = {"Description": self.description, "DataType": self.type}
+        d: dict[str, Any] = {"Description": self.description, "DataType": self.type}
         if self.units:
             d["Units"] = self.units
         if self.levels:
@@ -97,7 +97,7 @@ def write_parquet(path: Path, columns: list[Column], rows: list) -> None:
     import pyarrow.parquet as pq
 
     fields = [pa.field(c.name, getattr(pa, _ARROW[c.type])()) for c in columns]
-    cols = list(zip(*rows)) if rows else [[] for _ in columns]
+    cols: list[Sequence[Any]] = list(zip(*rows)) if rows else [[] for _ in columns]
     arrays = []
     for c, f, values in zip(columns, fields, cols):
         vals = list(values)
@@ -118,7 +118,7 @@ def write_json(path: Path, doc) -> None:
 
 
 def table_sidecar(description: str, columns: list[Column], extra: dict | None = None) -> dict:
-    doc = {"Description": description, "Columns": [c.name for c in columns]}
+    doc: dict[str, Any] = {"Description": description, "Columns": [c.name for c in columns]}
     if extra:
         doc.update(extra)
     for c in columns:

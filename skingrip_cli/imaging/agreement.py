@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import statistics
 from itertools import combinations
+from typing import Any
 
 import numpy as np
 
@@ -100,7 +101,7 @@ def pair_agreement(study: Study, a: str, b: str, images: list[IS.ImageRow] | Non
     from skingrip_cli.imaging.quality import dice
 
     images = IS.current_images(study) if images is None else images
-    per_image = []
+    per_image: list[dict[str, Any]] = []
     for img in images:
         ma, mb = _newest_mask(study, img.id, a), _newest_mask(study, img.id, b)
         if ma is None or mb is None:

@@ -40,6 +40,7 @@ from __future__ import annotations
 import os
 import re
 from dataclasses import asdict, dataclass, fields
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -69,6 +70,15 @@ _URL = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*://")
 
 def is_url(source: str) -> bool:
     return bool(_URL.match(source))
+
+
+class Capture(Protocol):
+    """What the capture code reads a camera through: the part of ``cv2.VideoCapture`` that the
+    sim's cameras (:class:`~skingrip_cli.imaging.scene.SimCamera`) also have."""
+
+    def read(self) -> tuple[bool, Any]: ...
+
+    def release(self) -> None: ...
 
 
 class CameraError(FaultError):
@@ -222,7 +232,7 @@ def open_capture(source: str, settings: CameraSettings | None = None, *, view: s
 def reported_settings(capture, settings: CameraSettings) -> dict:
     """What was asked and what the capture reports back (``get``) for each property; a
     capture-like object without ``get`` reports nothing."""
-    reported = {}
+    reported: dict[str, float | None] = {}
     get = getattr(capture, "get", None)
     if get is not None:
         for name, prop in _reported_props():

@@ -28,9 +28,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from werkzeug.serving import BaseWSGIServer
 
 BOUNDARY = "skingripframe"
 FAULTS = ("dead", "black", "frozen")
@@ -70,7 +73,7 @@ class MjpegServer:
         self.quality = int(quality)
         self.host = host
         self.frames_served = {view: 0 for view in sources}
-        self._server = None
+        self._server: BaseWSGIServer | None = None
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
         self._active = 0  # streams being served now
@@ -82,14 +85,16 @@ class MjpegServer:
     def start(self) -> "MjpegServer":
         if self._server is not None:
             return self
-        from werkzeug.serving import make_server
+        from werkzeug.serving import ThreadedWSGIServer, make_server
 
         logging.getLogger("werkzeug").setLevel(logging.ERROR)
         self._stopping.clear()
-        self._server = make_server(self.host, 0, self._app(), threaded=True)
-        self._server.daemon_threads = True  # a client still streaming never blocks stop()
-        self.port = self._server.server_port
-        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.1},
+        server = make_server(self.host, 0, self._app(), threaded=True)
+        assert isinstance(server, ThreadedWSGIServer)  # what threaded=True makes
+        server.daemon_threads = True  # a client still streaming never blocks stop()
+        self._server = server
+        self.port = server.server_port
+        self._thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1},
                                         name=f"mjpeg-{self.port}", daemon=True)
         self._thread.start()
         return self

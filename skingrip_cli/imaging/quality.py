@@ -50,8 +50,8 @@ def compare_pair(before_test, before_ref, after_test, after_ref) -> PairResult:
     return PairResult(
         dice(before_test, before_ref),
         dice(after_test, after_ref),
-        cleaning_percent(np.count_nonzero(before_test), np.count_nonzero(after_test)),
-        cleaning_percent(np.count_nonzero(before_ref), np.count_nonzero(after_ref)),
+        cleaning_percent(int(np.count_nonzero(before_test)), int(np.count_nonzero(after_test))),
+        cleaning_percent(int(np.count_nonzero(before_ref)), int(np.count_nonzero(after_ref))),
     )
 
 

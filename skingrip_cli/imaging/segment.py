@@ -87,7 +87,7 @@ def find_limb(lab: np.ndarray) -> np.ndarray:
     """The limb (uint8 0/255) from a float CIELAB image."""
     b = lab[..., 2]
     sheet_b = float(np.median(b[::4, ::4]))
-    mask = cv2.threshold(b, sheet_b + LIMB_B_ABOVE_SHEET, 255, cv2.THRESH_BINARY)[1].astype(np.uint8)
+    mask: np.ndarray = cv2.threshold(b, sheet_b + LIMB_B_ABOVE_SHEET, 255, cv2.THRESH_BINARY)[1].astype(np.uint8)
     k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k3)
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k3)

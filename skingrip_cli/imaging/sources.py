@@ -18,10 +18,13 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from skingrip_cli.errors import UsageError
-from skingrip_cli.imaging.camera import CameraError, CameraSettings, Frame, grab, open_capture
+from skingrip_cli.imaging.camera import CameraError, CameraSettings, Capture, Frame, grab, open_capture
+
+if TYPE_CHECKING:
+    from skingrip_cli.imaging.mjpeg import MjpegServer
 
 
 @dataclass
@@ -31,7 +34,7 @@ class CameraHandle:
     view: str
     source_label: str
     """Where its images come from, as stored with them: ``sim:top``, a URL, ``/dev/video0``..."""
-    capture: object | None
+    capture: Capture | None
     settings: CameraSettings
     error: CameraError | None = None
 
@@ -58,7 +61,7 @@ class Cameras(dict):
     """``{view: CameraHandle}``; ``server`` is the emulated rig's MJPEG server (for drills:
     ``server.set_fault(view, "dead")``), None on the other rigs."""
 
-    server = None
+    server: MjpegServer | None = None
 
     @property
     def failed(self) -> dict:

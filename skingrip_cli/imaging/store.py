@@ -27,7 +27,7 @@ import numpy as np
 from skingrip_cli.errors import StudyError, UsageError
 from skingrip_cli.protocol import VIEWS
 from skingrip_cli.study.scores import REVIEWERS_SQL, check_view
-from skingrip_cli.study.store import now
+from skingrip_cli.study.store import inserted_id, now
 from skingrip_cli.study.study import Study
 
 PHASES = ("before", "after")
@@ -120,7 +120,7 @@ def _file_and_row(study: Study, rel: str, data: bytes, sql: str, params: tuple) 
     file goes too (a file without a row would be an orphan no export lists)."""
     _write_new(study.root / rel, data)
     try:
-        return study.conn.execute(sql, params).lastrowid
+        return inserted_id(study.conn.execute(sql, params))
     except BaseException:
         (study.root / rel).unlink(missing_ok=True)
         raise
@@ -255,15 +255,25 @@ def _verified(study: Study, rel: str, sha256: str) -> np.ndarray:
     return np.frombuffer(data, np.uint8)
 
 
+def _decoded(study: Study, rel: str, sha256: str, flags: int) -> np.ndarray:
+    """A stored image file decoded (``cv2.imdecode`` with ``flags``), refused if it is no image."""
+    import cv2
+
+    decoded = cv2.imdecode(_verified(study, rel, sha256), flags)
+    if decoded is None:
+        raise StudyError(f"{rel} is not an image OpenCV can read; restore it from a backup")
+    return np.asarray(decoded)
+
+
 def load_mask(study: Study, mask: MaskRow) -> np.ndarray:
     """The stored mask as a bool array (checks the file's sha256 against its row)."""
     import cv2
 
-    return cv2.imdecode(_verified(study, mask.path, mask.sha256), cv2.IMREAD_GRAYSCALE) > 127
+    return _decoded(study, mask.path, mask.sha256, cv2.IMREAD_GRAYSCALE) > 127
 
 
 def load_image(study: Study, image: ImageRow) -> np.ndarray:
     """The stored image, BGR (checks the file's sha256 against its row)."""
     import cv2
 
-    return cv2.imdecode(_verified(study, image.path, image.sha256), cv2.IMREAD_COLOR)
+    return _decoded(study, image.path, image.sha256, cv2.IMREAD_COLOR)

@@ -27,7 +27,9 @@ MOTOR_CURRENT = "motor current"
 def grip_stop(reason: str | None) -> bool:
     """True if a trial's stop came from the grip itself: tight contact, or the fingers' motor
     current at its limit. Calibrating on the limb being washed is the usual remedy."""
-    return bool(reason) and (f"above the {TIGHT_CONTACT} limit" in reason or f"{MOTOR_CURRENT} " in reason)
+    if not reason:
+        return False
+    return f"above the {TIGHT_CONTACT} limit" in reason or f"{MOTOR_CURRENT} " in reason
 
 
 def decode_hardware_error(value: int) -> list[str]:

@@ -35,7 +35,7 @@ import socket
 import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 from skingrip_cli.errors import UsageError
 from skingrip_cli.study.schema import AUDIT_VERSION
@@ -238,7 +238,7 @@ def ensure_triggers(conn: sqlite3.Connection) -> list[str]:
         return []
     conn.execute("BEGIN IMMEDIATE")
     try:
-        for name, (table, op) in missing.items():
+        for table, op in missing.values():
             conn.execute(_trigger_sql(table, op, key_columns(conn, table)))
         conn.execute("COMMIT")
     except BaseException:
@@ -470,8 +470,8 @@ class Session:
         if not self.begun:
             return
         inv = invocation()
-        row = dict(operator=self.operator(), command=inv.command, begin_seq=self.seq, outcome=self.outcome,
-                   detail=self.detail or None)
+        row: dict[str, Any] = dict(operator=self.operator(), command=inv.command, begin_seq=self.seq,
+                                   outcome=self.outcome, detail=self.detail or None)
         with _Immediate(self.conn):
             _close_with_journal(self.conn, "end", **row) if self.wrote else _append(self.conn, "end", **row)
         self.begun = False

@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from skingrip_cli.study.store import now
+from skingrip_cli.study.store import inserted_id, now
 from skingrip_cli.study.study import Study
 
 
@@ -43,7 +43,7 @@ def save_calibration(study: Study, pid: str, effector: str, c_min, c_max, noise,
             (pid, effector, version, now(), study.rig, method, json.dumps(list(c_min)), json.dumps(list(c_max)),
              json.dumps(list(noise)), json.dumps(thresholds), note, limb, study.operator),
         )
-        cal_id = cur.lastrowid
+        cal_id = inserted_id(cur)
     return get_calibration(study, cal_id)
 
 

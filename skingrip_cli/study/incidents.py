@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import StudyError, UsageError
-from skingrip_cli.study.store import now
+from skingrip_cli.study.store import inserted_id, now
 
 if TYPE_CHECKING:  # light to import: the command line's help lists the categories from here
     from skingrip_cli.study.study import Study
@@ -121,7 +121,7 @@ def add_incident(study: Study, pid: str, text, *, severity, category, slot: int 
         " VALUES (?,?,?, 'recorded', ?,?,?, 'operator', ?,?)",
         (pid, slot, attempt, severity, category, text, now(), study.operator),
     )
-    return get_incident(study, cur.lastrowid)
+    return get_incident(study, inserted_id(cur))
 
 
 def open_safety_draft(study: Study, pid: str, slot: int, attempt: int, reason: str | None) -> Incident:
@@ -131,7 +131,7 @@ def open_safety_draft(study: Study, pid: str, slot: int, attempt: int, reason: s
         " VALUES (?,?,?, 'draft', ?, 'safety_stop', ?,?)",
         (pid, slot, attempt, f"safety stop: {reason or 'no reason recorded'}", now(), study.operator),
     )
-    return get_incident(study, cur.lastrowid)
+    return get_incident(study, inserted_id(cur))
 
 
 def _open_draft(study: Study, incident_id: int) -> Incident:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from skingrip_cli.study.store import now
+from skingrip_cli.study.store import inserted_id, now
 from skingrip_cli.study.study import Study
 
 
@@ -48,7 +48,7 @@ def save_registration(study: Study, pid: str, limb: str, *, base_x_m: float, lif
             (pid, limb, version, now(), study.rig, float(base_x_m), float(lift_m), float(arm_m), float(radius_m),
              int(y_sign), float(direction_rad), error_mm, error_deg, note, study.operator),
         )
-    return get_registration(study, cur.lastrowid)
+    return get_registration(study, inserted_id(cur))
 
 
 def get_registration(study: Study, reg_id: int) -> Registration:

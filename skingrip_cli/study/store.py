@@ -5,6 +5,7 @@ from __future__ import annotations
 import sqlite3
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any, TypeVar, overload
 
 from skingrip_cli.errors import StudyError
 from skingrip_cli.study.schema import MIGRATIONS, SCHEMA_VERSION
@@ -15,7 +16,22 @@ def now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
 
 
-def connect(path: str | Path, *, durable: bool = True, factory=sqlite3.Connection) -> sqlite3.Connection:
+def inserted_id(cur: sqlite3.Cursor) -> int:
+    """The rowid of the row ``cur``'s INSERT made (sqlite3's ``lastrowid``, None only for a
+    cursor that has inserted nothing)."""
+    row_id = cur.lastrowid
+    assert row_id is not None, "inserted_id of a cursor that inserted no row"
+    return row_id
+
+
+_Connection = TypeVar("_Connection", bound=sqlite3.Connection)
+
+
+@overload
+def connect(path: str | Path, *, durable: bool = True) -> sqlite3.Connection: ...
+@overload
+def connect(path: str | Path, *, durable: bool = True, factory: type[_Connection]) -> _Connection: ...
+def connect(path: str | Path, *, durable: bool = True, factory: Any = sqlite3.Connection) -> Any:
     """Open the study database in WAL mode and bring its schema up to date.
 
     Every statement runs in autocommit unless wrapped in ``with conn:`` (one transaction).
