@@ -14,9 +14,12 @@ import stat
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from skingrip_cli.errors import FaultError
+
+if TYPE_CHECKING:
+    from skingrip_cli.rig.base import Robot
 
 PASS, FAIL, SKIP = "pass", "fail", "skip"
 
@@ -263,7 +266,7 @@ def check_sensor_rate(part: str, port: str, *, n_electrodes: int, baud: int, lin
                      "reflash firmware/ (10 Hz)")
 
 
-def check_robot(part: str, factory: Callable[[], object]) -> Check:
+def check_robot(part: str, factory: Callable[[], Robot]) -> Check:
     """The robot starts up and is not runstopped. ``factory()`` returns a started ``Robot``."""
     from skingrip_cli.errors import SkingripError
     from skingrip_cli.rig.stretch import RobotConfigError, StretchUnavailable
@@ -309,7 +312,7 @@ def run_doctor(
     *,
     capacitance_port: str | None = None,
     motor_port: str | None = None,
-    robot_factory: Callable[[], object] | None = None,
+    robot_factory: Callable[[], Robot] | None = None,
     check_robot_too: bool = True,
     sensor_seconds: float = 2.0,
     sysfs_root: str | Path = "/sys",
@@ -364,7 +367,7 @@ def check_stable_names(study, configs, by_id_dir: str | Path = "/dev/serial/by-i
     part = "USB serial devices"
     if not found:
         return Check(part, "stable names", SKIP, f"nothing in {by_id_dir} (no USB serial device plugged in)")
-    uses: dict[str, list[str]] = {}
+    uses: dict[str, list[tuple[str, str]]] = {}
     for c in configs:
         for what, port in (("capacitance board", c.capacitance_port), ("tendon motors", c.motor_port)):
             if port and port.startswith("/"):
@@ -406,7 +409,8 @@ def _port_fix(check: Check, study, config) -> Check:
         return check
     option = "--motor-port" if check.part.startswith("tendon") else "--capacitance-port"
     return replace(check, fix=f"plug the USB cable in and power the board; if it enumerated under another name, record "
-                              f"that name: skingrip --study {study.root} devices set --effector {config.effector} {option} /dev/serial/by-id/... "
+                              f"that name: skingrip --study {study.root} devices set --effector {config.effector} {option} "
+                              "/dev/serial/by-id/... "
                               "(ls -l /dev/serial/by-id/ shows the stable names)")
 
 
@@ -450,7 +454,6 @@ def camera_checks(study, scene_fn=None, *, open_timeout_ms: int | None = None, r
     neutral scene."""
     from skingrip_cli.errors import UsageError
     from skingrip_cli.imaging.sources import open_cameras
-
     from skingrip_cli.study.devices import CAMERA_FIX, camera_config
 
     if study.rig == "hardware" and not camera_config(study):
@@ -469,7 +472,7 @@ def camera_checks(study, scene_fn=None, *, open_timeout_ms: int | None = None, r
 
 def doctor_for_study(study, *, sensor_seconds: float = 2.0, check_robot_too: bool = True,
                      by_id_dir: str | Path = "/dev/serial/by-id", sysfs_root: str | Path = "/sys",
-                     robot_factory: Callable[[], object] | None = None, cameras: bool = True,
+                     robot_factory: Callable[[], Robot] | None = None, cameras: bool = True,
                      scene_fn=None) -> list[Check]:
     """Every check for the study's rig, for each effector its protocol uses.
 
@@ -527,7 +530,7 @@ def _doctor_rig(study, *, sensor_seconds, check_robot_too, by_id_dir, sysfs_root
 
         configs = [device_config(study, effector) for effector in study.protocol.effectors]
         checks.append(check_stable_names(study, configs, by_id_dir))
-    for n, (effector, spec) in enumerate(study.protocol.effectors.items()):
+    for n, spec in enumerate(study.protocol.effectors.values()):
         profile = load_profile(spec.profile)
         robot_too = check_robot_too and n == 0
         if study.rig == "hardware":

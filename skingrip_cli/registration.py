@@ -20,9 +20,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import UsageError
 from skingrip_cli.rig.base import Pose
+
+if TYPE_CHECKING:
+    from skingrip_cli.profiles import RobotProfile
+    from skingrip_cli.rig.registry import Rig
+    from skingrip_cli.study.study import Study
 
 START_OFFSET = Pose(y=0.06, z=0.0, x=0.03)  # where the sim/emulated tool starts, relative to the true start
 
@@ -63,13 +69,13 @@ class Jog:
 
 @dataclass
 class RegistrationSession:
-    study: object
+    study: Study
     participant: str
     limb: str
-    rig: object
+    rig: Rig
     radius_m: float
     jog: Jog
-    robot_profile: object
+    robot_profile: RobotProfile
 
 
 def limb_frame(reg, robot_profile):

@@ -80,7 +80,8 @@ def cleaning_by_view(doc: dict, meta: dict, path: Path) -> str:
             bars = ax.bar(pos, means, width, yerr=sds, capsize=3, color=COLORS.get(eff), label=_name(eff), edgecolor="black", linewidth=0.5)
             for b, c in zip(bars, cells):
                 if c["mean"] is not None:
-                    ax.text(b.get_x() + b.get_width() / 2, 2, f"{c['mean']:.1f}", ha="center", va="bottom", fontsize=7, color="white", rotation=90)
+                    ax.text(b.get_x() + b.get_width() / 2, 2, f"{c['mean']:.1f}", ha="center", va="bottom", fontsize=7,
+                            color="white", rotation=90)
         if not any_data:
             _no_data(ax)
         ax.set_xticks(x, [v.replace("all_views", "all views").capitalize() for v in views])
@@ -125,7 +126,8 @@ def cleaning_vs(doc: dict, meta: dict, path: Path, what: str) -> str:
             if fit["slope"] is not None:
                 gx = np.linspace(xs.min(), xs.max(), 20)
                 ax.plot(gx, fit["slope"] * gx + fit["intercept"], color=COLORS.get(eff), lw=1.5,
-                        label=f"{_name(eff)} fit: {round(fit['slope'], 1) + 0.0:+.1f} %/cm, r² {fit['r2']:.2f}" if fit["r2"] is not None else f"{_name(eff)} fit")
+                        label=(f"{_name(eff)} fit: {round(fit['slope'], 1) + 0.0:+.1f} %/cm, r² {fit['r2']:.2f}"
+                               if fit["r2"] is not None else f"{_name(eff)} fit"))
         if not any_data:
             _no_data(ax)
         ax.set_title(LIMB_NAMES.get(limb, limb))
@@ -179,7 +181,8 @@ def likert_radar(doc: dict, meta: dict, path: Path) -> str:
         else:
             _no_data(ax)
     fig.suptitle(f"Likert radar charts with areas (paper Fig. 6, radarchart) — {_subtitle(doc)}", fontsize=10)
-    fig.text(0.5, 0.01, "medians in item order (clockwise from the top); area = Σ r_i·r_(i+1)·sin(360°/n), the paper's convention (2 × geometric polygon area)", ha="center", fontsize=7, color="grey")
+    fig.text(0.5, 0.01, "medians in item order (clockwise from the top); area = Σ r_i·r_(i+1)·sin(360°/n), "
+             "the paper's convention (2 × geometric polygon area)", ha="center", fontsize=7, color="grey")
     fig.tight_layout(rect=(0, 0.03, 1, 0.95))
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -222,11 +225,12 @@ def likert_boxplot(doc: dict, meta: dict, likert_counted: list[dict], path: Path
             ax.text(k, points + 0.35, f"too few pairs\n(N = {t['n_pairs']}): no test", ha="center", fontsize=7, color="grey")
     ax.set_xticks(range(len(items)), [label for _, label, _ in items])
     ax.set_ylim(0.5, points + 1.3)
-    ax.set_yticks(range(1, points + 1), [f"{i} {l}" for i, l in enumerate(meta["scale_labels"], 1)], fontsize=7)
+    ax.set_yticks(range(1, points + 1), [f"{i} {name}" for i, name in enumerate(meta["scale_labels"], 1)], fontsize=7)
     ax.set_ylabel("Likert response (1-%d)" % points)
     ax.set_xlabel("Likert item (all counted trials)")
     ax.grid(axis="y", alpha=0.3)
-    ax.set_title(f"Likert responses per item (paper Fig. 7, boxplot) — Wilcoxon signed-rank over paired trials\n{_subtitle(doc)}", fontsize=10)
+    ax.set_title("Likert responses per item (paper Fig. 7, boxplot) — Wilcoxon signed-rank over paired trials\n"
+                 f"{_subtitle(doc)}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -300,8 +304,11 @@ def cleaning_images(doc: dict, meta: dict, examples: list[dict], root: Path, pat
                 _no_data(ax, "no image")
                 continue
             img = cv2.imread(str(root / im["image"]), cv2.IMREAD_COLOR)
-            if im.get("mask"):
-                mask = cv2.imread(str(root / im["mask"]), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                _no_data(ax, "image unreadable")
+                continue
+            mask = cv2.imread(str(root / im["mask"]), cv2.IMREAD_GRAYSCALE) if im.get("mask") else None
+            if mask is not None:
                 contours, _ = cv2.findContours((mask > 127).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
                 cv2.drawContours(img, contours, -1, (255, 0, 255), 2)
             ax.imshow(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
@@ -368,7 +375,8 @@ def flow_figure(doc: dict, path: Path) -> str:
         ax.text(0.0, y, stage, transform=ax.transAxes, fontsize=9, fontweight="bold", va="center", rotation=90, color="#335")
     tr = flow["trials"]
     stops = ", ".join(f"{k} {v}" for k, v in tr["stopped_by_kind"].items()) or "none"
-    deleted = f"; {tr['deleted_with_withdrawn_data']} deleted with withdrawn participants' data" if tr["deleted_with_withdrawn_data"] else ""
+    deleted = (f"; {tr['deleted_with_withdrawn_data']} deleted with withdrawn participants' data"
+               if tr["deleted_with_withdrawn_data"] else "")
     _flow_box(ax, 0.5, 0.06, f"Trial attempts: {tr['attempts']} — completed {tr['completed']}, aborted {tr['aborted']}, "
                              f"interrupted {tr['interrupted']}{deleted}\nstopped early, by kind: {stops}", 0.9)
     title = "Participant flow (CONSORT 2010 style)"

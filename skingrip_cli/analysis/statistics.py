@@ -34,12 +34,13 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import Any
 from collections import defaultdict
+from typing import Any
 
 import numpy as np
 
 from skingrip_cli.rig.registry import REHEARSAL_RIGS
+
 X_EFFECTOR, Y_EFFECTOR = "skingrip", "baseline"
 """The Wilcoxon tests compare x = SkinGrip against y = baseline: differences d = x - y."""
 
@@ -236,7 +237,8 @@ def wilcoxon_signed_rank(x, y, *, zero_method: str = "wilcox") -> dict:
             out["W"] = float(res.statistic)
             out["p"] = permutation_p(d, zero_method)
             out["method"] = "permutation"
-            out["method_verified"] = "p from scipy.stats.permutation_test over all sign flips (vectorized R+), as wilcoxon(method='auto') computes it"
+            out["method_verified"] = ("p from scipy.stats.permutation_test over all sign flips (vectorized R+), "
+                                      "as wilcoxon(method='auto') computes it")
         else:
             res = stats.wilcoxon(x, y, method="auto", **kw)
             out["W"] = float(res.statistic)

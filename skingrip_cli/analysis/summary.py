@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter, defaultdict
+from typing import Any
 
 from skingrip_cli.analysis import statistics as S
 from skingrip_cli.analysis.flow import flow_counts
@@ -75,7 +76,7 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
         by_view[eff] = {}
         for limb in limbs + ["all"]:
             rows = [t for t in counted if t["effector"] == eff and (limb == "all" or t["limb"] == limb)]
-            cell = {v: S.mean_sd([_num(t.get(f"cleaning_{v}")) for t in rows]) for v in views}
+            cell: dict[str, Any] = {v: S.mean_sd([_num(t.get(f"cleaning_{v}")) for t in rows]) for v in views}
             cell["all_views"] = S.mean_sd([_num(t.get("cleaning_mean")) for t in rows])
             cell["incomplete_trials"] = sum(1 for t in rows if t.get("status") == "completed" and not _bool(t.get("cleaning_complete")))
             by_view[eff][limb] = cell
@@ -126,10 +127,10 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
         for eff in effectors:
             desc[item][eff] = {}
             for limb in limbs + ["all"]:
-                vals = [S.response_value(r) for r in counted_likert
-                        if r["item"] == item and r["effector"] == eff and (limb == "all" or r["limb"] == limb)]
-                cell = S.median_iqr(vals)
-                cell["skipped"] = sum(1 for v in vals if v is None)
+                responses = [S.response_value(r) for r in counted_likert
+                             if r["item"] == item and r["effector"] == eff and (limb == "all" or r["limb"] == limb)]
+                cell = S.median_iqr(responses)
+                cell["skipped"] = sum(1 for v in responses if v is None)
                 desc[item][eff][limb] = cell
     radar: dict = {}
     for eff in effectors:
@@ -140,7 +141,7 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
             radar[eff][limb] = {"medians": med, **area}
     tests = S.likert_tests(counted_likert, keys, items) if S.X_EFFECTOR in effectors and S.Y_EFFECTOR in effectors else {}
     doc["likert"] = {
-        "scale": {"points": len(meta["scale_labels"]), "labels": {str(i + 1): l for i, l in enumerate(meta["scale_labels"])}},
+        "scale": {"points": len(meta["scale_labels"]), "labels": {str(i + 1): name for i, name in enumerate(meta["scale_labels"])}},
         "items": [{"key": k, "label": label, "text": text} for k, label, text in meta["items"]],
         "answers_counted": sum(1 for r in counted_likert if S.response_value(r) is not None),
         "skips_counted": sum(1 for r in counted_likert if S.response_value(r) is None),
@@ -172,7 +173,8 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
         "preferred": {e: pref_counts.get(e, 0) for e in effectors} | ({"none": pref_counts["none"]} if pref_counts.get("none") else {}),
         "reasons": reasons,
         "reason_order": reason_keys,
-        "free_text": [{"participant": p["participant"], "preferred": p.get("preferred"), "text": p["free_text"]} for p in prefs if p.get("free_text")],
+        "free_text": [{"participant": p["participant"], "preferred": p.get("preferred"), "text": p["free_text"]}
+                      for p in prefs if p.get("free_text")],
     }
     return _finite(doc)
 
@@ -214,7 +216,8 @@ def render_markdown(doc: dict, meta: dict) -> str:
     if doc["rehearsal"]:
         out += [f"> **Rehearsal data** ({doc['rig']} rig): these numbers come from simulated or emulated trials, not from the study.", ""]
     else:
-        out += [f"> Study data (hardware rig). {doc['selection']['rehearsal_attempts_excluded']} rehearsal attempts (sim/emulated) are left out.", ""]
+        out += [f"> Study data (hardware rig). {doc['selection']['rehearsal_attempts_excluded']} rehearsal attempts "
+                "(sim/emulated) are left out.", ""]
     sel = doc["selection"]
     status = ", ".join(f"{k} {v}" for k, v in sel["attempts_by_status"].items()) or "none"
     out += [f"Protocol sha256 `{doc['protocol']['sha256']}`. {sel['attempts']} attempts ({status}); "
@@ -241,25 +244,25 @@ def render_markdown(doc: dict, meta: dict) -> str:
     for eff in effectors:
         for limb in limbs:
             d = c["fits"]["diameter"][eff][limb]
-            l = c["fits"]["length"][eff][limb]
-            out.append(f"| {eff} | {limb} | {_f(d['slope'], 2)} (r² {_f(d['r2'], 2)}) | {_f(l['slope'], 2)} (r² {_f(l['r2'], 2)}) |")
+            ln = c["fits"]["length"][eff][limb]
+            out.append(f"| {eff} | {limb} | {_f(d['slope'], 2)} (r² {_f(d['r2'], 2)}) | {_f(ln['slope'], 2)} (r² {_f(ln['r2'], 2)}) |")
 
     lk = doc["likert"]
     out += ["", "## Likert responses (paper Figs. 6 and 7)", "",
             f"Median [Q1, Q3] per item ({lk['answers_counted']} answers counted, {lk['skips_counted']} skips).", "",
-            "| item | " + " | ".join(f"{e} {l}" for e in effectors for l in limbs + ["all"]) + " |",
+            "| item | " + " | ".join(f"{e} {limb}" for e in effectors for limb in limbs + ["all"]) + " |",
             "|---|" + "---|" * (len(effectors) * (len(limbs) + 1))]
     for item, by_eff in lk["descriptives"].items():
         cells = []
         for e in effectors:
-            for l in limbs + ["all"]:
-                d = by_eff[e][l]
+            for limb in limbs + ["all"]:
+                d = by_eff[e][limb]
                 cells.append(f"{_f(d['median'])} [{_f(d['q1'])}, {_f(d['q3'])}]")
         out.append(f"| {labels.get(item, item)} | " + " | ".join(cells) + " |")
     r = doc["radar"]
     out += ["", "Radar-chart areas of the medians (units², the paper's convention; geometric area in brackets): "
-            + "; ".join(f"{e} {l} {_f(r['areas'][e][l]['paper_units2'])} ({_f(r['areas'][e][l]['geometric_units2'])})"
-                        for e in effectors for l in limbs) + ".", "", f"_{r['convention']}._", ""]
+            + "; ".join(f"{e} {limb} {_f(r['areas'][e][limb]['paper_units2'])} ({_f(r['areas'][e][limb]['geometric_units2'])})"
+                        for e in effectors for limb in limbs) + ".", "", f"_{r['convention']}._", ""]
     if lk["tests"]:
         out += ["### Wilcoxon signed-rank, SkinGrip vs baseline", "", lk["tests_note"] + ".", "",
                 "| item | unit | n pairs | non-zero | W | method | p | rank-biserial r |", "|---|---|---|---|---|---|---|---|"]
@@ -321,9 +324,12 @@ def _agreement_lines(ag: dict | None) -> list[str]:
            f"Reviewers: {', '.join(ag['reviewers'])}; {ag['images']} images. Dice per image (median, min, n) and "
            "ICC(2,1) (two-way random, absolute agreement, single rater) on cleaning % over the views both scored.", "",
            "| masks | Dice median | Dice min | images | ICC(2,1) | views |", "|---|---|---|---|---|---|"]
+
+    def fmt(x) -> str:
+        return "-" if x is None else f"{x:.3f}"
+
     for pr in ag["pairs"]:
         d, c = pr["dice"], pr["icc"]
-        fmt = (lambda x: "-" if x is None else f"{x:.3f}")
         out.append(f"| {pr['a']} vs {pr['b']} | {fmt(d.get('median'))} | {fmt(d.get('min'))} | {d.get('n', 0)} | "
                    f"{fmt(c.get('value'))} | {c.get('n', 0)} |")
     return out

@@ -3,16 +3,22 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from skingrip_cli.calibration.auto import CalibrationResult, auto_calibrate, participant_report
 from skingrip_cli.control.trajectory import plan
 from skingrip_cli.errors import UsageError
-from skingrip_cli.profiles import load_profile
+from skingrip_cli.profiles import Profile, load_profile
 from skingrip_cli.study import calibrations, participants
+from skingrip_cli.study.participants import LimbMeasurement
 from skingrip_cli.study.study import Study
 
+if TYPE_CHECKING:
+    from skingrip_cli.study.devices import DeviceConfig
+    from skingrip_cli.study.registrations import Registration
 
-def calibration_limb(study: Study, pid: str, limb: str | None = None) -> tuple[str, object]:
+
+def calibration_limb(study: Study, pid: str, limb: str | None = None) -> tuple[str, LimbMeasurement]:
     """The limb calibration is taken on: ``limb`` if given, else the protocol's first limb that
     has measurements."""
     measured = participants.limb_measurements(study, pid)
@@ -32,12 +38,12 @@ def calibration_limb(study: Study, pid: str, limb: str | None = None) -> tuple[s
 class CalibrationSetup:
     """What a calibration of one participant's effector needs, checked before anything moves."""
 
-    profile: object
+    profile: Profile
     limb: str
-    measurement: object
+    measurement: LimbMeasurement
     y_m: float  # where along the limb: the start of trajectory #1
-    devices: object = None  # the study's ports (hardware)
-    registration: object = None  # where the limb is (required on hardware)
+    devices: DeviceConfig | None = None  # the study's ports (hardware)
+    registration: Registration | None = None  # where the limb is (required on hardware)
 
     def where(self) -> str:
         return f"{self.limb}, at the start of trajectory #1"
@@ -146,7 +152,8 @@ def save_operator_calibration(study: Study, pid: str, session, note: str | None,
     return save_result(study, pid, m.result(), method="operator", note=note, dead=m.air.problems if m.air else (), limb=limb)
 
 
-def recalibration_advice(study: Study, pid: str, effector: str, limb: str, reason: str | None, calibration_version: int | None) -> str | None:
+def recalibration_advice(study: Study, pid: str, effector: str, limb: str, reason: str | None,
+                         calibration_version: int | None) -> str | None:
     """After a trial stopped by the grip itself (tight contact, the motors' current limit): what
     to do, in words, or None for any other stop. Calibrating on the limb the trial ran on is the
     remedy when the calibration came from the other limb; on the same limb, a looser

@@ -33,8 +33,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from skingrip_cli.analysis.statistics import is_rehearsal
 from skingrip_cli import __version__
+from skingrip_cli.analysis.statistics import is_rehearsal
 from skingrip_cli.errors import UsageError
 from skingrip_cli.export import tables as T
 from skingrip_cli.export.samples import write_attempt_samples
@@ -111,7 +111,8 @@ def _pick_traces(conn, ctx: T.ExportContext, trials: list[dict]) -> list[dict]:
         t = cands[0]
         n = ctx.effectors[eff].n_electrodes
         rows = conn.execute(
-            f"SELECT t_s, phase, trajectory, {', '.join(f'norm_{i}' for i in range(1, n + 1))} FROM samples WHERE attempt_id=? ORDER BY tick",
+            f"SELECT t_s, phase, trajectory, {', '.join(f'norm_{i}' for i in range(1, n + 1))} FROM samples"
+            " WHERE attempt_id=? ORDER BY tick",
             (t["attempt_id"],),
         ).fetchall()
         out.append({
@@ -146,7 +147,8 @@ def _pick_examples(images: list[dict], trials: list[dict], ctx: T.ExportContext)
             have.setdefault((im["participant"], im["slot"], im["attempt"]), {})[(im["view"], im["when"])] = im
     out = []
     for eff in ctx.effectors:
-        cands = [t for t in trials if t["effector"] == eff and len(have.get((t["participant"], t["slot"], t["attempt"]), {})) == 2 * len(ctx.views)]
+        cands = [t for t in trials
+                 if t["effector"] == eff and len(have.get((t["participant"], t["slot"], t["attempt"]), {})) == 2 * len(ctx.views)]
         cands.sort(key=lambda t: (not t["counted"], t["limb"] != "arm", ctx.pid_rank(t["participant"]), t["slot"], t["attempt"]))
         if cands:
             t = cands[0]
@@ -277,7 +279,6 @@ def _write_export(study, root: Path, fmt: str, plots: bool, say) -> ExportResult
     })
 
     from skingrip_cli.analysis.summary import build_summary, render_markdown
-
     from skingrip_cli.imaging.agreement import agreement_summary
 
     meta = _meta(study, ctx)

@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from skingrip_cli import __version__
-from skingrip_cli.export import study_identity, snapshot, write_atomically
+from skingrip_cli.export import snapshot, study_identity, write_atomically
 from skingrip_cli.export import tables as T
 from skingrip_cli.export.writers import write_json
 from skingrip_cli.rig.registry import BACKENDS
@@ -125,7 +125,8 @@ class Field:
             "Field Type": self.type, "Field Label": self.label, "Choices, Calculations, OR Slider Labels": self.choices_text(),
             "Field Note": self.note, "Text Validation Type OR Show Slider Number": self.validation,
             "Text Validation Min": _number_text(self.vmin), "Text Validation Max": _number_text(self.vmax),
-            "Identifier?": "y" if self.identifier else "", "Required Field?": "y" if self.required else "", "Matrix Group Name": self.matrix,
+            "Identifier?": "y" if self.identifier else "", "Required Field?": "y" if self.required else "",
+            "Matrix Group Name": self.matrix,
             "Field Annotation": self.annotation,
         }
         return [values.get(c, "") for c in DICTIONARY_COLUMNS]
@@ -262,7 +263,8 @@ def _trial(protocol, ctx) -> list[Field]:
         Field("trial_trajectories", f, "text", "Planned trajectories", note="space separated, e.g. 1 2",
               annotation="skingrip: trials.trajectories"),
         Field("trial_rig", f, "radio", "Rig the trial ran on", choices=_coded((n, n) for n in BACKENDS), annotation="skingrip: trials.rig"),
-        Field("trial_rehearsal", f, "yesno", "Rehearsal data (sim or emulated rig), never study data", annotation="skingrip: trials.rehearsal"),
+        Field("trial_rehearsal", f, "yesno", "Rehearsal data (sim or emulated rig), never study data",
+              annotation="skingrip: trials.rehearsal"),
     ]
     names = item_fields(ctx)
     for n, (key, label, text) in enumerate(ctx.items):

@@ -286,7 +286,8 @@ def import_labels(study: Study, path: str | Path, reviewer: str, label: str = "c
     plans = plan_import(study, path, label)
     stored = []
     for p in plans:
-        m = IS.add_mask(study, p.image.id, p.mask, "imported", reviewer=reviewer, note=f"imported from {Path(p.origin.split(': ')[0]).name}")
+        m = IS.add_mask(study, p.image.id, p.mask, "imported", reviewer=reviewer,
+                        note=f"imported from {Path(p.origin.split(': ')[0]).name}")
         stored.append({"image_id": p.image.id, "image": Path(p.image.path).name, "mask_id": m.id, "version": m.version,
                        "cream_px": m.cream_px, "shapes": p.shapes})
     views = sorted({(p.image.participant, p.image.slot, p.image.attempt, p.image.view) for p in plans})

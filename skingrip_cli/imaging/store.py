@@ -145,12 +145,13 @@ def add_image(study: Study, pid: str, slot: int, attempt: int, view: str, phase:
     conn = study.conn
     with conn:
         conn.execute("BEGIN IMMEDIATE")
-        take = conn.execute("SELECT COALESCE(MAX(take), 0) + 1 FROM images WHERE participant=? AND slot=? AND attempt=? AND view=? AND phase=?",
+        take = conn.execute("SELECT COALESCE(MAX(take), 0) + 1 FROM images"
+                            " WHERE participant=? AND slot=? AND attempt=? AND view=? AND phase=?",
                             (pid, slot, attempt, view, phase)).fetchone()[0]
         rel = f"{IMAGES_DIR}/{pid}/{image_name(pid, slot, attempt, view, phase, take)}"
         row_id = _file_and_row(study, rel, data,
-                               "INSERT INTO images (participant, slot, attempt, view, phase, take, path, sha256, width, height, captured_at,"
-                               " rig, camera_source, camera_settings) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                               "INSERT INTO images (participant, slot, attempt, view, phase, take, path, sha256, width, height,"
+                               " captured_at, rig, camera_source, camera_settings) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                                (pid, slot, attempt, view, phase, take, rel, sha256_bytes(data), int(image.shape[1]), int(image.shape[0]),
                                 now(), study.rig, camera_source, json.dumps(camera_settings, sort_keys=True)))
     return get_image(study, row_id)

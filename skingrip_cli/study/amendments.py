@@ -109,7 +109,8 @@ def amend_likert(study: Study, pid: str, slot: int, attempt: int | None, item: s
                          f"`skingrip questionnaire --participant {pid} --slot {slot}`; nothing was changed")
     a = Amendment("likert", pid, "response", None if old.skipped else old.response, value, item, slot, attempt)
     return _commit(study, [a], reason, lambda conn, _: conn.execute(
-        "UPDATE likert SET response=?, skipped=0 WHERE participant=? AND slot=? AND attempt=? AND item=?", (value, pid, slot, attempt, item)))[0]
+        "UPDATE likert SET response=?, skipped=0 WHERE participant=? AND slot=? AND attempt=? AND item=?",
+        (value, pid, slot, attempt, item)))[0]
 
 
 def amend_preference(study: Study, pid: str, reason, *, preferred=None, reasons=None, free_text=None) -> list[Amendment]:
@@ -134,7 +135,8 @@ def amend_preference(study: Study, pid: str, reason, *, preferred=None, reasons=
 
     def write(conn, changed):
         for a in changed:
-            conn.execute(f"UPDATE preferences SET {a.field}=? WHERE participant=?", (json.dumps(a.new) if a.field == "reasons" else a.new, pid))
+            conn.execute(f"UPDATE preferences SET {a.field}=? WHERE participant=?",
+                         (json.dumps(a.new) if a.field == "reasons" else a.new, pid))
     return _commit(study, changes, reason, write)
 
 
@@ -152,10 +154,9 @@ def amend_score(study: Study, pid: str, slot: int, attempt: int | None, view: st
     if old is None:
         raise StudyError(f"{pid} slot {slot} attempt {attempt} has no typed score of the {view} view to amend; record it with "
                          f"`skingrip score`; nothing was changed")
-    common = dict(key=view, slot=slot, attempt=attempt)
-    changes = [Amendment("cleaning_scores", pid, "area_before", old[0], float(before), **common),
-               Amendment("cleaning_scores", pid, "area_after", old[1], float(after), **common),
-               Amendment("cleaning_scores", pid, "percent", old[2], pct, **common)]
+    changes = [Amendment("cleaning_scores", pid, name, was, new, key=view, slot=slot, attempt=attempt)
+               for name, was, new in (("area_before", old[0], float(before)), ("area_after", old[1], float(after)),
+                                      ("percent", old[2], pct))]
     return _commit(study, changes, reason, lambda conn, _: conn.execute(
         "UPDATE cleaning_scores SET area_before=?, area_after=?, percent=? WHERE participant=? AND slot=? AND attempt=?"
         " AND view=? AND source='typed' AND reviewer=''", (float(before), float(after), pct, pid, slot, attempt, view)))

@@ -49,7 +49,7 @@ def backup_study(study, dest: str | Path) -> BackupResult:
 
     dest = Path(dest)
     _check_dest(study, dest)
-    study.operator  # refused (exit 2) before anything is copied when nobody is named
+    _ = study.operator  # refused (exit 2) before anything is copied when nobody is named
     dest.mkdir(parents=True, exist_ok=True)
     shutil.copy2(study.root / STUDY_FILE, dest / STUDY_FILE)
     target = sqlite3.connect(str(dest / DB_FILE))

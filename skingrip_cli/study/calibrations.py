@@ -38,8 +38,8 @@ def save_calibration(study: Study, pid: str, effector: str, c_min, c_max, noise,
             "SELECT COALESCE(MAX(version), 0) + 1 FROM calibrations WHERE participant=? AND effector=?", (pid, effector)
         ).fetchone()[0]
         cur = conn.execute(
-            "INSERT INTO calibrations (participant, effector, version, created_at, rig, method, c_min, c_max, noise, thresholds, note, limb, operator)"
-            " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+            "INSERT INTO calibrations (participant, effector, version, created_at, rig, method, c_min, c_max, noise, thresholds,"
+            " note, limb, operator) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
             (pid, effector, version, now(), study.rig, method, json.dumps(list(c_min)), json.dumps(list(c_max)),
              json.dumps(list(noise)), json.dumps(thresholds), note, limb, study.operator),
         )
@@ -61,7 +61,8 @@ def get_calibration(study: Study, cal_id: int) -> StoredCalibration:
 def latest_calibration(study: Study, pid: str, effector: str, limb: str | None = None) -> StoredCalibration | None:
     """The newest calibration of ``effector`` (taken on ``limb``, if given)."""
     r = study.conn.execute(
-        "SELECT * FROM calibrations WHERE participant=? AND effector=?" + (" AND limb=?" if limb else "") + " ORDER BY version DESC LIMIT 1",
+        "SELECT * FROM calibrations WHERE participant=? AND effector=?" + (" AND limb=?" if limb else "")
+        + " ORDER BY version DESC LIMIT 1",
         (pid, effector, limb) if limb else (pid, effector),
     ).fetchone()
     return _row(r) if r else None

@@ -68,7 +68,8 @@ def _views(study: Study, pid: str) -> list[OpenItem]:
         phases = tuple(ph for ph in PHASES if kind == "image" and ph in o.what)  # the images missing
         cmd = (f"skingrip score --participant {pid} --slot {o.slot} --view {o.view} --before A --after A" if kind == "score"
                else f"skingrip capture --participant {pid} --slot {o.slot} --attempt {o.attempt} --view {o.view} --when {phases[0]}")
-        out.append(OpenItem(pid, kind, f"slot {o.slot} attempt {o.attempt} {o.view} view: {o.what}", cmd, o.slot, o.attempt, o.view, phases))
+        out.append(OpenItem(pid, kind, f"slot {o.slot} attempt {o.attempt} {o.view} view: {o.what}", cmd,
+                            o.slot, o.attempt, o.view, phases))
     return out
 
 
@@ -78,7 +79,8 @@ def _final(study: Study, pid: str) -> list[OpenItem]:
 
     if next_slot(study, pid) is not None or preference(study, pid) is not None:
         return []
-    return [OpenItem(pid, "final", "the final questionnaire (preference and reasons)", f"skingrip questionnaire --participant {pid} --final")]
+    return [OpenItem(pid, "final", "the final questionnaire (preference and reasons)",
+                     f"skingrip questionnaire --participant {pid} --final")]
 
 
 def _incidents(study: Study, pid: str) -> list[OpenItem]:

@@ -23,8 +23,12 @@ import os
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import UsageError
+
+if TYPE_CHECKING:
+    from skingrip_cli.imaging.camera import CameraSettings
 
 STUDY, PROFILE = "study", "profile"
 BY_ID_DIR = "/dev/serial/by-id"
@@ -205,8 +209,7 @@ class CameraConfig:
     view: str
     source: str
     """What OpenCV opens: a device index (``0``), a ``/dev/...`` path or a URL."""
-    settings: object
-    """:class:`~skingrip_cli.imaging.camera.CameraSettings`."""
+    settings: CameraSettings
     version: int
     set_at: str | None = None
 
@@ -311,7 +314,7 @@ def _plan_cameras(study, cameras: dict, settings) -> list[tuple[str, str, object
     new: dict[str, tuple[str, CameraSettings]] = {}
     for view in (cameras or current):
         old = current.get(view)
-        source = cameras.get(view, old.source if old else None)
+        source = cameras[view] if view in cameras else current[view].source  # else: no --camera, a view already set
         if isinstance(settings, CameraSettings):
             chosen = settings
         else:
@@ -377,7 +380,8 @@ def port_notes(config: DeviceConfig, *, by_id_dir: str | Path = BY_ID_DIR, only_
     """What the operator should know about the effector's ports: ``[(kind, message)]`` where kind
     is ``"warning"`` (the device is not there now) or ``"note"`` (a stable name exists)."""
     out = []
-    ports = [("capacitance board", "--capacitance-port", config.capacitance_port, config.capacitance_source)]
+    ports: list[tuple[str, str, str, str | None]] = [
+        ("capacitance board", "--capacitance-port", config.capacitance_port, config.capacitance_source)]
     if config.motor_port is not None:
         ports.append(("tendon motors", "--motor-port", config.motor_port, config.motor_source))
     for what, option, port, source in ports:

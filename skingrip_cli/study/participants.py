@@ -80,7 +80,7 @@ def check_participant_id(study: Study, pid: str) -> str:
 
 
 def validate_demographics(age=None, sex=None, weight=None, height=None) -> dict:
-    out = {"age_years": None, "sex": None, "weight_kg": None, "height_cm": None}
+    out: dict[str, float | str | None] = {"age_years": None, "sex": None, "weight_kg": None, "height_cm": None}
     if age is not None:
         out["age_years"] = check_number("age_years", age, "years")
     if sex is not None:
@@ -187,14 +187,17 @@ class Withdrawal:
     data_deleted_by: str | None = None
     deletion_reason: str | None = None
 
+    @classmethod
+    def from_row(cls, r) -> Withdrawal:
+        """From a ``withdrawals`` row."""
+        return cls(r["participant"], r["withdrawn_at"], r["reason"], r["operator"], r["slots_completed"], r["slots_cancelled"],
+                   bool(r["data_deleted"]), json.loads(r["deleted"]) if r["deleted"] else {},
+                   r["data_deleted_at"], r["data_deleted_by"], r["deletion_reason"])
+
 
 def withdrawal(study: Study, pid: str) -> Withdrawal | None:
     r = study.conn.execute("SELECT * FROM withdrawals WHERE participant=?", (pid,)).fetchone()
-    if r is None:
-        return None
-    return Withdrawal(r["participant"], r["withdrawn_at"], r["reason"], r["operator"], r["slots_completed"], r["slots_cancelled"],
-                      bool(r["data_deleted"]), json.loads(r["deleted"]) if r["deleted"] else {},
-                      r["data_deleted_at"], r["data_deleted_by"], r["deletion_reason"])
+    return None if r is None else Withdrawal.from_row(r)
 
 
 def require_active(study: Study, pid: str) -> None:

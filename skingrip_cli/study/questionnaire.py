@@ -134,7 +134,8 @@ def resolve_attempt(study: Study, pid: str, slot: int, attempt: int | None = Non
         "SELECT attempt, status FROM attempts WHERE participant=? AND slot=? ORDER BY attempt", (pid, slot)
     ).fetchall()
     if not rows:
-        raise StudyError(f"{pid} slot {slot} has no trial attempt yet; run it first (`skingrip run-trial --participant {pid} --slot {slot}`)")
+        raise StudyError(f"{pid} slot {slot} has no trial attempt yet; run it first "
+                         f"(`skingrip run-trial --participant {pid} --slot {slot}`)")
     if attempt is None:
         return rows[-1]["attempt"]
     if attempt not in {r["attempt"] for r in rows}:
@@ -318,7 +319,8 @@ def preference(study: Study, pid: str) -> PreferenceAnswer | None:
 
 def preference_answered(pid: str) -> StudyError:
     return StudyError(f"{pid} already answered the preference questionnaire; nothing was changed. Amend it with "
-                      f"`skingrip questionnaire amend --participant {pid} --final --prefer ...|--reasons ...|--free-text ... --reason TEXT`")
+                      f"`skingrip questionnaire amend --participant {pid} --final "
+                      "--prefer ...|--reasons ...|--free-text ... --reason TEXT`")
 
 
 def record_preference(
@@ -341,4 +343,6 @@ def record_preference(
             "INSERT INTO preferences (participant, preferred, reasons, free_text, answered_at, operator) VALUES (?,?,?,?,?,?)",
             (pid, pref, json.dumps(keys), text, now(), study.operator),
         )
-    return preference(study, pid)
+    answer = preference(study, pid)
+    assert answer is not None  # written above
+    return answer

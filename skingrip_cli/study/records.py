@@ -55,8 +55,9 @@ def require_reason(deviations: list[Deviation], reason: str | None) -> str | Non
     return reason if deviations else None
 
 
-def insert_deviations(conn, study: Study, deviations: list[Deviation], reason: str, attempt: int | None = None) -> None:
-    """Write the deviations (inside the caller's transaction)."""
+def insert_deviations(conn, study: Study, deviations: list[Deviation], reason: str | None, attempt: int | None = None) -> None:
+    """Write the deviations (inside the caller's transaction); ``reason`` is
+    :func:`require_reason`'s, None only when there are none."""
     at = now()
     conn.executemany(
         "INSERT INTO deviations (kind, participant, slot, attempt, detail, reason, operator, recorded_at) VALUES (?,?,?,?,?,?,?,?)",
@@ -86,7 +87,8 @@ def calibration_deviation(study: Study, pid: str, effector: str, limb: str | Non
     count (each limb's first calibration is planned)."""
     per_limb = study.protocol.calibrates_per_limb and limb is not None
     r = study.conn.execute(
-        "SELECT MIN(s.block), GROUP_CONCAT(DISTINCT a.slot) FROM attempts a JOIN schedule s ON s.participant=a.participant AND s.slot=a.slot"
+        "SELECT MIN(s.block), GROUP_CONCAT(DISTINCT a.slot) FROM attempts a"
+        " JOIN schedule s ON s.participant=a.participant AND s.slot=a.slot"
         " WHERE a.participant=? AND s.effector=?" + (" AND s.limb=?" if per_limb else ""),
         (pid, effector, limb) if per_limb else (pid, effector)).fetchone()
     if r[0] is None:

@@ -16,10 +16,10 @@ from skingrip_cli import __version__
 from skingrip_cli.errors import ConfigError, StudyError, UsageError
 from skingrip_cli.protocol import LoadedProtocol, Protocol, parse_protocol_text, sha256_text
 from skingrip_cli.randomization import check_seed, plan_schedule
-from skingrip_cli.study import audit, store
-
 from skingrip_cli.rig.registry import RIG_NAMES as RIGS
 from skingrip_cli.rig.registry import backend
+from skingrip_cli.study import audit, store
+
 STUDY_FILE = "study.yaml"
 DB_FILE = "study.sqlite"
 
@@ -129,7 +129,8 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
         tmp_yaml.write_text(_study_yaml(loaded, seed, rig, created_at), encoding="utf-8")
         if yaml.safe_load(tmp_yaml.read_text(encoding="utf-8")).get("protocol") != loaded.text.rstrip("\n") + "\n":
             raise UsageError(f"{loaded.path}: the protocol holds characters that cannot be frozen into study.yaml")
-        conn = audit.open_connection(root / DB_FILE, durable=not backend(rig).rehearsal, operator=(lambda: operator) if operator else audit.require_operator)
+        conn = audit.open_connection(root / DB_FILE, durable=not backend(rig).rehearsal,
+                                     operator=(lambda: operator) if operator else audit.require_operator)
         with conn:
             conn.execute("BEGIN")
             conn.executemany(

@@ -61,9 +61,8 @@ class VerifyReport:
 
 def verify_study(root: str | Path) -> VerifyReport:
     """Everything :mod:`skingrip_cli.study.verify` describes; never writes."""
-    from skingrip_cli.study.study import DB_FILE, STUDY_FILE
-
     from skingrip_cli.errors import StudyError
+    from skingrip_cli.study.study import DB_FILE, STUDY_FILE
 
     root = Path(root)
     if not (root / STUDY_FILE).is_file():

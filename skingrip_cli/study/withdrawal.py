@@ -123,7 +123,8 @@ def _withdraw_locked(study: Study, pid: str, reason: str, delete_data: bool, *, 
         conn.execute("BEGIN IMMEDIATE")
         conn.execute("PRAGMA defer_foreign_keys=ON")  # rows go table by table; the references hold again at commit
         if first:
-            done = conn.execute("SELECT COUNT(DISTINCT slot) FROM attempts WHERE participant=? AND status='completed'", (pid,)).fetchone()[0]
+            done = conn.execute("SELECT COUNT(DISTINCT slot) FROM attempts WHERE participant=? AND status='completed'",
+                                (pid,)).fetchone()[0]
             cancelled = conn.execute("UPDATE schedule SET cancelled_at=? WHERE participant=? AND cancelled_at IS NULL AND slot NOT IN ("
                                      " SELECT slot FROM attempts WHERE participant=? AND status='completed')", (at, pid, pid)).rowcount
             conn.execute("INSERT INTO withdrawals (participant, withdrawn_at, reason, operator, slots_completed, slots_cancelled)"
@@ -137,7 +138,9 @@ def _withdraw_locked(study: Study, pid: str, reason: str, delete_data: bool, *, 
     if delete_data:
         _delete_files(study, pid, files)
         conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")  # the deleted rows' old pages leave the WAL too
-    return withdrawal(study, pid)
+    out = withdrawal(study, pid)
+    assert out is not None  # written above
+    return out
 
 
 def _delete_rows(conn, pid: str) -> dict[str, int]:
@@ -155,5 +158,4 @@ def _delete_files(study: Study, pid: str, files: list[Path]) -> None:
 
 
 def withdrawals(study: Study) -> list[Withdrawal]:
-    ids = [r[0] for r in study.conn.execute("SELECT participant FROM withdrawals ORDER BY participant")]
-    return [withdrawal(study, pid) for pid in ids]
+    return [Withdrawal.from_row(r) for r in study.conn.execute("SELECT * FROM withdrawals ORDER BY participant")]
