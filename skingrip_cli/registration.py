@@ -78,16 +78,6 @@ class RegistrationSession:
     robot_profile: RobotProfile
 
 
-def limb_frame(reg, robot_profile):
-    """The :class:`~skingrip_cli.rig.stretch.LimbFrame` of a stored registration: with the tool
-    pointing down and its face on the top line at the start, the limb's axis lies the start
-    radius (and the tool's length) below the registered lift."""
-    from skingrip_cli.rig.stretch import LimbFrame
-
-    return LimbFrame(center_lift_m=reg.lift_m - reg.radius_m - robot_profile.tool_length_m, center_arm_m=reg.arm_m,
-                     radius_m=0.0, y_sign=reg.y_sign, base_x0_m=reg.base_x_m, direction_rad=reg.direction_rad)
-
-
 def joint_reading(rig) -> tuple[float, float, float]:
     """(base position, lift, arm) now: the Stretch adapter's own readings on the emulated and
     hardware rigs; on the sim rig the joints of the simulated pose in the true frame."""

@@ -53,7 +53,7 @@ def prepare_calibration(study: Study, pid: str, effector: str, limb: str | None 
     """Refuse unknown participants and effectors, a withdrawn participant, one without the consent
     the protocol requires, and unmeasured limbs (exit 2, nothing stored)."""
     from skingrip_cli.sim.setup import tool_margin
-    from skingrip_cli.study.records import require_consent
+    from skingrip_cli.study.participants import require_consent
 
     participants.require_active(study, pid)
     require_consent(study, pid)

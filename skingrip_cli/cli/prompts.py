@@ -70,9 +70,9 @@ def enrollment(study, given: dict, limbs_given: dict, ask: bool):
 
 
 def consent(study, date, form, ask: bool):
-    """The participant's consent (a ``records.Consent``) from --consent-date/--consent-form, else
+    """The participant's consent (a ``participants.Consent``) from --consent-date/--consent-form, else
     asked when ``ask`` (Enter: not given yet). None when not recorded."""
-    from skingrip_cli.study.records import check_consent
+    from skingrip_cli.study.participants import check_consent
 
     if date is not None:
         return check_consent(study, date, form)

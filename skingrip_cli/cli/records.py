@@ -58,16 +58,15 @@ def participant_consent(
 ):
     """Record a participant's informed consent after enrollment (refused once recorded)."""
     from skingrip_cli.errors import StudyError
-    from skingrip_cli.study import records
-    from skingrip_cli.study.participants import require_participant
+    from skingrip_cli.study.participants import check_consent, consent_of, record_consent, require_participant
     from skingrip_cli.study.study import open_study
 
     with open_study(study_dir(ctx, study)) as s:
         require_participant(s, participant_id)
-        consent = records.check_consent(s, date, form)
-        if records.consent_of(s, participant_id) is not None:
+        consent = check_consent(s, date, form)
+        if consent_of(s, participant_id) is not None:
             raise StudyError(f"{participant_id}'s consent is already recorded; nothing was changed")
-        records.record_consent(s, participant_id, consent)
+        record_consent(s, participant_id, consent)
     typer.echo(f"Recorded {participant_id}'s consent of {consent.date}" + (f" (form {consent.form})" if consent.form else "") + ".")
 
 

@@ -186,7 +186,7 @@ def session(
     from skingrip_cli.session import calibration_site_limb, next_step
     from skingrip_cli.study import attempts as A
     from skingrip_cli.study import participants as P
-    from skingrip_cli.study.records import require_consent
+    from skingrip_cli.study.participants import require_consent
     from skingrip_cli.study.study import open_study
     from skingrip_cli.trial.runner import run_trial
 

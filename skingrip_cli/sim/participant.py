@@ -39,7 +39,7 @@ def enroll_simulated(study, pid: str, seed: int | None = None):
     sp = simulated_participant(pid, participant_index(study, pid), study.seed if seed is None else seed, p.measurements.sections)
     import datetime
 
-    from skingrip_cli.study.records import check_consent
+    from skingrip_cli.study.participants import check_consent
 
     limbs = [P.validate_limb(study, limb, *sp.limbs[limb]) for limb in p.limbs]
     consent = check_consent(study, datetime.date.today().isoformat())  # the simulated participant consents on the day

@@ -1,7 +1,9 @@
-"""Enrollment: pseudonymous participants and their limb measurements (paper Section IV)."""
+"""Enrollment: pseudonymous participants, their consent and their limb measurements (paper
+Section IV)."""
 
 from __future__ import annotations
 
+import datetime as _dt
 import json
 import math
 from dataclasses import dataclass
@@ -120,7 +122,7 @@ def refuse_enrolled(study: Study, pid: str) -> None:
 
 
 def enroll(study: Study, pid: str, demographics: dict, limbs: list[LimbMeasurement], consent=None) -> None:
-    """Store a participant, their measurements and their consent (a ``records.Consent``, if
+    """Store a participant, their measurements and their consent (a :class:`Consent`, if
     given) in one transaction (all or nothing)."""
     check_participant_id(study, pid)
     refuse_enrolled(study, pid)
@@ -134,8 +136,6 @@ def enroll(study: Study, pid: str, demographics: dict, limbs: list[LimbMeasureme
         for m in limbs:
             _insert_limb(conn, pid, m)
         if consent is not None:
-            from skingrip_cli.study.records import record_consent
-
             record_consent(study, pid, consent, conn)
 
 
@@ -208,3 +208,47 @@ def require_active(study: Study, pid: str) -> None:
     if gone is not None:
         raise StudyError(f"participant {pid} withdrew on {gone.withdrawn_at[:10]} ({gone.reason}): "
                          "their remaining slots are cancelled; nothing was run")
+
+
+# ---------------------------------------------------------------- consent
+
+
+@dataclass(frozen=True)
+class Consent:
+    date: str
+    form: str | None
+
+
+def check_consent(study: Study, date, form=None) -> Consent:
+    """A consent date (YYYY-MM-DD, not in the future) and the form's version (the protocol's
+    ``consent.form_version`` by default; another version is refused)."""
+    try:
+        d = _dt.date.fromisoformat(str(date or "").strip())
+    except ValueError:
+        raise UsageError(f"consent date {date!r} is not a date YYYY-MM-DD") from None
+    if d > _dt.date.today():
+        raise UsageError(f"consent date {d} is in the future")
+    expected = study.protocol.consent.form_version
+    form = str(form).strip() if form is not None and str(form).strip() else expected
+    if expected is not None and form != expected:
+        raise UsageError(f"consent form {form!r} is not this protocol's form version {expected!r}")
+    return Consent(d.isoformat(), form)
+
+
+def record_consent(study: Study, pid: str, consent: Consent, conn=None) -> None:
+    """Store a participant's consent (``conn`` inside the enrollment's transaction)."""
+    c = conn or study.conn
+    c.execute("UPDATE participants SET consent_date=?, consent_form=?, consent_recorded_at=?, consent_operator=? WHERE id=?",
+              (consent.date, consent.form, now(), study.operator, pid))
+
+
+def consent_of(study: Study, pid: str) -> Consent | None:
+    r = study.conn.execute("SELECT consent_date, consent_form FROM participants WHERE id=?", (pid,)).fetchone()
+    return Consent(r[0], r[1]) if r is not None and r[0] else None
+
+
+def require_consent(study: Study, pid: str) -> None:
+    """When the protocol requires consent: refuse a participant without it (exit 2)."""
+    if study.protocol.consent.required and consent_of(study, pid) is None:
+        raise StudyError(f"{pid} has no recorded consent, which this protocol requires: record it with "
+                         f"`skingrip participant consent {pid} --date YYYY-MM-DD`")

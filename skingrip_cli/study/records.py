@@ -1,5 +1,5 @@
-"""The study's records beyond the measurements (issue 13): consent, notes, and protocol
-deviations with their reasons, among them the operator's choice of which attempt of a slot counts.
+"""The study's records beyond the measurements (issue 13): notes, and protocol deviations with
+their reasons, among them the operator's choice of which attempt of a slot counts.
 
 Deviations are found before anything is written (``trial_deviations``,
 ``calibration_deviation``) and refused without a reason (``require_reason``, exit 2); the
@@ -9,7 +9,6 @@ row names ``study.operator``. Nothing here prints or prompts.
 
 from __future__ import annotations
 
-import datetime as _dt
 from dataclasses import dataclass
 
 from skingrip_cli.errors import ReasonRequired, StudyError, UsageError
@@ -151,47 +150,3 @@ def add_note(study: Study, pid: str, text: str, *, slot: int | None = None, atte
     (conn or study.conn).execute(
         "INSERT INTO notes (participant, slot, attempt, attached_to, text, operator, created_at) VALUES (?,?,?,?,?,?,?)",
         (pid, slot, attempt, attached_to, t, study.operator, now()))
-
-
-# ---------------------------------------------------------------- consent
-
-
-@dataclass(frozen=True)
-class Consent:
-    date: str
-    form: str | None
-
-
-def check_consent(study: Study, date, form=None) -> Consent:
-    """A consent date (YYYY-MM-DD, not in the future) and the form's version (the protocol's
-    ``consent.form_version`` by default; another version is refused)."""
-    try:
-        d = _dt.date.fromisoformat(str(date or "").strip())
-    except ValueError:
-        raise UsageError(f"consent date {date!r} is not a date YYYY-MM-DD") from None
-    if d > _dt.date.today():
-        raise UsageError(f"consent date {d} is in the future")
-    expected = study.protocol.consent.form_version
-    form = str(form).strip() if form is not None and str(form).strip() else expected
-    if expected is not None and form != expected:
-        raise UsageError(f"consent form {form!r} is not this protocol's form version {expected!r}")
-    return Consent(d.isoformat(), form)
-
-
-def record_consent(study: Study, pid: str, consent: Consent, conn=None) -> None:
-    """Store a participant's consent (``conn`` inside the enrollment's transaction)."""
-    c = conn or study.conn
-    c.execute("UPDATE participants SET consent_date=?, consent_form=?, consent_recorded_at=?, consent_operator=? WHERE id=?",
-              (consent.date, consent.form, now(), study.operator, pid))
-
-
-def consent_of(study: Study, pid: str) -> Consent | None:
-    r = study.conn.execute("SELECT consent_date, consent_form FROM participants WHERE id=?", (pid,)).fetchone()
-    return Consent(r[0], r[1]) if r is not None and r[0] else None
-
-
-def require_consent(study: Study, pid: str) -> None:
-    """When the protocol requires consent: refuse a participant without it (exit 2)."""
-    if study.protocol.consent.required and consent_of(study, pid) is None:
-        raise StudyError(f"{pid} has no recorded consent, which this protocol requires: record it with "
-                         f"`skingrip participant consent {pid} --date YYYY-MM-DD`")

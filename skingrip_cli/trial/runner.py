@@ -99,7 +99,7 @@ def prepare(study: Study, pid: str, slot: int | None, reason: str | None = None,
     from skingrip_cli.study import records
 
     participants.require_active(study, pid)
-    records.require_consent(study, pid)
+    participants.require_consent(study, pid)
     slot = resolve_slot(study, pid, slot)
     row = A.slot_row(study, pid, slot)
     deviations = records.trial_deviations(study, pid, slot)
