@@ -99,7 +99,8 @@ def _samples(rng, attempt_id, eff, n, trajectories, rate_hz=10.0):
         r += [float(norm[i, e]) if e < n_el else None for e in range(8)]
         if eff == "skingrip":
             th = min(i / max(approach + closure, 1), 1.0) * 4.0
-            r += [th, th, 2048 + int(th * 651.9), 2048 - int(th * 651.9), 2048 + int(th * 640), 2048 - int(th * 640), 120.0 + 30 * th, 118.0 + 30 * th]
+            r += [th, th, 2048 + int(th * 651.9), 2048 - int(th * 651.9), 2048 + int(th * 640), 2048 - int(th * 640),
+                  120.0 + 30 * th, 118.0 + 30 * th]
         else:
             r += [None] * 8
         y = 0.004 * max(i - approach - closure, 0)
@@ -128,7 +129,8 @@ def make_fake_study(root, *, rig: str = "sim", ticks: int = 120, seed: int = 11,
         for index, pid in enumerate(ids, 1):
             sp = simulated_participant(pid, index, seed)
             demo = P.validate_demographics(sp.age_years, sp.sex, sp.weight_kg, sp.height_cm)
-            P.enroll(study, pid, demo, [P.validate_limb(study, limb, sp.limbs[limb][0], list(sp.limbs[limb][1])) for limb in ("arm", "leg")])
+            P.enroll(study, pid, demo,
+                     [P.validate_limb(study, limb, sp.limbs[limb][0], list(sp.limbs[limb][1])) for limb in ("arm", "leg")])
         conn = study.conn
         with conn:
             conn.execute("BEGIN")
@@ -147,7 +149,8 @@ def _fill(conn, study, fake, rng, ids, preferences, likert=True, scores=True, sl
                 th = {"s1": [round(float(x), 3) for x in rng.uniform(0.6, 0.9, 6)], "s2": 0.7, "s3": 0.68} if eff == "skingrip" \
                     else {"r": [round(float(x), 3) for x in rng.uniform(0.5, 0.8, 6)]}
                 cur = conn.execute(
-                    "INSERT INTO calibrations (participant, effector, version, created_at, rig, method, c_min, c_max, noise, thresholds, note) "
+                    "INSERT INTO calibrations (participant, effector, version, created_at, rig, method, c_min, c_max, noise, "
+                    "thresholds, note) "
                     "VALUES (?,?,?,?,?,?,?,?,?,?,?)",
                     (pid, eff, v, now(), fake.rig if fake.rig != "hardware" else "hardware", "auto" if fake.rig == "sim" else "operator",
                      json.dumps([200.0 + i for i in range(n)]), json.dumps([700.0 + i for i in range(n)]), json.dumps([2.5] * n),
@@ -167,9 +170,11 @@ def _fill(conn, study, fake, rng, ids, preferences, likert=True, scores=True, sl
                 rigs.append("sim")
             for k, (status, rig) in enumerate(zip(statuses, rigs), 1):
                 n = fake.ticks if status == "completed" else max(fake.ticks * 2 // 5, 5)
-                reason = {"aborted": "tight_contact: electrode 3 above 1.05 for 1.6 s", "interrupted": "process died (pid 4242)"}.get(status)
+                reason = {"aborted": "tight_contact: electrode 3 above 1.05 for 1.6 s",
+                          "interrupted": "process died (pid 4242)"}.get(status)
                 cur = conn.execute(
-                    "INSERT INTO attempts (participant, slot, attempt, rig, status, abort_reason, started_at, ended_at, duration_s, calibration_id, pid, hostname) "
+                    "INSERT INTO attempts (participant, slot, attempt, rig, status, abort_reason, started_at, ended_at, duration_s, "
+                    "calibration_id, pid, hostname) "
                     "VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
                     (pid, slot, k, rig, status, reason, now(), now(), n / 10.0, cal_ids[(pid, eff)], 4242, "bench"),
                 )
@@ -196,13 +201,16 @@ def _fill(conn, study, fake, rng, ids, preferences, likert=True, scores=True, sl
                         pct = 5.0
                     before = float(rng.uniform(900, 1500))
                     after = before * (1 - pct / 100)
-                    conn.execute("INSERT INTO cleaning_scores (participant, slot, attempt, view, source, area_before, area_after, percent, scored_at) VALUES (?,?,?,?,?,?,?,?,?)",
+                    conn.execute("INSERT INTO cleaning_scores (participant, slot, attempt, view, source, area_before, area_after, percent,"
+                                 " scored_at) VALUES (?,?,?,?,?,?,?,?,?)",
                                  (pid, slot, k, view, "simulator", before, after, (before - after) / before * 100, now()))
-                    if (pid in fake_operator_all() or ((pid, slot) in OPERATOR_TOP_ONLY and view == "top")) and status == "completed" and not rehearsal_extra:
+                    if ((pid in fake_operator_all() or ((pid, slot) in OPERATOR_TOP_ONLY and view == "top"))
+                            and status == "completed" and not rehearsal_extra):
                         ob = float(rng.uniform(900, 1500))
                         op = float(np.clip(pct + rng.normal(0, 3), 0, 100))
                         oa = ob * (1 - op / 100)
-                        conn.execute("INSERT INTO cleaning_scores (participant, slot, attempt, view, source, area_before, area_after, percent, scored_at) VALUES (?,?,?,?,?,?,?,?,?)",
+                        conn.execute("INSERT INTO cleaning_scores (participant, slot, attempt, view, source, area_before, area_after,"
+                                     " percent, scored_at) VALUES (?,?,?,?,?,?,?,?,?)",
                                      (pid, slot, k, view, "typed", ob, oa, (ob - oa) / ob * 100, now()))
                 # Likert
                 for item in (("safety", "comfort", "cleaning_area", "reasonable_time") if likert else ()):
@@ -211,7 +219,8 @@ def _fill(conn, study, fake, rng, ids, preferences, likert=True, scores=True, sl
                     else:
                         value = _likert_value(rng, eff, item, limb)
                     skipped = (pid, slot, item) in SKIPS and status == "completed" and k == len(statuses)
-                    conn.execute("INSERT INTO likert (participant, slot, attempt, item, response, skipped, answered_at) VALUES (?,?,?,?,?,?,?)",
+                    conn.execute("INSERT INTO likert (participant, slot, attempt, item, response, skipped, answered_at)"
+                                 " VALUES (?,?,?,?,?,?,?)",
                                  (pid, slot, k, item, None if skipped else value, 1 if skipped else 0, now()))
     conn.executemany(f"INSERT INTO samples ({', '.join(SAMPLE_COLS)}) VALUES ({', '.join('?' * len(SAMPLE_COLS))})", sample_rows)
     if preferences:

@@ -122,7 +122,8 @@ def test_skipped_answers_drop_their_pair(shared):
 def test_likert_descriptives_recomputed(shared):
     fake, out, summary = shared
     keys = counted_keys_from_trials(read_csv(out / "trials.csv"), "sim", out)
-    likert = [r for r in read_csv(out / "likert.csv") if (r["participant"], int(r["slot"]), int(r["attempt"])) in keys and r["skipped"] == "false"]
+    likert = [r for r in read_csv(out / "likert.csv")
+              if (r["participant"], int(r["slot"]), int(r["attempt"])) in keys and r["skipped"] == "false"]
     for item in ITEMS:
         for eff in ("skingrip", "baseline"):
             for limb in ("arm", "leg", "all"):
@@ -151,7 +152,8 @@ def test_cleaning_means_recomputed(shared):
             for v in ("top", "side", "bottom"):
                 vals = [float(t[f"cleaning_{v}"]) for t in rows if t[f"cleaning_{v}"] != ""]
                 cell = summary["cleaning"]["by_view"][eff][limb][v]
-                assert cell["n"] == len(vals) and math.isclose(cell["mean"], np.mean(vals)) and math.isclose(cell["sd"], np.std(vals, ddof=1))
+                assert cell["n"] == len(vals) and math.isclose(cell["mean"], np.mean(vals))
+                assert math.isclose(cell["sd"], np.std(vals, ddof=1))
             allv = [float(t["cleaning_mean"]) for t in rows if t["cleaning_complete"] == "true"]
             assert math.isclose(summary["cleaning"]["by_view"][eff][limb]["all_views"]["mean"], np.mean(allv))
             assert summary["cleaning"]["by_view"][eff][limb]["incomplete_trials"] == sum(
@@ -308,7 +310,7 @@ def test_the_box_plot_and_summary_say_too_few_pairs(tmp_path):
     for _ in run_demo(out=tmp_path / "d", participants=1):
         pass
     summary = json.loads((tmp_path / "d" / "export" / "summary" / "summary.json").read_text())
-    for item, t in summary["likert"]["tests"].items():
+    for t in summary["likert"]["tests"].values():
         assert t["participants"]["n_pairs"] == 1 and t["participants"]["p"] is None
         assert t["participants"]["note"].startswith("too few pairs")
         assert t["trials"]["p"] is None and t["trials"]["n_pairs"] == 4

@@ -177,11 +177,14 @@ def test_verify_passes_on_the_demo_study(cli, demo_study):
 
 TAMPERS = {
     "a samples row changed": (["UPDATE samples SET raw_1 = raw_1 + 1 WHERE tick = 5"], "samples", '"tick"', "changed outside the tool"),
-    "a likert row changed": (["UPDATE likert SET response = 1 WHERE item = 'safety' AND slot = 1"], "likert", '["P01",1,1,"safety"]', "changed outside the tool"),
+    "a likert row changed": (["UPDATE likert SET response = 1 WHERE item = 'safety' AND slot = 1"], "likert", '["P01",1,1,"safety"]',
+                             "changed outside the tool"),
     "an attempts row deleted": (["DELETE FROM attempts WHERE slot = 2"], "attempts", None, "outside the tool"),
     "a row inserted": (["INSERT INTO events (at, kind) VALUES ('2026-01-01', 'forged')"], "events", None, "inserted outside the tool"),
-    "an audit row changed": (["DROP TRIGGER audit_no_update", "UPDATE audit SET operator = 'mallory' WHERE seq = 2"], "audit", "2", "chain broken at audit row 2"),
-    "an audit row deleted": (["DROP TRIGGER audit_no_delete", "DELETE FROM audit WHERE seq = 3"], "audit", "3", "chain broken at audit row 3"),
+    "an audit row changed": (["DROP TRIGGER audit_no_update", "UPDATE audit SET operator = 'mallory' WHERE seq = 2"], "audit", "2",
+                             "chain broken at audit row 2"),
+    "an audit row deleted": (["DROP TRIGGER audit_no_delete", "DELETE FROM audit WHERE seq = 3"], "audit", "3",
+                             "chain broken at audit row 3"),
     "triggers dropped, then a likert row changed": (
         ["DROP TRIGGER audit_j_likert_update", "UPDATE likert SET response = 2 WHERE item = 'comfort' AND slot = 1"],
         "likert", '["P01",1,1,"comfort"]', "changed outside the tool"),

@@ -174,7 +174,8 @@ def test_a_hung_stream_fails_within_the_open_timeout():
     url = f"http://127.0.0.1:{listener.getsockname()[1]}/video.mjpg"
     try:
         t = time.monotonic()
-        with pytest.raises(CameraError, match=r"^camera top \(http://127\.0\.0\.1:\d+/video\.mjpg\): the stream does not open \(nothing within 1 s\)"):
+        with pytest.raises(CameraError, match=r"^camera top \(http://127\.0\.0\.1:\d+/video\.mjpg\): "
+                                              r"the stream does not open \(nothing within 1 s\)"):
             open_capture(url, view="top", open_timeout_ms=1000)
         took = time.monotonic() - t
     finally:

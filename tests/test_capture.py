@@ -78,7 +78,7 @@ def test_a_sim_trial_captured_before_and_after_is_scored_from_its_masks(sim_stud
         rows = s.conn.execute("SELECT view, area_before, area_after, percent, mask_before, mask_after FROM cleaning_scores"
                               " WHERE source='automatic' ORDER BY view").fetchall()
         assert len(rows) == 3
-        for view, ab, aa, pct, mb, ma in rows:
+        for _view, ab, aa, pct, mb, ma in rows:
             m_b, m_a = IS.load_mask(s, IS.get_mask(s, mb)), IS.load_mask(s, IS.get_mask(s, ma))
             assert (m_b.sum(), m_a.sum()) == (ab, aa)  # the areas are the masks' pixels
             assert pct == pytest.approx((ab - aa) / ab * 100)

@@ -80,7 +80,8 @@ def test_set_then_show_round_trip(hw, exe, ports):
     assert doc["effectors"]["baseline"]["capacitance_source"] == "profile"  # untouched
 
     # baseline: capacitance only; a later change of one skingrip port keeps the other
-    assert exe("--study", hw, "devices", "set", "--effector", "baseline", "--capacitance-port", "/dev/serial/by-id/usb-Teensyduino-if00").code == 0
+    assert exe("--study", hw, "devices", "set", "--effector", "baseline",
+               "--capacitance-port", "/dev/serial/by-id/usb-Teensyduino-if00").code == 0
     new_cap = str(hw.parent / "by-id" / "usb-1a86_other-if00-port0")
     assert exe("--study", hw, "devices", "set", "--capacitance-port", new_cap).code == 0
     doc = show(exe, hw)

@@ -19,8 +19,8 @@ from skingrip_cli.errors import UsageError
 from skingrip_cli.export import export_study
 from skingrip_cli.study.study import open_study
 
-TABLES = ["participants", "trials", "likert", "preferences", "calibrations", "registrations", "events", "cleaning_scores", "images", "masks",
-          "withdrawals", "incidents", "amendments", "deviations", "notes"]
+TABLES = ["participants", "trials", "likert", "preferences", "calibrations", "registrations", "events", "cleaning_scores", "images",
+          "masks", "withdrawals", "incidents", "amendments", "deviations", "notes"]
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +96,8 @@ def test_trials_one_row_per_attempt(shared):
     assert by[("P04", 1, 1)]["calibration_version"] in ("1", "2")
     for t in trials:
         assert int(t["n_samples"]) == next(a["ticks"] for a in fake.attempts
-                                           if (a["participant"], a["slot"], a["attempt"]) == (t["participant"], int(t["slot"]), int(t["attempt"])))
+                                           if (a["participant"], a["slot"], a["attempt"])
+                                           == (t["participant"], int(t["slot"]), int(t["attempt"])))
 
 
 def test_cleaning_recomputed_from_scores_and_source_rule(shared):
@@ -342,7 +343,8 @@ def test_a_partly_scored_trial_is_incomplete_and_left_out_of_the_all_views_mean(
         record_score(s, "P01", 1, None, "top", 1000, 100)
         record_score(s, "P01", 1, None, "side", 1000, 120)
         export_study(s, tmp_path / "out", plots=False)
-    t = next(r for r in read_csv(tmp_path / "out" / "trials.csv") if r["participant"] == "P01" and r["slot"] == "1" and r["counted"] == "true")
+    t = next(r for r in read_csv(tmp_path / "out" / "trials.csv")
+             if r["participant"] == "P01" and r["slot"] == "1" and r["counted"] == "true")
     assert (t["cleaning_top"], t["cleaning_side"], t["cleaning_bottom"]) == ("90.0", "88.0", "")
     assert t["cleaning_mean"] == "" and t["cleaning_complete"] == "false"
     summary = json.loads((tmp_path / "out" / "summary" / "summary.json").read_text())

@@ -148,7 +148,8 @@ def test_review_page_tools_save_and_second_reviewer(istudy, browser):
             assert m3[210, 265] and not m3[30, 100] and m3[30, 170] and not m3[200, 40]
             expected = ma.cream_px - capsule(60) + 70 * 40
             assert abs(v3.cream_px - expected) < 250, (v3.cream_px, expected)
-            pct = s.conn.execute("SELECT percent FROM cleaning_scores WHERE source='reviewed' AND reviewer='alice' AND view='top'").fetchone()[0]
+            pct = s.conn.execute("SELECT percent FROM cleaning_scores"
+                                 " WHERE source='reviewed' AND reviewer='alice' AND view='top'").fetchone()[0]
             assert pct == pytest.approx((mb.cream_px - v3.cream_px) / mb.cream_px * 100)
             assert IS.load_mask(s, ma)[30, 100]  # version 2 is still there, unchanged
         page.keyboard.press("s")

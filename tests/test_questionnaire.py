@@ -259,7 +259,7 @@ def test_ask_preference(small):
         with pytest.raises(QuestionnaireStopped, match="nothing was stored"):
             ask_preference(s, "P02", input=inp, output=lines.append)
         assert Q.preference(s, "P02") is None
-    assert any("it cleaned off a larger surface area of my limb" in l for l in lines)
+    assert any("it cleaned off a larger surface area of my limb" in line for line in lines)
 
 
 # ---------------------------------------------------------------- CLI

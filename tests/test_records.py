@@ -105,7 +105,8 @@ def test_a_completed_slot_again_needs_a_reason_and_the_first_answers_still_count
     summary = json.loads((out / "summary" / "summary.json").read_text())
     assert summary["selection"]["slots_counted"] == 1
     deviations = read_csv(out / "deviations.csv")
-    assert [(d["kind"], d["attempt"], d["reason"]) for d in deviations] == [("repeat_completed_slot", "2", "washcloth slipped off the tool")]
+    assert [(d["kind"], d["attempt"], d["reason"]) for d in deviations] == [
+        ("repeat_completed_slot", "2", "washcloth slipped off the tool")]
     assert json.loads((out / "deviations.json").read_text())["kind"]["Levels"]["repeat_completed_slot"]
     notes = read_csv(out / "notes.csv")
     assert [(n["slot"], n["attempt"], n["attached_to"], n["text"]) for n in notes] == [("1", "2", "trial", "second run after reattaching")]
@@ -290,7 +291,8 @@ def test_consent_required_refuses_trials_until_recorded(consent_study, cli):
     r = cli("--study", root, "run-trial", "--participant", "P01", "--auto", "--no-images")
     assert r.code == 2 and "consent" in r.err and db_rows(root, "SELECT COUNT(*) FROM attempts")[0][0] == 0
     assert cli("--study", root, "participant", "consent", "P01", "--date", "2026-13-01").code == 2
-    assert cli("--study", root, "participant", "consent", "P01", "--date", "2026-01-02", "--form", "v0.9").code == 2  # not the protocol's form
+    # not the protocol's form
+    assert cli("--study", root, "participant", "consent", "P01", "--date", "2026-01-02", "--form", "v0.9").code == 2
     assert cli("--study", root, "participant", "consent", "P01", "--date", "2999-01-01").code == 2  # in the future
     r = cli("--study", root, "participant", "consent", "P01", "--date", "2026-01-02")
     assert r.code == 0, r.output

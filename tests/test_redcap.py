@@ -382,7 +382,8 @@ def test_round_trip_matches_the_csv_export(fake):
             key = next(r.key for r in PROTOCOL.preference.reasons if r.text == text)
             assert rec[f"preference_reasons___{code}"] == src[f"reason_{key}"]
         assert rec["preference_text"] == src["free_text"]
-    assert next(r for r in p.records if r["record_id"] == "P03" and not r["redcap_repeat_instrument"])["preference_text"] == "the fingers hugged my arm"
+    p03 = next(r for r in p.records if r["record_id"] == "P03" and not r["redcap_repeat_instrument"])
+    assert p03["preference_text"] == "the fingers hugged my arm"
 
 
 def test_only_the_counted_attempt_with_its_answers(fake):
@@ -399,8 +400,10 @@ def test_only_the_counted_attempt_with_its_answers(fake):
     for rec in rows:
         t = next(t for t in trials if t["participant"] == rec["record_id"] and t["slot"] == rec["trial_slot"])
         assert rec["trial_attempt"] == t["attempt"]
-        assert p.label("trial_effector", rec["trial_effector"]) == labels[t["effector"]] and p.label("trial_rig", rec["trial_rig"]) == t["rig"]
-        assert rec["trial_trajectories"] == t["trajectories"] and rec["trial_repetition"] == t["repetition"] and rec["trial_rehearsal"] == "1"
+        assert p.label("trial_effector", rec["trial_effector"]) == labels[t["effector"]]
+        assert p.label("trial_rig", rec["trial_rig"]) == t["rig"]
+        assert rec["trial_trajectories"] == t["trajectories"] and rec["trial_repetition"] == t["repetition"]
+        assert rec["trial_rehearsal"] == "1"
         for view in ("top", "side", "bottom"):
             assert float(rec[f"cleaning_{view}"]) == float(t[f"cleaning_{view}"])
             assert p.label(f"cleaning_{view}_src", rec[f"cleaning_{view}_src"]).split(":")[0] == t[f"cleaning_{view}_source"]

@@ -38,14 +38,16 @@ def run(capsys, *argv):
     return e.value.code, out.out, out.err
 
 
-@pytest.mark.parametrize("before, after, pct", [(100, 0, 100.0), (100, 100, 0.0), (1200, 300, 75.0), ("80.5", "8.05", 90.0), (3, 1, 200 / 3)])
+@pytest.mark.parametrize("before, after, pct",
+                         [(100, 0, 100.0), (100, 100, 0.0), (1200, 300, 75.0), ("80.5", "8.05", 90.0), (3, 1, 200 / 3)])
 def test_percent_cleaned(before, after, pct):
     assert math.isclose(SC.percent_cleaned(before, after), pct, rel_tol=1e-12)
 
 
 @pytest.mark.parametrize(
     "before, after, message",
-    [(100, 120, r"the area after \(120\) is larger than the area before \(100\)"), (0, 0, "positive"), (-5, 0, "positive"), (100, -1, "must not be negative"),
+    [(100, 120, r"the area after \(120\) is larger than the area before \(100\)"), (0, 0, "positive"), (-5, 0, "positive"),
+     (100, -1, "must not be negative"),
      ("abc", 1, "not a number"), (100, "nan", "finite"), ("inf", 1, "finite"), (True, 0, "not an area")],
 )
 def test_percent_cleaned_refuses(before, after, message):
@@ -64,7 +66,8 @@ def test_record_score_keeps_sources_apart(small):
         assert SC.choose_by_view(SC.attempt_scores(s, "P01", 1, 1), views) == {"top": ("typed", 90.0)}
         assert SC.choose_by_view({"simulator": {"top": 1.0, "side": 2.0}, "automatic": {"side": 3.0}}, views) == {
             "top": ("simulator", 1.0), "side": ("automatic", 3.0)}
-        assert SC.choose_by_view({"typed": {"top": 5.0}, "reviewed": {"top": 6.0}, "imported": {"top": 7.0}}, views) == {"top": ("reviewed", 6.0)}
+        chosen = SC.choose_by_view({"typed": {"top": 5.0}, "reviewed": {"top": 6.0}, "imported": {"top": 7.0}}, views)
+        assert chosen == {"top": ("reviewed", 6.0)}
         assert SC.choose_by_view({}, views) == {}
     assert sorted(r[4] for r in score_rows(str(small.root))) == ["simulator", "typed"]
 

@@ -4,7 +4,6 @@ for every skin tone and view, plus the mask files, Dice/cleaning helpers and ``s
 from __future__ import annotations
 
 import json
-import statistics
 
 import cv2
 import numpy as np
@@ -50,7 +49,7 @@ def test_automatic_masks_match_the_truth_for_every_tone(results, tone):
     assert s.dice_median >= 0.95, s
     assert s.error_median <= 2.0, s
     assert s.error_worst <= 3.5, s
-    for _, v, rb, ra, sb, sa in results[tone]:
+    for _, v, rb, _ra, sb, _sa in results[tone]:
         assert dice(sb.limb, rb.limb) > 0.95, v  # the limb is found (against sheet and holder)
         assert dice(sb.cream, rb.cream) > 0.97, v  # a fully creamed limb: a large, easy mask
 

@@ -26,7 +26,8 @@ def test_init_writes_the_frozen_protocol_and_the_full_allocation(study):
     assert meta["protocol_sha256"] == sha256_text(SRC)
     assert meta["seed"] == 20250 and meta["rig"] == "sim"
     assert meta["protocol_source"] == str(STUDY_PROTOCOL)
-    rows = db_rows(study, "SELECT participant, slot, effector, limb, repetition, trajectories, block FROM schedule ORDER BY participant, slot")
+    rows = db_rows(study, "SELECT participant, slot, effector, limb, repetition, trajectories, block FROM schedule"
+                          " ORDER BY participant, slot")
     expected = [
         (s.participant, s.slot, s.effector, s.limb, s.repetition, json.dumps(list(s.trajectories)), s.block)
         for s in plan_schedule(load_protocol(STUDY_PROTOCOL).protocol, 20250)

@@ -83,7 +83,8 @@ def test_withdrawal_keeps_the_data_cancels_the_rest_and_refuses_more(pilot, cli,
     assert parts["P01"]["withdrawn"] == "true" and parts["P01"]["withdrawal_reason"] == "back pain, unrelated to the study"
     assert parts["P02"]["withdrawn"] == "false"
     trials = read_csv(out / "trials.csv")
-    assert [(t["participant"], t["status"], t["participant_withdrawn"], t["counted"]) for t in trials] == [("P01", "completed", "true", "false")]
+    assert [(t["participant"], t["status"], t["participant_withdrawn"], t["counted"]) for t in trials] == [
+        ("P01", "completed", "true", "false")]
     w = read_csv(out / "withdrawals.csv")
     assert [(x["participant"], x["slots_completed"], x["slots_cancelled"], x["data_deleted"]) for x in w] == [("P01", "1", "3", "false")]
     summary = json.loads((out / "summary" / "summary.json").read_text())
@@ -225,10 +226,15 @@ def test_flow_counts_from_the_plain_rows():
                    "slots": 2, "slots_cancelled": 0} for i in range(1, 7)]
     participants = [{"participant": p} for p in ("P01", "P02", "P03", "P04")]  # P05 withdrew with data deleted; P06 never enrolled
     withdrawals = [{"participant": "P04", "reason": "scheduling", "data_deleted": False, "rows_deleted": None},
-                   {"participant": "P05", "reason": "discomfort", "data_deleted": True, "rows_deleted": json.dumps({"attempts": 3, "files": 9})}]
-    t = lambda p, slot, att, status, kind=None: {"participant": p, "slot": slot, "attempt": att, "status": status, "abort_kind": kind}
+                   {"participant": "P05", "reason": "discomfort", "data_deleted": True,
+                    "rows_deleted": json.dumps({"attempts": 3, "files": 9})}]
+
+    def t(p, slot, att, status, kind=None):
+        return {"participant": p, "slot": slot, "attempt": att, "status": status, "abort_kind": kind}
+
     trials = [t("P01", 1, 1, "completed"), t("P01", 2, 1, "aborted", "safety"), t("P01", 2, 2, "completed"),
-              t("P02", 1, 1, "completed"), t("P02", 2, 1, "completed"), t("P03", 1, 1, "completed"), t("P03", 2, 1, "interrupted", "interrupted"),
+              t("P02", 1, 1, "completed"), t("P02", 2, 1, "completed"), t("P03", 1, 1, "completed"),
+              t("P03", 2, 1, "interrupted", "interrupted"),
               t("P04", 1, 1, "completed"), t("P04", 2, 1, "aborted", "operator")]
     counted = {("P01", 1, 1), ("P01", 2, 2), ("P02", 1, 1), ("P02", 2, 1), ("P03", 1, 1)}
     f = flow_counts(allocation, participants, withdrawals, trials, counted)
@@ -300,7 +306,8 @@ def test_the_end_of_a_session_offers_the_skipped_items_the_images_and_the_draft_
     child.expect(r"Reason for the amendment: ")
     child.sendline("the participant answered it after the break")
     offers = []
-    while child.expect([r"Slot (\d) attempt 1: no (before|after) image of the top, side, bottom views\. Take them now\? \[y = yes, n = no\] ",
+    while child.expect([r"Slot (\d) attempt 1: no (before|after) image of the top, side, bottom views\. "
+                        r"Take them now\? \[y = yes, n = no\] ",
                         r"Draft incident 1: safety stop: robot runstop pressed\. \[c = complete it, d = dismiss it, l = later\] "]) == 0:
         offers.append((int(child.match.group(1)), child.match.group(2)))
         child.sendline("n")  # later
@@ -324,7 +331,8 @@ def test_the_end_of_a_session_offers_the_skipped_items_the_images_and_the_draft_
     child.close()
     assert child.exitstatus == 0
     assert db_rows(fake.root, "SELECT id, status, severity, category, dismiss_reason FROM incidents ORDER BY id") == [
-        (1, "recorded", "moderate", "pinch", None), (2, "dismissed", None, None, "a loose cable, found before the trial touched the participant")]
+        (1, "recorded", "moderate", "pinch", None),
+        (2, "dismissed", None, None, "a loose cable, found before the trial touched the participant")]
     assert db_rows(fake.root, "SELECT response, skipped FROM likert WHERE participant='P03' AND slot=2 AND item='comfort'") == [(5, 0)]
 
 
@@ -342,7 +350,8 @@ def test_a_study_of_schema_4_is_upgraded_in_place(tmp_path):
     conn.execute("PRAGMA user_version=4")
     conn.execute("INSERT INTO schedule VALUES ('P01', 1, 'skingrip', 'arm', 1, '[1, 2]', 1)")
     conn.execute("INSERT INTO attempts (participant, slot, attempt, rig, status, abort_reason, started_at) VALUES"
-                 " ('P01', 1, 1, 'sim', 'aborted', 'operator abort (Ctrl-C)', 'x'), ('P01', 1, 2, 'sim', 'aborted', 'robot runstop pressed', 'y')")
+                 " ('P01', 1, 1, 'sim', 'aborted', 'operator abort (Ctrl-C)', 'x'),"
+                 " ('P01', 1, 2, 'sim', 'aborted', 'robot runstop pressed', 'y')")
     conn.commit()
     conn.close()
     new = store.connect(path)
@@ -366,7 +375,8 @@ def test_delete_data_at_a_terminal_asks_for_the_id(pilot):
     def withdraw(answer):
         child = pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(pilot), "participant", "withdraw", "P02",
                                                "--reason", "asked for it", "--delete-data"], encoding="utf-8", timeout=60)
-        child.expect(r"Delete every record of P02 \(.*participants 1.*\) and their image files, for good\? Type the participant ID to confirm: ")
+        child.expect(r"Delete every record of P02 \(.*participants 1.*\) and their image files, for good\? "
+                     r"Type the participant ID to confirm: ")
         child.sendline(answer)
         child.expect(pexpect.EOF)
         child.close()
@@ -374,7 +384,8 @@ def test_delete_data_at_a_terminal_asks_for_the_id(pilot):
 
     code, out = withdraw("yes")
     assert code == 2 and "not confirmed" in out
-    assert db_rows(pilot, "SELECT COUNT(*) FROM participants WHERE id='P02'") == [(1,)] and db_rows(pilot, "SELECT COUNT(*) FROM withdrawals") == [(0,)]
+    assert db_rows(pilot, "SELECT COUNT(*) FROM participants WHERE id='P02'") == [(1,)]
+    assert db_rows(pilot, "SELECT COUNT(*) FROM withdrawals") == [(0,)]
     code, out = withdraw("P02")
     assert code == 0 and "the withdrawal is kept as a tombstone" in out
     assert db_rows(pilot, "SELECT COUNT(*) FROM participants WHERE id='P02'") == [(0,)]
@@ -395,7 +406,8 @@ def test_the_end_of_a_session_takes_the_missing_images(pilot, cli):
                           encoding="utf-8", timeout=90, dimensions=(40, 200))
     taken = []
     while True:
-        i = child.expect([r"Slot (\d) attempt 1: no (before|after) image of the top, side, bottom views\. Take them now\? \[y = yes, n = no\] ",
+        i = child.expect([r"Slot (\d) attempt 1: no (before|after) image of the top, side, bottom views\. "
+                          r"Take them now\? \[y = yes, n = no\] ",
                           r"Keep these images\? \[r = retake them all, k = keep\] ",
                           r"P01: every slot completed; still open: 9 views without images or a score"])
         if i == 0:
