@@ -14,9 +14,9 @@ import time
 
 import pytest
 
-from skingrip_cli.study.schema import AUDIT_VERSION
 from conftest import GOOD_ENROLLMENT, PILOT_PROTOCOL, TEST_OPERATOR, db_rows, snapshot
 from safety_support import attempts, make_study, spawn
+from skingrip_cli.study.schema import AUDIT_VERSION
 
 OPERATOR_TABLES = ("calibrations", "attempts", "likert", "preferences", "cleaning_scores", "masks")
 

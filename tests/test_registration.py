@@ -9,8 +9,8 @@ import sys
 
 import pytest
 
-from skingrip_cli.rig.base import Pose
 from skingrip_cli.registration import register_auto
+from skingrip_cli.rig.base import Pose
 from skingrip_cli.study.registrations import latest_registration
 
 ARGS = ["--age", "40", "--sex", "f", "--weight", "70", "--height", "170", "--arm-length", "55", "--arm-diameters",

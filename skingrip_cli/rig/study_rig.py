@@ -49,8 +49,8 @@ def open_study_rig(study, profile, world, *, devices=None, registration=None, fr
     """The study's rig for ``profile``'s tool; the registration (if any) becomes the robot's limb
     frame (``frame`` overrides it: a provisional frame while registering)."""
     from skingrip_cli.profiles import load_robot_profile
-    from skingrip_cli.study.registrations import limb_frame
     from skingrip_cli.rig import registry
+    from skingrip_cli.study.registrations import limb_frame
 
     if frame is None and registration is not None:
         frame = limb_frame(registration, load_robot_profile())
