@@ -29,13 +29,14 @@ MAX_DEPTH = 64  # nesting deeper than this is no protocol or profile
 MAX_NODES = 100_000  # nodes after expanding aliases (a protocol has a few hundred): stops "billion laughs"
 
 
-def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Path, ctor, budget=None, active=None) -> Any:
+def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: str | Path, ctor, budget=None, active=None) -> Any:
     budget = budget if budget is not None else [MAX_NODES]
     active = active if active is not None else set()
     line = node.start_mark.line + 1
     budget[0] -= 1
     if budget[0] < 0:
-        raise ConfigError(source, [(line, dotted(path), f"the document is too large once its aliases are expanded (over {MAX_NODES} values)")])
+        raise ConfigError(source, [(line, dotted(path),
+                                    f"the document is too large once its aliases are expanded (over {MAX_NODES} values)")])
     if len(path) > MAX_DEPTH:
         raise ConfigError(source, [(line, dotted(path[:3]) + "...", f"nested deeper than {MAX_DEPTH} levels")])
     lines.setdefault(path, line)
@@ -54,7 +55,8 @@ def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Pa
                     shown = key_node.value if isinstance(key_node, yaml.ScalarNode) else "<key>"
                     if isinstance(key, bool):  # yes/no/on/off/true/false
                         raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path + (shown,)),
-                                                    f"keys must be text: quote {key_node.value!r}, which YAML reads as {str(key).lower()}")])
+                                                    f"keys must be text: quote {key_node.value!r}, "
+                                                    f"which YAML reads as {str(key).lower()}")])
                     if not isinstance(key, (str, int)):
                         raise ConfigError(source, [(key_node.start_mark.line + 1, dotted(path + (shown,)), "keys must be text")])
                     if key in out:
@@ -72,7 +74,8 @@ def _plain(node: yaml.Node, path: KeyPath, lines: dict[KeyPath, int], source: Pa
     except Exception as exc:  # PyYAML's constructors on values their explicit tag does not fit (!!int abc, !!float ''), 5000-digit ints
         shown = str(node.value) if len(str(node.value)) <= 30 else str(node.value)[:29] + "…"
         kind = str(node.tag).rsplit(":", 1)[-1]
-        raise ConfigError(source, [(line, dotted(path), f"invalid YAML value {shown!r}: not a valid {kind} ({type(exc).__name__})")]) from None
+        raise ConfigError(source, [(line, dotted(path),
+                                    f"invalid YAML value {shown!r}: not a valid {kind} ({type(exc).__name__})")]) from None
     if isinstance(value, str):
         try:
             value.encode("utf-8")
@@ -117,11 +120,12 @@ def parse(raw: bytes, source: str | Path) -> tuple[dict[str, Any], dict[KeyPath,
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
     except RecursionError:  # PyYAML composes nested collections recursively
-        raise ConfigError(source, [(None, "", f"invalid YAML: nested far too deeply (more than {MAX_DEPTH} levels is no protocol or profile)")]) from None
+        raise ConfigError(source, [(None, "", f"invalid YAML: nested far too deeply (more than {MAX_DEPTH} levels "
+                                              "is no protocol or profile)")]) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
-        line = mark.line + 1 if mark else None
-        raise ConfigError(source, [(line, "", f"invalid YAML: {exc.problem or exc.context}")]) from None
+        at = mark.line + 1 if mark else None
+        raise ConfigError(source, [(at, "", f"invalid YAML: {exc.problem or exc.context}")]) from None
     except yaml.reader.ReaderError as exc:  # a control character: no mark, only a position
         line = text[: exc.position].count("\n") + 1
         what = f"U+{exc.character:04X}" if isinstance(exc.character, int) else repr(exc.character)
