@@ -62,6 +62,11 @@ control:
       - [0.004, 0.0]
       - [0.0, -0.1]
 
+washcloth:                        # the simulator's washcloth (skingrip_cli/sim/washcloth.py; README "Simulated cleaning")
+  drape_m: 0.05                    # cloth dragged on the skin past the contact's two edges
+  drape_strength: 0.8              # its wiping strength there, share of the tool's contact strength
+  capacity_cm2: 2000              # cream load (cm2 at full cover) that halves what the cloth still takes up
+
 safety:
   tight_contact_norm: 1.05        # normalized reading that counts as pressing into the skin
   tight_contact_max_s: 1.5

@@ -179,6 +179,16 @@ class CalibrationLimits(_Strict):
         return self
 
 
+class Washcloth(_Strict):
+    """The simulator's washcloth and foam on the tool (skingrip_cli/sim/washcloth.py, README
+    "Simulated cleaning"). Omitted: the bare geometry wipes."""
+
+    drape_m: Annotated[float, Field(ge=0, le=0.2)] = 0.0  # cloth dragged on the skin past the contact's edges
+    drape_strength: Annotated[float, Field(ge=0, le=1)] = 0.0  # its wiping strength at the edge, share of the edge's
+    foam_press_m: Annotated[float, Field(gt=0, le=1)] | None = None  # foam compression at which its grip nears full; None: linear
+    capacity_cm2: Annotated[float, Field(gt=0)] | None = None  # cream load that halves what the cloth takes up; None: unlimited
+
+
 class Profile(_Strict):
     name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")]
     effector: Literal["skingrip", "baseline"]
@@ -188,6 +198,7 @@ class Profile(_Strict):
     control: Control
     safety: Safety = Safety()
     calibration: CalibrationLimits = CalibrationLimits()
+    washcloth: Washcloth | None = None
 
     @model_validator(mode="after")
     def _consistent(self):

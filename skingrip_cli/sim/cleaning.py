@@ -35,20 +35,30 @@ class CreamGrid:
     def new_pass(self) -> None:
         self.touched[:] = 0.0
 
-    def wipe(self, y: float, half_length: float, angles: np.ndarray, strength: np.ndarray) -> None:
+    def wipe(self, y: float, half_length: float, angles: np.ndarray, strength: np.ndarray, pickup: float = 1.0) -> float:
+        """Wipe the cells around ``y`` at ``angles`` with contact ``strength`` (0..1); a loaded
+        cloth picks up only the share ``pickup`` of what a clean one would. Returns the cream
+        removed, in cells at full cover."""
         if len(angles) == 0:
-            return
+            return 0.0
         lo = max(0, int((y - half_length) / self.dy))
         hi = min(self.ny, int(math.ceil((y + half_length) / self.dy)))
         if hi <= lo:
-            return
+            return 0.0
         k = np.mod(np.floor(angles / (2 * math.pi) * self.n_phi), self.n_phi).astype(int)
         s = np.zeros(self.n_phi)
         np.maximum.at(s, k, strength)
         rows = self.touched[lo:hi]
         gain = np.maximum(s[None, :] - rows, 0.0)
-        self.cream[lo:hi] *= 1.0 - PASS_REMOVAL * gain
+        block = self.cream[lo:hi]
+        removed = block * (PASS_REMOVAL * pickup) * gain
+        block -= removed
         np.maximum(rows, s[None, :], out=rows)
+        return float(removed.sum())
+
+    def cell_area_cm2(self, radius: float) -> float:
+        """Skin area of one cell on a limb of ``radius`` (m)."""
+        return self.dy * radius * 2 * math.pi / self.n_phi * 1e4
 
     def percent(self, view: str) -> float:
         w = self._view_w[view]

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from skingrip_cli.rig.base import MotorState, Pose
+from skingrip_cli.sim import washcloth
 from skingrip_cli.sim.capacitance import CapacitanceModel
 from skingrip_cli.sim.cleaning import CreamGrid
 from skingrip_cli.sim.limb import Drift, Limb
@@ -50,6 +51,7 @@ class World:
             self.geometry = BaselineGeometry()
             self.cap = CapacitanceModel(6, self.rng)
         self.cream = CreamGrid(self.limb.length, sections, cream_sections)
+        self.cloth_load = 0.0  # cm² of cream the washcloth holds: a fresh cloth every trial
         self.t = 0.0
         self.seq = 0
         self.pose = Pose(y=0.0, z=self.clearance_z())
@@ -126,8 +128,9 @@ class World:
             step = np.minimum(np.maximum(self.goal_theta - self.theta, -vmax * dt), vmax * dt)  # clip to ±vmax dt
             self.theta = self.theta + step
         if self.cleaning_on:
-            half, ang, strength = self.geometry.wipe(self.pose, self.theta, self.limb, self.t)
-            self.cream.wipe(self.pose.y, half, ang, strength)
+            wiped = self.geometry.wipe(self.pose, self.theta, self.limb, self.t)
+            self.cloth_load += washcloth.wipe(self.cream, self.profile.washcloth, self.pose, wiped,
+                                              float(self.limb.radius(self.pose.y)), self.cloth_load)
         self.t += dt
 
     def _move(self, dt: float) -> None:
@@ -162,6 +165,7 @@ class World:
 
     def reset_cream(self) -> None:
         self.cream.cream[:] = self.cream.initial
+        self.cloth_load = 0.0
         self.cream.new_pass()
 
     def new_pass(self) -> None:

@@ -1,0 +1,79 @@
+"""The washcloth on the tool: how it cleans beyond the tool's rigid geometry (issue 16).
+
+Three physically motivated mechanisms, each with its parameters in the profile's ``washcloth``
+section (:class:`skingrip_cli.profiles.Washcloth`); a profile without that section wipes exactly
+as the bare geometry says.
+
+* **Drape** (``drape_m``, ``drape_strength``): the washcloth is wrapped around the foam and is
+  wider than the tool's face (or longer than the fingers). Past the last point where the foam
+  touches the skin, the loose cloth is dragged along on the skin over ``drape_m`` of arc,
+  pressed only by its own weight and the tension the tool's contact puts on it: it wipes with
+  ``drape_strength`` × the tool's strongest contact strength, falling linearly to 0 at its end. The arc it covers is ``drape_m / r``
+  radians, so it reaches less far around a thicker limb.
+* **Foam compliance** (``foam_press_m``): the shape-memory foam under the cloth conforms to the
+  skin: a point of the tool within the foam's thickness (:data:`skingrip_cli.sim.tools.FOAM_M`)
+  of the skin still touches it, compressing the foam by ``c = FOAM_M - gap``. The cloth's grip
+  on the cream grows with the foam's pressure and saturates: it wipes
+  ``(1 - exp(-c / foam_press_m)) / (1 - exp(-FOAM_M / foam_press_m))`` of what full contact
+  does (full contact: the face on the skin, ``c = FOAM_M``). The geometry reports ``c / FOAM_M``
+  as its contact strength.
+* **Loading** (``capacity_cm2``): the cloth takes up the cream it wipes off. Loaded with
+  ``load`` (cm² of cream at full cover), it picks up a share ``1 / (1 + load / capacity_cm2)``
+  of what a clean cloth would; the rest is pushed over and left where it was. More cream under
+  the cloth (a longer limb, a wider band) loads it sooner. The cloth is fresh for every trial.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from skingrip_cli.sim.tools import FOAM_M
+
+
+def foam_strength(compression: np.ndarray, cloth) -> np.ndarray:
+    """Wiping strength 0..1 from the geometry's contact strength (the foam's compression as a share
+    of its thickness, 0..1)."""
+    if cloth.foam_press_m is None:
+        return compression
+    k = FOAM_M / cloth.foam_press_m
+    return (1.0 - np.exp(-k * compression)) / (1.0 - math.exp(-k))
+
+
+def drape(angles: np.ndarray, strength: np.ndarray, beta: float, radius: float, cloth, samples: int = 12):
+    """Extend a wipe (surface ``angles``, world frame, unwrapped around the tool's direction
+    ``beta``; ``strength`` 0..1) by the cloth dragged past its two edges."""
+    if len(angles) == 0 or cloth.drape_m <= 0.0 or cloth.drape_strength <= 0.0:
+        return angles, strength
+    rel = angles - beta
+    lo, hi = int(np.argmin(rel)), int(np.argmax(rel))
+    s = np.linspace(0.0, cloth.drape_m, samples + 1)[1:]
+    fall = cloth.drape_strength * (1.0 - s / cloth.drape_m)
+    arc = s / radius
+    ang = np.concatenate([angles, angles[lo] - arc, angles[hi] + arc])
+    grip = float(strength.max())
+    st = np.concatenate([strength, grip * fall, grip * fall])
+    return ang, st
+
+
+def pickup_share(load_cm2: float, cloth) -> float:
+    """Share of the cream under it that a cloth already holding ``load_cm2`` still takes up."""
+    if cloth.capacity_cm2 is None:
+        return 1.0
+    return 1.0 / (1.0 + load_cm2 / cloth.capacity_cm2)
+
+
+def wipe(cream, cloth, pose, wiped, radius: float, load_cm2: float) -> float:
+    """Wipe ``cream`` (a :class:`~skingrip_cli.sim.cleaning.CreamGrid`) with the tool's ``wiped``
+    (half length along the limb, surface angles, contact strength, from the geometry) at ``pose``
+    through ``cloth`` (a profile's washcloth, or None: the bare geometry), the cloth already
+    holding ``load_cm2``. Returns the cream it took up (cm² at full cover)."""
+    half, angles, strength = wiped
+    if cloth is None:
+        cream.wipe(pose.y, half, angles, strength)
+        return 0.0
+    strength = foam_strength(strength, cloth)
+    angles, strength = drape(angles, strength, pose.beta, radius, cloth)
+    cells = cream.wipe(pose.y, half, angles, strength, pickup_share(load_cm2, cloth))
+    return cells * cream.cell_area_cm2(radius)
