@@ -1,65 +1,65 @@
-"""How many times faster than real time whole simulated trials run in --fast mode.
+"""How many times faster than real time the whole simulated protocol runs in --fast mode.
 
-Runs every slot of a number of simulated participants on the sim rig (calibration excluded) and
-prints simulated trial seconds per wall second, overall and per effector (and per CPU second of
-this process, which other work on a shared machine disturbs less). ``--json`` prints one object.
+Runs every slot of a number of simulated participants on the sim rig, participants in parallel
+processes (:mod:`skingrip_cli.sim.parallel`, one per core unless ``--workers``), and prints
+simulated trial seconds per wall second: ``sim_realtime_factor`` over the wall time from handing
+the participants to a warm pool until the last one is back (their calibrations included),
+``trials_realtime_factor`` over the longest worker's time in trials alone. Also per CPU second
+of trials (what other work on a shared machine disturbs less) and per effector. ``--json``
+prints one object.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import tempfile
 import time
-from pathlib import Path
 
-from skingrip_cli.calibration.service import calibrate_auto
-from skingrip_cli.protocol import load_protocol
-from skingrip_cli.resources import protocol_path
-from skingrip_cli.sim.participant import enroll_simulated
-from skingrip_cli.study.study import init_study
-from skingrip_cli.trial.runner import run_trial
+from skingrip_cli.sim.parallel import default_workers, process_pool, simulate_protocol
 
 
-def measure(participants: int, seed: int = 20250) -> dict:
-    with tempfile.TemporaryDirectory() as tmp:
-        loaded = load_protocol(protocol_path("skingrip-study"))
-        study = init_study(Path(tmp) / "s", loaded, seed=seed)
-        sim = {"skingrip": 0.0, "baseline": 0.0}
-        wall = {"skingrip": 0.0, "baseline": 0.0}
-        cpu = 0.0
-        with study:
-            for k in range(1, participants + 1):
-                pid = f"P{k:02d}"
-                enroll_simulated(study, pid)
-                for e in ("skingrip", "baseline"):
-                    calibrate_auto(study, pid, e)
-                for _ in range(8):
-                    c0, t0 = time.process_time(), time.perf_counter()
-                    r = run_trial(study, pid, realtime=False)
-                    wall[r.effector] += time.perf_counter() - t0
-                    cpu += time.process_time() - c0
-                    sim[r.effector] += r.duration_s
-    total_sim, total_wall = sum(sim.values()), sum(wall.values())
+def _started(_: int) -> None:
+    time.sleep(0.2)  # long enough that every worker of the pool takes one
+
+
+def measure(participants: int, seed: int = 20250, workers: int | None = None) -> dict:
+    from skingrip_cli.protocol import load_protocol
+    from skingrip_cli.resources import protocol_path
+
+    workers = workers or default_workers()
+    pids = load_protocol(protocol_path("skingrip-study")).protocol.participants.ids()[:participants]
+    with process_pool(workers) as pool:
+        list(pool.map(_started, range(workers)))  # every worker spawned and the simulator imported
+        t0 = time.perf_counter()
+        runs = simulate_protocol("skingrip-study", seed, pids, pool)
+        wall = time.perf_counter() - t0
+    trials = [t for r in runs for t in r.trials]
+    sim = {e: sum(t.duration_s for t in trials if t.effector == e) for e in ("skingrip", "baseline")}
+    twall = {e: sum(t.wall_s for t in trials if t.effector == e) for e in ("skingrip", "baseline")}
+    per_worker = sum(t.wall_s for t in trials) / workers  # trials' wall time each worker carried, on average
+    total_sim, cpu = sum(sim.values()), sum(t.cpu_s for t in trials)
     return {
         "participants": participants,
-        "trials": participants * 8,
+        "workers": workers,
+        "trials": len(trials),
         "simulated_s": round(total_sim, 1),
-        "wall_s": round(total_wall, 3),
-        "sim_realtime_factor": round(total_sim / total_wall, 1),
+        "wall_s": round(wall, 3),
+        "sim_realtime_factor": round(total_sim / wall, 1),
+        "trials_realtime_factor": round(total_sim / per_worker, 1),
         "cpu_s": round(cpu, 3),
-        "sim_cpu_factor": round(total_sim / cpu, 1),  # per CPU second: what a busy machine takes away less
-        "skingrip_realtime_factor": round(sim["skingrip"] / wall["skingrip"], 1),
-        "baseline_realtime_factor": round(sim["baseline"] / wall["baseline"], 1),
+        "sim_cpu_factor": round(total_sim / cpu, 1),  # per CPU second of one process
+        "skingrip_realtime_factor": round(sim["skingrip"] / twall["skingrip"], 1),  # one process's view
+        "baseline_realtime_factor": round(sim["baseline"] / twall["baseline"], 1),
     }
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--participants", type=int, default=12)
+    ap.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    res = measure(args.participants)
+    res = measure(args.participants, workers=args.workers)
     if args.json:
         print(json.dumps(res))
     else:

@@ -33,11 +33,11 @@ def test_drape_cleans_past_the_tools_edges_and_less_far_around_a_thicker_limb():
     cloth = Washcloth(drape_m=0.08, drape_strength=0.6)
     bare, draped = _top_pass(0.039, BARE), _top_pass(0.039, cloth)
     assert draped["side"] > bare["side"] + 10 and draped["top"] >= bare["top"]
-    ang, st = washcloth.drape(np.array([-0.5, 0.0, 0.5]), np.array([0.2, 1.0, 0.2]), 0.0, 0.04, cloth)
+    ang, st = washcloth.drape(np.array([-0.5, 0.0, 0.5]), np.array([0.2, 1.0, 0.2]), 0.04, cloth)
     assert math.isclose(ang.max(), 0.5 + 0.08 / 0.04) and math.isclose(ang.min(), -ang.max())  # drape_m / r radians on
     assert st[3] == pytest.approx(0.6 * (1 - 1 / 12))  # from the strongest contact, falling along the cloth
-    thin = washcloth.drape(np.zeros(1), np.ones(1), 0.0, 0.03, cloth)[0].max()
-    thick = washcloth.drape(np.zeros(1), np.ones(1), 0.0, 0.05, cloth)[0].max()
+    thin = washcloth.drape(np.zeros(1), np.ones(1), 0.03, cloth)[0].max()
+    thick = washcloth.drape(np.zeros(1), np.ones(1), 0.05, cloth)[0].max()
     assert thin > thick  # the same cloth reaches a smaller angle around a thicker limb
 
 

@@ -41,20 +41,18 @@ def foam_strength(compression: np.ndarray, cloth) -> np.ndarray:
     return (1.0 - np.exp(-k * compression)) / (1.0 - math.exp(-k))
 
 
-def drape(angles: np.ndarray, strength: np.ndarray, beta: float, radius: float, cloth, samples: int = 12):
-    """Extend a wipe (surface ``angles``, world frame, unwrapped around the tool's direction
-    ``beta``; ``strength`` 0..1) by the cloth dragged past its two edges."""
+DRAPE_SAMPLES = np.arange(1, 13) / 12  # points along the dragged cloth, as shares of its length
+
+
+def drape(angles: np.ndarray, strength: np.ndarray, radius: float, cloth):
+    """Extend a wipe (surface ``angles``, world frame, unwrapped around the tool's direction;
+    ``strength`` 0..1) by the cloth dragged past its two edges on a limb of ``radius`` (m)."""
     if len(angles) == 0 or cloth.drape_m <= 0.0 or cloth.drape_strength <= 0.0:
         return angles, strength
-    rel = angles - beta
-    lo, hi = int(np.argmin(rel)), int(np.argmax(rel))
-    s = np.linspace(0.0, cloth.drape_m, samples + 1)[1:]
-    fall = cloth.drape_strength * (1.0 - s / cloth.drape_m)
-    arc = s / radius
-    ang = np.concatenate([angles, angles[lo] - arc, angles[hi] + arc])
-    grip = float(strength.max())
-    st = np.concatenate([strength, grip * fall, grip * fall])
-    return ang, st
+    arc = DRAPE_SAMPLES * (cloth.drape_m / radius)
+    fall = (cloth.drape_strength * float(strength.max())) * (1.0 - DRAPE_SAMPLES)
+    ang = np.concatenate((angles, angles[angles.argmin()] - arc, angles[angles.argmax()] + arc))
+    return ang, np.concatenate((strength, fall, fall))
 
 
 def pickup_share(load_cm2: float, cloth) -> float:
@@ -74,6 +72,6 @@ def wipe(cream, cloth, pose, wiped, radius: float, load_cm2: float) -> float:
         cream.wipe(pose.y, half, angles, strength)
         return 0.0
     strength = foam_strength(strength, cloth)
-    angles, strength = drape(angles, strength, pose.beta, radius, cloth)
+    angles, strength = drape(angles, strength, radius, cloth)
     cells = cream.wipe(pose.y, half, angles, strength, pickup_share(load_cm2, cloth))
     return cells * cream.cell_area_cm2(radius)
