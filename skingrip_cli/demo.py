@@ -57,20 +57,91 @@ def cleaning_table(study) -> dict:
     return out
 
 
-def run_demo(out: Path | None = None, participants: int | None = None, protocol: str = "skingrip-study", seed: int | None = None,
-             rig: str = "sim"):
+def participant_steps(study, pid: str):
+    """Everything the demo does with one participant, as progress events: enrollment, a
+    calibration per effector, every slot (with the before and after images and the answers),
+    the final preference."""
     from skingrip_cli.calibration.service import calibrate_auto
-    from skingrip_cli.export import export_study
     from skingrip_cli.imaging.capture import capture
-    from skingrip_cli.study.attempts import next_slot
     from skingrip_cli.sim.participant import answer_likert, answer_preference, enroll_simulated
+    from skingrip_cli.study.attempts import next_slot
     from skingrip_cli.trial.runner import run_trial
+
+    p = study.protocol
+    limbs = enroll_simulated(study, pid)
+    yield Event("enrolled", f"{pid}: enrolled (" + ", ".join(f"{m.limb} {m.length_cm:.1f} cm" for m in limbs) + ")")
+    for effector in p.effectors:
+        cal = calibrate_auto(study, pid, effector)
+        yield Event("calibrated", f"{pid}: {effector} calibrated (v{cal.version}, simulated participant)")
+    for _ in range(len(p.effectors) * len(p.limbs) * p.repetitions):
+        slot = next_slot(study, pid)
+        if p.cream.sections:
+            capture(study, pid, slot, "before")
+        result = run_trial(study, pid, slot, realtime=False)
+        if p.cream.sections:
+            capture(study, pid, slot, "after", attempt=result.attempt)
+        if result.status == "completed":
+            answer_likert(study, pid, result.slot, result.attempt, result.effector, result.cleaning)
+        yield Event("trial", f"{pid} slot {result.slot}: {result.effector} {result.limb} {result.status}", result)
+    answer_preference(study, pid)
+
+
+def _participant_in_copy(template: str, pid: str, operator: str, work: str) -> tuple[str, list[Event]]:
+    """A worker: ``pid``'s steps in a copy of the study's ``template`` (under ``work``); the copy's
+    directory and the events, for the parent to merge and show."""
+    import shutil
+
+    from skingrip_cli.study.study import open_study
+
+    copy = Path(work) / pid
+    shutil.copytree(template, copy)
+    study = open_study(copy)
+    study.operator = operator
+    with study:
+        events = list(participant_steps(study, pid))
+    return str(copy), events
+
+
+def _parallel_steps(study, pids: list[str], workers: int):
+    """The participants' steps in ``workers`` processes, each in a copy of the study as it is now,
+    merged back in participant order: the same study, id for id, as :func:`participant_steps` one
+    after the other."""
+    import shutil
+    import tempfile
+
+    from skingrip_cli.sim.parallel import process_pool
+    from skingrip_cli.study.merge import merge_copy
+
+    work = Path(tempfile.mkdtemp(prefix="skingrip-demo-"))
+    try:
+        template = work / "template"
+        study.close()  # nothing written yet: the directory is the study as created
+        shutil.copytree(study.root, template)
+        with process_pool(workers) as pool:
+            futures = [pool.submit(_participant_in_copy, str(template), pid, study.operator, str(work)) for pid in pids]
+            for future in futures:
+                copy, events = future.result()
+                merge_copy(study.conn, study.root, Path(copy), template)
+                shutil.rmtree(copy, ignore_errors=True)
+                yield from events
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def run_demo(out: Path | None = None, participants: int | None = None, protocol: str = "skingrip-study", seed: int | None = None,
+             rig: str = "sim", workers: int | None = None):
+    """The demo's events. ``workers``: processes to run the participants in (default one per core;
+    1: one after the other in this process; the emulated rig always runs them here)."""
+    from skingrip_cli.export import export_study
+    from skingrip_cli.sim.parallel import default_workers
 
     loaded = load_protocol(resources.protocol_path(protocol))
     ids = loaded.protocol.participants.ids()
     n = len(ids) if participants is None else participants
     if not 1 <= n <= len(ids):
         raise UsageError(f"--participants must be between 1 and {len(ids)} for this protocol")
+    if workers is not None and workers < 1:
+        raise UsageError("--workers must be at least 1")
     if out is None:
         out = Path.cwd() / f"skingrip-demo-{datetime.now():%Y%m%d-%H%M%S}"
     if seed is None:
@@ -85,24 +156,13 @@ def run_demo(out: Path | None = None, participants: int | None = None, protocol:
     p = loaded.protocol
     total = n * len(p.effectors) * len(p.limbs) * p.repetitions
     yield Event("created", f"Created study {out} on the {rig} rig (protocol {p.name!r}, seed {seed}).", out, total)
+    workers = min(workers or default_workers(), n) if rig == "sim" else 1
     with study:
-        for pid in ids[:n]:
-            limbs = enroll_simulated(study, pid)
-            yield Event("enrolled", f"{pid}: enrolled (" + ", ".join(f"{m.limb} {m.length_cm:.1f} cm" for m in limbs) + ")")
-            for effector in p.effectors:
-                cal = calibrate_auto(study, pid, effector)
-                yield Event("calibrated", f"{pid}: {effector} calibrated (v{cal.version}, simulated participant)")
-            for _ in range(len(p.effectors) * len(p.limbs) * p.repetitions):
-                slot = next_slot(study, pid)
-                if p.cream.sections:
-                    capture(study, pid, slot, "before")
-                result = run_trial(study, pid, slot, realtime=False)
-                if p.cream.sections:
-                    capture(study, pid, slot, "after", attempt=result.attempt)
-                if result.status == "completed":
-                    answer_likert(study, pid, result.slot, result.attempt, result.effector, result.cleaning)
-                yield Event("trial", f"{pid} slot {result.slot}: {result.effector} {result.limb} {result.status}", result)
-            answer_preference(study, pid)
+        if workers > 1:
+            yield from _parallel_steps(study, ids[:n], workers)
+        else:
+            for pid in ids[:n]:
+                yield from participant_steps(study, pid)
         yield Event("summary", "Simulated cleaning % (mean over completed trials) beside the paper", cleaning_table(study))
         exported = export_study(study, out / "export", "csv", plots=True)
         yield Event("export", f"Exported to {exported.out}: " + ", ".join(f"{k} {v}" for k, v in exported.tables.items())
