@@ -285,13 +285,14 @@ def demo(
     protocol: Annotated[str, typer.Option(help="Protocol file or shipped name.")] = "skingrip-study",
     seed: Annotated[Optional[int], typer.Option(help="Study seed (default: the protocol's).")] = None,
     rig: Annotated[str, typer.Option(help="sim (default), or emulated: the real drivers over emulated devices.")] = "sim",
+    workers: Annotated[Optional[int], typer.Option(help="Processes to run the participants in (default: one per core; sim rig only).")] = None,
 ):
     """Run a whole simulated study unattended (calibration, every trial, questionnaires, export,
     statistics) and show what it did beside the paper's results."""
     from skingrip_cli.cli import render
     from skingrip_cli.demo import run_demo
 
-    render.demo(run_demo(out=out, participants=participants, protocol=protocol, seed=seed, rig=rig))
+    render.demo(run_demo(out=out, participants=participants, protocol=protocol, seed=seed, rig=rig, workers=workers))
 
 
 # ---------------------------------------------------------------- commands in other modules
