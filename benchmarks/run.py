@@ -12,7 +12,9 @@
   (``CapSample.t``, stamped by the reader thread) to the motor goals having been written
   (``trace("goals")``), pooled over the 10 Hz and 100 Hz trials.
 * ``sim_realtime_factor``: simulated trial seconds per wall second, every slot of the paper's
-  protocol in ``--fast`` mode (``benchmarks/sim_speed.py``).
+  protocol in ``--fast`` mode, the participants in parallel processes, one per core
+  (``benchmarks/sim_speed.py``; the wall time runs from handing the participants to a warm pool
+  until the last is back, their calibrations included).
 * ``cli_help_ratio``: ``skingrip --help`` wall time over a minimal typer app's ``--help``,
   fresh processes, interleaved, median.
 * ``export_ratio``: ``skingrip export --no-plots`` of a demo study over a plain sqlite3 CSV

@@ -166,3 +166,22 @@ def snapshot(root: Path) -> dict[str, tuple[bytes, int]]:
         for p in sorted(root.rglob("*"))
         if p.is_file()
     }
+
+
+# ------------------------------------------------------------------ long tests must say why
+LONG_TEST_S = 30.0
+LONG_MARKERS = ("slow", "sim_study")  # pyproject.toml's markers: each says what makes its tests long
+_unmarked_long: list[tuple[str, float]] = []
+
+
+def pytest_runtest_logreport(report):
+    """Note each test whose run took over LONG_TEST_S without a marker that says why."""
+    if report.when == "call" and report.duration > LONG_TEST_S and not any(m in report.keywords for m in LONG_MARKERS):
+        _unmarked_long.append((report.nodeid, report.duration))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _unmarked_long:
+        terminalreporter.section(f"tests over {LONG_TEST_S:g} s without a marker that says why ({', '.join(LONG_MARKERS)})")
+        for nodeid, duration in _unmarked_long:
+            terminalreporter.write_line(f"{duration:7.1f}s {nodeid}")

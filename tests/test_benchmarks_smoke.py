@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parent.parent
 KEYS = (
     "loop_jitter_p99_ms_10hz",
@@ -21,6 +23,7 @@ KEYS = (
 )
 
 
+@pytest.mark.slow  # real-time trials on the emulated bench, a quick demo study and fresh CLI processes: about a minute
 def test_quick_benchmark_prints_every_figure():
     proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "run.py"), "--quick", "--json"],
                           capture_output=True, text=True, timeout=600, cwd=REPO)

@@ -101,6 +101,7 @@ def test_an_operator_abort_in_run_trial_ends_with_its_own_message_and_no_stray_l
     assert "ABORTED" in lines[0] and "interrupted" not in lines, r.err
 
 
+@pytest.mark.sim_study
 def test_demo_creates_a_study_with_three_enrolled_participants(tmp_path, exe):
     out = tmp_path / "demo"
     r = exe("demo", "--out", out, "--participants", "3")
@@ -119,6 +120,7 @@ def test_demo_creates_a_study_with_three_enrolled_participants(tmp_path, exe):
     assert json.loads(status.out)["enrolled"] == 3
 
 
+@pytest.mark.sim_study
 def test_demo_is_deterministic(tmp_path, cli):
     for name in ("a", "b"):
         assert cli("demo", "--out", tmp_path / name, "--participants", "2").code == 0
@@ -149,6 +151,7 @@ def test_demo_default_directory_is_made_in_the_current_directory(tmp_path, cli, 
     assert len(made) == 1 and (made[0] / "study.yaml").is_file()
 
 
+@pytest.mark.sim_study
 def test_the_library_never_prints(tmp_path, capsys):
     from skingrip_cli.demo import run_demo
     from skingrip_cli.profiles import load_profile

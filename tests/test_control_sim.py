@@ -212,6 +212,7 @@ def test_a_flipped_gain_makes_the_loop_fail(tmp_path, effector, path, index):
     study.close()
 
 
+@pytest.mark.sim_study
 def test_twelve_participants_skingrip_cleans_more(tmp_path):
     from skingrip_cli.demo import cleaning_table
 
