@@ -6,7 +6,7 @@ have each gained rows of their own (other participants in the study, one partici
 copy). :func:`merge_copy` inserts the copy's new rows into the study, table by table in
 foreign-key order, giving rows with an integer ``id`` the next ids the study would have given
 them (and every reference to them the same shift), updates rows both have whose content the copy
-changed, and copies the files it added (images, masks, ...). Merging participant copies in
+changed, and moves over the files it added (images, masks, ...). Merging participant copies in
 participant order reproduces the study a serial run would have built, id for id. The study's own
 audit log records the merge as the running command's changes; the copy's log is not merged.
 """
@@ -117,4 +117,4 @@ def _copy_files(root: Path, copy_root: Path) -> None:
         if path.is_dir() or rel.as_posix() in STUDY_FILES or (root / rel).exists():
             continue
         (root / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(path, root / rel)
+        shutil.move(path, root / rel)  # the copy is thrown away after the merge
