@@ -60,7 +60,7 @@ def likert_answers(items: list[str], exp: Experience, points: int, seed: int) ->
     centre = centres(exp, points)
     out = {}
     for item in items:
-        value = int(round(centre.get(item, (points + 1) / 2) + rng.normal(0.0, NOISE_SD)))
+        value = round(centre.get(item, (points + 1) / 2) + rng.normal(0.0, NOISE_SD))
         out[item] = int(min(points, max(1, value)))
     return out
 

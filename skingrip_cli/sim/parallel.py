@@ -9,6 +9,7 @@ the same whether one process ran them or several (``spawn``-safe: workers import
 
 from __future__ import annotations
 
+import importlib
 import os
 import tempfile
 import time
@@ -74,8 +75,8 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
 
 
 def _import_sim() -> None:
-    import skingrip_cli.calibration.service  # noqa: F401
-    import skingrip_cli.trial.runner  # noqa: F401
+    for name in ("skingrip_cli.calibration.service", "skingrip_cli.trial.runner"):
+        importlib.import_module(name)
 
 
 def simulate_protocol(protocol: str, seed: int, pids: list[str], executor: Executor | None = None) -> list[ParticipantRun]:
