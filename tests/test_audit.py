@@ -248,6 +248,7 @@ def test_backup_copies_verifies_and_is_logged(cli, demo_study, tmp_path):
     assert r.code == 2 and "not an empty directory" in r.err
 
 
+@pytest.mark.slow  # a whole trial in real time (about 35 s), the backup taken while it runs
 def test_backup_during_a_real_time_trial(cli, tmp_path):
     root = make_study(tmp_path / "study")
     p = spawn("--study", root, "run-trial", "--participant", "P01", "--next", "--realtime")
