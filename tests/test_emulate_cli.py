@@ -9,10 +9,9 @@ import sys
 import time
 
 import pytest
-import typer
 from typer.testing import CliRunner
 
-from skingrip_cli.cli.hardware import register
+from skingrip_cli.cli.app import app
 from skingrip_cli.rig.capboard import CapBoardReader
 from skingrip_cli.rig.dynamixel import DynamixelTendonMotors
 
@@ -43,10 +42,7 @@ def stop(proc, sig=signal.SIGINT):
     return proc.returncode, err
 
 
-def test_register_adds_both_commands():
-    app = typer.Typer()
-    register(app)
-    app.command("noop")(lambda: None)
+def test_the_root_registers_both_commands():
     names = {c.name for c in app.registered_commands}
     assert {"emulate", "doctor"} <= names
     out = CliRunner().invoke(app, ["emulate", "--help"])

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.app import StudyOpt, study_dir
+from skingrip_cli.cli.options import StudyOpt, study_dir
 
 
 def report_lines(report) -> list[str]:
@@ -108,8 +108,3 @@ def capture_cmd(
             typer.echo(f"Retake with `skingrip capture --participant {participant} --slot {slot} --when {report.phase} "
                        + " ".join(f"--view {v}" for v in report.failed) + "`.", err=True)
         raise typer.Exit(1)
-
-
-def register(app) -> None:
-    """Add ``capture`` to the skingrip app."""
-    app.command("capture")(capture_cmd)

@@ -1,5 +1,5 @@
 """``skingrip devices set|show``: the study's ports for each end effector and its cameras (one
-per view). Call :func:`register` with the root typer app.
+per view).
 
 Thin: parse, call one library function (:mod:`skingrip_cli.study.devices`), render.
 """
@@ -8,24 +8,11 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
-devices_app = typer.Typer(help="The study's serial ports for each end effector (instead of the profiles' defaults) and its cameras.",
-                          no_args_is_help=True)
-
-StudyOpt = Annotated[
-    Optional[Path],
-    typer.Option("--study", help="Study directory (else $SKINGRIP_STUDY, else the current directory).", show_default=False),
-]
-
-
-def _study_dir(ctx: typer.Context, study: Optional[Path]) -> Optional[Path]:
-    from skingrip_cli.cli.app import study_dir
-
-    return study_dir(ctx, study)
+from skingrip_cli.cli.options import JsonOpt, StudyOpt, study_dir
 
 
 def _describe(c) -> str:
@@ -65,7 +52,6 @@ def _describe_camera(c) -> str:
             f"{st.white_balance_k} K, focus {st.focus:g}; automatic modes off; version {c.version})")
 
 
-@devices_app.command("set")
 def devices_set(
     ctx: typer.Context,
     effector: Annotated[Optional[str], typer.Option("--effector", help="skingrip or baseline (default: the protocol's first effector).", show_default=False)] = None,
@@ -87,7 +73,7 @@ def devices_set(
     from skingrip_cli.study.study import open_study
 
     cameras, settings = _camera_args(camera, camera_size, camera_exposure, camera_white_balance, camera_focus)
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         c, cams = set_study_devices(s, effector, capacitance_port, motor_port, cameras, settings)
         if c is not None:
             typer.echo(f"{c.effector} devices of study {s.root}: {_describe(c)}")
@@ -102,10 +88,9 @@ def devices_set(
                 typer.echo(f"warning: no camera set for {', '.join(missing)} (--camera {missing[0]}=SOURCE)", err=True)
 
 
-@devices_app.command("show")
 def devices_show(
     ctx: typer.Context,
-    json_out: Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (stable; keys are only added).")] = False,
+    json_out: JsonOpt = False,
     study: StudyOpt = None,
 ):
     """Every effector of the protocol with its capacitance and motor ports, and where each came
@@ -113,7 +98,7 @@ def devices_show(
     from skingrip_cli.study.devices import devices_document
     from skingrip_cli.study.study import open_study
 
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         doc = devices_document(s)
         root, rig = s.root, s.rig
     if json_out:
@@ -141,8 +126,3 @@ def devices_show(
         else:
             c = CameraConfig(view, cam["source"], CameraSettings.from_dict(cam["settings"]), cam["version"], cam["set_at"])
             typer.echo(f"    {_describe_camera(c)}, set {cam['set_at']}")
-
-
-def register(app: typer.Typer) -> None:
-    """Add the ``devices`` group to ``app``."""
-    app.add_typer(devices_app, name="devices")

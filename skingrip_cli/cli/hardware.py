@@ -1,4 +1,4 @@
-"""``skingrip emulate`` and ``skingrip doctor``. Call :func:`register` with the root typer app.
+"""``skingrip emulate`` and ``skingrip doctor``.
 
 Thin: parse, call one library function, render. Library modules are imported inside the
 commands so ``skingrip --help`` stays fast (and never imports stretch_body).
@@ -15,6 +15,8 @@ from typing import Annotated, Optional
 
 import typer
 
+from skingrip_cli.cli.options import JsonOpt, study_dir
+
 
 class Effector(str, enum.Enum):
     skingrip = "skingrip"
@@ -22,7 +24,6 @@ class Effector(str, enum.Enum):
 
 
 EffectorOpt = Annotated[Effector, typer.Option("--effector", help="Which end effector's devices.")]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON.")]
 ProfileOpt = Annotated[
     Optional[str], typer.Option("--profile", help="Tool profile name or YAML file (default: the effector's).", show_default=False)
 ]
@@ -205,8 +206,6 @@ def doctor(
     from skingrip_cli.profiles import load_profile, load_robot_profile
     from skingrip_cli.study.study import STUDY_FILE, find_study_dir, open_study
 
-    from skingrip_cli.cli.app import study_dir
-
     study = study_dir(ctx, study)
     explicit = profile or capacitance_port or motor_port or robot_profile or effector != Effector.skingrip
     root = find_study_dir(study)
@@ -235,10 +234,4 @@ def doctor(
         from skingrip_cli.doctor import DoctorFailed
 
         raise DoctorFailed(checks)
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``emulate`` and ``doctor`` to ``app``."""
-    app.command("emulate")(emulate)
-    app.command("doctor")(doctor)
 

@@ -7,16 +7,12 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.app import JsonOpt, StudyOpt, participant_app, study_dir
-from skingrip_cli.cli.options import YesOpt, confirm_free_text
+from skingrip_cli.cli.options import JsonOpt, StudyOpt, YesOpt, confirm_free_text, study_dir
 from skingrip_cli.study.incidents import CATEGORIES, SEVERITIES
 
 SeverityOpt = Annotated[str, typer.Option("--severity", help=", ".join(SEVERITIES[:-1]) + " or " + SEVERITIES[-1] + ".")]
 CategoryOpt = Annotated[str, typer.Option("--category", help=", ".join(CATEGORIES) + ".")]
 IncidentId = Annotated[int, typer.Argument(metavar="ID", help="The incident's number (incident list).")]
-
-incident_app = typer.Typer(help="Incidents and adverse events: record, list, complete or dismiss the drafts of safety stops.",
-                           no_args_is_help=True)
 
 
 def _open(ctx, study):
@@ -25,7 +21,6 @@ def _open(ctx, study):
     return open_study(study_dir(ctx, study))
 
 
-@participant_app.command("withdraw")
 def participant_withdraw(
     ctx: typer.Context,
     participant_id: Annotated[str, typer.Argument(metavar="ID", help="The participant who withdraws.")],
@@ -67,7 +62,6 @@ def participant_withdraw(
     typer.echo(f"Withdrew {participant_id} after {w.slots_completed} completed slots: {w.slots_cancelled} slots cancelled; {kept}.")
 
 
-@incident_app.command("add")
 def incident_add(
     ctx: typer.Context,
     text: Annotated[str, typer.Argument(metavar="TEXT", help="What happened.")],
@@ -88,7 +82,6 @@ def incident_add(
                + f", {inc.severity} {inc.category}.")
 
 
-@incident_app.command("list")
 def incident_list(
     ctx: typer.Context,
     open_only: Annotated[bool, typer.Option("--open", help="Only the drafts still to complete or dismiss.")] = False,
@@ -108,7 +101,6 @@ def incident_list(
         render.incidents(rows)
 
 
-@incident_app.command("complete")
 def incident_complete(
     ctx: typer.Context,
     incident_id: IncidentId,
@@ -127,7 +119,6 @@ def incident_complete(
     typer.echo(f"Incident {inc.id} recorded: {inc.severity} {inc.category}.")
 
 
-@incident_app.command("dismiss")
 def incident_dismiss(
     ctx: typer.Context,
     incident_id: IncidentId,
@@ -142,7 +133,3 @@ def incident_dismiss(
     with _open(ctx, study) as s:
         inc = dismiss_incident(s, incident_id, reason)
     typer.echo(f"Incident {inc.id} dismissed: {inc.dismiss_reason}")
-
-
-def register(app: typer.Typer) -> None:
-    app.add_typer(incident_app, name="incident")

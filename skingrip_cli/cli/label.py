@@ -18,27 +18,15 @@ from typing import Annotated, Optional
 
 import typer
 
-label_app = typer.Typer(
-    help="skingrip label --reviewer NAME serves the review page of the study's cream masks until Ctrl-C; "
-         "label import brings in labelme/COCO labels; label agreement compares reviewers.",
-    invoke_without_command=True,
-    no_args_is_help=False,
-)
+from skingrip_cli.cli.options import JsonOpt, StudyOpt, study_dir
 
-StudyOpt = Annotated[
-    Optional[Path],
-    typer.Option("--study", help="Study directory (else $SKINGRIP_STUDY, else the current directory).", show_default=False),
-]
 ReviewerOpt = Annotated[
     Optional[str],
     typer.Option("--reviewer", help="Who reviews (else the operator: --operator, $SKINGRIP_OPERATOR).", show_default=False),
 ]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON.")]
 
 
 def _study_dir(ctx: typer.Context, study: Optional[Path]) -> Optional[Path]:
-    from skingrip_cli.cli.app import study_dir
-
     if study is not None:
         return study
     parent = ctx.parent if ctx.parent is not None and ctx.parent.command.name == "label" else None
@@ -59,7 +47,6 @@ def _reviewer(ctx: typer.Context, reviewer: Optional[str]) -> str:
     return name
 
 
-@label_app.callback()
 def label(
     ctx: typer.Context,
     reviewer: ReviewerOpt = None,
@@ -89,7 +76,6 @@ def label(
     typer.echo("review server stopped")
 
 
-@label_app.command("import")
 def label_import(
     ctx: typer.Context,
     path: Annotated[Path, typer.Argument(help="A labelme JSON file, a directory of them, or a COCO JSON file (CVAT's export).")],
@@ -123,7 +109,6 @@ def _fmt(x, spec=".3f") -> str:
     return "-" if x is None else format(x, spec)
 
 
-@label_app.command("agreement")
 def label_agreement(ctx: typer.Context, json_out: JsonOpt = False, study: StudyOpt = None):
     """Agreement of the masks: Dice per image (median, min) and ICC(2,1) of the cleaning % between
     every two reviewers and between the automatic masks and each reviewer."""
@@ -145,8 +130,3 @@ def label_agreement(ctx: typer.Context, json_out: JsonOpt = False, study: StudyO
         icc = _fmt(i["value"]) if i["value"] is not None else f"- ({i['note']})"
         typer.echo(f"{p['a']} vs {p['b']}: Dice median {_fmt(d['median'])} min {_fmt(d['min'])} over {d['n']} images; "
                    f"ICC(2,1) {icc} over {i['n']} views")
-
-
-def register(app) -> None:
-    """Add ``label`` (serve), ``label import`` and ``label agreement`` to the skingrip app."""
-    app.add_typer(label_app, name="label")

@@ -1,17 +1,43 @@
-"""Options and checks the commands that take free text share: the pseudonymity confirmation
-(``--yes``), a deviation's or an amendment's ``--reason``, and an operator's ``--note``."""
+"""The options the commands share (``--study``, ``--json``, ``--participant``, the pseudonymity
+confirmation ``--yes``, a deviation's or an amendment's ``--reason``, an operator's ``--note``,
+the enrollment's measurements) and the checks of the free text they take."""
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
+StudyOpt = Annotated[
+    Optional[Path],
+    typer.Option("--study", help="Study directory (else $SKINGRIP_STUDY, else the current directory).", show_default=False),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (stable; see README).")]
+ParticipantOpt = Annotated[str, typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)]
 YesOpt = Annotated[bool, typer.Option("--yes", help="Store free text even if it looks like a name, e-mail or phone number "
                                                     "(without a terminal such text is refused otherwise).")]
 ReasonOpt = Annotated[Optional[str], typer.Option("--reason", help="Why (recorded with the amendment or deviation).", show_default=False)]
 NoteOpt = Annotated[Optional[str], typer.Option("--note", help="An operator's note stored with this record.", show_default=False)]
+
+# demographics and limb measurements (participant add, participant amend)
+AgeOpt = Annotated[Optional[str], typer.Option(help="Age, years.")]
+SexOpt = Annotated[Optional[str], typer.Option(help="female, male, other or undisclosed.")]
+WeightOpt = Annotated[Optional[str], typer.Option(help="Weight, kg.")]
+HeightOpt = Annotated[Optional[str], typer.Option(help="Height, cm.")]
+ArmLengthOpt = Annotated[Optional[str], typer.Option(help="Arm length wrist to shoulder, cm.")]
+ArmDiametersOpt = Annotated[Optional[str], typer.Option(help="Five section diameters wrist to shoulder, cm: d1,..,d5.")]
+LegLengthOpt = Annotated[Optional[str], typer.Option(help="Lower-leg length ankle to knee, cm.")]
+LegDiametersOpt = Annotated[Optional[str], typer.Option(help="Five section diameters ankle to knee, cm: d1,..,d5.")]
+
+
+def study_dir(ctx: typer.Context, study: Optional[Path]) -> Optional[Path]:
+    """--study given after the subcommand wins over one given before it (the root's, in ``ctx.obj``)."""
+    if study is not None:
+        return study
+    root = ctx.find_root()
+    return (root.obj or {}).get("study")
 
 
 def confirm_free_text(*texts: str | None, yes: bool) -> None:

@@ -8,26 +8,36 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.app import StudyOpt, app, participant_app, study_dir
-from skingrip_cli.cli.options import ReasonOpt, YesOpt, confirm_free_text, with_reason
+from skingrip_cli.cli.options import (
+    AgeOpt,
+    ArmDiametersOpt,
+    ArmLengthOpt,
+    HeightOpt,
+    LegDiametersOpt,
+    LegLengthOpt,
+    ReasonOpt,
+    SexOpt,
+    StudyOpt,
+    WeightOpt,
+    YesOpt,
+    confirm_free_text,
+    study_dir,
+    with_reason,
+)
 
-attempt_app = typer.Typer(help="Which attempt of a slot counts.", no_args_is_help=True)
-app.add_typer(attempt_app, name="attempt")
 
-
-@participant_app.command("amend")
 def participant_amend(
     ctx: typer.Context,
     participant_id: Annotated[str, typer.Argument(metavar="ID", help="Participant pseudonym.")],
     reason: ReasonOpt = None,
-    age: Annotated[Optional[str], typer.Option(help="Age, years.")] = None,
-    sex: Annotated[Optional[str], typer.Option(help="female, male, other or undisclosed.")] = None,
-    weight: Annotated[Optional[str], typer.Option(help="Weight, kg.")] = None,
-    height: Annotated[Optional[str], typer.Option(help="Height, cm.")] = None,
-    arm_length: Annotated[Optional[str], typer.Option(help="Arm length wrist to shoulder, cm.")] = None,
-    arm_diameters: Annotated[Optional[str], typer.Option(help="Arm section diameters wrist to shoulder, cm: d1,..,d5.")] = None,
-    leg_length: Annotated[Optional[str], typer.Option(help="Lower-leg length ankle to knee, cm.")] = None,
-    leg_diameters: Annotated[Optional[str], typer.Option(help="Leg section diameters ankle to knee, cm: d1,..,d5.")] = None,
+    age: AgeOpt = None,
+    sex: SexOpt = None,
+    weight: WeightOpt = None,
+    height: HeightOpt = None,
+    arm_length: ArmLengthOpt = None,
+    arm_diameters: ArmDiametersOpt = None,
+    leg_length: LegLengthOpt = None,
+    leg_diameters: LegDiametersOpt = None,
     yes: YesOpt = False,
     study: StudyOpt = None,
 ):
@@ -48,7 +58,6 @@ def amended_text(a) -> str:
     return f"{where}{a.field} {a.old} -> {a.new}"
 
 
-@participant_app.command("consent")
 def participant_consent(
     ctx: typer.Context,
     participant_id: Annotated[str, typer.Argument(metavar="ID", help="Participant pseudonym.")],
@@ -71,7 +80,6 @@ def participant_consent(
     typer.echo(f"Recorded {participant_id}'s consent of {consent.date}" + (f" (form {consent.form})" if consent.form else "") + ".")
 
 
-@app.command("note")
 def note_cmd(
     ctx: typer.Context,
     text: Annotated[str, typer.Argument(metavar="TEXT", help="The note (no names: participants are pseudonyms).")],
@@ -94,7 +102,6 @@ def note_cmd(
     typer.echo(f"Noted for {participant}" + (f" slot {slot}" if slot is not None else "") + ".")
 
 
-@attempt_app.command("count")
 def attempt_count(
     ctx: typer.Context,
     participant: Annotated[str, typer.Option("--participant", help="Participant pseudonym.", show_default=False)],

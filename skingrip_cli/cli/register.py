@@ -1,4 +1,4 @@
-"""``skingrip register``: the operator's limb registration. Call :func:`register` with the root app.
+"""``skingrip register``: the operator's limb registration.
 
 Thin: parse, call the library (:mod:`skingrip_cli.registration`), render.
 """
@@ -11,6 +11,8 @@ import time
 from typing import Annotated, Optional
 
 import typer
+
+from skingrip_cli.cli.options import StudyOpt, study_dir
 
 
 class Limb(str, enum.Enum):
@@ -43,13 +45,12 @@ def register_cmd(
     effector: Annotated[Optional[str], typer.Option("--effector", help="The tool on the robot (default: the protocol's first).")] = None,
     auto: Annotated[bool, typer.Option("--auto", help="The simulated operator registers (sim and emulated rigs).")] = False,
     note: Annotated[Optional[str], typer.Option("--note", help="A note stored with this version.")] = None,
-    study: Annotated[Optional[str], typer.Option("--study", help="Study directory.")] = None,
+    study: StudyOpt = None,
 ):
     """Register where the limb is: jog the tool over its start (wrist, ankle) and confirm.
 
     Stored as a new version; every later trial of the limb uses the newest one. On the sim and
     emulated rigs the error against the simulated limb is shown and stored, for practice."""
-    from skingrip_cli.cli.app import study_dir
     from skingrip_cli.registration import register_auto
     from skingrip_cli.study.lock import trial_lock
     from skingrip_cli.study.study import open_study
@@ -101,7 +102,3 @@ def run_registration(s, participant: str, limb: str, effector: str | None, note:
             session.rig.robot.stop()
         finally:
             session.rig.close()
-
-
-def register(app: typer.Typer) -> None:
-    app.command("register")(register_cmd)

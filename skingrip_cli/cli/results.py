@@ -1,6 +1,6 @@
 """The results commands: ``questionnaire``, ``score`` and ``export``.
 
-``register(app)`` adds them to the main typer app. Nothing heavy is imported at module import
+Nothing heavy is imported at module import
 time (the library modules are imported inside each command), so ``skingrip --help`` stays fast.
 """
 
@@ -12,18 +12,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.options import NoteOpt, ReasonOpt, YesOpt, confirm_free_text
-
-StudyOpt = Annotated[
-    Optional[Path],
-    typer.Option("--study", help="Study directory (else $SKINGRIP_STUDY, else the current directory).", show_default=False),
-]
-ParticipantOpt = Annotated[str, typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)]
-
-def _study_dir(ctx: typer.Context, study: Optional[Path]) -> Optional[Path]:
-    from skingrip_cli.cli.app import study_dir
-
-    return study_dir(ctx, study)
+from skingrip_cli.cli.options import NoteOpt, ParticipantOpt, ReasonOpt, StudyOpt, YesOpt, confirm_free_text, study_dir
 
 
 def questionnaire(
@@ -63,7 +52,7 @@ def questionnaire(
         raise UsageError("--answers and --attempt belong to the Likert questionnaire (--slot N), not to --final")
     if not final and (prefer is not None or reasons is not None or free_text is not None):
         raise UsageError("--prefer, --reasons and --free-text belong to the preference questionnaire: add --final")
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         if final:
             _final(s, participant, prefer, reasons, free_text)
         else:
@@ -143,7 +132,7 @@ def score(
     if missing:
         raise UsageError(f"give {', '.join(missing)}")
     confirm_free_text(note, yes=yes)
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         r = record_score(s, participant, slot, attempt, view, before, after, "typed")
         if note:
             from skingrip_cli.study.records import add_note
@@ -170,7 +159,7 @@ def export(
 
         if plots:
             raise UsageError("--plots draws the figures of a csv or parquet export; --format redcap has none (leave --plots out)")
-        with open_study(_study_dir(ctx, study)) as s:
+        with open_study(study_dir(ctx, study)) as s:
             r = export_redcap(s, out)
         typer.echo(f"REDCap files in {out}{' replacing the previous REDCap export' if r.replaced_previous else ''}: "
                    f"data_dictionary.csv ({r.fields} fields), records.csv ({r.participants} records, "
@@ -178,7 +167,7 @@ def export(
         return
     from skingrip_cli.export import export_study
 
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         r = export_study(s, out, fmt, True if plots is None else plots, progress=lambda m: typer.echo(f"  {m}", err=True))
     doc = r.summary
     typer.echo(f"Exported to {out} ({r.format}){' replacing the previous export' if r.replaced_previous else ''}: "
@@ -214,7 +203,7 @@ def questionnaire_amend(
     if not final and (item is None or answer is None):
         raise UsageError("give --item ITEM and --answer K")
     confirm_free_text(reason, free_text, yes=yes)
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         if final:
             done = AM.amend_preference(s, participant, reason, preferred=prefer, reasons=reasons, free_text=free_text)
         else:
@@ -241,20 +230,6 @@ def score_amend(
     from skingrip_cli.study.study import open_study
 
     confirm_free_text(reason, yes=yes)
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         done = amend_score(s, participant, slot, attempt, view, before, after, reason)
     typer.echo(f"Amended {participant} slot {slot} {view} view: " + "; ".join(amended_text(a) for a in done) + ".")
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``questionnaire`` (and ``questionnaire amend``), ``score`` (and ``score amend``) and
-    ``export`` to the skingrip app."""
-    q = typer.Typer(invoke_without_command=True, no_args_is_help=False)
-    q.callback(invoke_without_command=True)(questionnaire)
-    q.command("amend")(questionnaire_amend)
-    app.add_typer(q, name="questionnaire")
-    sc = typer.Typer(invoke_without_command=True, no_args_is_help=False)
-    sc.callback(invoke_without_command=True)(score)
-    sc.command("amend")(score_amend)
-    app.add_typer(sc, name="score")
-    app.command("export")(export)

@@ -20,7 +20,8 @@ def segment(
     mask_out: Annotated[Optional[Path], typer.Option("--mask-out", help="Write the cream mask here (PNG, 0/255).", show_default=False)] = None,
 ):
     """Segment the cream on the limb in IMAGE automatically and print its area in pixels."""
-    from skingrip_cli.imaging.segment import read_image, segment as run_segment, write_mask
+    from skingrip_cli.imaging.segment import read_image, write_mask
+    from skingrip_cli.imaging.segment import segment as run_segment
 
     img = read_image(image)
     seg = run_segment(img)
@@ -38,8 +39,3 @@ def segment(
     if mask_out is not None:
         line += f"; mask written to {mask_out}"
     typer.echo(line)
-
-
-def register(app) -> None:
-    """Add ``segment`` to the skingrip app."""
-    app.command("segment")(segment)

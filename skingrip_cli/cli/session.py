@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.app import StudyOpt, app, study_dir
+from skingrip_cli.cli.options import StudyOpt, study_dir
 
 
 def _confirm(text: str, auto: bool) -> bool:
@@ -163,7 +163,6 @@ def _scores(study, step, auto: bool) -> None:
         ask_valid(f"  {view} view: shaving-cream area before and after (e.g. 812 95)", check, optional=True)
 
 
-@app.command("session")
 def session(
     ctx: typer.Context,
     participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],

@@ -10,8 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.app import StudyOpt, app, study_dir
-from skingrip_cli.cli.options import NoteOpt, ReasonOpt, YesOpt, confirm_free_text, reason_for, with_reason
+from skingrip_cli.cli.options import NoteOpt, ReasonOpt, StudyOpt, YesOpt, confirm_free_text, reason_for, study_dir, with_reason
 
 
 def _bar(v: float, width: int = 20) -> str:
@@ -197,7 +196,6 @@ class AbortKeys:
                 pass
 
 
-@app.command("calibrate")
 def calibrate(
     ctx: typer.Context,
     participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
@@ -263,7 +261,6 @@ def prepare_with_reason(study, pid: str, slot, reason, counts: bool, faults, *, 
     return with_reason(lambda why: prepare(study, pid, target, why, counts), reason, ask, yes)
 
 
-@app.command("run-trial")
 def run_trial_cmd(
     ctx: typer.Context,
     participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
@@ -412,7 +409,6 @@ def offer_back_away(study, result) -> None:
         return
 
 
-@app.command("back-away")
 def back_away_cmd(
     ctx: typer.Context,
     participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
