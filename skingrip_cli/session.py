@@ -1,16 +1,25 @@
 """What a participant's session still needs, in order (the guided ``skingrip session``).
 
-A plain function over the study's state: the CLI asks it for the next step, does it, and asks
+:func:`next_step` is a plain function over the study's state; :func:`start_session` opens one
+session (its refusals, its :class:`Session` state) and :func:`session_step` asks for the next
+step under the session's rules. The CLI does each step (prompts, the trial, rendering) and asks
 again, so a session resumes wherever the participant left off."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from skingrip_cli.errors import UsageError
+from skingrip_cli.protocol import VIEWS
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import calibrations, participants
 from skingrip_cli.study import questionnaire as Q
+from skingrip_cli.study.records import require_consent
+from skingrip_cli.study.scores import MASK_SOURCES, attempt_scores
 from skingrip_cli.study.study import Study
+
+MOVING_STEPS = frozenset({"register", "calibrate", "trial"})  # the robot moves: consent first
+GIVE_UP_AFTER_RETRIES = 2  # an unattended session stops when a slot fails a third time
 
 
 @dataclass(frozen=True)
@@ -74,3 +83,72 @@ def calibration_site_limb(study: Study, limb: str) -> str | None:
     """Where the calibration a trial on ``limb`` needs is taken: on that limb when the protocol
     calibrates per limb, else (None) on the protocol's first measured limb."""
     return limb if study.protocol.calibrates_per_limb else None
+
+
+@dataclass
+class Session:
+    """One guided session: whose, how it runs, and what it has done so far."""
+
+    participant: str
+    auto: bool  # unattended: the simulated participant calibrates and answers (sim and emulated rigs)
+    calibration: str  # auto (the simulated participant) or operator
+    simulated: bool  # the rig has a simulated world (sim, emulated)
+    realtime: bool | None = None  # trials paced to the wall clock (None: the rig's default)
+    later: set[tuple[int, int]] = field(default_factory=set)  # (slot, attempt) whose questionnaire waits for the end
+    retries: dict[int, int] = field(default_factory=dict)  # slot: how often it was offered again
+
+    def leave_for_later(self, step: Step) -> None:
+        """The questionnaire of ``step`` is not asked again in this session (it was answered, or left)."""
+        self.later.add((step.slot, step.attempt))
+
+    def gives_up(self, slot: int) -> bool:
+        """An unattended session stops when a slot has failed three times."""
+        return self.auto and self.retries.get(slot, 0) > GIVE_UP_AFTER_RETRIES
+
+
+def start_session(study: Study, pid: str, *, auto: bool, calibration: str | None, realtime: bool | None = None) -> Session:
+    """A session for ``pid`` (under the study's trial lock): the simulated participant only on a
+    rig with a simulated world; attempts a dead process left running marked interrupted; a
+    withdrawn participant refused. ``calibration`` is auto, operator or None (auto when ``auto``)."""
+    from skingrip_cli.rig import registry
+
+    simulated = registry.backend(study.rig).simulated_world
+    if (auto or calibration == "auto") and not simulated:
+        raise UsageError("the simulated participant only exists on the sim and emulated rigs; drop --auto / --calibration auto")
+    A.mark_interrupted(study, lock_held=True)
+    if participants.withdrawal(study, pid) is not None:
+        participants.require_active(study, pid)  # refused: one line, exit 2
+    return Session(pid, auto, calibration or ("auto" if auto else "operator"), simulated, realtime)
+
+
+def session_step(study: Study, session: Session) -> Step:
+    """The next step of ``session`` (:func:`next_step`, skipping the questionnaires left for
+    later). An unattended session cannot enroll or measure (refused); nothing that moves the robot
+    without the consent the protocol requires (refused); a slot offered again is counted."""
+    pid = session.participant
+    step = next_step(study, pid, frozenset(session.later))
+    if session.auto and step.kind == "enroll":
+        raise UsageError(f"{pid} is not enrolled; add them with `skingrip participant add {pid}`")
+    if session.auto and step.kind == "measure":
+        raise UsageError(f"{pid} has no {step.limb} measurements; add them with `skingrip participant add`")
+    if step.kind in MOVING_STEPS:
+        require_consent(study, pid)
+    if step.kind == "trial" and step.attempt > 1:
+        session.retries[step.slot] = session.retries.get(step.slot, 0) + 1
+    return step
+
+
+def answer_simulated_questionnaire(study: Study, pid: str, slot: int, attempt: int) -> dict:
+    """The simulated participant answers the Likert items of an attempt, from the simulator's
+    cleaning scores of it (if any); returns the stored answers."""
+    from skingrip_cli.sim.participant import answer_likert
+
+    cleaning = attempt_scores(study, pid, slot, attempt).get("simulator") or None
+    return answer_likert(study, pid, slot, attempt, A.slot_row(study, pid, slot)["effector"], cleaning)
+
+
+def views_without_image_score(study: Study, pid: str, slot: int, attempt: int) -> list[str]:
+    """The views of an attempt no mask (automatic, reviewed, imported) scored: a camera that
+    failed, or no cameras set."""
+    by_source = attempt_scores(study, pid, slot, attempt)
+    return [v for v in VIEWS if not any(v in by_source.get(s, {}) for s in MASK_SOURCES)]

@@ -76,8 +76,6 @@ def offer_open_items(study, pid: str, auto: bool) -> None:
     Likert items not asked or skipped asked again, missing images taken (before images first, per
     attempt and phase), typed scores for views the images did not score, draft incidents completed
     or dismissed."""
-    from types import SimpleNamespace
-
     from skingrip_cli.study.completeness import open_items
 
     if auto:
@@ -93,7 +91,7 @@ def offer_open_items(study, pid: str, auto: bool) -> None:
     for (slot, attempt, phase), views in sorted(images.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] != "before")):
         _offer_images(study, pid, slot, attempt, phase, views)
     for slot, attempt in dict.fromkeys((i.slot, i.attempt) for i in items if i.kind == "score"):
-        _scores(study, SimpleNamespace(participant=pid, slot=slot, attempt=attempt), auto)
+        _typed_scores(study, pid, slot, attempt)
     for item in items:
         if item.kind == "incident":
             _offer_incident(study, item)
@@ -135,22 +133,20 @@ def _offer_likert(study, item) -> None:
     ask_likert(study, item.participant, item.slot, item.attempt, input=input, output=typer.echo)
 
 
-def _scores(study, step, auto: bool) -> None:
+def _typed_scores(study, pid: str, slot: int, attempt: int) -> None:
     """Typed cleaning scores from the operator's own labelling, for the views the cameras did not
     score (a camera that failed, or no cameras set), if they have them now."""
     from skingrip_cli.cli.prompts import ask_valid, yes_no
     from skingrip_cli.errors import UsageError
-    from skingrip_cli.study.scores import MASK_SOURCES, attempt_scores, record_score
+    from skingrip_cli.session import views_without_image_score
+    from skingrip_cli.study.scores import record_score
 
-    if auto:
-        return
-    by_source = attempt_scores(study, step.participant, step.slot, step.attempt)
-    views = [v for v in ("top", "side", "bottom") if not any(v in by_source.get(s, {}) for s in MASK_SOURCES)]
+    views = views_without_image_score(study, pid, slot, attempt)
     if not views:
         return
     if not yes_no(f"The {', '.join(views)} view{'s' if len(views) > 1 else ''} have no score from the images: "
                   "typed cleaning scores from your own labelling now?"):
-        typer.echo(f"  later: skingrip score --participant {step.participant} --slot {step.slot} --view top|side|bottom --before A --after A")
+        typer.echo(f"  later: skingrip score --participant {pid} --slot {slot} --view top|side|bottom --before A --after A")
         return
     for view in views:
         def check(text, view=view):
@@ -159,8 +155,132 @@ def _scores(study, step, auto: bool) -> None:
             parts = text.replace(",", " ").split()
             if len(parts) != 2:
                 raise UsageError("give two areas: before after")
-            return record_score(study, step.participant, step.slot, step.attempt, view, parts[0], parts[1], source="typed")
+            return record_score(study, pid, slot, attempt, view, parts[0], parts[1], source="typed")
         ask_valid(f"  {view} view: shaving-cream area before and after (e.g. 812 95)", check, optional=True)
+
+
+# ---------------------------------------------------------------- the steps: each returns False when the session stops
+
+
+def _enroll(s, run, step) -> bool:
+    from skingrip_cli.cli import prompts
+    from skingrip_cli.study import participants as P
+
+    pid = run.participant
+    typer.echo(f"{pid} is not enrolled yet: demographics and limb measurements first.")
+    demographics, limbs = prompts.enrollment(s, {"age": None, "sex": None, "weight": None, "height": None}, {}, True)
+    consent = prompts.consent(s, None, None, True)
+    if not prompts.review_enrollment(pid, demographics, limbs, consent):
+        typer.echo("Nothing was saved; the session asks again.")
+        return True
+    P.enroll(s, pid, demographics, limbs, consent)
+    return True
+
+
+def _measure(s, run, step) -> bool:
+    from skingrip_cli.cli import prompts
+    from skingrip_cli.study import participants as P
+
+    spec = s.protocol.limbs[step.limb]
+    n = s.protocol.measurements.sections
+    typer.echo(f"Measure the {spec.label.lower()}: length {spec.start} to {spec.end}, and {n} section diameters.")
+    length = prompts.ask_valid(f"{spec.label} length (cm)", lambda a: P.check_number(f"{step.limb}_length_cm", a, "cm"))
+    diameters = prompts.ask_valid(f"{spec.label}: {n} diameters, {spec.start} to {spec.end} (cm, comma separated)",
+                                  lambda a: P.parse_diameters(a, step.limb, n))
+    P.record_measurement(s, run.participant, P.LimbMeasurement(step.limb, length, diameters))
+    return True
+
+
+def _register(s, run, step) -> bool:
+    from skingrip_cli.cli.register import registered_text, run_registration
+
+    typer.echo(f"Register {run.participant}'s {step.limb} before its first use: jog the tool over its start.")
+    typer.echo("  " + registered_text(run_registration(s, run.participant, step.limb, step.effector, None)))
+    return True
+
+
+def _calibrate(s, run, step) -> bool:
+    from skingrip_cli.calibration.service import calibrate_auto
+    from skingrip_cli.cli.trial import operator_calibration
+    from skingrip_cli.session import calibration_site_limb
+
+    site = calibration_site_limb(s, step.limb)
+    typer.echo(f"Calibrate the {step.effector}" + (f" on the {site}" if site else "") + f" before its first trial (slot {step.slot}).")
+    if run.calibration == "auto":
+        cal = calibrate_auto(s, run.participant, step.effector, limb=site)
+        typer.echo(f"  calibrated by the simulated participant on the {cal.limb}: version {cal.version}")
+    else:
+        operator_calibration(s, run.participant, step.effector, None, site)
+    return True
+
+
+def _questionnaire(s, run, step) -> bool:
+    from skingrip_cli.cli.questionnaire_prompt import ask_likert
+    from skingrip_cli.session import answer_simulated_questionnaire
+    from skingrip_cli.study.attempts import slot_row
+
+    if run.auto:
+        answer_simulated_questionnaire(s, run.participant, step.slot, step.attempt)
+    else:
+        typer.echo(f"Questionnaire for slot {step.slot} (attempt {step.attempt}): please ask the participant.")
+        ask_likert(s, run.participant, step.slot, step.attempt, input=input, output=typer.echo)
+        if slot_row(s, run.participant, step.slot) and s.protocol.cream:
+            _typed_scores(s, run.participant, step.slot, step.attempt)
+    run.leave_for_later(step)
+    return True
+
+
+def _trial(s, run, step) -> bool:
+    from skingrip_cli.cli.capture import take_images
+    from skingrip_cli.cli.trial import LiveView, offer_back_away, offer_recalibration, stop_summary
+    from skingrip_cli.trial.runner import run_trial
+
+    pid, auto = run.participant, run.auto
+    what = f"slot {step.slot}: {step.effector} on the {step.limb}" + (f" (attempt {step.attempt})" if step.attempt > 1 else "")
+    if step.attempt > 1:
+        typer.echo(f"Slot {step.slot} did not complete before; it runs again as attempt {step.attempt}.")
+        if run.gives_up(step.slot):
+            typer.echo(f"Slot {step.slot} failed three times; stopping the session.", err=True)
+            raise typer.Exit(1)
+    if not _confirm(f"Next: {what}. Apply the shaving cream and a fresh washcloth. Start it (the robot moves)?", auto):
+        typer.echo("Session stopped; run `skingrip session` again to resume.")
+        return False
+    if not run.simulated and not still_registered(s, pid, step.limb, step.effector):
+        return True  # registered again: ask for the next step afresh
+    take_images(s, pid, step.slot, "before", not auto)
+    with LiveView(f"{pid} {what} (rig {s.rig})", enabled=True, plain=not sys.stdout.isatty()) as view:
+        result = run_trial(s, pid, step.slot, realtime=run.realtime, observer=view)
+    if result.status == "completed":
+        typer.echo(f"Slot {result.slot} completed ({result.duration_s:.1f} s).")
+        take_images(s, pid, result.slot, "after", not auto, attempt=result.attempt)
+        if not auto:
+            ask_note(s, pid, result.slot, result.attempt)
+        return True
+    typer.echo(f"Slot {result.slot} ABORTED: {result.reason}. {stop_summary(result.safe_stop)}.", err=True)
+    offer_back_away(s, result)
+    offer_recalibration(s, result, not auto)
+    if result.ticks > 0:
+        take_images(s, pid, result.slot, "after", not auto, attempt=result.attempt)
+    if result.reason and result.reason.startswith("operator abort") and not auto:
+        return _confirm(f"Offer slot {result.slot} again as a new attempt?", auto)
+    return True
+
+
+def _final(s, run, step) -> bool:
+    from skingrip_cli.cli.questionnaire_prompt import ask_preference
+
+    if run.auto:
+        from skingrip_cli.sim.participant import answer_preference
+
+        pref = answer_preference(s, run.participant)
+        typer.echo(f"Final questionnaire (simulated participant): prefers {pref.preferred}")
+    else:
+        ask_preference(s, run.participant, input=input, output=typer.echo)
+    return True
+
+
+STEPS = {"enroll": _enroll, "measure": _measure, "register": _register, "calibrate": _calibrate,
+         "questionnaire": _questionnaire, "trial": _trial, "final": _final}
 
 
 def session(
@@ -176,138 +296,20 @@ def session(
     """Everything for one participant in the planned order: measurements if missing, calibration of
     each effector before its first trial, every slot with its questionnaire, cleaning scores, the
     final questionnaire. Resumes where the participant left off; an aborted slot is offered again."""
-    from skingrip_cli.calibration.service import calibrate_auto
-    from skingrip_cli.cli import prompts
-    from skingrip_cli.cli.capture import take_images
-    from skingrip_cli.cli.questionnaire_prompt import ask_likert, ask_preference
-    from skingrip_cli.cli.trial import LiveView
     from skingrip_cli.errors import UsageError
-    from skingrip_cli.session import calibration_site_limb, next_step
-    from skingrip_cli.study import attempts as A
-    from skingrip_cli.study import participants as P
-    from skingrip_cli.study.records import require_consent
+    from skingrip_cli.session import session_step, start_session
+    from skingrip_cli.study.lock import trial_lock
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import run_trial
 
     if calibration not in (None, "auto", "operator"):
         raise UsageError("--calibration must be auto or operator")
     if not auto and not sys.stdin.isatty():
         raise UsageError("the guided session needs a person at a terminal; use --auto for an unattended simulated session")
-    from skingrip_cli.rig import registry
-    from skingrip_cli.study.lock import trial_lock
-
     with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, f"session --participant {participant}"):
-        simulated = registry.backend(s.rig).simulated_world
-        if (auto or calibration == "auto") and not simulated:
-            raise UsageError("the simulated participant only exists on the sim and emulated rigs; drop --auto / --calibration auto")
-        A.mark_interrupted(s, lock_held=True)
-        if P.withdrawal(s, participant) is not None:
-            P.require_active(s, participant)  # refused: one line, exit 2
+        run = start_session(s, participant, auto=auto, calibration=calibration, realtime=realtime)
         typer.echo(f"Session for {participant} — study {s.root} (rig {s.rig}). Ctrl-C during a trial makes a safe stop.")
-        later: set = set()
-        retries: dict[int, int] = {}
-        while True:
-            step = next_step(s, participant, frozenset(later))
-            if step.kind == "enroll":
-                if auto:
-                    raise UsageError(f"{participant} is not enrolled; add them with `skingrip participant add {participant}`")
-                typer.echo(f"{participant} is not enrolled yet: demographics and limb measurements first.")
-                demographics, limbs = prompts.enrollment(s, {"age": None, "sex": None, "weight": None, "height": None}, {}, True)
-                consent = prompts.consent(s, None, None, True)
-                if not prompts.review_enrollment(participant, demographics, limbs, consent):
-                    typer.echo("Nothing was saved; the session asks again.")
-                    continue
-                P.enroll(s, participant, demographics, limbs, consent)
-                continue
-            if step.kind in ("register", "calibrate", "trial"):
-                require_consent(s, participant)  # before anything moves
-            if step.kind == "measure":
-                if auto:
-                    raise UsageError(f"{participant} has no {step.limb} measurements; add them with `skingrip participant add`")
-                spec = s.protocol.limbs[step.limb]
-                n = s.protocol.measurements.sections
-                typer.echo(f"Measure the {spec.label.lower()}: length {spec.start} to {spec.end}, and {n} section diameters.")
-                length = prompts.ask_valid(f"{spec.label} length (cm)", lambda a: P.check_number(f"{step.limb}_length_cm", a, "cm"))
-                diameters = prompts.ask_valid(f"{spec.label}: {n} diameters, {spec.start} to {spec.end} (cm, comma separated)",
-                                              lambda a: P.parse_diameters(a, step.limb, n))
-                P.record_measurement(s, participant, P.LimbMeasurement(step.limb, length, diameters))
-                continue
-            if step.kind == "register":
-                from skingrip_cli.cli.register import registered_text, run_registration
-
-                typer.echo(f"Register {participant}'s {step.limb} before its first use: jog the tool over its start.")
-                typer.echo("  " + registered_text(run_registration(s, participant, step.limb, step.effector, None)))
-                continue
-            if step.kind == "calibrate":
-                how = calibration or ("auto" if auto else "operator")
-                site = calibration_site_limb(s, step.limb)
-                typer.echo(f"Calibrate the {step.effector}" + (f" on the {site}" if site else "") + f" before its first trial (slot {step.slot}).")
-                if how == "auto":
-                    cal = calibrate_auto(s, participant, step.effector, limb=site)
-                    typer.echo(f"  calibrated by the simulated participant on the {cal.limb}: version {cal.version}")
-                else:
-                    from skingrip_cli.cli.trial import operator_calibration
-
-                    operator_calibration(s, participant, step.effector, None, site)
-                continue
-            if step.kind == "questionnaire":
-                if auto and simulated:
-                    from skingrip_cli.sim.participant import answer_likert
-
-                    row = A.slot_row(s, participant, step.slot)
-                    scores = s.conn.execute("SELECT view, percent FROM cleaning_scores WHERE participant=? AND slot=? AND attempt=? AND source='simulator'",
-                                            (participant, step.slot, step.attempt)).fetchall()
-                    answer_likert(s, participant, step.slot, step.attempt, row["effector"], {r["view"]: r["percent"] for r in scores} or None)
-                else:
-                    typer.echo(f"Questionnaire for slot {step.slot} (attempt {step.attempt}): please ask the participant.")
-                    ask_likert(s, participant, step.slot, step.attempt, input=input, output=typer.echo)
-                    if A.slot_row(s, participant, step.slot) and s.protocol.cream:
-                        _scores(s, type("S", (), {"participant": participant, "slot": step.slot, "attempt": step.attempt})(), auto)
-                later.add((step.slot, step.attempt))
-                continue
-            if step.kind == "trial":
-                what = f"slot {step.slot}: {step.effector} on the {step.limb}" + (f" (attempt {step.attempt})" if step.attempt > 1 else "")
-                if step.attempt > 1:
-                    typer.echo(f"Slot {step.slot} did not complete before; it runs again as attempt {step.attempt}.")
-                    retries[step.slot] = retries.get(step.slot, 0) + 1
-                    if auto and retries[step.slot] > 2:
-                        typer.echo(f"Slot {step.slot} failed three times; stopping the session.", err=True)
-                        raise typer.Exit(1)
-                if not _confirm(f"Next: {what}. Apply the shaving cream and a fresh washcloth. Start it (the robot moves)?", auto):
-                    typer.echo("Session stopped; run `skingrip session` again to resume.")
-                    return
-                if not simulated and not still_registered(s, participant, step.limb, step.effector):
-                    continue  # registered again: ask for the next step afresh
-                take_images(s, participant, step.slot, "before", not auto)
-                plain = not sys.stdout.isatty()
-                with LiveView(f"{participant} {what} (rig {s.rig})", enabled=True, plain=plain) as view:
-                    result = run_trial(s, participant, step.slot, realtime=realtime, observer=view)
-                if result.status == "completed":
-                    typer.echo(f"Slot {result.slot} completed ({result.duration_s:.1f} s).")
-                    take_images(s, participant, result.slot, "after", not auto, attempt=result.attempt)
-                    if not auto:
-                        ask_note(s, participant, result.slot, result.attempt)
-                else:
-                    from skingrip_cli.cli.trial import offer_back_away, offer_recalibration, stop_summary
-
-                    typer.echo(f"Slot {result.slot} ABORTED: {result.reason}. {stop_summary(result.safe_stop)}.", err=True)
-                    offer_back_away(s, result)
-                    offer_recalibration(s, result, not auto)
-                    if result.ticks > 0:
-                        take_images(s, participant, result.slot, "after", not auto, attempt=result.attempt)
-                    if result.reason and result.reason.startswith("operator abort") and not auto:
-                        if not _confirm(f"Offer slot {result.slot} again as a new attempt?", auto):
-                            return
-                continue
-            if step.kind == "final":
-                if auto and simulated:
-                    from skingrip_cli.sim.participant import answer_preference
-
-                    pref = answer_preference(s, participant)
-                    typer.echo(f"Final questionnaire (simulated participant): prefers {pref.preferred}")
-                else:
-                    ask_preference(s, participant, input=input, output=typer.echo)
-                continue
-            offer_open_items(s, participant, auto)
-            typer.echo(session_end_text(s, participant))
-            return
+        while (step := session_step(s, run)).kind != "done":
+            if not STEPS[step.kind](s, run, step):
+                return
+        offer_open_items(s, participant, auto)
+        typer.echo(session_end_text(s, participant))
