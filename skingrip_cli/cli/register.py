@@ -67,6 +67,24 @@ def registered_text(reg) -> str:
             f"{reg.lift_m:.3f} m, arm {reg.arm_m:.3f} m{err})")
 
 
+def still_registered(study, pid: str, limb: str, effector: str | None) -> bool:
+    """One key before a trial on the robot: has the participant kept the limb where it was
+    registered? y: yes (True); r: register it again now (False); q: stop (exit 130)."""
+    from skingrip_cli.cli.prompts import choose
+    from skingrip_cli.errors import OperatorAbort
+    from skingrip_cli.study.registrations import latest_registration
+
+    reg = latest_registration(study, pid, limb)
+    answer = choose(f"Is {pid}'s {limb} still where it was registered (v{reg.version}, {reg.created_at[11:16]})?",
+                    {"y": "yes", "r": "register again (the robot moves)", "q": "stop"})
+    if answer == "y":
+        return True
+    if answer == "r":
+        typer.echo("  " + registered_text(run_registration(study, pid, limb, effector, None)))
+        return False
+    raise OperatorAbort("session stopped before the trial: register the limb again when the participant is settled")
+
+
 def run_registration(s, participant: str, limb: str, effector: str | None, note: str | None):
     """The operator's registration screen at this terminal; returns the stored registration.
     Raises OperatorAbort (exit 130) on q or Ctrl-C, with nothing saved."""

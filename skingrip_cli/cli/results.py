@@ -14,17 +14,25 @@ import typer
 
 from skingrip_cli.cli.options import NoteOpt, ParticipantOpt, ReasonOpt, StudyOpt, YesOpt, confirm_free_text, study_dir
 
+AttemptOpt = Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)]
+PreferOpt = Annotated[Optional[str], typer.Option("--prefer", help="With --final: preferred effector (key or number; 'none' if none).",
+                                                  show_default=False)]
+ReasonsOpt = Annotated[Optional[str], typer.Option("--reasons", help="With --final: reasons, keys or numbers, comma separated.", show_default=False)]
+FreeTextOpt = Annotated[Optional[str], typer.Option("--free-text", help="With --final: the participant's own reason.", show_default=False)]
+ScoredSlotOpt = Annotated[Optional[int], typer.Option("--slot", help="Slot of the trial scored.", show_default=False)]
+ViewOpt = Annotated[Optional[str], typer.Option("--view", help="Camera view: top, side or bottom.", show_default=False)]
+
 
 def questionnaire(
     ctx: typer.Context,
     participant: Annotated[Optional[str], typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)] = None,
     slot: Annotated[Optional[int], typer.Option("--slot", help="Slot whose trial the Likert answers are about.", show_default=False)] = None,
-    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    attempt: AttemptOpt = None,
     answers: Annotated[Optional[str], typer.Option("--answers", help="All items at once, in order: 7,7,6,5 (s skips an item).", show_default=False)] = None,
     final: Annotated[bool, typer.Option("--final", help="The final preference questionnaire instead.")] = False,
-    prefer: Annotated[Optional[str], typer.Option("--prefer", help="With --final: preferred effector (key or number; 'none' if none).", show_default=False)] = None,
-    reasons: Annotated[Optional[str], typer.Option("--reasons", help="With --final: reasons, keys or numbers, comma separated.", show_default=False)] = None,
-    free_text: Annotated[Optional[str], typer.Option("--free-text", help="With --final: the participant's own reason.", show_default=False)] = None,
+    prefer: PreferOpt = None,
+    reasons: ReasonsOpt = None,
+    free_text: FreeTextOpt = None,
     reason: ReasonOpt = None,
     note: NoteOpt = None,
     yes: YesOpt = False,
@@ -110,11 +118,11 @@ def _final(s, pid, prefer, reasons, free_text):
 def score(
     ctx: typer.Context,
     participant: Annotated[Optional[str], typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)] = None,
-    slot: Annotated[Optional[int], typer.Option("--slot", help="Slot of the trial scored.", show_default=False)] = None,
-    view: Annotated[Optional[str], typer.Option("--view", help="Camera view: top, side or bottom.", show_default=False)] = None,
+    slot: ScoredSlotOpt = None,
+    view: ViewOpt = None,
     before: Annotated[Optional[str], typer.Option("--before", help="A_b: area of shaving cream before the trial (labelling units).", show_default=False)] = None,
     after: Annotated[Optional[str], typer.Option("--after", help="A_a: area of shaving cream after the trial (same units).", show_default=False)] = None,
-    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    attempt: AttemptOpt = None,
     note: NoteOpt = None,
     yes: YesOpt = False,
     study: StudyOpt = None,
@@ -181,13 +189,13 @@ def questionnaire_amend(
     participant: ParticipantOpt,
     reason: ReasonOpt = None,
     slot: Annotated[Optional[int], typer.Option("--slot", help="Slot of the Likert answer.", show_default=False)] = None,
-    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    attempt: AttemptOpt = None,
     item: Annotated[Optional[str], typer.Option("--item", help="Likert item key.", show_default=False)] = None,
     answer: Annotated[Optional[str], typer.Option("--answer", help="The corrected answer (also answers a skipped item).", show_default=False)] = None,
     final: Annotated[bool, typer.Option("--final", help="Amend the final preference instead.")] = False,
-    prefer: Annotated[Optional[str], typer.Option("--prefer", help="With --final: the preferred effector ('none' if none).", show_default=False)] = None,
-    reasons: Annotated[Optional[str], typer.Option("--reasons", help="With --final: the reasons, keys or numbers.", show_default=False)] = None,
-    free_text: Annotated[Optional[str], typer.Option("--free-text", help="With --final: the participant's own reason.", show_default=False)] = None,
+    prefer: PreferOpt = None,
+    reasons: ReasonsOpt = None,
+    free_text: FreeTextOpt = None,
     yes: YesOpt = False,
     study: StudyOpt = None,
 ):
@@ -214,12 +222,12 @@ def questionnaire_amend(
 def score_amend(
     ctx: typer.Context,
     participant: ParticipantOpt,
-    slot: Annotated[int, typer.Option("--slot", help="Slot of the trial scored.", show_default=False)],
-    view: Annotated[str, typer.Option("--view", help="Camera view: top, side or bottom.", show_default=False)],
+    slot: ScoredSlotOpt,
+    view: ViewOpt,
     before: Annotated[str, typer.Option("--before", help="The corrected A_b.", show_default=False)],
     after: Annotated[str, typer.Option("--after", help="The corrected A_a.", show_default=False)],
     reason: ReasonOpt = None,
-    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    attempt: AttemptOpt = None,
     yes: YesOpt = False,
     study: StudyOpt = None,
 ):

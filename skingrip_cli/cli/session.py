@@ -17,25 +17,6 @@ def _confirm(text: str, auto: bool) -> bool:
     return True if auto else yes_no(text, no="stop the session")
 
 
-def still_registered(study, pid: str, limb: str, effector: str | None) -> bool:
-    """One key before a trial on the robot: has the participant kept the limb where it was
-    registered? y: yes (True); r: register it again now (False); q: stop (exit 130)."""
-    from skingrip_cli.cli.prompts import choose
-    from skingrip_cli.cli.register import registered_text, run_registration
-    from skingrip_cli.errors import OperatorAbort
-    from skingrip_cli.study.registrations import latest_registration
-
-    reg = latest_registration(study, pid, limb)
-    answer = choose(f"Is {pid}'s {limb} still where it was registered (v{reg.version}, {reg.created_at[11:16]})?",
-                    {"y": "yes", "r": "register again (the robot moves)", "q": "stop"})
-    if answer == "y":
-        return True
-    if answer == "r":
-        typer.echo("  " + registered_text(run_registration(study, pid, limb, effector, None)))
-        return False
-    raise OperatorAbort("session stopped before the trial: register the limb again when the participant is settled")
-
-
 def ask_note(study, pid: str, slot: int, attempt: int) -> None:
     """The session's step note: the operator may write one after a trial (Enter: none)."""
     from skingrip_cli.cli.options import confirm_free_text
@@ -232,6 +213,7 @@ def _questionnaire(s, run, step) -> bool:
 
 def _trial(s, run, step) -> bool:
     from skingrip_cli.cli.capture import take_images
+    from skingrip_cli.cli.register import still_registered
     from skingrip_cli.cli.trial import LiveView, offer_back_away, offer_recalibration, stop_summary
     from skingrip_cli.trial.runner import run_trial
 

@@ -311,7 +311,7 @@ def run_trial_cmd(
             prep = prepare_with_reason(s, participant, slot, reason, counts, faults, ask=sys.stdin.isatty() and not auto, yes=yes)
             chosen, row, cal, reason = prep.slot, prep.row, prep.calibration, prep.reason
             if registry.backend(s.rig).needs_registration and sys.stdin.isatty():
-                from skingrip_cli.cli.session import still_registered
+                from skingrip_cli.cli.register import still_registered
                 from skingrip_cli.rig.study_rig import rig_setup
 
                 rig_setup(s, row["effector"], participant, row["limb"])  # refuses a limb with no registration first
