@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.options import StudyOpt, study_dir
+from skingrip_cli.cli.options import ParticipantOpt, StudyOpt, study_dir
 
 
 def report_lines(report) -> list[str]:
@@ -73,7 +73,7 @@ def take_images(study, pid: str, slot: int, phase: str, interactive: bool, *, at
 
 def capture_cmd(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     slot: Annotated[int, typer.Option("--slot", help="Slot of the trial the images belong to.")],
     when: Annotated[str, typer.Option("--when", help="before (cream on, before the trial) or after (the tool backed away).")],
     attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt (default: before, the next one; after, the latest).")] = None,

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.options import JsonOpt, StudyOpt, YesOpt, confirm_free_text, study_dir
+from skingrip_cli.cli.options import JsonOpt, ParticipantOpt, StudyOpt, YesOpt, confirm_free_text, study_dir
 from skingrip_cli.study.incidents import CATEGORIES, SEVERITIES
 
 SeverityOpt = Annotated[str, typer.Option("--severity", help=", ".join(SEVERITIES[:-1]) + " or " + SEVERITIES[-1] + ".")]
@@ -65,7 +65,7 @@ def participant_withdraw(
 def incident_add(
     ctx: typer.Context,
     text: Annotated[str, typer.Argument(metavar="TEXT", help="What happened.")],
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     severity: SeverityOpt,
     category: CategoryOpt,
     slot: Annotated[Optional[int], typer.Option("--slot", help="The slot it happened in, if any.")] = None,

@@ -15,6 +15,7 @@ from skingrip_cli.cli.options import (
     HeightOpt,
     LegDiametersOpt,
     LegLengthOpt,
+    ParticipantOpt,
     ReasonOpt,
     SexOpt,
     StudyOpt,
@@ -83,7 +84,7 @@ def participant_consent(
 def note_cmd(
     ctx: typer.Context,
     text: Annotated[str, typer.Argument(metavar="TEXT", help="The note (no names: participants are pseudonyms).")],
-    participant: Annotated[str, typer.Option("--participant", help="Participant pseudonym.", show_default=False)],
+    participant: ParticipantOpt,
     slot: Annotated[Optional[int], typer.Option("--slot", help="The slot the note is about.", show_default=False)] = None,
     attempt: Annotated[Optional[int], typer.Option("--attempt", help="The attempt the note is about.", show_default=False)] = None,
     yes: YesOpt = False,
@@ -104,7 +105,7 @@ def note_cmd(
 
 def attempt_count(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant pseudonym.", show_default=False)],
+    participant: ParticipantOpt,
     slot: Annotated[int, typer.Option("--slot", help="The slot.", show_default=False)],
     attempt: Annotated[int, typer.Option("--attempt", help="The completed attempt that counts for the slot.", show_default=False)],
     reason: ReasonOpt = None,

@@ -12,7 +12,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.options import StudyOpt, study_dir
+from skingrip_cli.cli.options import ParticipantOpt, StudyOpt, study_dir
 
 
 class Limb(str, enum.Enum):
@@ -40,7 +40,7 @@ def _render(session, pose, header: str):
 
 def register_cmd(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     limb: Annotated[Limb, typer.Option("--limb", help="Which limb.")],
     effector: Annotated[Optional[str], typer.Option("--effector", help="The tool on the robot (default: the protocol's first).")] = None,
     auto: Annotated[bool, typer.Option("--auto", help="The simulated operator registers (sim and emulated rigs).")] = False,

@@ -14,6 +14,7 @@ import typer
 
 from skingrip_cli.cli.options import NoteOpt, ParticipantOpt, ReasonOpt, StudyOpt, YesOpt, confirm_free_text, study_dir
 
+GivenParticipantOpt = Annotated[Optional[str], typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)]
 AttemptOpt = Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)]
 PreferOpt = Annotated[Optional[str], typer.Option("--prefer", help="With --final: preferred effector (key or number; 'none' if none).",
                                                   show_default=False)]
@@ -25,7 +26,7 @@ ViewOpt = Annotated[Optional[str], typer.Option("--view", help="Camera view: top
 
 def questionnaire(
     ctx: typer.Context,
-    participant: Annotated[Optional[str], typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)] = None,
+    participant: GivenParticipantOpt = None,
     slot: Annotated[Optional[int], typer.Option("--slot", help="Slot whose trial the Likert answers are about.", show_default=False)] = None,
     attempt: AttemptOpt = None,
     answers: Annotated[Optional[str], typer.Option("--answers", help="All items at once, in order: 7,7,6,5 (s skips an item).", show_default=False)] = None,
@@ -117,7 +118,7 @@ def _final(s, pid, prefer, reasons, free_text):
 
 def score(
     ctx: typer.Context,
-    participant: Annotated[Optional[str], typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)] = None,
+    participant: GivenParticipantOpt = None,
     slot: ScoredSlotOpt = None,
     view: ViewOpt = None,
     before: Annotated[Optional[str], typer.Option("--before", help="A_b: area of shaving cream before the trial (labelling units).", show_default=False)] = None,

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.options import StudyOpt, study_dir
+from skingrip_cli.cli.options import ParticipantOpt, StudyOpt, study_dir
 
 
 def _confirm(text: str, auto: bool) -> bool:
@@ -267,7 +267,7 @@ STEPS = {"enroll": _enroll, "measure": _measure, "register": _register, "calibra
 
 def session(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     auto: Annotated[bool, typer.Option("--auto", help="Unattended (sim and emulated): the simulated participant calibrates and answers.")] = False,
     calibration: Annotated[
         Optional[str], typer.Option("--calibration", help="auto (simulated participant; sim/emulated) or operator (default at a terminal).")

@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.options import NoteOpt, ReasonOpt, StudyOpt, YesOpt, confirm_free_text, reason_for, study_dir, with_reason
+from skingrip_cli.cli.options import NoteOpt, ParticipantOpt, ReasonOpt, StudyOpt, YesOpt, confirm_free_text, reason_for, study_dir, with_reason
 
 
 def _bar(v: float, width: int = 20) -> str:
@@ -198,7 +198,7 @@ class AbortKeys:
 
 def calibrate(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     effector: Annotated[str, typer.Option("--effector", help="skingrip or baseline.")],
     auto: Annotated[bool, typer.Option("--auto", help="Let the simulated participant answer (sim and emulated rigs).")] = False,
     note: Annotated[Optional[str], typer.Option(help="Operator note stored with this calibration version.")] = None,
@@ -263,7 +263,7 @@ def prepare_with_reason(study, pid: str, slot, reason, counts: bool, faults, *, 
 
 def run_trial_cmd(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     next_slot: Annotated[bool, typer.Option("--next", help="Run the next slot in the planned order (default).")] = False,
     slot: Annotated[Optional[int], typer.Option("--slot", help="Run this slot (a new attempt if it ran before).")] = None,
     auto: Annotated[bool, typer.Option("--auto", help="Unattended: no prompts; plain progress without a terminal.")] = False,
@@ -411,7 +411,7 @@ def offer_back_away(study, result) -> None:
 
 def back_away_cmd(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     slot: Annotated[int, typer.Option("--slot", help="The slot whose trial stopped under the runstop.")],
     study: StudyOpt = None,
 ):
