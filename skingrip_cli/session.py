@@ -152,3 +152,29 @@ def views_without_image_score(study: Study, pid: str, slot: int, attempt: int) -
     failed, or no cameras set."""
     by_source = attempt_scores(study, pid, slot, attempt)
     return [v for v in VIEWS if not any(v in by_source.get(s, {}) for s in MASK_SOURCES)]
+
+
+@dataclass(frozen=True)
+class MissingImages:
+    """The views of one attempt and phase (before, after) that have no image."""
+
+    slot: int
+    attempt: int
+    phase: str
+    views: list[str]
+
+
+def missing_images(items: list) -> list[MissingImages]:
+    """The open image items (study.completeness.open_items) per attempt and phase, in slot and
+    attempt order, the before images of an attempt first."""
+    images: dict[tuple[int, int, str], list[str]] = {}
+    for item in items:
+        for phase in item.items if item.kind == "image" else ():
+            images.setdefault((item.slot, item.attempt, phase), []).append(item.view)
+    order = sorted(images, key=lambda k: (k[0], k[1], k[2] != "before"))
+    return [MissingImages(slot, attempt, phase, images[slot, attempt, phase]) for slot, attempt, phase in order]
+
+
+def unscored_attempts(items: list) -> list[tuple[int, int]]:
+    """(slot, attempt) of the open score items, each once, in their order."""
+    return list(dict.fromkeys((i.slot, i.attempt) for i in items if i.kind == "score"))

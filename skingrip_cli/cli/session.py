@@ -57,6 +57,7 @@ def offer_open_items(study, pid: str, auto: bool) -> None:
     Likert items not asked or skipped asked again, missing images taken (before images first, per
     attempt and phase), typed scores for views the images did not score, draft incidents completed
     or dismissed."""
+    from skingrip_cli.session import missing_images, unscored_attempts
     from skingrip_cli.study.completeness import open_items
 
     if auto:
@@ -65,13 +66,9 @@ def offer_open_items(study, pid: str, auto: bool) -> None:
     for item in items:
         if item.kind in ("likert_skipped", "likert_missing"):
             _offer_likert(study, item)
-    images: dict[tuple, list[str]] = {}
-    for item in items:
-        for phase in item.items if item.kind == "image" else ():
-            images.setdefault((item.slot, item.attempt, phase), []).append(item.view)
-    for (slot, attempt, phase), views in sorted(images.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] != "before")):
-        _offer_images(study, pid, slot, attempt, phase, views)
-    for slot, attempt in dict.fromkeys((i.slot, i.attempt) for i in items if i.kind == "score"):
+    for m in missing_images(items):
+        _offer_images(study, pid, m.slot, m.attempt, m.phase, m.views)
+    for slot, attempt in unscored_attempts(items):
         _typed_scores(study, pid, slot, attempt)
     for item in items:
         if item.kind == "incident":
