@@ -6,6 +6,7 @@ import sqlite3
 import sys
 
 import pexpect
+import pytest
 
 from skingrip_cli.cli.app import main
 from skingrip_cli.protocol import load_protocol
@@ -164,3 +165,44 @@ def test_session_through_a_terminal(tmp_path):
     assert _rows(root, "SELECT COUNT(*) FROM cleaning_scores WHERE source='automatic'") == [(12,)]
     pref = _rows(root, "SELECT preferred, reasons FROM preferences")
     assert pref and pref[0][0] in ("skingrip", "baseline")
+
+
+def test_session_step_refuses_unattended_enrollment_and_gives_up_on_a_slot_failing_three_times(tmp_path):
+    from skingrip_cli.calibration.service import calibrate_auto
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.session import session_step, start_session
+    from skingrip_cli.study import attempts as A
+
+    root = _pilot(tmp_path)
+    with open_study(root) as s:
+        with pytest.raises(UsageError, match="P02 is not enrolled"):
+            session_step(s, start_session(s, "P02", auto=True, calibration=None))
+        for e in ("skingrip", "baseline"):
+            calibrate_auto(s, "P01", e)
+        run = start_session(s, "P01", auto=True, calibration=None)
+        assert run.calibration == "auto" and run.simulated
+        for failed in (1, 2, 3):
+            aid, _ = A.start_attempt(s, "P01", 1, None)
+            A.finish_attempt(s, aid, "aborted", 3.0, "operator abort (Ctrl-C)")
+            step = session_step(s, run)
+            assert (step.kind, step.slot, step.attempt) == ("trial", 1, failed + 1)
+            assert run.gives_up(1) == (failed == 3)
+        attended = start_session(s, "P01", auto=False, calibration=None)
+        for _ in range(4):
+            session_step(s, attended)
+        assert attended.calibration == "operator" and not attended.gives_up(1)  # an operator decides for themselves
+
+
+def test_missing_images_come_per_attempt_and_phase_before_images_first():
+    from types import SimpleNamespace as Item
+
+    from skingrip_cli.session import MissingImages, missing_images, unscored_attempts
+
+    items = [Item(kind="image", slot=2, attempt=1, view="top", items=["after"]),
+             Item(kind="image", slot=1, attempt=1, view="side", items=["after", "before"]),
+             Item(kind="score", slot=1, attempt=2, view="top", items=[]),
+             Item(kind="image", slot=1, attempt=1, view="top", items=["before"]),
+             Item(kind="score", slot=1, attempt=2, view="side", items=[])]
+    assert missing_images(items) == [MissingImages(1, 1, "before", ["side", "top"]), MissingImages(1, 1, "after", ["side"]),
+                                     MissingImages(2, 1, "after", ["top"])]
+    assert unscored_attempts(items) == [(1, 2)]
