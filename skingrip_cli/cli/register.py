@@ -1,4 +1,4 @@
-"""``skingrip register``: the operator's limb registration. Call :func:`register` with the root app.
+"""``skingrip register``: the operator's limb registration.
 
 Thin: parse, call the library (:mod:`skingrip_cli.registration`), render.
 """
@@ -11,6 +11,8 @@ import time
 from typing import Annotated, Optional
 
 import typer
+
+from skingrip_cli.cli.options import ParticipantOpt, StudyOpt, study_dir
 
 
 class Limb(str, enum.Enum):
@@ -38,18 +40,17 @@ def _render(session, pose, header: str):
 
 def register_cmd(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     limb: Annotated[Limb, typer.Option("--limb", help="Which limb.")],
     effector: Annotated[Optional[str], typer.Option("--effector", help="The tool on the robot (default: the protocol's first).")] = None,
     auto: Annotated[bool, typer.Option("--auto", help="The simulated operator registers (sim and emulated rigs).")] = False,
     note: Annotated[Optional[str], typer.Option("--note", help="A note stored with this version.")] = None,
-    study: Annotated[Optional[str], typer.Option("--study", help="Study directory.")] = None,
+    study: StudyOpt = None,
 ):
     """Register where the limb is: jog the tool over its start (wrist, ankle) and confirm.
 
     Stored as a new version; every later trial of the limb uses the newest one. On the sim and
     emulated rigs the error against the simulated limb is shown and stored, for practice."""
-    from skingrip_cli.cli.app import study_dir
     from skingrip_cli.registration import register_auto
     from skingrip_cli.study.lock import trial_lock
     from skingrip_cli.study.study import open_study
@@ -64,6 +65,24 @@ def registered_text(reg) -> str:
     err = f"; error against the simulated limb {reg.error_mm:.1f} mm, {reg.error_deg:.1f} deg" if reg.error_mm is not None else ""
     return (f"Registered {reg.participant}'s {reg.limb}: version {reg.version} (base {reg.base_x_m:+.3f} m, lift "
             f"{reg.lift_m:.3f} m, arm {reg.arm_m:.3f} m{err})")
+
+
+def still_registered(study, pid: str, limb: str, effector: str | None) -> bool:
+    """One key before a trial on the robot: has the participant kept the limb where it was
+    registered? y: yes (True); r: register it again now (False); q: stop (exit 130)."""
+    from skingrip_cli.cli.prompts import choose
+    from skingrip_cli.errors import OperatorAbort
+    from skingrip_cli.study.registrations import latest_registration
+
+    reg = latest_registration(study, pid, limb)
+    answer = choose(f"Is {pid}'s {limb} still where it was registered (v{reg.version}, {reg.created_at[11:16]})?",
+                    {"y": "yes", "r": "register again (the robot moves)", "q": "stop"})
+    if answer == "y":
+        return True
+    if answer == "r":
+        typer.echo("  " + registered_text(run_registration(study, pid, limb, effector, None)))
+        return False
+    raise OperatorAbort("session stopped before the trial: register the limb again when the participant is settled")
 
 
 def run_registration(s, participant: str, limb: str, effector: str | None, note: str | None):
@@ -101,7 +120,3 @@ def run_registration(s, participant: str, limb: str, effector: str | None, note:
             session.rig.robot.stop()
         finally:
             session.rig.close()
-
-
-def register(app: typer.Typer) -> None:
-    app.command("register")(register_cmd)

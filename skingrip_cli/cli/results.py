@@ -1,6 +1,6 @@
 """The results commands: ``questionnaire``, ``score`` and ``export``.
 
-``register(app)`` adds them to the main typer app. Nothing heavy is imported at module import
+Nothing heavy is imported at module import
 time (the library modules are imported inside each command), so ``skingrip --help`` stays fast.
 """
 
@@ -12,30 +12,28 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.options import NoteOpt, ReasonOpt, YesOpt, confirm_free_text
+from skingrip_cli.cli.options import NoteOpt, ParticipantOpt, ReasonOpt, StudyOpt, YesOpt, confirm_free_text, study_dir
 
-StudyOpt = Annotated[
-    Optional[Path],
-    typer.Option("--study", help="Study directory (else $SKINGRIP_STUDY, else the current directory).", show_default=False),
-]
-ParticipantOpt = Annotated[str, typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)]
-
-def _study_dir(ctx: typer.Context, study: Optional[Path]) -> Optional[Path]:
-    from skingrip_cli.cli.app import study_dir
-
-    return study_dir(ctx, study)
+GivenParticipantOpt = Annotated[Optional[str], typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)]
+AttemptOpt = Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)]
+PreferOpt = Annotated[Optional[str], typer.Option("--prefer", help="With --final: preferred effector (key or number; 'none' if none).",
+                                                  show_default=False)]
+ReasonsOpt = Annotated[Optional[str], typer.Option("--reasons", help="With --final: reasons, keys or numbers, comma separated.", show_default=False)]
+FreeTextOpt = Annotated[Optional[str], typer.Option("--free-text", help="With --final: the participant's own reason.", show_default=False)]
+ScoredSlotOpt = Annotated[Optional[int], typer.Option("--slot", help="Slot of the trial scored.", show_default=False)]
+ViewOpt = Annotated[Optional[str], typer.Option("--view", help="Camera view: top, side or bottom.", show_default=False)]
 
 
 def questionnaire(
     ctx: typer.Context,
-    participant: Annotated[Optional[str], typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)] = None,
+    participant: GivenParticipantOpt = None,
     slot: Annotated[Optional[int], typer.Option("--slot", help="Slot whose trial the Likert answers are about.", show_default=False)] = None,
-    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    attempt: AttemptOpt = None,
     answers: Annotated[Optional[str], typer.Option("--answers", help="All items at once, in order: 7,7,6,5 (s skips an item).", show_default=False)] = None,
     final: Annotated[bool, typer.Option("--final", help="The final preference questionnaire instead.")] = False,
-    prefer: Annotated[Optional[str], typer.Option("--prefer", help="With --final: preferred effector (key or number; 'none' if none).", show_default=False)] = None,
-    reasons: Annotated[Optional[str], typer.Option("--reasons", help="With --final: reasons, keys or numbers, comma separated.", show_default=False)] = None,
-    free_text: Annotated[Optional[str], typer.Option("--free-text", help="With --final: the participant's own reason.", show_default=False)] = None,
+    prefer: PreferOpt = None,
+    reasons: ReasonsOpt = None,
+    free_text: FreeTextOpt = None,
     reason: ReasonOpt = None,
     note: NoteOpt = None,
     yes: YesOpt = False,
@@ -63,7 +61,7 @@ def questionnaire(
         raise UsageError("--answers and --attempt belong to the Likert questionnaire (--slot N), not to --final")
     if not final and (prefer is not None or reasons is not None or free_text is not None):
         raise UsageError("--prefer, --reasons and --free-text belong to the preference questionnaire: add --final")
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         if final:
             _final(s, participant, prefer, reasons, free_text)
         else:
@@ -120,12 +118,12 @@ def _final(s, pid, prefer, reasons, free_text):
 
 def score(
     ctx: typer.Context,
-    participant: Annotated[Optional[str], typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)] = None,
-    slot: Annotated[Optional[int], typer.Option("--slot", help="Slot of the trial scored.", show_default=False)] = None,
-    view: Annotated[Optional[str], typer.Option("--view", help="Camera view: top, side or bottom.", show_default=False)] = None,
+    participant: GivenParticipantOpt = None,
+    slot: ScoredSlotOpt = None,
+    view: ViewOpt = None,
     before: Annotated[Optional[str], typer.Option("--before", help="A_b: area of shaving cream before the trial (labelling units).", show_default=False)] = None,
     after: Annotated[Optional[str], typer.Option("--after", help="A_a: area of shaving cream after the trial (same units).", show_default=False)] = None,
-    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    attempt: AttemptOpt = None,
     note: NoteOpt = None,
     yes: YesOpt = False,
     study: StudyOpt = None,
@@ -143,7 +141,7 @@ def score(
     if missing:
         raise UsageError(f"give {', '.join(missing)}")
     confirm_free_text(note, yes=yes)
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         r = record_score(s, participant, slot, attempt, view, before, after, "typed")
         if note:
             from skingrip_cli.study.records import add_note
@@ -170,7 +168,7 @@ def export(
 
         if plots:
             raise UsageError("--plots draws the figures of a csv or parquet export; --format redcap has none (leave --plots out)")
-        with open_study(_study_dir(ctx, study)) as s:
+        with open_study(study_dir(ctx, study)) as s:
             r = export_redcap(s, out)
         typer.echo(f"REDCap files in {out}{' replacing the previous REDCap export' if r.replaced_previous else ''}: "
                    f"data_dictionary.csv ({r.fields} fields), records.csv ({r.participants} records, "
@@ -178,7 +176,7 @@ def export(
         return
     from skingrip_cli.export import export_study
 
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         r = export_study(s, out, fmt, True if plots is None else plots, progress=lambda m: typer.echo(f"  {m}", err=True))
     doc = r.summary
     typer.echo(f"Exported to {out} ({r.format}){' replacing the previous export' if r.replaced_previous else ''}: "
@@ -192,13 +190,13 @@ def questionnaire_amend(
     participant: ParticipantOpt,
     reason: ReasonOpt = None,
     slot: Annotated[Optional[int], typer.Option("--slot", help="Slot of the Likert answer.", show_default=False)] = None,
-    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    attempt: AttemptOpt = None,
     item: Annotated[Optional[str], typer.Option("--item", help="Likert item key.", show_default=False)] = None,
     answer: Annotated[Optional[str], typer.Option("--answer", help="The corrected answer (also answers a skipped item).", show_default=False)] = None,
     final: Annotated[bool, typer.Option("--final", help="Amend the final preference instead.")] = False,
-    prefer: Annotated[Optional[str], typer.Option("--prefer", help="With --final: the preferred effector ('none' if none).", show_default=False)] = None,
-    reasons: Annotated[Optional[str], typer.Option("--reasons", help="With --final: the reasons, keys or numbers.", show_default=False)] = None,
-    free_text: Annotated[Optional[str], typer.Option("--free-text", help="With --final: the participant's own reason.", show_default=False)] = None,
+    prefer: PreferOpt = None,
+    reasons: ReasonsOpt = None,
+    free_text: FreeTextOpt = None,
     yes: YesOpt = False,
     study: StudyOpt = None,
 ):
@@ -214,7 +212,7 @@ def questionnaire_amend(
     if not final and (item is None or answer is None):
         raise UsageError("give --item ITEM and --answer K")
     confirm_free_text(reason, free_text, yes=yes)
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         if final:
             done = AM.amend_preference(s, participant, reason, preferred=prefer, reasons=reasons, free_text=free_text)
         else:
@@ -225,12 +223,12 @@ def questionnaire_amend(
 def score_amend(
     ctx: typer.Context,
     participant: ParticipantOpt,
-    slot: Annotated[int, typer.Option("--slot", help="Slot of the trial scored.", show_default=False)],
-    view: Annotated[str, typer.Option("--view", help="Camera view: top, side or bottom.", show_default=False)],
+    slot: ScoredSlotOpt,
+    view: ViewOpt,
     before: Annotated[str, typer.Option("--before", help="The corrected A_b.", show_default=False)],
     after: Annotated[str, typer.Option("--after", help="The corrected A_a.", show_default=False)],
     reason: ReasonOpt = None,
-    attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)] = None,
+    attempt: AttemptOpt = None,
     yes: YesOpt = False,
     study: StudyOpt = None,
 ):
@@ -241,20 +239,6 @@ def score_amend(
     from skingrip_cli.study.study import open_study
 
     confirm_free_text(reason, yes=yes)
-    with open_study(_study_dir(ctx, study)) as s:
+    with open_study(study_dir(ctx, study)) as s:
         done = amend_score(s, participant, slot, attempt, view, before, after, reason)
     typer.echo(f"Amended {participant} slot {slot} {view} view: " + "; ".join(amended_text(a) for a in done) + ".")
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``questionnaire`` (and ``questionnaire amend``), ``score`` (and ``score amend``) and
-    ``export`` to the skingrip app."""
-    q = typer.Typer(invoke_without_command=True, no_args_is_help=False)
-    q.callback(invoke_without_command=True)(questionnaire)
-    q.command("amend")(questionnaire_amend)
-    app.add_typer(q, name="questionnaire")
-    sc = typer.Typer(invoke_without_command=True, no_args_is_help=False)
-    sc.callback(invoke_without_command=True)(score)
-    sc.command("amend")(score_amend)
-    app.add_typer(sc, name="score")
-    app.command("export")(export)

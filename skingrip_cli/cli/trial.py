@@ -10,8 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.app import StudyOpt, app, study_dir
-from skingrip_cli.cli.options import NoteOpt, ReasonOpt, YesOpt, confirm_free_text, reason_for, with_reason
+from skingrip_cli.cli.options import NoteOpt, ParticipantOpt, ReasonOpt, StudyOpt, YesOpt, confirm_free_text, reason_for, study_dir, with_reason
 
 
 def _bar(v: float, width: int = 20) -> str:
@@ -197,10 +196,9 @@ class AbortKeys:
                 pass
 
 
-@app.command("calibrate")
 def calibrate(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     effector: Annotated[str, typer.Option("--effector", help="skingrip or baseline.")],
     auto: Annotated[bool, typer.Option("--auto", help="Let the simulated participant answer (sim and emulated rigs).")] = False,
     note: Annotated[Optional[str], typer.Option(help="Operator note stored with this calibration version.")] = None,
@@ -263,10 +261,9 @@ def prepare_with_reason(study, pid: str, slot, reason, counts: bool, faults, *, 
     return with_reason(lambda why: prepare(study, pid, target, why, counts), reason, ask, yes)
 
 
-@app.command("run-trial")
 def run_trial_cmd(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     next_slot: Annotated[bool, typer.Option("--next", help="Run the next slot in the planned order (default).")] = False,
     slot: Annotated[Optional[int], typer.Option("--slot", help="Run this slot (a new attempt if it ran before).")] = None,
     auto: Annotated[bool, typer.Option("--auto", help="Unattended: no prompts; plain progress without a terminal.")] = False,
@@ -314,7 +311,7 @@ def run_trial_cmd(
             prep = prepare_with_reason(s, participant, slot, reason, counts, faults, ask=sys.stdin.isatty() and not auto, yes=yes)
             chosen, row, cal, reason = prep.slot, prep.row, prep.calibration, prep.reason
             if registry.backend(s.rig).needs_registration and sys.stdin.isatty():
-                from skingrip_cli.cli.session import still_registered
+                from skingrip_cli.cli.register import still_registered
                 from skingrip_cli.rig.study_rig import rig_setup
 
                 rig_setup(s, row["effector"], participant, row["limb"])  # refuses a limb with no registration first
@@ -412,10 +409,9 @@ def offer_back_away(study, result) -> None:
         return
 
 
-@app.command("back-away")
 def back_away_cmd(
     ctx: typer.Context,
-    participant: Annotated[str, typer.Option("--participant", help="Participant ID.")],
+    participant: ParticipantOpt,
     slot: Annotated[int, typer.Option("--slot", help="The slot whose trial stopped under the runstop.")],
     study: StudyOpt = None,
 ):
