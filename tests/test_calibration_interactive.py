@@ -14,9 +14,21 @@ import pexpect
 import pytest
 
 from calibration_helpers import (
+    DOWN,
+    LEFT,
+    PID,
+    RIGHT,
+    RIGS,
+    finish,
+    make_study,
+    open_session,
+    operator_calibration,
+    phase,
     reach_m,
-    DOWN, LEFT, PID, RIGHT, RIGS, finish, make_study, open_session, operator_calibration, phase, settled, spawn_calibrate,
-    stored, ticks_until,
+    settled,
+    spawn_calibrate,
+    stored,
+    ticks_until,
 )
 from skingrip_cli.calibration.service import calibrate_auto, save_operator_calibration
 from skingrip_cli.cli.keys import parse_keys

@@ -13,7 +13,16 @@ import numpy as np
 import pytest
 
 from calibration_helpers import (
-    PID, RIGS, do_open_air, do_thresholds, do_tight, finish, make_study, open_session, spawn_calibrate, stored,
+    PID,
+    RIGS,
+    do_open_air,
+    do_thresholds,
+    do_tight,
+    finish,
+    make_study,
+    open_session,
+    spawn_calibrate,
+    stored,
     ticks_until,
 )
 from skingrip_cli.calibration.auto import CalibrationResult

@@ -9,7 +9,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from waiting import wait_until
 from skingrip_cli.emulators.capboard import CapBoardEmulator
 from skingrip_cli.errors import FaultError, SensorDisconnected, SensorNoData, SensorOpenError
 from skingrip_cli.profiles import load_profile
@@ -23,7 +22,7 @@ from skingrip_cli.rig.capboard import (
     format_line,
     parse_line,
 )
-
+from waiting import wait_until
 
 
 def constant(n, value=300.0):

@@ -9,9 +9,8 @@ import sqlite3
 import subprocess
 import time
 
-from skingrip_cli.study import lock
-
 from safety_support import attempts, make_study, ro, skingrip_cmd, spawn, status_json
+from skingrip_cli.study import lock
 
 KILL_AFTER = 15  # samples (1.5 s of a 10 Hz trial)
 

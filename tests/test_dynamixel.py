@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-
 import dynamixel_sdk as sdk
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from waiting import wait_until
 from skingrip_cli.dynamixel_facts import decode_hardware_error
 from skingrip_cli.emulators.dynamixel import (
     Decoder,
@@ -37,6 +35,7 @@ from skingrip_cli.rig.dynamixel import (
     position_bytes,
     to_signed,
 )
+from waiting import wait_until
 
 PROFILE = load_profile("skingrip").motors
 

@@ -13,7 +13,6 @@ import time
 import dynamixel_sdk as sdk
 import pytest
 
-from waiting import wait_until
 from skingrip_cli.emulators.dynamixel import (
     BROADCAST_ID,
     INST_SYNC_READ,
@@ -34,6 +33,7 @@ from skingrip_cli.rig.dynamixel import (
     watchdog_timeout_for_rate,
     watchdog_units,
 )
+from waiting import wait_until
 
 PROFILE = load_profile("skingrip").motors
 

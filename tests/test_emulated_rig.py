@@ -9,6 +9,7 @@ import sys
 
 import pytest
 
+from conftest import run_trial_any_order as run_trial
 from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
@@ -17,7 +18,6 @@ from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
-from conftest import run_trial_any_order as run_trial
 
 
 @pytest.fixture()

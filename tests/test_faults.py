@@ -17,14 +17,13 @@ import math
 
 import pytest
 
+from safety_support import FIRST, attempts, cli, events, make_study, samples, slot_of
 from skingrip_cli.errors import UsageError
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.rig import registry
 from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.safety.faults import FAULTS, RIG_FAULTS, FaultPlan, Injection, applies, parse_spec, parse_specs
 from skingrip_cli.trial import runner
-
-from safety_support import FIRST, attempts, cli, events, make_study, samples, slot_of
 
 RIGS = ["sim", "emulated"]
 EFFECTORS = ["skingrip", "baseline"]

@@ -13,10 +13,9 @@ import time
 
 import pytest
 
+from safety_support import attempts, make_study, samples, skingrip_cmd, spawn
 from skingrip_cli.errors import TrialLocked
 from skingrip_cli.study import lock
-
-from safety_support import attempts, make_study, samples, skingrip_cmd, spawn
 
 HOLD = """
 import sys, time

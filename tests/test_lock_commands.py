@@ -9,7 +9,6 @@ from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import participants as P
-from skingrip_cli.study.lock import trial_lock
 from skingrip_cli.study.study import init_study, open_study
 
 

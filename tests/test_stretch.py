@@ -12,23 +12,23 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from skingrip_cli.emulators.stretch_standin import SETTLE_M, StretchStandIn
 from skingrip_cli.profiles import load_robot_profile
 from skingrip_cli.rig.base import Pose
 from skingrip_cli.rig.stretch import (
     LimbFrame,
     RobotConfigError,
-    Wrist,
     RobotError,
     RobotFault,
     RobotRunstopped,
     StretchRobot,
     StretchUnavailable,
+    Wrist,
     fleet_problems,
     hardware_robot,
     joints_to_pose,
     pose_to_joints,
 )
-from skingrip_cli.emulators.stretch_standin import SETTLE_M, StretchStandIn
 
 PROFILE = load_robot_profile()
 FRAME = LimbFrame(center_lift_m=0.7, center_arm_m=0.25, radius_m=0.05)

@@ -23,8 +23,7 @@ import time
 
 import pytest
 
-from skingrip_cli.emulators.stretch import WRIST_PITCH_RANGE_RAD, StretchBoardsEmulator
-from skingrip_cli.emulators.stretch import boards
+from skingrip_cli.emulators.stretch import WRIST_PITCH_RANGE_RAD, StretchBoardsEmulator, boards
 
 PRELUDE = textwrap.dedent("""
     import json, sys, time

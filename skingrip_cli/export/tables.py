@@ -10,13 +10,16 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 
-from skingrip_cli.rig.registry import BACKENDS
-from skingrip_cli.effectors import all_effectors, find as find_effector
 from skingrip_cli.analysis.statistics import COUNTED_RULE, counted_attempts, is_rehearsal
+from skingrip_cli.effectors import all_effectors
+from skingrip_cli.effectors import find as find_effector
 from skingrip_cli.export.writers import Column
 from skingrip_cli.protocol import VIEWS
+from skingrip_cli.rig.registry import BACKENDS
 from skingrip_cli.study.attempts import ABORT_KINDS, abort_kind_of
-from skingrip_cli.study.incidents import CATEGORIES, SEVERITIES, SOURCES as INCIDENT_SOURCES, STATUSES as INCIDENT_STATUSES
+from skingrip_cli.study.incidents import CATEGORIES, SEVERITIES
+from skingrip_cli.study.incidents import SOURCES as INCIDENT_SOURCES
+from skingrip_cli.study.incidents import STATUSES as INCIDENT_STATUSES
 from skingrip_cli.study.records import DEVIATION_KINDS, NOTE_TARGETS, attempt_facts
 from skingrip_cli.study.scores import PREFERRED_SOURCE_ORDER, PRIMARY_REVIEWER_SQL, SOURCE_LEVELS, all_scores_by_attempt, choose_by_view
 

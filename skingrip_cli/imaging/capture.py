@@ -154,8 +154,8 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
     from skingrip_cli.imaging.segment import segment
     from skingrip_cli.imaging.sources import open_cameras
     from skingrip_cli.rig import registry
-    from skingrip_cli.study.participants import require_active, require_participant
     from skingrip_cli.study.attempts import resolve_slot
+    from skingrip_cli.study.participants import require_active, require_participant
 
     phase = IS.check_phase(phase)
     (require_active if phase == "before" else require_participant)(study, pid)  # no trial comes after a withdrawal

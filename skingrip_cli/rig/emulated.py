@@ -30,10 +30,10 @@ from skingrip_cli.rig.base import Pose, TendonMotors
 from skingrip_cli.rig.rig import Rig, closing
 
 if TYPE_CHECKING:
-    from skingrip_cli.profiles import Profile
     from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
-    from skingrip_cli.rig.stretch import LimbFrame, StretchRobot, Wrist
     from skingrip_cli.emulators.stretch_standin import StretchStandIn
+    from skingrip_cli.profiles import Profile
+    from skingrip_cli.rig.stretch import LimbFrame, StretchRobot, Wrist
     from skingrip_cli.sim.world import World
 
 SAMPLE_WAIT_S = 0.25  # how long a tick waits for the board's line to cross the pty
