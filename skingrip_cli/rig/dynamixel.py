@@ -57,7 +57,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Iterable
+from typing import TYPE_CHECKING, Iterable
 
 from skingrip_cli.dynamixel_facts import (
     ALERT_BIT,
@@ -79,6 +79,10 @@ from skingrip_cli.errors import (
     MotorWatchdogTripped,
 )
 from skingrip_cli.rig.base import MotorState
+
+if TYPE_CHECKING:  # dynamixel_sdk ships no types: these name its classes for the reader
+    from dynamixel_sdk import GroupSyncRead, GroupSyncWrite, PortHandler
+    from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 
 # ---------------------------------------------------------------- XM430-W350-T control table
 
@@ -292,10 +296,10 @@ class DynamixelTendonMotors:
         self.counters = _Counters()
         self.last_readings: dict[int, MotorReading] = {}
         self._lock = threading.RLock()
-        self._port = None
-        self._ph = None
-        self._sync_write = None
-        self._sync_read = None
+        self._port: PortHandler | None = None
+        self._ph: Protocol2PacketHandler = sdk.PacketHandler(2.0)  # stateless: one for the object's life
+        self._sync_write: GroupSyncWrite | None = None
+        self._sync_read: GroupSyncRead | None = None
         self._closed = False
         self._torque = False
         self.opened_on_close: bool | None = None
@@ -340,18 +344,17 @@ class DynamixelTendonMotors:
 
     def _open_port(self) -> None:
         sdk = self._sdk
-        self._port = sdk.PortHandler(self.port_name)
-        self._ph = sdk.PacketHandler(2.0)
+        port = self._port = sdk.PortHandler(self.port_name)
         try:
-            opened = self._port.openPort() and self._port.setBaudRate(self.baud)
+            opened = port.openPort() and port.setBaudRate(self.baud)
         except self._serial_errors as exc:
             raise MotorCommError(f"tendon motors: cannot open {self.port_name}: {exc}") from None
         if not opened:
             raise MotorCommError(f"tendon motors: cannot open {self.port_name} at {self.baud} baud")
-        self._sync_write = sdk.GroupSyncWrite(self._port, self._ph, ADDR_GOAL_POSITION, LEN_GOAL_POSITION)
-        self._sync_read = sdk.GroupSyncRead(self._port, self._ph, ADDR_PRESENT_CURRENT, LEN_PRESENT)
+        self._sync_write = sdk.GroupSyncWrite(port, self._ph, ADDR_GOAL_POSITION, LEN_GOAL_POSITION)
+        sync_read = self._sync_read = sdk.GroupSyncRead(port, self._ph, ADDR_PRESENT_CURRENT, LEN_PRESENT)
         for mid in self.ids:
-            self._sync_read.addParam(mid)
+            sync_read.addParam(mid)
 
     def _lost(self, exc: BaseException, what: str) -> MotorsDisconnected:
         return MotorsDisconnected(f"tendon motors: port {self.port_name} lost during {what}: {exc}")
@@ -363,6 +366,7 @@ class DynamixelTendonMotors:
         up waiting would otherwise be taken as the answer to the next instruction.
         """
         time.sleep(self.drain_s)
+        assert self._port is not None, "callers check for a closed port first"
         try:
             self._port.clearPort()
         except self._serial_errors:
@@ -628,6 +632,7 @@ class DynamixelTendonMotors:
                 raise MotorCommError("tendon motors: write_goals on a closed port")
             self._watchdog_gap_check()
             gsw = self._sync_write
+            assert gsw is not None, "made with the port"
             gsw.clearParam()
             gsw.addParam(self.left_id, position_bytes(left))
             gsw.addParam(self.right_id, position_bytes(right))
@@ -649,15 +654,17 @@ class DynamixelTendonMotors:
 
     def _sync_read_once(self) -> tuple[int, dict[int, MotorReading] | None]:
         sdk = self._sdk
-        self._port.is_using = False
+        port, sync_read = self._port, self._sync_read
+        assert port is not None and sync_read is not None, "read_readings checks for a closed port first"
+        port.is_using = False
         self._last_tx = time.monotonic()
         try:
-            result = self._sync_read.txPacket()
+            result = sync_read.txPacket()
             if result != sdk.COMM_SUCCESS:
                 return result, None
             readings = {}
             for mid in self.ids:
-                data, result, error = self._ph.readRx(self._port, mid, LEN_PRESENT)
+                data, result, error = self._ph.readRx(port, mid, LEN_PRESENT)
                 if result != sdk.COMM_SUCCESS:
                     return result, None
                 if len(data) != LEN_PRESENT:  # someone else's (late) status packet
@@ -667,7 +674,7 @@ class DynamixelTendonMotors:
         except self._serial_errors as exc:
             raise self._lost(exc, "sync read") from None
         finally:
-            self._port.is_using = False
+            port.is_using = False
         return sdk.COMM_SUCCESS, readings
 
     def read_readings(self, *, raise_on_fault: bool | None = None) -> dict[int, MotorReading]:
