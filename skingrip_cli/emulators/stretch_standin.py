@@ -38,17 +38,17 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from typing import Any, Callable
 
 from skingrip_cli.dynamixel_facts import HARDWARE_ERROR_BITS, OVERLOAD_BIT
 
-SENTRY = {"limit_vel_m": 0.1, "limit_accel_m": 0.15, "max_arm_extension_m": 0.03, "max_lift_height_m": 0.3,
+SENTRY: dict[str, float] = {"limit_vel_m": 0.1, "limit_accel_m": 0.15, "max_arm_extension_m": 0.03, "max_lift_height_m": 0.3,
           "min_wrist_yaw_rad": 2.54}
 BASE_MAX_VEL_M = 0.3
 SETTLE_M = 0.0002  # where a stepper's position move ends: within 0.2 mm of the target, not on it
 
 # Dex Wrist joints (robot_params_RE1V0.py / the tool's params): Dynamixel ticks, zero, polarity.
-DEX_WRIST = {
+DEX_WRIST: dict[str, dict[str, Any]] = {
     "wrist_yaw": {"range_t": [0, 9340], "zero_t": 7175, "flip_encoder_polarity": 1, "gr": 2.4},
     "wrist_pitch": {"range_t": [730, 2048], "zero_t": 1024, "flip_encoder_polarity": 1, "gr": 1.0},
     "wrist_roll": {"range_t": [150, 3950], "zero_t": 2048, "flip_encoder_polarity": 0, "gr": 1.0},
@@ -67,7 +67,7 @@ WHEEL_WATCHDOG_S = 1.0  # velocity mode without a fresh command: the wheels stop
 WRIST_DEFAULT_VEL_R = 1.5
 
 
-def _stepper_status() -> dict:
+def _stepper_status() -> dict[str, Any]:
     return {"mode": 0, "pos": 0.0, "vel": 0.0, "effort_pct": 0.0, "current": 0.0, "pos_calibrated": 1,
             "runstop_on": 0, "near_pos_setpoint": 1, "is_moving": 0, "in_guarded_event": 0,
             "in_safety_event": 0, "timestamp": 0.0}
@@ -91,7 +91,7 @@ class _Prismatic:
         self.default_vel = default_vel
         self.max_vel = max_vel
         self.motor_status = _stepper_status()
-        self.status = {"timestamp_pc": 0.0, "pos": pos, "vel": 0.0, "force": 0.0, "motor": self.motor_status}
+        self.status: dict[str, Any] = {"timestamp_pc": 0.0, "pos": pos, "vel": 0.0, "force": 0.0, "motor": self.motor_status}
         self.target = pos
         self.speed = default_vel
         self._pending: tuple[float, float] | None = None
@@ -138,7 +138,7 @@ class _Base:
         self._robot = robot
         self.left_wheel_status = _stepper_status()
         self.right_wheel_status = _stepper_status()
-        self.status = {"timestamp_pc": 0.0, "x": 0.0, "y": 0.0, "theta": 0.0, "x_vel": 0.0, "y_vel": 0.0,
+        self.status: dict[str, Any] = {"timestamp_pc": 0.0, "x": 0.0, "y": 0.0, "theta": 0.0, "x_vel": 0.0, "y_vel": 0.0,
                        "theta_vel": 0.0, "pose_time_s": 0.0, "effort": (0, 0),
                        "left_wheel": self.left_wheel_status, "right_wheel": self.right_wheel_status,
                        "translation_force": 0, "rotation_torque": 0}
@@ -231,7 +231,7 @@ class _Base:
         )
 
 
-def _dxl_status(pos: float) -> dict:
+def _dxl_status(pos: float) -> dict[str, Any]:
     return {"timestamp_pc": 0.0, "comm_errors": 0, "pos": pos, "vel": 0.0, "effort": 0.0, "temp": 30.0,
             "shutdown": 0, "hardware_error": 0, "input_voltage_error": 0, "overheating_error": 0,
             "motor_encoder_error": 0, "electrical_shock_error": 0, "overload_error": 0, "stalled": 0,
@@ -338,8 +338,6 @@ class StretchStandIn:
         dex = {"wrist_pitch", "wrist_roll"} <= set(joints)
         self.params = {"tool": "tool_stretch_dex_wrist" if dex else "tool_stretch_gripper"}
         self.legacy = legacy
-        if legacy:  # stretch_body 0.4-0.6: is_calibrated() only
-            self.is_homed = None
         self.handlers_installed = False
         self.head = None
         self.status = {"pimu": self.pimu.status, "base": self.base.status, "lift": self.lift.status,
@@ -389,8 +387,10 @@ class StretchStandIn:
             self.update()
             return self.status.copy()
 
-    def is_homed(self) -> bool:
-        return self.homed
+    @property
+    def is_homed(self) -> Callable[[], bool] | None:
+        """``Robot.is_homed()`` from stretch_body 0.7; None with ``legacy=True`` (0.4-0.6 answer is_calibrated() only)."""
+        return None if self.legacy else self.is_calibrated
 
     def is_calibrated(self) -> bool:
         return self.homed
