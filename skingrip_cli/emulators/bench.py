@@ -28,9 +28,15 @@ import math
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import UsageError
 from skingrip_cli.rig.base import Pose
+
+if TYPE_CHECKING:
+    from skingrip_cli.imaging.mjpeg import MjpegServer
+    from skingrip_cli.imaging.scene import Scene
+    from skingrip_cli.profiles import MotorIds
 
 PHYSICS_DT_S = 0.01
 START_OFFSET = Pose(y=0.06, z=0.0, x=0.03)
@@ -74,10 +80,10 @@ class Bench:
         self._direction = 0
         from skingrip_cli.imaging.capture import scene_params
 
-        self.cameras = None
+        self.cameras: MjpegServer | None = None
         self._scene_params = {limb: scene_params(study, pid, limb) for limb in self.measured}  # read here: cameras serve from threads
         self._scene_key: tuple | None = None
-        self._scene_now = None
+        self._scene_now: Scene | None = None
 
     # ------------------------------------------------------------ the world
 
@@ -124,14 +130,21 @@ class Bench:
                     self._direction = direction
             self._last_y = pose.y
             bus = self.buses.get(self.mounted)
-            m = self.profiles[self.mounted].motors
             if bus is not None:
-                w.set_motor_goals(bus.target_position(m.ids.left), bus.target_position(m.ids.right))
+                ids = self._motor_ids(self.mounted)
+                w.set_motor_goals(bus.target_position(ids.left), bus.target_position(ids.right))
             w.advance(dt, pose=pose)
             if bus is not None:
+                ids = self._motor_ids(self.mounted)
                 st = w.motor_state()
-                bus.set_present(m.ids.left, position=st.present_left, current_ma=st.current_left_ma)
-                bus.set_present(m.ids.right, position=st.present_right, current_ma=st.current_right_ma)
+                bus.set_present(ids.left, position=st.present_left, current_ma=st.current_left_ma)
+                bus.set_present(ids.right, position=st.present_right, current_ma=st.current_right_ma)
+
+    def _motor_ids(self, effector: str) -> MotorIds:
+        """The tendon motors' ids of a tool that has a bus (one is made only for a profile with motors)."""
+        motors = self.profiles[effector].motors
+        assert motors is not None, f"{effector} has no tendon motors"
+        return motors.ids
 
     def _run(self) -> None:
         last = time.monotonic()
@@ -264,7 +277,7 @@ class Bench:
         bus = self.buses.get(self.mounted)
         if bus is None:
             return {}
-        ids = self.profiles[self.mounted].motors.ids
+        ids = self._motor_ids(self.mounted)
         return {side: {"id": mid, "goal": bus.goal_position(mid), "present": bus.present_position(mid)}
                 for side, mid in (("left", ids.left), ("right", ids.right))}
 
@@ -282,7 +295,7 @@ class Bench:
 
 def finite(d: dict) -> dict:
     """JSON-safe copy (NaN/inf as None)."""
-    out = {}
+    out: dict = {}
     for k, v in d.items():
         if isinstance(v, dict):
             out[k] = finite(v)

@@ -168,7 +168,7 @@ class RpcServer:
             return bytes([V0_ACK_SEND_BLOCK_MORE])
         if code == V0_SEND_BLOCK_LAST:
             self._rx += data
-            self._reply, self._reply_at = self._run(self._rx), 0
+            self._reply, self._reply_at = self._run(bytes(self._rx)), 0
             self._rx = bytearray()
             return bytes([V0_ACK_SEND_BLOCK_LAST])
         if code == V0_GET_BLOCK:
@@ -186,7 +186,7 @@ class RpcServer:
             return bytes([V1_PUSH_ACK])
         if code == V1_PUSH_FRAME_LAST:
             self._rx += data
-            reply = self._run(self._rx)
+            reply = self._run(bytes(self._rx))
             self._rx = bytearray()
             return bytes([V1_PUSH_ACK]) + reply
         # ----- V1 pull
@@ -209,7 +209,7 @@ class FrameSplitter:
 
     def feed(self, data: bytes) -> list[bytes]:
         self._buf += data
-        out = []
+        out: list[bytes] = []
         while True:
             i = self._buf.find(b"\x00")
             if i < 0:
