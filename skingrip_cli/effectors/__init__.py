@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pydantic import BaseModel
+
 BUILTIN = {
     "skingrip": "skingrip_cli.effectors.skingrip:SKINGRIP",
     "baseline": "skingrip_cli.effectors.baseline:BASELINE",
@@ -55,7 +57,7 @@ class Effector:
     """What a profile with other electrodes is told (``a baseline profile has 6 grid electrodes``)."""
     motors: bool
     """It has tendon motors (the profile must give them; the others must not)."""
-    gains_type: type
+    gains_type: type[BaseModel]
     """The pydantic model of its profile's ``control.gains``."""
     gains_message: str
     """What a profile with another kind of gains is told."""
