@@ -94,7 +94,7 @@ def refusal_advice(step: int, problems) -> tuple[tuple[str, ...], tuple[tuple[st
     high = _threshold_electrodes(problems, high=True)
     low = _threshold_electrodes(problems, high=False)
     lines = []
-    keys = redo
+    keys: tuple[tuple[str, str], ...] = redo
     if high:
         names = " and ".join(str(e) for e in high)
         lines.append(f"Electrode{'s' if len(high) > 1 else ''} {names} read{'' if len(high) > 1 else 's'} as much at comfortable contact "
@@ -190,7 +190,7 @@ class Calibrator:
         self.names = [e.name for e in profile.electrodes]
         self.recent: deque = deque(maxlen=profile.control.window)  # C_{t-4:t}
         self.z_floor = site.touch_z - profile.safety.max_press_m if site.touch_z is not None else None
-        self.theta = np.zeros(2) if self.fingers else None
+        self.theta = np.zeros(2)  # the tendon angles θ (left, right), rad: they stay 0 on a tool without fingers
         self.target = Pose(y=site.y, z=start.z, x=start.x)
         self.reading: Reading | None = None
         self.raw_scale: float | None = None  # the raw bars' common full scale, counts
@@ -207,6 +207,12 @@ class Calibrator:
         self.step = 0
         self.st = _StepState("")
         self._enter(1)
+
+    @property
+    def _air(self) -> OpenAir:
+        """Open air's statistics, for the steps after step 1 (which does not let them start without)."""
+        assert self.air is not None, "open air (step 1) is recorded first"
+        return self.air
 
     # ------------------------------------------------------------ step changes
     def _enter(self, step: int) -> None:
@@ -373,8 +379,8 @@ class Calibrator:
                     self.message = "wait: too few samples yet"
                     return
                 self.th_raw = self.window_mean()
-                th = thresholds_from(self.th_raw, self.air.c_min, self.c_max, self.profile.effector)
-                problems = threshold_problems(th, self.air.c_min, self.c_max, self.air.noise, self.lim, self.profile.effector)
+                th = thresholds_from(self.th_raw, self._air.c_min, self.c_max, self.profile.effector)
+                problems = threshold_problems(th, self._air.c_min, self.c_max, self._air.noise, self.lim, self.profile.effector)
                 self._leave_contact()
                 if problems:
                     self.problems = tuple(problems)
@@ -390,7 +396,7 @@ class Calibrator:
 
     def _key_4(self, k: str, phase: str) -> None:
         if k in ("enter", "s"):
-            problems = calibration_problems(self.result(), self.lim, self.air.problems)
+            problems = calibration_problems(self.result(), self.lim, self._air.problems)
             if problems:
                 self.problems = tuple(problems)
                 self.message = "cannot save: redo a step (1, 2 or 3) or quit with q"
@@ -454,9 +460,9 @@ class Calibrator:
             st.levels.append(level)
             k = self.lim.plateau_ticks
             if len(st.levels) > k:
-                rise_total = level - self.air.c_min[:6]
+                rise_total = level - self._air.c_min[:6]
                 rise = level - st.levels[-k - 1]
-                touching = rise_total > self.lim.margin_sigma * self.air.noise[:6]
+                touching = rise_total > self.lim.margin_sigma * self._air.noise[:6]
                 if np.all(touching) and np.all(rise < self.lim.plateau_fraction * rise_total):
                     why = "capacitance stopped rising"
         if why is None and r.motors is not None and self._current_high(r.motors):
@@ -479,7 +485,7 @@ class Calibrator:
             self._check_c_max()
 
     def _check_c_max(self) -> None:
-        problems = c_max_problems(self.air.c_min, self.c_max, self.air.noise, self.lim)
+        problems = c_max_problems(self._air.c_min, self.c_max, self._air.noise, self.lim)
         if problems:
             self.problems = tuple(problems)
             self.c_max = None
@@ -524,7 +530,7 @@ class Calibrator:
         keys = {i: t.key for t in self.tool.threshold_keys for i in t.electrodes}
         return [
             {"electrode": i + 1, "name": self.names[i], "c_min": res.c_min[i], "c_max": res.c_max[i], "noise": res.noise[i],
-             "drift": float(self.air.drift[i]), "threshold": per[i], "symbol": f"C_th^{keys[i]}"}
+             "drift": float(self._air.drift[i]), "threshold": per[i], "symbol": f"C_th^{keys[i]}"}
             for i in range(self.n)
         ]
 
@@ -556,7 +562,7 @@ class Calibrator:
         review = None
         if self.step == 4:
             res = self.result()
-            review = {"rows": self.review_rows(res), "problems": calibration_problems(res, self.lim, self.air.problems)}
+            review = {"rows": self.review_rows(res), "problems": calibration_problems(res, self.lim, self._air.problems)}
         motors = r.motors if r is not None else None
         return View(
             self.step, STEPS[self.step], doing, todo, keys, rows, r.pose if r is not None else Pose(),
