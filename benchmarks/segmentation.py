@@ -49,7 +49,7 @@ def simulated(seed: int, participants: int = 12):
         pid = f"P{index:02d}"
         sp = simulated_participant(pid, index, seed=seed)
         tone = skin_tone_for(index)
-        for k, (limb, (length_cm, diam_cm)) in enumerate(sorted(sp.limbs.items())):
+        for k, (_limb, (length_cm, diam_cm)) in enumerate(sorted(sp.limbs.items())):
             length, diam = length_cm / 100.0, tuple(d / 100.0 for d in diam_cm)
             texture = seed * 100 + index * 10 + k
             for e, effector in enumerate(("skingrip", "baseline")):

@@ -86,7 +86,10 @@ def do_thresholds(s, press=None):
     """From tight contact done: tighten (SkinGrip) or press (baseline) until the simulated
     participant reports comfort, then take the thresholds."""
     ticks_until(s, settled(3, "adjust"), ["enter"])
-    comfortable = lambda m, v: (v.participant or "").startswith("comfortable")
+
+    def comfortable(m, v):
+        return (v.participant or "").startswith("comfortable")
+
     if press is not None:
         ticks_until(s, lambda m, v: m.arrived(), ["down"] * press if press >= 0 else ["up"] * -press)
     elif s.machine.fingers:

@@ -204,7 +204,7 @@ def test_doctor_names_every_device_and_the_dex_wrist(hw):
     r = _cli("--study", hw["root"], "doctor", env=hw["env"])
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout
-    for e, d in hw["bench"].doc["effectors"].items():
+    for d in hw["bench"].doc["effectors"].values():
         assert d["capacitance"]["port"] in out
         if d["motors"]:
             assert d["motors"]["port"] in out
@@ -393,7 +393,7 @@ def test_a_wrong_port_is_refused_before_anything_is_written(hw):
     finally:
         assert _cli("--study", hw["root"], "devices", "set", "--effector", "skingrip", "--capacitance-port", real).returncode == 0
     assert r.returncode == 1, r.stderr
-    [line] = [l for l in r.stderr.splitlines() if l.startswith("error:")]
+    [line] = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
     assert "/dev/ttyUSB-not-here" in line and "skingrip devices show" in line and "nothing was recorded" in line
     assert "Traceback" not in r.stderr
     assert len(_attempts(hw, 1)) == before

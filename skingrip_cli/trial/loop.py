@@ -77,8 +77,8 @@ class TrialLoop:
 
     def progress(self) -> float:
         """0..1 over the whole trial's cleaning distance."""
-        total = sum(abs(l.y_to - l.y_from) for l in self.legs)
-        done = sum(abs(l.y_to - l.y_from) for l in self.legs[: self.leg_index])
+        total = sum(abs(leg.y_to - leg.y_from) for leg in self.legs)
+        done = sum(abs(leg.y_to - leg.y_from) for leg in self.legs[: self.leg_index])
         if self.phase in ("cleaning", ROTATE, RETRACT, DONE) and self.leg_index < len(self.legs):
             done += abs(self.y - self.leg.y_from)
         return min(1.0, done / total) if total else 1.0
