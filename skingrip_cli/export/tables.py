@@ -169,7 +169,8 @@ def trials_table(conn, ctx: ExportContext):
         Column("limb", "string", "limb bathed", levels={k: k for k in ctx.limbs}),
         Column("repetition", "integer", "repetition of this effector and limb (1-based); pairs the effectors in the paired tests"),
         Column("block", "integer", "effector block of the participant's order (1-based)"),
-        Column("trajectories", "string", "planned trajectories, space separated (#1 start to end, #2 back at beta +60 deg, #3 at beta -60 deg)"),
+        Column("trajectories", "string",
+               "planned trajectories, space separated (#1 start to end, #2 back at beta +60 deg, #3 at beta -60 deg)"),
         Column("rig", "string", "rig the attempt ran on", levels={n: b.description for n, b in BACKENDS.items()}),
         Column("rehearsal", "boolean", REHEARSAL_DESC),
         Column("status", "string", "attempt outcome", levels=ATTEMPT_STATUSES),
@@ -182,20 +183,32 @@ def trials_table(conn, ctx: ExportContext):
         Column("duration_s", "number", "duration of the attempt", "s"),
         Column("n_samples", "integer", "number of recorded control ticks (rows of the samples file)"),
         Column("calibration_version", "integer", "version of the participant's calibration for this effector used by the attempt"),
-        Column("registration_version", "integer", "version of the limb's registration (where the limb lay for the robot) the attempt used; empty if none"),
-        Column("thresholds", "string", "capacitance thresholds used (JSON: s1 = C_th^{s1} of electrodes 1-6, s2 = C_th^{s2}, s3 = C_th^{s3}; r = C_th^r of electrodes 1-6)", "1 (normalized capacitance)"),
+        Column("registration_version", "integer",
+               "version of the limb's registration (where the limb lay for the robot) the attempt used; empty if none"),
+        Column("thresholds", "string",
+               "capacitance thresholds used (JSON: s1 = C_th^{s1} of electrodes 1-6, s2 = C_th^{s2}, s3 = C_th^{s3}; r = C_th^r of "
+               "electrodes 1-6)", "1 (normalized capacitance)"),
     ]
     rule = ("per view, the first source that scored it of " + ", ".join(PREFERRED_SOURCE_ORDER)
             + " (reviewed and imported: the primary reviewer's, the first who reviewed in this study)")
     for v in ctx.views:
-        cols.append(Column(f"cleaning_{v}", "number", f"share of shaving cream removed in the {v} camera view, (A_b - A_a) / A_b * 100, from cleaning_{v}_source", "%"))
+        cols.append(Column(f"cleaning_{v}", "number",
+                           f"share of shaving cream removed in the {v} camera view, (A_b - A_a) / A_b * 100, "
+                           f"from cleaning_{v}_source", "%"))
         cols.append(Column(f"cleaning_{v}_source", "string", f"source of cleaning_{v}: {rule}", levels=SOURCE_LEVELS))
     cols += [
-        Column("cleaning_mean", "number", "mean of the three views' cleaning %; empty unless every view was scored (see cleaning_complete)", "%"),
-        Column("cleaning_complete", "boolean", "true if every camera view has a cleaning % (an incomplete trial is left out of the all-views figures and listed as outstanding)"),
-        Column("cleaning_source", "string", "the sources of the cleaning_* values, space separated, in order of preference (one word when every view came from the same source)"),
+        Column("cleaning_mean", "number",
+               "mean of the three views' cleaning %; empty unless every view was scored (see cleaning_complete)", "%"),
+        Column("cleaning_complete", "boolean",
+               "true if every camera view has a cleaning % (an incomplete trial is left out of the all-views figures and listed "
+               "as outstanding)"),
+        Column("cleaning_source", "string",
+               "the sources of the cleaning_* values, space separated, in order of preference (one word when every view came from "
+               "the same source)"),
         Column("cleaning_sources_available", "string", "every source that scored this attempt, space separated (see cleaning_scores)"),
-        Column("counted", "boolean", "true if the attempt enters the summary statistics: " + COUNTED_RULE + " (in a hardware study only hardware attempts; never a withdrawn participant's)"),
+        Column("counted", "boolean",
+               "true if the attempt enters the summary statistics: " + COUNTED_RULE
+               + " (in a hardware study only hardware attempts; never a withdrawn participant's)"),
         Column("counted_why", "string", "why this attempt counts (empty if it does not)",
                levels={"operator's choice": "the operator chose it (see deviations, kind counted_attempt)",
                        "first completed with answers": "the slot's first completed attempt with Likert answers",
@@ -207,7 +220,8 @@ def trials_table(conn, ctx: ExportContext):
     facts = {(f["participant"], f["slot"], f["attempt"]): f for f in attempt_facts(conn)}
     rows = []
     withdrawn = {r[0] for r in conn.execute("SELECT participant FROM withdrawals")}
-    for (aid, pid, slot, att, eff, limb, rep, block, traj, rig, status, reason, kind, start, end, dur, cal_v, thr, reg_v, ran_by) in conn.execute(
+    for (aid, pid, slot, att, eff, limb, rep, block, traj, rig, status, reason, kind, start, end, dur, cal_v, thr, reg_v,
+         ran_by) in conn.execute(
         """SELECT a.id, a.participant, a.slot, a.attempt, s.effector, s.limb, s.repetition, s.block, s.trajectories,
                   a.rig, a.status, a.abort_reason, a.abort_kind, a.started_at, a.ended_at, a.duration_s, c.version, c.thresholds, r.version,
                   a.operator
@@ -285,7 +299,8 @@ def likert_table(conn, ctx: ExportContext):
             "attempt_status": status, "rig": rig, "rehearsal": is_rehearsal(rig),
             "counted": (pid, slot, att) in ctx.keys,
         })
-    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], order.get(r["item"], 99), r["item"]))
+    rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"],
+                             order.get(r["item"], 99), r["item"]))
     return "Likert answers after each trial, long format: one row per (attempt, item).", cols, rows
 
 
@@ -299,14 +314,16 @@ def preferences_table(conn, ctx: ExportContext):
                levels={k: e.label for k, e in ctx.effectors.items()}),
     ]
     for key, text in ctx.reasons:
-        cols.append(Column(f"reason_{key}", "integer", f"1 if the participant chose the reason {text!r}, else 0", levels={0: "not chosen", 1: "chosen"}))
+        cols.append(Column(f"reason_{key}", "integer", f"1 if the participant chose the reason {text!r}, else 0",
+                           levels={0: "not chosen", 1: "chosen"}))
     cols += [
         Column("free_text", "string", "the participant's own reason, if any"),
         Column("answered_at", "string", "when the questionnaire was answered (UTC, ISO 8601)"),
         Column("operator", "string", "who recorded the answers (the study's operator: --operator, $SKINGRIP_OPERATOR or asked)"),
     ]
     rows = []
-    for pid, pref, reasons, text, at, who in conn.execute("SELECT participant, preferred, reasons, free_text, answered_at, operator FROM preferences"):
+    for pid, pref, reasons, text, at, who in conn.execute("SELECT participant, preferred, reasons, free_text, answered_at, operator "
+                                                          "FROM preferences"):
         chosen = set(json.loads(reasons))
         row = {"participant": pid, "preferred": pref, "free_text": text, "answered_at": at, "operator": who}
         for key, _ in ctx.reasons:
@@ -338,11 +355,14 @@ def calibrations_table(conn, ctx: ExportContext):
         Column("created_at", "string", "when it was made (UTC, ISO 8601)"),
         Column("rig", "string", "rig it was made on"),
         Column("rehearsal", "boolean", REHEARSAL_DESC),
-        Column("method", "string", "who reported comfortable full contact", levels={"auto": "the simulated participant", "operator": "the participant, through the operator"}),
-        Column("limb", "string", "the limb it was taken on (empty: a study from before limbs were recorded, the protocol's first measured limb)"),
+        Column("method", "string", "who reported comfortable full contact",
+               levels={"auto": "the simulated participant", "operator": "the participant, through the operator"}),
+        Column("limb", "string",
+               "the limb it was taken on (empty: a study from before limbs were recorded, the protocol's first measured limb)"),
         Column("operator", "string", "who calibrated (the study's operator: --operator, $SKINGRIP_OPERATOR or asked)"),
     ]
-    for what, desc in (("c_min", "C_min, raw reading without contact"), ("c_max", "C_max, raw reading at comfortable full contact"), ("noise", "noise (SD) of the raw reading")):
+    for what, desc in (("c_min", "C_min, raw reading without contact"), ("c_max", "C_max, raw reading at comfortable full contact"),
+                       ("noise", "noise (SD) of the raw reading")):
         for i in range(1, MAX_ELECTRODES + 1):
             cols.append(Column(f"{what}_{i}", "number", f"{desc}, electrode {i} (empty beyond the effector's electrodes)", "counts"))
     keys = threshold_keys()
@@ -355,7 +375,8 @@ def calibrations_table(conn, ctx: ExportContext):
     cols += [Column("thresholds_json", "string", "the thresholds exactly as stored (JSON)"), Column("note", "string", "operator note")]
     rows = []
     for cid, pid, eff, ver, at, rig, method, cmin, cmax, noise, thr, note, limb, who in conn.execute(
-        "SELECT id, participant, effector, version, created_at, rig, method, c_min, c_max, noise, thresholds, note, limb, operator FROM calibrations"
+        "SELECT id, participant, effector, version, created_at, rig, method, c_min, c_max, noise, thresholds, note, limb, operator "
+        "FROM calibrations"
     ):
         row = {"calibration_id": cid, "participant": pid, "effector": eff, "version": ver, "created_at": at, "rig": rig,
                "rehearsal": is_rehearsal(rig), "method": method, "limb": limb, "operator": who, "thresholds_json": thr, "note": note}
@@ -415,9 +436,11 @@ def cleaning_scores_table(conn, ctx: ExportContext):
         Column("view", "string", "camera view", levels={v: f"{v} camera" for v in ctx.views}),
         Column("source", "string", "where the areas came from", levels=SOURCE_LEVELS),
         Column("reviewer", "string", "who reviewed or imported the masks (reviewed and imported scores), else empty"),
-        Column("area_before", "number", "A_b: area of shaving cream before the trial", "pixels of the mask for mask-based sources; typed: the operator's labelling units (the same for before and after)"),
+        Column("area_before", "number", "A_b: area of shaving cream before the trial",
+               "pixels of the mask for mask-based sources; typed: the operator's labelling units (the same for before and after)"),
         Column("area_after", "number", "A_a: area of shaving cream after the trial", "as area_before"),
-        Column("mask_before", "string", "the before mask the score came from, relative to the export (masks/...); empty for typed and simulator scores"),
+        Column("mask_before", "string",
+               "the before mask the score came from, relative to the export (masks/...); empty for typed and simulator scores"),
         Column("mask_after", "string", "the after mask the score came from (masks/...)"),
         Column("percent", "number", "(A_b - A_a) / A_b * 100", "%"),
         Column("scored_at", "string", "when it was scored (UTC, ISO 8601)"),
@@ -429,7 +452,8 @@ def cleaning_scores_table(conn, ctx: ExportContext):
     order = {v: i for i, v in enumerate(ctx.views)}
     rows = []
     for pid, slot, att, view, src, who, ab, aa, pct, at, op, eff, limb, rep, rig, mb, ma in conn.execute(
-        """SELECT c.participant, c.slot, c.attempt, c.view, c.source, c.reviewer, c.area_before, c.area_after, c.percent, c.scored_at, c.operator,
+        """SELECT c.participant, c.slot, c.attempt, c.view, c.source, c.reviewer, c.area_before, c.area_after, c.percent,
+                  c.scored_at, c.operator,
                   s.effector, s.limb, s.repetition, a.rig, mb.path, ma.path
            FROM cleaning_scores c JOIN schedule s ON s.participant = c.participant AND s.slot = c.slot
            LEFT JOIN attempts a ON a.participant = c.participant AND a.slot = c.slot AND a.attempt = c.attempt
@@ -437,7 +461,8 @@ def cleaning_scores_table(conn, ctx: ExportContext):
     ):
         rows.append({"participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb, "repetition": rep, "view": view,
                      "source": src, "reviewer": who or None, "area_before": ab, "area_after": aa, "mask_before": mb, "mask_after": ma,
-                     "percent": pct, "scored_at": at, "operator": op, "rig": rig, "rehearsal": is_rehearsal(rig), "counted": (pid, slot, att) in ctx.keys})
+                     "percent": pct, "scored_at": at, "operator": op, "rig": rig, "rehearsal": is_rehearsal(rig),
+                     "counted": (pid, slot, att) in ctx.keys})
     rank = {x: i for i, x in enumerate(PREFERRED_SOURCE_ORDER)}
     rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], rank.get(r["source"], 9),
                              r["reviewer"] or "", order.get(r["view"], 9)))
@@ -456,7 +481,8 @@ def registrations_table(conn, ctx: ExportContext):
         Column("arm_m", "number", "arm extension there", "m"),
         Column("radius_m", "number", "measured radius at the limb's start (first section's diameter / 2)", "m"),
         Column("direction_rad", "number", "the limb's angle from the base's direction of travel (one-point registration: 0)", "rad"),
-        Column("error_mm", "number", "sim and emulated rigs: distance of the registration from the simulated limb's true start; empty on hardware", "mm"),
+        Column("error_mm", "number",
+               "sim and emulated rigs: distance of the registration from the simulated limb's true start; empty on hardware", "mm"),
         Column("error_deg", "number", "sim and emulated rigs: direction error against the simulated limb", "deg"),
         Column("note", "string", "operator's note"),
     ]
@@ -485,7 +511,8 @@ def images_table(conn, ctx: ExportContext):
         Column("slot", "integer", "slot of the trial"),
         Column("attempt", "integer", "attempt of the slot"),
         Column("view", "string", "camera view", levels={v: f"{v} camera" for v in ctx.views}),
-        Column("when", "string", "taken before the trial (cream on) or after it (tool backed away)", levels={"before": "before", "after": "after"}),
+        Column("when", "string", "taken before the trial (cream on) or after it (tool backed away)",
+               levels={"before": "before", "after": "after"}),
         Column("take", "integer", "1, then 2... for each retake of the same view"),
         Column("current", "boolean", "true for the newest take of its view and phase: the one scored"),
         Column("image", "string", "the image file, relative to the export (images/...), lossless PNG"),
@@ -495,8 +522,10 @@ def images_table(conn, ctx: ExportContext):
         Column("captured_at", "string", "when it was taken (UTC, ISO 8601)"),
         Column("rig", "string", "rig it was taken on", levels={n: b.description for n, b in BACKENDS.items()}),
         Column("camera_source", "string", "the camera it came from (what OpenCV opened; sim:VIEW on the sim rig)"),
-        Column("camera_settings", "string", "JSON: the settings asked for (automatic exposure, white balance and focus off) and what the camera reported"),
-        Column("mask", "string", "the cream mask used for this image (masks/..., PNG 0/255): the primary reviewer's reviewed, else imported, else automatic"),
+        Column("camera_settings", "string",
+               "JSON: the settings asked for (automatic exposure, white balance and focus off) and what the camera reported"),
+        Column("mask", "string",
+               "the cream mask used for this image (masks/..., PNG 0/255): the primary reviewer's reviewed, else imported, else automatic"),
         Column("mask_source", "string", "where that mask came from", levels={k: v for k, v in MASK_LEVELS.items() if k != "truth"}),
         Column("mask_version", "integer", "version of that mask among the image's masks (see masks)"),
         Column("mask_reviewer", "string", "who reviewed or imported it; empty for automatic"),
@@ -637,13 +666,15 @@ def _record_table(conn, ctx: ExportContext, table: str, description: str, cols: 
 
 
 def amendments_table(conn, ctx: ExportContext):
-    return _record_table(conn, ctx, "amendments", "Every correction of a recorded value: old, new, who, when and why (the tables hold the current values).", [
+    return _record_table(conn, ctx, "amendments",
+                         "Every correction of a recorded value: old, new, who, when and why (the tables hold the current values).", [
         Column("amendment_id", "integer", "amendment ID, in the order made"),
         Column("participant", "string", "pseudonymous participant ID"),
         Column("target", "string", "the table whose value was amended (its current value is in that table)", levels=AMENDED_TARGETS),
         Column("slot", "integer", "slot (Likert answers and scores), else empty"),
         Column("attempt", "integer", "attempt (Likert answers and scores), else empty"),
-        Column("key", "string", "which row of the participant: the limb, the Likert item or the view; empty for demographics and the preference"),
+        Column("key", "string",
+               "which row of the participant: the limb, the Likert item or the view; empty for demographics and the preference"),
         Column("field", "string", "the column amended"),
         Column("old_value", "string", "the value before the amendment (JSON; null: none)"),
         Column("new_value", "string", "the value after it (JSON)"),
