@@ -416,7 +416,8 @@ def main(argv=None) -> int:
         sim = doc["sim"]["repeats"][0]
         print(f"sim: {sim['trials']} trials, {sim['simulated_s']} simulated s; per CPU second "
               f"{statistics.median(r['sim_cpu_factor'] for r in doc['sim']['repeats'])}")
-        print(f"cli --help: skingrip {doc['cli_help']['skingrip_help_s']} s, minimal typer app {doc['cli_help']['minimal_typer_help_s']} s, "
+        print(f"cli --help: skingrip {doc['cli_help']['skingrip_help_s']} s, minimal typer app "
+              f"{doc['cli_help']['minimal_typer_help_s']} s, "
               f"without rich help {doc['cli_help']['plain_typer_help_s']} s (ratio {doc['cli_help']['cli_help_ratio_vs_plain_typer']})")
         e = doc["export"]
         print(f"export: {e['attempts']} attempts, {e['sample_rows']} sample rows: {e['export_s']} s vs plain dump {e['plain_dump_s']} s")

@@ -222,7 +222,8 @@ def test_trials_record_the_version_they_used_across_a_recalibration(tmp_path, ri
     s = operator_calibration(study, "skingrip")
     first = save_operator_calibration(study, PID, s, "before trial 1")
     s.rig.close()
-    slots = [r["slot"] for r in study.conn.execute("SELECT slot FROM schedule WHERE participant=? AND effector='skingrip' ORDER BY slot", (PID,))]
+    slots = [r["slot"] for r in study.conn.execute(
+        "SELECT slot FROM schedule WHERE participant=? AND effector='skingrip' ORDER BY slot", (PID,))]
     r1 = run_trial(study, PID, slots[0])
     s = operator_calibration(study, "skingrip")
     second = save_operator_calibration(study, PID, s, "recalibrated: the washcloth was changed")

@@ -216,7 +216,8 @@ def test_a_bad_calibration_section_in_a_profile_is_refused_with_file_line_and_ke
     from skingrip_cli.resources import data_dir
 
     text = (data_dir("profiles") / "skingrip.yaml").read_text()
-    bad = text.replace("  noise_max_counts: 8 ", "  noise_max_counts: -8 ").replace("  hold_samples: 10 ", "  hold_samples: 10\n  hold_sample: 3 ")
+    bad = (text.replace("  noise_max_counts: 8 ", "  noise_max_counts: -8 ")
+           .replace("  hold_samples: 10 ", "  hold_samples: 10\n  hold_sample: 3 "))
     assert bad != text
     path = tmp_path / "bad.yaml"
     path.write_text(bad)

@@ -62,7 +62,8 @@ def test_sigkill_mid_trial_loses_at_most_the_tick_in_flight(tmp_path):
     assert slot["last_abort_reason"] == "process ended during the trial"
     assert doc["slot_counts"]["interrupted"] == 1
     # and the slot runs again as attempt 2, which completes
-    r = subprocess.run(skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--next"), capture_output=True, text=True, timeout=60)
+    r = subprocess.run(skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--next"), capture_output=True,
+                       text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert f"Slot {att['slot']} attempt 2 completed" in r.stdout
     assert [(a["attempt"], a["status"]) for a in attempts(root, att["slot"])] == [(1, "interrupted"), (2, "completed")]

@@ -98,7 +98,8 @@ def test_fault_drill_ends_in_a_safe_stop(tmp_path, capsys, opened, rig, effector
     profile = load_profile(effector)
     dt = 1.0 / profile.control.rate_hz
 
-    code, out, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", pid, "--next", "--inject", f"{fault}@{AT_S:g}")
+    code, out, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", pid, "--next", "--inject",
+                         f"{fault}@{AT_S:g}")
 
     assert code == (130 if fault in OPERATOR else 1), err
     assert "ABORTED" in err and REASON[fault] in err
@@ -160,7 +161,8 @@ def test_faults_in_other_phases_stop_within_3_ticks(tmp_path, capsys, opened, fa
     root = make_study(tmp_path / "study")
     opened.clear()
     slot = slot_of(root, "skingrip")
-    code, _, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--slot", slot, "--inject", f"{fault}@{at_s:g}")
+    code, _, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--slot", slot, "--inject",
+                       f"{fault}@{at_s:g}")
     assert code == (130 if fault in OPERATOR else 1), err
     [att] = attempts(root, slot)
     assert att["status"] == "aborted" and REASON[fault] in att["abort_reason"]
@@ -189,7 +191,8 @@ def test_two_drills_in_one_trial_the_first_one_stops_it(tmp_path, capsys, opened
 def test_a_drill_after_the_trial_ends_is_reported_and_the_trial_completes(tmp_path, capsys, opened):
     root = make_study(tmp_path / "study")
     slot = slot_of(root, "skingrip")
-    code, out, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--slot", slot, "--inject", "runstop@900")
+    code, out, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", "P01", "--slot", slot, "--inject",
+                         "runstop@900")
     assert code == 0
     assert "never fired" in err and "runstop@900" in err
     [att] = attempts(root, slot)

@@ -71,8 +71,10 @@ scalars = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=40),
     st.sampled_from(["", "P{n:02d}", "skingrip", "baseline", "arm", "leg", "start_to_end", "1e400", ".nan", "~", "0x10", "yes"]),
 )
-values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8) | st.integers(-3, 3), inner, max_size=3),
-                      max_leaves=5)
+values = st.recursive(
+    scalars,
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8) | st.integers(-3, 3), inner, max_size=3),
+    max_leaves=5)
 
 
 def _paths(obj, prefix=()):
@@ -329,7 +331,8 @@ def test_validate_demographics(age, sex, weight, height):
 @FUZZ
 @given(st.one_of(
     st.text(max_size=40),
-    st.builds(lambda f, sep, t: f"{f}{sep}{t}", st.sampled_from(sorted(FAULTS) + ["Motor-CRC", "x"]), st.sampled_from(["@", "@@", " @", ""]),
+    st.builds(lambda f, sep, t: f"{f}{sep}{t}", st.sampled_from(sorted(FAULTS) + ["Motor-CRC", "x"]),
+              st.sampled_from(["@", "@@", " @", ""]),
               st.one_of(st.text(max_size=12), st.floats().map(repr), st.integers().map(str))),
     st.none(), st.integers(),
 ))

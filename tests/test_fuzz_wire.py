@@ -115,7 +115,8 @@ def test_likert_answer_parsers_only_refuse_with_usage_errors(text, one):
 
 
 @FUZZ
-@given(preferred=answer, reasons=st.one_of(st.text(max_size=60), st.lists(answer, max_size=10)), free=st.one_of(st.text(max_size=600), st.none()))
+@given(preferred=answer, reasons=st.one_of(st.text(max_size=60), st.lists(answer, max_size=10)),
+       free=st.one_of(st.text(max_size=600), st.none()))
 def test_preference_parsers_only_refuse_with_usage_errors(preferred, reasons, free):
     for fn, arg in ((Q.parse_preferred, preferred), (Q.parse_reasons, reasons), (Q.check_free_text, free)):
         try:

@@ -138,7 +138,8 @@ def test_a_sim_trial_with_the_toy_tool(toy, tmp_path):
         assert set(cal.thresholds) == {"t"} and len(cal.thresholds["t"]) == 2 and len(cal.c_min) == 2
         assert all(0 < v < 1 for v in cal.thresholds["t"])
 
-        slot = study.conn.execute("SELECT slot FROM schedule WHERE participant='P01' AND effector='toy' ORDER BY slot LIMIT 1").fetchone()[0]
+        slot = study.conn.execute(
+            "SELECT slot FROM schedule WHERE participant='P01' AND effector='toy' ORDER BY slot LIMIT 1").fetchone()[0]
         r = run_trial(study, "P01", slot, reason="test: the toy tool's slot out of the planned order")
         assert r.status == "completed", r.reason
         assert r.effector == "toy" and r.cleaning["top"] > 20  # it wiped the top of the arm

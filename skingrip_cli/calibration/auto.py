@@ -229,4 +229,5 @@ def auto_calibrate(rig, world, y_m: float) -> CalibrationResult:
         _settle(rig, Pose(y=y_m, z=world.clearance_z()))
     finally:
         world.cleaning_on = True
-    return CalibrationResult(profile.effector, tuple(map(float, c_min)), tuple(map(float, c_max)), tuple(map(float, noise)), thresholds, y_m)
+    return CalibrationResult(profile.effector, tuple(map(float, c_min)), tuple(map(float, c_max)), tuple(map(float, noise)),
+                             thresholds, y_m)

@@ -65,7 +65,8 @@ def open_air_stats(samples, limits, dt: float) -> OpenAir:
         elif spikes[i] > limits.spikes_max_fraction * n_samples:
             problems.append(f"electrode {e} is noisy: {spikes[i]:.0f} spikes in {n_samples} samples")
         elif abs(drift[i]) > limits.drift_max_counts:
-            problems.append(f"electrode {e} is drifting: {drift[i]:+.1f} counts over {t[-1] - t[0]:.1f} s in open air (limit {limits.drift_max_counts:g})")
+            problems.append(f"electrode {e} is drifting: {drift[i]:+.1f} counts over {t[-1] - t[0]:.1f} s in open air (limit "
+                            f"{limits.drift_max_counts:g})")
     return OpenAir(c_min, noise, drift, spikes, tuple(problems))
 
 
@@ -75,7 +76,8 @@ def c_max_problems(c_min, c_max, noise, limits) -> list[str]:
     for i, (lo, hi, sd) in enumerate(zip(c_min, c_max, noise), start=1):
         need = limits.margin_sigma * max(sd, limits.dead_sd_counts)
         if not (math.isfinite(hi) and hi - lo > need):
-            out.append(f"electrode {i}: C_max {hi:.0f} is not above C_min {lo:.0f} by {limits.margin_sigma:g} noise SDs ({need:.0f} counts)")
+            out.append(f"electrode {i}: C_max {hi:.0f} is not above C_min {lo:.0f} by {limits.margin_sigma:g} noise SDs "
+                       f"({need:.0f} counts)")
     return out
 
 

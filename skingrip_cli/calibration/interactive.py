@@ -603,7 +603,8 @@ class Calibrator:
                              "then press Enter: the fingers close step by step until capacitance stops rising or the motor current limit."),
                             (*jog, ("Enter", "close the fingers"), quit_key))
                 if ph == "closing":
-                    return ("Closing the fingers step by step (tight contact)…", ("Watch the participant. Esc or space stops and opens the fingers.",),
+                    return ("Closing the fingers step by step (tight contact)…",
+                            ("Watch the participant. Esc or space stops and opens the fingers.",),
                             (("Esc/space", "STOP: open the fingers"), quit_key))
                 if ph == "holding":
                     return ("Holding tight contact to record C_max…", ("Esc or space stops and opens the fingers.",),
@@ -612,7 +613,8 @@ class Calibrator:
                     return ("C_max recorded; the fingers are opening.", ("Wait.",), (quit_key,))
             else:
                 if ph == "position":
-                    return (("The tool is moving onto the limb." if moving else "The tool rests on the limb, centred, neutral orientation."),
+                    return ("The tool is moving onto the limb." if moving
+                            else "The tool rests on the limb, centred, neutral orientation.",
                             ("Press the tool in with ↓ to the most the participant finds comfortable, and slide it across the limb",
                              "with ← and → so every electrode presses; the highest level of each is C_max. Then press Enter."),
                             (*jog, ("←/→", f"slide {self.lim.jog_x_m * 1000:.0f} mm across the limb"), ("Enter", "record C_max"), quit_key))
@@ -621,10 +623,13 @@ class Calibrator:
         if self.step == 3:
             if ph == "adjust":
                 if self.fingers:
-                    return (("The tool is moving onto the limb." if moving else "The palm rests on the limb; tighten the fingers around it."),
+                    return ("The tool is moving onto the limb." if moving
+                            else "The palm rests on the limb; tighten the fingers around it.",
                             ("Tighten (+) and loosen (-) the fingers while the participant speaks. When they confirm",
                              "comfortable FULL CONTACT all around the limb, press Enter to take " + self._threshold_symbols() + "."),
-                            (("+/-", f"tighten/loosen the fingers {self.lim.finger_step_rad:g} rad"), ("]/[", f"{5 * self.lim.finger_step_rad:g} rad"), *jog, ("Enter", "participant confirms: take thresholds"), quit_key))
+                            (("+/-", f"tighten/loosen the fingers {self.lim.finger_step_rad:g} rad"),
+                             ("]/[", f"{5 * self.lim.finger_step_rad:g} rad"), *jog,
+                             ("Enter", "participant confirms: take thresholds"), quit_key))
                 return (("The tool is moving onto the limb." if moving else "The tool rests centrally on the limb at neutral orientation."),
                         ("Lower (↓) or raise (↑) the tool while the participant speaks. At comfortable pressure,",
                          f"press Enter to take {self._threshold_symbols()} ({self.n} electrodes)."),

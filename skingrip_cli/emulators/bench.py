@@ -15,7 +15,8 @@ rehearsed end to end (``skingrip emulate --robot stretch-re1 --study DIR --parti
   pose comes from the joints stretch_body moves, the capacitance the tool reads and the fingers'
   motion come from that pose.
 
-What an operator does with their hands is a call (or a line on ``skingrip emulate``'s stdin; ``motion`` tells when each joint and motor last moved):
+What an operator does with their hands is a call (or a line on ``skingrip emulate``'s stdin;
+``motion`` tells when each joint and motor last moved):
 :meth:`Bench.mount` a tool, :meth:`Bench.place` a limb in the holder, :meth:`Bench.fresh_cream`
 before a trial, :meth:`Bench.status` to read the cream left (what the cameras would show). A
 tool that is not mounted reads open air. A new pass of the washcloth starts whenever the base

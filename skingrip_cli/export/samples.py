@@ -40,12 +40,14 @@ def sample_columns(effector: str, n_electrodes: int) -> list[Column]:
         Column("tick", "integer", "control tick, from 0"),
         Column("t_s", "number", "trial time", "s"),
         Column("trajectory", "integer", "trajectory being run (#1, #2, #3)"),
-        Column("phase", "string", "controller phase", levels={"approach": "Approach", "closure": "Closure (SkinGrip)", "cleaning": "Cleaning"}),
+        Column("phase", "string", "controller phase",
+               levels={"approach": "Approach", "closure": "Closure (SkinGrip)", "cleaning": "Cleaning"}),
     ]
     for i in range(1, n_electrodes + 1):
         cols.append(Column(f"raw_{i}", "number", f"raw capacitance of electrode {i}", "counts (CapacitiveSensor / touchRead units)"))
     for i in range(1, n_electrodes + 1):
-        cols.append(Column(f"norm_{i}", "number", f"C_norm of electrode {i}: (mean of the last samples - C_min) / (C_max - C_min)", "1 (normalized)"))
+        cols.append(Column(f"norm_{i}", "number", f"C_norm of electrode {i}: (mean of the last samples - C_min) / (C_max - C_min)",
+                           "1 (normalized)"))
     cols += [OPTIONAL_COLUMNS[name] for name in _filled(effector)]
     cols += [
         Column("y_m", "number", "tool position along the limb from its start (wrist/ankle)", "m"),

@@ -220,7 +220,8 @@ class CapBoardReader:
 
     Opening the port resets an Arduino Nano (DTR), so the constructor flushes what was buffered
     and waits up to ``first_line_timeout_s`` for the first valid line (else
-    :class:`SensorNoData`; None: do not wait, for an unpaced emulator that prints on demand). A background thread then reads lines; :meth:`read` returns the newest
+    :class:`SensorNoData`; None: do not wait, for an unpaced emulator that prints on demand). A
+    background thread then reads lines; :meth:`read` returns the newest
     sample not yet returned (``CapSample.t`` = ``time.monotonic()`` when its line arrived).
     Garbage and partial lines are skipped and counted (:attr:`garbage_lines`); error codes
     (-2 timeout) arrive as NaN. If the port goes away, :meth:`read` raises

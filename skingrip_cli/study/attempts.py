@@ -81,7 +81,8 @@ def record_sample(study: Study, attempt_id: int, row: dict) -> None:
     study.conn.execute(_INSERT, {**_UNSET, **row, "attempt_id": attempt_id})
 
 
-def record_event(study: Study, attempt_id: int | None, pid: str | None, kind: str, detail: str | None = None, t_s: float | None = None) -> None:
+def record_event(study: Study, attempt_id: int | None, pid: str | None, kind: str, detail: str | None = None,
+                 t_s: float | None = None) -> None:
     study.conn.execute(
         "INSERT INTO events (attempt_id, participant, at, t_s, kind, detail) VALUES (?,?,?,?,?,?)",
         (attempt_id, pid, now(), t_s, kind, detail),

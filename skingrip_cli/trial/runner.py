@@ -110,8 +110,10 @@ def prepare(study: Study, pid: str, slot: int | None, reason: str | None = None,
     cal = calibrations.calibration_for(study, pid, effector, limb)
     if cal is None:
         per_limb = study.protocol.calibrates_per_limb
-        raise UsageError(f"{pid} has no {effector} calibration" + (f" taken on the {limb} (the protocol calibrates per limb)" if per_limb else "")
-                         + f": run `skingrip calibrate --participant {pid} --effector {effector}" + (f" --limb {limb}" if per_limb else "") + "` first")
+        raise UsageError(f"{pid} has no {effector} calibration"
+                         + (f" taken on the {limb} (the protocol calibrates per limb)" if per_limb else "")
+                         + f": run `skingrip calibrate --participant {pid} --effector {effector}"
+                         + (f" --limb {limb}" if per_limb else "") + "` first")
     reason = records.require_reason(deviations, reason)  # last: every other refusal comes first
     return Prepared(slot, row, measured[limb], cal, deviations, reason, counts)
 

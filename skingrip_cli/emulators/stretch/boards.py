@@ -624,7 +624,8 @@ class Stepper(Board):
         tgt = self.target()
         if tgt is not None and abs(math.degrees(tgt - self.pos)) < self.gains["pos_near_setpoint_d"]:
             d |= DIAG_NEAR_POS_SETPOINT
-        if self.cmd.mode in (MODE_VEL_TRAJ, MODE_VEL_PID) and abs(math.degrees(self.cmd.v_des - self.vel)) < self.gains["vel_near_setpoint_d"]:
+        if (self.cmd.mode in (MODE_VEL_TRAJ, MODE_VEL_PID)
+                and abs(math.degrees(self.cmd.v_des - self.vel)) < self.gains["vel_near_setpoint_d"]):
             d |= DIAG_NEAR_VEL_SETPOINT
         if abs(math.degrees(self.vel)) > self.gains["vel_near_setpoint_d"]:
             d |= DIAG_IS_MOVING
@@ -694,7 +695,8 @@ class Stepper(Board):
                 self.pos_calibrated = True
             return bytes([rid + 1])
         if rid == self.RPC_READ_GAINS_FROM_FLASH:
-            raw = self.gains_raw or (struct.pack("<20f", *(self.gains[k] for k in GAIN_NAMES)) + bytes([self.config]) + struct.pack("<f", 1.0))
+            raw = self.gains_raw or (struct.pack("<20f", *(self.gains[k] for k in GAIN_NAMES)) + bytes([self.config])
+                                     + struct.pack("<f", 1.0))
             return bytes([rid + 1]) + raw
         if rid in (self.RPC_START_NEW_TRAJECTORY, self.RPC_SET_NEXT_TRAJECTORY_SEG):
             return bytes([rid + 1, 0])  # waypoint trajectories are not emulated: refused
