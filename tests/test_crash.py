@@ -9,9 +9,8 @@ import sqlite3
 import subprocess
 import time
 
-from skingrip_cli.study import lock
-
 from safety_support import attempts, make_study, ro, skingrip_cmd, spawn, status_json
+from skingrip_cli.study import lock
 
 KILL_AFTER = 15  # samples (1.5 s of a 10 Hz trial)
 
@@ -63,7 +62,8 @@ def test_sigkill_mid_trial_loses_at_most_the_tick_in_flight(tmp_path):
     assert slot["last_abort_reason"] == "process ended during the trial"
     assert doc["slot_counts"]["interrupted"] == 1
     # and the slot runs again as attempt 2, which completes
-    r = subprocess.run(skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--next"), capture_output=True, text=True, timeout=60)
+    r = subprocess.run(skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--next"), capture_output=True,
+                       text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert f"Slot {att['slot']} attempt 2 completed" in r.stdout
     assert [(a["attempt"], a["status"]) for a in attempts(root, att["slot"])] == [(1, "interrupted"), (2, "completed")]
