@@ -56,6 +56,9 @@ GOALS = {
     "loop_jitter_p99_ms_10hz": ("<=", 1.0),
     "loop_jitter_p99_ms_100hz": ("<=", 1.0),
     "loop_drift_ms_10hz": ("~0", 0.1),
+    # lateness of a tick's start past its deadline, against the same run's bare sleep loop
+    "loop_lateness_p99_ms_10hz": ("<=floor", (1.0, 1.5)),
+    "loop_lateness_p99_ms_100hz": ("<=floor", (1.0, 1.5)),
     "sense_to_command_p99_ms": ("<=", 5.0),
     "sim_realtime_factor": (">=", 1000.0),
     "cli_help_ratio": ("<=", 1.5),
@@ -64,11 +67,11 @@ GOALS = {
 
 MODES = {
     #          10 Hz s, 100 Hz s, loop rounds, sim participants, sim repeats, help pairs, demo participants, export runs
-    "quick": dict(s10=10.0, s100=3.0, rounds=1, sim_participants=2, sim_repeats=1, help_runs=7, demo_participants=12, export_runs=3),
-    # full: s10 = 60 s is longer than the trial (~32 s), so each 10 Hz round is one whole trial.
+    "quick": dict(t10=100, t100=300, rounds=1, sim_participants=2, sim_repeats=1, help_runs=7, demo_participants=12, export_runs=3),
+    # full: a 10 Hz trial is ~320 ticks, so each 10 Hz round of 600 ticks is two trials, one whole.
     # (The emulated rig makes one round trip on the bus before its physics reads the goals, so a
     # sync-written goal always lands first: calibration and trials match the sim rig.)
-    "full": dict(s10=60.0, s100=20.0, rounds=4, sim_participants=12, sim_repeats=3, help_runs=21, demo_participants=12, export_runs=7),
+    "full": dict(t10=600, t100=3000, rounds=3, sim_participants=12, sim_repeats=3, help_runs=21, demo_participants=12, export_runs=7),
 }
 
 MINIMAL_TYPER_APP = '''import typer
@@ -161,9 +164,9 @@ def profile_at(rate_hz: float):
     return profile.model_copy(update={"control": c.model_copy(update={"rate_hz": rate_hz, "step_m": c.step_m * k, "gains": gains})})
 
 
-def realtime_loop(es: EmulatedStudy, rate_hz: float, seconds: float) -> dict:
-    """One real-time trial on the emulated rig, ended after ``seconds``; tick timing from the
-    runner's trace hook."""
+def realtime_trial(es: EmulatedStudy, rate_hz: float, seconds: float) -> dict:
+    """One real-time trial on the emulated rig, ended after ``seconds`` (or when it completes);
+    each tick's traced points (``run_trial``'s trace hook) and how the trial ended."""
     from skingrip_cli.errors import OperatorAbort
     from skingrip_cli.trial.runner import run_trial
 
@@ -176,12 +179,11 @@ def realtime_loop(es: EmulatedStudy, rate_hz: float, seconds: float) -> dict:
         now = time.monotonic()
         if event == "tick":
             ticks.append({"start": now})
-        elif event == "sample":
-            ticks[-1]["read"] = now
-            if data is not None:
-                ticks[-1]["arrived"] = data.t
-        elif event == "goals":
-            ticks[-1]["goals"] = now
+            return
+        tick = ticks[-1]
+        tick[event] = now
+        if event == "sample" and data is not None:
+            tick["arrived"] = data.t
 
     def observer(snap):
         ticks[-1]["observed"] = time.monotonic()
@@ -189,27 +191,53 @@ def realtime_loop(es: EmulatedStudy, rate_hz: float, seconds: float) -> dict:
         if snap.t_s >= seconds - dt / 2:
             raise OperatorAbort("benchmark window over")
 
-    result = run_trial(es.study, es.pid, es.slot, realtime=True, observer=observer, trace=trace, profile=profile)
-    starts = [t["start"] for t in ticks]
-    errors_ms = [(b - a - dt) * 1000.0 for a, b in zip(starts, starts[1:])]
+    # a completed slot run again is a deviation that needs a reason: a round may run several trials
+    result = run_trial(es.study, es.pid, es.slot, realtime=True, observer=observer, trace=trace, profile=profile,
+                       reason="benchmark round")
+    return {"ticks": ticks, "status": result.status, "end": result.reason, "phases": phases}
+
+
+def realtime_loop(es: EmulatedStudy, rate_hz: float, min_ticks: int) -> tuple[dict, list, list, list]:
+    """One round at ``rate_hz``: real-time trials one after the other until ``min_ticks`` ticks
+    (a 10 Hz trial is about 320 ticks, so a 600-tick round is two). Returns the round's figures,
+    and its per-period jitter, lateness and sense → command lists (ms) for pooling. Lateness is a
+    tick's start after its deadline (``start + k*dt`` of its own trial)."""
+    dt = 1.0 / rate_hz
+    trials = []
+    n = 0
+    while n < min_ticks:
+        trial = realtime_trial(es, rate_hz, (min_ticks - n) * dt)
+        trials.append(trial)
+        n += len(trial["ticks"])
+    jitter, lateness, s2c, arrival, busy = [], [], [], [], []
+    errors_ms = []
+    phases: dict[str, int] = {}
+    stages: dict[str, list[float]] = {}
+    for trial in trials:
+        ticks = trial["ticks"]
+        starts = [t["start"] for t in ticks]
+        errors_ms += [(b - a - dt) * 1000.0 for a, b in zip(starts, starts[1:])]
+        lateness += [(s - starts[0] - k * dt) * 1000.0 for k, s in enumerate(starts)]
+        busy += [(t["observed"] - t["start"]) * 1000.0 for t in ticks if "observed" in t]
+        s2c += [(t["goals"] - t["arrived"]) * 1000.0 for t in ticks if "goals" in t and "arrived" in t]
+        arrival += [(t["arrived"] - t["start"]) * 1000.0 for t in ticks if "arrived" in t]
+        for name, v in stage_times(ticks).items():
+            stages.setdefault(name, []).extend(v)
+        for k, v in trial["phases"].items():
+            phases[k] = phases.get(k, 0) + v
     jitter = [abs(e) for e in errors_ms]
-    busy = [(t["observed"] - t["start"]) * 1000.0 for t in ticks if "observed" in t]
-    lateness_ms = [(s - starts[0] - k * dt) * 1000.0 for k, s in enumerate(starts)]
-    s2c = [(t["goals"] - t["arrived"]) * 1000.0 for t in ticks if "goals" in t and "arrived" in t]
-    arrival = [(t["arrived"] - t["start"]) * 1000.0 for t in ticks if "arrived" in t]
     out = {
         "rate_hz": rate_hz,
-        "window_s": seconds,
-        "status": result.status,
-        "end": result.reason,
-        "ticks": len(starts),
+        "trials": [{"ticks": len(t["ticks"]), "status": t["status"], "end": t["end"]} for t in trials],
+        "ticks": len(lateness),
         "phases": phases,
         "jitter_p50_ms": _r(percentile(jitter, 0.5)),
         "jitter_p99_ms": _r(percentile(jitter, 0.99)),
         "jitter_max_ms": _r(max(jitter)),
         "drift_ms": _r(statistics.fmean(errors_ms), 4),
-        "lateness_p99_ms": _r(percentile(lateness_ms, 0.99)),
-        "lateness_max_ms": _r(max(lateness_ms)),
+        "lateness_p50_ms": _r(percentile(lateness, 0.5)),
+        "lateness_p99_ms": _r(percentile(lateness, 0.99)),
+        "lateness_max_ms": _r(max(lateness)),
         "periods_over_1ms": sum(1 for j in jitter if j > 1.0),
         "tick_busy_p50_ms": _r(percentile(busy, 0.5)),
         "tick_busy_p99_ms": _r(percentile(busy, 0.99)),
@@ -218,8 +246,35 @@ def realtime_loop(es: EmulatedStudy, rate_hz: float, seconds: float) -> dict:
         "sense_to_command_p50_ms": _r(percentile(s2c, 0.5)),
         "sense_to_command_p99_ms": _r(percentile(s2c, 0.99)),
         "sense_to_command_max_ms": _r(max(s2c)),
+        "stages": {name: {"ticks": len(v), "p50_ms": _r(percentile(v, 0.5)), "p99_ms": _r(percentile(v, 0.99)),
+                          "max_ms": _r(max(v))} for name, v in stages.items() if v},
     }
-    return out, jitter, s2c
+    return out, jitter, lateness, s2c
+
+
+def pooled_stages(rounds: list[dict]) -> dict:
+    """The per-stage table over a rate's rounds: each stage's median p50 and p99 across rounds,
+    and its tick count."""
+    names = [n for n in rounds[0]["stages"]] if rounds else []
+    return {n: {"ticks": sum(r["stages"][n]["ticks"] for r in rounds if n in r["stages"]),
+                "p50_ms": _r(statistics.median(r["stages"][n]["p50_ms"] for r in rounds if n in r["stages"])),
+                "p99_ms": _r(statistics.median(r["stages"][n]["p99_ms"] for r in rounds if n in r["stages"]))} for n in names}
+
+
+def stage_times(ticks: list[dict]) -> dict[str, list[float]]:
+    """Per stage of :data:`~skingrip_cli.trial.runner.TICK_STAGES`, each tick's time in it (ms):
+    from the previous traced point of the tick (its start for the first) to the stage's end.
+    A stage a tick skipped (no motors, the window's last tick) adds nothing."""
+    from skingrip_cli.trial.runner import TICK_STAGES
+
+    out: dict[str, list[float]] = {name: [] for name in TICK_STAGES}
+    for t in ticks:
+        prev = t["start"]
+        for name in TICK_STAGES:
+            if name in t:
+                out[name].append((t[name] - prev) * 1000.0)
+                prev = t[name]
+    return out
 
 
 def sleep_floor(rate_hz: float, seconds: float) -> dict:
@@ -234,8 +289,10 @@ def sleep_floor(rate_hz: float, seconds: float) -> dict:
         if delay > 0:
             time.sleep(delay)
     jitter = [abs(b - a - dt) * 1000.0 for a, b in zip(starts, starts[1:])]
+    lateness = [(s - starts[0] - k * dt) * 1000.0 for k, s in enumerate(starts)]
     return {"jitter_p50_ms": _r(percentile(jitter, 0.5)), "jitter_p99_ms": _r(percentile(jitter, 0.99)),
-            "jitter_max_ms": _r(max(jitter)), "periods_over_1ms": sum(1 for j in jitter if j > 1.0), "periods": len(jitter)}, jitter
+            "jitter_max_ms": _r(max(jitter)), "lateness_p99_ms": _r(percentile(lateness, 0.99)),
+            "periods_over_1ms": sum(1 for j in jitter if j > 1.0), "periods": len(jitter)}, jitter, lateness
 
 
 # ---------------------------------------------------------------- the CLI's --help
@@ -320,20 +377,23 @@ def run(mode: str, log=lambda msg: None) -> dict:
         rounds = {10.0: [], 100.0: []}
         pooled = {10.0: [], 100.0: []}
         pooled_floor = {10.0: [], 100.0: []}
+        pooled_late = {10.0: [], 100.0: []}
         s2c: list[float] = []
         try:
             for i in range(cfg["rounds"]):
                 order = (10.0, 100.0) if i % 2 == 0 else (100.0, 10.0)
                 for rate in order:
-                    seconds = cfg["s10"] if rate == 10.0 else cfg["s100"]
-                    res, jit, lat = realtime_loop(es, rate, seconds)
-                    res["sleep_floor"], floor = sleep_floor(rate, (res["ticks"] - 1) / rate)  # right after, same rate and length
+                    min_ticks = cfg["t10"] if rate == 10.0 else cfg["t100"]
+                    res, jit, late, lat = realtime_loop(es, rate, min_ticks)
+                    # right after, same rate and length
+                    res["sleep_floor"], floor, floor_late = sleep_floor(rate, (res["ticks"] - 1) / rate)
                     rounds[rate].append(res)
                     pooled[rate].extend(jit)
                     pooled_floor[rate].extend(floor)
+                    pooled_late[rate].extend(late)
                     s2c.extend(lat)
-                    log(f"  {rate:g} Hz round {i + 1}: jitter p99 {res['jitter_p99_ms']} ms (bare sleep loop: "
-                        f"{res['sleep_floor']['jitter_p99_ms']} ms), drift {res['drift_ms']} ms, "
+                    log(f"  {rate:g} Hz round {i + 1}: lateness p99 {res['lateness_p99_ms']} ms (bare sleep loop: "
+                        f"{res['sleep_floor']['lateness_p99_ms']} ms), jitter p99 {res['jitter_p99_ms']} ms, "
                         f"sense->command p99 {res['sense_to_command_p99_ms']} ms ({res['ticks']} ticks)")
         finally:
             es.close()
@@ -345,6 +405,15 @@ def run(mode: str, log=lambda msg: None) -> dict:
         doc["loop_jitter_p99_ms_100hz"] = med(100.0, "jitter_p99_ms")
         doc["loop_drift_ms_10hz"] = med(10.0, "drift_ms")
         doc["loop_drift_ms_100hz"] = med(100.0, "drift_ms")
+        doc["loop_lateness_p99_ms_10hz"] = med(10.0, "lateness_p99_ms")
+        doc["loop_lateness_p99_ms_100hz"] = med(100.0, "lateness_p99_ms")
+        doc["sleep_floor_lateness_p99_ms_10hz"] = _r(statistics.median(r["sleep_floor"]["lateness_p99_ms"] for r in rounds[10.0]))
+        doc["sleep_floor_lateness_p99_ms_100hz"] = _r(statistics.median(r["sleep_floor"]["lateness_p99_ms"] for r in rounds[100.0]))
+        doc["ticks_10hz"] = sum(r["ticks"] for r in rounds[10.0])
+        doc["ticks_100hz"] = sum(r["ticks"] for r in rounds[100.0])
+        doc["stages"] = {f"{rate:g}hz": pooled_stages(rounds[rate]) for rate in rounds}
+        if mode == "quick":
+            doc["note"] = "quick: one short round per rate (100 / 300 ticks); its p99s are indicative only"
         doc["loop_jitter_p99_ms_10hz_pooled"] = _r(percentile(pooled[10.0], 0.99))
         doc["loop_jitter_p99_ms_100hz_pooled"] = _r(percentile(pooled[100.0], 0.99))
         doc["sleep_floor_jitter_p99_ms_10hz"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[10.0]))
@@ -371,7 +440,7 @@ def run(mode: str, log=lambda msg: None) -> dict:
         doc["export"] = exp
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    doc["goals_met"] = {k: met(k, doc[k]) for k in GOALS}
+    doc["goals_met"] = {k: met(k, doc[k], doc) for k in GOALS}
     try:
         doc["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     except OSError:
@@ -380,8 +449,16 @@ def run(mode: str, log=lambda msg: None) -> dict:
     return doc
 
 
-def met(key: str, value) -> bool:
+def floor_goal(key: str, doc: dict) -> float:
+    """A lateness goal: max(absolute, factor × the same run's bare sleep loop lateness p99)."""
+    absolute, factor = GOALS[key][1]
+    return max(absolute, factor * doc[key.replace("loop_lateness", "sleep_floor_lateness")])
+
+
+def met(key: str, value, doc: dict) -> bool:
     op, goal = GOALS[key]
+    if op == "<=floor":
+        return value <= floor_goal(key, doc)
     if op == "<=":
         return value <= goal
     if op == ">=":
@@ -392,7 +469,10 @@ def met(key: str, value) -> bool:
 def table(doc: dict) -> str:
     rows = ["| figure | value | goal | met |", "|---|---|---|---|"]
     for key, (op, goal) in GOALS.items():
-        want = f"~0 (abs <= {goal:g})" if op == "~0" else f"{op} {goal:g}"
+        if op == "<=floor":
+            want = f"<= max({goal[0]:g}, {goal[1]:g} x sleep floor) = {floor_goal(key, doc):.3g}"
+        else:
+            want = f"~0 (abs <= {goal:g})" if op == "~0" else f"{op} {goal:g}"
         rows.append(f"| `{key}` | {doc[key]} | {want} | {'yes' if doc['goals_met'][key] else 'no'} |")
     return "\n".join(rows)
 

@@ -16,6 +16,10 @@ KEYS = (
     "loop_jitter_p99_ms_10hz",
     "loop_jitter_p99_ms_100hz",
     "loop_drift_ms_10hz",
+    "loop_lateness_p99_ms_10hz",
+    "loop_lateness_p99_ms_100hz",
+    "sleep_floor_lateness_p99_ms_10hz",
+    "sleep_floor_lateness_p99_ms_100hz",
     "sense_to_command_p99_ms",
     "sim_realtime_factor",
     "cli_help_ratio",
@@ -35,4 +39,10 @@ def test_quick_benchmark_prints_every_figure():
         assert isinstance(value, (int, float)) and not isinstance(value, bool), (key, value)
         assert math.isfinite(value), (key, value)
     assert doc["mode"] == "quick"
-    assert doc["loop"]["10hz"][0]["ticks"] > 1 and doc["loop"]["100hz"][0]["ticks"] > 1
+    assert doc["loop"]["10hz"][0]["ticks"] >= 100 and doc["loop"]["100hz"][0]["ticks"] >= 300
+    assert doc["ticks_10hz"] >= 100 and "indicative" in doc["note"]
+    from skingrip_cli.trial.runner import TICK_STAGES
+
+    for rate in ("10hz", "100hz"):  # the per-stage profile: every stage a SkinGrip tick goes through
+        assert list(doc["stages"][rate]) == list(TICK_STAGES), doc["stages"][rate]
+        assert all(v["ticks"] > 0 and v["p99_ms"] >= v["p50_ms"] >= 0 for v in doc["stages"][rate].values())

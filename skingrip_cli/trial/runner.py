@@ -30,6 +30,7 @@ from skingrip_cli.study import calibrations, participants
 from skingrip_cli.study.incidents import INCIDENT_KINDS, open_safety_draft
 from skingrip_cli.study.study import Study
 from skingrip_cli.trial.loop import Calibration, TrialLoop, theta_to_goal
+from skingrip_cli.trial.pacing import realtime_section, wait_until
 
 if TYPE_CHECKING:
     from skingrip_cli.profiles import Profile
@@ -151,6 +152,14 @@ def _go_to_start(rig, legs, measurement) -> None:
             raise FaultError("the robot did not reach the start of trajectory #1 within the profile's motion_timeout_s")
 
 
+# A tick's stages in order, each traced when it ends (``run_trial``'s ``trace``; the benchmarks'
+# per-stage profile): the capacitance read, the supervisor's sensor check, the controller and the
+# command checks, the motor goals on the bus, the robot's command, the motors' state read back,
+# the tick stored, the observer (the live view), then the rig's advance (the emulated rig's
+# physics, the hardware rig's nothing) before the pacing sleep.
+TICK_STAGES = ("sample", "sensor_check", "controller", "goals", "robot", "motor_state", "store", "view", "advance")
+
+
 def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool | None = None, observer=None,
               settings=None, faults=None, profile=None, trace=None, reason: str | None = None, counts: bool = False,
               note: str | None = None, open_rig: RigOpener | None = None) -> TrialResult:
@@ -167,8 +176,9 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
     ``open_rig(study, profile, world, *, devices, registration)`` opens the rig (default: the
     study's, :func:`~skingrip_cli.rig.study_rig.open_study_rig`; tests wrap it to watch or break the rig).
     ``trace(event, data)``, if given, is called inside every tick for timing: ``"tick"`` at its
-    start (after the pacing sleep), ``"sample"`` with the CapSample read, ``"goals"`` right after
-    the motor goals are sent."""
+    start (after the pacing sleep), then once after each stage of :data:`TICK_STAGES` (``"sample"``
+    with the CapSample read, ``"goals"`` with the motor goals sent, the others with None; a stage
+    the tick skips is not traced)."""
     from skingrip_cli.rig.study_rig import open_study_rig
     from skingrip_cli.study.lock import trial_lock
 
@@ -322,15 +332,16 @@ def _run_loop(run: _Run) -> dict:
               f"on {run.study.rig}", 0.0)
     if run.faults is not None and run.faults.injections:
         run.event("fault_plan", f"drill: {run.faults}", 0.0)
-    start = time.perf_counter()
-    while not loop.done:
-        _tick(run, loop, sup)
-        rig.advance(rig.dt)
-        run.t_s = run.ticks * rig.dt
-        if run.realtime:
-            delay = start + run.ticks * rig.dt - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
+    with realtime_section(run.realtime):
+        start = time.perf_counter()
+        while not loop.done:
+            _tick(run, loop, sup)
+            rig.advance(rig.dt)
+            if run.trace is not None:
+                run.trace("advance", None)
+            run.t_s = run.ticks * rig.dt
+            if run.realtime:
+                wait_until(start + run.ticks * rig.dt)
     return world.cleaning_percent() if world is not None else {}
 
 
@@ -351,6 +362,8 @@ def _tick(run: _Run, loop: TrialLoop, sup: Supervisor) -> None:
     why = sup.sensor(sample is not None, raw)
     if why:
         raise SafetyStop(why)
+    if trace is not None:
+        trace("sensor_check", None)
     tick_phase = loop.phase
     if loop.trajectory != run.trajectory:
         run.trajectory = loop.trajectory
@@ -365,6 +378,8 @@ def _tick(run: _Run, loop: TrialLoop, sup: Supervisor) -> None:
     if tick_phase == "approach" and loop.phase != "approach":
         sup.touched(pose.z)
     stop = sup.contact(norm, raw) or sup.progress(loop.phase, pose.z) or sup.command(theta, pose.z)
+    if trace is not None:
+        trace("controller", None)
     goals = None
     state = None
     if not stop and rig.motors is not None and theta is not None:
@@ -375,12 +390,18 @@ def _tick(run: _Run, loop: TrialLoop, sup: Supervisor) -> None:
     stop = stop or sup.robot(rig.robot.runstopped())
     if not stop:
         rig.robot.command(pose, vy)
+        if trace is not None:
+            trace("robot", None)
         if rig.motors is not None:
             state = rig.motors.read_state()
             stop = sup.motors(state)
+            if trace is not None:
+                trace("motor_state", state)
     run.ticks += 1
     A.record_sample(run.study, run.attempt_id, sample_row(run.ticks, t_s, run.trajectory, tick_phase, raw, norm, theta,
                                                           goals, state, pose))
+    if trace is not None:
+        trace("store", None)
     if stop:
         raise SafetyStop(stop)
     if run.observer is not None:
@@ -388,6 +409,8 @@ def _tick(run: _Run, loop: TrialLoop, sup: Supervisor) -> None:
                               tuple(theta) if theta is not None else None,
                               (state.present_left, state.present_right) if state else None, pose.y,
                               run.prep.measurement.length_cm / 100.0, loop.progress()))
+        if trace is not None:
+            trace("view", None)
 
 
 def sample_row(tick: int, t_s: float, trajectory: int | None, phase: str, raw, norm, theta, goals: tuple[int, int] | None,
