@@ -477,6 +477,17 @@ def table(doc: dict) -> str:
     return "\n".join(rows)
 
 
+def stage_table(doc: dict) -> str:
+    """The per-stage profile of a tick, p50 / p99 in ms, at each rate."""
+    rates = list(doc["stages"])
+    rows = ["| stage | " + " | ".join(f"{r} p50 / p99 ms" for r in rates) + " |", "|---|" + "---|" * len(rates)]
+    for name in doc["stages"][rates[0]]:
+        cells = [f"{doc['stages'][r][name]['p50_ms']} / {doc['stages'][r][name]['p99_ms']}" if name in doc["stages"][r] else "-"
+                 for r in rates]
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one short round of each measurement (< 2 min on 2 cores)")
@@ -495,6 +506,8 @@ def main(argv=None) -> int:
         print(f"\nbare sleep loop (the machine's floor), p99: {doc['sleep_floor_jitter_p99_ms_10hz']} ms at 10 Hz, "
               f"{doc['sleep_floor_jitter_p99_ms_100hz']} ms at 100 Hz; loop p99 pooled over rounds: "
               f"{doc['loop_jitter_p99_ms_10hz_pooled']} / {doc['loop_jitter_p99_ms_100hz_pooled']} ms")
+        print(f"ticks: {doc['ticks_10hz']} at 10 Hz, {doc['ticks_100hz']} at 100 Hz" + (f" ({doc['note']})" if "note" in doc else ""))
+        print(stage_table(doc))
         sim = doc["sim"]["repeats"][0]
         print(f"sim: {sim['trials']} trials, {sim['simulated_s']} simulated s; per CPU second "
               f"{statistics.median(r['sim_cpu_factor'] for r in doc['sim']['repeats'])}")
