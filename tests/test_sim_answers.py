@@ -28,6 +28,13 @@ def test_standing_still_reads_as_slow():
     assert A.centres(still, 7)["reasonable_time"] == pytest.approx(A.centres(EVEN, 7)["reasonable_time"] - 4.0 * A.TIME_PER_WAIT_S)
 
 
+def test_a_side_left_mostly_creamy_makes_the_time_read_as_unreasonable():
+    rt = {w: A.centres(A.Experience(40.0, 11.2, 0.25, w), 7)["reasonable_time"] for w in (0.30, 0.45, 0.88)}
+    assert rt[0.45] == pytest.approx(rt[0.88])  # a job done to at least 45 % everywhere: the time alone counts
+    assert rt[0.45] - rt[0.30] == pytest.approx(A.TIME_PER_UNFINISHED * 0.15)  # 1.2 points for 15 % short
+    assert "reasonable_time" in A.centres(A.Experience(40.0, 11.2, 0.25, None), 7)  # not scored: no judgement of the job
+
+
 def test_answers_are_seeded_and_on_the_scale():
     a = A.likert_answers(ITEMS, LINE, 7, 42)
     assert a == A.likert_answers(ITEMS, LINE, 7, 42) and all(1 <= v <= 7 for v in a.values())
