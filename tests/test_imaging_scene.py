@@ -152,3 +152,22 @@ def test_wipe_patterns_leave_what_the_tools_leave():
     assert sk.percent("top") > 90 and sk.percent("bottom") < sk.percent("top")
     assert bl.percent("top") > 60 and bl.percent("bottom") < 20
     assert math.isfinite(sk.percent("side"))
+
+
+def test_grid_scores_what_the_camera_sees_a_wider_section_counting_for_more():
+    """The grid's view score weights each cell by the skin area the camera sees of it (radius ×
+    foreshortening): wiping only the limb's thin half scores as the true masks do, well under the
+    share a radius-blind count would give."""
+    from skingrip_cli.sim.limb import Limb
+
+    limb = Limb(L, np.asarray(D))
+    g = CreamGrid(L, 5, [2, 3, 4], radius=limb.radius)
+    before = render_view(Scene(L, D, g.cream.copy(), 0, 1), "bottom", 1).cream.sum()
+    half = g.ny // 2
+    g.cream[:half] *= 0.2  # the thinner (wrist) half mostly cleaned
+    after = render_view(Scene(L, D, g.cream, 0, 1), "bottom", 1).cream.sum()
+    camera = 100.0 * (before - after) / before
+    blind = CreamGrid(L, 5, [2, 3, 4])
+    blind.cream[:half] *= 0.2
+    assert g.percent("bottom") == pytest.approx(camera, abs=1.0)
+    assert blind.percent("bottom") > g.percent("bottom") + 1.5

@@ -18,7 +18,9 @@ PASS_REMOVAL = 0.8  # share of the cream under full contact that one pass wipes 
 
 
 class CreamGrid:
-    def __init__(self, length_m: float, sections: int, cream_sections, *, dy: float = 0.005, n_phi: int = 72):
+    def __init__(self, length_m: float, sections: int, cream_sections, *, dy: float = 0.005, n_phi: int = 72, radius=None):
+        """``radius``: the limb's radius (m) as a function of y (vectorised), for the views' weights;
+        None: a cylinder of unit radius."""
         self.length = length_m
         self.ny = max(1, int(round(length_m / dy)))
         self.dy = length_m / self.ny
@@ -30,7 +32,10 @@ class CreamGrid:
         self.initial = self.cream.copy()
         self.touched = np.zeros_like(self.cream)  # strongest contact of each cell in this pass
         phi = (np.arange(n_phi) + 0.5) * 2 * math.pi / n_phi
-        self._view_w = {v: np.clip(np.cos(phi - a), 0.0, None) for v, a in VIEW_ANGLE.items()}
+        r = np.ones(self.ny) if radius is None else np.asarray(radius(y), float)
+        # a camera looking from ``a`` sees a cell's skin area r·dy·dphi foreshortened by cos(phi - a):
+        # its pixels per cell, so a wider section counts for more, as in the camera's masks
+        self._view_w = {v: r[:, None] * np.clip(np.cos(phi - a), 0.0, None)[None, :] for v, a in VIEW_ANGLE.items()}
 
     def new_pass(self) -> None:
         self.touched[:] = 0.0
@@ -67,7 +72,8 @@ class CreamGrid:
         return 100.0 * (before - after) / before if before > 0 else float("nan")
 
     def areas(self, view: str) -> tuple[float, float]:
-        """Projected cream area (cm²) before and after, as a camera would label it."""
+        """Projected cream area (cm²) before and after, as a camera would label it (per metre of radius
+        when the grid was built without the limb's radius)."""
         w = self._view_w[view]
-        cell = self.dy * 2 * math.pi / self.n_phi  # per unit radius; scaled by the caller if needed
+        cell = self.dy * 2 * math.pi / self.n_phi
         return float((self.initial * w).sum() * cell * 1e4), float((self.cream * w).sum() * cell * 1e4)

@@ -46,7 +46,7 @@ class World:
         tool = effectors.get(self.effector)
         self.geometry = tool.geometry(profile)
         self.cap = CapacitanceModel(tool.n_electrodes, self.rng, small=tool.small_electrodes)
-        self.cream = CreamGrid(self.limb.length, sections, cream_sections)
+        self.cream = CreamGrid(self.limb.length, sections, cream_sections, radius=self.limb.radius)
         self.cloth_load = 0.0  # cm² of cream the washcloth holds: a fresh cloth every trial
         self.t = 0.0
         self.seq = 0
