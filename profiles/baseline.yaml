@@ -34,7 +34,7 @@ control:
       - [0.0, 0.0, 0.0, 0.02]
 
 washcloth:                        # the simulator's washcloth (skingrip_cli/sim/washcloth.py; README "Simulated cleaning")
-  drape_m: 0.12                    # cloth dragged on the skin past the contact's two edges
+  drape_m: 0.13                    # cloth dragged on the skin past the contact's two edges; 0.13 puts the leg's bottom at the paper's (README)
   drape_strength: 0.52              # its wiping strength there, share of the tool's contact strength
   capacity_cm2: 2000              # cream load (cm2 at full cover) that halves what the cloth still takes up
 

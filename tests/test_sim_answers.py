@@ -29,9 +29,9 @@ def test_standing_still_reads_as_slow():
 
 
 def test_a_side_left_mostly_creamy_makes_the_time_read_as_unreasonable():
-    rt = {w: A.centres(A.Experience(40.0, 11.2, 0.25, w), 7)["reasonable_time"] for w in (0.30, 0.45, 0.88)}
-    assert rt[0.45] == pytest.approx(rt[0.88])  # a job done to at least 45 % everywhere: the time alone counts
-    assert rt[0.45] - rt[0.30] == pytest.approx(A.TIME_PER_UNFINISHED * 0.15)  # 1.2 points for 15 % short
+    rt = {w: A.centres(A.Experience(40.0, 11.2, 0.25, w), 7)["reasonable_time"] for w in (0.35, 0.5, 0.88)}
+    assert rt[0.5] == pytest.approx(rt[0.88])  # a job done to at least half everywhere: the time alone counts
+    assert rt[0.5] - rt[0.35] == pytest.approx(A.TIME_PER_UNFINISHED * 0.15)  # 1.2 points for 15 % short
     assert "reasonable_time" in A.centres(A.Experience(40.0, 11.2, 0.25, None), 7)  # not scored: no judgement of the job
 
 

@@ -14,11 +14,11 @@ scale. Nothing depends on which tool it was, only on what it did:
 * reasonable time = ``TIME_TOP - TIME_PER_WAIT_S × wait - TIME_PER_S × duration``, ``wait`` the seconds
   the tool was on or at the limb without travelling along it (approach, closure, rotation, retreat):
   standing still reads as slow; minus ``TIME_PER_UNFINISHED × max(TIME_UNFINISHED_BELOW - worst, 0)``: a
-  trial that ends with less than 45 % of a side of the limb cleaned reads as stopped before the job
+  trial that ends with less than half of a side of the limb cleaned reads as stopped before the job
   was done, so its time reads as unreasonable whatever its length (0.8 point per 10 % short). The
   paper's pattern follows: the rigid tool, which leaves the bottom of the leg mostly creamy (about
-  30 % cleaned, the arm's about 40 %), loses a point on the leg and little on the arm, where its
-  shorter waiting keeps it ahead (paper Fig. 6: arm 5.5 vs 6; leg and all trials in favour of the
+  35 % cleaned, the arm's about 42 %), loses about 1.2 points on the leg and 0.6 on the arm, where
+  its shorter waiting keeps it ahead (paper Fig. 6: arm 5.5 vs 6; leg and all trials in favour of the
   SkinGrip).
 
 The final preference is the tool with the higher mean answer; a reason is ticked when the preferred
@@ -35,7 +35,7 @@ NOISE_SD = 0.6
 SAFETY_TOP, SAFETY_PER_PEAK = 7.4, 6.0
 COMFORT_TOP, COMFORT_PER_PEAK, COMFORT_PER_S, COMFORT_FREE_S = 7.4, 6.0, 0.03, 30.0
 TIME_TOP, TIME_PER_WAIT_S, TIME_PER_S = 15.05, 0.77, 0.01
-TIME_UNFINISHED_BELOW, TIME_PER_UNFINISHED = 0.45, 8.0  # worst view's cleaned share (0..1); points per unit share short
+TIME_UNFINISHED_BELOW, TIME_PER_UNFINISHED = 0.5, 8.0  # worst view's cleaned share (0..1); points per unit share short
 REASON_ITEM = {"safer": "safety", "more_comfortable": "comfort", "larger_area": "cleaning_area", "less_time": "reasonable_time"}
 REASON_MARGIN = 1.1
 
