@@ -46,6 +46,7 @@ def test_wait_until_collects_the_young_generation_only_in_slack():
         assert gc.get_count()[0] < 5
         junk = [[i] for i in range(500)]
         n = gc.get_count()[0]
+        assert len(junk) == 500
         t = time.perf_counter()
         pacing.wait_until(t + pacing.COLLECT_SLACK_S / 4)  # no slack for it: just the sleep
         assert gc.get_count()[0] >= n
@@ -54,7 +55,6 @@ def test_wait_until_collects_the_young_generation_only_in_slack():
 
 def test_a_real_time_trial_traces_its_stages_in_order_and_runs_in_the_section(tmp_path):
     from safety_support import FIRST, make_study, slot_of
-
     from skingrip_cli.errors import OperatorAbort
     from skingrip_cli.study.study import open_study
     from skingrip_cli.trial.runner import TICK_STAGES, run_trial

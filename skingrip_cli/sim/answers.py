@@ -77,12 +77,14 @@ def preference(reason_keys: list[str], item_means: dict[str, dict[str, float]], 
     """(preferred effector, reasons, free text) from each effector's mean answer per item."""
     del seed  # the answers already carry the participant's scatter
     overall = {e: float(np.mean(list(m.values()))) if m else 0.0 for e, m in item_means.items()}
-    preferred = max(overall, key=overall.get)
+    preferred = max(overall, key=lambda e: overall[e])
     others = [e for e in item_means if e != preferred]
     reasons = []
     for key in reason_keys:
         item = REASON_ITEM.get(key)
-        mine = item_means[preferred].get(item) if item else None
+        if item is None:
+            continue
+        mine = item_means[preferred].get(item)
         if mine is not None and others and all(mine - item_means[o].get(item, mine) >= REASON_MARGIN for o in others):
             reasons.append(key)
     return preferred, reasons, None

@@ -92,8 +92,8 @@ class SkinGripGeometry:
 
     def sense(self, pose, theta, limb, t):
         _, _, r, _, _, d = self._state(pose, limb, t)
-        g = [(b + f * s2 / (2.0 * rho)) - p for b, rho, f, p in self._fingers(theta, d, r) for s2 in self._s_el2]
-        g = np.array(g + d[0:2].tolist())
+        fingers = [(b + f * s2 / (2.0 * rho)) - p for b, rho, f, p in self._fingers(theta, d, r) for s2 in self._s_el2]
+        g = np.array(fingers + d[0:2].tolist())
         return np.maximum(g, 0.0), np.maximum(-g, 0.0)
 
     def wipe(self, pose, theta, limb, t):

@@ -36,10 +36,12 @@ FAULT_DRIFT_COUNTS_S = 4.0
 
 
 class World:
-    def __init__(self, profile, limb_length_cm: float, diameters_cm, cream_sections, sections: int, seed: int, settings: SimSettings | None = None):
+    def __init__(self, profile, limb_length_cm: float, diameters_cm, cream_sections, sections: int, seed: int,
+                 settings: SimSettings | None = None):
         self.settings = settings or SimSettings()
         self.rng = np.random.default_rng(np.random.SeedSequence(seed))
-        drift = Drift(amplitude_m=self.settings.drift_amplitude_m, phase=float(self.rng.uniform(0, TWO_PI))) if self.settings.drift else None
+        drift = (Drift(amplitude_m=self.settings.drift_amplitude_m, phase=float(self.rng.uniform(0, TWO_PI)))
+                 if self.settings.drift else None)
         self.limb = Limb(limb_length_cm / 100.0, np.asarray(diameters_cm) / 100.0, drift)
         self.profile = profile
         self.effector = profile.effector
