@@ -30,7 +30,6 @@ from skingrip_cli.study import calibrations, participants
 from skingrip_cli.study.incidents import INCIDENT_KINDS, open_safety_draft
 from skingrip_cli.study.study import Study
 from skingrip_cli.trial.loop import Calibration, TrialLoop, theta_to_goal
-from skingrip_cli.trial.pacing import realtime_section, wait_until
 
 if TYPE_CHECKING:
     from skingrip_cli.profiles import Profile
@@ -334,16 +333,17 @@ def _run_loop(run: _Run) -> dict:
               f"on {run.study.rig}", 0.0)
     if run.faults is not None and run.faults.injections:
         run.event("fault_plan", f"drill: {run.faults}", 0.0)
-    with realtime_section(run.realtime):
-        start = time.perf_counter()
-        while not loop.done:
-            _tick(run, loop, sup)
-            rig.advance(rig.dt)
-            if run.trace is not None:
-                run.trace("advance", None)
-            run.t_s = run.ticks * rig.dt
-            if run.realtime:
-                wait_until(start + run.ticks * rig.dt)
+    start = time.perf_counter()
+    while not loop.done:
+        _tick(run, loop, sup)
+        rig.advance(rig.dt)
+        if run.trace is not None:
+            run.trace("advance", None)
+        run.t_s = run.ticks * rig.dt
+        if run.realtime:
+            delay = start + run.ticks * rig.dt - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
     return world.cleaning_percent() if world is not None else {}
 
 
