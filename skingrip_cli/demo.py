@@ -52,8 +52,9 @@ def cleaning_table(study) -> dict:
     out: dict = {}
     for r in rows:
         out.setdefault((r["effector"], r["limb"]), {})[r["view"]] = r["pct"]
-    for key, views in out.items():
-        views["all"] = sum(views[v] for v in ("top", "side", "bottom") if v in views) / len([v for v in ("top", "side", "bottom") if v in views])
+    for views in out.values():
+        seen = [v for v in ("top", "side", "bottom") if v in views]
+        views["all"] = sum(views[v] for v in seen) / len(seen)
     return out
 
 
@@ -75,6 +76,8 @@ def participant_steps(study, pid: str):
         yield Event("calibrated", f"{pid}: {effector} calibrated (v{cal.version}, simulated participant)")
     for _ in range(len(p.effectors) * len(p.limbs) * p.repetitions):
         slot = next_slot(study, pid)
+        if slot is None:  # every slot completed
+            break
         if p.cream.sections:
             capture(study, pid, slot, "before")
         result = run_trial(study, pid, slot, realtime=False)

@@ -99,6 +99,7 @@ class Session:
 
     def leave_for_later(self, step: Step) -> None:
         """The questionnaire of ``step`` is not asked again in this session (it was answered, or left)."""
+        assert step.slot is not None and step.attempt is not None, "a questionnaire step names its slot and attempt"
         self.later.add((step.slot, step.attempt))
 
     def gives_up(self, slot: int) -> bool:
@@ -133,7 +134,7 @@ def session_step(study: Study, session: Session) -> Step:
         raise UsageError(f"{pid} has no {step.limb} measurements; add them with `skingrip participant add`")
     if step.kind in MOVING_STEPS:
         require_consent(study, pid)
-    if step.kind == "trial" and step.attempt > 1:
+    if step.kind == "trial" and step.slot is not None and step.attempt is not None and step.attempt > 1:
         session.retries[step.slot] = session.retries.get(step.slot, 0) + 1
     return step
 

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import run_trial_any_order as run_trial
 from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.control import baseline as B
 from skingrip_cli.control.normalize import normalize
@@ -19,7 +20,6 @@ from skingrip_cli.study import attempts as A
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.calibrations import get_calibration
 from skingrip_cli.study.study import init_study
-from conftest import run_trial_any_order as run_trial
 
 DRIFT = SimSettings(drift=True, drift_amplitude_m=0.003)
 

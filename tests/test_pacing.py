@@ -54,7 +54,6 @@ def test_wait_until_collects_the_young_generation_only_in_slack():
 
 def test_a_real_time_trial_traces_its_stages_in_order_and_runs_in_the_section(tmp_path):
     from safety_support import FIRST, make_study, slot_of
-
     from skingrip_cli.errors import OperatorAbort
     from skingrip_cli.study.study import open_study
     from skingrip_cli.trial.runner import TICK_STAGES, run_trial

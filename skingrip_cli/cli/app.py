@@ -8,7 +8,7 @@ nothing from here; library modules are imported inside the commands that need th
 from __future__ import annotations
 
 import sys
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 
@@ -48,7 +48,8 @@ def _group(parent: typer.Typer, name: str, help: str) -> typer.Typer:
 def _command_group(parent: typer.Typer, name: str, callback, help: str | None = None) -> typer.Typer:
     """A command with subcommands below ``parent``: ``callback`` runs when no subcommand is given
     (the help is ``help``, else its docstring)."""
-    group = typer.Typer(invoke_without_command=True, no_args_is_help=False, **({} if help is None else {"help": help}))
+    given: dict[str, Any] = {} if help is None else {"help": help}  # else typer takes the callback's docstring
+    group = typer.Typer(invoke_without_command=True, no_args_is_help=False, **given)
     group.callback(invoke_without_command=True)(callback)
     parent.add_typer(group, name=name)
     return group

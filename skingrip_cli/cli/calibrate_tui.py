@@ -13,7 +13,7 @@ import sys
 import time
 
 import typer
-from rich.console import Console, Group
+from rich.console import Console, Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
@@ -33,18 +33,20 @@ def _num(v: float, fmt: str = "5.0f") -> str:
     return format(v, fmt) if math.isfinite(v) else " " * (len(format(0.0, fmt)) - 1) + "—"
 
 
-def review(view: View) -> list:
+def review(view: View) -> list[RenderableType]:
     """The review table: C_min, C_max, noise, drift and threshold per electrode, and what stops a save."""
+    rv = view.review
+    assert rv is not None, "the review exists once every step is recorded"
     t = Table(title="Calibration to save", box=None, pad_edge=False, padding=(0, 1), show_edge=False)
     for col in ("#", "electrode", "C_min", "C_max", "noise SD", "drift", "threshold"):
         t.add_column(col, justify="left" if col == "electrode" else "right", no_wrap=True)
-    for r in view.review["rows"]:
+    for r in rv["rows"]:
         t.add_row(str(r["electrode"]), r["name"], f"{r['c_min']:.0f}", f"{r['c_max']:.0f}", f"{r['noise']:.1f}",
                   f"{r['drift']:+.1f}", f"{r['symbol']} {r['threshold']:.3f}")
-    out = [t]
-    if view.review["problems"]:
+    out: list[RenderableType] = [t]
+    if rv["problems"]:
         out.append(Text("Cannot be saved:", style="bold red"))
-        out += [Text("  " + p, style="red") for p in view.review["problems"]]
+        out += [Text("  " + p, style="red") for p in rv["problems"]]
     else:
         out.append(Text("Every check passed: C_max above C_min by the margin, thresholds in (0, 1).", style="green"))
     return out
@@ -85,7 +87,7 @@ def render(view: View, header: str, width: int | None = None) -> Group:
     """One frame: the step, what to do, every electrode (numbers, then raw and normalized bars as
     wide as ``width`` leaves room for), motors, keys."""
     steps = "  ".join((f"[{n}] {name}" if n == view.step else f" {n}  {name}") for n, name in STEPS.items())
-    parts = [Text(header, style="bold"), Text(steps), Text("")]
+    parts: list[RenderableType] = [Text(header, style="bold"), Text(steps), Text("")]
     parts.append(Text(f"Step {view.step}/4 · {view.title}: {view.doing}", style="bold cyan"))
     for line in view.todo:
         parts.append(Text("→ " + line))

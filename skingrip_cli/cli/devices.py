@@ -22,7 +22,11 @@ def _describe(c) -> str:
     return ", ".join(parts)
 
 
-def _camera_args(cameras: list[str], size: Optional[str], exposure, white_balance, focus):
+def _source_name(source: str) -> str:
+    return "study" if source == "study" else "profile default"
+
+
+def _camera_args(cameras: Optional[list[str]], size: Optional[str], exposure, white_balance, focus):
     """``--camera VIEW=SOURCE`` options and the settings options as set_study_devices takes them."""
     from skingrip_cli.errors import UsageError
 
@@ -106,10 +110,9 @@ def devices_show(
         return
     typer.echo(f"devices of study {root} (rig {rig}):")
     for effector, d in doc["effectors"].items():
-        src = lambda k: "study" if d[k] == "study" else "profile default"  # noqa: E731
-        typer.echo(f"  {effector}: capacitance board {d['capacitance_port']} ({src('capacitance_source')})")
+        typer.echo(f"  {effector}: capacitance board {d['capacitance_port']} ({_source_name(d['capacitance_source'])})")
         if d["motor_port"] is not None:
-            typer.echo(f"  {' ' * len(effector)}  tendon motors {d['motor_port']} ({src('motor_source')})")
+            typer.echo(f"  {' ' * len(effector)}  tendon motors {d['motor_port']} ({_source_name(d['motor_source'])})")
         else:
             typer.echo(f"  {' ' * len(effector)}  no tendon motors")
         if d["set_at"]:

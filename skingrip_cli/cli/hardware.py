@@ -11,15 +11,17 @@ import json
 import signal
 import sys
 import time
-from typing import Annotated, Optional
+from pathlib import Path
+from typing import Annotated, Any, Optional
 
 import typer
 
 from skingrip_cli import effectors
 from skingrip_cli.cli.options import JsonOpt, study_dir
 
-
-Effector = enum.Enum("Effector", {name: name for name in effectors.names()}, type=str)
+# typer takes its choices from an Enum class; the members come from the effector registry at run
+# time, which mypy cannot see
+Effector = enum.Enum("Effector", {name: name for name in effectors.names()}, type=str)  # type: ignore[misc]
 """The --effector choices: the registered end effectors."""
 DEFAULT_EFFECTOR = Effector("skingrip")
 
@@ -65,17 +67,17 @@ def emulate(
         from skingrip_cli.errors import UsageError
 
         raise UsageError("give one --effector (several only with --robot)")
-    effector = effector[0]
+    (one,) = effector
     from skingrip_cli.emulators.capboard import CapBoardEmulator, slow_counts
     from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
     from skingrip_cli.profiles import load_profile
 
-    prof = load_profile(profile or effector.value)
+    prof = load_profile(profile or one.value)
     emulators: list = []
 
     def start():
         cap = CapBoardEmulator.from_profile(prof, slow_counts(prof.n_electrodes, seed=seed), seed=seed).start()
-        doc = {
+        doc: dict[str, Any] = {
             "effector": prof.effector,
             "profile": prof.name,
             "capacitance": {
@@ -207,10 +209,10 @@ def doctor(
     from skingrip_cli.profiles import load_profile, load_robot_profile
     from skingrip_cli.study.study import STUDY_FILE, find_study_dir, open_study
 
-    study = study_dir(ctx, study)
+    study_path = study_dir(ctx, Path(study) if study is not None else None)
     explicit = profile or capacitance_port or motor_port or robot_profile or effector != DEFAULT_EFFECTOR
-    root = find_study_dir(study)
-    if study or (not explicit and (root / STUDY_FILE).is_file()):
+    root = find_study_dir(study_path)
+    if study_path or (not explicit and (root / STUDY_FILE).is_file()):
         with open_study(root) as s:
             target = f"study {s.root} (rig {s.rig})"
             checks = doctor_for_study(s, sensor_seconds=sensor_seconds, check_robot_too=robot)

@@ -13,6 +13,7 @@ import os
 import select
 import termios
 import tty
+from typing import Any
 
 SEQUENCES = {
     "\x1b[A": "up", "\x1b[B": "down", "\x1b[C": "right", "\x1b[D": "left",
@@ -59,7 +60,7 @@ class KeyReader:
 
     def __init__(self, fd: int):
         self.fd = fd
-        self._saved = None
+        self._saved: list[Any] | None = None
         self._decoder = codecs.getincrementaldecoder("utf-8")("replace")
 
     def __enter__(self) -> "KeyReader":

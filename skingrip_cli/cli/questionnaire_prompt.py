@@ -28,11 +28,14 @@ amended with ``skingrip questionnaire amend``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from skingrip_cli.cli.prompts import yes_no
 from skingrip_cli.errors import OperatorAbort, UsageError
 from skingrip_cli.study import questionnaire as Q
+
+if TYPE_CHECKING:
+    from skingrip_cli.study.amendments import Amendment
 
 
 @dataclass
@@ -152,7 +155,7 @@ def _offer_amendments(study, pid: str, slot: int, attempt: int, skipped, input, 
     spec = Q.likert_spec(study)
     names = ", ".join(i.label for i in skipped)
     output(f"{pid} slot {slot} attempt {attempt}: every item is answered except {names}, skipped before.")
-    done = []
+    done: list[Amendment] = []
     try:
         if not yes_no(f"Answer {'it' if len(skipped) == 1 else 'them'} now, as an amendment?", input=input, output=output):
             output(f"  Left skipped; answer later with `skingrip questionnaire --participant {pid} --slot {slot}`.")
@@ -161,7 +164,7 @@ def _offer_amendments(study, pid: str, slot: int, attempt: int, skipped, input, 
             output(f'{item.label}: "{item.text}"')
             for line in scale_lines(spec):
                 output(line)
-            value = _ask_until(input, output, f"Answer (1-{spec.points}): ", lambda t: Q.validate_response(spec, t, item.key))
+            value = _ask_until(input, output, f"Answer (1-{spec.points}): ", lambda t, key=item.key: Q.validate_response(spec, t, key))
             why = _ask_until(input, output, "Reason for the amendment: ",
                              lambda t: pseudonymous(t.strip() or _no("the reason is needed"), input, output))
             done.append(amend_likert(study, pid, slot, attempt, item.key, value, why))

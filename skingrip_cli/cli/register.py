@@ -75,6 +75,7 @@ def still_registered(study, pid: str, limb: str, effector: str | None) -> bool:
     from skingrip_cli.study.registrations import latest_registration
 
     reg = latest_registration(study, pid, limb)
+    assert reg is not None, "a trial on the robot runs only after its limb is registered"
     answer = choose(f"Is {pid}'s {limb} still where it was registered (v{reg.version}, {reg.created_at[11:16]})?",
                     {"y": "yes", "r": "register again (the robot moves)", "q": "stop"})
     if answer == "y":

@@ -140,16 +140,20 @@ def demo(events) -> None:
         for ev in events:
             if ev.kind == "created":
                 console.print(ev.message)
-                progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console)
+                progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                                    console=console)
                 progress.start()
                 task = progress.add_task("trials", total=ev.total)
             elif ev.kind == "trial":
+                assert progress is not None and task is not None, "the demo's events start with created"
                 progress.update(task, advance=1, description=ev.message)
                 if ev.data.status != "completed":
                     progress.console.print(f"[red]{ev.message}: {ev.data.reason}[/]")
             elif ev.kind in ("enrolled", "calibrated"):
+                assert progress is not None and task is not None, "the demo's events start with created"
                 progress.update(task, description=ev.message)
             elif ev.kind == "summary":
+                assert progress is not None, "the demo's events start with created"
                 progress.stop()
                 table = Table(title=ev.message)
                 for col in ("effector", "limb", "top", "side", "bottom", "all views", "paper (all / bottom)"):
@@ -168,6 +172,10 @@ def demo(events) -> None:
             progress.stop()
 
 
+def _median(descriptives: dict, effector: str):
+    return descriptives.get(effector, {}).get("all", {}).get("median")
+
+
 def likert_summary(title: str, doc: dict) -> None:
     """Likert medians and Wilcoxon tests (N = 48 trials, N = 12 participants) beside the paper."""
     from skingrip_cli.demo import PAPER_LIKERT_MEDIANS, PAPER_PREFERENCE, PAPER_RADAR
@@ -179,7 +187,6 @@ def likert_summary(title: str, doc: dict) -> None:
     for item in lk.get("items", []):
         key = item["key"]
         d = lk["descriptives"][key]
-        med = lambda e: d.get(e, {}).get("all", {}).get("median")
         paper = f"{PAPER_LIKERT_MEDIANS['skingrip'].get(key, '-')} vs {PAPER_LIKERT_MEDIANS['baseline'].get(key, '-')}"
         if key == "reasonable_time":
             paper = "5.5 vs 6 (arm)"
@@ -191,7 +198,7 @@ def likert_summary(title: str, doc: dict) -> None:
             else:
                 r = (t.get("effect_size") or {}).get("r")
                 cells.append(f"W={t.get('W'):g} n={t.get('n_nonzero')}\np={t['p']:.2g} r={r if r is None else format(r, '+.2f')}")
-        table.add_row(item["label"], f"{med('skingrip')}", f"{med('baseline')}", paper, *cells)
+        table.add_row(item["label"], f"{_median(d, 'skingrip')}", f"{_median(d, 'baseline')}", paper, *cells)
     console.print(table)
     radar = doc.get("radar", {}).get("areas", {})
     parts = []

@@ -10,7 +10,17 @@ from typing import Annotated, Optional
 
 import typer
 
-from skingrip_cli.cli.options import NoteOpt, ParticipantOpt, ReasonOpt, StudyOpt, YesOpt, confirm_free_text, reason_for, study_dir, with_reason
+from skingrip_cli.cli.options import (
+    NoteOpt,
+    ParticipantOpt,
+    ReasonOpt,
+    StudyOpt,
+    YesOpt,
+    confirm_free_text,
+    reason_for,
+    study_dir,
+    with_reason,
+)
 
 
 def _bar(v: float, width: int = 20) -> str:
