@@ -69,7 +69,7 @@ def questionnaire(
         if note:
             from skingrip_cli.study.records import add_note
 
-            att = None if final else Q.resolve_attempt(s, participant, slot, attempt)
+            att = None if slot is None else Q.resolve_attempt(s, participant, slot, attempt)  # no slot: --final
             add_note(s, participant, note, slot=slot, attempt=att, attached_to="questionnaire")
 
 
@@ -109,7 +109,9 @@ def _final(s, pid, prefer, reasons, free_text):
             raise UsageError("no terminal to ask at: give --prefer EFFECTOR [--reasons r1,r2] [--free-text TEXT]")
         from skingrip_cli.cli.questionnaire_prompt import ask_preference
 
-        ans = ask_preference(s, pid, input=input, output=typer.echo).answer
+        asked = ask_preference(s, pid, input=input, output=typer.echo).answer
+        assert asked is not None, "ask_preference returns once the answer is stored"
+        ans = asked
     typer.echo(
         f"Recorded {pid}'s preference: {ans.preferred or 'none named'}; reasons: {', '.join(ans.reasons) or 'none'}"
         + (f"; own reason: {ans.free_text}" if ans.free_text else "") + "."
@@ -138,7 +140,7 @@ def score(
         return
     missing = [f"--{n}" for n, v in (("participant", participant), ("slot", slot), ("view", view), ("before", before), ("after", after))
                if v is None]
-    if missing:
+    if participant is None or slot is None or view is None or before is None or after is None:
         raise UsageError(f"give {', '.join(missing)}")
     confirm_free_text(note, yes=yes)
     with open_study(study_dir(ctx, study)) as s:
@@ -169,10 +171,10 @@ def export(
         if plots:
             raise UsageError("--plots draws the figures of a csv or parquet export; --format redcap has none (leave --plots out)")
         with open_study(study_dir(ctx, study)) as s:
-            r = export_redcap(s, out)
-        typer.echo(f"REDCap files in {out}{' replacing the previous REDCap export' if r.replaced_previous else ''}: "
-                   f"data_dictionary.csv ({r.fields} fields), records.csv ({r.participants} records, "
-                   f"{r.instances} trial instances), repeating_instruments.csv; how to import: {out / 'README.txt'}")
+            rc = export_redcap(s, out)
+        typer.echo(f"REDCap files in {out}{' replacing the previous REDCap export' if rc.replaced_previous else ''}: "
+                   f"data_dictionary.csv ({rc.fields} fields), records.csv ({rc.participants} records, "
+                   f"{rc.instances} trial instances), repeating_instruments.csv; how to import: {out / 'README.txt'}")
         return
     from skingrip_cli.export import export_study
 
@@ -216,6 +218,7 @@ def questionnaire_amend(
         if final:
             done = AM.amend_preference(s, participant, reason, preferred=prefer, reasons=reasons, free_text=free_text)
         else:
+            assert slot is not None and item is not None, "both checked above"
             done = [AM.amend_likert(s, participant, slot, attempt, item, answer, reason)]
     typer.echo(f"Amended {participant}: " + "; ".join(amended_text(a) for a in done) + ".")
 
@@ -223,8 +226,8 @@ def questionnaire_amend(
 def score_amend(
     ctx: typer.Context,
     participant: ParticipantOpt,
-    slot: ScoredSlotOpt,
-    view: ViewOpt,
+    slot: Annotated[int, typer.Option("--slot", help="Slot of the trial scored.", show_default=False)],
+    view: Annotated[str, typer.Option("--view", help="Camera view: top, side or bottom.", show_default=False)],
     before: Annotated[str, typer.Option("--before", help="The corrected A_b.", show_default=False)],
     after: Annotated[str, typer.Option("--after", help="The corrected A_a.", show_default=False)],
     reason: ReasonOpt = None,

@@ -6,7 +6,7 @@ import os
 import sys
 import threading
 import time
-from typing import Annotated, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Optional
 
 import typer
 
@@ -21,6 +21,9 @@ from skingrip_cli.cli.options import (
     study_dir,
     with_reason,
 )
+
+if TYPE_CHECKING:
+    from rich.live import Live
 
 
 def _bar(v: float, width: int = 20) -> str:
@@ -39,7 +42,7 @@ class LiveView:
         self.title = title
         self.enabled = enabled
         self.plain = plain
-        self.live = None
+        self.live: Live | None = None
         self.last = 0.0
         self.last_phase = None
         self.latest = None  # the newest snapshot, drawn when the view closes
@@ -87,7 +90,7 @@ class LiveView:
                 typer.echo(f"  t={s.t_s:6.1f}s  trajectory #{s.trajectory}  {s.phase:<9} progress {s.progress * 100:3.0f}%")
                 self.last, self.last_phase = now, s.phase
             return
-        if now - self.last >= 0.1:
+        if now - self.last >= 0.1 and self.live is not None:
             self.live.update(self.render(s))
             self.last = now
 
@@ -143,9 +146,9 @@ class AbortKeys:
         self.stream = stream if stream is not None else sys.stdin
         self.key: str | None = None
         self._stop = threading.Event()
-        self._thread = None
-        self._fd = None
-        self._saved = None
+        self._thread: threading.Thread | None = None
+        self._fd: int | None = None
+        self._saved: list[Any] | None = None
 
     def __enter__(self):
         try:
@@ -163,19 +166,19 @@ class AbortKeys:
         except (ImportError, OSError, ValueError, AttributeError):
             self._fd = None
             return self
-        self._thread = threading.Thread(target=self._read, name="skingrip-abort-keys", daemon=True)
+        self._thread = threading.Thread(target=self._read, args=(self._fd,), name="skingrip-abort-keys", daemon=True)
         self._thread.start()
         return self
 
-    def _read(self):
+    def _read(self, fd: int) -> None:
         import select
 
         while not self._stop.is_set():
             try:
-                ready, _, _ = select.select([self._fd], [], [], 0.05)
+                ready, _, _ = select.select([fd], [], [], 0.05)
                 if not ready:
                     continue
-                data = os.read(self._fd, 64)
+                data = os.read(fd, 64)
             except OSError:
                 return
             if not data:
@@ -197,7 +200,7 @@ class AbortKeys:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(1.0)
-        if self._saved is not None:
+        if self._saved is not None and self._fd is not None:
             import termios
 
             try:
