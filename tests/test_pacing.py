@@ -50,6 +50,7 @@ def test_wait_until_collects_the_young_generation_only_in_slack():
         pacing.wait_until(t + pacing.COLLECT_SLACK_S / 4)  # no slack for it: just the sleep
         assert gc.get_count()[0] >= n
         assert time.perf_counter() >= t + pacing.COLLECT_SLACK_S / 4
+        del junk  # alive through the wait
 
 
 def test_a_real_time_trial_traces_its_stages_in_order_and_runs_in_the_section(tmp_path):

@@ -52,7 +52,12 @@ def test_next_step_walks_the_plan_in_order(tmp_path):
 def test_unattended_session_runs_everything_and_resumes(tmp_path):
     root = _pilot(tmp_path)
     assert _run("--study", root, "session", "--participant", "P01", "--auto") == 0
-    assert _rows(root, "SELECT slot, status FROM attempts ORDER BY slot") == [(1, "completed"), (2, "completed"), (3, "completed"), (4, "completed")]
+    assert _rows(root, "SELECT slot, status FROM attempts ORDER BY slot") == [
+        (1, "completed"),
+        (2, "completed"),
+        (3, "completed"),
+        (4, "completed"),
+    ]
     assert _rows(root, "SELECT COUNT(*) FROM likert WHERE participant='P01' AND skipped=0") == [(16,)]
     assert len(_rows(root, "SELECT preferred FROM preferences WHERE participant='P01'")) == 1
     # running it again finds nothing left to do and changes nothing
@@ -76,8 +81,13 @@ def test_session_offers_an_aborted_slot_again(tmp_path):
 
 def test_session_through_a_terminal(tmp_path):
     root = _pilot(tmp_path)
-    child = pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(root), "session", "--participant", "P01",
-                                           "--calibration", "auto"], encoding="utf-8", timeout=60, dimensions=(40, 120))
+    child = pexpect.spawn(
+        sys.executable,
+        ["-m", "skingrip_cli", "--study", str(root), "session", "--participant", "P01", "--calibration", "auto"],
+        encoding="utf-8",
+        timeout=60,
+        dimensions=(40, 120),
+    )
     prompts = [
         r"Start it \(the robot moves\)\? \[y = yes, n = stop the session\]",
         r"Answer \(1-7, s to skip\): ",
@@ -87,7 +97,8 @@ def test_session_through_a_terminal(tmp_path):
         r"Reasons \(numbers",
         r"Own reason",
         r"Note for slot \d \(Enter for none\): ",
-        r"every slot completed; still open: 1 questionnaire item skipped \(ask again with skingrip questionnaire --participant P01 --slot N\)\.",
+        r"every slot completed; still open: 1 questionnaire item skipped "
+        r"\(ask again with skingrip questionnaire --participant P01 --slot N\)\.",
         r"skipped before\.\s+Answer it now, as an amendment\? \[y = yes, n = no\] ",  # the end of the session offers the skipped item again
         pexpect.EOF,
     ]
@@ -155,12 +166,20 @@ def test_session_through_a_terminal(tmp_path):
     assert sum(r[3] for r in likert) == 1
     assert offered == 1  # the skipped item was offered once at the end, and left skipped
     assert kept == 9  # before and after images of four slots, the first before images twice
-    assert notes == 4 and _rows(root, "SELECT slot, attempt, attached_to, text FROM notes") == [(1, 1, "session", "participant asked for a break")]
+    assert notes == 4 and _rows(root, "SELECT slot, attempt, attached_to, text FROM notes") == [
+        (1, 1, "session", "participant asked for a break")
+    ]
     # slot 1's before images were retaken: take 2 of every view, and its scores use take 2
     assert _rows(root, "SELECT view, MAX(take) FROM images WHERE slot=1 AND phase='before' GROUP BY view ORDER BY view") == [
-        ("bottom", 2), ("side", 2), ("top", 2)]
-    used = _rows(root, "SELECT i.take FROM cleaning_scores c JOIN masks m ON m.id = c.mask_before JOIN images i ON i.id = m.image_id"
-                       " WHERE c.slot=1 AND c.source='automatic'")
+        ("bottom", 2),
+        ("side", 2),
+        ("top", 2),
+    ]
+    used = _rows(
+        root,
+        "SELECT i.take FROM cleaning_scores c JOIN masks m ON m.id = c.mask_before JOIN images i ON i.id = m.image_id"
+        " WHERE c.slot=1 AND c.source='automatic'",
+    )
     assert used == [(2,), (2,), (2,)]
     assert _rows(root, "SELECT COUNT(*) FROM cleaning_scores WHERE source='automatic'") == [(12,)]
     pref = _rows(root, "SELECT preferred, reasons FROM preferences")
@@ -198,11 +217,16 @@ def test_missing_images_come_per_attempt_and_phase_before_images_first():
 
     from skingrip_cli.session import MissingImages, missing_images, unscored_attempts
 
-    items = [Item(kind="image", slot=2, attempt=1, view="top", items=["after"]),
-             Item(kind="image", slot=1, attempt=1, view="side", items=["after", "before"]),
-             Item(kind="score", slot=1, attempt=2, view="top", items=[]),
-             Item(kind="image", slot=1, attempt=1, view="top", items=["before"]),
-             Item(kind="score", slot=1, attempt=2, view="side", items=[])]
-    assert missing_images(items) == [MissingImages(1, 1, "before", ["side", "top"]), MissingImages(1, 1, "after", ["side"]),
-                                     MissingImages(2, 1, "after", ["top"])]
+    items = [
+        Item(kind="image", slot=2, attempt=1, view="top", items=["after"]),
+        Item(kind="image", slot=1, attempt=1, view="side", items=["after", "before"]),
+        Item(kind="score", slot=1, attempt=2, view="top", items=[]),
+        Item(kind="image", slot=1, attempt=1, view="top", items=["before"]),
+        Item(kind="score", slot=1, attempt=2, view="side", items=[]),
+    ]
+    assert missing_images(items) == [
+        MissingImages(1, 1, "before", ["side", "top"]),
+        MissingImages(1, 1, "after", ["side"]),
+        MissingImages(2, 1, "after", ["top"]),
+    ]
     assert unscored_attempts(items) == [(1, 2)]

@@ -23,8 +23,10 @@ TS = re.compile(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}:\d{2}(?:\.\d+)?(?:Z|[+-]\d{2}
 def _dump(study) -> dict:
     """Every data table's rows, timestamps masked."""
     conn = study.conn
-    return {t: [tuple(TS.sub("<ts>", v) if isinstance(v, str) else v for v in r) for r in conn.execute(f'SELECT * FROM "{t}" ORDER BY 1, 2')]
-            for t in audit.data_tables(conn)}
+    return {
+        t: [tuple(TS.sub("<ts>", v) if isinstance(v, str) else v for v in r) for r in conn.execute(f'SELECT * FROM "{t}" ORDER BY 1, 2')]
+        for t in audit.data_tables(conn)
+    }
 
 
 def _enroll_and_calibrate(study, pid):

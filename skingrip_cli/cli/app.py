@@ -90,14 +90,29 @@ def build_app() -> typer.Typer:
     _commands(_group(root, "attempt", "Which attempt of a slot counts."), {"count": records.attempt_count})
     _commands(_command_group(root, "questionnaire", results.questionnaire), {"amend": results.questionnaire_amend})
     _commands(_command_group(root, "score", results.score), {"amend": results.score_amend})
-    _commands(_group(root, "devices", "The study's serial ports for each end effector (instead of the profiles' defaults) and its cameras."),
-              {"set": devices.devices_set, "show": devices.devices_show})
-    _commands(_command_group(root, "label", label.label, "skingrip label --reviewer NAME serves the review page of the study's cream "
-                             "masks until Ctrl-C; label import brings in labelme/COCO labels; label agreement compares reviewers."),
-              {"import": label.label_import, "agreement": label.label_agreement})
-    _commands(_group(root, "incident", "Incidents and adverse events: record, list, complete or dismiss the drafts of safety stops."), {
-        "add": incidents.incident_add, "list": incidents.incident_list, "complete": incidents.incident_complete,
-        "dismiss": incidents.incident_dismiss})
+    _commands(
+        _group(root, "devices", "The study's serial ports for each end effector (instead of the profiles' defaults) and its cameras."),
+        {"set": devices.devices_set, "show": devices.devices_show},
+    )
+    _commands(
+        _command_group(
+            root,
+            "label",
+            label.label,
+            "skingrip label --reviewer NAME serves the review page of the study's cream "
+            "masks until Ctrl-C; label import brings in labelme/COCO labels; label agreement compares reviewers.",
+        ),
+        {"import": label.label_import, "agreement": label.label_agreement},
+    )
+    _commands(
+        _group(root, "incident", "Incidents and adverse events: record, list, complete or dismiss the drafts of safety stops."),
+        {
+            "add": incidents.incident_add,
+            "list": incidents.incident_list,
+            "complete": incidents.incident_complete,
+            "dismiss": incidents.incident_dismiss,
+        },
+    )
     return root
 
 
@@ -127,8 +142,11 @@ def _operator_param():
     one = typer.Typer()
 
     @one.command()
-    def _one(operator: Annotated[Optional[str], typer.Option("--operator", help=OPERATOR_HELP, callback=_leaf_operator,
-                                                             show_default=False)] = None):
+    def _one(
+        operator: Annotated[
+            Optional[str], typer.Option("--operator", help=OPERATOR_HELP, callback=_leaf_operator, show_default=False)
+        ] = None,
+    ):
         pass  # pragma: no cover - never run; only its parameter is used
 
     param = next(p for p in typer.main.get_command(one).params if p.name == "operator")
@@ -179,8 +197,13 @@ def _main(argv: list[str] | None) -> None:
     command = typer.main.get_command(app)
     _add_operator_option(command)
     args = list(sys.argv[1:] if argv is None else argv)
-    audit.set_invocation(audit.Invocation(command="skingrip", arguments=audit.redact_arguments(args, _command_words(command)),
-                                          ask=_ask_operator if sys.stdin.isatty() else None))
+    audit.set_invocation(
+        audit.Invocation(
+            command="skingrip",
+            arguments=audit.redact_arguments(args, _command_words(command)),
+            ask=_ask_operator if sys.stdin.isatty() else None,
+        )
+    )
     try:
         rv = command.main(args=args, prog_name="skingrip", standalone_mode=False)
     except SkingripError as exc:

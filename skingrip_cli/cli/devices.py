@@ -58,15 +58,49 @@ def _describe_camera(c) -> str:
 
 def devices_set(
     ctx: typer.Context,
-    effector: Annotated[Optional[str], typer.Option("--effector", help="skingrip or baseline (default: the protocol's first effector).", show_default=False)] = None,
-    capacitance_port: Annotated[Optional[str], typer.Option("--capacitance-port", help="The capacitance board's port; /dev/serial/by-id/... is best.", show_default=False)] = None,
-    motor_port: Annotated[Optional[str], typer.Option("--motor-port", help="The tendon motors' (U2D2's) port; /dev/serial/by-id/... is best.", show_default=False)] = None,
-    camera: Annotated[Optional[list[str]], typer.Option("--camera", help="VIEW=SOURCE, once per view (top, side, bottom); SOURCE is what OpenCV opens: a device index (0), /dev/videoN or a URL (http://host/video.mjpg).", show_default=False)] = None,
-    camera_size: Annotated[Optional[str], typer.Option("--camera-size", help="WIDTHxHEIGHT the cameras capture (default 1280x720).", show_default=False)] = None,
-    camera_exposure: Annotated[Optional[float], typer.Option("--camera-exposure", help="Fixed exposure, V4L2 units of 100 µs (default 156); automatic exposure is off.", show_default=False)] = None,
-    camera_white_balance: Annotated[Optional[int], typer.Option("--camera-white-balance", help="Fixed white balance in kelvin (default 4600); automatic white balance is off.", show_default=False)] = None,
-    camera_focus: Annotated[Optional[float], typer.Option("--camera-focus", help="Fixed focus, the driver's units (default 30); autofocus is off.", show_default=False)] = None,
-    by_id_dir: Annotated[str, typer.Option("--serial-by-id", hidden=True, help="Where the stable names are (for tests).")] = "/dev/serial/by-id",
+    effector: Annotated[
+        Optional[str], typer.Option("--effector", help="skingrip or baseline (default: the protocol's first effector).", show_default=False)
+    ] = None,
+    capacitance_port: Annotated[
+        Optional[str],
+        typer.Option("--capacitance-port", help="The capacitance board's port; /dev/serial/by-id/... is best.", show_default=False),
+    ] = None,
+    motor_port: Annotated[
+        Optional[str],
+        typer.Option("--motor-port", help="The tendon motors' (U2D2's) port; /dev/serial/by-id/... is best.", show_default=False),
+    ] = None,
+    camera: Annotated[
+        Optional[list[str]],
+        typer.Option(
+            "--camera",
+            help="VIEW=SOURCE, once per view (top, side, bottom); SOURCE is what OpenCV opens: a device index (0), /dev/videoN or a URL (http://host/video.mjpg).",
+            show_default=False,
+        ),
+    ] = None,
+    camera_size: Annotated[
+        Optional[str], typer.Option("--camera-size", help="WIDTHxHEIGHT the cameras capture (default 1280x720).", show_default=False)
+    ] = None,
+    camera_exposure: Annotated[
+        Optional[float],
+        typer.Option(
+            "--camera-exposure", help="Fixed exposure, V4L2 units of 100 µs (default 156); automatic exposure is off.", show_default=False
+        ),
+    ] = None,
+    camera_white_balance: Annotated[
+        Optional[int],
+        typer.Option(
+            "--camera-white-balance",
+            help="Fixed white balance in kelvin (default 4600); automatic white balance is off.",
+            show_default=False,
+        ),
+    ] = None,
+    camera_focus: Annotated[
+        Optional[float],
+        typer.Option("--camera-focus", help="Fixed focus, the driver's units (default 30); autofocus is off.", show_default=False),
+    ] = None,
+    by_id_dir: Annotated[
+        str, typer.Option("--serial-by-id", hidden=True, help="Where the stable names are (for tests).")
+    ] = "/dev/serial/by-id",
     study: StudyOpt = None,
 ):
     """Record the ports of one end effector's devices and/or the cameras in the study (a new

@@ -42,13 +42,23 @@ class RobotModel(str, enum.Enum):
 
 
 def emulate(
-    effector: Annotated[list[Effector], typer.Option("--effector", help="Which end effector's devices (repeat with --robot for both tools).")] = [DEFAULT_EFFECTOR],  # noqa: B006
+    effector: Annotated[
+        list[Effector], typer.Option("--effector", help="Which end effector's devices (repeat with --robot for both tools).")
+    ] = [DEFAULT_EFFECTOR],  # noqa: B006
     profile: ProfileOpt = None,
     seed: Annotated[int, typer.Option(help="Seed of the built-in capacitance source.")] = 0,
-    robot: Annotated[Optional[RobotModel], typer.Option("--robot", help="Also serve the robot's own boards (for the real stretch_body), with every device coupled to one simulated participant.")] = None,
+    robot: Annotated[
+        Optional[RobotModel],
+        typer.Option(
+            "--robot",
+            help="Also serve the robot's own boards (for the real stretch_body), with every device coupled to one simulated participant.",
+        ),
+    ] = None,
     study: Annotated[Optional[str], typer.Option("--study", help="With --robot: the study whose participant lies in the bed.")] = None,
     participant: Annotated[Optional[str], typer.Option("--participant", help="With --robot: the simulated participant.")] = None,
-    fleet: Annotated[Optional[str], typer.Option("--fleet", help="With --robot: directory for the fleet parameters (default: a new temporary one).")] = None,
+    fleet: Annotated[
+        Optional[str], typer.Option("--fleet", help="With --robot: directory for the fleet parameters (default: a new temporary one).")
+    ] = None,
     json_out: JsonOpt = False,
 ):
     """Run the emulated capacitance board and Dynamixel motors on pseudo-terminals until Ctrl-C (exit 0).
@@ -61,8 +71,9 @@ def emulate(
     `status` (each answered with one JSON line).
     """
     if robot is not None:
-        return _emulate_bench(ctx_study=study, participant=participant, effectors=[e.value for e in effector],
-                              fleet=fleet, json_out=json_out)
+        return _emulate_bench(
+            ctx_study=study, participant=participant, effectors=[e.value for e in effector], fleet=fleet, json_out=json_out
+        )
     if len(effector) != 1:
         from skingrip_cli.errors import UsageError
 
@@ -107,12 +118,16 @@ def emulate(
             _emit(doc)
         else:
             c = doc["capacitance"]
-            typer.echo(f"capacitance board ({c['board']}, {c['n_electrodes']} electrodes, {c['line_format']} at "
-                       f"{c['rate_hz']:g} Hz, {c['baud']} baud): {c['port']}")
+            typer.echo(
+                f"capacitance board ({c['board']}, {c['n_electrodes']} electrodes, {c['line_format']} at "
+                f"{c['rate_hz']:g} Hz, {c['baud']} baud): {c['port']}"
+            )
             if doc["motors"]:
                 mm = doc["motors"]
-                typer.echo(f"tendon motors ({mm['model']}, IDs {mm['ids']['left']} left / {mm['ids']['right']} right, "
-                           f"Protocol 2.0, {mm['baud']} baud): {mm['port']}")
+                typer.echo(
+                    f"tendon motors ({mm['model']}, IDs {mm['ids']['left']} left / {mm['ids']['right']} right, "
+                    f"Protocol 2.0, {mm['baud']} baud): {mm['port']}"
+                )
             typer.echo("serving; Ctrl-C stops", err=True)
             sys.stdout.flush()
 
@@ -161,13 +176,17 @@ def _emulate_bench(ctx_study, participant, effectors, fleet, json_out):
                 _emit(doc)
             else:
                 for e, d in doc["effectors"].items():
-                    typer.echo(f"{e}: capacitance board {d['capacitance']['port']}"
-                               + (f", tendon motors {d['motors']['port']}" if d["motors"] else ""))
+                    typer.echo(
+                        f"{e}: capacitance board {d['capacitance']['port']}"
+                        + (f", tendon motors {d['motors']['port']}" if d["motors"] else "")
+                    )
                 typer.echo("Stretch RE1 (Dex Wrist) boards: " + ", ".join(f"{k} {v}" for k, v in doc["robot"]["ports"].items()))
                 typer.echo("set: " + " ".join(f"{k}={v}" for k, v in doc["robot"]["env"].items()))
                 typer.echo("cameras: skingrip devices set " + " ".join(f"--camera {v}={u}" for v, u in doc["cameras"].items()))
-                typer.echo("serving; control lines on stdin (mount E, place LIMB, cream, runstop press|release, status, "
-                           "motion); Ctrl-C stops", err=True)
+                typer.echo(
+                    "serving; control lines on stdin (mount E, place LIMB, cream, runstop press|release, status, motion); Ctrl-C stops",
+                    err=True,
+                )
                 sys.stdout.flush()
 
             def control():  # until stdin ends; serving goes on until Ctrl-C or SIGTERM
@@ -197,7 +216,10 @@ def doctor(
     robot: Annotated[bool, typer.Option("--robot/--no-robot", help="Check the Stretch too.")] = True,
     sensor_seconds: Annotated[float, typer.Option(help="How long to measure the sensor rate, s.")] = 2.0,
     json_out: JsonOpt = False,
-    study: Annotated[Optional[str], typer.Option("--study", help="Check this study's rig (else $SKINGRIP_STUDY, else the current directory, if it holds a study).")] = None,
+    study: Annotated[
+        Optional[str],
+        typer.Option("--study", help="Check this study's rig (else $SKINGRIP_STUDY, else the current directory, if it holds a study)."),
+    ] = None,
 ):
     """Check ports, permissions, the USB latency timer, motor ping/model, sensor rate and the robot.
 
@@ -220,8 +242,9 @@ def doctor(
         prof = load_profile(profile or effector.value)
         target = f"profile {prof.name}"
         rprof = load_robot_profile(robot_profile) if robot_profile else None
-        checks = run_doctor(prof, rprof, capacitance_port=capacitance_port, motor_port=motor_port,
-                            check_robot_too=robot, sensor_seconds=sensor_seconds)
+        checks = run_doctor(
+            prof, rprof, capacitance_port=capacitance_port, motor_port=motor_port, check_robot_too=robot, sensor_seconds=sensor_seconds
+        )
     ok = all_passed(checks)
     if json_out:
         _emit({"ok": ok, "target": target, "checks": [c.to_dict() for c in checks]})
@@ -237,4 +260,3 @@ def doctor(
         from skingrip_cli.doctor import DoctorFailed
 
         raise DoctorFailed(checks)
-

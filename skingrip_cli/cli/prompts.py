@@ -95,7 +95,9 @@ def review_enrollment(pid: str, demographics: dict, limbs: list, consent=None) -
                                  for k, fmt in shown.items() if demographics.get(k) is not None) or "no demographics"))
     for m in limbs:
         typer.echo(f"  {m.limb}: length {m.length_cm:g} cm, diameters " + ", ".join(f"{d:g}" for d in m.diameters_cm) + " cm")
-    typer.echo(f"  consent given {consent.date}" + (f", form {consent.form}" if consent.form else "") if consent else "  no consent recorded")
+    typer.echo(
+        f"  consent given {consent.date}" + (f", form {consent.form}" if consent.form else "") if consent else "  no consent recorded"
+    )
     return yes_no(f"Save {pid}?", yes="save", no="save nothing")
 
 

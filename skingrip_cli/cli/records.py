@@ -63,7 +63,9 @@ def participant_consent(
     ctx: typer.Context,
     participant_id: Annotated[str, typer.Argument(metavar="ID", help="Participant pseudonym.")],
     date: Annotated[str, typer.Option("--date", help="The date consent was given, YYYY-MM-DD.", show_default=False)],
-    form: Annotated[Optional[str], typer.Option("--form", help="The consent form's version (default: the protocol's).", show_default=False)] = None,
+    form: Annotated[
+        Optional[str], typer.Option("--form", help="The consent form's version (default: the protocol's).", show_default=False)
+    ] = None,
     study: StudyOpt = None,
 ):
     """Record a participant's informed consent after enrollment (refused once recorded)."""

@@ -18,7 +18,9 @@ GivenParticipantOpt = Annotated[Optional[str], typer.Option("--participant", hel
 AttemptOpt = Annotated[Optional[int], typer.Option("--attempt", help="Attempt of the slot (default: its latest).", show_default=False)]
 PreferOpt = Annotated[Optional[str], typer.Option("--prefer", help="With --final: preferred effector (key or number; 'none' if none).",
                                                   show_default=False)]
-ReasonsOpt = Annotated[Optional[str], typer.Option("--reasons", help="With --final: reasons, keys or numbers, comma separated.", show_default=False)]
+ReasonsOpt = Annotated[
+    Optional[str], typer.Option("--reasons", help="With --final: reasons, keys or numbers, comma separated.", show_default=False)
+]
 FreeTextOpt = Annotated[Optional[str], typer.Option("--free-text", help="With --final: the participant's own reason.", show_default=False)]
 ScoredSlotOpt = Annotated[Optional[int], typer.Option("--slot", help="Slot of the trial scored.", show_default=False)]
 ViewOpt = Annotated[Optional[str], typer.Option("--view", help="Camera view: top, side or bottom.", show_default=False)]
@@ -27,9 +29,13 @@ ViewOpt = Annotated[Optional[str], typer.Option("--view", help="Camera view: top
 def questionnaire(
     ctx: typer.Context,
     participant: GivenParticipantOpt = None,
-    slot: Annotated[Optional[int], typer.Option("--slot", help="Slot whose trial the Likert answers are about.", show_default=False)] = None,
+    slot: Annotated[
+        Optional[int], typer.Option("--slot", help="Slot whose trial the Likert answers are about.", show_default=False)
+    ] = None,
     attempt: AttemptOpt = None,
-    answers: Annotated[Optional[str], typer.Option("--answers", help="All items at once, in order: 7,7,6,5 (s skips an item).", show_default=False)] = None,
+    answers: Annotated[
+        Optional[str], typer.Option("--answers", help="All items at once, in order: 7,7,6,5 (s skips an item).", show_default=False)
+    ] = None,
     final: Annotated[bool, typer.Option("--final", help="The final preference questionnaire instead.")] = False,
     prefer: PreferOpt = None,
     reasons: ReasonsOpt = None,
@@ -114,7 +120,8 @@ def _final(s, pid, prefer, reasons, free_text):
         ans = asked
     typer.echo(
         f"Recorded {pid}'s preference: {ans.preferred or 'none named'}; reasons: {', '.join(ans.reasons) or 'none'}"
-        + (f"; own reason: {ans.free_text}" if ans.free_text else "") + "."
+        + (f"; own reason: {ans.free_text}" if ans.free_text else "")
+        + "."
     )
 
 
@@ -123,8 +130,12 @@ def score(
     participant: GivenParticipantOpt = None,
     slot: ScoredSlotOpt = None,
     view: ViewOpt = None,
-    before: Annotated[Optional[str], typer.Option("--before", help="A_b: area of shaving cream before the trial (labelling units).", show_default=False)] = None,
-    after: Annotated[Optional[str], typer.Option("--after", help="A_a: area of shaving cream after the trial (same units).", show_default=False)] = None,
+    before: Annotated[
+        Optional[str], typer.Option("--before", help="A_b: area of shaving cream before the trial (labelling units).", show_default=False)
+    ] = None,
+    after: Annotated[
+        Optional[str], typer.Option("--after", help="A_a: area of shaving cream after the trial (same units).", show_default=False)
+    ] = None,
     attempt: AttemptOpt = None,
     note: NoteOpt = None,
     yes: YesOpt = False,
@@ -138,8 +149,11 @@ def score(
 
     if ctx.invoked_subcommand is not None:
         return
-    missing = [f"--{n}" for n, v in (("participant", participant), ("slot", slot), ("view", view), ("before", before), ("after", after))
-               if v is None]
+    missing = [
+        f"--{n}"
+        for n, v in (("participant", participant), ("slot", slot), ("view", view), ("before", before), ("after", after))
+        if v is None
+    ]
     if participant is None or slot is None or view is None or before is None or after is None:
         raise UsageError(f"give {', '.join(missing)}")
     confirm_free_text(note, yes=yes)
@@ -154,9 +168,18 @@ def score(
 
 def export(
     ctx: typer.Context,
-    out: Annotated[Path, typer.Option("--out", help="Export directory (new, empty, or a previous export of this study).", show_default=False)],
-    fmt: Annotated[str, typer.Option("--format", help="csv or parquet (parquet needs pyarrow); redcap: REDCap's data dictionary and import files.")] = "csv",
-    plots: Annotated[Optional[bool], typer.Option("--plots/--no-plots", help="Draw the paper's figures into summary/figures (csv and parquet; default on).", show_default=False)] = None,
+    out: Annotated[
+        Path, typer.Option("--out", help="Export directory (new, empty, or a previous export of this study).", show_default=False)
+    ],
+    fmt: Annotated[
+        str, typer.Option("--format", help="csv or parquet (parquet needs pyarrow); redcap: REDCap's data dictionary and import files.")
+    ] = "csv",
+    plots: Annotated[
+        Optional[bool],
+        typer.Option(
+            "--plots/--no-plots", help="Draw the paper's figures into summary/figures (csv and parquet; default on).", show_default=False
+        ),
+    ] = None,
     study: StudyOpt = None,
 ):
     """Write analysis-ready tables with JSON sidecars, per-trial samples, and the summary
@@ -172,18 +195,23 @@ def export(
             raise UsageError("--plots draws the figures of a csv or parquet export; --format redcap has none (leave --plots out)")
         with open_study(study_dir(ctx, study)) as s:
             rc = export_redcap(s, out)
-        typer.echo(f"REDCap files in {out}{' replacing the previous REDCap export' if rc.replaced_previous else ''}: "
-                   f"data_dictionary.csv ({rc.fields} fields), records.csv ({rc.participants} records, "
-                   f"{rc.instances} trial instances), repeating_instruments.csv; how to import: {out / 'README.txt'}")
+        typer.echo(
+            f"REDCap files in {out}{' replacing the previous REDCap export' if rc.replaced_previous else ''}: "
+            f"data_dictionary.csv ({rc.fields} fields), records.csv ({rc.participants} records, "
+            f"{rc.instances} trial instances), repeating_instruments.csv; how to import: {out / 'README.txt'}"
+        )
         return
     from skingrip_cli.export import export_study
 
     with open_study(study_dir(ctx, study)) as s:
         r = export_study(s, out, fmt, True if plots is None else plots, progress=lambda m: typer.echo(f"  {m}", err=True))
     doc = r.summary
-    typer.echo(f"Exported to {out} ({r.format}){' replacing the previous export' if r.replaced_previous else ''}: "
-               + ", ".join(f"{k} {v}" for k, v in r.tables.items()) + f"; samples of {r.samples_files} attempts"
-               + (f"; {len(r.figures)} figures" if r.figures else ""))
+    typer.echo(
+        f"Exported to {out} ({r.format}){' replacing the previous export' if r.replaced_previous else ''}: "
+        + ", ".join(f"{k} {v}" for k, v in r.tables.items())
+        + f"; samples of {r.samples_files} attempts"
+        + (f"; {len(r.figures)} figures" if r.figures else "")
+    )
     typer.echo(f"Summary: {out / 'summary' / 'summary.md'} — {doc['data']}.")
 
 
@@ -194,7 +222,9 @@ def questionnaire_amend(
     slot: Annotated[Optional[int], typer.Option("--slot", help="Slot of the Likert answer.", show_default=False)] = None,
     attempt: AttemptOpt = None,
     item: Annotated[Optional[str], typer.Option("--item", help="Likert item key.", show_default=False)] = None,
-    answer: Annotated[Optional[str], typer.Option("--answer", help="The corrected answer (also answers a skipped item).", show_default=False)] = None,
+    answer: Annotated[
+        Optional[str], typer.Option("--answer", help="The corrected answer (also answers a skipped item).", show_default=False)
+    ] = None,
     final: Annotated[bool, typer.Option("--final", help="Amend the final preference instead.")] = False,
     prefer: PreferOpt = None,
     reasons: ReasonsOpt = None,

@@ -17,7 +17,9 @@ import typer
 def segment(
     image: Annotated[Path, typer.Argument(help="The image (PNG, JPEG...) of one camera view.", show_default=False)],
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
-    mask_out: Annotated[Optional[Path], typer.Option("--mask-out", help="Write the cream mask here (PNG, 0/255).", show_default=False)] = None,
+    mask_out: Annotated[
+        Optional[Path], typer.Option("--mask-out", help="Write the cream mask here (PNG, 0/255).", show_default=False)
+    ] = None,
 ):
     """Segment the cream on the limb in IMAGE automatically and print its area in pixels."""
     from skingrip_cli.imaging.segment import read_image, write_mask

@@ -265,11 +265,15 @@ STEPS = {"enroll": _enroll, "measure": _measure, "register": _register, "calibra
 def session(
     ctx: typer.Context,
     participant: ParticipantOpt,
-    auto: Annotated[bool, typer.Option("--auto", help="Unattended (sim and emulated): the simulated participant calibrates and answers.")] = False,
+    auto: Annotated[
+        bool, typer.Option("--auto", help="Unattended (sim and emulated): the simulated participant calibrates and answers.")
+    ] = False,
     calibration: Annotated[
         Optional[str], typer.Option("--calibration", help="auto (simulated participant; sim/emulated) or operator (default at a terminal).")
     ] = None,
-    realtime: Annotated[Optional[bool], typer.Option("--realtime/--fast", help="Pace trials to the wall clock (default on hardware).")] = None,
+    realtime: Annotated[
+        Optional[bool], typer.Option("--realtime/--fast", help="Pace trials to the wall clock (default on hardware).")
+    ] = None,
     study: StudyOpt = None,
 ):
     """Everything for one participant in the planned order: measurements if missing, calibration of

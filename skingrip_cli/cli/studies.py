@@ -27,7 +27,9 @@ from skingrip_cli.resources import shipped
 # ---------------------------------------------------------------- protocol
 
 
-def protocol_validate(file: Annotated[Path, typer.Argument(help="Protocol YAML file, or a shipped protocol by name (pilot, skingrip-study).")]):
+def protocol_validate(
+    file: Annotated[Path, typer.Argument(help="Protocol YAML file, or a shipped protocol by name (pilot, skingrip-study).")],
+):
     """Validate a protocol file: exit 0 if valid, 2 with file, line and key of each problem."""
     from skingrip_cli.protocol import load_protocol
 
@@ -61,7 +63,9 @@ def protocol_schedule(
 # ---------------------------------------------------------------- profile
 
 
-def profile_validate(file: Annotated[Path, typer.Argument(help="Profile YAML file, or a shipped profile by name (skingrip, baseline, stretch-re1).")]):
+def profile_validate(
+    file: Annotated[Path, typer.Argument(help="Profile YAML file, or a shipped profile by name (skingrip, baseline, stretch-re1).")],
+):
     """Validate a tool or robot profile: exit 0 if valid, 2 with file, line and key of each problem."""
     from skingrip_cli.profiles import validate_any
 
@@ -75,7 +79,12 @@ def profile_validate(file: Annotated[Path, typer.Argument(help="Profile YAML fil
 def study_init(
     ctx: typer.Context,
     directory: Annotated[Path, typer.Argument(help="New study directory.")],
-    protocol: Annotated[Path, typer.Option("--protocol", help="Protocol YAML file to freeze into the study, or a shipped protocol by name (pilot, skingrip-study).")],
+    protocol: Annotated[
+        Path,
+        typer.Option(
+            "--protocol", help="Protocol YAML file to freeze into the study, or a shipped protocol by name (pilot, skingrip-study)."
+        ),
+    ],
     rig: Annotated[str, typer.Option(help="sim (default), emulated or hardware.")] = "sim",
     seed: Annotated[Optional[int], typer.Option(help="Study seed (default: the protocol's, else random).")] = None,
 ):
@@ -133,8 +142,10 @@ def study_backup(
 
     with open_study(study_dir(ctx, study)) as s:
         r = backup_study(s, dest)
-    typer.echo(f"Backed up {s.root} to {r.dest} ({r.bytes} bytes of database, {r.files} image and mask files); "
-               f"the copy verifies (audit chain of {r.report.audit_rows} rows, head {r.report.head_hash[:16]}).")
+    typer.echo(
+        f"Backed up {s.root} to {r.dest} ({r.bytes} bytes of database, {r.files} image and mask files); "
+        f"the copy verifies (audit chain of {r.report.audit_rows} rows, head {r.report.head_hash[:16]})."
+    )
 
 
 # ---------------------------------------------------------------- participant
@@ -152,7 +163,9 @@ def participant_add(
     leg_length: LegLengthOpt = None,
     leg_diameters: LegDiametersOpt = None,
     consent_date: Annotated[Optional[str], typer.Option("--consent-date", help="Date informed consent was given, YYYY-MM-DD.")] = None,
-    consent_form: Annotated[Optional[str], typer.Option("--consent-form", help="Consent form version (default: the protocol's consent.form_version).")] = None,
+    consent_form: Annotated[
+        Optional[str], typer.Option("--consent-form", help="Consent form version (default: the protocol's consent.form_version).")
+    ] = None,
     interactive: Annotated[
         Optional[bool], typer.Option("--prompt/--no-prompt", help="Ask for missing values (default: when at a terminal).")
     ] = None,
@@ -176,8 +189,9 @@ def participant_add(
             return
         P.enroll(s, participant_id, demographics, limbs, consent)
         measured = ", ".join(m.limb for m in limbs) or "no limbs yet"
-        typer.echo(f"Enrolled {participant_id} ({measured} measured; "
-                   + (f"consent {consent.date}" if consent else "no consent recorded") + ").")
+        typer.echo(
+            f"Enrolled {participant_id} ({measured} measured; " + (f"consent {consent.date}" if consent else "no consent recorded") + ")."
+        )
 
 
 # ---------------------------------------------------------------- demo
@@ -189,7 +203,9 @@ def demo(
     protocol: Annotated[str, typer.Option(help="Protocol file or shipped name.")] = "skingrip-study",
     seed: Annotated[Optional[int], typer.Option(help="Study seed (default: the protocol's).")] = None,
     rig: Annotated[str, typer.Option(help="sim (default), or emulated: the real drivers over emulated devices.")] = "sim",
-    workers: Annotated[Optional[int], typer.Option(help="Processes to run the participants in (default: one per core; sim rig only).")] = None,
+    workers: Annotated[
+        Optional[int], typer.Option(help="Processes to run the participants in (default: one per core; sim rig only).")
+    ] = None,
 ):
     """Run a whole simulated study unattended (calibration, every trial, questionnaires, export,
     statistics) and show what it did beside the paper's results."""

@@ -66,18 +66,27 @@ class LiveView:
         from rich.table import Table
         from rich.text import Text
 
-        head = Text.assemble((self.title, "bold"), "\n", f"trajectory #{s.trajectory} · phase ", (s.phase, "bold cyan"), f" · t = {s.t_s:5.1f} s")
+        head = Text.assemble(
+            (self.title, "bold"), "\n", f"trajectory #{s.trajectory} · phase ", (s.phase, "bold cyan"), f" · t = {s.t_s:5.1f} s"
+        )
         t = Table(box=None, padding=(0, 1))
         t.add_column("electrode", justify="right")
         t.add_column("raw", justify="right")
         t.add_column("normalized (0 … 1.2)")
         for i, (r, v) in enumerate(zip(s.raw, s.norm), start=1):
             t.add_row(str(i), f"{r:7.0f}", f"{_bar(v)} {v:5.2f}" if v == v else "(filling the 5-sample window)")
-        motors = f"motors: left {s.motor_present[0]}  right {s.motor_present[1]} (units)" if s.motor_present else "no tendon motors (baseline tool)"
+        motors = (
+            f"motors: left {s.motor_present[0]}  right {s.motor_present[1]} (units)"
+            if s.motor_present
+            else "no tendon motors (baseline tool)"
+        )
         theta = f" · θ left {s.theta[0]:.2f} right {s.theta[1]:.2f} rad" if s.theta else ""
         prog = int(s.progress * 30)
-        foot = Text(f"{motors}{theta}\nalong the limb: {s.y_m * 100:5.1f} of {s.limb_length_m * 100:.1f} cm  "
-                    f"[{'=' * prog}{' ' * (30 - prog)}] {s.progress * 100:3.0f}%\nq, Esc or Ctrl-C: safe stop (robot stops, fingers open, tool backs away)")
+        foot = Text(
+            f"{motors}{theta}\nalong the limb: {s.y_m * 100:5.1f} of {s.limb_length_m * 100:.1f} cm  "
+            f"[{'=' * prog}{' ' * (30 - prog)}] {s.progress * 100:3.0f}%\n"
+            "q, Esc or Ctrl-C: safe stop (robot stops, fingers open, tool backs away)"
+        )
         return Group(head, t, foot)
 
     def __call__(self, s):
@@ -215,7 +224,9 @@ def calibrate(
     effector: Annotated[str, typer.Option("--effector", help="skingrip or baseline.")],
     auto: Annotated[bool, typer.Option("--auto", help="Let the simulated participant answer (sim and emulated rigs).")] = False,
     note: Annotated[Optional[str], typer.Option(help="Operator note stored with this calibration version.")] = None,
-    limb: Annotated[Optional[str], typer.Option("--limb", help="The limb to calibrate on (default: the protocol's first measured limb).")] = None,
+    limb: Annotated[
+        Optional[str], typer.Option("--limb", help="The limb to calibrate on (default: the protocol's first measured limb).")
+    ] = None,
     reason: ReasonOpt = None,
     yes: YesOpt = False,
     study: StudyOpt = None,
@@ -232,8 +243,10 @@ def calibrate(
     with open_study(study_dir(ctx, study)) as s:
         cal = calibrate_recorded(s, participant, effector, note, limb, reason, auto=auto, ask=sys.stdin.isatty() and not auto, yes=yes)
     if auto:
-        typer.echo(f"Calibrated {participant} {effector} on the {cal.limb}: version {cal.version} ({cal.method}, rig {cal.rig}); "
-                   f"thresholds {thresholds_text(cal.thresholds)}")
+        typer.echo(
+            f"Calibrated {participant} {effector} on the {cal.limb}: version {cal.version} ({cal.method}, rig {cal.rig}); "
+            f"thresholds {thresholds_text(cal.thresholds)}"
+        )
 
 
 def calibrate_recorded(study, pid: str, effector: str, note, limb, reason, *, auto: bool, ask: bool, yes: bool):
@@ -281,19 +294,40 @@ def run_trial_cmd(
     slot: Annotated[Optional[int], typer.Option("--slot", help="Run this slot (a new attempt if it ran before).")] = None,
     auto: Annotated[bool, typer.Option("--auto", help="Unattended: no prompts; plain progress without a terminal.")] = False,
     realtime: Annotated[
-        Optional[bool], typer.Option("--realtime/--fast", help="Pace ticks to the wall clock (default on hardware, and at a terminal) or run as fast as possible (default on sim and emulated without a terminal or with --auto).")
+        Optional[bool],
+        typer.Option(
+            "--realtime/--fast",
+            help="Pace ticks to the wall clock (default on hardware, and at a terminal) or run as fast as possible "
+            "(default on sim and emulated without a terminal or with --auto).",
+        ),
     ] = None,
     inject: Annotated[
         Optional[list[str]],
-        typer.Option("--inject", help="Fault drill FAULT@SECONDS of trial time (sim and emulated rigs; repeatable). "
-                                      "Faults: sensor-disconnect, sensor-stale, sensor-garbage, electrode-saturated, motor-no-reply, "
-                                      "motor-crc, motor-overload, runstop, operator-abort, ctrl-c."),
+        typer.Option(
+            "--inject",
+            help="Fault drill FAULT@SECONDS of trial time (sim and emulated rigs; repeatable). "
+            "Faults: sensor-disconnect, sensor-stale, sensor-garbage, electrode-saturated, motor-no-reply, "
+            "motor-crc, motor-overload, runstop, operator-abort, ctrl-c.",
+        ),
     ] = None,
-    questionnaire: Annotated[bool, typer.Option("--questionnaire/--no-questionnaire", help="Ask the Likert questionnaire when the trial completes.")] = True,
-    images: Annotated[bool, typer.Option("--images/--no-images", help="Take the before and after images of the three cameras (when the protocol applies cream).")] = True,
+    questionnaire: Annotated[
+        bool, typer.Option("--questionnaire/--no-questionnaire", help="Ask the Likert questionnaire when the trial completes.")
+    ] = True,
+    images: Annotated[
+        bool,
+        typer.Option(
+            "--images/--no-images", help="Take the before and after images of the three cameras (when the protocol applies cream)."
+        ),
+    ] = True,
     reason: ReasonOpt = None,
-    counts: Annotated[bool, typer.Option("--counts", help="With a repeat of a completed slot: this new attempt counts for the slot "
-                                                          "(by default the first completed attempt with its answers does).")] = False,
+    counts: Annotated[
+        bool,
+        typer.Option(
+            "--counts",
+            help="With a repeat of a completed slot: this new attempt counts for the slot "
+            "(by default the first completed attempt with its answers does).",
+        ),
+    ] = False,
     note: NoteOpt = None,
     yes: YesOpt = False,
     study: StudyOpt = None,
@@ -344,23 +378,31 @@ def run_trial_cmd(
                     keys.check()
                     view(snapshot)
 
-                result = run_trial(s, participant, chosen, realtime=realtime, observer=observe, faults=faults,
-                                   reason=reason, counts=counts, note=note)
+                result = run_trial(
+                    s, participant, chosen, realtime=realtime, observer=observe, faults=faults, reason=reason, counts=counts, note=note
+                )
         clean = ", ".join(f"{k} {v:.1f}%" for k, v in result.cleaning.items())
         if faults is not None and faults.pending:
-            typer.echo(f"Note: the drill {', '.join(str(i) for i in faults.pending)} never fired: the trial ended at {result.duration_s:.1f} s.",
-                       err=True)
+            typer.echo(
+                f"Note: the drill {', '.join(str(i) for i in faults.pending)} never fired: the trial ended at {result.duration_s:.1f} s.",
+                err=True,
+            )
         if result.status == "completed":
-            typer.echo(f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
-                       + (f"; simulated cleaning {clean}" if clean else ""))
+            typer.echo(
+                f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
+                + (f"; simulated cleaning {clean}" if clean else "")
+            )
             if images:
                 take_images(s, participant, result.slot, "after", ask, attempt=result.attempt)
             if questionnaire:
                 after_trial_questionnaire(s, result, auto)
             return
-        typer.echo(f"Slot {result.slot} attempt {result.attempt} ABORTED after {result.duration_s:.1f} s: {result.reason}. "
-                   f"{stop_summary(result.safe_stop)}; every sample is kept. "
-                   f"Run the slot again with `skingrip run-trial --participant {participant} --slot {result.slot}`.", err=True)
+        typer.echo(
+            f"Slot {result.slot} attempt {result.attempt} ABORTED after {result.duration_s:.1f} s: {result.reason}. "
+            f"{stop_summary(result.safe_stop)}; every sample is kept. "
+            f"Run the slot again with `skingrip run-trial --participant {participant} --slot {result.slot}`.",
+            err=True,
+        )
         offer_back_away(s, result)
         if images and result.ticks > 0:
             take_images(s, participant, result.slot, "after", ask, attempt=result.attempt)
@@ -381,13 +423,14 @@ def offer_recalibration(study, result, ask: bool) -> None:
     if advice is None:
         return
     typer.echo(advice, err=True)
-    if not ask or not yes_no(f"Calibrate the {result.effector} on the {result.limb} now (the robot moves: the calibration screen guides it)?"):
+    if not ask or not yes_no(
+        f"Calibrate the {result.effector} on the {result.limb} now (the robot moves: the calibration screen guides it)?"
+    ):
         return
     try:
         calibrate_recorded(study, result.participant, result.effector, None, result.limb, None, auto=False, ask=True, yes=False)
     except ReasonRequired as exc:  # the trial's own exit code stands
-        typer.echo(f"Not calibrated: {'; '.join(d.detail for d in exc.deviations)}, a protocol deviation that needs its reason.",
-                   err=True)
+        typer.echo(f"Not calibrated: {'; '.join(d.detail for d in exc.deviations)}, a protocol deviation that needs its reason.", err=True)
 
 
 def offer_back_away(study, result) -> None:
@@ -402,8 +445,10 @@ def offer_back_away(study, result) -> None:
         return
     typer.echo("The runstop is pressed: the robot holds where it is and the fingers are open.", err=True)
     if not sys.stdin.isatty():
-        typer.echo(f"Once it is released, back the tool away with `skingrip back-away --participant {result.participant} "
-                   f"--slot {result.slot}`.", err=True)
+        typer.echo(
+            f"Once it is released, back the tool away with `skingrip back-away --participant {result.participant} --slot {result.slot}`.",
+            err=True,
+        )
         return
     from skingrip_cli.cli.prompts import yes_no
 
