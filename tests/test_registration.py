@@ -50,7 +50,9 @@ def test_a_sloppy_registration_gives_a_worse_trial_and_the_attempt_names_it(tmp_
     from skingrip_cli.trial.runner import run_trial
 
     results = {}
-    for name, miss in (("good", Pose()), ("sloppy", Pose(y=0.15, x=0.03))):  # 15 cm up the forearm, 3 cm off the top line
+    # 20 cm up the forearm, 3 cm off the top line (with the washcloth model of issue 16 a 15 cm miss
+    # costs only about 4 points over the three views: the cloth's drape still takes cream up there)
+    for name, miss in (("good", Pose()), ("sloppy", Pose(y=0.20, x=0.03))):
         root = _study(tmp_path / name, "sim")
         with open_study(root) as s:
             calibrate_auto(s, "P01", "skingrip")  # before the registration: the same calibration for both
