@@ -7,13 +7,10 @@ import math
 
 import pytest
 
-from skingrip_cli.protocol import load_protocol
-from skingrip_cli.resources import protocol_path
+from safety_support import make_study
 from skingrip_cli.rig.base import MotorState, Pose
-from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import attempts as A
-from skingrip_cli.study import participants as P
-from skingrip_cli.study.study import init_study
+from skingrip_cli.study.study import open_study
 from skingrip_cli.trial.runner import sample_row
 
 NAN = float("nan")
@@ -21,10 +18,7 @@ NAN = float("nan")
 
 @pytest.fixture()
 def study(tmp_path):
-    s = init_study(tmp_path / "study", load_protocol(protocol_path("pilot")), rig="sim", seed=3)
-    sp = simulated_participant("P01", 1, 3)
-    P.enroll(s, "P01", P.validate_demographics(sp.age_years, sp.sex, sp.weight_kg, sp.height_cm),
-             [P.validate_limb(s, limb, *sp.limbs[limb]) for limb in ("arm", "leg")])
+    s = open_study(make_study(tmp_path / "study", seed=3, calibrate=False))
     yield s
     s.close()
 
