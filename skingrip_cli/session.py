@@ -58,8 +58,7 @@ def next_step(study: Study, pid: str, skipped_questionnaires: frozenset = frozen
             return Step("register", slot=slot, effector=row["effector"], limb=unregistered)
         if calibrations.calibration_for(study, pid, row["effector"], row["limb"]) is None:
             return Step("calibrate", slot=slot, effector=row["effector"], limb=row["limb"])
-        tries = conn.execute("SELECT COUNT(*) FROM attempts WHERE participant=? AND slot=?", (pid, slot)).fetchone()[0]
-        return Step("trial", slot=slot, effector=row["effector"], limb=row["limb"], attempt=tries + 1)
+        return Step("trial", slot=slot, effector=row["effector"], limb=row["limb"], attempt=A.next_attempt_number(study, pid, slot))
     if Q.preference(study, pid) is None:
         return Step("final")
     return Step("done")
