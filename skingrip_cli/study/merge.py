@@ -18,8 +18,9 @@ import sqlite3
 from pathlib import Path
 
 from skingrip_cli.study import audit
+from skingrip_cli.study.study import DB_FILE, STUDY_FILE
 
-STUDY_FILES = ("study.yaml", "study.sqlite", "study.sqlite-wal", "study.sqlite-shm")
+STUDY_FILES = (STUDY_FILE, DB_FILE, f"{DB_FILE}-wal", f"{DB_FILE}-shm")  # the study's own, not moved over
 
 
 def _id_tables(conn: sqlite3.Connection) -> set[str]:
