@@ -51,8 +51,9 @@ def test_calibrate_and_run_both_effectors_on_the_emulated_rig(emulated):
         assert len(opened_rigs) == (1 if slot == 1 else 2)
         if r.effector == "skingrip":
             # every tick's present positions came back through a sync read of the real driver
-            assert rig.bus.instructions["sync_read"] >= len(rows)
-            assert rig.bus.instructions["sync_write"] >= len(rows)
+            seen = rig.devices_report.bus_instructions  # what reached the bus, as it stopped
+            assert seen["sync_read"] >= len(rows)
+            assert seen["sync_write"] >= len(rows)
             presents = [(row["motor_present_left"], row["motor_present_right"]) for row in rows]
             assert all(isinstance(v, int) for pair in presents for v in pair)
             assert len(set(presents)) > 20  # they moved with the fingers

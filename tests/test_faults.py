@@ -80,9 +80,9 @@ def opened(monkeypatch):
 
 def _fingers(rig):
     """(goal positions last sent, actual θ of both fingers)."""
-    if rig.name == "emulated":  # what the motors on the bus were last told
+    if rig.name == "emulated":  # what the motors on the bus were last told, as they stopped with the rig
         ids = rig.profile.motors.ids
-        goals = (rig.bus.goal_position(ids.left), rig.bus.goal_position(ids.right))
+        goals = (rig.devices_report.goal_positions[ids.left], rig.devices_report.goal_positions[ids.right])
     else:
         goals = tuple(rig.motors.goals)
     return goals, tuple(float(t) for t in rig.world.theta)

@@ -84,11 +84,17 @@ class CapBoardEmulator(PtyDevice):
         self.error: BaseException | None = None
         """Set if ``counts()`` raised; the board then goes silent (stale)."""
 
+    @staticmethod
+    def profile_kwargs(profile) -> dict:
+        """The keyword arguments for the board a tool's profile describes (plain values, to hand
+        to another process)."""
+        board = profile.capacitance
+        return {"n_electrodes": profile.n_electrodes, "rate_hz": board.rate_hz, "line_format": board.line_format,
+                "board": board.board}
+
     @classmethod
     def from_profile(cls, profile, counts: Callable[[], Sequence[float]], **kwargs) -> "CapBoardEmulator":
-        board = profile.capacitance
-        return cls(counts, n_electrodes=profile.n_electrodes, rate_hz=board.rate_hz,
-                   line_format=board.line_format, board=board.board, **kwargs)
+        return cls(counts, **{**cls.profile_kwargs(profile), **kwargs})
 
     # -------------------------------------------------------------- fault hooks
 

@@ -613,12 +613,17 @@ class DynamixelBusEmulator(PtyDevice):
             m.last_instruction_t = now
             self._motion.append((now, mid, m.get("present_position")))
 
+    @staticmethod
+    def profile_kwargs(motors_profile) -> dict:
+        """The keyword arguments for motors as a profile's ``motors:`` section describes them,
+        starting at the open position (plain values, to hand to another process)."""
+        return {"ids": (motors_profile.ids.left, motors_profile.ids.right), "baud": motors_profile.baud,
+                "model_number": motors_profile.model_number, "present_position": motors_profile.open_position}
+
     @classmethod
     def from_profile(cls, motors_profile, **kwargs) -> "DynamixelBusEmulator":
         """Motors as a profile's ``motors:`` section describes them, starting at the open position."""
-        kwargs.setdefault("present_position", motors_profile.open_position)
-        return cls((motors_profile.ids.left, motors_profile.ids.right), baud=motors_profile.baud,
-                   model_number=motors_profile.model_number, **kwargs)
+        return cls(**{**cls.profile_kwargs(motors_profile), **kwargs})
 
     # -------------------------------------------------------------- state for a simulator
 

@@ -15,6 +15,13 @@
 The reader, motors and adapter are opened by the hardware rig's own composition
 (:func:`~skingrip_cli.rig.hardware.open_driver_stack`).
 
+The board and bus emulators run in a process of their own
+(:class:`~skingrip_cli.emulators.host.DeviceHost`), as the real devices are outside the host's
+process: in this one, the SDK's polling wait for a status packet held up the emulator's answer.
+The world and the stand-in stay here, stepped by the trial's ticks; each tick the rig sends the
+board its counts, reads the goals off the bus and sends back the present positions and currents
+(three round trips on a pipe).
+
 The board is not paced by a timer: each control tick the rig makes it print the line for the
 current physics, so trials run faster than real time and still cross a real serial link.
 """
@@ -30,7 +37,7 @@ from skingrip_cli.rig.base import Pose, TendonMotors
 from skingrip_cli.rig.rig import Rig, closing
 
 if TYPE_CHECKING:
-    from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
+    from skingrip_cli.emulators.host import DeviceHost, DeviceReport
     from skingrip_cli.emulators.stretch_standin import StretchStandIn
     from skingrip_cli.profiles import Profile
     from skingrip_cli.rig.stretch import LimbFrame, StretchRobot, Wrist
@@ -40,21 +47,30 @@ SAMPLE_WAIT_S = 0.25  # how long a tick waits for the board's line to cross the 
 
 
 class EmulatedCapacitance:
-    """The real reader over the board emulator; each read makes the board print this tick's line."""
+    """The real reader over the board emulator; each read sends the board this tick's counts
+    from the world and makes it print them."""
 
-    def __init__(self, board, reader, profile):
-        self.board = board
+    def __init__(self, host: DeviceHost, reader, profile: Profile, world: World):
+        from skingrip_cli.emulators.host import RemoteDevice
+
+        self.host = host
+        self.board = RemoteDevice(host, "board")  # every host has one
         self.reader = reader
+        self.world = world
         self.fault: str | None = None  # sensor-garbage or electrode-saturated drills
         self.n_electrodes = profile.n_electrodes
+        self.counts_max = profile.capacitance.counts_max
 
     def read(self):
         """The board prints this tick's line; the real reader parses it off the pty."""
         if self.fault == "sensor-garbage":  # noise on the line and timed-out readings
-            self.board.send_garbage(2)
-            for i in range(1, self.n_electrodes + 1):
-                self.board.timeout_reading(i, 1)
-        self.board.emit()
+            self.host.batch(("board", "send_garbage", (2,)),
+                            *(("board", "timeout_reading", (i, 1)) for i in range(1, self.n_electrodes + 1)))
+        counts = self.world.read_counts()
+        if self.fault == "electrode-saturated":
+            counts = counts.copy()
+            counts[0] = self.counts_max
+        self.host.emit(counts.tolist())
         deadline = time.monotonic() + SAMPLE_WAIT_S
         while True:
             sample = self.reader.read()
@@ -69,8 +85,10 @@ class EmulatedCapacitance:
 class EmulatedRig(Rig):
     """The real drivers over the emulators, coupled to the world each tick (:meth:`advance`).
 
-    ``bus``: the Dynamixel bus emulator (None for a tool without motors), ``standin``: the
-    Stretch stand-in; the drills break them (:meth:`inject`) and tests read what reached them."""
+    ``host``: the process of the board and bus emulators (:class:`~skingrip_cli.emulators.host.DeviceHost`);
+    ``bus``: the Dynamixel bus emulator seen from here (None for a tool without motors);
+    ``standin``: the Stretch stand-in. The drills break them (:meth:`inject`); what reached the
+    board and the bus is in :attr:`devices_report` once the rig is closed."""
 
     name = "emulated"
     capacitance: EmulatedCapacitance
@@ -78,11 +96,11 @@ class EmulatedRig(Rig):
     world: World
 
     def __init__(self, profile: Profile, capacitance: EmulatedCapacitance, motors: TendonMotors | None,
-                 robot: StretchRobot, *, world: World,
-                 bus: DynamixelBusEmulator | None, standin: StretchStandIn, wrist: Wrist, clock: _WorldClock,
-                 resources: ExitStack):
+                 robot: StretchRobot, *, world: World, host: DeviceHost, standin: StretchStandIn, wrist: Wrist,
+                 clock: _WorldClock, resources: ExitStack):
         super().__init__(profile, capacitance, motors, robot, world=world, resources=resources)
-        self.bus = bus
+        self.host = host
+        self.bus = host.device("bus")
         self.standin = standin
         self._wrist = wrist
         self._clock = clock
@@ -108,14 +126,20 @@ class EmulatedRig(Rig):
                 self.motors.read_state()
             except FaultError:  # a motor drill: the physics goes on (the supervisor acts on it next tick)
                 time.sleep(0.002)
-            world.set_motor_goals(bus.goal_position(ids[0]), bus.goal_position(ids[1]))
+            world.set_motor_goals(*self.host.batch(("bus", "goal_position", (ids[0],)), ("bus", "goal_position", (ids[1],))))
         self._clock.t = world.t + dt
         self.standin.update()
         world.advance(dt, pose=self._true_pose())
         if bus is not None and ids is not None:  # present position and current come back from the physics
             st = world.motor_state()
-            bus.set_present(ids[0], position=st.present_left, current_ma=st.current_left_ma)
-            bus.set_present(ids[1], position=st.present_right, current_ma=st.current_right_ma)
+            self.host.batch(("bus", "set_present", (ids[0], st.present_left, st.current_left_ma)),
+                            ("bus", "set_present", (ids[1], st.present_right, st.current_right_ma)))
+
+    @property
+    def devices_report(self) -> DeviceReport | None:
+        """What the emulated board and bus saw (the instructions received, the last goals), taken
+        as they stopped when the rig closed; None while it is open."""
+        return self.host.report
 
     def inject(self, fault: str) -> None:
         """Break the emulated device, so the fault reaches the runner through the real drivers."""
@@ -156,6 +180,8 @@ def open_emulated(profile: Profile, world: World, *, devices=None, frame: LimbFr
     composition (:func:`~skingrip_cli.rig.hardware.open_driver_stack`) on their ports, with the
     stand-in as the robot body. ``frame``: the limb's registration (None: the true frame)."""
     from skingrip_cli.emulators.capboard import CapBoardEmulator
+    from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
+    from skingrip_cli.emulators.host import DeviceHost
     from skingrip_cli.emulators.stretch_standin import StretchStandIn
     from skingrip_cli.profiles import load_robot_profile
     from skingrip_cli.rig.hardware import open_driver_stack
@@ -163,37 +189,21 @@ def open_emulated(profile: Profile, world: World, *, devices=None, frame: LimbFr
 
     robot_profile = load_robot_profile()
     wrist = Wrist.from_profile(robot_profile)
-    bus = None
-    counts_max = profile.capacitance.counts_max
-    holder: dict = {}
-
-    def counts():
-        c = world.read_counts()
-        cap = holder.get("cap")
-        if cap is not None and cap.fault == "electrode-saturated":
-            c = c.copy()
-            c[0] = counts_max
-        return c
-
     with ExitStack() as resources:  # closed (last opened first) if anything fails to open
-        board = CapBoardEmulator.from_profile(profile, counts, paced=False).start()
-        closing(resources, board.stop)
-        if profile.motors is not None:
-            from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
-
-            bus = DynamixelBusEmulator.from_profile(profile.motors, follow_goal=False).start()
-            closing(resources, bus.stop)
+        host = DeviceHost(CapBoardEmulator.profile_kwargs(profile),
+                          None if profile.motors is None else
+                          {**DynamixelBusEmulator.profile_kwargs(profile.motors), "follow_goal": False})
+        closing(resources, host.close)
         # the simulated limb is where it really is: its start at odometry 0, its axis on the true frame
         start = pose_to_joints(world.pose, SIM_TRUE_FRAME, wrist)
         clock = _WorldClock(world.t)
         body = StretchStandIn(clock=clock, lift_m=start.lift_m, arm_m=start.arm_m, base_x_m=world.pose.y,
                               wrist={"wrist_roll": start.wrist_roll_rad, "wrist_yaw": start.wrist_yaw_rad,
                                      "wrist_pitch": start.wrist_pitch_rad})
-        stack = open_driver_stack(profile, robot_profile, capacitance_port=board.path,
-                                  motor_port=bus.path if bus else None, body=body,
+        stack = open_driver_stack(profile, robot_profile, capacitance_port=host.paths["board"],
+                                  motor_port=host.paths.get("bus"), body=body,
                                   frame=frame or SIM_TRUE_FRAME, resources=resources,
                                   reader_kwargs={"first_line_timeout_s": None}, motor_kwargs={"open_wait_s": 0.0})
-        cap = EmulatedCapacitance(board, stack.reader, profile)
-        holder["cap"] = cap
-        return EmulatedRig(profile, cap, stack.motors, stack.robot, world=world, bus=bus, standin=body, wrist=wrist,
+        cap = EmulatedCapacitance(host, stack.reader, profile, world)
+        return EmulatedRig(profile, cap, stack.motors, stack.robot, world=world, host=host, standin=body, wrist=wrist,
                            clock=clock, resources=resources.pop_all())

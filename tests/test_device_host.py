@@ -1,0 +1,140 @@
+"""The emulated rig's devices in their own process (skingrip_cli.emulators.host): the real
+drivers reach them over their ptys, calls and drills cross the pipe, and the child never
+outlives its rig nor dies of the operator's Ctrl-C."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from skingrip_cli.emulators.capboard import CapBoardEmulator
+from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
+from skingrip_cli.emulators.host import DeviceHost
+from skingrip_cli.errors import FaultError
+from skingrip_cli.profiles import load_profile
+from skingrip_cli.rig.capboard import CapBoardReader
+from skingrip_cli.rig.dynamixel import DynamixelTendonMotors
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (exited, not yet reaped by its parent) counts as gone
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().split(")")[-1].split()[0] != "Z"
+
+
+def _wait_gone(pid: int, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if not _alive(pid):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.fixture()
+def skingrip():
+    return load_profile("skingrip")
+
+
+def _host(profile) -> DeviceHost:
+    return DeviceHost(CapBoardEmulator.profile_kwargs(profile),
+                      {**DynamixelBusEmulator.profile_kwargs(profile.motors), "follow_goal": False})
+
+
+def _read_line(reader, host, counts):
+    assert host.emit(counts)
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        sample = reader.read()
+        if sample is not None:
+            return sample
+        time.sleep(0.001)
+    raise AssertionError("no sample crossed the pty")
+
+
+def test_the_real_drivers_reach_the_devices_in_the_child(skingrip):
+    host = _host(skingrip)
+    try:
+        assert host.pid != os.getpid() and _alive(host.pid)
+        reader = CapBoardReader.from_profile(skingrip, port=host.paths["board"], first_line_timeout_s=None)
+        motors = DynamixelTendonMotors.from_profile(skingrip.motors, port=host.paths["bus"], open_wait_s=0.0)
+        try:
+            sample = _read_line(reader, host, [101.0, 202.0, 303.0, 404.0, 505.0, 606.0, 707.0, 808.0])
+            assert sample.raw == (101, 202, 303, 404, 505, 606, 707, 808)
+            ids = skingrip.motors.ids
+            motors.write_goals(1500, 2600)
+            motors.read_state()  # a round trip: the sync write before it has been taken
+            assert host.batch(("bus", "goal_position", (ids.left,)), ("bus", "goal_position", (ids.right,))) == [1500, 2600]
+            bus = host.device("bus")
+            bus.set_present(ids.left, 1234, 321.0)
+            state = motors.read_state()
+            assert state.present_left == 1234
+            assert bus.instructions["sync_read"] >= 2  # an attribute, read from the child
+        finally:
+            motors.close()
+            reader.close()
+    finally:
+        report = host.close()
+    assert report is not None and report.bus_instructions["sync_write"] >= 2
+    assert report.goal_positions[skingrip.motors.ids.left] == skingrip.motors.open_position  # closing opened them
+    assert report.lines_sent == 1
+    assert _wait_gone(host.pid)
+    with pytest.raises(FaultError, match="process is gone"):
+        host.emit([0.0] * 8)
+    assert host.close() is report  # idempotent
+
+
+def test_an_emulators_error_is_raised_in_the_caller(skingrip):
+    host = _host(skingrip)
+    try:
+        with pytest.raises(ValueError, match="electrode must be 1..8"):
+            host.device("board").timeout_reading(9)
+        assert host.emit([1.0] * 8)  # still serving
+        assert host.device("nothing") is None
+    finally:
+        host.close()
+
+
+def test_the_child_ignores_the_terminals_ctrl_c_and_ctrl_z(skingrip):
+    host = _host(skingrip)
+    try:
+        os.kill(host.pid, signal.SIGINT)
+        os.kill(host.pid, signal.SIGTSTP)
+        time.sleep(0.3)
+        assert _alive(host.pid)
+        assert host.emit([1.0] * 8)
+    finally:
+        host.close()
+
+
+def test_the_child_ends_when_its_rigs_process_is_killed(tmp_path):
+    """kill -9 of the process that opened the devices: the child sees its pipe close and ends."""
+    script = textwrap.dedent("""
+        import sys, time
+        from skingrip_cli.emulators.capboard import CapBoardEmulator
+        from skingrip_cli.emulators.host import DeviceHost
+        from skingrip_cli.profiles import load_profile
+
+        host = DeviceHost(CapBoardEmulator.profile_kwargs(load_profile("baseline")))
+        print(host.pid, flush=True)
+        time.sleep(60)
+    """)
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(parent.stdout.readline())
+        assert _alive(child)
+        parent.kill()
+        parent.wait(timeout=10)
+        assert _wait_gone(child), "the emulated devices outlived the rig's process"
+    finally:
+        parent.kill()
