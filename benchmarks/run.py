@@ -60,6 +60,9 @@ GOALS = {
     "loop_lateness_p99_ms_10hz": ("<=floor", (1.0, 1.5)),
     "loop_lateness_p99_ms_100hz": ("<=floor", (1.0, 1.5)),
     "sense_to_command_p99_ms": ("<=", 5.0),
+    # the hardware rig (real drivers, unmodified stretch_body) against the emulated bench
+    "hardware_loop_lateness_p99_ms_10hz": ("<=floor", (1.0, 1.5)),
+    "hardware_sense_to_command_p99_ms": ("<=", 5.0),
     "sim_realtime_factor": (">=", 1000.0),
     "cli_help_ratio": ("<=", 1.5),
     "export_ratio": ("<=", 5.0),
@@ -147,6 +150,95 @@ class EmulatedStudy:
 
     def close(self) -> None:
         self.study.close()
+
+
+class HardwareStudy:
+    """A throw-away study on the ``hardware`` rig whose devices are the emulated bench
+    (``skingrip emulate --robot stretch-re1`` in a child process, as ``tests/test_hardware_rig.py``
+    runs it): the trial's process has the real pyserial reader, the dynamixel-sdk driver and the
+    unmodified stretch_body (its ``push_command`` and status reads are in every tick).
+
+    No terminal: the limb is registered where the bench's limb truly lies (what the operator's
+    jog finds) and the SkinGrip calibrated by the simulated participant on a sim rig of the same
+    study (the same electrodes: their constants come from the study's seed, the participant and
+    the tool)."""
+
+    def __init__(self, work: Path, seed: int = 5):
+        from skingrip_cli.calibration.auto import auto_calibrate
+        from skingrip_cli.calibration.service import prepare_calibration, save_result
+        from skingrip_cli.profiles import load_profile, load_robot_profile
+        from skingrip_cli.protocol import load_protocol
+        from skingrip_cli.resources import protocol_path
+        from skingrip_cli.rig.sim import open_sim
+        from skingrip_cli.rig.stretch import SIM_TRUE_FRAME
+        from skingrip_cli.sim.population import simulated_participant
+        from skingrip_cli.sim.setup import build_world
+        from skingrip_cli.study import participants as P
+        from skingrip_cli.study.devices import set_devices
+        from skingrip_cli.study.registrations import save_registration
+        from skingrip_cli.study.study import init_study
+
+        root = work / "hardware-study"
+        self.study = init_study(root, load_protocol(protocol_path("skingrip-study")), rig="hardware", seed=seed)
+        self.pid = "P01"
+        sp = simulated_participant(self.pid, 1, seed)
+        P.enroll(self.study, self.pid, P.validate_demographics(sp.age_years, sp.sex, sp.weight_kg, sp.height_cm),
+                 [P.validate_limb(self.study, limb, *sp.limbs[limb]) for limb in ("arm", "leg")])
+        self.bench = subprocess.Popen(
+            [*skingrip_command(), "emulate", "--robot", "stretch-re1", "--study", str(root), "--participant", self.pid,
+             "--fleet", str(work / "fleet"), "--effector", "skingrip", "--json"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1)
+        try:
+            doc = self._document()
+            os.environ.update(doc["robot"]["env"])  # where stretch_body finds the bench's robot, before it is imported
+            ports = doc["effectors"]["skingrip"]
+            set_devices(self.study, "skingrip", ports["capacitance"]["port"], ports["motors"]["port"])
+            measured = P.limb_measurements(self.study, self.pid)["arm"]
+            surface = self._say("status")["surface_z_at_start_m"]
+            save_registration(self.study, self.pid, "arm", base_x_m=SIM_TRUE_FRAME.base_x0_m or 0.0,
+                              lift_m=SIM_TRUE_FRAME.center_lift_m + surface + load_robot_profile().tool_length_m,
+                              arm_m=SIM_TRUE_FRAME.center_arm_m, radius_m=measured.diameters_cm[0] / 200.0,
+                              note="benchmark: where the bench's limb lies")
+            setup = prepare_calibration(self.study, self.pid, "skingrip", "arm")
+            profile = load_profile("skingrip")
+            world = build_world(self.study, profile, self.pid, "arm", measured, key=(0, 0, 0))
+            rig = open_sim(profile, world)
+            try:
+                result = auto_calibrate(rig, world, setup.y_m)
+            finally:
+                rig.close()
+            save_result(self.study, self.pid, result, method="auto", limb="arm",
+                        note="benchmark: the simulated participant on a sim rig of this study")
+            self.slot = self.study.conn.execute(
+                "SELECT slot FROM schedule WHERE participant=? AND effector='skingrip' AND limb='arm' ORDER BY slot LIMIT 1",
+                (self.pid,)).fetchone()[0]
+        except BaseException:
+            self.close()
+            raise
+
+    def _document(self) -> dict:
+        assert self.bench.stdout is not None
+        lines = []
+        while not lines or lines[-1] != "}\n":
+            line = self.bench.stdout.readline()
+            if not line:
+                raise RuntimeError("the emulated bench ended before printing its ports")
+            lines.append(line)
+        return json.loads("".join(lines))
+
+    def _say(self, line: str) -> dict:
+        assert self.bench.stdin is not None and self.bench.stdout is not None
+        self.bench.stdin.write(line + "\n")
+        self.bench.stdin.flush()
+        return json.loads(self.bench.stdout.readline())
+
+    def close(self) -> None:
+        self.study.close()
+        self.bench.terminate()
+        try:
+            self.bench.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.bench.kill()
 
 
 def profile_at(rate_hz: float):
@@ -250,6 +342,47 @@ def realtime_loop(es: EmulatedStudy, rate_hz: float, min_ticks: int) -> tuple[di
                           "max_ms": _r(max(v))} for name, v in stages.items() if v},
     }
     return out, jitter, lateness, s2c
+
+
+def loop_rounds(es, cfg: dict, rates: tuple[float, ...], log) -> dict:
+    """The real-time loop's figures on one study's rig: ``cfg["rounds"]`` rounds, each rate in
+    turn (the order reversed every other round), each round followed by the bare sleep loop
+    for as long; medians over rounds, pooled p99s, and each round's figures."""
+    rounds: dict[float, list[dict]] = {r: [] for r in rates}
+    pooled: dict[float, list[float]] = {r: [] for r in rates}
+    pooled_floor: dict[float, list[float]] = {r: [] for r in rates}
+    s2c: list[float] = []
+    for i in range(cfg["rounds"]):
+        for rate in (rates if i % 2 == 0 else tuple(reversed(rates))):
+            res, jit, _late, lat = realtime_loop(es, rate, cfg["t10"] if rate == 10.0 else cfg["t100"])
+            res["sleep_floor"], floor, _ = sleep_floor(rate, (res["ticks"] - 1) / rate)  # right after, as long
+            rounds[rate].append(res)
+            pooled[rate].extend(jit)
+            pooled_floor[rate].extend(floor)
+            s2c.extend(lat)
+            log(f"  {rate:g} Hz round {i + 1}: lateness p99 {res['lateness_p99_ms']} ms (bare sleep loop: "
+                f"{res['sleep_floor']['lateness_p99_ms']} ms), jitter p99 {res['jitter_p99_ms']} ms, "
+                f"sense->command p99 {res['sense_to_command_p99_ms']} ms ({res['ticks']} ticks)")
+    doc: dict = {}
+    for rate in rates:
+        tag = f"{rate:g}hz"
+
+        def med(key, rate=rate):
+            return _r(statistics.median(r[key] for r in rounds[rate]), 4)
+
+        doc[f"loop_jitter_p99_ms_{tag}"] = med("jitter_p99_ms")
+        doc[f"loop_drift_ms_{tag}"] = med("drift_ms")
+        doc[f"loop_lateness_p99_ms_{tag}"] = med("lateness_p99_ms")
+        doc[f"sleep_floor_lateness_p99_ms_{tag}"] = _r(statistics.median(r["sleep_floor"]["lateness_p99_ms"] for r in rounds[rate]))
+        doc[f"ticks_{tag}"] = sum(r["ticks"] for r in rounds[rate])
+        doc[f"loop_jitter_p99_ms_{tag}_pooled"] = _r(percentile(pooled[rate], 0.99))
+        doc[f"sleep_floor_jitter_p99_ms_{tag}"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[rate]))
+        doc[f"sleep_floor_jitter_p99_ms_{tag}_pooled"] = _r(percentile(pooled_floor[rate], 0.99))
+    doc["stages"] = {f"{rate:g}hz": pooled_stages(rounds[rate]) for rate in rates}
+    doc["sense_to_command_p99_ms"] = _r(percentile(s2c, 0.99))
+    doc["sense_to_command_p50_ms"] = _r(percentile(s2c, 0.5))
+    doc["loop"] = {f"{rate:g}hz": rounds[rate] for rate in rates}
+    return doc
 
 
 def pooled_stages(rounds: list[dict]) -> dict:
@@ -374,55 +507,18 @@ def run(mode: str, log=lambda msg: None) -> dict:
     try:
         log("real-time loop on the emulated rig ...")
         es = EmulatedStudy(work)
-        rounds = {10.0: [], 100.0: []}
-        pooled = {10.0: [], 100.0: []}
-        pooled_floor = {10.0: [], 100.0: []}
-        pooled_late = {10.0: [], 100.0: []}
-        s2c: list[float] = []
         try:
-            for i in range(cfg["rounds"]):
-                order = (10.0, 100.0) if i % 2 == 0 else (100.0, 10.0)
-                for rate in order:
-                    min_ticks = cfg["t10"] if rate == 10.0 else cfg["t100"]
-                    res, jit, late, lat = realtime_loop(es, rate, min_ticks)
-                    # right after, same rate and length
-                    res["sleep_floor"], floor, floor_late = sleep_floor(rate, (res["ticks"] - 1) / rate)
-                    rounds[rate].append(res)
-                    pooled[rate].extend(jit)
-                    pooled_floor[rate].extend(floor)
-                    pooled_late[rate].extend(late)
-                    s2c.extend(lat)
-                    log(f"  {rate:g} Hz round {i + 1}: lateness p99 {res['lateness_p99_ms']} ms (bare sleep loop: "
-                        f"{res['sleep_floor']['lateness_p99_ms']} ms), jitter p99 {res['jitter_p99_ms']} ms, "
-                        f"sense->command p99 {res['sense_to_command_p99_ms']} ms ({res['ticks']} ticks)")
+            doc.update(loop_rounds(es, cfg, (10.0, 100.0), log))
         finally:
             es.close()
-
-        def med(rate, key):
-            return _r(statistics.median(r[key] for r in rounds[rate]), 4)
-
-        doc["loop_jitter_p99_ms_10hz"] = med(10.0, "jitter_p99_ms")
-        doc["loop_jitter_p99_ms_100hz"] = med(100.0, "jitter_p99_ms")
-        doc["loop_drift_ms_10hz"] = med(10.0, "drift_ms")
-        doc["loop_drift_ms_100hz"] = med(100.0, "drift_ms")
-        doc["loop_lateness_p99_ms_10hz"] = med(10.0, "lateness_p99_ms")
-        doc["loop_lateness_p99_ms_100hz"] = med(100.0, "lateness_p99_ms")
-        doc["sleep_floor_lateness_p99_ms_10hz"] = _r(statistics.median(r["sleep_floor"]["lateness_p99_ms"] for r in rounds[10.0]))
-        doc["sleep_floor_lateness_p99_ms_100hz"] = _r(statistics.median(r["sleep_floor"]["lateness_p99_ms"] for r in rounds[100.0]))
-        doc["ticks_10hz"] = sum(r["ticks"] for r in rounds[10.0])
-        doc["ticks_100hz"] = sum(r["ticks"] for r in rounds[100.0])
-        doc["stages"] = {f"{rate:g}hz": pooled_stages(rounds[rate]) for rate in rounds}
         if mode == "quick":
             doc["note"] = "quick: one short round per rate (100 / 300 ticks); its p99s are indicative only"
-        doc["loop_jitter_p99_ms_10hz_pooled"] = _r(percentile(pooled[10.0], 0.99))
-        doc["loop_jitter_p99_ms_100hz_pooled"] = _r(percentile(pooled[100.0], 0.99))
-        doc["sleep_floor_jitter_p99_ms_10hz"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[10.0]))
-        doc["sleep_floor_jitter_p99_ms_100hz"] = _r(statistics.median(r["sleep_floor"]["jitter_p99_ms"] for r in rounds[100.0]))
-        doc["sleep_floor_jitter_p99_ms_10hz_pooled"] = _r(percentile(pooled_floor[10.0], 0.99))
-        doc["sleep_floor_jitter_p99_ms_100hz_pooled"] = _r(percentile(pooled_floor[100.0], 0.99))
-        doc["sense_to_command_p99_ms"] = _r(percentile(s2c, 0.99))
-        doc["sense_to_command_p50_ms"] = _r(percentile(s2c, 0.5))
-        doc["loop"] = {"10hz": rounds[10.0], "100hz": rounds[100.0]}
+        log("real-time loop on the hardware rig against the emulated bench (stretch_body) ...")
+        hs = HardwareStudy(work)
+        try:
+            doc.update({f"hardware_{k}": v for k, v in loop_rounds(hs, cfg, (10.0,), log).items()})
+        finally:
+            hs.close()
 
         log("sim realtime factor ...")
         sims = [sim_speed.measure(cfg["sim_participants"]) for _ in range(cfg["sim_repeats"])]
@@ -478,13 +574,14 @@ def table(doc: dict) -> str:
 
 
 def stage_table(doc: dict) -> str:
-    """The per-stage profile of a tick, p50 / p99 in ms, at each rate."""
-    rates = list(doc["stages"])
-    rows = ["| stage | " + " | ".join(f"{r} p50 / p99 ms" for r in rates) + " |", "|---|" + "---|" * len(rates)]
-    for name in doc["stages"][rates[0]]:
-        cells = [f"{doc['stages'][r][name]['p50_ms']} / {doc['stages'][r][name]['p99_ms']}" if name in doc["stages"][r] else "-"
-                 for r in rates]
-        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    """The per-stage profile of a tick, p50 / p99 in ms: the emulated rig at each rate, then the
+    hardware rig against the emulated bench (whose ``advance`` is its pacing sleep)."""
+    columns = [(f"emulated {r}", doc["stages"][r]) for r in doc["stages"]]
+    columns += [(f"hardware {r}", st) for r, st in doc.get("hardware_stages", {}).items()]
+    rows = ["| stage | " + " | ".join(f"{name} p50 / p99 ms" for name, _ in columns) + " |", "|---|" + "---|" * len(columns)]
+    for stage in columns[0][1]:
+        cells = [f"{st[stage]['p50_ms']} / {st[stage]['p99_ms']}" if stage in st else "-" for _, st in columns]
+        rows.append(f"| {stage} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
 
@@ -506,7 +603,8 @@ def main(argv=None) -> int:
         print(f"\nbare sleep loop (the machine's floor), p99: {doc['sleep_floor_jitter_p99_ms_10hz']} ms at 10 Hz, "
               f"{doc['sleep_floor_jitter_p99_ms_100hz']} ms at 100 Hz; loop p99 pooled over rounds: "
               f"{doc['loop_jitter_p99_ms_10hz_pooled']} / {doc['loop_jitter_p99_ms_100hz_pooled']} ms")
-        print(f"ticks: {doc['ticks_10hz']} at 10 Hz, {doc['ticks_100hz']} at 100 Hz" + (f" ({doc['note']})" if "note" in doc else ""))
+        print(f"ticks: {doc['ticks_10hz']} at 10 Hz, {doc['ticks_100hz']} at 100 Hz, hardware rig {doc['hardware_ticks_10hz']} "
+              "at 10 Hz" + (f" ({doc['note']})" if "note" in doc else ""))
         print(stage_table(doc))
         sim = doc["sim"]["repeats"][0]
         print(f"sim: {sim['trials']} trials, {sim['simulated_s']} simulated s; per CPU second "

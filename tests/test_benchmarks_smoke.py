@@ -21,6 +21,9 @@ KEYS = (
     "sleep_floor_lateness_p99_ms_10hz",
     "sleep_floor_lateness_p99_ms_100hz",
     "sense_to_command_p99_ms",
+    "hardware_loop_lateness_p99_ms_10hz",
+    "hardware_sleep_floor_lateness_p99_ms_10hz",
+    "hardware_sense_to_command_p99_ms",
     "sim_realtime_factor",
     "cli_help_ratio",
     "export_ratio",
@@ -46,3 +49,6 @@ def test_quick_benchmark_prints_every_figure():
     for rate in ("10hz", "100hz"):  # the per-stage profile: every stage a SkinGrip tick goes through
         assert list(doc["stages"][rate]) == list(TICK_STAGES), doc["stages"][rate]
         assert all(v["ticks"] > 0 and v["p99_ms"] >= v["p50_ms"] >= 0 for v in doc["stages"][rate].values())
+    # the hardware rig (stretch_body against the emulated bench) at 10 Hz: the same stages
+    assert doc["hardware_ticks_10hz"] >= 100
+    assert list(doc["hardware_stages"]["10hz"]) == list(TICK_STAGES), doc["hardware_stages"]["10hz"]

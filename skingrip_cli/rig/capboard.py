@@ -252,6 +252,7 @@ class CapBoardReader:
         self.counts_max = counts_max
         self._serial_exc = (serial.SerialException, OSError, termios.error)
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)  # notified on each new sample, and on an error
         self._first = threading.Event()
         self._stop = threading.Event()
         self._newest: CapSample | None = None
@@ -328,12 +329,14 @@ class CapBoardReader:
                 if not self._stop.is_set():
                     with self._lock:
                         self._error = SensorDisconnected(f"capacitance board on {self.port} disconnected: {exc}")
+                        self._arrived.notify_all()
                     self._first.set()
                 return
             except Exception as exc:  # closed under us (TypeError/AttributeError from pyserial)
                 if not self._stop.is_set():
                     with self._lock:
                         self._error = SensorDisconnected(f"capacitance board on {self.port} disconnected: {exc!r}")
+                        self._arrived.notify_all()
                     self._first.set()
                 return
             if not chunk:
@@ -389,9 +392,17 @@ class CapBoardReader:
             self._newest = sample
             self._newest_n += 1
             self._arrivals.append(t)
+            self._arrived.notify_all()
         self._first.set()
 
     # -------------------------------------------------------------- CapacitanceSource
+
+    def wait_new(self, timeout_s: float) -> bool:
+        """Wait at most ``timeout_s`` for a sample :meth:`read` has not returned yet (at once if one
+        is waiting); whether there is one. An error ends the wait too (the next read raises it)."""
+        with self._arrived:
+            return self._arrived.wait_for(lambda: self._newest_n > self._returned_n or self._error is not None,
+                                          max(0.0, timeout_s))
 
     def read(self) -> CapSample | None:
         """The newest sample not yet returned, or None. Raises :class:`SensorDisconnected`."""

@@ -61,14 +61,19 @@ def open_driver_stack(profile: Profile, robot_profile: RobotProfile, *, capacita
 
 class HardwareRig(Rig):
     """The study's boards, motors and robot: physics happens by itself, so :meth:`advance` waits
-    for the wall clock; a loop's start arms the tendon motors' Bus Watchdog; no fault drills."""
+    for the next tick (the board's next line, or the wall clock); a loop's start arms the tendon
+    motors' Bus Watchdog; no fault drills."""
 
     name = "hardware"
+    self_paced = True
     motors: DynamixelTendonMotors | None
+    capacitance: CapBoardReader
 
     def __init__(self, profile: Profile, stack: DriverStack, resources: ExitStack):
         super().__init__(profile, stack.reader, stack.motors, stack.robot, resources=resources)
         self._next_t: float | None = None
+        # a board printing at the control rate clocks the loop (within 1 %)
+        self._board_clocked = abs(profile.capacitance.rate_hz - profile.control.rate_hz) <= 0.01 * profile.control.rate_hz
 
     def start_loop(self) -> None:
         """A control loop starts ticking now: the tendon motors' Bus Watchdog is armed (a few
@@ -80,15 +85,30 @@ class HardwareRig(Rig):
             self.motors.arm_watchdog(watchdog_timeout_for_rate(1.0 / self.dt))
 
     def advance(self, dt: float) -> None:
-        """Time passes by itself: wait until ``dt`` after the previous call (deadline-paced, so a
-        slow tick does not make the next one late)."""
+        """Wait for the next tick, ``dt`` after the previous call.
+
+        When the board prints at the control rate its line clocks the loop: the tick starts as
+        the line arrives, so the controller acts on a sample a moment old rather than one up to a
+        period old. A line is taken from half a period after the previous tick on; if none comes
+        by half a period past the deadline (a silent board), the tick goes ahead without one (the
+        supervisor counts stale ticks). Otherwise (or when no line clocks it) the tick is paced
+        to the deadline, so a slow tick does not make the next one late; more than a period late,
+        counting starts again from now."""
         now = time.monotonic()
-        target = now + dt if self._next_t is None else self._next_t + dt
-        if target < now:  # more than a period late: start counting again from now
-            target = now
-        if target > now:
-            time.sleep(target - now)
-        self._next_t = target
+        deadline = now + dt if self._next_t is None else self._next_t + dt
+        if deadline < now:
+            deadline = now
+        if self._board_clocked and self._next_t is not None:
+            earliest = self._next_t + 0.5 * dt
+            if earliest > now:
+                time.sleep(earliest - now)
+            if self.capacitance.wait_new(deadline + 0.5 * dt - time.monotonic()):
+                self._next_t = time.monotonic()
+                return
+        now = time.monotonic()
+        if deadline > now:
+            time.sleep(deadline - now)
+        self._next_t = deadline
 
 
 def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None = None,

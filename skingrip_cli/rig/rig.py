@@ -25,6 +25,9 @@ class Rig:
     """
 
     name = "rig"
+    self_paced = False
+    """Its :meth:`advance` waits for the next tick itself (the hardware rig): a real-time loop
+    adds no pacing sleep of its own."""
 
     def __init__(self, profile: Profile, capacitance: CapacitanceSource, motors: TendonMotors | None, robot: Robot, *,
                  world: World | None = None, resources: ExitStack | None = None):

@@ -157,7 +157,7 @@ def _go_to_start(rig, legs, measurement) -> None:
 # per-stage profile): the capacitance read, the supervisor's sensor check, the controller and the
 # command checks, the motor goals on the bus, the robot's command, the motors' state read back,
 # the tick stored, the observer (the live view), then the rig's advance (the emulated rig's
-# physics, the hardware rig's nothing) before the pacing sleep.
+# physics before the pacing sleep; the hardware rig's wait for the next tick, its own pacing).
 TICK_STAGES = ("sample", "sensor_check", "controller", "goals", "robot", "motor_state", "store", "view", "advance")
 
 
@@ -340,7 +340,7 @@ def _run_loop(run: _Run) -> dict:
         if run.trace is not None:
             run.trace("advance", None)
         run.t_s = run.ticks * rig.dt
-        if run.realtime:
+        if run.realtime and not rig.self_paced:
             delay = start + run.ticks * rig.dt - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
