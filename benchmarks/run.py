@@ -8,9 +8,17 @@
   the starts of consecutive ticks (``run_trial``'s ``trace("tick")``, right after the pacing sleep).
 * ``loop_drift_ms_10hz``: mean period error at 10 Hz (ticks are paced to deadlines
   ``start + k*dt``, so it must be ~0).
+* ``loop_lateness_p99_ms_10hz`` / ``_100hz``: p99 of a tick's start past its place on the
+  trial's grid ``t0 + k*dt`` (:func:`lateness_ms`), against the goal max(1 ms, 1.5 x the
+  same run's bare sleep loop lateness p99, ``sleep_floor_lateness_*``).
 * ``sense_to_command_p99_ms``: from a capacitance sample's arrival at the host
   (``CapSample.t``, stamped by the reader thread) to the motor goals having been written
   (``trace("goals")``), pooled over the 10 Hz and 100 Hz trials.
+* ``hardware_loop_lateness_p99_ms_10hz``, ``hardware_sense_to_command_p99_ms`` (and the
+  other ``hardware_*`` figures): the same at 10 Hz on the ``hardware`` rig against the emulated
+  bench (:class:`HardwareStudy`: ``skingrip emulate --robot stretch-re1`` in a child process,
+  the real drivers and the unmodified stretch_body in the trial's), whose board's lines clock
+  the loop.
 * ``sim_realtime_factor``: simulated trial seconds per wall second, every slot of the paper's
   protocol in ``--fast`` mode, the participants in parallel processes, one per core
   (``benchmarks/sim_speed.py``; the wall time runs from handing the participants to a warm pool
@@ -293,7 +301,7 @@ def realtime_loop(es: EmulatedStudy, rate_hz: float, min_ticks: int) -> tuple[di
     """One round at ``rate_hz``: real-time trials one after the other until ``min_ticks`` ticks
     (a 10 Hz trial is about 320 ticks, so a 600-tick round is two). Returns the round's figures,
     and its per-period jitter, lateness and sense → command lists (ms) for pooling. Lateness is a
-    tick's start after its deadline (``start + k*dt`` of its own trial)."""
+    tick's start after its place on its own trial's grid (:func:`lateness_ms`)."""
     dt = 1.0 / rate_hz
     trials = []
     n = 0
@@ -309,7 +317,7 @@ def realtime_loop(es: EmulatedStudy, rate_hz: float, min_ticks: int) -> tuple[di
         ticks = trial["ticks"]
         starts = [t["start"] for t in ticks]
         errors_ms += [(b - a - dt) * 1000.0 for a, b in zip(starts, starts[1:])]
-        lateness += [(s - starts[0] - k * dt) * 1000.0 for k, s in enumerate(starts)]
+        lateness += lateness_ms(starts, dt)
         busy += [(t["observed"] - t["start"]) * 1000.0 for t in ticks if "observed" in t]
         s2c += [(t["goals"] - t["arrived"]) * 1000.0 for t in ticks if "goals" in t and "arrived" in t]
         arrival += [(t["arrived"] - t["start"]) * 1000.0 for t in ticks if "arrived" in t]
@@ -321,7 +329,7 @@ def realtime_loop(es: EmulatedStudy, rate_hz: float, min_ticks: int) -> tuple[di
     out = {
         "rate_hz": rate_hz,
         "trials": [{"ticks": len(t["ticks"]), "status": t["status"], "end": t["end"]} for t in trials],
-        "ticks": len(lateness),
+        "ticks": sum(len(t["ticks"]) for t in trials),
         "phases": phases,
         "jitter_p50_ms": _r(percentile(jitter, 0.5)),
         "jitter_p99_ms": _r(percentile(jitter, 0.99)),
@@ -410,6 +418,19 @@ def stage_times(ticks: list[dict]) -> dict[str, list[float]]:
     return out
 
 
+def lateness_ms(starts: list[float], dt: float) -> list[float]:
+    """Each tick's start past its place on the grid ``t0 + k*dt`` (ms), the first tick left out
+    (it only starts the loop). The grid is placed on the most punctual tick: for a loop paced to
+    deadlines that is its own schedule (no tick starts before its deadline), for a loop the
+    board's lines clock (the hardware rig) the lines' own grid. So a tick that waits, or a
+    period that slips, shows up either way."""
+    if len(starts) < 2:
+        return []
+    offsets = [s - k * dt for k, s in enumerate(starts)][1:]
+    t0 = min(offsets)
+    return [(o - t0) * 1000.0 for o in offsets]
+
+
 def sleep_floor(rate_hz: float, seconds: float) -> dict:
     """The machine's floor: the same deadline pacing as the runner (``start + k*dt``) around no
     work at all, in this process with no other threads running. What the loop cannot beat."""
@@ -422,7 +443,7 @@ def sleep_floor(rate_hz: float, seconds: float) -> dict:
         if delay > 0:
             time.sleep(delay)
     jitter = [abs(b - a - dt) * 1000.0 for a, b in zip(starts, starts[1:])]
-    lateness = [(s - starts[0] - k * dt) * 1000.0 for k, s in enumerate(starts)]
+    lateness = lateness_ms(starts, dt)
     return {"jitter_p50_ms": _r(percentile(jitter, 0.5)), "jitter_p99_ms": _r(percentile(jitter, 0.99)),
             "jitter_max_ms": _r(max(jitter)), "lateness_p99_ms": _r(percentile(lateness, 0.99)),
             "periods_over_1ms": sum(1 for j in jitter if j > 1.0), "periods": len(jitter)}, jitter, lateness

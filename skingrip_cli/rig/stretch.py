@@ -206,6 +206,7 @@ def _clip(value: float, lo: float, hi: float) -> float:
 
 
 GUARDED_IS_CONTACT = ("lift", "arm")
+WRIST_SAME_GOAL_RAD = 1e-4  # a wrist goal within this of the one last sent is the same goal
 """Steppers whose guarded-contact event is the skin contact a trial seeks (behaviour 6)."""
 
 
@@ -270,6 +271,7 @@ class StretchRobot:
             raise
         self._y0 = self.base_position() if self.frame.base_x0_m is None else self.frame.base_x0_m
         self._last_target_y: float | None = None
+        self._wrist_sent: dict[str, float] = {}  # each wrist joint's goal last sent
         self.commanded_beta: float = 0.0
         """The orbit angle beta last sent; 0 (over the top of the limb, where registration,
         calibration and every trial begin) before the first command."""
@@ -424,8 +426,21 @@ class StretchRobot:
         self.commanded_beta = pose.beta
         self.body.lift.move_to(out["lift"], v_m=p.lift_speed_m_s)
         self.body.arm.move_to(out["arm"], v_m=p.arm_speed_m_s)
+        have = self.joints() if any(j in self._wrist_sent for j in self.wrist_joints) else None
         for joint in self.wrist_joints:
+            if have is not None and self._wrist_goal_held(joint, out[joint], have):
+                continue
             self.body.end_of_arm.move_to(joint, out[joint])
+            self._wrist_sent[joint] = out[joint]
+
+    def _wrist_goal_held(self, joint: str, target: float, have: Joints) -> bool:
+        """The wrist joint was sent this goal and is within the profile's tolerance of it: its
+        servo holds it by itself, and sending it again each tick only takes the wrist's bus from
+        stretch_body's status thread (each ``move_to`` is a round trip on it, under its lock).
+        A joint not there yet (moving, or a command lost) is sent its goal again."""
+        sent = self._wrist_sent.get(joint)
+        return (sent is not None and abs(sent - target) <= WRIST_SAME_GOAL_RAD
+                and abs(getattr(have, f"{joint}_rad") - target) <= self.profile.wrist_tolerance_rad)
 
     def _base_increment(self, target_y: float, speed: float) -> None:
         """Behaviour 1: the increment is taken from the measured position."""
@@ -515,6 +530,7 @@ class StretchRobot:
         for joint in self.wrist_joints:
             if joint in s.get("end_of_arm", {}):
                 self.body.end_of_arm.move_to(joint, self._wrist_pos(s, joint))
+                self._wrist_sent[joint] = self._wrist_pos(s, joint)
         self.body.push_command()
 
     def back_away(self, distance_m: float) -> None:
