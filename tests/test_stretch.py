@@ -131,6 +131,33 @@ def test_command_moves_toward_the_pose(clock, robot, standin):
     assert standin.base.last_translate_speed == pytest.approx(0.04)
 
 
+def test_a_reached_wrist_goal_is_not_sent_again_but_a_lost_one_is(clock, robot, standin):
+    """Each wrist move_to is a round trip on the wrist's bus: once a joint holds its goal the
+    adapter stops sending it; a new goal, or a joint knocked off its goal, is sent again."""
+    sent: list[tuple[str, float]] = []
+    move_to = standin.end_of_arm.move_to
+
+    def counting(joint, x_r, *args, **kwargs):
+        sent.append((joint, x_r))
+        return move_to(joint, x_r, *args, **kwargs)
+
+    standin.end_of_arm.move_to = counting
+    target = Pose(y=0.0, z=0.06, x=0.0, alpha=0.1, gamma=-0.1, beta=0.2)
+    run(clock, robot, 6.0, command=(target, 0.0))
+    assert {j for j, _ in sent} == set(robot.wrist_joints)  # every wrist joint was sent its goal
+    sent.clear()
+    run(clock, robot, 2.0, command=(target, 0.0))
+    assert sent == []  # 20 ticks at the goal: nothing on the wrist's bus
+    run(clock, robot, 2.0, command=(Pose(y=0.0, z=0.06, x=0.0, alpha=0.3, gamma=-0.1, beta=0.2), 0.0))
+    assert sent and {j for j, _ in sent} < set(robot.wrist_joints)  # a new alpha: only the joints it moves
+    moved = sent[0][0]
+    sent.clear()
+    standin.end_of_arm.move_to(moved, 0.9)  # knocked off its goal (or a command that never arrived)
+    sent.clear()
+    run(clock, robot, 0.2, command=(Pose(y=0.0, z=0.06, x=0.0, alpha=0.3, gamma=-0.1, beta=0.2), 0.0))
+    assert any(j == moved for j, _ in sent)  # sent its goal again
+
+
 def test_base_moves_at_the_commanded_speed(clock, robot):
     robot.command(Pose(y=0.5, z=0.1), y_velocity=0.04)
     run(clock, robot, 2.0, command=(Pose(y=0.5, z=0.1), 0.04))
