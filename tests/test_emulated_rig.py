@@ -93,6 +93,7 @@ def test_doctor_names_every_missing_part_on_a_hardware_study(tmp_path):
     assert r.stdout.count("FAIL") >= 4
 
 
+@pytest.mark.sim_study  # the demo's whole simulated participants, each rig opening its devices' process
 def test_demo_on_the_emulated_rig(tmp_path):
     r = _cli("demo", "--rig", "emulated", "--participants", "1", "--out", tmp_path / "d")
     assert r.returncode == 0, r.stderr
