@@ -13,6 +13,7 @@ saturated electrodes), :meth:`Supervisor.progress` (approach depth, closure time
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,6 +69,28 @@ class Limits:
         )
 
 
+def _floats(values) -> tuple[float, ...]:
+    return tuple(np.asarray(values, float).tolist())
+
+
+def _divide(n: float, d: float) -> float:
+    """n / d as numpy divides floats: ±inf (or NaN for 0/0) when d is 0."""
+    if d != 0.0:
+        return n / d
+    if n == 0.0 or math.isnan(n):
+        return math.nan
+    return math.copysign(math.inf, n) * math.copysign(1.0, d)
+
+
+def _nan_to_num(v: float) -> float:
+    """np.nan_to_num of one float: NaN -> 0, ±inf -> the largest finite float of that sign."""
+    if math.isnan(v):
+        return 0.0
+    if math.isinf(v):
+        return math.copysign(sys.float_info.max, v)
+    return v
+
+
 class Supervisor:
     """``c_min``/``c_max``: the calibration, for the saturation ceiling on single readings."""
 
@@ -80,8 +103,8 @@ class Supervisor:
         self.contact_z: float | None = None  # where the approach found the skin
         self.z0: float | None = None  # where the approach started
         self.closure_ticks = 0
-        self.c_min = None if c_min is None else np.asarray(c_min, float)
-        self.c_max = None if c_max is None else np.asarray(c_max, float)
+        self.c_min = None if c_min is None else _floats(c_min)
+        self.c_max = None if c_max is None else _floats(c_max)
 
     def touched(self, z: float) -> None:
         """The approach ended at ``z``: from now on the tool may press at most ``max_press`` deeper."""
@@ -113,22 +136,29 @@ class Supervisor:
         L = self.limits
         if raw is None:
             return None
-        x = np.asarray(raw, float)
-        over = np.zeros(len(x), bool)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            if self.c_min is not None and self.c_max is not None and len(self.c_min) == len(x):
-                inst = (x - self.c_min) / (self.c_max - self.c_min)
-                over |= np.nan_to_num(inst, nan=0.0) > L.saturation_norm
-            if L.counts_max is not None:
-                over |= np.nan_to_num(x, nan=0.0) >= L.counts_max
-        if not over.any():
+        x = [float(v) for v in raw]
+        c_min, c_max = self.c_min, self.c_max
+        cal = list(zip(c_min, c_max)) if c_min is not None and c_max is not None and len(c_min) == len(x) else None
+        first = None
+        for i, v in enumerate(x):
+            if cal is not None:
+                lo, hi = cal[i]
+                span, lift = hi - lo, v - lo
+                q = lift / span if span else _divide(lift, span)
+                if (q if math.isfinite(q) else _nan_to_num(q)) > L.saturation_norm:
+                    first = i
+                    break
+            if L.counts_max is not None and (v if math.isfinite(v) else _nan_to_num(v)) >= L.counts_max:
+                first = i
+                break
+        if first is None:
             self.saturated = 0
             return None
         self.saturated += 1
         if self.saturated >= L.saturation_ticks:
-            i = int(np.nonzero(over)[0][0])
+            i = first
             return (f"electrode {i + 1} saturated: it reads {x[i]:.0f} counts, far above its calibrated C_max "
-                    f"{'' if self.c_max is None else f'{self.c_max[i]:.0f} '}for {self.saturated} samples "
+                    f"{'' if c_max is None else f'{c_max[i]:.0f} '}for {self.saturated} samples "
                     "(tight contact cannot be excluded)")
         return None
 
@@ -138,10 +168,13 @@ class Supervisor:
         why = self.saturation(raw)
         if why:
             return why
-        if c_norm is None or np.all(np.isnan(c_norm)):
+        if c_norm is None:
             return None
-        over = np.nonzero(c_norm > self.limits.tight_norm)[0]
-        if len(over):
+        values = c_norm.tolist() if isinstance(c_norm, np.ndarray) else list(c_norm)
+        if all(math.isnan(v) for v in values):
+            return None
+        over = [i for i, v in enumerate(values) if v > self.limits.tight_norm]
+        if over:
             self.tight += 1
             if self.tight >= self.limits.tight_ticks:
                 names = ", ".join(str(i + 1) for i in over)

@@ -35,13 +35,26 @@ class Limb:
         self._y = (np.arange(n) + 0.5) * self.length / n  # section centres
         self._r = d / 2
         self.drift = drift
+        # the last scalar answers: a tick asks for the same y and t more than once
+        self._last_radius: tuple[float, float] | None = None
+        self._last_offset: tuple[float, tuple[float, float]] | None = None
 
     def radius(self, y):
         """Radius at ``y`` (m from the limb's start), linear between section centres."""
-        return np.interp(y, self._y, self._r)
+        if not isinstance(y, float):
+            return np.interp(y, self._y, self._r)
+        last = self._last_radius
+        if last is None or last[0] != y:
+            last = self._last_radius = (y, np.interp(y, self._y, self._r))
+        return last[1]
 
     def axis_offset(self, t: float) -> tuple[float, float]:
-        return self.drift.offset(t) if self.drift else (0.0, 0.0)
+        if not self.drift:
+            return (0.0, 0.0)
+        last = self._last_offset
+        if last is None or last[0] != t:
+            last = self._last_offset = (t, self.drift.offset(t))
+        return last[1]
 
     @property
     def max_radius(self) -> float:

@@ -20,7 +20,7 @@ SAMPLE_COLUMNS = (
 )
 _UNSET = dict.fromkeys(SAMPLE_COLUMNS)
 _INSERT = (f"INSERT INTO samples (attempt_id, {', '.join(SAMPLE_COLUMNS)}) "
-           f"VALUES (:attempt_id, {', '.join(':' + c for c in SAMPLE_COLUMNS)})")
+           f"VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 1))})")  # positional: binds faster than by name
 
 
 def slot_row(study: Study, pid: str, slot: int) -> dict:
@@ -78,7 +78,8 @@ def record_sample(study: Study, attempt_id: int, row: dict) -> None:
     unknown = row.keys() - _UNSET.keys()
     if unknown:
         raise ValueError(f"samples have no column {', '.join(sorted(unknown))}")
-    study.conn.execute(_INSERT, {**_UNSET, **row, "attempt_id": attempt_id})
+    get = row.get
+    study.conn.execute(_INSERT, (attempt_id, *[get(c) for c in SAMPLE_COLUMNS]))
 
 
 def record_event(study: Study, attempt_id: int | None, pid: str | None, kind: str, detail: str | None = None,

@@ -151,13 +151,18 @@ def require_operator() -> str:
 
 
 def canonical(obj) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=_bytes)
+    return _CANONICAL.encode(obj)
 
 
 def _bytes(v):
     if isinstance(v, (bytes, bytearray, memoryview)):
         return {"$bytes": bytes(v).hex()}
     raise TypeError(f"cannot hash a {type(v).__name__}")
+
+
+# what json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=_bytes) uses,
+# made once: the end of a trial hashes every sample row
+_CANONICAL = json.JSONEncoder(sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=_bytes)
 
 
 def row_hash(table: str, key: str, row: dict) -> str:
