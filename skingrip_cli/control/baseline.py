@@ -17,7 +17,7 @@ Signs live in the profile's K_r (z grows away from the limb, so its gain is nega
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,7 +64,7 @@ def step(state: State, c_norm: np.ndarray, th: np.ndarray, gains: Gains) -> Stat
     """One tick of Algorithm 2."""
     if state.phase == APPROACH:
         if np.all(c_norm[:6] < th[:6]):  # the paper's C_norm^s here means C_norm^r
-            return replace(state, z=state.z - gains.step_m)  # z_t ← z_{t−1} − Δ_r
-        return replace(state, phase=CLEANING)
+            return State(APPROACH, state.x, state.z - gains.step_m, state.alpha, state.gamma)  # z_t ← z_{t−1} − Δ_r
+        return State(CLEANING, state.x, state.z, state.alpha, state.gamma)
     dx, dz, dalpha, dgamma = gains.K_r @ alignment(c_norm, th)  # eq. (3)
     return State(CLEANING, state.x + dx, state.z + dz, state.alpha + dalpha, state.gamma + dgamma)

@@ -16,7 +16,7 @@ Paper slips, implemented as intended (DESIGN.md section 3):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -66,7 +66,7 @@ def errors(c_norm: np.ndarray, th: Thresholds) -> tuple[np.ndarray, float, float
 
 def motor_step(theta: np.ndarray, e_s: np.ndarray, K_theta: np.ndarray, step_max: float = math.inf) -> np.ndarray:
     """Eq. (1): θ_t = θ_{t−1} + K_p^θ e_s, each motor's step limited to ±``step_max``."""
-    return theta + np.clip(K_theta @ e_s, -step_max, step_max)
+    return theta + np.minimum(np.maximum(K_theta @ e_s, -step_max), step_max)  # np.clip's result, without its overhead
 
 
 def pose_step(z: float, gamma: float, z_s: float, gamma_s: float, K_s: np.ndarray) -> tuple[float, float]:
@@ -83,14 +83,15 @@ def step(state: State, c_norm: np.ndarray, th: Thresholds, gains: Gains) -> Stat
     """One tick of Algorithm 1. Returns the new state; the runner sends θ, z, γ to the rig and
     translates along the limb while the phase is Cleaning."""
     e_s, z_s, gamma_s = errors(c_norm, th)
-    e_norm = float(np.linalg.norm(e_s))
+    e_norm = math.sqrt(float(e_s.dot(e_s)))  # what np.linalg.norm computes for a vector, without its overhead
     if state.phase == APPROACH:
         if c_norm[6] < th.s2:
-            return replace(state, z=state.z - gains.step_m, e_norm=e_norm)  # z_t ← z_{t−1} − Δ_s
-        return replace(state, phase=CLOSURE, e_norm=e_norm)
+            return State(APPROACH, state.theta, state.z - gains.step_m, state.gamma, e_norm)  # z_t ← z_{t−1} − Δ_s
+        return State(CLOSURE, state.theta, state.z, state.gamma, e_norm)
     if state.phase == CLOSURE:
         if e_norm < gains.eta_s:  # "until ‖e_s‖ < η_s" (the paper prints "while")
-            return replace(state, phase=CLEANING, e_norm=e_norm)
-        return replace(state, theta=motor_step(state.theta, e_s, gains.K_theta, gains.theta_step_max), e_norm=e_norm)
+            return State(CLEANING, state.theta, state.z, state.gamma, e_norm)
+        return State(CLOSURE, motor_step(state.theta, e_s, gains.K_theta, gains.theta_step_max), state.z, state.gamma,
+                     e_norm)
     z, gamma = pose_step(state.z, state.gamma, z_s, gamma_s, gains.K_s)
     return State(CLEANING, motor_step(state.theta, e_s, gains.K_theta, gains.theta_step_max), z, gamma, e_norm)

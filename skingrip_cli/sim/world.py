@@ -31,6 +31,12 @@ class SimSettings:
     (+4 counts/s) or ``unresponsive`` (open-air counts whatever touches it)."""
 
 
+def _toward(a: float, b: float, lim: float) -> float:
+    """From ``a`` toward ``b`` by at most ``lim``."""
+    d = b - a
+    return b if abs(d) <= lim else a + math.copysign(lim, d)
+
+
 FAULT_NOISE_COUNTS = 30.0
 FAULT_DRIFT_COUNTS_S = 4.0
 
@@ -134,22 +140,16 @@ class World:
     def _move(self, dt: float) -> None:
         s = self.settings
         p, q = self.pose, self.target
-
-        def toward(a, b, rate):
-            d = b - a
-            lim = rate * dt
-            return b if abs(d) <= lim else a + math.copysign(lim, d)
-
         # the base moves toward the commanded y at |y_velocity| and stops there; 0 holds it
-        y = toward(p.y, q.y, abs(self.y_velocity)) if self.y_velocity else p.y
+        y = _toward(p.y, q.y, abs(self.y_velocity) * dt) if self.y_velocity else p.y
         y = min(max(y, 0.0), self.limb.length)
         self.pose = Pose(
             y=y,
-            z=toward(p.z, q.z, s.lift_speed_m_s),
-            x=toward(p.x, q.x, s.xy_speed_m_s),
-            alpha=toward(p.alpha, q.alpha, 1.0),
-            gamma=toward(p.gamma, q.gamma, 1.0),
-            beta=toward(p.beta, q.beta, s.beta_speed_rad_s),
+            z=_toward(p.z, q.z, s.lift_speed_m_s * dt),
+            x=_toward(p.x, q.x, s.xy_speed_m_s * dt),
+            alpha=_toward(p.alpha, q.alpha, 1.0 * dt),
+            gamma=_toward(p.gamma, q.gamma, 1.0 * dt),
+            beta=_toward(p.beta, q.beta, s.beta_speed_rad_s * dt),
         )
 
     def place(self, pose: Pose, theta=None) -> None:

@@ -426,7 +426,8 @@ def sample_row(tick: int, t_s: float, trajectory: int | None, phase: str, raw, n
                  "beta_rad": pose.beta}
     if raw is not None:
         row.update(zip(A.RAW_COLUMNS, raw, strict=False))
-    row.update(zip(A.NORM_COLUMNS, (float(v) if math.isfinite(v) else None for v in norm), strict=False))
+    values = norm.tolist() if isinstance(norm, np.ndarray) else [float(v) for v in norm]  # plain floats, as float(v) gives
+    row.update(zip(A.NORM_COLUMNS, [v if math.isfinite(v) else None for v in values], strict=False))
     if theta is not None:
         row["theta_left"], row["theta_right"] = float(theta[0]), float(theta[1])
     if goals:
