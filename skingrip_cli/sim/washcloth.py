@@ -42,6 +42,7 @@ def foam_strength(compression: np.ndarray, cloth) -> np.ndarray:
 
 
 DRAPE_SAMPLES = np.arange(1, 13) / 12  # points along the dragged cloth, as shares of its length
+_DRAPE_FALL = 1.0 - DRAPE_SAMPLES  # the dragged cloth's strength falls linearly along it
 
 
 def drape(angles: np.ndarray, strength: np.ndarray, radius: float, cloth):
@@ -50,7 +51,7 @@ def drape(angles: np.ndarray, strength: np.ndarray, radius: float, cloth):
     if len(angles) == 0 or cloth.drape_m <= 0.0 or cloth.drape_strength <= 0.0:
         return angles, strength
     arc = DRAPE_SAMPLES * (cloth.drape_m / radius)
-    fall = (cloth.drape_strength * float(strength.max())) * (1.0 - DRAPE_SAMPLES)
+    fall = (cloth.drape_strength * float(strength.max())) * _DRAPE_FALL
     ang = np.concatenate((angles, angles[angles.argmin()] - arc, angles[angles.argmax()] + arc))
     return ang, np.concatenate((strength, fall, fall))
 

@@ -129,8 +129,9 @@ class World:
             self._move(dt)
         if self.profile.motors is not None:
             vmax = self.profile.motors.profile_velocity * 0.229 * TWO_PI / 60.0  # rad/s
-            step = np.minimum(np.maximum(self.goal_theta - self.theta, -vmax * dt), vmax * dt)  # clip to ±vmax dt
-            self.theta = self.theta + step
+            lim = vmax * dt  # each finger's step clipped to ±vmax dt (plain floats: min/max as numpy's on two values)
+            self.theta = np.array([th + min(max(goal - th, -lim), lim)
+                                   for th, goal in zip(self.theta.tolist(), self.goal_theta.tolist())])
         if self.cleaning_on:
             wiped = self.geometry.wipe(self.pose, self.theta, self.limb, self.t)
             self.cloth_load += washcloth.wipe(self.cream, self.profile.washcloth, self.pose, wiped,

@@ -255,10 +255,12 @@ def ensure_triggers(conn: sqlite3.Connection) -> list[str]:
 def table_rows(conn: sqlite3.Connection, table: str, where: str = "", params=()):
     """(key, row dict) of a table's rows; ``where`` narrows them."""
     cols = key_columns(conn, table)
-    cur = conn.execute(f'SELECT {key_sql(cols)} AS "__key", * FROM "{table}" {where}', params)
-    names = [d[0] for d in cur.description]
+    cur = conn.cursor()
+    cur.row_factory = None  # plain tuples: no sqlite3.Row per row
+    cur.execute(f'SELECT {key_sql(cols)} AS "__key", * FROM "{table}" {where}', params)
+    names = [d[0] for d in cur.description][1:]
     for r in cur:
-        yield r[0], dict(zip(names[1:], tuple(r)[1:]))
+        yield r[0], dict(zip(names, r[1:]))
 
 
 # ---------------------------------------------------------------- appending to the chain
