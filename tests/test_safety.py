@@ -5,6 +5,7 @@ the operator's q / Esc key in the live view (a real terminal, through pexpect)."
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 
@@ -75,6 +76,27 @@ def test_a_reading_far_above_c_max_stops_on_its_second_sample():
     sup.c_min = sup.c_max = None
     sup.contact(None, pegged)
     assert "electrode 1 saturated" in sup.contact(None, pegged)
+
+
+def test_saturation_reads_invalid_and_degenerate_calibrations_as_numpy_does():
+    """The rule runs on plain floats; its edge cases are numpy's: a NaN reading is no saturation, an
+    electrode whose C_min equals its C_max saturates at any reading above it (n / 0 = inf), and an
+    infinite reading saturates."""
+    sup, n = _sup()
+    flat = list(sup.c_min)  # readings at C_min: normalized 0
+    nan = list(flat)
+    nan[1] = math.nan
+    assert sup.contact(None, nan) is None and sup.contact(None, nan) is None
+    sup.c_max = tuple(sup.c_min[:3]) + tuple(sup.c_max[3:])  # electrodes 1-3: C_max = C_min
+    above = list(flat)
+    above[2] += 1.0
+    sup.contact(None, above)
+    assert "electrode 3 saturated" in sup.contact(None, above)
+    sup, _ = _sup()
+    inf = list(flat)
+    inf[4] = math.inf
+    sup.contact(None, inf)
+    assert "electrode 5 saturated" in sup.contact(None, inf)
 
 
 def test_tight_contact_for_too_long():
