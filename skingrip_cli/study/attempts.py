@@ -18,7 +18,7 @@ SAMPLE_COLUMNS = (
     + ["theta_left", "theta_right", "motor_goal_left", "motor_goal_right", "motor_present_left", "motor_present_right",
        "motor_current_left_ma", "motor_current_right_ma", "y_m", "z_m", "x_m", "alpha_rad", "gamma_rad", "beta_rad"]
 )
-_UNSET = dict.fromkeys(SAMPLE_COLUMNS)
+_KNOWN = frozenset(SAMPLE_COLUMNS)
 _INSERT = (f"INSERT INTO samples (attempt_id, {', '.join(SAMPLE_COLUMNS)}) "
            f"VALUES ({', '.join('?' * (len(SAMPLE_COLUMNS) + 1))})")  # positional: binds faster than by name
 
@@ -75,8 +75,8 @@ def start_attempt(study: Study, pid: str, slot: int, calibration_id: int | None,
 def record_sample(study: Study, attempt_id: int, row: dict) -> None:
     """One tick, committed at once (autocommit). ``row`` maps column names (SAMPLE_COLUMNS) to
     values; a column it leaves out is stored NULL (the electrodes a tool does not have)."""
-    unknown = row.keys() - _UNSET.keys()
-    if unknown:
+    if not row.keys() <= _KNOWN:  # the common case builds no set
+        unknown = row.keys() - _KNOWN
         raise ValueError(f"samples have no column {', '.join(sorted(unknown))}")
     get = row.get
     study.conn.execute(_INSERT, (attempt_id, *[get(c) for c in SAMPLE_COLUMNS]))
