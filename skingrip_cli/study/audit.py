@@ -151,13 +151,18 @@ def require_operator() -> str:
 
 
 def canonical(obj) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=_bytes)
+    return _CANONICAL.encode(obj)
 
 
 def _bytes(v):
     if isinstance(v, (bytes, bytearray, memoryview)):
         return {"$bytes": bytes(v).hex()}
     raise TypeError(f"cannot hash a {type(v).__name__}")
+
+
+# what json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=_bytes) uses,
+# made once: the end of a trial hashes every sample row
+_CANONICAL = json.JSONEncoder(sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=_bytes)
 
 
 def row_hash(table: str, key: str, row: dict) -> str:
@@ -250,10 +255,12 @@ def ensure_triggers(conn: sqlite3.Connection) -> list[str]:
 def table_rows(conn: sqlite3.Connection, table: str, where: str = "", params=()):
     """(key, row dict) of a table's rows; ``where`` narrows them."""
     cols = key_columns(conn, table)
-    cur = conn.execute(f'SELECT {key_sql(cols)} AS "__key", * FROM "{table}" {where}', params)
-    names = [d[0] for d in cur.description]
+    cur = conn.cursor()
+    cur.row_factory = None  # plain tuples: no sqlite3.Row per row
+    cur.execute(f'SELECT {key_sql(cols)} AS "__key", * FROM "{table}" {where}', params)
+    names = [d[0] for d in cur.description][1:]
     for r in cur:
-        yield r[0], dict(zip(names[1:], tuple(r)[1:]))
+        yield r[0], dict(zip(names, r[1:]))
 
 
 # ---------------------------------------------------------------- appending to the chain
