@@ -5,8 +5,7 @@ rehearsed end to end (``skingrip emulate --robot stretch-re1 --study DIR --parti
 * the Stretch's own boards (:class:`~skingrip_cli.emulators.stretch.robot.StretchBoardsEmulator`),
   for the unmodified stretch_body;
 * each tool's capacitance board (:class:`~skingrip_cli.emulators.capboard.CapBoardEmulator`,
-  paced at its profile's rate, in a process of its own: :class:`~skingrip_cli.emulators.host.DeviceHost`;
-  the physics sends it what its electrodes read each step) and, for the SkinGrip, its tendon motors
+  paced at its profile's rate) and, for the SkinGrip, its tendon motors
   (:class:`~skingrip_cli.emulators.dynamixel.DynamixelBusEmulator`);
 * the three cameras (top, side, bottom) as MJPEG streams on 127.0.0.1
   (:class:`~skingrip_cli.imaging.mjpeg.MjpegServer`), showing the placed limb and the cream on it
@@ -103,19 +102,14 @@ class Bench:
                 self.worlds[key] = w
             return self.worlds[key]
 
-    def _counts(self, effector: str) -> list[float]:
-        """What ``effector``'s electrodes read now (call with the lock held)."""
-        w = self.world(effector)
-        if effector != self.mounted:  # a tool lying on the table: open air
-            w.place(Pose(y=0.0, z=w.clearance_z() + 0.5))
-        return w.read_counts().tolist()
-
-    def _send_counts(self) -> None:
-        """Each board prints, at its next line, what its electrodes read now."""
-        with self.lock:
-            counts = {e: self._counts(e) for e in self.capboards}
-        for e, host in self.capboards.items():
-            host.set_counts(counts[e])
+    def _counts(self, effector: str):
+        def read():
+            with self.lock:
+                w = self.world(effector)
+                if effector != self.mounted:  # a tool lying on the table: open air
+                    w.place(Pose(y=0.0, z=w.clearance_z() + 0.5))
+                return w.read_counts()
+        return read
 
     def true_pose(self) -> Pose:
         from skingrip_cli.rig.stretch import Joints, joints_to_pose
@@ -158,7 +152,6 @@ class Bench:
         while not self._stop.wait(PHYSICS_DT_S):
             now = time.monotonic()
             self._step(min(now - last, 0.1))
-            self._send_counts()
             last = now
 
     # ------------------------------------------------------------ the operator's hands
@@ -218,14 +211,11 @@ class Bench:
     def start(self) -> "Bench":
         from skingrip_cli.emulators.capboard import CapBoardEmulator
         from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
-        from skingrip_cli.emulators.host import DeviceHost
 
         try:
             self.boards.start()
             for e, prof in self.profiles.items():
-                # each board in a process of its own, on its own timer, as the real one (in this
-                # process the physics, the robot's boards and the cameras would make its lines late)
-                self.capboards[e] = DeviceHost({**CapBoardEmulator.profile_kwargs(prof), "paced": True})
+                self.capboards[e] = CapBoardEmulator.from_profile(prof, self._counts(e)).start()
                 if prof.motors is not None:
                     self.buses[e] = DynamixelBusEmulator.from_profile(prof.motors, follow_goal=False).start()
             from skingrip_cli.imaging.mjpeg import MjpegServer
@@ -234,7 +224,6 @@ class Bench:
 
             self.cameras = MjpegServer({v: SimCamera(self.scene, v, self.study.seed) for v in VIEWS})
             self.cameras.start()
-            self._send_counts()
             self._thread = threading.Thread(target=self._run, name="bench-physics", daemon=True)
             self._thread.start()
         except BaseException:
@@ -246,9 +235,7 @@ class Bench:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        for host in self.capboards.values():
-            host.close()
-        for emu in self.buses.values():
+        for emu in (*self.capboards.values(), *self.buses.values()):
             emu.stop()
         if self.cameras is not None:
             self.cameras.stop()
@@ -257,7 +244,7 @@ class Bench:
     def document(self) -> dict:
         """Ports and environment, for ``skingrip emulate --json``."""
         return {
-            "effectors": {e: {"capacitance": {"port": self.capboards[e].paths["board"]},
+            "effectors": {e: {"capacitance": {"port": self.capboards[e].path},
                               "motors": {"port": self.buses[e].path} if e in self.buses else None}
                           for e in self.effectors},
             "robot": {"model": "stretch-re1", "tool": "tool_stretch_dex_wrist" if self.boards.dex_wrist else "tool_stretch_gripper",

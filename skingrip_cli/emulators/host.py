@@ -12,12 +12,11 @@ child process (1,500 round trips each, same machine). Those waits made the emula
 :class:`DeviceHost` starts one child (``python -m skingrip_cli.emulators.host``: a fresh
 interpreter, so a threaded process is never forked and no caller's ``__main__`` is imported
 again) that opens the capacitance board emulator
-(:class:`~skingrip_cli.emulators.capboard.CapBoardEmulator`: unpaced, it prints a line when
-told, with the counts it is sent; paced, on its own timer, with the counts last sent) and, for
-a tool with tendon motors, the Dynamixel bus emulator
+(:class:`~skingrip_cli.emulators.capboard.CapBoardEmulator`, unpaced: it prints a line when
+told, with the counts it is sent) and, for a tool with tendon motors, the Dynamixel bus emulator
 (:class:`~skingrip_cli.emulators.dynamixel.DynamixelBusEmulator`) on their pseudo-terminals,
 then answers calls over a socket pair (multiprocessing's ``Connection``, whose end the child
-inherits): :meth:`DeviceHost.emit` (this tick's line), :meth:`DeviceHost.set_counts` (a paced board's next),
+inherits): :meth:`DeviceHost.emit` (this tick's line),
 :meth:`DeviceHost.call` / :meth:`DeviceHost.batch` (an emulator's methods, several in one round
 trip) and :meth:`DeviceHost.device` (a :class:`RemoteDevice`: the emulator's methods and
 attributes seen from here, for the drills). The real drivers open the ports
@@ -73,7 +72,7 @@ def _open(board: dict, bus: dict | None) -> tuple[dict, list]:
     """The child's devices: the board (its counts are the last ones sent) and, with ``bus``, the
     Dynamixel bus; ``pushed`` holds the counts. Both take the emulators' own keyword arguments."""
     pushed: list = [[0.0] * board["n_electrodes"]]
-    devices: dict = {"board": CapBoardEmulator(lambda: pushed[0], **{"paced": False, **board}).start()}
+    devices: dict = {"board": CapBoardEmulator(lambda: pushed[0], paced=False, **board).start()}
     if bus is not None:
         devices["bus"] = DynamixelBusEmulator(**bus).start()
     return devices, pushed
@@ -84,9 +83,6 @@ def _answer(devices: dict, pushed: list, msg: tuple) -> Any:
     if kind == "emit":
         pushed[0] = msg[1]
         return devices["board"].emit()
-    if kind == "counts":  # what a paced board prints at its next line
-        pushed[0] = msg[1]
-        return None
     if kind == "call":
         _, name, method, args, kwargs = msg
         return getattr(devices[name], method)(*args, **kwargs)
@@ -191,10 +187,6 @@ class DeviceHost:
     def emit(self, counts: list[float]) -> bool:
         """The board prints this tick's line with ``counts``; False if it is stale or unplugged."""
         return self._ask(("emit", counts), "board line")
-
-    def set_counts(self, counts: list[float]) -> None:
-        """What a paced board (``paced=True`` in its arguments) prints at its next line."""
-        self._ask(("counts", counts), "board counts")
 
     def call(self, device: str, method: str, *args, **kwargs):
         """``device.method(*args, **kwargs)`` in the child; its result, or its exception raised here."""
