@@ -209,9 +209,15 @@ class Bench:
     # ------------------------------------------------------------ lifecycle
 
     def start(self) -> "Bench":
+        """Open every device and start the physics. The process keeps time from here on
+        (:func:`~skingrip_cli.realtime.keep_time_in_this_process`): each device's thread stands
+        for a board with a clock of its own, and must not wait 5 ms for the GIL while the physics
+        or a camera's encoder computes."""
         from skingrip_cli.emulators.capboard import CapBoardEmulator
         from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
+        from skingrip_cli.realtime import keep_time_in_this_process
 
+        keep_time_in_this_process()
         try:
             self.boards.start()
             for e, prof in self.profiles.items():

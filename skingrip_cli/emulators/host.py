@@ -44,6 +44,7 @@ from typing import Any
 from skingrip_cli.emulators.capboard import CapBoardEmulator
 from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
 from skingrip_cli.errors import FaultError
+from skingrip_cli.realtime import keep_time_in_this_process
 
 START_TIMEOUT_S = 20.0  # the child starting and opening its ptys
 CALL_TIMEOUT_S = 10.0   # one call answered: far longer than any emulator method takes
@@ -99,6 +100,7 @@ def _serve(conn: Connection) -> None:
     pipe closes or says stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTSTP, signal.SIG_IGN)
+    keep_time_in_this_process()  # the board prints on its clock while the bus answers
     devices: dict = {}
     try:
         board, bus = conn.recv()

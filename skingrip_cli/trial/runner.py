@@ -15,11 +15,13 @@ import math
 import signal
 import threading
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from skingrip_cli import realtime
 from skingrip_cli.control.trajectory import plan
 from skingrip_cli.errors import FaultError, OperatorAbort, ProcessStopped, SafetyStop, UsageError
 from skingrip_cli.profiles import load_profile
@@ -156,9 +158,11 @@ def _go_to_start(rig, legs, measurement) -> None:
 # A tick's stages in order, each traced when it ends (``run_trial``'s ``trace``; the benchmarks'
 # per-stage profile): the capacitance read, the supervisor's sensor check, the controller and the
 # command checks, the motor goals on the bus, the robot's command, the motors' state read back,
-# the tick stored, the observer (the live view), then the rig's advance (the emulated rig's
+# the tick stored, the observer (the live view), the garbage collector's young generation in the
+# slack (real-time trials, :func:`skingrip_cli.realtime.tidy`), then the rig's advance (the emulated rig's
 # physics before the pacing sleep; the hardware rig's wait for the next tick, its own pacing).
-TICK_STAGES = ("sample", "sensor_check", "controller", "goals", "robot", "motor_state", "store", "view", "advance")
+TICK_STAGES = ("sample", "sensor_check", "controller", "goals", "robot", "motor_state", "store", "view", "collect",
+               "advance")
 
 
 def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool | None = None, observer=None,
@@ -320,22 +324,35 @@ def _aborted(exc: BaseException) -> _Outcome:
 
 def _run_loop(run: _Run) -> dict:
     """Move to the start, then tick until the loop is done; returns the simulated cleaning
-    percentages (empty without a simulated world). Raises whatever ends the trial early."""
+    percentages (empty without a simulated world). Raises whatever ends the trial early. A
+    real-time loop keeps time with the interpreter (:func:`skingrip_cli.realtime.timekeeping`),
+    set before the motors' watchdog is armed: its one full collection happens before that."""
     rig, measurement = run.rig, run.prep.measurement
     _go_to_start(rig, run.legs, measurement)
-    rig.start_loop()
-    world = rig.world
-    loop = TrialLoop(run.profile, run.cal, run.legs, rig.robot.pose().z, rig.dt)
-    z_min = -(world.limb.max_radius if world else max(measurement.diameters_cm) / 200.0)
-    sup = Supervisor(Limits.from_profile(run.profile, z_min=z_min), run.cal.c_min, run.cal.c_max)
-    prep = run.prep
-    run.event("trial_start", f"slot {prep.slot} {prep.row['effector']} {prep.row['limb']} attempt {run.attempt_no} "
-              f"on {run.study.rig}", 0.0)
-    if run.faults is not None and run.faults.injections:
-        run.event("fault_plan", f"drill: {run.faults}", 0.0)
+    with realtime.timekeeping() if run.realtime else nullcontext():
+        rig.start_loop()
+        world = rig.world
+        loop = TrialLoop(run.profile, run.cal, run.legs, rig.robot.pose().z, rig.dt)
+        z_min = -(world.limb.max_radius if world else max(measurement.diameters_cm) / 200.0)
+        sup = Supervisor(Limits.from_profile(run.profile, z_min=z_min), run.cal.c_min, run.cal.c_max)
+        prep = run.prep
+        run.event("trial_start", f"slot {prep.slot} {prep.row['effector']} {prep.row['limb']} attempt {run.attempt_no} "
+                  f"on {run.study.rig}", 0.0)
+        if run.faults is not None and run.faults.injections:
+            run.event("fault_plan", f"drill: {run.faults}", 0.0)
+        _ticks(run, loop, sup)
+    return world.cleaning_percent() if world is not None else {}
+
+
+def _ticks(run: _Run, loop: TrialLoop, sup: Supervisor) -> None:
+    """Tick until the loop is done, each tick paced to its deadline in real time (or by the rig)."""
+    rig = run.rig
     start = time.perf_counter()
     while not loop.done:
         _tick(run, loop, sup)
+        realtime.tidy(run.ticks)  # the garbage collector's turn, in the tick's slack (real time only)
+        if run.trace is not None:
+            run.trace("collect", None)
         rig.advance(rig.dt)
         if run.trace is not None:
             run.trace("advance", None)
@@ -344,7 +361,6 @@ def _run_loop(run: _Run) -> dict:
             delay = start + run.ticks * rig.dt - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-    return world.cleaning_percent() if world is not None else {}
 
 
 def _tick(run: _Run, loop: TrialLoop, sup: Supervisor) -> None:

@@ -1,0 +1,108 @@
+"""A real-time loop keeps time with the interpreter (skingrip_cli/realtime.py, issue 17): a short
+GIL switch interval, the collector's automatic runs off and its young generation collected
+between ticks; all as it was after the loop, and a fast trial leaves the interpreter alone."""
+
+from __future__ import annotations
+
+import gc
+import sys
+import weakref
+
+import pytest
+
+from skingrip_cli import realtime
+
+
+def test_timekeeping_sets_and_restores_the_interpreter():
+    interval = sys.getswitchinterval()
+    assert gc.isenabled() and interval > realtime.SWITCH_INTERVAL_S  # CPython's 5 ms
+    with realtime.timekeeping():
+        assert not gc.isenabled()
+        assert sys.getswitchinterval() == pytest.approx(realtime.SWITCH_INTERVAL_S)
+        assert gc.get_freeze_count() > 0  # what existed at the start is out of the collector's walks
+        with realtime.timekeeping():  # nested: changes nothing, and leaving it turns nothing back on
+            pass
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    assert sys.getswitchinterval() == pytest.approx(interval)
+    assert gc.get_freeze_count() == 0
+
+
+def test_timekeeping_restores_the_interpreter_when_the_loop_raises():
+    interval = sys.getswitchinterval()
+    with pytest.raises(KeyboardInterrupt):
+        with realtime.timekeeping():
+            raise KeyboardInterrupt
+    assert gc.isenabled() and sys.getswitchinterval() == pytest.approx(interval)
+
+
+class _Node:
+    def __init__(self):
+        self.other = self  # a cycle: only the collector frees it
+
+
+def test_tidy_frees_cyclic_garbage_between_ticks_while_automatic_collection_is_off():
+    with realtime.timekeeping():
+        node = _Node()
+        gone = weakref.ref(node)
+        del node
+        for _ in range(2000):  # allocations that would have set off an automatic collection
+            _Node()
+        assert gone() is not None  # nothing collects it by itself during the loop
+        realtime.tidy(1)
+        assert gone() is None
+
+
+def test_tidy_outside_a_loop_leaves_collection_to_the_interpreter(monkeypatch):
+    calls = []
+    monkeypatch.setattr(gc, "collect", lambda *a: calls.append(a))
+    realtime.tidy(64)
+    assert calls == []
+
+
+def test_an_emulator_process_keeps_time_for_good():
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-c", "import sys; from skingrip_cli.realtime import keep_time_in_this_process as k; "
+                          "k(); print(sys.getswitchinterval())"], capture_output=True, text=True, check=True).stdout
+    assert float(out) == pytest.approx(realtime.SWITCH_INTERVAL_S)
+
+
+def _trial_state(tmp_path, realtime_run: bool) -> list[tuple[bool, float]]:
+    from safety_support import FIRST, make_study, slot_of
+    from skingrip_cli.errors import OperatorAbort
+    from skingrip_cli.study.study import open_study
+    from skingrip_cli.trial.runner import run_trial
+
+    root = make_study(tmp_path / "s")
+    slot = slot_of(root, "skingrip")
+    study = open_study(root)
+    seen: list[tuple[bool, float]] = []
+
+    def trace(event, data):
+        if event == "tick":
+            seen.append((gc.isenabled(), sys.getswitchinterval()))
+
+    def observer(snap):
+        if snap.tick >= 5:
+            raise OperatorAbort("enough")
+
+    try:
+        r = run_trial(study, FIRST["skingrip"], slot, realtime=realtime_run, observer=observer, trace=trace)
+    finally:
+        study.close()
+    assert r.status == "aborted" and r.ticks == 5
+    return seen
+
+
+def test_a_real_time_trial_ticks_with_the_interpreter_keeping_time_and_gives_it_back(tmp_path):
+    interval = sys.getswitchinterval()
+    seen = _trial_state(tmp_path, True)
+    assert seen and all(not enabled and s == pytest.approx(realtime.SWITCH_INTERVAL_S) for enabled, s in seen), seen
+    assert gc.isenabled() and sys.getswitchinterval() == pytest.approx(interval) and gc.get_freeze_count() == 0
+
+
+def test_a_fast_trial_leaves_the_interpreter_as_it_is(tmp_path):
+    interval = sys.getswitchinterval()
+    seen = _trial_state(tmp_path, False)
+    assert seen and all(enabled and s == pytest.approx(interval) for enabled, s in seen), seen
