@@ -24,12 +24,18 @@ disk (each tick is still committed as it happens).
 from __future__ import annotations
 
 import gc
+import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 SWITCH_INTERVAL_S = 0.0005
 """The GIL's switch interval while a loop keeps time: 0.5 ms (a twentieth of a 100 Hz period)."""
+
+PRIORITY = 10
+"""The real-time (``SCHED_FIFO``) priority a loop's thread asks for, where the system lets it
+(root, ``CAP_SYS_NICE`` or an ``rtprio`` limit in ``/etc/security/limits.conf``): low among
+real-time threads (the kernel's own are 50 and up), above every ordinary one."""
 
 MIDDLE_EVERY = 64
 """Ticks between collections of the middle generation during a loop (the young one: every tick)."""
@@ -49,11 +55,42 @@ def timekeeping(switch_interval_s: float = SWITCH_INTERVAL_S) -> Iterator[None]:
     gc.disable()
     sys.setswitchinterval(min(interval, switch_interval_s))
     try:
-        yield
+        with priority():
+            yield
     finally:
         sys.setswitchinterval(interval)
         gc.unfreeze()
         gc.enable()
+
+
+@contextmanager
+def priority(level: int = PRIORITY) -> Iterator[bool]:
+    """This thread at real-time priority ``level`` while inside (yields whether the system let
+    it; where not, the thread keeps its ordinary priority and the loop runs as before). A
+    waking thread at real-time priority takes a core from ordinary work at once, instead of
+    queueing behind it for a few milliseconds."""
+    old = _raise(level)
+    try:
+        yield old is not None
+    finally:
+        if old is not None:
+            os.sched_setscheduler(0, *old)
+
+
+def _raise(level: int):
+    """This thread to ``SCHED_FIFO`` at ``level``; its old (policy, param), or None if refused
+    or unsupported (or already at real-time priority)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return None
+    try:
+        policy = os.sched_getscheduler(0)
+        if policy in (os.SCHED_FIFO, os.SCHED_RR):
+            return None
+        old = (policy, os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(level))
+    except OSError:  # EPERM: no real-time priority for this user
+        return None
+    return old
 
 
 def keep_time_in_this_process(switch_interval_s: float = SWITCH_INTERVAL_S) -> None:

@@ -106,3 +106,56 @@ def test_a_fast_trial_leaves_the_interpreter_as_it_is(tmp_path):
     interval = sys.getswitchinterval()
     seen = _trial_state(tmp_path, False)
     assert seen and all(enabled and s == pytest.approx(interval) for enabled, s in seen), seen
+
+
+def _permitted() -> bool:
+    """Whether this system lets a thread of this user take real-time priority (root, CAP_SYS_NICE)."""
+    import threading
+
+    got: list[bool] = []
+    t = threading.Thread(target=lambda: got.append(realtime._raise(1) is not None))  # a throw-away thread
+    t.start()
+    t.join()
+    return got[0]
+
+
+def test_priority_raises_the_thread_where_the_system_lets_it_and_gives_it_back():
+    import os
+
+    policy, permitted = os.sched_getscheduler(0), _permitted()
+    with realtime.priority() as raised:
+        assert raised == permitted
+        assert os.sched_getscheduler(0) == (os.SCHED_FIFO if raised else policy)
+        if raised:
+            assert os.sched_getparam(0).sched_priority == realtime.PRIORITY
+    assert os.sched_getscheduler(0) == policy
+
+
+def test_priority_refused_leaves_the_thread_as_it_was(monkeypatch):
+    import os
+
+    def refuse(*a):
+        raise PermissionError(1, "Operation not permitted")
+
+    policy = os.sched_getscheduler(0)
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    with realtime.priority() as raised:
+        assert raised is False
+        assert os.sched_getscheduler(0) == policy
+
+
+def test_the_boards_timer_and_the_hosts_reader_run_at_real_time_priority_where_permitted():
+    import os
+    import threading
+
+    from skingrip_cli.emulators.capboard import CapBoardEmulator
+    from skingrip_cli.rig.capboard import CapBoardReader
+
+    want = os.SCHED_FIFO if _permitted() else os.sched_getscheduler(0)
+    with CapBoardEmulator(lambda: [100.0] * 8, n_electrodes=8, rate_hz=50) as emu:
+        with CapBoardReader(emu.path, 8, first_line_timeout_s=5) as reader:
+            assert reader.wait_new(2.0)
+            threads = {t.name: t.native_id for t in threading.enumerate()}
+            assert os.sched_getscheduler(threads[f"capboard {emu.path}"]) == want  # the host's reader
+            assert os.sched_getscheduler(threads[f"capboard-emulator {emu.path}"]) == want  # the board's timer
+    assert os.sched_getscheduler(0) != os.SCHED_FIFO  # the test's own thread was never raised

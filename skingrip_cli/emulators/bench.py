@@ -79,6 +79,7 @@ class Bench:
         self._thread: threading.Thread | None = None
         self._last_y: float | None = None
         self._direction = 0
+        self._sensed: tuple[str, tuple[float, ...]] | None = None  # (mounted tool, its counts at the last physics step)
         from skingrip_cli.imaging.capture import scene_params
 
         self.cameras: MjpegServer | None = None
@@ -103,7 +104,14 @@ class Bench:
             return self.worlds[key]
 
     def _counts(self, effector: str):
+        """What ``effector``'s board reads when its timer fires. The mounted tool's electrodes
+        were read by the physics at its last step (:attr:`_sensed`): the board takes them
+        without waiting for the step in progress, as a real board samples on its own clock
+        while the arm moves. A tool lying on the table (or before the first step) reads here."""
         def read():
+            sensed = self._sensed
+            if sensed is not None and sensed[0] == effector:
+                return list(sensed[1])
             with self.lock:
                 w = self.world(effector)
                 if effector != self.mounted:  # a tool lying on the table: open air
@@ -140,6 +148,8 @@ class Bench:
                 st = w.motor_state()
                 bus.set_present(ids.left, position=st.present_left, current_ma=st.current_left_ma)
                 bus.set_present(ids.right, position=st.present_right, current_ma=st.current_right_ma)
+            if self.mounted in self.capboards:  # the electrodes where the tool is now, for its board's next line
+                self._sensed = (self.mounted, tuple(w.read_counts()))
 
     def _motor_ids(self, effector: str) -> MotorIds:
         """The tendon motors' ids of a tool that has a bus (one is made only for a profile with motors)."""
@@ -161,12 +171,14 @@ class Bench:
             raise UsageError(f"the bench serves {', '.join(self.effectors)}, not {effector!r}")
         with self.lock:
             self.mounted = effector
+            self._sensed = None
 
     def place(self, limb: str) -> None:
         if limb not in self.measured:
             raise UsageError(f"{self.pid} has no {limb} measurements")
         with self.lock:
             self.limb = limb
+            self._sensed = None
 
     def fresh_cream(self) -> None:
         with self.lock:

@@ -196,6 +196,12 @@ class CapBoardEmulator(PtyDevice):
             return True
 
     def serve(self) -> None:
+        from skingrip_cli.realtime import priority
+
+        with priority():  # a board's timer is its own microcontroller's: it fires on time
+            self._serve_lines()
+
+    def _serve_lines(self) -> None:
         period = 1.0 / self.rate_hz
         next_t = time.monotonic()
         while self.serving:
