@@ -17,7 +17,10 @@ Two parts of CPython, left as they are, make a paced loop late by milliseconds:
   nothing, and the middle generation every :data:`MIDDLE_EVERY` ticks. The full collection waits
   until the loop has ended (automatic collection is back on then).
 
-Neither changes what a tick does or what is stored, nor when a killed process's samples are on
+An emulated board's timer also runs at real-time priority where the system lets it
+(:func:`priority`): it stands for a microcontroller with a clock of its own.
+
+None of this changes what a tick does or what is stored, nor when a killed process's samples are on
 disk (each tick is still committed as it happens).
 """
 
@@ -33,9 +36,12 @@ SWITCH_INTERVAL_S = 0.0005
 """The GIL's switch interval while a loop keeps time: 0.5 ms (a twentieth of a 100 Hz period)."""
 
 PRIORITY = 10
-"""The real-time (``SCHED_FIFO``) priority a loop's thread asks for, where the system lets it
-(root, ``CAP_SYS_NICE`` or an ``rtprio`` limit in ``/etc/security/limits.conf``): low among
-real-time threads (the kernel's own are 50 and up), above every ordinary one."""
+"""The real-time (``SCHED_FIFO``) priority an emulated board's timer asks for, where the system
+lets it (root, ``CAP_SYS_NICE`` or an ``rtprio`` limit): low among real-time threads (the
+kernel's own are 50 and up), above every ordinary one. The trial's own threads do not ask: the
+Dynamixel SDK waits for a status packet by polling the port, and at real-time priority that
+poll kept a core from the threads that deliver the packet (measured on the emulated rig, 2
+cores: the motors' read back p99 72 ms at 10 Hz against 4.5 ms at ordinary priority)."""
 
 MIDDLE_EVERY = 64
 """Ticks between collections of the middle generation during a loop (the young one: every tick)."""
@@ -55,8 +61,7 @@ def timekeeping(switch_interval_s: float = SWITCH_INTERVAL_S) -> Iterator[None]:
     gc.disable()
     sys.setswitchinterval(min(interval, switch_interval_s))
     try:
-        with priority():
-            yield
+        yield
     finally:
         sys.setswitchinterval(interval)
         gc.unfreeze()
@@ -66,9 +71,10 @@ def timekeeping(switch_interval_s: float = SWITCH_INTERVAL_S) -> Iterator[None]:
 @contextmanager
 def priority(level: int = PRIORITY) -> Iterator[bool]:
     """This thread at real-time priority ``level`` while inside (yields whether the system let
-    it; where not, the thread keeps its ordinary priority and the loop runs as before). A
-    waking thread at real-time priority takes a core from ordinary work at once, instead of
-    queueing behind it for a few milliseconds."""
+    it; where not, the thread keeps its ordinary priority and runs as before). A waking thread
+    at real-time priority takes a core from ordinary work at once, instead of queueing behind
+    it for a few milliseconds: right for a thread that sleeps until its moment, does a little
+    and sleeps again (a board's timer), wrong for one that polls."""
     old = _raise(level)
     try:
         yield old is not None

@@ -144,18 +144,45 @@ def test_priority_refused_leaves_the_thread_as_it_was(monkeypatch):
         assert os.sched_getscheduler(0) == policy
 
 
-def test_the_boards_timer_and_the_hosts_reader_run_at_real_time_priority_where_permitted():
+def test_the_emulated_boards_timer_runs_at_real_time_priority_where_permitted_and_the_hosts_reader_does_not():
     import os
     import threading
 
     from skingrip_cli.emulators.capboard import CapBoardEmulator
     from skingrip_cli.rig.capboard import CapBoardReader
 
-    want = os.SCHED_FIFO if _permitted() else os.sched_getscheduler(0)
+    ordinary = os.sched_getscheduler(0)
+    want = os.SCHED_FIFO if _permitted() else ordinary
     with CapBoardEmulator(lambda: [100.0] * 8, n_electrodes=8, rate_hz=50) as emu:
         with CapBoardReader(emu.path, 8, first_line_timeout_s=5) as reader:
             assert reader.wait_new(2.0)
             threads = {t.name: t.native_id for t in threading.enumerate()}
-            assert os.sched_getscheduler(threads[f"capboard {emu.path}"]) == want  # the host's reader
             assert os.sched_getscheduler(threads[f"capboard-emulator {emu.path}"]) == want  # the board's timer
-    assert os.sched_getscheduler(0) != os.SCHED_FIFO  # the test's own thread was never raised
+            assert os.sched_getscheduler(threads[f"capboard {emu.path}"]) == ordinary  # the host's reader
+    assert os.sched_getscheduler(0) == ordinary  # the test's own thread was never raised
+
+
+def test_a_real_time_trial_loop_runs_at_ordinary_priority(tmp_path):
+    """The Dynamixel SDK polls for its status packet: at real-time priority the poll starved the
+    threads that deliver it (realtime.PRIORITY's note)."""
+    import os
+
+    from safety_support import FIRST, make_study, slot_of
+    from skingrip_cli.errors import OperatorAbort
+    from skingrip_cli.study.study import open_study
+    from skingrip_cli.trial.runner import run_trial
+
+    root = make_study(tmp_path / "s")
+    study = open_study(root)
+    policies = []
+
+    def observer(snap):
+        policies.append(os.sched_getscheduler(0))
+        if snap.tick >= 3:
+            raise OperatorAbort("enough")
+
+    try:
+        run_trial(study, FIRST["skingrip"], slot_of(root, "skingrip"), realtime=True, observer=observer)
+    finally:
+        study.close()
+    assert policies and set(policies) == {os.SCHED_OTHER}

@@ -319,12 +319,6 @@ class CapBoardReader:
     # -------------------------------------------------------------- thread
 
     def _run(self) -> None:
-        from skingrip_cli.realtime import priority
-
-        with priority():  # the line is stamped, and the loop woken, as it arrives
-            self._read_lines()
-
-    def _read_lines(self) -> None:
         buf = bytearray()
         ser = self._ser
         while not self._stop.is_set():
