@@ -21,10 +21,10 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from skingrip_cli import realtime
 from skingrip_cli.control.trajectory import plan
 from skingrip_cli.errors import FaultError, OperatorAbort, ProcessStopped, SafetyStop, UsageError
 from skingrip_cli.profiles import load_profile
+from skingrip_cli.realtime import tidy, timekeeping
 from skingrip_cli.rig.base import MotorState, Pose
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study import attempts as A
@@ -329,7 +329,7 @@ def _run_loop(run: _Run) -> dict:
     set before the motors' watchdog is armed: its one full collection happens before that."""
     rig, measurement = run.rig, run.prep.measurement
     _go_to_start(rig, run.legs, measurement)
-    with realtime.timekeeping() if run.realtime else nullcontext():
+    with timekeeping() if run.realtime else nullcontext():
         rig.start_loop()
         world = rig.world
         loop = TrialLoop(run.profile, run.cal, run.legs, rig.robot.pose().z, rig.dt)
@@ -350,7 +350,7 @@ def _ticks(run: _Run, loop: TrialLoop, sup: Supervisor) -> None:
     start = time.perf_counter()
     while not loop.done:
         _tick(run, loop, sup)
-        realtime.tidy(run.ticks)  # the garbage collector's turn, in the tick's slack (real time only)
+        tidy(run.ticks)  # the garbage collector's turn, in the tick's slack (real time only)
         if run.trace is not None:
             run.trace("collect", None)
         rig.advance(rig.dt)
