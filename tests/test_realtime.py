@@ -113,7 +113,12 @@ def _permitted() -> bool:
     import threading
 
     got: list[bool] = []
-    t = threading.Thread(target=lambda: got.append(realtime._raise(1) is not None))  # a throw-away thread
+
+    def ask() -> None:
+        with realtime.priority() as raised:
+            got.append(raised)
+
+    t = threading.Thread(target=ask)  # a throw-away thread
     t.start()
     t.join()
     return got[0]
