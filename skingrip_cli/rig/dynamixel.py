@@ -26,6 +26,14 @@ driver waits ``drain_s`` and flushes the input; single-register reads go through
 for (``read1ByteTxRx`` would hand back a write acknowledgement's CRC byte as the value); the
 sync read checks its ten bytes; EEPROM settings are read back after writing.
 
+Waiting for a status packet: the SDK's ``rxPacket`` polls the port (``ser.read`` with timeout 0)
+in a loop until the bytes are there, which keeps a core and the interpreter busy for as long as
+the bus takes to answer. Before each status packet of the sync read the driver waits in
+``select`` (:func:`await_status`, interpreter released) until the port is readable or the
+SDK's packet timeout has passed, so the SDK's first poll finds the bytes. A sync write gets no
+reply: :attr:`DynamixelTendonMotors.write_unconfirmed` says whether an answered sync read has
+followed the last one (the bus takes packets in order, so that answer shows it took the write).
+
 Communication failures (no status packet, corrupt status packet) are retried ``retries`` times,
 then raised as :class:`MotorCommError`; a lost port (USB unplugged) raises
 :class:`MotorsDisconnected` at once. A status packet with an error number (e.g. Access error
@@ -54,6 +62,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import select
 import threading
 import time
 from dataclasses import dataclass, field
@@ -188,6 +197,14 @@ def decode_present(data: Iterable[int]) -> tuple[int, int, int]:
     return current, velocity, position
 
 
+def await_status(port) -> None:
+    """Block, with the interpreter released, until ``port`` (an SDK ``PortHandler`` whose
+    instruction has just set its packet timeout) has bytes to read or that timeout has passed."""
+    left_ms = port.packet_timeout - (port.getCurrentTime() - port.packet_start_time)
+    if left_ms > 0:
+        select.select([port.ser.fileno()], [], [], left_ms / 1000.0)
+
+
 def read_checked(ph, port, motor_id: int, address: int, size: int):
     """READ instruction through ``PacketHandler.txRxPacket``, checking the answer's length.
 
@@ -306,6 +323,8 @@ class DynamixelTendonMotors:
         """After :meth:`close`: whether both motors reached the open position before torque off."""
         self._watchdog_units: int | None = None
         self._last_tx = time.monotonic()
+        self.write_unconfirmed = False
+        """True after a sync write of goals that no answered sync read has followed yet."""
         self.watchdog_tripped_on_connect: tuple[int, ...] = ()
         """Motors whose Bus Watchdog was found tripped (an earlier process died) and was cleared by :meth:`configure`."""
         import termios
@@ -645,6 +664,7 @@ class DynamixelTendonMotors:
                 except self._serial_errors as exc:
                     raise self._lost(exc, "sync write") from None
                 if result == sdk.COMM_SUCCESS:
+                    self.write_unconfirmed = True
                     return
                 if attempt <= self.retries:
                     self.counters.retries += 1
@@ -664,6 +684,7 @@ class DynamixelTendonMotors:
                 return result, None
             readings = {}
             for mid in self.ids:
+                await_status(port)
                 data, result, error = self._ph.readRx(port, mid, LEN_PRESENT)
                 if result != sdk.COMM_SUCCESS:
                     return result, None
@@ -671,6 +692,7 @@ class DynamixelTendonMotors:
                     return sdk.COMM_RX_CORRUPT, None
                 current, velocity, position = decode_present(data)
                 readings[mid] = MotorReading(mid, position, velocity, current, error)
+            self.write_unconfirmed = False
         except self._serial_errors as exc:
             raise self._lost(exc, "sync read") from None
         finally:

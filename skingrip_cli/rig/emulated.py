@@ -33,13 +33,14 @@ from contextlib import ExitStack
 from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import FaultError, UsageError
-from skingrip_cli.rig.base import Pose, TendonMotors
+from skingrip_cli.rig.base import Pose
 from skingrip_cli.rig.rig import Rig, closing
 
 if TYPE_CHECKING:
     from skingrip_cli.emulators.host import DeviceHost, DeviceReport
     from skingrip_cli.emulators.stretch_standin import StretchStandIn
     from skingrip_cli.profiles import Profile
+    from skingrip_cli.rig.dynamixel import DynamixelTendonMotors
     from skingrip_cli.rig.stretch import LimbFrame, StretchRobot, Wrist
     from skingrip_cli.sim.world import World
 
@@ -92,10 +93,11 @@ class EmulatedRig(Rig):
 
     name = "emulated"
     capacitance: EmulatedCapacitance
+    motors: DynamixelTendonMotors | None
     robot: StretchRobot
     world: World
 
-    def __init__(self, profile: Profile, capacitance: EmulatedCapacitance, motors: TendonMotors | None,
+    def __init__(self, profile: Profile, capacitance: EmulatedCapacitance, motors: DynamixelTendonMotors | None,
                  robot: StretchRobot, *, world: World, host: DeviceHost, standin: StretchStandIn, wrist: Wrist,
                  clock: _WorldClock, resources: ExitStack):
         super().__init__(profile, capacitance, motors, robot, world=world, resources=resources)
@@ -120,12 +122,14 @@ class EmulatedRig(Rig):
         world steps, and the present positions and currents come back to the bus."""
         world, bus, ids = self.world, self.bus, self._ids
         if bus is not None and ids is not None and self.motors is not None:
-            # a sync write gets no reply: one round trip makes sure the bus has taken every
-            # packet sent so far before the physics reads its goals
-            try:
-                self.motors.read_state()
-            except FaultError:  # a motor drill: the physics goes on (the supervisor acts on it next tick)
-                time.sleep(0.002)
+            # a sync write gets no reply: an answered round trip makes sure the bus has taken
+            # every packet sent so far before the physics reads its goals (the tick's own read
+            # back of the motors is one, unless the tick stopped before it)
+            if self.motors.write_unconfirmed:
+                try:
+                    self.motors.read_state()
+                except FaultError:  # a motor drill: the physics goes on (the supervisor acts on it next tick)
+                    time.sleep(0.002)
             world.set_motor_goals(*self.host.batch(("bus", "goal_position", (ids[0],)), ("bus", "goal_position", (ids[1],))))
         self._clock.t = world.t + dt
         self.standin.update()

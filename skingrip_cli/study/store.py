@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import sqlite3
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TypeVar, overload
@@ -84,3 +87,45 @@ def _statements(script: str) -> list[str]:
                 out.append(chunk)
             buf = []
     return out
+
+
+WAL_AUTOCHECKPOINT_PAGES = 1000
+"""SQLite's default: a commit that leaves the WAL this many pages long checkpoints it."""
+
+CHECKPOINT_EVERY_S = 1.0
+"""How often :func:`checkpoints_aside` checkpoints the WAL while a real-time loop writes."""
+
+
+@contextmanager
+def checkpoints_aside(conn: sqlite3.Connection, path: str | Path, every_s: float = CHECKPOINT_EVERY_S) -> Iterator[list[int]]:
+    """While a real-time loop commits a tick at a time on ``conn``: ``conn`` never checkpoints
+    the WAL itself, a thread of its own does, on a connection of its own, every ``every_s``.
+
+    A commit that crosses SQLite's autocheckpoint threshold copies the WAL into the database and
+    syncs it before it returns (measured on the emulated rig: 12-23 ms, once every ~1000 ticks,
+    longer than a 100 Hz period). A ``PASSIVE`` checkpoint from another connection does the same
+    work without holding up the writer (sqlite3 releases the interpreter while it runs). What is
+    committed, and when, is unchanged: each tick is on disk in the WAL when its commit returns,
+    and a killed process's WAL is recovered by the next connection. Yields the list of the
+    checkpoints' busy flags (one per checkpoint made). Afterwards ``conn`` checkpoints as
+    before."""
+    conn.execute("PRAGMA wal_autocheckpoint=0")
+    done = threading.Event()
+    made: list[int] = []
+
+    def checkpoint() -> None:
+        aside = sqlite3.connect(str(path), timeout=every_s, isolation_level=None, check_same_thread=False)
+        try:
+            while not done.wait(every_s):
+                made.append(aside.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchone()[0])
+        finally:
+            aside.close()
+
+    thread = threading.Thread(target=checkpoint, name="wal-checkpoint", daemon=True)
+    thread.start()
+    try:
+        yield made
+    finally:
+        done.set()
+        thread.join()
+        conn.execute(f"PRAGMA wal_autocheckpoint={WAL_AUTOCHECKPOINT_PAGES}")

@@ -30,6 +30,7 @@ from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import calibrations, participants
 from skingrip_cli.study.incidents import INCIDENT_KINDS, open_safety_draft
+from skingrip_cli.study.store import checkpoints_aside
 from skingrip_cli.study.study import Study
 from skingrip_cli.trial.loop import Calibration, TrialLoop, theta_to_goal
 
@@ -326,10 +327,13 @@ def _run_loop(run: _Run) -> dict:
     """Move to the start, then tick until the loop is done; returns the simulated cleaning
     percentages (empty without a simulated world). Raises whatever ends the trial early. A
     real-time loop keeps time with the interpreter (:func:`skingrip_cli.realtime.timekeeping`),
-    set before the motors' watchdog is armed: its one full collection happens before that."""
+    set before the motors' watchdog is armed: its one full collection happens before that; and
+    its ticks' commits leave the WAL's checkpoints to a thread of their own
+    (:func:`skingrip_cli.study.store.checkpoints_aside`)."""
     rig, measurement = run.rig, run.prep.measurement
     _go_to_start(rig, run.legs, measurement)
-    with timekeeping() if run.realtime else nullcontext():
+    with (timekeeping() if run.realtime else nullcontext(),
+          checkpoints_aside(run.study.conn, run.study.db_path) if run.realtime else nullcontext()):
         rig.start_loop()
         world = rig.world
         loop = TrialLoop(run.profile, run.cal, run.legs, rig.robot.pose().z, rig.dt)
