@@ -53,6 +53,9 @@ def test_calibrate_and_run_both_effectors_on_the_emulated_rig(emulated):
             # every tick's present positions came back through a sync read of the real driver
             seen = rig.devices_report.bus_instructions  # what reached the bus, as it stopped
             assert seen["sync_read"] >= len(rows)
+            # and only that one: the tick's read back is also what shows the physics that the bus
+            # took the goals (EmulatedRig.advance makes no round trip of its own then)
+            assert seen["sync_read"] <= len(rows) + 2, (seen, len(rows))
             assert seen["sync_write"] >= len(rows)
             presents = [(row["motor_present_left"], row["motor_present_right"]) for row in rows]
             assert all(isinstance(v, int) for pair in presents for v in pair)
