@@ -312,3 +312,38 @@ def test_client_killed_mid_motion(emu):
     t = time.monotonic()
     time.sleep(0.5)
     assert not emu.motion_log.since(t)  # and then nothing moves
+
+
+OPEN_PORTS = textwrap.dedent("""
+    import gc, serial
+    def open_ports():
+        gc.collect()
+        return sorted(o.port for o in gc.get_objects() if isinstance(o, serial.Serial) and o.is_open)
+""")
+
+
+def test_robot_stop_leaves_the_servos_own_ports_open_and_the_adapter_closes_them(emu):
+    # stretch_body 0.7.31 as shipped (behaviour 11 of rig/stretch.py): each servo of the end of
+    # arm (4) and the head (2) opened a port of its own, which Robot.stop() does not close
+    res, _ = run_scenario(emu, STARTUP + OPEN_PORTS + textwrap.dedent("""
+        before = len(open_ports())
+        robot.stop()
+        left = open_ports()
+        result(ok=ok, before=before, left=left)
+    """))
+    assert res["ok"]
+    assert len(res["left"]) == 6 and res["before"] > 6, res
+    # the adapter's close, after the same stop, leaves none, and a second robot in the same process
+    # (the next trial) leaves none either
+    res, _ = run_scenario(emu, OPEN_PORTS + textwrap.dedent("""
+        import stretch_body.robot
+        from skingrip_cli.profiles import load_robot_profile
+        from skingrip_cli.rig.stretch import StretchRobot
+        left = []
+        for trial in range(2):
+            robot = StretchRobot(stretch_body.robot.Robot(), load_robot_profile())
+            robot.close()
+            left.append(open_ports())
+        result(left=left)
+    """), timeout=90.0)
+    assert res["left"] == [[], []], res

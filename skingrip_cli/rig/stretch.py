@@ -65,6 +65,14 @@ stretch_body behaviours this adapter relies on (0.7.31, checked against its sour
     positions instead, which their boards keep until power-off: the mean of
     ``status['base']['left_wheel']['pos']`` and ``['right_wheel']['pos']`` through
     ``base.motor_rad_to_translate`` (straight travel only, which is all the study drives).
+11. Each Dynamixel servo of the end of arm and the head opens a port of its own at startup
+    (dynamixel_hello_XL430.py: its ``DynamixelXL430`` is made with the chain's
+    ``port_handler``, still None then, so ``DynamixelXL430.create_port_handler`` opens one), and
+    ``Robot.stop()`` leaves those open (dynamixel_X_chain.py ``stop``: each servo's
+    ``stop(close_port=False)``, then only the chain's own port is closed): six ports, 42 file
+    descriptors with pyserial's pipes, per robot started, so a session of trials would run out of
+    ``select``'s 1024. :meth:`StretchRobot.close` closes the servos' ports after ``stop()``
+    (:func:`close_servo_ports`).
 """
 
 from __future__ import annotations
@@ -549,7 +557,10 @@ class StretchRobot:
 
     def _end(self) -> None:
         self.released = list(RELEASED_ON_STOP)
-        self.body.stop()
+        try:
+            self.body.stop()
+        finally:
+            close_servo_ports(self.body)
 
     def close(self) -> None:
         """Hold, then end communication (``body.stop()``); :attr:`released` says what that left
@@ -561,6 +572,20 @@ class StretchRobot:
             self._hold()
         finally:
             self._end()
+
+
+def close_servo_ports(body) -> int:
+    """Behaviour 11: close the ports the end of arm's and the head's servos opened for
+    themselves and ``Robot.stop()`` left open; returns how many it closed. A body without
+    servos (the stand-in) has none."""
+    closed = 0
+    for chain in (getattr(body, "end_of_arm", None), getattr(body, "head", None)):
+        for servo in (getattr(chain, "motors", None) or {}).values():
+            port = getattr(getattr(servo, "motor", None), "port_handler", None)
+            if port is not None and getattr(port, "is_open", False):
+                port.closePort()
+                closed += 1
+    return closed
 
 
 RELEASED_ON_STOP = ("the base wheels (free to roll)", "the arm (free to push in and out)",
