@@ -397,3 +397,40 @@ def test_malformed_bulk_packets_change_nothing():
     assert emu.register(1, "led") == 1
     (packet,) = Decoder().feed(encode(0xFE, 0x92, bytes([2, 132, 0, 4, 0, 2, 0, 0, 2, 0])))
     assert [(p.id, len(p.data)) for p in Decoder().feed(emu.handle(packet))] == [(2, 4)]
+
+
+def test_the_sync_read_waits_for_each_status_packet_instead_of_polling_the_port(motors, monkeypatch):
+    # the SDK's rxPacket reads the port (timeout 0) in a loop until a status packet is complete;
+    # after await_status has waited for the bytes, a packet takes a read or two, not one per spin
+    import serial
+
+    reads = []
+    real_read = serial.Serial.read
+
+    def counted(self, size=1):
+        reads.append(size)
+        return real_read(self, size)
+
+    monkeypatch.setattr(serial.Serial, "read", counted)
+    motors.write_goals(2100, 2000)
+    assert motors.write_unconfirmed
+    for _ in range(20):
+        reads.clear()
+        motors.read_state()
+        assert len(reads) <= 6, len(reads)  # two status packets: header, then the rest, each
+    assert not motors.write_unconfirmed
+
+
+def test_await_status_gives_up_at_the_sdk_packet_timeout(bus):
+    from skingrip_cli.rig.dynamixel import await_status
+
+    port = sdk.PortHandler(bus.path)
+    assert port.openPort() and port.setBaudRate(PROFILE.baud)
+    try:
+        bus.stop_answering(True)
+        port.setPacketTimeout(11)  # as an instruction sets it; nobody answers
+        await_status(port)
+        assert port.isPacketTimeout()  # it returned at the SDK's own timeout, not before
+    finally:
+        bus.stop_answering(False)
+        port.closePort()

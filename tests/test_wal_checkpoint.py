@@ -18,7 +18,7 @@ def _db(path):
 
 
 def _burst(conn, n=400):
-    for i in range(n):  # one commit per row, as the ticks are
+    for _ in range(n):  # one commit per row, as the ticks are
         conn.execute("INSERT INTO t (blob) VALUES (?)", ("x" * 4000,))
 
 

@@ -29,7 +29,7 @@ sync read checks its ten bytes; EEPROM settings are read back after writing.
 Waiting for a status packet: the SDK's ``rxPacket`` polls the port (``ser.read`` with timeout 0)
 in a loop until the bytes are there, which keeps a core and the interpreter busy for as long as
 the bus takes to answer. Before each status packet of the sync read the driver waits in
-``select`` (:func:`await_status`, interpreter released) until the port is readable or the
+``poll`` (:func:`await_status`, interpreter released) until the port is readable or the
 SDK's packet timeout has passed, so the SDK's first poll finds the bytes. A sync write gets no
 reply: :attr:`DynamixelTendonMotors.write_unconfirmed` says whether an answered sync read has
 followed the last one (the bus takes packets in order, so that answer shows it took the write).
@@ -202,7 +202,9 @@ def await_status(port) -> None:
     instruction has just set its packet timeout) has bytes to read or that timeout has passed."""
     left_ms = port.packet_timeout - (port.getCurrentTime() - port.packet_start_time)
     if left_ms > 0:
-        select.select([port.ser.fileno()], [], [], left_ms / 1000.0)
+        poller = select.poll()  # not select.select: it refuses descriptors past 1024
+        poller.register(port.ser.fileno(), select.POLLIN)
+        poller.poll(left_ms)
 
 
 def read_checked(ph, port, motor_id: int, address: int, size: int):
