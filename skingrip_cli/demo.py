@@ -90,15 +90,16 @@ def participant_steps(study, pid: str):
 
 
 def _participant_in_copy(template: str, pid: str, operator: str, work: str) -> tuple[str, list[Event]]:
-    """A worker: ``pid``'s steps in a copy of the study's ``template`` (under ``work``); the copy's
-    directory and the events, for the parent to merge and show."""
+    """A worker: ``pid``'s steps in a copy of the study's ``template`` (under ``work``), a scratch
+    study (no log of its own: the parent's log records the merge); the copy's directory and the
+    events, for the parent to merge and show."""
     import shutil
 
     from skingrip_cli.study.study import open_study
 
     copy = Path(work) / pid
     shutil.copytree(template, copy)
-    study = open_study(copy)
+    study = open_study(copy, scratch=True)
     study.operator = operator
     with study:
         events = list(participant_steps(study, pid))

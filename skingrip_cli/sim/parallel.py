@@ -1,6 +1,7 @@
 """The simulated protocol, participant by participant, in parallel processes (issue 16).
 
-Each participant runs in a scratch study of its own (the same protocol and seed, so the same
+Each participant runs in a scratch study of its own (``Study.scratch``: no audit log, samples
+written in batches; the same protocol and seed, so the same
 schedule, sensors and limbs as in a study of all of them: every random draw is keyed by the study
 seed and the participant's number), enrolled, calibrated and through all of its slots on the sim
 rig. A worker returns plain records; :func:`simulate_protocol` gives them in participant order,
@@ -51,7 +52,7 @@ def simulate_participant(protocol: str, seed: int, pid: str) -> ParticipantRun:
     p = loaded.protocol
     trials = []
     with tempfile.TemporaryDirectory(prefix="skingrip-sim-") as tmp:
-        study = init_study(Path(tmp) / "study", loaded, rig="sim", seed=seed)
+        study = init_study(Path(tmp) / "study", loaded, rig="sim", seed=seed, scratch=True)
         with study:
             limbs = {m.limb: (m.length_cm, tuple(m.diameters_cm)) for m in enroll_simulated(study, pid)}
             for effector in p.effectors:

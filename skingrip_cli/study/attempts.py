@@ -73,13 +73,14 @@ def start_attempt(study: Study, pid: str, slot: int, calibration_id: int | None,
 
 
 def record_sample(study: Study, attempt_id: int, row: dict) -> None:
-    """One tick, committed at once (autocommit). ``row`` maps column names (SAMPLE_COLUMNS) to
-    values; a column it leaves out is stored NULL (the electrodes a tool does not have)."""
+    """One tick, committed at once (autocommit; in a scratch study batched, see
+    :meth:`Study.record_tick`). ``row`` maps column names (SAMPLE_COLUMNS) to values; a column it
+    leaves out is stored NULL (the electrodes a tool does not have)."""
     if not row.keys() <= _KNOWN:  # the common case builds no set
         unknown = row.keys() - _KNOWN
         raise ValueError(f"samples have no column {', '.join(sorted(unknown))}")
     get = row.get
-    study.conn.execute(_INSERT, (attempt_id, *[get(c) for c in SAMPLE_COLUMNS]))
+    study.record_tick(_INSERT, (attempt_id, *[get(c) for c in SAMPLE_COLUMNS]))
 
 
 def record_event(study: Study, attempt_id: int | None, pid: str | None, kind: str, detail: str | None = None,
@@ -137,6 +138,7 @@ def abort_kind_of(status: str, kind: str | None, reason: str | None) -> str | No
 
 def finish_attempt(study: Study, attempt_id: int, status: str, duration_s: float, reason: str | None = None,
                    kind: str | None = None) -> None:
+    study.flush()  # a scratch study's samples, before the attempt they belong to ends
     study.conn.execute(
         "UPDATE attempts SET status=?, abort_reason=?, abort_kind=?, ended_at=?, duration_s=? WHERE id=?",
         (status, reason, kind, now(), duration_s, attempt_id),
@@ -145,6 +147,7 @@ def finish_attempt(study: Study, attempt_id: int, status: str, duration_s: float
 
 def read_samples(study: Study, attempt_id: int) -> list[dict]:
     """The stored per-tick records of an attempt, in tick order."""
+    study.flush()
     rows = study.conn.execute(f"SELECT {', '.join(SAMPLE_COLUMNS)} FROM samples WHERE attempt_id=? ORDER BY tick", (attempt_id,))
     return [dict(r) for r in rows]
 

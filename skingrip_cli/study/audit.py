@@ -21,6 +21,11 @@ How it works (issue 13, the audit part):
   changes made outside the tool: an ``outside`` row records them (and ``study verify`` reports
   them).
 
+A scratch copy of a study (``Study.scratch``: the simulator's and the demo's throw-away copies in
+a temporary directory) keeps no log: :func:`open_connection` drops its journal triggers and attaches
+no session. What such a copy adds enters a real study only by :func:`~skingrip_cli.study.merge.merge_copy`,
+as the merging command's own changes.
+
 Known limit: the journal cannot tell apart two tool processes writing at the same time (say
 ``questionnaire`` in a second terminal during a trial); the first of them to end is credited with
 both one's changes. Nothing is lost and ``study verify`` still holds; only the attribution blurs.
@@ -484,11 +489,25 @@ class Session:
         self.begun = False
 
 
-def open_connection(path, *, durable: bool, operator: Callable[[], str]) -> AuditedConnection:
+def open_connection(path, *, durable: bool, operator: Callable[[], str], scratch: bool = False) -> AuditedConnection:
     """The tool's connection to a study database: schema up to date, triggers in place, the log
-    tidied (see :func:`tidy`), rows a migration changed restated, and the command's session attached."""
+    tidied (see :func:`tidy`), rows a migration changed restated, and the command's session attached.
+
+    ``scratch``: a throw-away copy of a study (:class:`~skingrip_cli.study.study.Study`'s
+    ``scratch``), which keeps no log: its journal triggers are dropped and no session is attached,
+    so its writes cost no journal insert and its close hashes nothing. What the copy adds reaches
+    the study through :func:`~skingrip_cli.study.merge.merge_copy`, whose inserts the study's own
+    triggers journal and its command's ``end`` row records."""
     from skingrip_cli.study import store
 
+    if scratch:
+        conn = store.connect(path, durable=False, scratch=True, factory=AuditedConnection)
+        try:
+            _drop_journal_triggers(conn)
+        except BaseException:
+            conn.close()
+            raise
+        return conn
     upgrading = _quiet_for_upgrade(path, store.SCHEMA_VERSION)
     conn = store.connect(path, durable=durable, factory=AuditedConnection)
     try:
@@ -515,16 +534,28 @@ def _quiet_for_upgrade(path, target: int) -> int | None:
         version = raw.execute("PRAGMA user_version").fetchone()[0]
         if not AUDIT_VERSION <= version < target:
             return None
-        names = [r[0] for r in raw.execute("SELECT name FROM sqlite_master WHERE type='trigger'") if r[0].startswith(TRIGGER_PREFIX)]
-        raw.execute("BEGIN IMMEDIATE")
-        for name in names:
-            raw.execute(f'DROP TRIGGER IF EXISTS "{name}"')
-        raw.execute("COMMIT")
+        _drop_journal_triggers(raw)
         return version
     except sqlite3.DatabaseError:
         return None
     finally:
         raw.close()
+
+
+def _drop_journal_triggers(conn: sqlite3.Connection) -> None:
+    """Drop every journal trigger (:func:`ensure_triggers` makes them again), in one transaction."""
+    names = [r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='trigger'") if r[0].startswith(TRIGGER_PREFIX)]
+    if not names:
+        return
+    execute = sqlite3.Connection.execute  # not the command's write (see AuditedConnection)
+    execute(conn, "BEGIN IMMEDIATE")
+    try:
+        for name in names:
+            execute(conn, f'DROP TRIGGER IF EXISTS "{name}"')
+        execute(conn, "COMMIT")
+    except BaseException:
+        execute(conn, "ROLLBACK")
+        raise
 
 
 def expected_state(conn) -> dict[tuple[str, str], tuple[str | None, int]]:

@@ -28,22 +28,24 @@ _Connection = TypeVar("_Connection", bound=sqlite3.Connection)
 
 
 @overload
-def connect(path: str | Path, *, durable: bool = True) -> sqlite3.Connection: ...
+def connect(path: str | Path, *, durable: bool = True, scratch: bool = False) -> sqlite3.Connection: ...
 @overload
-def connect(path: str | Path, *, durable: bool = True, factory: type[_Connection]) -> _Connection: ...
-def connect(path: str | Path, *, durable: bool = True, factory: Any = sqlite3.Connection) -> Any:
+def connect(path: str | Path, *, durable: bool = True, scratch: bool = False, factory: type[_Connection]) -> _Connection: ...
+def connect(path: str | Path, *, durable: bool = True, scratch: bool = False, factory: Any = sqlite3.Connection) -> Any:
     """Open the study database in WAL mode and bring its schema up to date.
 
     Every statement runs in autocommit unless wrapped in ``with conn:`` (one transaction).
     ``durable`` uses synchronous=FULL (each commit survives power loss, for hardware studies);
-    otherwise NORMAL, which in WAL mode still survives a killed process.
+    otherwise NORMAL, which in WAL mode still survives a killed process. ``scratch`` (a
+    throw-away copy, see :class:`~skingrip_cli.study.study.Study`) uses OFF: no commit waits for
+    the disk, and a crash may leave the database damaged, which nobody minds of a copy.
     """
     conn = sqlite3.connect(str(path), timeout=10.0, isolation_level=None, check_same_thread=False,
                            factory=factory)
     conn.row_factory = sqlite3.Row
     try:
         conn.execute("PRAGMA journal_mode=WAL")
-        conn.execute(f"PRAGMA synchronous={'FULL' if durable else 'NORMAL'}")
+        conn.execute(f"PRAGMA synchronous={'OFF' if scratch else 'FULL' if durable else 'NORMAL'}")
         conn.execute("PRAGMA foreign_keys=ON")
         migrate(conn)
     except sqlite3.DatabaseError as exc:  # not a database, or damaged

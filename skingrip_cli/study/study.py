@@ -24,8 +24,18 @@ STUDY_FILE = "study.yaml"
 DB_FILE = "study.sqlite"
 
 
+TICK_BATCH = 2000  # rows a scratch study keeps before it writes them (at the latest when it closes)
+
+
 @dataclass
 class Study:
+    """An open study. ``scratch``: a throw-away copy (the simulator's and the demo's per-participant
+    copies in a temporary directory, thrown away on any failure and merged into the real study
+    with :func:`~skingrip_cli.study.merge.merge_copy`): its store does not wait for the disk
+    (synchronous=OFF), it keeps no audit log (:func:`~skingrip_cli.study.audit.open_connection`),
+    and its per-tick rows (:meth:`record_tick`) are written in batches. A study that is kept is
+    never opened as scratch: its ticks are committed as they happen and every write is logged."""
+
     root: Path
     protocol: Protocol
     protocol_text: str
@@ -36,6 +46,9 @@ class Study:
     created_at: str
     _operator: str | None = field(default=None, repr=False)
     _conn: sqlite3.Connection | None = field(default=None, repr=False)
+    scratch: bool = False
+    _ticks: dict[str, list[tuple]] = field(default_factory=dict, repr=False)  # a scratch study's rows not yet written
+    _n_ticks: int = field(default=0, repr=False)
 
     @property
     def operator(self) -> str:
@@ -57,13 +70,39 @@ class Study:
     def conn(self) -> sqlite3.Connection:
         if self._conn is None:
             self._conn = audit.open_connection(self.db_path, durable=not backend(self.rig).rehearsal,
-                                               operator=lambda: self.operator)
+                                               operator=lambda: self.operator, scratch=self.scratch)
         return self._conn
+
+    def record_tick(self, sql: str, params: tuple) -> None:
+        """A per-tick INSERT: committed at once (autocommit), so a killed process loses at most the
+        tick in flight; in a scratch study kept and written with the others in one transaction by
+        :meth:`flush` (every :data:`TICK_BATCH` rows, and when the study closes)."""
+        if not self.scratch:
+            self.conn.execute(sql, params)
+            return
+        self._ticks.setdefault(sql, []).append(params)
+        self._n_ticks += 1
+        if self._n_ticks >= TICK_BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the per-tick rows a scratch study holds back (nothing to do in any other study)."""
+        if not self._ticks:
+            return
+        pending, self._ticks, self._n_ticks = self._ticks, {}, 0
+        conn = self.conn
+        with conn:
+            conn.execute("BEGIN IMMEDIATE")
+            for sql, rows in pending.items():
+                conn.executemany(sql, rows)
 
     def close(self) -> None:
         if self._conn is not None:
-            self._conn.close()
-            self._conn = None
+            try:
+                self.flush()
+            finally:
+                self._conn.close()
+                self._conn = None
 
     def __enter__(self):
         return self
@@ -102,11 +141,12 @@ def _study_yaml(loaded: LoadedProtocol, seed: int, rig: str, created_at: str) ->
 
 
 def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", seed: int | None = None,
-               operator: str | None = None) -> Study:
+               operator: str | None = None, scratch: bool = False) -> Study:
     """Create a study: freeze the protocol, make the database, store the full allocation table.
 
     ``operator`` overrides the command's (--operator, $SKINGRIP_OPERATOR, asked) for the new
-    study's writes. Refuses an existing study; on any failure nothing is left behind."""
+    study's writes. ``scratch``: a throw-away study, opened as :class:`Study` describes (its
+    creation is not logged either). Refuses an existing study; on any failure nothing is left behind."""
     root = Path(root)
     if rig not in RIGS:
         raise UsageError(f"unknown rig {rig!r}: choose one of {', '.join(RIGS)}")
@@ -130,7 +170,7 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
         if yaml.safe_load(tmp_yaml.read_text(encoding="utf-8")).get("protocol") != loaded.text.rstrip("\n") + "\n":
             raise UsageError(f"{loaded.path}: the protocol holds characters that cannot be frozen into study.yaml")
         conn = audit.open_connection(root / DB_FILE, durable=not backend(rig).rehearsal,
-                                     operator=(lambda: operator) if operator else audit.require_operator)
+                                     operator=(lambda: operator) if operator else audit.require_operator, scratch=scratch)
         with conn:
             conn.execute("BEGIN")
             conn.executemany(
@@ -154,7 +194,7 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
             except OSError:
                 break
         raise
-    study = open_study(root)
+    study = open_study(root, scratch=scratch)
     if operator:
         study.operator = operator
     return study
@@ -170,7 +210,9 @@ def _frozen_protocol(path: Path, text: str) -> Protocol:
         raise ConfigError(path, [(n + offset if n else n, key, msg) for n, key, msg in exc.problems]) from None
 
 
-def open_study(root: str | Path | None) -> Study:
+def open_study(root: str | Path | None, *, scratch: bool = False) -> Study:
+    """The study in ``root`` (see :func:`find_study_dir`); ``scratch``: a throw-away copy of one,
+    opened as :class:`Study` describes."""
     root = find_study_dir(root)
     path = root / STUDY_FILE
     if not path.is_file():
@@ -202,4 +244,5 @@ def open_study(root: str | Path | None) -> Study:
         tool_version=str(meta.get("tool_version", "")),
         created_at=str(meta.get("created_at", "")),
         _operator=audit.given_operator(),
+        scratch=scratch,
     )
