@@ -62,8 +62,8 @@ class SkinGripGeometry:
         self._s_wipe2 = self._s_wipe ** 2
         self._palm_x = np.linspace(-self.palm_half, self.palm_half, 7)
         self._palm_pts = np.array([-self.inner_x, self.inner_x, -self.palm_half, self.palm_half])
-        n = len(self._s_wipe)
-        self._wipe_rows = (slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + len(self._palm_x)))
+        # the wipe's palm points: the four above (electrodes 7, 8 and the finger bases), then the palm's face
+        self._palm_wipe = np.concatenate((self._palm_pts, self._palm_x))
 
     def _palm(self, pose, xs):
         """Palm points at lateral positions xs, rolled by γ about the palm centre (0, z)."""
@@ -93,25 +93,23 @@ class SkinGripGeometry:
     def sense(self, pose, theta, limb, t):
         _, _, r, _, _, d = self._state(pose, limb, t)
         fingers = [(b + f * s2 / (2.0 * rho)) - p for b, rho, f, p in self._fingers(theta, d, r) for s2 in self._s_el2]
-        g = np.array(fingers + d[0:2].tolist())
-        return np.maximum(g, 0.0), np.maximum(-g, 0.0)
+        g = fingers + d[0:2].tolist()
+        neg = [-v for v in g]
+        # plain floats, as numpy's maximum(v, 0.0) gives them (NaN and -0.0 kept)
+        return np.array([v if not v < 0.0 else 0.0 for v in g]), np.array([v if not v < 0.0 else 0.0 for v in neg])
 
     def wipe(self, pose, theta, limb, t):
-        cx, ch, r, px4, ph4, d = self._state(pose, limb, t)
-        base_angle = _angles(px4[2:4], ph4[2:4], cx, ch, 0.0).tolist()
+        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
+        px, ph = self._palm(pose, self._palm_wipe)  # the four points _state gives, then the palm's face
+        dx, dh = px - cx, ph - ch
+        d = np.hypot(dx, dh) - r  # _signed_distance, _angles at β = 0 (+ 0.0 as it adds), of all eleven at once
+        palm_angle = np.arctan2(dx, dh) + 0.0
+        base_angle = palm_angle[2:4].tolist()
         (b0, rho0, f0, p0), (b1, rho1, f1, p1) = self._fingers(theta, d, r)
-        left, right, palm = self._wipe_rows
-        n = 2 * len(self._s_wipe) + len(self._palm_x)
-        gaps, angles = np.empty(n), np.empty(n)
         s, s2 = self._s_wipe, self._s_wipe2
-        gaps[left] = (b0 + f0 * s2 / (2.0 * rho0)) - p0
-        gaps[right] = (b1 + f1 * s2 / (2.0 * rho1)) - p1
+        gaps = np.concatenate(((b0 + f0 * s2 / (2.0 * rho0)) - p0, (b1 + f1 * s2 / (2.0 * rho1)) - p1, d[4:]))
         # finger points lie around the limb from their base: left goes to −angle, right to +angle
-        angles[left] = base_angle[0] - s / rho0
-        angles[right] = base_angle[1] + s / rho1
-        px, ph = self._palm(pose, self._palm_x)
-        gaps[palm] = _signed_distance(px, ph, cx, ch, r)
-        angles[palm] = _angles(px, ph, cx, ch, 0.0)
+        angles = np.concatenate((base_angle[0] - s / rho0, base_angle[1] + s / rho1, palm_angle[4:]))
         angles += pose.beta
         strength = np.minimum(np.maximum(1.0 - gaps / FOAM_M, 0.0), 1.0)  # clip to 0..1
         keep = strength > 0
@@ -141,21 +139,30 @@ class BaselineGeometry:
         return np.where(inside, hs - top, 1.0), top
 
     def sense(self, pose, theta, limb, t):
+        """:meth:`_gap` of the six electrodes in plain floats (six are too few for arrays to pay
+        off): the same operations on each, so the same values."""
         ca, sa = math.cos(pose.alpha), math.sin(pose.alpha)
-        xs = pose.x + self._u * ca - self._v * sa
-        ys = pose.y + self._u * sa + self._v * ca
-        hs = pose.z + self._v * math.tan(pose.gamma)
+        tg = math.tan(pose.gamma)
+        x, y, z = pose.x, pose.y, pose.z
+        uv = tuple(zip(self.grid_u, self.grid_v))
+        xs = [x + u * ca - v * sa for u, v in uv]
+        hs = [z + v * tg for v in self.grid_v]
         dx, dz = limb.axis_offset(t)
         c, s = math.cos(pose.beta), math.sin(pose.beta)
         cx, ch = dx * c - dz * s, dx * s + dz * c
-        r = limb.radius(ys)
-        g, _ = self._gap(xs, hs, cx, ch, r)
-        return np.maximum(g, 0.0), np.maximum(-g, 0.0)
+        rs = limb.radius(np.array([y + u * sa + v * ca for u, v in uv])).tolist()
+        g = []
+        for xi, hi, r in zip(xs, hs, rs):
+            d = xi - cx
+            g.append(hi - (ch + math.sqrt(r * r - d * d)) if abs(d) < r else 1.0)
+        neg = [-v for v in g]
+        # as numpy's maximum(v, 0.0) gives them (NaN and -0.0 kept)
+        return np.array([v if not v < 0.0 else 0.0 for v in g]), np.array([v if not v < 0.0 else 0.0 for v in neg])
 
     def wipe(self, pose, theta, limb, t):
         cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
         xs = pose.x + self._wipe_u * math.cos(pose.alpha)
-        g, top = self._gap(xs, np.full(len(xs), pose.z), cx, ch, r)
+        g, top = self._gap(xs, pose.z, cx, ch, r)
         strength = np.minimum(np.maximum(1.0 - g / FOAM_M, 0.0), 1.0)  # clip to 0..1
         keep = strength > 0
         ang = _angles(xs[keep], top[keep], cx, ch, pose.beta)
