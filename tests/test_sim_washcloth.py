@@ -108,3 +108,29 @@ def test_the_demos_twelve_participants_clean_as_in_the_paper(tmp_path):
     assert abs(slope("skingrip", "arm", 0)) < abs(slope("baseline", "arm", 0))  # the SkinGrip's stays flatter
     assert abs(slope("skingrip", "arm", 0)) < 3.0 and abs(slope("skingrip", "leg", 0)) < 6.0
     assert -1.0 < slope("skingrip", "leg", 1) < 0.0  # a slight fall with leg length (% per cm)
+
+
+@pytest.mark.parametrize("effector", ["skingrip", "baseline"])
+def test_wipes_deferred_in_batches_leave_the_cream_and_cloth_of_tick_by_tick_bit_for_bit(effector):
+    """World.defer_wipes (trials not paced to the clock) wipes a batch of ticks at once: the same
+    cream, cloth load and cleaning figures as applying every tick's wipe at once."""
+    from skingrip_cli.sim.world import WIPE_BATCH, World
+
+    profile = load_profile(effector)
+    worlds = [World(profile, 45.0, [6.1, 6.9, 7.6, 8.4, 9.1], [2, 3, 4], 5, seed=3) for _ in range(2)]
+    worlds[1].defer_wipes()
+    ticks = WIPE_BATCH + 150  # one full batch and a part
+    for w in worlds:
+        r = w.limb.radius(0.05)
+        w.place(Pose(y=0.05, z=r - 0.004, gamma=0.02), theta=[3.0, 3.2] if profile.motors else None)
+        for i in range(ticks):
+            if i == ticks // 2:
+                w.new_pass()  # a trajectory's end: the deferred wipes before it count in the pass before
+            w.command(Pose(y=0.4, z=r - 0.004 + 0.003 * math.sin(i / 9), x=0.002 * math.cos(i / 7), alpha=0.01,
+                           gamma=0.05 * math.sin(i / 11), beta=0.3 * (i > ticks // 2)), 0.04)
+            w.advance(0.1)
+    now, deferred = worlds
+    assert deferred._wipes and len(deferred._wipes) < WIPE_BATCH  # some still pending until looked at
+    assert np.array_equal(deferred.cream.cream, now.cream.cream) and np.array_equal(deferred.cream.touched, now.cream.touched)
+    assert deferred.cloth_load == now.cloth_load > 0
+    assert deferred.cleaning_percent() == now.cleaning_percent() and now.cleaning_percent()["top"] > 10

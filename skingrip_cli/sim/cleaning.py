@@ -46,13 +46,23 @@ class CreamGrid:
         removed, in cells at full cover."""
         if len(angles) == 0:
             return 0.0
+        return self.wipe_columns(y, half_length, self.columns(angles[None, :], strength[None, :])[0], pickup)
+
+    def columns(self, angles: np.ndarray, strength: np.ndarray) -> np.ndarray:
+        """Per row of ``angles`` and ``strength`` (one tick's wipe each), the strongest contact
+        on each of the grid's columns around the limb (0 where none)."""
+        n = len(angles)
+        k = np.mod(np.floor(angles / (2 * math.pi) * self.n_phi), self.n_phi).astype(int)
+        s = np.zeros((n, self.n_phi))
+        np.maximum.at(s.reshape(-1), (k + self.n_phi * np.arange(n)[:, None]).reshape(-1), strength.reshape(-1))
+        return s
+
+    def wipe_columns(self, y: float, half_length: float, s: np.ndarray, pickup: float = 1.0) -> float:
+        """:meth:`wipe` with the strongest contact per column ``s`` (:meth:`columns`)."""
         lo = max(0, int((y - half_length) / self.dy))
         hi = min(self.ny, int(math.ceil((y + half_length) / self.dy)))
         if hi <= lo:
             return 0.0
-        k = np.mod(np.floor(angles / (2 * math.pi) * self.n_phi), self.n_phi).astype(int)
-        s = np.zeros(self.n_phi)
-        np.maximum.at(s, k, strength)
         rows = self.touched[lo:hi]
         gain = np.maximum(s[None, :] - rows, 0.0)
         block = self.cream[lo:hi]

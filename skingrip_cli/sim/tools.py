@@ -99,21 +99,29 @@ class SkinGripGeometry:
         return np.array([v if not v < 0.0 else 0.0 for v in g]), np.array([v if not v < 0.0 else 0.0 for v in neg])
 
     def wipe(self, pose, theta, limb, t):
-        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
-        px, ph = self._palm(pose, self._palm_wipe)  # the four points _state gives, then the palm's face
+        return _kept(self.wipe_many([pose], [theta], limb, [t]))
+
+    def wipe_many(self, poses, thetas, limb, ts):
+        """:meth:`wipe` of many ticks at once, a row each: the same values (numpy's operations act
+        element by element), with every point kept: strength 0 where it does not wipe."""
+        cx, ch, r = _frames(limb, poses, ts)
+        gamma = [p.gamma for p in poses]
+        z = _column([p.z for p in poses])
+        xs = self._palm_wipe  # the four points _state gives (7, 8, the finger bases), then the palm's face
+        px, ph = xs * _column([math.cos(g) for g in gamma]), z + xs * _column([math.sin(g) for g in gamma])
         dx, dh = px - cx, ph - ch
-        d = np.hypot(dx, dh) - r  # _signed_distance, _angles at β = 0 (+ 0.0 as it adds), of all eleven at once
+        d = np.hypot(dx, dh) - r  # _signed_distance, and _angles at β = 0 (+ 0.0 as it adds)
         palm_angle = np.arctan2(dx, dh) + 0.0
-        base_angle = palm_angle[2:4].tolist()
-        (b0, rho0, f0, p0), (b1, rho1, f1, p1) = self._fingers(theta, d, r)
+        # per finger (left, right) and tick: b, ρ, f, p as _fingers gives them
+        fingers = [self._fingers(th, row, ri) for th, row, ri in zip(thetas, d, r[:, 0].tolist())]
+        (b0, rho0, f0, p0), (b1, rho1, f1, p1) = (tuple(_column(v) for v in zip(*side)) for side in zip(*fingers))
         s, s2 = self._s_wipe, self._s_wipe2
-        gaps = np.concatenate(((b0 + f0 * s2 / (2.0 * rho0)) - p0, (b1 + f1 * s2 / (2.0 * rho1)) - p1, d[4:]))
+        gaps = np.concatenate(((b0 + f0 * s2 / (2.0 * rho0)) - p0, (b1 + f1 * s2 / (2.0 * rho1)) - p1, d[:, 4:]), axis=1)
         # finger points lie around the limb from their base: left goes to −angle, right to +angle
-        angles = np.concatenate((base_angle[0] - s / rho0, base_angle[1] + s / rho1, palm_angle[4:]))
-        angles += pose.beta
+        angles = np.concatenate((palm_angle[:, 2:3] - s / rho0, palm_angle[:, 3:4] + s / rho1, palm_angle[:, 4:]), axis=1)
+        angles += _column([p.beta for p in poses])
         strength = np.minimum(np.maximum(1.0 - gaps / FOAM_M, 0.0), 1.0)  # clip to 0..1
-        keep = strength > 0
-        return self.finger_width / 2, angles[keep], strength[keep]
+        return self.finger_width / 2, angles, strength
 
 
 class BaselineGeometry:
@@ -160,10 +168,30 @@ class BaselineGeometry:
         return np.array([v if not v < 0.0 else 0.0 for v in g]), np.array([v if not v < 0.0 else 0.0 for v in neg])
 
     def wipe(self, pose, theta, limb, t):
-        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
-        xs = pose.x + self._wipe_u * math.cos(pose.alpha)
-        g, top = self._gap(xs, pose.z, cx, ch, r)
+        return _kept(self.wipe_many([pose], [theta], limb, [t]))
+
+    def wipe_many(self, poses, thetas, limb, ts):
+        """:meth:`wipe` of many ticks at once, a row each, every point kept (strength 0 where it
+        does not wipe); the same values, numpy's operations acting element by element."""
+        cx, ch, r = _frames(limb, poses, ts)
+        xs = _column([p.x for p in poses]) + self._wipe_u * _column([math.cos(p.alpha) for p in poses])
+        g, top = self._gap(xs, _column([p.z for p in poses]), cx, ch, r)
         strength = np.minimum(np.maximum(1.0 - g / FOAM_M, 0.0), 1.0)  # clip to 0..1
-        keep = strength > 0
-        ang = _angles(xs[keep], top[keep], cx, ch, pose.beta)
-        return self.half_length, ang, strength[keep]
+        return self.half_length, _angles(xs, top, cx, ch, _column([p.beta for p in poses])), strength
+
+
+def _column(values) -> np.ndarray:
+    return np.array(values, dtype=float)[:, None]
+
+
+def _frames(limb, poses, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_limb_frame` of each tick, as columns (cx, ch, r)."""
+    cx, ch, r = zip(*(_limb_frame(limb, p.y, t, p.beta) for p, t in zip(poses, ts)))
+    return _column(cx), _column(ch), _column(r)
+
+
+def _kept(wiped):
+    """One tick's wipe as :meth:`wipe` gives it: only the points that wipe (strength > 0)."""
+    half, angles, strength = wiped
+    keep = strength[0] > 0
+    return half, angles[0][keep], strength[0][keep]

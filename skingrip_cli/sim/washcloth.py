@@ -76,3 +76,33 @@ def wipe(cream, cloth, pose, wiped, radius: float, load_cm2: float) -> float:
     angles, strength = drape(angles, strength, radius, cloth)
     cells = cream.wipe(pose.y, half, angles, strength, pickup_share(load_cm2, cloth))
     return cells * cream.cell_area_cm2(radius)
+
+
+def wipe_many(cream, cloth, ys, wiped, radii, load_cm2: float) -> float:
+    """:func:`wipe` of many ticks in their order (``ys`` and ``radii`` per tick, ``wiped`` from a
+    geometry's ``wipe_many``: a row per tick, strength 0 where a point does not wipe); returns the
+    cloth's load after them. The same values as :func:`wipe` tick by tick, the cloth's load added
+    up in the same order: only the work that does not depend on the cream is done for all at once."""
+    half, angles, strength = wiped
+    keep = strength > 0
+    wiping = keep.any(axis=1)
+    if cloth is not None:
+        strength = foam_strength(strength, cloth)
+    strength = np.where(keep, strength, 0.0)
+    angles = np.where(keep, angles, 0.0)
+    if cloth is not None and cloth.drape_m > 0.0 and cloth.drape_strength > 0.0:  # drape(), row by row
+        arc = DRAPE_SAMPLES * (cloth.drape_m / np.asarray(radii, float))[:, None]
+        fall = (cloth.drape_strength * strength.max(axis=1))[:, None] * _DRAPE_FALL
+        low = np.where(keep, angles, np.inf).min(axis=1, initial=np.inf)[:, None] - arc
+        high = np.where(keep, angles, -np.inf).max(axis=1, initial=-np.inf)[:, None] + arc
+        w = wiping[:, None]
+        angles = np.concatenate((angles, np.where(w, low, 0.0), np.where(w, high, 0.0)), axis=1)
+        strength = np.concatenate((strength, fall, fall), axis=1)
+    columns = cream.columns(angles, strength)
+    for i in np.flatnonzero(wiping).tolist():
+        if cloth is None:
+            cream.wipe_columns(ys[i], half, columns[i])
+        else:
+            cells = cream.wipe_columns(ys[i], half, columns[i], pickup_share(load_cm2, cloth))
+            load_cm2 += cells * cream.cell_area_cm2(radii[i])
+    return load_cm2

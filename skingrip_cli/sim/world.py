@@ -37,6 +37,7 @@ def _toward(a: float, b: float, lim: float) -> float:
     return b if abs(d) <= lim else a + math.copysign(lim, d)
 
 
+WIPE_BATCH = 256  # deferred wipes (World.defer_wipes) applied at once, at the most
 FAULT_NOISE_COUNTS = 30.0
 FAULT_DRIFT_COUNTS_S = 4.0
 
@@ -54,8 +55,9 @@ class World:
         tool = effectors.get(self.effector)
         self.geometry = tool.geometry(profile)
         self.cap = CapacitanceModel(tool.n_electrodes, self.rng, small=tool.small_electrodes)
-        self.cream = CreamGrid(self.limb.length, sections, cream_sections, radius=self.limb.radius)
-        self.cloth_load = 0.0  # cm² of cream the washcloth holds: a fresh cloth every trial
+        self._cream = CreamGrid(self.limb.length, sections, cream_sections, radius=self.limb.radius)
+        self._cloth_load = 0.0  # cm² of cream the washcloth holds: a fresh cloth every trial
+        self._wipes: list | None = None  # the ticks' wipes not yet applied, while deferred (defer_wipes)
         self.t = 0.0
         self.seq = 0
         self.pose = Pose(y=0.0, z=self.clearance_z())
@@ -65,6 +67,41 @@ class World:
         self.goal_theta = np.zeros(2)
         self.cleaning_on = True
         self._press = None  # electrode presses at the last sensor reading
+
+    # ----------------------------------------------------------- the cream
+    @property
+    def cream(self) -> CreamGrid:
+        """The cream on the limb, with every tick's wipe so far applied."""
+        self.apply_wipes()
+        return self._cream
+
+    @property
+    def cloth_load(self) -> float:
+        """cm² of cream the washcloth holds (a fresh cloth every trial)."""
+        self.apply_wipes()
+        return self._cloth_load
+
+    def defer_wipes(self) -> None:
+        """From now on apply the ticks' wipes in batches of up to :data:`WIPE_BATCH` (and whenever the
+        cream or the cloth is looked at) instead of one at each advance: what only the cream depends on
+        (the tool's wiping points, the washcloth's drape, the grid's columns) is then computed for
+        the batch at once. The same cream and cloth bit for bit; for a trial not paced to the clock,
+        where no tick waits for the physics (a batch takes a few ms)."""
+        if self._wipes is None:
+            self._wipes = []
+
+    def apply_wipes(self) -> None:
+        """Apply the deferred wipes (:meth:`defer_wipes`), in their order."""
+        if self._wipes:
+            batch, self._wipes = self._wipes, []
+            self._wipe(batch)
+
+    def _wipe(self, ticks: list[tuple]) -> None:
+        """Wipe the cream with the tool at each of ``ticks`` (pose, θ, t, limb radius at y), in order."""
+        poses, thetas, ts, radii = zip(*ticks)
+        wiped = self.geometry.wipe_many(poses, thetas, self.limb, ts)
+        self._cloth_load = washcloth.wipe_many(self._cream, self.profile.washcloth, [p.y for p in poses], wiped, radii,
+                                               self._cloth_load)
 
     # ----------------------------------------------------------- geometry helpers
     def clearance_z(self) -> float:
@@ -133,9 +170,13 @@ class World:
             self.theta = np.array([th + min(max(goal - th, -lim), lim)
                                    for th, goal in zip(self.theta.tolist(), self.goal_theta.tolist())])
         if self.cleaning_on:
-            wiped = self.geometry.wipe(self.pose, self.theta, self.limb, self.t)
-            self.cloth_load += washcloth.wipe(self.cream, self.profile.washcloth, self.pose, wiped,
-                                              float(self.limb.radius(self.pose.y)), self.cloth_load)
+            tick = (self.pose, self.theta, self.t, float(self.limb.radius(self.pose.y)))
+            if self._wipes is None:
+                self._wipe([tick])
+            else:
+                self._wipes.append(tick)
+                if len(self._wipes) >= WIPE_BATCH:
+                    self.apply_wipes()
         self.t += dt
 
     def _move(self, dt: float) -> None:
@@ -163,9 +204,10 @@ class World:
         return {v: self.cream.percent(v) for v in ("top", "side", "bottom")}
 
     def reset_cream(self) -> None:
-        self.cream.cream[:] = self.cream.initial
-        self.cloth_load = 0.0
-        self.cream.new_pass()
+        cream = self.cream
+        cream.cream[:] = cream.initial
+        self._cloth_load = 0.0
+        cream.new_pass()
 
     def new_pass(self) -> None:
         """A new trajectory starts: the washcloth's next pass."""

@@ -244,6 +244,8 @@ def _start(study: Study, pid: str, prep: Prepared, realtime, observer, settings,
     world = simulated_world(study, profile, pid, limb, measurement, key=(1, slot, attempt_no), settings=settings)
     if world is not None:
         world.place(Pose(y=legs[0].y_from, z=world.clearance_z(), beta=legs[0].beta))
+        if not realtime:  # no tick waits for the physics: the cream is wiped in batches of ticks
+            world.defer_wipes()
     rig = open_rig(study, profile, world, devices=devices, registration=reg)
     try:
         _check_plan(rig, legs)
