@@ -5,6 +5,7 @@ A protocol is frozen into ``study.yaml`` when a study is created (DESIGN.md sect
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import re
 from pathlib import Path
@@ -203,15 +204,23 @@ class LoadedProtocol(BaseModel):
 
 
 def load_protocol(path: str | Path) -> LoadedProtocol:
-    data, lines, text = yamlfile.load(path)
-    protocol = yamlfile.validate(Protocol, data, lines, path)
+    protocol, text = _validated(yamlfile.read(path), Path(path), path)
     return LoadedProtocol(protocol=protocol, path=str(path), text=text, sha256=sha256_text(text))
 
 
 def parse_protocol_text(text: str, source: str = "study.yaml") -> Protocol:
     """Validate protocol text (as frozen into a study)."""
-    data, lines, _ = yamlfile.parse(text.encode("utf-8"), source)
-    return yamlfile.validate(Protocol, data, lines, source)
+    return _validated(text.encode("utf-8"), source, source)[0]
+
+
+@functools.lru_cache(maxsize=16)
+def _validated(raw: bytes, source, named) -> tuple[Protocol, str]:
+    """The protocol in ``raw`` (``source``, ``named``: where it came from, in messages) and its
+    text. Kept per process for the same bytes (a Protocol is frozen): a simulated participant
+    creates and opens a study, which parses the same text each time; an invalid one is not kept
+    (its ConfigError is raised again)."""
+    data, lines, text = yamlfile.parse(raw, source)
+    return yamlfile.validate(Protocol, data, lines, named), text
 
 
 def sha256_text(text: str) -> str:

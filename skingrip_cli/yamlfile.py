@@ -98,16 +98,20 @@ def line_of(lines: dict[KeyPath, int], path: KeyPath) -> int | None:
 
 def load(path: str | Path) -> tuple[dict[str, Any], dict[KeyPath, int], str]:
     """Read a YAML mapping: (data, line map, raw text). Raises ConfigError for anything invalid."""
+    return parse(read(path), Path(path))
+
+
+def read(path: str | Path) -> bytes:
+    """A YAML file's bytes; ConfigError when it cannot be read."""
     source = Path(path)
     try:
-        raw = source.read_bytes()
+        return source.read_bytes()
     except FileNotFoundError:
         raise ConfigError(source, [(None, "", "file not found")]) from None
     except IsADirectoryError:
         raise ConfigError(source, [(None, "", "is a directory, not a YAML file")]) from None
     except OSError as exc:
         raise ConfigError(source, [(None, "", f"cannot read: {exc.strerror}")]) from None
-    return parse(raw, source)
 
 
 def parse(raw: bytes, source: str | Path) -> tuple[dict[str, Any], dict[KeyPath, int], str]:

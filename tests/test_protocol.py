@@ -383,3 +383,17 @@ def test_yaml_value_kinds_survive_as_plain_data():
     data, lines, _ = parse(b"a: 1\nb: [x, {c: 2.5}]\nd: null\n", Path("k.yaml"))
     assert data == {"a": 1, "b": ["x", {"c": 2.5}], "d": None}
     assert lines[("a",)] == 1 and lines[("b", 1, "c")] == 2 and lines[("d",)] == 3
+
+
+def test_the_same_protocol_text_is_validated_once_per_process_and_an_invalid_one_every_time(tmp_path):
+    from skingrip_cli.protocol import parse_protocol_text
+
+    a, b = load_protocol(STUDY_PROTOCOL), load_protocol(STUDY_PROTOCOL)
+    assert a.protocol is b.protocol and parse_protocol_text(a.text) is parse_protocol_text(a.text)
+    changed = tmp_path / "p.yaml"
+    changed.write_text(a.text.replace("repetitions: 2", "repetitions: 1"), encoding="utf-8")
+    assert load_protocol(changed).protocol.repetitions == 1 != a.protocol.repetitions  # other bytes, parsed anew
+    bad = a.text.replace("repetitions: 2", "repetitions: 0")
+    for _ in range(2):
+        with pytest.raises(ConfigError):
+            parse_protocol_text(bad)
