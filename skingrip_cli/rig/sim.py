@@ -33,7 +33,7 @@ class SimCapacitance:
             raise SensorDisconnected("capacitance board disconnected: its port stopped answering (sim drill)")
         if self.stale:
             return None
-        raw = [float(v) for v in self.world.read_counts()]
+        raw = self.world.read_counts().tolist()  # plain floats
         if self.fault == "sensor-garbage":  # every line unparsable: each reading invalid
             raw = [float("nan")] * len(raw)
         elif self.fault == "electrode-saturated":

@@ -24,10 +24,6 @@ def _limb_frame(limb, y: float, t: float, beta: float) -> tuple[float, float, fl
     return dx * c - dz * s, dx * s + dz * c, float(limb.radius(y))
 
 
-def _signed_distance(px, ph, cx, ch, r):
-    return np.hypot(px - cx, ph - ch) - r
-
-
 def _angles(px, ph, cx, ch, beta):
     """World surface angle of the points nearest (px, ph): 0 on top (β = 0), + toward +x."""
     return np.arctan2(px - cx, ph - ch) + beta
@@ -62,13 +58,9 @@ class SkinGripGeometry:
         self._s_wipe2 = self._s_wipe ** 2
         self._palm_x = np.linspace(-self.palm_half, self.palm_half, 7)
         self._palm_pts = np.array([-self.inner_x, self.inner_x, -self.palm_half, self.palm_half])
+        self._palm_pts_list = self._palm_pts.tolist()
         # the wipe's palm points: the four above (electrodes 7, 8 and the finger bases), then the palm's face
         self._palm_wipe = np.concatenate((self._palm_pts, self._palm_x))
-
-    def _palm(self, pose, xs):
-        """Palm points at lateral positions xs, rolled by γ about the palm centre (0, z)."""
-        c, s = math.cos(pose.gamma), math.sin(pose.gamma)
-        return xs * c, pose.z + xs * s
 
     def _fingers(self, theta, d, r):
         """Per finger (left, right) from θ and the signed distances ``d`` of the palm points (the
@@ -85,13 +77,13 @@ class SkinGripGeometry:
             out.append((b, rho, max(1.0 - w, 0.0), max(w - 1.0, 0.0) * self.press_per_wrap))
         return out
 
-    def _state(self, pose, limb, t):
-        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
-        px, ph = self._palm(pose, self._palm_pts)
-        return cx, ch, r, px, ph, _signed_distance(px, ph, cx, ch, r)
-
     def sense(self, pose, theta, limb, t):
-        _, _, r, _, _, d = self._state(pose, limb, t)
+        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
+        c, s, z = math.cos(pose.gamma), math.sin(pose.gamma), pose.z
+        # the palm's points (electrodes 7, 8, the finger bases) at lateral positions xs, rolled by γ
+        # about the palm centre (0, z), in plain floats
+        xs = self._palm_pts_list
+        d = np.hypot([x * c - cx for x in xs], [z + x * s - ch for x in xs]) - r
         fingers = [(b + f * s2 / (2.0 * rho)) - p for b, rho, f, p in self._fingers(theta, d, r) for s2 in self._s_el2]
         g = fingers + d[0:2].tolist()
         neg = [-v for v in g]
@@ -107,10 +99,11 @@ class SkinGripGeometry:
         cx, ch, r = _frames(limb, poses, ts)
         gamma = [p.gamma for p in poses]
         z = _column([p.z for p in poses])
-        xs = self._palm_wipe  # the four points _state gives (7, 8, the finger bases), then the palm's face
+        xs = self._palm_wipe  # the four points sense uses, then the palm's face
+        # palm points at lateral positions xs, rolled by γ about the palm centre (0, z)
         px, ph = xs * _column([math.cos(g) for g in gamma]), z + xs * _column([math.sin(g) for g in gamma])
         dx, dh = px - cx, ph - ch
-        d = np.hypot(dx, dh) - r  # _signed_distance, and _angles at β = 0 (+ 0.0 as it adds)
+        d = np.hypot(dx, dh) - r  # the signed distance to the skin, and _angles at β = 0 (+ 0.0 as it adds)
         palm_angle = np.arctan2(dx, dh) + 0.0
         # per finger (left, right) and tick: b, ρ, f, p as _fingers gives them
         fingers = [self._fingers(th, row, ri) for th, row, ri in zip(thetas, d, r[:, 0].tolist())]

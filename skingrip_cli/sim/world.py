@@ -140,9 +140,11 @@ class World:
     def motor_state(self) -> MotorState:
         m = self.profile.motors
         units = m.units_per_rev / TWO_PI
-        pos = [int(round(m.open_position + m.close_direction[side] * th * units)) for side, th in zip(("left", "right"), self.theta)]
-        press = self._press if self._press is not None else self.gaps()[1]
-        load = [60.0 + 40000.0 * float(press[0:3].sum()), 60.0 + 40000.0 * float(press[3:6].sum())]
+        pos = [int(round(m.open_position + m.close_direction[side] * th * units))
+               for side, th in zip(("left", "right"), self.theta.tolist())]
+        press = (self._press if self._press is not None else self.gaps()[1]).tolist()
+        # each finger's three presses, summed in order as numpy's sum of three does
+        load = [60.0 + 40000.0 * (press[0] + press[1] + press[2]), 60.0 + 40000.0 * (press[3] + press[4] + press[5])]
         return MotorState(pos[0], pos[1], load[0], load[1])
 
     def set_motor_goals(self, left: int, right: int) -> None:
