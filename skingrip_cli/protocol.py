@@ -5,7 +5,6 @@ A protocol is frozen into ``study.yaml`` when a study is created (DESIGN.md sect
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import re
 from pathlib import Path
@@ -213,14 +212,24 @@ def parse_protocol_text(text: str, source: str = "study.yaml") -> Protocol:
     return _validated(text.encode("utf-8"), source, source)[0]
 
 
-@functools.lru_cache(maxsize=16)
+_VALIDATED: dict[bytes, tuple[Protocol, str]] = {}
+_VALIDATED_MAX = 16
+
+
 def _validated(raw: bytes, source, named) -> tuple[Protocol, str]:
     """The protocol in ``raw`` (``source``, ``named``: where it came from, in messages) and its
-    text. Kept per process for the same bytes (a Protocol is frozen): a simulated participant
-    creates and opens a study, which parses the same text each time; an invalid one is not kept
-    (its ConfigError is raised again)."""
-    data, lines, text = yamlfile.parse(raw, source)
-    return yamlfile.validate(Protocol, data, lines, named), text
+    text. Kept per process for the same bytes, wherever they came from (a Protocol is frozen and
+    does not depend on its file's name): a simulated participant loads the protocol, creates a
+    study and opens it, the same text each time. An invalid one is not kept (its ConfigError,
+    naming its own source, is raised every time)."""
+    hit = _VALIDATED.get(raw)
+    if hit is None:
+        data, lines, text = yamlfile.parse(raw, source)
+        hit = yamlfile.validate(Protocol, data, lines, named), text
+        if len(_VALIDATED) >= _VALIDATED_MAX:
+            del _VALIDATED[next(iter(_VALIDATED))]  # the oldest
+        _VALIDATED[raw] = hit
+    return hit
 
 
 def sha256_text(text: str) -> str:

@@ -389,11 +389,12 @@ def test_the_same_protocol_text_is_validated_once_per_process_and_an_invalid_one
     from skingrip_cli.protocol import parse_protocol_text
 
     a, b = load_protocol(STUDY_PROTOCOL), load_protocol(STUDY_PROTOCOL)
-    assert a.protocol is b.protocol and parse_protocol_text(a.text) is parse_protocol_text(a.text)
+    assert a.protocol is b.protocol and parse_protocol_text(a.text, "x/study.yaml") is parse_protocol_text(a.text, "y/study.yaml")
     changed = tmp_path / "p.yaml"
     changed.write_text(a.text.replace("repetitions: 2", "repetitions: 1"), encoding="utf-8")
     assert load_protocol(changed).protocol.repetitions == 1 != a.protocol.repetitions  # other bytes, parsed anew
     bad = a.text.replace("repetitions: 2", "repetitions: 0")
-    for _ in range(2):
-        with pytest.raises(ConfigError):
-            parse_protocol_text(bad)
+    for source in ("one/study.yaml", "two/study.yaml"):
+        with pytest.raises(ConfigError) as exc:
+            parse_protocol_text(bad, source)
+        assert source in str(exc.value)  # each time, naming where it came from

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import secrets
@@ -167,7 +168,7 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
     conn = None
     try:
         tmp_yaml.write_text(_study_yaml(loaded, seed, rig, created_at), encoding="utf-8")
-        if yaml.safe_load(tmp_yaml.read_text(encoding="utf-8")).get("protocol") != loaded.text.rstrip("\n") + "\n":
+        if _study_meta(tmp_yaml.read_text(encoding="utf-8")).get("protocol") != loaded.text.rstrip("\n") + "\n":
             raise UsageError(f"{loaded.path}: the protocol holds characters that cannot be frozen into study.yaml")
         conn = audit.open_connection(root / DB_FILE, durable=not backend(rig).rehearsal,
                                      operator=(lambda: operator) if operator else audit.require_operator, scratch=scratch)
@@ -200,6 +201,13 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
     return study
 
 
+@functools.lru_cache(maxsize=4)
+def _study_meta(text: str):
+    """study.yaml's content (read only: the same object for the same text, so :func:`init_study`'s
+    check of what it wrote and the :func:`open_study` after it parse it once)."""
+    return yaml.safe_load(text)
+
+
 def _frozen_protocol(path: Path, text: str) -> Protocol:
     """Validate the frozen protocol; problems name their line in study.yaml, not in the text."""
     try:
@@ -221,7 +229,7 @@ def open_study(root: str | Path | None, *, scratch: bool = False) -> Study:
             "or point to it with --study DIR or $SKINGRIP_STUDY"
         )
     try:
-        meta = yaml.safe_load(path.read_text(encoding="utf-8"))
+        meta = _study_meta(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise StudyError(f"{path} is damaged: {exc}") from None
     if not isinstance(meta, dict) or not isinstance(meta.get("protocol"), str) or not isinstance(meta.get("protocol_sha256"), str):
