@@ -179,8 +179,14 @@ def _column(values) -> np.ndarray:
 
 def _frames(limb, poses, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_limb_frame` of each tick, as columns (cx, ch, r)."""
-    cx, ch, r = zip(*(_limb_frame(limb, p.y, t, p.beta) for p, t in zip(poses, ts)))
-    return _column(cx), _column(ch), _column(r)
+    cx, ch = [], []
+    for p, t in zip(poses, ts):  # as _limb_frame turns the axis offset into the tool frame
+        dx, dz = limb.axis_offset(t)
+        c, s = math.cos(p.beta), math.sin(p.beta)
+        cx.append(dx * c - dz * s)
+        ch.append(dx * s + dz * c)
+    r = limb.radius(np.array([p.y for p in poses], dtype=float))  # one interpolation for all: the same values
+    return _column(cx), _column(ch), r[:, None]
 
 
 def _kept(wiped):

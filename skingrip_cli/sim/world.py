@@ -97,11 +97,12 @@ class World:
             self._wipe(batch)
 
     def _wipe(self, ticks: list[tuple]) -> None:
-        """Wipe the cream with the tool at each of ``ticks`` (pose, θ, t, limb radius at y), in order."""
-        poses, thetas, ts, radii = zip(*ticks)
+        """Wipe the cream with the tool at each of ``ticks`` (pose, θ, t), in order."""
+        poses, thetas, ts = zip(*ticks)
         wiped = self.geometry.wipe_many(poses, thetas, self.limb, ts)
-        self._cloth_load = washcloth.wipe_many(self._cream, self.profile.washcloth, [p.y for p in poses], wiped, radii,
-                                               self._cloth_load)
+        ys = [p.y for p in poses]
+        radii = self.limb.radius(np.array(ys, dtype=float)).tolist()  # the limb's radius under the tool at each
+        self._cloth_load = washcloth.wipe_many(self._cream, self.profile.washcloth, ys, wiped, radii, self._cloth_load)
 
     # ----------------------------------------------------------- geometry helpers
     def clearance_z(self) -> float:
@@ -172,7 +173,7 @@ class World:
             self.theta = np.array([th + min(max(goal - th, -lim), lim)
                                    for th, goal in zip(self.theta.tolist(), self.goal_theta.tolist())])
         if self.cleaning_on:
-            tick = (self.pose, self.theta, self.t, float(self.limb.radius(self.pose.y)))
+            tick = (self.pose, self.theta, self.t)
             if self._wipes is None:
                 self._wipe([tick])
             else:
