@@ -75,8 +75,15 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_import_sim)
 
 
+SIM_MODULES = ("numpy.random", "skingrip_cli.calibration.service", "skingrip_cli.trial.runner", "skingrip_cli.rig.study_rig",
+               "skingrip_cli.rig.stretch", "skingrip_cli.sim.setup", "skingrip_cli.sim.participant", "skingrip_cli.sim.population",
+               "skingrip_cli.effectors.skingrip", "skingrip_cli.effectors.baseline", "skingrip_cli.imaging.capture",
+               "skingrip_cli.study.devices", "skingrip_cli.study.records", "skingrip_cli.study.registrations")
+"""What a simulated participant's run imports (most of it inside the functions that use it)."""
+
+
 def _import_sim() -> None:
-    for name in ("skingrip_cli.calibration.service", "skingrip_cli.trial.runner"):
+    for name in SIM_MODULES:
         importlib.import_module(name)
 
 
