@@ -203,15 +203,33 @@ class LoadedProtocol(BaseModel):
 
 
 def load_protocol(path: str | Path) -> LoadedProtocol:
-    data, lines, text = yamlfile.load(path)
-    protocol = yamlfile.validate(Protocol, data, lines, path)
+    protocol, text = _validated(yamlfile.read(path), Path(path), path)
     return LoadedProtocol(protocol=protocol, path=str(path), text=text, sha256=sha256_text(text))
 
 
 def parse_protocol_text(text: str, source: str = "study.yaml") -> Protocol:
     """Validate protocol text (as frozen into a study)."""
-    data, lines, _ = yamlfile.parse(text.encode("utf-8"), source)
-    return yamlfile.validate(Protocol, data, lines, source)
+    return _validated(text.encode("utf-8"), source, source)[0]
+
+
+_VALIDATED: dict[bytes, tuple[Protocol, str]] = {}
+_VALIDATED_MAX = 16
+
+
+def _validated(raw: bytes, source, named) -> tuple[Protocol, str]:
+    """The protocol in ``raw`` (``source``, ``named``: where it came from, in messages) and its
+    text. Kept per process for the same bytes, wherever they came from (a Protocol is frozen and
+    does not depend on its file's name): a simulated participant loads the protocol, creates a
+    study and opens it, the same text each time. An invalid one is not kept (its ConfigError,
+    naming its own source, is raised every time)."""
+    hit = _VALIDATED.get(raw)
+    if hit is None:
+        data, lines, text = yamlfile.parse(raw, source)
+        hit = yamlfile.validate(Protocol, data, lines, named), text
+        if len(_VALIDATED) >= _VALIDATED_MAX:
+            del _VALIDATED[next(iter(_VALIDATED))]  # the oldest
+        _VALIDATED[raw] = hit
+    return hit
 
 
 def sha256_text(text: str) -> str:

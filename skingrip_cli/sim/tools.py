@@ -24,10 +24,6 @@ def _limb_frame(limb, y: float, t: float, beta: float) -> tuple[float, float, fl
     return dx * c - dz * s, dx * s + dz * c, float(limb.radius(y))
 
 
-def _signed_distance(px, ph, cx, ch, r):
-    return np.hypot(px - cx, ph - ch) - r
-
-
 def _angles(px, ph, cx, ch, beta):
     """World surface angle of the points nearest (px, ph): 0 on top (β = 0), + toward +x."""
     return np.arctan2(px - cx, ph - ch) + beta
@@ -62,13 +58,9 @@ class SkinGripGeometry:
         self._s_wipe2 = self._s_wipe ** 2
         self._palm_x = np.linspace(-self.palm_half, self.palm_half, 7)
         self._palm_pts = np.array([-self.inner_x, self.inner_x, -self.palm_half, self.palm_half])
-        n = len(self._s_wipe)
-        self._wipe_rows = (slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + len(self._palm_x)))
-
-    def _palm(self, pose, xs):
-        """Palm points at lateral positions xs, rolled by γ about the palm centre (0, z)."""
-        c, s = math.cos(pose.gamma), math.sin(pose.gamma)
-        return xs * c, pose.z + xs * s
+        self._palm_pts_list = self._palm_pts.tolist()
+        # the wipe's palm points: the four above (electrodes 7, 8 and the finger bases), then the palm's face
+        self._palm_wipe = np.concatenate((self._palm_pts, self._palm_x))
 
     def _fingers(self, theta, d, r):
         """Per finger (left, right) from θ and the signed distances ``d`` of the palm points (the
@@ -85,37 +77,44 @@ class SkinGripGeometry:
             out.append((b, rho, max(1.0 - w, 0.0), max(w - 1.0, 0.0) * self.press_per_wrap))
         return out
 
-    def _state(self, pose, limb, t):
-        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
-        px, ph = self._palm(pose, self._palm_pts)
-        return cx, ch, r, px, ph, _signed_distance(px, ph, cx, ch, r)
-
     def sense(self, pose, theta, limb, t):
-        _, _, r, _, _, d = self._state(pose, limb, t)
+        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
+        c, s, z = math.cos(pose.gamma), math.sin(pose.gamma), pose.z
+        # the palm's points (electrodes 7, 8, the finger bases) at lateral positions xs, rolled by γ
+        # about the palm centre (0, z), in plain floats
+        xs = self._palm_pts_list
+        d = np.hypot([x * c - cx for x in xs], [z + x * s - ch for x in xs]) - r
         fingers = [(b + f * s2 / (2.0 * rho)) - p for b, rho, f, p in self._fingers(theta, d, r) for s2 in self._s_el2]
-        g = np.array(fingers + d[0:2].tolist())
-        return np.maximum(g, 0.0), np.maximum(-g, 0.0)
+        g = fingers + d[0:2].tolist()
+        neg = [-v for v in g]
+        # plain floats, as numpy's maximum(v, 0.0) gives them (NaN and -0.0 kept)
+        return np.array([v if not v < 0.0 else 0.0 for v in g]), np.array([v if not v < 0.0 else 0.0 for v in neg])
 
     def wipe(self, pose, theta, limb, t):
-        cx, ch, r, px4, ph4, d = self._state(pose, limb, t)
-        base_angle = _angles(px4[2:4], ph4[2:4], cx, ch, 0.0).tolist()
-        (b0, rho0, f0, p0), (b1, rho1, f1, p1) = self._fingers(theta, d, r)
-        left, right, palm = self._wipe_rows
-        n = 2 * len(self._s_wipe) + len(self._palm_x)
-        gaps, angles = np.empty(n), np.empty(n)
+        return _kept(self.wipe_many([pose], [theta], limb, [t]))
+
+    def wipe_many(self, poses, thetas, limb, ts):
+        """:meth:`wipe` of many ticks at once, a row each: the same values (numpy's operations act
+        element by element), with every point kept: strength 0 where it does not wipe."""
+        cx, ch, r = _frames(limb, poses, ts)
+        gamma = [p.gamma for p in poses]
+        z = _column([p.z for p in poses])
+        xs = self._palm_wipe  # the four points sense uses, then the palm's face
+        # palm points at lateral positions xs, rolled by γ about the palm centre (0, z)
+        px, ph = xs * _column([math.cos(g) for g in gamma]), z + xs * _column([math.sin(g) for g in gamma])
+        dx, dh = px - cx, ph - ch
+        d = np.hypot(dx, dh) - r  # the signed distance to the skin, and _angles at β = 0 (+ 0.0 as it adds)
+        palm_angle = np.arctan2(dx, dh) + 0.0
+        # per finger (left, right) and tick: b, ρ, f, p as _fingers gives them
+        fingers = [self._fingers(th, row, ri) for th, row, ri in zip(thetas, d, r[:, 0].tolist())]
+        (b0, rho0, f0, p0), (b1, rho1, f1, p1) = (tuple(_column(v) for v in zip(*side)) for side in zip(*fingers))
         s, s2 = self._s_wipe, self._s_wipe2
-        gaps[left] = (b0 + f0 * s2 / (2.0 * rho0)) - p0
-        gaps[right] = (b1 + f1 * s2 / (2.0 * rho1)) - p1
+        gaps = np.concatenate(((b0 + f0 * s2 / (2.0 * rho0)) - p0, (b1 + f1 * s2 / (2.0 * rho1)) - p1, d[:, 4:]), axis=1)
         # finger points lie around the limb from their base: left goes to −angle, right to +angle
-        angles[left] = base_angle[0] - s / rho0
-        angles[right] = base_angle[1] + s / rho1
-        px, ph = self._palm(pose, self._palm_x)
-        gaps[palm] = _signed_distance(px, ph, cx, ch, r)
-        angles[palm] = _angles(px, ph, cx, ch, 0.0)
-        angles += pose.beta
+        angles = np.concatenate((palm_angle[:, 2:3] - s / rho0, palm_angle[:, 3:4] + s / rho1, palm_angle[:, 4:]), axis=1)
+        angles += _column([p.beta for p in poses])
         strength = np.minimum(np.maximum(1.0 - gaps / FOAM_M, 0.0), 1.0)  # clip to 0..1
-        keep = strength > 0
-        return self.finger_width / 2, angles[keep], strength[keep]
+        return self.finger_width / 2, angles, strength
 
 
 class BaselineGeometry:
@@ -141,22 +140,57 @@ class BaselineGeometry:
         return np.where(inside, hs - top, 1.0), top
 
     def sense(self, pose, theta, limb, t):
+        """:meth:`_gap` of the six electrodes in plain floats (six are too few for arrays to pay
+        off): the same operations on each, so the same values."""
         ca, sa = math.cos(pose.alpha), math.sin(pose.alpha)
-        xs = pose.x + self._u * ca - self._v * sa
-        ys = pose.y + self._u * sa + self._v * ca
-        hs = pose.z + self._v * math.tan(pose.gamma)
+        tg = math.tan(pose.gamma)
+        x, y, z = pose.x, pose.y, pose.z
+        uv = tuple(zip(self.grid_u, self.grid_v))
+        xs = [x + u * ca - v * sa for u, v in uv]
+        hs = [z + v * tg for v in self.grid_v]
         dx, dz = limb.axis_offset(t)
         c, s = math.cos(pose.beta), math.sin(pose.beta)
         cx, ch = dx * c - dz * s, dx * s + dz * c
-        r = limb.radius(ys)
-        g, _ = self._gap(xs, hs, cx, ch, r)
-        return np.maximum(g, 0.0), np.maximum(-g, 0.0)
+        rs = limb.radius(np.array([y + u * sa + v * ca for u, v in uv])).tolist()
+        g = []
+        for xi, hi, r in zip(xs, hs, rs):
+            d = xi - cx
+            g.append(hi - (ch + math.sqrt(r * r - d * d)) if abs(d) < r else 1.0)
+        neg = [-v for v in g]
+        # as numpy's maximum(v, 0.0) gives them (NaN and -0.0 kept)
+        return np.array([v if not v < 0.0 else 0.0 for v in g]), np.array([v if not v < 0.0 else 0.0 for v in neg])
 
     def wipe(self, pose, theta, limb, t):
-        cx, ch, r = _limb_frame(limb, pose.y, t, pose.beta)
-        xs = pose.x + self._wipe_u * math.cos(pose.alpha)
-        g, top = self._gap(xs, np.full(len(xs), pose.z), cx, ch, r)
+        return _kept(self.wipe_many([pose], [theta], limb, [t]))
+
+    def wipe_many(self, poses, thetas, limb, ts):
+        """:meth:`wipe` of many ticks at once, a row each, every point kept (strength 0 where it
+        does not wipe); the same values, numpy's operations acting element by element."""
+        cx, ch, r = _frames(limb, poses, ts)
+        xs = _column([p.x for p in poses]) + self._wipe_u * _column([math.cos(p.alpha) for p in poses])
+        g, top = self._gap(xs, _column([p.z for p in poses]), cx, ch, r)
         strength = np.minimum(np.maximum(1.0 - g / FOAM_M, 0.0), 1.0)  # clip to 0..1
-        keep = strength > 0
-        ang = _angles(xs[keep], top[keep], cx, ch, pose.beta)
-        return self.half_length, ang, strength[keep]
+        return self.half_length, _angles(xs, top, cx, ch, _column([p.beta for p in poses])), strength
+
+
+def _column(values) -> np.ndarray:
+    return np.array(values, dtype=float)[:, None]
+
+
+def _frames(limb, poses, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_limb_frame` of each tick, as columns (cx, ch, r)."""
+    cx, ch = [], []
+    for p, t in zip(poses, ts):  # as _limb_frame turns the axis offset into the tool frame
+        dx, dz = limb.axis_offset(t)
+        c, s = math.cos(p.beta), math.sin(p.beta)
+        cx.append(dx * c - dz * s)
+        ch.append(dx * s + dz * c)
+    r = limb.radius(np.array([p.y for p in poses], dtype=float))  # one interpolation for all: the same values
+    return _column(cx), _column(ch), r[:, None]
+
+
+def _kept(wiped):
+    """One tick's wipe as :meth:`wipe` gives it: only the points that wipe (strength > 0)."""
+    half, angles, strength = wiped
+    keep = strength[0] > 0
+    return half, angles[0][keep], strength[0][keep]
