@@ -50,8 +50,8 @@ def _study_operator(monkeypatch):
 
     real = S.open_study
 
-    def with_operator(root):
-        s = real(root)
+    def with_operator(root, **kwargs):
+        s = real(root, **kwargs)
         s.operator = s.operator or "op-anna"
         return s
 
