@@ -67,22 +67,20 @@ def wipe(cream, cloth, pose, wiped, radius: float, load_cm2: float) -> float:
     """Wipe ``cream`` (a :class:`~skingrip_cli.sim.cleaning.CreamGrid`) with the tool's ``wiped``
     (half length along the limb, surface angles, contact strength, from the geometry) at ``pose``
     through ``cloth`` (a profile's washcloth, or None: the bare geometry), the cloth already
-    holding ``load_cm2``. Returns the cream it took up (cm² at full cover)."""
+    holding ``load_cm2``. Returns the cream it took up (cm² at full cover). One tick of
+    :func:`wipe_many`, which the simulator runs."""
     half, angles, strength = wiped
-    if cloth is None:
-        cream.wipe(pose.y, half, angles, strength)
-        return 0.0
-    strength = foam_strength(strength, cloth)
-    angles, strength = drape(angles, strength, radius, cloth)
-    cells = cream.wipe(pose.y, half, angles, strength, pickup_share(load_cm2, cloth))
-    return cells * cream.cell_area_cm2(radius)
+    rows = (half, np.asarray(angles, float)[None, :], np.asarray(strength, float)[None, :])
+    return wipe_many(cream, cloth, [pose.y], rows, [radius], load_cm2) - load_cm2
 
 
 def wipe_many(cream, cloth, ys, wiped, radii, load_cm2: float) -> float:
-    """:func:`wipe` of many ticks in their order (``ys`` and ``radii`` per tick, ``wiped`` from a
-    geometry's ``wipe_many``: a row per tick, strength 0 where a point does not wipe); returns the
-    cloth's load after them. The same values as :func:`wipe` tick by tick, the cloth's load added
-    up in the same order: only the work that does not depend on the cream is done for all at once."""
+    """Wipe ``cream`` at many ticks in their order (``ys`` and ``radii`` per tick, ``wiped`` from a
+    geometry's ``wipe_many``: a row per tick, strength 0 where a point does not wipe): each tick's
+    contact strength through the foam (:func:`foam_strength`), extended by the cloth dragged past
+    its edges (:func:`drape`, row by row), then wiped with the share the cloth still takes up
+    (:func:`pickup_share`). Returns the cloth's load after them, added up in the ticks' order: only
+    the work that does not depend on the cream is done for all at once."""
     half, angles, strength = wiped
     keep = strength > 0
     wiping = keep.any(axis=1)
