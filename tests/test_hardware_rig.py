@@ -342,6 +342,24 @@ def _quiet_since(motion: dict, t: float) -> list[str]:
     return [k for k, last in motion["last_move"].items() if last > t]
 
 
+def _children(pid: int, module: str) -> list[int]:
+    """Processes whose parent is ``pid`` running ``python -m module``."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{entry}/cmdline", "rb") as f:
+                argv = f.read().split(b"\0")
+        except OSError:
+            continue
+        if ppid == pid and module.encode() in argv:
+            out.append(int(entry))
+    return out
+
+
 def test_ctrl_c_during_a_hardware_trial(hw):
     assert "trials" in hw, "needs the session test's calibrations and registrations first"
     child = _trial_in_a_terminal(hw, 1)
@@ -365,12 +383,16 @@ def test_kill_9_during_a_hardware_trial(hw):
     child = _trial_in_a_terminal(hw, 2)
     child.expect("closure", timeout=60)  # the fingers are closing on the limb: the tendon motors are moving
     _wait(child, 0.5)
+    [robot_process] = _children(child.pid, "skingrip_cli.rig.stretch_process")  # stretch_body in its own
     os.kill(child.pid, signal.SIGKILL)
     t_kill = time.monotonic()
     child.close(force=True)
     time.sleep(2.5)
     moved = _quiet_since(hw["bench"].say("motion"), t_kill + 1.0)
     assert moved == [], f"still moving more than 1 s after kill -9: {moved}"
+    assert not os.path.exists(f"/proc/{robot_process}"), "the robot's process outlived the trial's"
+    with pytest.raises(ProcessLookupError):  # stretch_body's collision worker too (it would keep the boards' ports)
+        os.killpg(robot_process, 0)
     con = sqlite3.connect(hw["root"] / "study.sqlite")
     aid = con.execute("SELECT id FROM attempts WHERE participant=? AND slot=2 ORDER BY attempt DESC LIMIT 1", (PID,)).fetchone()[0]
     ticks = [r[0] for r in con.execute("SELECT tick FROM samples WHERE attempt_id=? ORDER BY tick", (aid,))]

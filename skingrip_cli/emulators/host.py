@@ -15,7 +15,7 @@ again) that opens the capacitance board emulator
 (:class:`~skingrip_cli.emulators.capboard.CapBoardEmulator`, unpaced: it prints a line when
 told, with the counts it is sent) and, for a tool with tendon motors, the Dynamixel bus emulator
 (:class:`~skingrip_cli.emulators.dynamixel.DynamixelBusEmulator`) on their pseudo-terminals,
-then answers calls over a socket pair (multiprocessing's ``Connection``, whose end the child
+then answers calls over a socket pair (:class:`~skingrip_cli.child.Child`: multiprocessing's ``Connection``, whose end the child
 inherits): :meth:`DeviceHost.emit` (this tick's line),
 :meth:`DeviceHost.call` / :meth:`DeviceHost.batch` (an emulator's methods, several in one round
 trip) and :meth:`DeviceHost.device` (a :class:`RemoteDevice`: the emulator's methods and
@@ -34,13 +34,11 @@ from __future__ import annotations
 import functools
 import os
 import signal
-import subprocess
-import sys
-import threading
 from dataclasses import dataclass, field
-from multiprocessing.connection import Connection, Pipe
+from multiprocessing.connection import Connection
 from typing import Any
 
+from skingrip_cli.child import Child, answer, connection_from_argv, sendable
 from skingrip_cli.emulators.capboard import CapBoardEmulator
 from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
 from skingrip_cli.errors import FaultError
@@ -106,7 +104,7 @@ def _serve(conn: Connection) -> None:
         board, bus = conn.recv()
         devices, pushed = _open(board, bus)
     except BaseException as exc:
-        conn.send(("err", _sendable(exc)))
+        conn.send(("err", sendable(exc)))
         return
     try:
         conn.send(("ok", {name: dev.path for name, dev in devices.items()}))
@@ -118,24 +116,10 @@ def _serve(conn: Connection) -> None:
             if msg is None:  # close: report and stop
                 conn.send(("ok", _report(devices)))
                 return
-            try:
-                conn.send(("ok", _answer(devices, pushed, msg)))
-            except BaseException as exc:
-                conn.send(("err", _sendable(exc)))
+            answer(conn, functools.partial(_answer, devices, pushed, msg))
     finally:
         for dev in reversed(list(devices.values())):
             dev.stop()
-
-
-def _sendable(exc: BaseException) -> BaseException:
-    """The exception itself if it pickles, else a RuntimeError that names it."""
-    import pickle
-
-    try:
-        pickle.dumps(exc)
-        return exc
-    except Exception:
-        return RuntimeError(f"{type(exc).__name__}: {exc}")
 
 
 class DeviceHost:
@@ -147,44 +131,19 @@ class DeviceHost:
     tendon motors."""
 
     def __init__(self, board: dict, bus: dict | None = None):
-        self._conn, child = Pipe()
-        self._lock = threading.Lock()
         self._methods: set[tuple[str, str]] = set()
         self.report: DeviceReport | None = None
         """What the devices saw, once :meth:`close` has stopped them."""
-        fd = child.fileno()
-        self._proc = subprocess.Popen([sys.executable, "-m", __name__, str(fd)], pass_fds=(fd,),
-                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
-        child.close()
-        try:
-            self._conn.send((board, bus))
-            self.paths: dict[str, str] = self._receive(START_TIMEOUT_S, "start")
-        except BaseException:
-            self._end()
-            raise
+        self._child = Child(__name__, (board, bus), name="the emulated devices' process", error=FaultError,
+                            start_timeout_s=START_TIMEOUT_S)
+        self.paths: dict[str, str] = self._child.started
 
     @property
     def pid(self) -> int | None:
-        return self._proc.pid
-
-    def _receive(self, timeout: float, what: str):
-        if not self._conn.poll(timeout):
-            raise FaultError(f"the emulated devices' process did not answer ({what}) within {timeout:g} s")
-        try:
-            status, value = self._conn.recv()
-        except (EOFError, OSError):
-            raise FaultError(f"the emulated devices' process ended ({what})") from None
-        if status == "err":
-            raise value
-        return value
+        return self._child.pid
 
     def _ask(self, msg: tuple, what: str):
-        with self._lock:
-            try:
-                self._conn.send(msg)
-            except (OSError, ValueError):  # closed here, or the child's end is gone
-                raise FaultError(f"the emulated devices' process is gone ({what})") from None
-            return self._receive(CALL_TIMEOUT_S, what)
+        return self._child.ask(msg, CALL_TIMEOUT_S, what)
 
     def emit(self, counts: list[float]) -> bool:
         """The board prints this tick's line with ``counts``; False if it is stale or unplugged."""
@@ -213,24 +172,9 @@ class DeviceHost:
 
     def close(self) -> DeviceReport | None:
         """Stop the devices (their report kept in :attr:`report`) and end the child. Idempotent."""
-        with self._lock:
-            if self._conn.closed:
-                return self.report
-            try:
-                self._conn.send(None)
-                self.report = self._receive(CALL_TIMEOUT_S, "stop")
-            except (FaultError, OSError, ValueError):
-                pass
-            self._end()
+        if not self._child.closed:
+            self.report = self._child.close(None, CALL_TIMEOUT_S)
         return self.report
-
-    def _end(self) -> None:
-        self._conn.close()
-        try:
-            self._proc.wait(timeout=3.0)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            self._proc.wait(timeout=1.0)
 
 
 class RemoteDevice:
@@ -251,5 +195,5 @@ if __name__ == "__main__":  # the child: its end of the socket pair is the descr
     # run from the module by its name, so what it sends back (DeviceReport) unpickles in the parent
     from skingrip_cli.emulators.host import _serve as serve
 
-    serve(Connection(int(sys.argv[1])))
+    serve(connection_from_argv())
     os._exit(0)

@@ -189,7 +189,7 @@ def open_emulated(profile: Profile, world: World, *, devices=None, frame: LimbFr
     from skingrip_cli.emulators.stretch_standin import StretchStandIn
     from skingrip_cli.profiles import load_robot_profile
     from skingrip_cli.rig.hardware import open_driver_stack
-    from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, Wrist, pose_to_joints
+    from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, StretchRobot, Wrist, pose_to_joints
 
     robot_profile = load_robot_profile()
     wrist = Wrist.from_profile(robot_profile)
@@ -205,9 +205,11 @@ def open_emulated(profile: Profile, world: World, *, devices=None, frame: LimbFr
                               wrist={"wrist_roll": start.wrist_roll_rad, "wrist_yaw": start.wrist_yaw_rad,
                                      "wrist_pitch": start.wrist_pitch_rad})
         stack = open_driver_stack(profile, robot_profile, capacitance_port=host.paths["board"],
-                                  motor_port=host.paths.get("bus"), body=body,
+                                  motor_port=host.paths.get("bus"),
+                                  open_robot=lambda rp, fr: StretchRobot(body, rp, fr),
                                   frame=frame or SIM_TRUE_FRAME, resources=resources,
                                   reader_kwargs={"first_line_timeout_s": None}, motor_kwargs={"open_wait_s": 0.0})
         cap = EmulatedCapacitance(host, stack.reader, profile, world)
+        assert isinstance(stack.robot, StretchRobot)  # the adapter here, over the stand-in
         return EmulatedRig(profile, cap, stack.motors, stack.robot, world=world, host=host, standin=body, wrist=wrist,
                            clock=clock, resources=resources.pop_all())

@@ -4,14 +4,18 @@
 capacitance reader (:class:`~skingrip_cli.rig.capboard.CapBoardReader`, pyserial), the tendon
 motors (:class:`~skingrip_cli.rig.dynamixel.DynamixelTendonMotors`, dynamixel-sdk) and the
 Stretch adapter (:class:`~skingrip_cli.rig.stretch.StretchRobot`) over a robot body. The
-hardware rig takes the ports from the study's devices (``skingrip devices set``) and the body
-from the real ``stretch_body``; the emulated rig takes both from its in-process emulators. So
+hardware rig takes the ports from the study's devices (``skingrip devices set``) and runs the
+adapter over the real ``stretch_body`` in a process of its own
+(:class:`~skingrip_cli.rig.stretch_process.StretchProcess`, so stretch_body's threads stay out of
+the tick's process); the emulated rig takes both from its emulators, the adapter over the
+in-process stand-in. So
 every emulated trial also runs this composition.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -24,6 +28,7 @@ if TYPE_CHECKING:
     from skingrip_cli.rig.capboard import CapBoardReader
     from skingrip_cli.rig.dynamixel import DynamixelTendonMotors
     from skingrip_cli.rig.stretch import LimbFrame, StretchRobot
+    from skingrip_cli.rig.stretch_process import StretchProcess
     from skingrip_cli.study.devices import DeviceConfig
 
 
@@ -31,17 +36,17 @@ if TYPE_CHECKING:
 class DriverStack:
     reader: CapBoardReader
     motors: DynamixelTendonMotors | None
-    robot: StretchRobot
+    robot: StretchRobot | StretchProcess
 
 
 def open_driver_stack(profile: Profile, robot_profile: RobotProfile, *, capacitance_port: str, motor_port: str | None,
-                      body, frame: LimbFrame, resources: ExitStack, reader_kwargs: dict | None = None,
-                      motor_kwargs: dict | None = None, startup: bool = True) -> DriverStack:
-    """Open the reader, the motors and the robot adapter in that order, each one's ``close``
-    joining ``resources`` as soon as it is open (the caller closes them, last opened first,
-    whatever failed)."""
+                      open_robot: Callable[[RobotProfile, LimbFrame], StretchRobot | StretchProcess], frame: LimbFrame,
+                      resources: ExitStack, reader_kwargs: dict | None = None,
+                      motor_kwargs: dict | None = None) -> DriverStack:
+    """Open the reader, the motors and the robot adapter (``open_robot(robot_profile, frame)``)
+    in that order, each one's ``close`` joining ``resources`` as soon as it is open (the caller
+    closes them, last opened first, whatever failed)."""
     from skingrip_cli.rig.capboard import CapBoardReader
-    from skingrip_cli.rig.stretch import StretchRobot
 
     reader = CapBoardReader.from_profile(profile, port=capacitance_port, **(reader_kwargs or {}))
     closing(resources, reader.close)
@@ -54,7 +59,7 @@ def open_driver_stack(profile: Profile, robot_profile: RobotProfile, *, capacita
                              f"skingrip devices set --effector {profile.effector} --motor-port PORT")
         motors = DynamixelTendonMotors.from_profile(profile.motors, port=motor_port, **(motor_kwargs or {}))
         closing(resources, motors.close)
-    robot = StretchRobot(body, robot_profile, frame, startup=startup)
+    robot = open_robot(robot_profile, frame)
     closing(resources, robot.close)
     return DriverStack(reader, motors, robot)
 
@@ -119,7 +124,7 @@ def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None 
     ``frame``: the limb's registration as a :class:`~skingrip_cli.rig.stretch.LimbFrame`.
     Refuses (exit 2, nothing moved) without either."""
     from skingrip_cli.profiles import load_robot_profile
-    from skingrip_cli.rig.stretch import stretch_body_robot
+    from skingrip_cli.rig.stretch_process import StretchProcess
 
     if devices is None:
         raise UsageError(f"the hardware rig needs the {profile.effector} tool's ports: "
@@ -129,9 +134,9 @@ def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None 
         raise UsageError("the hardware rig needs to know where the limb is: skingrip register --participant ID --limb LIMB")
     try:
         with ExitStack() as resources:  # closed (last opened first) if anything fails to open
-            body = stretch_body_robot()
             stack = open_driver_stack(profile, load_robot_profile(), capacitance_port=devices.capacitance_port,
-                                      motor_port=devices.motor_port, body=body, frame=frame, resources=resources)
+                                      motor_port=devices.motor_port, open_robot=StretchProcess, frame=frame,
+                                      resources=resources)
             return HardwareRig(profile, stack, resources.pop_all())
     except SkingripError as exc:
         hint = (f"; nothing moved and nothing was recorded. Check the {profile.effector} tool's ports "
