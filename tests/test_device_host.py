@@ -138,3 +138,62 @@ def test_the_child_ends_when_its_rigs_process_is_killed(tmp_path):
         assert _wait_gone(child), "the emulated devices outlived the rig's process"
     finally:
         parent.kill()
+
+
+def test_a_board_on_its_own_timer_prints_the_shared_counts(skingrip):
+    from skingrip_cli.emulators.capboard import SharedCounts
+
+    shared = SharedCounts.create(skingrip.n_electrodes)
+    host = DeviceHost({**CapBoardEmulator.profile_kwargs(skingrip), "shared_counts": shared.path})
+    reader = CapBoardReader.from_profile(skingrip, port=host.paths["board"])
+    try:
+        for counts in ([float(100 + 10 * i) for i in range(8)], [float(900 - 10 * i) for i in range(8)]):
+            shared.write(counts)
+            time.sleep(0.25)  # the line in flight may still carry the last counts
+            reader.read()
+            deadline = time.monotonic() + 2.0
+            sample = None
+            while sample is None and time.monotonic() < deadline:  # nobody calls emit: the board's own timer prints
+                sample = reader.read()
+                time.sleep(0.01)
+            assert sample is not None and list(sample.raw) == counts
+        arrivals = []
+        while len(arrivals) < 6:
+            s = reader.read()
+            if s is not None:
+                arrivals.append(s.t)
+            time.sleep(0.005)
+        periods = [b - a for a, b in zip(arrivals, arrivals[1:])]
+        assert all(abs(p - 1.0 / skingrip.capacitance.rate_hz) < 0.03 for p in periods), periods  # at its rate
+    finally:
+        reader.close()
+        host.close()
+        shared.close(unlink=True)
+    assert not os.path.exists(shared.path)
+
+
+def test_shared_counts_are_never_read_half_written(skingrip):
+    import multiprocessing
+
+    from skingrip_cli.emulators.capboard import SharedCounts
+
+    shared = SharedCounts.create(8)
+
+    def write(path):
+        w = SharedCounts(path, 8)
+        for k in range(200_000):
+            w.write([float(k)] * 8)
+
+    writer = multiprocessing.get_context("fork").Process(target=write, args=(shared.path,))
+    writer.start()
+    try:
+        torn = 0
+        reads = 0
+        while writer.is_alive() and reads < 100_000:
+            values = shared.read()
+            reads += 1
+            torn += len(set(values)) != 1
+        assert reads > 1000 and torn == 0
+    finally:
+        writer.join()
+        shared.close(unlink=True)

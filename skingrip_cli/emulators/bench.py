@@ -5,7 +5,12 @@ rehearsed end to end (``skingrip emulate --robot stretch-re1 --study DIR --parti
 * the Stretch's own boards (:class:`~skingrip_cli.emulators.stretch.robot.StretchBoardsEmulator`),
   for the unmodified stretch_body;
 * each tool's capacitance board (:class:`~skingrip_cli.emulators.capboard.CapBoardEmulator`,
-  paced at its profile's rate) and, for the SkinGrip, its tendon motors
+  paced at its profile's rate, in a process of its own: a
+  :class:`~skingrip_cli.emulators.host.DeviceHost`, as a real board has its own clock; in this
+  process its lines were late behind the physics, the robot's boards and the cameras, up to
+  2 ms at p99 against the emulated bench. It prints what its electrodes read at the physics' last
+  step, from a :class:`~skingrip_cli.emulators.capboard.SharedCounts` the physics writes and
+  neither side waits on) and, for the SkinGrip, its tendon motors
   (:class:`~skingrip_cli.emulators.dynamixel.DynamixelBusEmulator`);
 * the three cameras (top, side, bottom) as MJPEG streams on 127.0.0.1
   (:class:`~skingrip_cli.imaging.mjpeg.MjpegServer`), showing the placed limb and the cream on it
@@ -79,7 +84,7 @@ class Bench:
         self._thread: threading.Thread | None = None
         self._last_y: float | None = None
         self._direction = 0
-        self._sensed: tuple[str, tuple[float, ...]] | None = None  # (mounted tool, its counts at the last physics step)
+        self._counts: dict = {}  # each tool's SharedCounts: what its board prints at its next line
         from skingrip_cli.imaging.capture import scene_params
 
         self.cameras: MjpegServer | None = None
@@ -103,21 +108,15 @@ class Bench:
                 self.worlds[key] = w
             return self.worlds[key]
 
-    def _counts(self, effector: str):
-        """What ``effector``'s board reads when its timer fires. The mounted tool's electrodes
-        were read by the physics at its last step (:attr:`_sensed`): the board takes them
-        without waiting for the step in progress, as a real board samples on its own clock
-        while the arm moves. A tool lying on the table (or before the first step) reads here."""
-        def read():
-            sensed = self._sensed
-            if sensed is not None and sensed[0] == effector:
-                return list(sensed[1])
-            with self.lock:
-                w = self.world(effector)
-                if effector != self.mounted:  # a tool lying on the table: open air
-                    w.place(Pose(y=0.0, z=w.clearance_z() + 0.5))
-                return w.read_counts()
-        return read
+    def _publish_resting(self) -> None:
+        """Each tool's board prints, from now on, what it reads where it is: a tool lying on the
+        table reads open air; the mounted one reads the limb where the arm holds it, written
+        again by each physics step (call with the lock held)."""
+        for e, shared in self._counts.items():
+            w = self.world(e)
+            if e != self.mounted:
+                w.place(Pose(y=0.0, z=w.clearance_z() + 0.5))
+            shared.write(w.read_counts().tolist())
 
     def true_pose(self) -> Pose:
         from skingrip_cli.rig.stretch import Joints, joints_to_pose
@@ -148,8 +147,9 @@ class Bench:
                 st = w.motor_state()
                 bus.set_present(ids.left, position=st.present_left, current_ma=st.current_left_ma)
                 bus.set_present(ids.right, position=st.present_right, current_ma=st.current_right_ma)
-            if self.mounted in self.capboards:  # the electrodes where the tool is now, for its board's next line
-                self._sensed = (self.mounted, tuple(w.read_counts()))
+            shared = self._counts.get(self.mounted)
+            if shared is not None:  # the electrodes where the tool is now, for its board's next line
+                shared.write(w.read_counts().tolist())
 
     def _motor_ids(self, effector: str) -> MotorIds:
         """The tendon motors' ids of a tool that has a bus (one is made only for a profile with motors)."""
@@ -171,14 +171,14 @@ class Bench:
             raise UsageError(f"the bench serves {', '.join(self.effectors)}, not {effector!r}")
         with self.lock:
             self.mounted = effector
-            self._sensed = None
+            self._publish_resting()
 
     def place(self, limb: str) -> None:
         if limb not in self.measured:
             raise UsageError(f"{self.pid} has no {limb} measurements")
         with self.lock:
             self.limb = limb
-            self._sensed = None
+            self._publish_resting()
 
     def fresh_cream(self) -> None:
         with self.lock:
@@ -225,15 +225,19 @@ class Bench:
         (:func:`~skingrip_cli.realtime.keep_time_in_this_process`): each device's thread stands
         for a board with a clock of its own, and must not wait 5 ms for the GIL while the physics
         or a camera's encoder computes."""
-        from skingrip_cli.emulators.capboard import CapBoardEmulator
+        from skingrip_cli.emulators.capboard import CapBoardEmulator, SharedCounts
         from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
+        from skingrip_cli.emulators.host import DeviceHost
         from skingrip_cli.realtime import keep_time_in_this_process
 
         keep_time_in_this_process()
         try:
             self.boards.start()
             for e, prof in self.profiles.items():
-                self.capboards[e] = CapBoardEmulator.from_profile(prof, self._counts(e)).start()
+                self._counts[e] = SharedCounts.create(prof.n_electrodes)
+                with self.lock:
+                    self._publish_resting()
+                self.capboards[e] = DeviceHost({**CapBoardEmulator.profile_kwargs(prof), "shared_counts": self._counts[e].path})
                 if prof.motors is not None:
                     self.buses[e] = DynamixelBusEmulator.from_profile(prof.motors, follow_goal=False).start()
             from skingrip_cli.imaging.mjpeg import MjpegServer
@@ -253,7 +257,11 @@ class Bench:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        for emu in (*self.capboards.values(), *self.buses.values()):
+        for host in self.capboards.values():
+            host.close()
+        for shared in self._counts.values():
+            shared.close(unlink=True)
+        for emu in self.buses.values():
             emu.stop()
         if self.cameras is not None:
             self.cameras.stop()
@@ -262,7 +270,7 @@ class Bench:
     def document(self) -> dict:
         """Ports and environment, for ``skingrip emulate --json``."""
         return {
-            "effectors": {e: {"capacitance": {"port": self.capboards[e].path},
+            "effectors": {e: {"capacitance": {"port": self.capboards[e].paths["board"]},
                               "motors": {"port": self.buses[e].path} if e in self.buses else None}
                           for e in self.effectors},
             "robot": {"model": "stretch-re1", "tool": "tool_stretch_dex_wrist" if self.boards.dex_wrist else "tool_stretch_gripper",

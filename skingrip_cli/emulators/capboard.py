@@ -218,6 +218,64 @@ class CapBoardEmulator(PtyDevice):
             self._stop.wait(max(0.0, delay))
 
 
+class SharedCounts:
+    """What a board's electrodes read, in memory shared between processes: the physics writes
+    each step, the board's timer (in a process of its own) reads at each line, neither waits for
+    the other. A sequence number around each write (odd while writing) lets a read that
+    overlapped a write try again, so a line never mixes two steps.
+
+    ``path``: a file of ``8 * (n + 1)`` bytes (:meth:`create` makes one in ``/dev/shm`` where there
+    is one), mapped by both sides."""
+
+    def __init__(self, path: str, n_electrodes: int):
+        import mmap
+
+        self.path = path
+        self.n_electrodes = int(n_electrodes)
+        self._fmt = f"<{self.n_electrodes}d"
+        with open(path, "r+b") as f:
+            self._map = mmap.mmap(f.fileno(), 8 * (self.n_electrodes + 1))
+
+    @classmethod
+    def create(cls, n_electrodes: int) -> "SharedCounts":
+        import os
+        import tempfile
+
+        where = "/dev/shm" if os.path.isdir("/dev/shm") else None
+        fd, path = tempfile.mkstemp(prefix="skingrip-counts-", dir=where)
+        with os.fdopen(fd, "wb") as f:
+            f.write(bytes(8 * (int(n_electrodes) + 1)))
+        return cls(path, n_electrodes)
+
+    def write(self, counts: Sequence[float]) -> None:
+        import struct
+
+        seq = struct.unpack_from("<Q", self._map, 0)[0]
+        struct.pack_into("<Q", self._map, 0, seq + 1)
+        struct.pack_into(self._fmt, self._map, 8, *counts)
+        struct.pack_into("<Q", self._map, 0, seq + 2)
+
+    def read(self) -> list[float]:
+        import struct
+
+        while True:
+            before = struct.unpack_from("<Q", self._map, 0)[0]
+            values = struct.unpack_from(self._fmt, self._map, 8)
+            if before % 2 == 0 and struct.unpack_from("<Q", self._map, 0)[0] == before:
+                return list(values)
+            time.sleep(0)
+
+    def close(self, unlink: bool = False) -> None:
+        import os
+
+        self._map.close()
+        if unlink:
+            try:
+                os.unlink(self.path)
+            except FileNotFoundError:
+                pass
+
+
 def slow_counts(n_electrodes: int, *, base: float = 300.0, swing: float = 120.0, period_s: float = 12.0,
                 seed: int = 0) -> Callable[[], list[float]]:
     """A built-in source for ``skingrip emulate``: each electrode drifts slowly around ``base``."""

@@ -39,7 +39,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from skingrip_cli.child import Child, answer, connection_from_argv, sendable
-from skingrip_cli.emulators.capboard import CapBoardEmulator
+from skingrip_cli.emulators.capboard import CapBoardEmulator, SharedCounts
 from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
 from skingrip_cli.errors import FaultError
 from skingrip_cli.realtime import keep_time_in_this_process
@@ -68,10 +68,19 @@ def _report(devices: dict) -> DeviceReport:
 
 
 def _open(board: dict, bus: dict | None) -> tuple[dict, list]:
-    """The child's devices: the board (its counts are the last ones sent) and, with ``bus``, the
-    Dynamixel bus; ``pushed`` holds the counts. Both take the emulators' own keyword arguments."""
+    """The child's devices: the board and, with ``bus``, the Dynamixel bus; both take the
+    emulators' own keyword arguments. The board prints when told (``emit``), the counts last
+    sent (``pushed`` holds them), or, given ``shared_counts`` (a
+    :class:`~skingrip_cli.emulators.capboard.SharedCounts` path), on its own timer at its rate,
+    what the shared counts hold at each line."""
+    board = dict(board)
     pushed: list = [[0.0] * board["n_electrodes"]]
-    devices: dict = {"board": CapBoardEmulator(lambda: pushed[0], paced=False, **board).start()}
+    shared = board.pop("shared_counts", None)
+    if shared is None:
+        emulator = CapBoardEmulator(lambda: pushed[0], paced=False, **board)
+    else:
+        emulator = CapBoardEmulator(SharedCounts(shared, board["n_electrodes"]).read, paced=True, **board)
+    devices: dict = {"board": emulator.start()}
     if bus is not None:
         devices["bus"] = DynamixelBusEmulator(**bus).start()
     return devices, pushed
