@@ -17,8 +17,9 @@ Two parts of CPython, left as they are, make a paced loop late by milliseconds:
   nothing, and the middle generation every :data:`MIDDLE_EVERY` ticks. The full collection waits
   until the loop has ended (automatic collection is back on then).
 
-An emulated board's timer also runs at real-time priority where the system lets it
-(:func:`priority`): it stands for a microcontroller with a clock of its own.
+An emulated board's timer, and the hardware rig's ticks, also run at real-time priority where the
+system lets it (:func:`priority`): the timer stands for a microcontroller with a clock of its own;
+a tick takes a core as its line arrives.
 
 None of this changes what a tick does or what is stored, nor when a killed process's samples are on
 disk (each tick is still committed as it happens).
@@ -36,12 +37,14 @@ SWITCH_INTERVAL_S = 0.0005
 """The GIL's switch interval while a loop keeps time: 0.5 ms (a twentieth of a 100 Hz period)."""
 
 PRIORITY = 10
-"""The real-time (``SCHED_FIFO``) priority an emulated board's timer asks for, where the system
-lets it (root, ``CAP_SYS_NICE`` or an ``rtprio`` limit): low among real-time threads (the
-kernel's own are 50 and up), above every ordinary one. The trial's own threads do not ask: the
-Dynamixel SDK waits for a status packet by polling the port, and at real-time priority that
-poll kept a core from the threads that deliver the packet (measured on the emulated rig, 2
-cores: the motors' read back p99 72 ms at 10 Hz against 4.5 ms at ordinary priority)."""
+"""The real-time (``SCHED_FIFO``) priority an emulated board's timer, and the hardware rig's ticks
+(:meth:`~skingrip_cli.rig.hardware.HardwareRig.ticking`), ask for where the system lets it
+(root, ``CAP_SYS_NICE`` or an ``rtprio`` limit): low among real-time threads (the kernel's own are
+50 and up), above every ordinary one. Only around work that waits in the kernel, never where
+something polls: the Dynamixel SDK's own reads poll the port, and at real-time priority that poll
+kept a core from the threads that deliver the packet (measured on the emulated rig, 2 cores: the
+motors' read back p99 72 ms at 10 Hz against 4.5 ms at ordinary priority), so the ticks' sync
+read waits in ``poll`` (:func:`~skingrip_cli.rig.dynamixel.await_status`)."""
 
 MIDDLE_EVERY = 64
 """Ticks between collections of the middle generation during a loop (the young one: every tick)."""

@@ -110,3 +110,21 @@ def status_json(root: Path) -> dict:
     r = subprocess.run(skingrip_cmd("--study", root, "study", "status", "--json"), capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
+
+
+def real_time_permitted() -> bool:
+    """Whether this system lets a thread of this user take real-time priority (root, CAP_SYS_NICE)."""
+    import threading
+
+    from skingrip_cli import realtime
+
+    got: list[bool] = []
+
+    def ask() -> None:
+        with realtime.priority() as raised:
+            got.append(raised)
+
+    t = threading.Thread(target=ask)  # a throw-away thread
+    t.start()
+    t.join()
+    return got[0]

@@ -331,3 +331,73 @@ def test_firmware_prints_lines_the_parser_accepts(sketch, n, tmp_path):
         assert parsed[1].codes == (3,) and math.isnan(parsed[1].values[2])
     else:
         assert parsed[0].values == (1015.0, 1016.0, 1017.0, 1018.0, 1019.0, 1022.0)
+
+
+def _reader_threads(port: str) -> list:
+    import threading
+
+    return [t for t in threading.enumerate() if t.name == f"capboard {port}"]
+
+
+def test_read_in_caller_reads_the_port_in_the_callers_thread_then_gives_it_back():
+    with CapBoardEmulator(constant(8), n_electrodes=8, rate_hz=50) as emu:
+        with CapBoardReader(emu.path, 8, first_line_timeout_s=5) as reader:
+            assert _reader_threads(emu.path)  # a background thread reads
+            with reader.read_in_caller() as caller:
+                assert caller is True
+                assert _reader_threads(emu.path) == []  # it rests: only the caller reads the port
+                reader.read()
+                got = []
+                for _ in range(5):
+                    assert reader.wait_new(1.0)
+                    s = reader.read()
+                    assert s is not None and s.raw == tuple(300.0 + i for i in range(8))
+                    assert 0.0 <= time.monotonic() - s.t < 0.05  # stamped as it arrived, while the caller waited
+                    got.append(s.seq)
+                assert got == sorted(got) and len(set(got)) == 5
+                n = reader.samples
+                time.sleep(0.1)  # nobody reads: the lines wait in the port, not in the reader
+                assert reader.samples == n
+                assert reader.read() is not None and reader.samples >= n + 3  # read() takes what waits
+                emu.set_stale(True)
+                time.sleep(0.05)
+                reader.read()
+                t0 = time.monotonic()
+                assert reader.wait_new(0.2) is False  # a silent board: the wait ends at its timeout
+                assert 0.19 <= time.monotonic() - t0 < 0.3
+                emu.set_stale(False)
+            assert len(_reader_threads(emu.path)) == 1  # the background thread reads again
+            n = reader.samples
+            assert wait_until(lambda: reader.samples >= n + 3)
+        assert _reader_threads(emu.path) == []
+
+
+def test_read_in_caller_keeps_a_line_split_across_reads_and_reports_a_disconnect():
+    import os
+    import pty
+
+    master, slave = pty.openpty()
+    port = os.ttyname(slave)
+    try:
+        with CapBoardReader(port, 8, first_line_timeout_s=None) as reader:
+            with reader.read_in_caller():
+                line = format_line(7, 70, [500 + i for i in range(8)])
+                os.write(master, line[:9])  # half a line now, the rest later
+                assert reader.wait_new(0.1) is False
+                os.write(master, line[9:] + format_line(8, 80, [600] * 8)[:5])
+                assert reader.wait_new(1.0)
+                s = reader.read()
+                assert s is not None and s.seq == 7 and s.raw == tuple(500.0 + i for i in range(8))
+                assert reader.garbage_lines == 0
+                os.close(master)  # the board's end goes away
+                master = -1
+                os.close(slave)
+                slave = -1
+                assert reader.wait_new(1.0)  # the error ends the wait
+                with pytest.raises(SensorDisconnected):
+                    reader.read()
+            assert _reader_threads(port) == []  # no thread started again on a failed port
+    finally:
+        for fd in (master, slave):
+            if fd >= 0:
+                os.close(fd)

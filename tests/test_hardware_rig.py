@@ -21,6 +21,7 @@ import pexpect
 import pytest
 
 from calibration_helpers import DOWN, LEFT, RIGHT
+from safety_support import real_time_permitted
 
 pytestmark = pytest.mark.slow
 
@@ -384,6 +385,8 @@ def test_kill_9_during_a_hardware_trial(hw):
     child.expect("closure", timeout=60)  # the fingers are closing on the limb: the tendon motors are moving
     _wait(child, 0.5)
     [robot_process] = _children(child.pid, "skingrip_cli.rig.stretch_process")  # stretch_body in its own
+    # the ticks run at real-time priority where the system lets them (HardwareRig.ticking)
+    assert os.sched_getscheduler(child.pid) == (os.SCHED_FIFO if real_time_permitted() else os.SCHED_OTHER)
     os.kill(child.pid, signal.SIGKILL)
     t_kill = time.monotonic()
     child.close(force=True)

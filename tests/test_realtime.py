@@ -10,6 +10,7 @@ import weakref
 
 import pytest
 
+from safety_support import real_time_permitted
 from skingrip_cli import realtime
 
 
@@ -108,26 +109,10 @@ def test_a_fast_trial_leaves_the_interpreter_as_it_is(tmp_path):
     assert seen and all(enabled and s == pytest.approx(interval) for enabled, s in seen), seen
 
 
-def _permitted() -> bool:
-    """Whether this system lets a thread of this user take real-time priority (root, CAP_SYS_NICE)."""
-    import threading
-
-    got: list[bool] = []
-
-    def ask() -> None:
-        with realtime.priority() as raised:
-            got.append(raised)
-
-    t = threading.Thread(target=ask)  # a throw-away thread
-    t.start()
-    t.join()
-    return got[0]
-
-
 def test_priority_raises_the_thread_where_the_system_lets_it_and_gives_it_back():
     import os
 
-    policy, permitted = os.sched_getscheduler(0), _permitted()
+    policy, permitted = os.sched_getscheduler(0), real_time_permitted()
     with realtime.priority() as raised:
         assert raised == permitted
         assert os.sched_getscheduler(0) == (os.SCHED_FIFO if raised else policy)
@@ -157,7 +142,7 @@ def test_the_emulated_boards_timer_runs_at_real_time_priority_where_permitted_an
     from skingrip_cli.rig.capboard import CapBoardReader
 
     ordinary = os.sched_getscheduler(0)
-    want = os.SCHED_FIFO if _permitted() else ordinary
+    want = os.SCHED_FIFO if real_time_permitted() else ordinary
     with CapBoardEmulator(lambda: [100.0] * 8, n_electrodes=8, rate_hz=50) as emu:
         with CapBoardReader(emu.path, 8, first_line_timeout_s=5) as reader:
             assert reader.wait_new(2.0)
@@ -167,9 +152,10 @@ def test_the_emulated_boards_timer_runs_at_real_time_priority_where_permitted_an
     assert os.sched_getscheduler(0) == ordinary  # the test's own thread was never raised
 
 
-def test_a_real_time_trial_loop_runs_at_ordinary_priority(tmp_path):
-    """The Dynamixel SDK polls for its status packet: at real-time priority the poll starved the
-    threads that deliver it (realtime.PRIORITY's note)."""
+def test_a_real_time_trial_loop_on_the_sim_rig_runs_at_ordinary_priority(tmp_path):
+    """Only the hardware rig's ticks ask for real-time priority (HardwareRig.ticking); the
+    Dynamixel SDK's own reads poll, and at real-time priority the poll starved the threads that
+    deliver the packet (realtime.PRIORITY's note)."""
     import os
 
     from safety_support import FIRST, make_study, slot_of
@@ -191,3 +177,77 @@ def test_a_real_time_trial_loop_runs_at_ordinary_priority(tmp_path):
     finally:
         study.close()
     assert policies and set(policies) == {os.SCHED_OTHER}
+
+
+def _hardware_rig(board_rate_hz: float):
+    from contextlib import ExitStack
+
+    from skingrip_cli.profiles import load_profile
+    from skingrip_cli.rig.hardware import DriverStack, HardwareRig
+
+    profile = load_profile("skingrip")
+    profile = profile.model_copy(update={"capacitance": profile.capacitance.model_copy(update={"rate_hz": board_rate_hz})})
+    return HardwareRig(profile, DriverStack(reader=None, motors=None, robot=None), ExitStack())  # type: ignore[arg-type]
+
+
+def test_the_hardware_rigs_ticks_run_at_real_time_priority_when_the_boards_lines_clock_them():
+    import os
+
+    ordinary, permitted = os.sched_getscheduler(0), real_time_permitted()
+    rig = _hardware_rig(10.0)  # the board prints at the control rate: its lines clock the loop
+    with rig.ticking() as raised:
+        assert raised == permitted
+        assert os.sched_getscheduler(0) == (os.SCHED_FIFO if permitted else ordinary)
+    assert os.sched_getscheduler(0) == ordinary
+    with _hardware_rig(40.0).ticking() as raised:  # paced by the clock instead: nothing asked
+        assert raised is False and os.sched_getscheduler(0) == ordinary
+
+
+def test_a_trials_ticks_run_inside_the_rigs_ticking_and_its_safe_stop_after_it(tmp_path):
+    from contextlib import contextmanager
+
+    from safety_support import FIRST, make_study, slot_of
+    from skingrip_cli.errors import OperatorAbort
+    from skingrip_cli.rig.study_rig import open_study_rig
+    from skingrip_cli.study.study import open_study
+    from skingrip_cli.trial.runner import run_trial
+
+    root = make_study(tmp_path / "s")
+    study = open_study(root)
+    seen: list = []
+    inside = [False]
+
+    def opener(*args, **kwargs):
+        rig = open_study_rig(*args, **kwargs)
+
+        @contextmanager
+        def ticking():
+            inside[0] = True
+            seen.append("ticking")
+            try:
+                yield True
+            finally:
+                inside[0] = False
+                seen.append("ticked")
+
+        open_fingers = rig.motors.open_fingers
+
+        def opening():
+            seen.append(("open_fingers", inside[0]))
+            open_fingers()
+
+        rig.ticking = ticking
+        rig.motors.open_fingers = opening
+        return rig
+
+    def observer(snap):
+        seen.append(("tick", inside[0]))
+        if snap.tick >= 3:
+            raise OperatorAbort("enough")
+
+    try:
+        run_trial(study, FIRST["skingrip"], slot_of(root, "skingrip"), realtime=True, observer=observer, open_rig=opener)
+    finally:
+        study.close()
+    assert seen[0] == "ticking" and seen[1:4] == [("tick", True)] * 3 and seen[4] == "ticked"
+    assert ("open_fingers", False) in seen[5:] and ("open_fingers", True) not in seen  # the safe stop, after

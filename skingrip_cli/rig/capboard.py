@@ -38,9 +38,12 @@ from __future__ import annotations
 
 import math
 import re
+import select
 import threading
 import time
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
@@ -255,6 +258,8 @@ class CapBoardReader:
         self._arrived = threading.Condition(self._lock)  # notified on each new sample, and on an error
         self._first = threading.Event()
         self._stop = threading.Event()
+        self._caller_reads = False  # read_in_caller(): the background thread rests
+        self._buf = bytearray()  # a line's bytes so far
         self._newest: CapSample | None = None
         self._newest_n = 0
         self._returned_n = 0
@@ -319,41 +324,73 @@ class CapBoardReader:
     # -------------------------------------------------------------- thread
 
     def _run(self) -> None:
-        buf = bytearray()
+        while not self._stop.is_set() and not self._caller_reads and self._receive(None):
+            pass
+
+    def _receive(self, wait_s: float | None) -> bool:
+        """One read of the port, its complete lines handled: what is waiting, else the first
+        bytes to come within ``wait_s`` (None: the port's own read timeout, the background
+        thread's). False once the port has failed (the error is set for :meth:`read`)."""
         ser = self._ser
-        while not self._stop.is_set():
-            try:
-                waiting = ser.in_waiting
-                chunk = ser.read(waiting if waiting > 0 else 1)
-            except self._serial_exc as exc:
-                if not self._stop.is_set():
-                    with self._lock:
-                        self._error = SensorDisconnected(f"capacitance board on {self.port} disconnected: {exc}")
-                        self._arrived.notify_all()
-                    self._first.set()
-                return
-            except Exception as exc:  # closed under us (TypeError/AttributeError from pyserial)
-                if not self._stop.is_set():
-                    with self._lock:
-                        self._error = SensorDisconnected(f"capacitance board on {self.port} disconnected: {exc!r}")
-                        self._arrived.notify_all()
-                    self._first.set()
-                return
-            if not chunk:
-                continue
-            t = time.monotonic()
-            self.bytes_received += len(chunk)
-            buf += chunk
-            while True:
-                nl = buf.find(b"\n")
-                if nl < 0:
-                    break
-                line = bytes(buf[: nl + 1])
-                del buf[: nl + 1]
-                self._handle(line, t)
-            if len(buf) > MAX_LINE:
-                self._garbage(LineError("line too long", bytes(buf)))
-                buf.clear()
+        try:
+            waiting = ser.in_waiting
+            if not waiting and wait_s is not None:
+                if wait_s <= 0.0 or not select.select([ser.fileno()], [], [], wait_s)[0]:
+                    return True
+            chunk = ser.read(waiting if waiting > 0 else 1)
+        except self._serial_exc as exc:
+            return self._failed(f"{exc}")
+        except Exception as exc:  # closed under us (TypeError/AttributeError from pyserial)
+            return self._failed(f"{exc!r}")
+        if not chunk:
+            return True
+        t = time.monotonic()
+        self.bytes_received += len(chunk)
+        buf = self._buf
+        buf += chunk
+        while True:
+            nl = buf.find(b"\n")
+            if nl < 0:
+                break
+            line = bytes(buf[: nl + 1])
+            del buf[: nl + 1]
+            self._handle(line, t)
+        if len(buf) > MAX_LINE:
+            self._garbage(LineError("line too long", bytes(buf)))
+            buf.clear()
+        return True
+
+    def _failed(self, why: str) -> bool:
+        if not self._stop.is_set():
+            with self._lock:
+                self._error = SensorDisconnected(f"capacitance board on {self.port} disconnected: {why}")
+                self._arrived.notify_all()
+            self._first.set()
+        return False
+
+    @contextmanager
+    def read_in_caller(self) -> Iterator[bool]:
+        """While inside, the caller's thread reads the port (in :meth:`wait_new` and :meth:`read`)
+        and the background thread rests: a loop that waits for each line wakes as the line
+        arrives, instead of after the background thread has read it and handed it over (on 2
+        busy cores, that handover made the hardware rig's ticks up to 1 ms late at p99). A line
+        that arrives while the caller is busy is stamped when the caller next reads, at most a
+        tick's work later. Yields whether the caller reads (not for a port without a file
+        descriptor to wait on); the background thread reads again afterwards. Not nested."""
+        try:
+            self._ser.fileno()
+        except Exception:  # a URL handler (loop://, socket://...) without one: the thread reads on
+            yield False
+            return
+        self._caller_reads = True
+        self._thread.join(timeout=1.0)  # within the port's read timeout (0.05 s)
+        try:
+            yield True
+        finally:
+            self._caller_reads = False
+            if not self._stop.is_set() and self._error is None:
+                self._thread = threading.Thread(target=self._run, name=f"capboard {self.port}", daemon=True)
+                self._thread.start()
 
     def _garbage(self, err: LineError) -> None:
         self.garbage_lines += 1
@@ -400,12 +437,21 @@ class CapBoardReader:
     def wait_new(self, timeout_s: float) -> bool:
         """Wait at most ``timeout_s`` for a sample :meth:`read` has not returned yet (at once if one
         is waiting); whether there is one. An error ends the wait too (the next read raises it)."""
+        if self._caller_reads:
+            deadline = time.monotonic() + timeout_s
+            while self._newest_n == self._returned_n and self._error is None:
+                left = deadline - time.monotonic()
+                if left <= 0.0 or not self._receive(left):
+                    break
+            return self._newest_n > self._returned_n or self._error is not None
         with self._arrived:
             return self._arrived.wait_for(lambda: self._newest_n > self._returned_n or self._error is not None,
                                           max(0.0, timeout_s))
 
     def read(self) -> CapSample | None:
         """The newest sample not yet returned, or None. Raises :class:`SensorDisconnected`."""
+        if self._caller_reads and self._error is None:
+            self._receive(0.0)
         with self._lock:
             if self._error is not None:
                 raise self._error

@@ -3,7 +3,7 @@ period, and the resources it owns. Each backend's module subclasses :class:`Rig`
 
 from __future__ import annotations
 
-from contextlib import ExitStack
+from contextlib import AbstractContextManager, ExitStack, nullcontext
 from typing import TYPE_CHECKING, Callable
 
 from skingrip_cli.errors import UsageError
@@ -20,7 +20,7 @@ class Rig:
     The backends subclass it (:class:`~skingrip_cli.rig.sim.SimRig`,
     :class:`~skingrip_cli.rig.emulated.EmulatedRig`, :class:`~skingrip_cli.rig.hardware.HardwareRig`)
     for what differs: how physics passes (:meth:`advance`), what a loop's start arms
-    (:meth:`start_loop`) and the fault drills it takes (:meth:`inject`). ``resources`` holds what
+    (:meth:`start_loop`), what its ticks need (:meth:`ticking`) and the fault drills it takes (:meth:`inject`). ``resources`` holds what
     :meth:`close` releases, last opened first; one that fails to close does not stop the others.
     """
 
@@ -41,6 +41,12 @@ class Rig:
 
     def start_loop(self) -> None:
         """A control loop starts ticking now (the hardware rig arms its motors' watchdog)."""
+
+    def ticking(self) -> AbstractContextManager[bool]:
+        """Around a real-time loop's ticks (not its start, nor the safe stop after them): what
+        the loop's thread needs while it keeps time (the hardware rig: real-time priority).
+        Yields whether it got anything."""
+        return nullcontext(False)
 
     def inject(self, fault: str) -> None:
         """Fault-drill hook: from now on ``fault`` (a name from :mod:`skingrip_cli.safety.faults`)

@@ -346,7 +346,8 @@ def _run_loop(run: _Run) -> dict:
                   f"on {run.study.rig}", 0.0)
         if run.faults is not None and run.faults.injections:
             run.event("fault_plan", f"drill: {run.faults}", 0.0)
-        _ticks(run, loop, sup)
+        with rig.ticking() if run.realtime else nullcontext():
+            _ticks(run, loop, sup)
     return world.cleaning_percent() if world is not None else {}
 
 
