@@ -520,44 +520,51 @@ def export(work: Path, participants: int, runs: int) -> dict:
 # ---------------------------------------------------------------- all of it
 
 
-def run(mode: str, log=lambda msg: None) -> dict:
+PARTS = ("emulated", "hardware", "sim", "cli", "export")
+
+
+def run(mode: str, log=lambda msg: None, parts: tuple[str, ...] = PARTS) -> dict:
+    """The figures of ``parts`` (default: all) in ``mode``; the goals of the parts not run are left out."""
     cfg = MODES[mode]
     t0 = time.perf_counter()
     doc: dict = {"mode": mode, "machine": machine_info()}
     work = Path(tempfile.mkdtemp(prefix="skingrip-bench-"))
     try:
-        log("real-time loop on the emulated rig ...")
-        es = EmulatedStudy(work)
-        try:
-            doc.update(loop_rounds(es, cfg, (10.0, 100.0), log))
-        finally:
-            es.close()
+        if "emulated" in parts:
+            log("real-time loop on the emulated rig ...")
+            es = EmulatedStudy(work)
+            try:
+                doc.update(loop_rounds(es, cfg, (10.0, 100.0), log))
+            finally:
+                es.close()
         if mode == "quick":
             doc["note"] = "quick: one short round per rate (100 / 300 ticks); its p99s are indicative only"
-        log("real-time loop on the hardware rig against the emulated bench (stretch_body) ...")
-        hs = HardwareStudy(work)
-        try:
-            doc.update({f"hardware_{k}": v for k, v in loop_rounds(hs, cfg, (10.0,), log).items()})
-        finally:
-            hs.close()
-
-        log("sim realtime factor ...")
-        sims = [sim_speed.measure(cfg["sim_participants"]) for _ in range(cfg["sim_repeats"])]
-        doc["sim_realtime_factor"] = _r(statistics.median(s["sim_realtime_factor"] for s in sims), 1)
-        doc["sim"] = {"participants": cfg["sim_participants"], "repeats": sims}
-
-        log("cli --help ...")
-        helpdoc = cli_help(work, cfg["help_runs"])
-        doc["cli_help_ratio"] = helpdoc["cli_help_ratio"]
-        doc["cli_help"] = helpdoc
-
-        log("export ...")
-        exp = export(work, cfg["demo_participants"], cfg["export_runs"])
-        doc["export_ratio"] = exp["export_ratio"]
-        doc["export"] = exp
+        if "hardware" in parts:
+            log("real-time loop on the hardware rig against the emulated bench (stretch_body) ...")
+            hs = HardwareStudy(work)
+            try:
+                doc.update({f"hardware_{k}": v for k, v in loop_rounds(hs, cfg, (10.0,), log).items()})
+            finally:
+                hs.close()
+        if "sim" in parts:
+            log("sim realtime factor ...")
+            sims = [sim_speed.measure(cfg["sim_participants"]) for _ in range(cfg["sim_repeats"])]
+            doc["sim_realtime_factor"] = _r(statistics.median(s["sim_realtime_factor"] for s in sims), 1)
+            doc["sim"] = {"participants": cfg["sim_participants"], "repeats": sims}
+        if "cli" in parts:
+            log("cli --help ...")
+            helpdoc = cli_help(work, cfg["help_runs"])
+            doc["cli_help_ratio"] = helpdoc["cli_help_ratio"]
+            doc["cli_help"] = helpdoc
+        if "export" in parts:
+            log("export ...")
+            exp = export(work, cfg["demo_participants"], cfg["export_runs"])
+            doc["export_ratio"] = exp["export_ratio"]
+            doc["export"] = exp
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    doc["goals_met"] = {k: met(k, doc[k], doc) for k in GOALS}
+    doc["parts"] = list(parts)
+    doc["goals_met"] = {k: met(k, doc[k], doc) for k in GOALS if k in doc}
     try:
         doc["machine"]["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     except OSError:
@@ -586,6 +593,8 @@ def met(key: str, value, doc: dict) -> bool:
 def table(doc: dict) -> str:
     rows = ["| figure | value | goal | met |", "|---|---|---|---|"]
     for key, (op, goal) in GOALS.items():
+        if key not in doc:
+            continue
         if op == "<=floor":
             want = f"<= max({goal[0]:g}, {goal[1]:g} x sleep floor) = {floor_goal(key, doc):.3g}"
         else:
@@ -597,7 +606,7 @@ def table(doc: dict) -> str:
 def stage_table(doc: dict) -> str:
     """The per-stage profile of a tick, p50 / p99 in ms: the emulated rig at each rate, then the
     hardware rig against the emulated bench (whose ``advance`` is its pacing sleep)."""
-    columns = [(f"emulated {r}", doc["stages"][r]) for r in doc["stages"]]
+    columns = [(f"emulated {r}", st) for r, st in doc.get("stages", {}).items()]
     columns += [(f"hardware {r}", st) for r, st in doc.get("hardware_stages", {}).items()]
     rows = ["| stage | " + " | ".join(f"{name} p50 / p99 ms" for name, _ in columns) + " |", "|---|" + "---|" * len(columns)]
     for stage in columns[0][1]:
@@ -610,12 +619,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one short round of each measurement (< 2 min on 2 cores)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--only", action="append", choices=PARTS, help="measure only this part (repeatable; default: all)")
     args = ap.parse_args(argv)
     mode = "quick" if args.quick else "full"
     log = (lambda msg: None) if args.json else (lambda msg: print(msg, flush=True))
-    doc = run(mode, log)
+    doc = run(mode, log, tuple(args.only) if args.only else PARTS)
     if args.json:
         print(json.dumps(doc))
+    elif args.only:
+        print(table(doc))
+        print(stage_table(doc))
     else:
         m = doc["machine"]
         print(f"\n{mode} run on {m['cpu']}, {m['cores']} cores, Python {m['python']}, load {m.get('loadavg_start')}: "
