@@ -335,7 +335,11 @@ class CapBoardReader:
         try:
             waiting = ser.in_waiting
             if not waiting and wait_s is not None:
-                if wait_s <= 0.0 or not select.select([ser.fileno()], [], [], wait_s)[0]:
+                if wait_s <= 0.0:
+                    return True
+                poller = select.poll()  # not select.select: it refuses descriptors past 1024
+                poller.register(ser.fileno(), select.POLLIN)
+                if not poller.poll(wait_s * 1000.0):
                     return True
             chunk = ser.read(waiting if waiting > 0 else 1)
         except self._serial_exc as exc:
@@ -371,9 +375,10 @@ class CapBoardReader:
     @contextmanager
     def read_in_caller(self) -> Iterator[bool]:
         """While inside, the caller's thread reads the port (in :meth:`wait_new` and :meth:`read`)
-        and the background thread rests: a loop that waits for each line wakes as the line
-        arrives, instead of after the background thread has read it and handed it over (on 2
-        busy cores, that handover made the hardware rig's ticks up to 1 ms late at p99). A line
+        and the background thread rests: a loop that waits for each line is the thread the line
+        wakes, instead of the background thread, which then wakes the loop's (two waits for a
+        core; at real-time priority, :meth:`~skingrip_cli.rig.hardware.HardwareRig.ticking`,
+        the loop's thread takes one at once). A line
         that arrives while the caller is busy is stamped when the caller next reads, at most a
         tick's work later. Yields whether the caller reads (not for a port without a file
         descriptor to wait on); the background thread reads again afterwards. Not nested."""
