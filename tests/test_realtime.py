@@ -7,6 +7,7 @@ from __future__ import annotations
 import gc
 import sys
 import weakref
+from contextlib import contextmanager
 
 import pytest
 
@@ -179,6 +180,21 @@ def test_a_real_time_trial_loop_on_the_sim_rig_runs_at_ordinary_priority(tmp_pat
     assert policies and set(policies) == {os.SCHED_OTHER}
 
 
+class _Reader:
+    """Stands for the board's reader: records whether the caller reads its port."""
+
+    def __init__(self):
+        self.caller_reads = False
+
+    @contextmanager
+    def read_in_caller(self):
+        self.caller_reads = True
+        try:
+            yield True
+        finally:
+            self.caller_reads = False
+
+
 def _hardware_rig(board_rate_hz: float):
     from contextlib import ExitStack
 
@@ -187,10 +203,10 @@ def _hardware_rig(board_rate_hz: float):
 
     profile = load_profile("skingrip")
     profile = profile.model_copy(update={"capacitance": profile.capacitance.model_copy(update={"rate_hz": board_rate_hz})})
-    return HardwareRig(profile, DriverStack(reader=None, motors=None, robot=None), ExitStack())  # type: ignore[arg-type]
+    return HardwareRig(profile, DriverStack(reader=_Reader(), motors=None, robot=None), ExitStack())  # type: ignore[arg-type]
 
 
-def test_the_hardware_rigs_ticks_run_at_real_time_priority_when_the_boards_lines_clock_them():
+def test_the_hardware_rigs_ticks_read_their_line_at_real_time_priority_when_the_boards_lines_clock_them():
     import os
 
     ordinary, permitted = os.sched_getscheduler(0), real_time_permitted()
@@ -198,14 +214,14 @@ def test_the_hardware_rigs_ticks_run_at_real_time_priority_when_the_boards_lines
     with rig.ticking() as raised:
         assert raised == permitted
         assert os.sched_getscheduler(0) == (os.SCHED_FIFO if permitted else ordinary)
-    assert os.sched_getscheduler(0) == ordinary
-    with _hardware_rig(40.0).ticking() as raised:  # paced by the clock instead: nothing asked
-        assert raised is False and os.sched_getscheduler(0) == ordinary
+        assert rig.capacitance.caller_reads  # the tick's thread reads the board's port itself
+    assert os.sched_getscheduler(0) == ordinary and not rig.capacitance.caller_reads
+    rig = _hardware_rig(40.0)  # paced by the clock instead: nothing asked
+    with rig.ticking() as raised:
+        assert raised is False and os.sched_getscheduler(0) == ordinary and not rig.capacitance.caller_reads
 
 
 def test_a_trials_ticks_run_inside_the_rigs_ticking_and_its_safe_stop_after_it(tmp_path):
-    from contextlib import contextmanager
-
     from safety_support import FIRST, make_study, slot_of
     from skingrip_cli.errors import OperatorAbort
     from skingrip_cli.rig.study_rig import open_study_rig

@@ -15,8 +15,8 @@ every emulated trial also runs this composition.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from contextlib import AbstractContextManager, ExitStack, nullcontext
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -77,33 +77,35 @@ class HardwareRig(Rig):
     def __init__(self, profile: Profile, stack: DriverStack, resources: ExitStack):
         super().__init__(profile, stack.reader, stack.motors, stack.robot, resources=resources)
         self._next_t: float | None = None
-        self._caller_reads = False
         # a board printing at the control rate clocks the loop (within 1 %)
         self._board_clocked = abs(profile.capacitance.rate_hz - profile.control.rate_hz) <= 0.01 * profile.control.rate_hz
 
     def start_loop(self) -> None:
         """A control loop starts ticking now: the tendon motors' Bus Watchdog is armed (a few
         missed ticks and they stop by themselves, if this process dies or hangs); the driver
-        disarms it when it closes. When the board's lines clock the loop, the loop's own thread
-        reads them from now until the rig closes (:meth:`CapBoardReader.read_in_caller`), so a
-        tick starts as its line arrives."""
-        if self._board_clocked and not self._caller_reads:
-            self._caller_reads = self._resources.enter_context(self.capacitance.read_in_caller())
+        disarms it when it closes."""
         if self.motors is not None:
             from skingrip_cli.rig.dynamixel import watchdog_timeout_for_rate
 
             self.motors.arm_watchdog(watchdog_timeout_for_rate(1.0 / self.dt))
 
-    def ticking(self) -> AbstractContextManager[bool]:
-        """When the board's lines clock the loop, its ticks run at real-time priority where the
-        system lets it (:func:`~skingrip_cli.realtime.priority`): the tick's thread takes a core
-        as its line arrives, and keeps it through the tick, instead of queueing behind the
-        robot's process and whatever else runs. A tick waits in the kernel (for the line, for
-        the motors' sync read in ``poll``, for the robot's answer); the Dynamixel SDK's own
-        polling reads (the loop's start, the safe stop) run outside, at ordinary priority."""
+    @contextmanager
+    def ticking(self) -> Iterator[bool]:
+        """When the board's lines clock the loop, its ticks' thread is the one each line wakes,
+        and it takes a core at once and keeps it through the tick, instead of queueing behind
+        the robot's process and whatever else runs: it reads the board's port itself
+        (:meth:`CapBoardReader.read_in_caller`) at real-time priority where the system lets it
+        (:func:`~skingrip_cli.realtime.priority`; yields whether it got it). A tick waits in the
+        kernel (for the line, for the motors' sync read in ``poll``, for the robot's answer);
+        the Dynamixel SDK's own polling reads (the loop's start, the safe stop) run outside, at
+        ordinary priority."""
+        if not self._board_clocked:
+            yield False
+            return
         from skingrip_cli.realtime import priority
 
-        return priority() if self._board_clocked else nullcontext(False)
+        with self.capacitance.read_in_caller(), priority() as raised:
+            yield raised
 
     def advance(self, dt: float) -> None:
         """Wait for the next tick, ``dt`` after the previous call.
