@@ -20,25 +20,7 @@ from skingrip_cli.errors import FaultError
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.rig.capboard import CapBoardReader
 from skingrip_cli.rig.dynamixel import DynamixelTendonMotors
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie (exited, not yet reaped by its parent) counts as gone
-    with open(f"/proc/{pid}/stat") as f:
-        return f.read().split(")")[-1].split()[0] != "Z"
-
-
-def _wait_gone(pid: int, timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if not _alive(pid):
-            return True
-        time.sleep(0.05)
-    return False
+from waiting import process_alive, process_gone
 
 
 @pytest.fixture()
@@ -65,7 +47,7 @@ def _read_line(reader, host, counts):
 def test_the_real_drivers_reach_the_devices_in_the_child(skingrip):
     host = _host(skingrip)
     try:
-        assert host.pid != os.getpid() and _alive(host.pid)
+        assert host.pid != os.getpid() and process_alive(host.pid)
         reader = CapBoardReader.from_profile(skingrip, port=host.paths["board"], first_line_timeout_s=None)
         motors = DynamixelTendonMotors.from_profile(skingrip.motors, port=host.paths["bus"], open_wait_s=0.0)
         try:
@@ -88,7 +70,7 @@ def test_the_real_drivers_reach_the_devices_in_the_child(skingrip):
     assert report is not None and report.bus_instructions["sync_write"] >= 2
     assert report.goal_positions[skingrip.motors.ids.left] == skingrip.motors.open_position  # closing opened them
     assert report.lines_sent == 1
-    assert _wait_gone(host.pid)
+    assert process_gone(host.pid, 10.0)
     with pytest.raises(FaultError, match="process is gone"):
         host.emit([0.0] * 8)
     assert host.close() is report  # idempotent
@@ -111,7 +93,7 @@ def test_the_child_ignores_the_terminals_ctrl_c_and_ctrl_z(skingrip):
         os.kill(host.pid, signal.SIGINT)
         os.kill(host.pid, signal.SIGTSTP)
         time.sleep(0.3)
-        assert _alive(host.pid)
+        assert process_alive(host.pid)
         assert host.emit([1.0] * 8)
     finally:
         host.close()
@@ -132,10 +114,10 @@ def test_the_child_ends_when_its_rigs_process_is_killed(tmp_path):
     parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     try:
         child = int(parent.stdout.readline())
-        assert _alive(child)
+        assert process_alive(child)
         parent.kill()
         parent.wait(timeout=10)
-        assert _wait_gone(child), "the emulated devices outlived the rig's process"
+        assert process_gone(child, 10.0), "the emulated devices outlived the rig's process"
     finally:
         parent.kill()
 

@@ -19,27 +19,11 @@ from skingrip_cli.profiles import load_robot_profile
 from skingrip_cli.rig.base import Pose
 from skingrip_cli.rig.stretch import LimbFrame, RobotConfigError, RobotError, StretchRobot, Wrist, pose_to_joints
 from skingrip_cli.rig.stretch_process import StretchProcess
+from waiting import process_alive, process_gone
 
 PROFILE = load_robot_profile()
 FRAME = LimbFrame(center_lift_m=0.7, center_arm_m=0.25, radius_m=0.05)
 STANDIN = "skingrip_cli.emulators.stretch_standin:StretchStandIn"
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
-def _gone(pid: int, within_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + within_s
-    while time.monotonic() < deadline:
-        if not _alive(pid):
-            return True
-        time.sleep(0.02)
-    return False
 
 
 @pytest.fixture
@@ -82,7 +66,7 @@ def test_close_holds_ends_communication_and_the_process(robot):
     pid = robot.pid
     robot.close()
     assert robot.released and "base wheels" in robot.released[0]
-    assert _gone(pid)
+    assert process_gone(pid)
     with pytest.raises(RobotError, match="is gone"):
         robot.runstopped()
     robot.close()  # idempotent
@@ -93,7 +77,7 @@ def test_ctrl_c_and_a_closed_terminal_do_not_end_it(robot):
     for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM, signal.SIGTSTP):
         os.kill(robot.pid, sig)
     time.sleep(0.3)
-    assert _alive(robot.pid)
+    assert process_alive(robot.pid)
     assert robot.runstopped() is False
 
 
@@ -115,7 +99,7 @@ def test_a_process_that_stops_answering_is_a_fault_then_refused_at_once(robot):
 
 def test_a_process_that_died_is_a_fault_that_names_it(robot):
     os.kill(robot.pid, signal.SIGKILL)
-    assert _gone(robot.pid)
+    assert process_gone(robot.pid)
     with pytest.raises(RobotError, match="robot's process (ended|is gone)"):
         robot.command(Pose(z=0.05), 0.0)
 
@@ -138,11 +122,11 @@ def test_it_ends_with_what_the_body_forked_when_the_trial_process_is_killed(tmp_
     try:
         child = int(parent.stdout.readline())
         worker = int(pid_file.read_text())
-        assert _alive(child) and _alive(worker)
+        assert process_alive(child) and process_alive(worker)
         parent.send_signal(signal.SIGKILL)
         parent.wait(timeout=5)
-        assert _gone(child), "the robot's process outlived the killed trial process"
-        assert _gone(worker), "the body's forked worker outlived them (it would keep the boards' ports)"
+        assert process_gone(child), "the robot's process outlived the killed trial process"
+        assert process_gone(worker), "the body's forked worker outlived them (it would keep the boards' ports)"
     finally:
         parent.kill()
 
@@ -155,7 +139,7 @@ def test_what_the_body_forked_ends_when_the_robots_process_is_killed(tmp_path):
     with pytest.raises(RobotError):
         r.runstopped()
     r.close()
-    assert _gone(worker)
+    assert process_gone(worker)
 
 
 def test_close_ends_the_bodys_worker_through_its_own_stop(tmp_path):
@@ -163,4 +147,4 @@ def test_close_ends_the_bodys_worker_through_its_own_stop(tmp_path):
     r = StretchProcess(PROFILE, FRAME, body=FORKING, body_kwargs={"pid_file": str(pid_file)})
     worker = int(pid_file.read_text())
     r.close()
-    assert r.released and _gone(worker)
+    assert r.released and process_gone(worker)
