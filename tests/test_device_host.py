@@ -154,20 +154,28 @@ def test_a_board_on_its_own_timer_prints_the_shared_counts(skingrip):
     assert not os.path.exists(shared.path)
 
 
-def test_shared_counts_are_never_read_half_written(skingrip):
+def _write_steps(path: str) -> None:
+    from skingrip_cli.emulators.capboard import SharedCounts
+
+    w = SharedCounts(path, 8)
+    for k in range(200_000):
+        w.write([float(k)] * 8)
+
+
+def _start_writer(path: str):
+    """Another process writing 200,000 steps (step k: every electrode reads k) as fast as it can."""
     import multiprocessing
 
+    writer = multiprocessing.get_context("fork").Process(target=_write_steps, args=(path,))
+    writer.start()
+    return writer
+
+
+def test_shared_counts_are_never_read_half_written(skingrip):
     from skingrip_cli.emulators.capboard import SharedCounts
 
     shared = SharedCounts.create(8)
-
-    def write(path):
-        w = SharedCounts(path, 8)
-        for k in range(200_000):
-            w.write([float(k)] * 8)
-
-    writer = multiprocessing.get_context("fork").Process(target=write, args=(shared.path,))
-    writer.start()
+    writer = _start_writer(shared.path)
     try:
         torn = 0
         reads = 0
@@ -176,6 +184,26 @@ def test_shared_counts_are_never_read_half_written(skingrip):
             reads += 1
             torn += len(set(values)) != 1
         assert reads > 1000 and torn == 0
+    finally:
+        writer.join()
+        shared.close(unlink=True)
+
+
+def test_the_shared_sequence_number_never_goes_back_while_written(skingrip):
+    """The sequence word is stored whole. It once went through struct.pack_into, which zeroes
+    its target before it writes: a reader then saw 0 (even) now and then, and when it saw 0 both
+    before and after a write, it took the half-written line as whole (2 lines in 7,447 in a CI
+    run). Readings going back show the same fault thousands of times more often."""
+    from skingrip_cli.emulators.capboard import SharedCounts
+
+    shared = SharedCounts.create(8)
+    writer = _start_writer(shared.path)
+    try:
+        seen = []
+        while writer.is_alive() and len(seen) < 500_000:
+            seen.append(shared.sequence)
+        backwards = sum(b < a for a, b in zip(seen, seen[1:]))
+        assert len(seen) > 10_000 and seen[-1] > seen[0] and backwards == 0
     finally:
         writer.join()
         shared.close(unlink=True)

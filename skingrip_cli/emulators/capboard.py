@@ -235,6 +235,16 @@ class SharedCounts:
         self._fmt = f"<{self.n_electrodes}d"
         with open(path, "r+b") as f:
             self._map = mmap.mmap(f.fileno(), 8 * (self.n_electrodes + 1))
+        # The sequence number is one aligned 8-byte word, stored and loaded whole through a
+        # memoryview. Not struct.pack_into: CPython's packer zeroes its target before it writes
+        # (_struct.c, s_pack_internal's memset), so a reader could load 0 (even) both before and
+        # after a write and take a half-written line as whole.
+        self._seq = memoryview(self._map)[:8].cast("Q")
+
+    @property
+    def sequence(self) -> int:
+        """How many writes have begun and ended (odd while one is under way)."""
+        return int(self._seq[0])
 
     @classmethod
     def create(cls, n_electrodes: int) -> "SharedCounts":
@@ -250,24 +260,26 @@ class SharedCounts:
     def write(self, counts: Sequence[float]) -> None:
         import struct
 
-        seq = struct.unpack_from("<Q", self._map, 0)[0]
-        struct.pack_into("<Q", self._map, 0, seq + 1)
-        struct.pack_into(self._fmt, self._map, 8, *counts)
-        struct.pack_into("<Q", self._map, 0, seq + 2)
+        values = struct.pack(self._fmt, *counts)
+        seq = self._seq[0]
+        self._seq[0] = seq + 1
+        self._map[8:] = values
+        self._seq[0] = seq + 2
 
     def read(self) -> list[float]:
         import struct
 
         while True:
-            before = struct.unpack_from("<Q", self._map, 0)[0]
+            before = self.sequence
             values = struct.unpack_from(self._fmt, self._map, 8)
-            if before % 2 == 0 and struct.unpack_from("<Q", self._map, 0)[0] == before:
+            if before % 2 == 0 and self.sequence == before:
                 return list(values)
             time.sleep(0)
 
     def close(self, unlink: bool = False) -> None:
         import os
 
+        self._seq.release()
         self._map.close()
         if unlink:
             try:
