@@ -6,8 +6,9 @@ never forked and no caller's ``__main__`` is imported again), whose end of the p
 (multiprocessing's ``Connection``) is the descriptor it is given, sends it its first message and
 waits for its answer. Every answer is ``("ok", value)`` or ``("err", exception)``; an exception
 the child sends is raised here as itself (:func:`sendable`). The child's standard error goes to
-a file of its own (its standard output too), whose last line names why it ended when it ends
-unasked.
+a file of its own (its standard output too, unbuffered), whose last line names why it ended when
+it ends unasked, and whose last lines of complaint (:meth:`Child.said`) follow the child's error
+when it cannot start.
 
 A child ends when its end of the pair closes: when :meth:`Child.close` closes it, or when the
 process that started it dies, kill -9 included (the pair's descriptors are not inherited by any
@@ -76,14 +77,19 @@ class Child:
         self._stderr = tempfile.TemporaryFile()
         self._own_group = own_group
         fd = child.fileno()
+        # unbuffered: what it printed is in the file by the time it answers, or dies
         self._proc = subprocess.Popen([sys.executable, "-m", module, str(fd)], pass_fds=(fd,), start_new_session=own_group,
-                                      stdin=subprocess.DEVNULL, stdout=self._stderr, stderr=self._stderr)
+                                      stdin=subprocess.DEVNULL, stdout=self._stderr, stderr=self._stderr,
+                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
         child.close()
         try:
             self._conn.send(first)
             self.started: Any = self._receive(start_timeout_s, "start")
-        except BaseException:
+        except BaseException as exc:
+            said = self.said() if type(exc) is self.error else []
             self.end()
+            if said:  # the child's own account of why it could not start
+                raise self.error(f"{exc}\n{self.name} wrote:\n" + "\n".join(f"  {line}" for line in said)) from None
             raise
 
     @property
@@ -94,16 +100,32 @@ class Child:
     def closed(self) -> bool:
         return self._conn.closed
 
-    def last_words(self) -> str:
-        """The last line the child wrote to its standard error ('' if none)."""
+    def _output_lines(self) -> list[str]:
+        """The non-empty lines of the last 8 KiB the child wrote (standard output and error)."""
         try:
             self._stderr.seek(0, os.SEEK_END)
             size = self._stderr.tell()
-            self._stderr.seek(max(0, size - 4096))
-            lines = [ln.strip() for ln in self._stderr.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+            self._stderr.seek(max(0, size - 8192))
+            text = self._stderr.read().decode("utf-8", "replace")
         except (OSError, ValueError):
-            return ""
+            return []
+        return [ln.strip() for ln in text.splitlines() if ln.strip()]
+
+    def last_words(self) -> str:
+        """The last line the child wrote ('' if none)."""
+        lines = self._output_lines()
         return lines[-1] if lines else ""
+
+    def said(self, n: int = 10) -> list[str]:
+        """The child's last ``n`` distinct lines of output that say something went wrong: not
+        logging's records below ERROR (``[WARNING] [name]: ...``, the console format
+        stretch_body's logging configuration gives, robot_params.py ``nominal_system_params``)."""
+        quiet = ("[WARNING]", "[INFO]", "[DEBUG]")
+        kept: list[str] = []
+        for line in self._output_lines():
+            if not line.startswith(quiet) and line not in kept:
+                kept.append(line)
+        return [line[:200] for line in kept[-n:]]
 
     def _ended(self, what: str) -> Exception:
         words = self.last_words()

@@ -322,8 +322,8 @@ def run_doctor(
 ) -> list[Check]:
     """Every check for one tool profile (``profiles.Profile``) and the robot.
 
-    Ports default to the profile's. ``robot_factory`` defaults to the real Stretch
-    (:func:`skingrip_cli.rig.stretch.hardware_robot`); ``check_robot_too=False`` leaves it out.
+    Ports default to the profile's. ``robot_factory`` defaults to the real Stretch, in a process
+    of its own (:class:`~skingrip_cli.rig.stretch_process.StretchProcess`); ``check_robot_too=False`` leaves it out.
     """
     checks: list[Check] = []
     board = profile.capacitance
@@ -354,10 +354,12 @@ def run_doctor(
         rpart = "Stretch RE1 robot"
         if robot_factory is None:
             from skingrip_cli.profiles import load_robot_profile
-            from skingrip_cli.rig.stretch import hardware_robot
+            from skingrip_cli.rig.stretch_process import StretchProcess
 
             rp = robot_profile or load_robot_profile()
-            robot_factory = lambda: hardware_robot(rp)  # noqa: E731
+            # as the hardware rig opens it: stretch_body's console output stays in its process's
+            # file, and what it wrote when it could not start is in the check's message
+            robot_factory = lambda: StretchProcess(rp)  # noqa: E731
         checks.append(check_robot(rpart, robot_factory))
     return checks
 

@@ -304,3 +304,43 @@ def test_a_standard_re1_without_the_dex_wrist_is_refused_by_the_adapter(tmp_path
     with StretchBoardsEmulator(tmp_path, dex_wrist=False) as emu:
         out = _run_real(emu)
     assert "tool_stretch_gripper" in out["refused"] and "Dex Wrist" in out["refused"]  # point 2
+
+
+def test_a_robot_that_cannot_start_says_why_in_the_doctors_report(tmp_path, exe):
+    """stretch_body names each board it could not open (on its console, from its own process).
+    The doctor opens the robot as the hardware rig does, so those words are in the robot check's
+    message, and nothing of stretch_body's console reaches the operator's screen before the report."""
+    with StretchBoardsEmulator(tmp_path / "bench") as emu:
+        env = dict(emu.env)
+    # the bench is gone: its ports no longer exist
+    r = exe("doctor", "--capacitance-port", "/dev/null", "--motor-port", "/dev/null", env=env)
+    assert r.code == 1, r.output
+    lines = r.out.splitlines()
+    assert lines[0].startswith(("PASS", "FAIL", "skip")), r.out[:500]  # the report, and nothing before it
+    at = next(i for i, line in enumerate(lines) if line.startswith("FAIL  Stretch RE1 robot: robot: Stretch: startup() failed"))
+    said = lines[at + 1:at + 12]
+    assert said[0].strip() == "the Stretch robot's process wrote:"
+    assert any("[ERROR] [pimu]" in line and "could not open port" in line for line in said), said
+    assert any("[hello-motor-lift]" in line for line in said)
+    assert not any("[WARNING]" in line for line in said)
+    assert "[ERROR]" not in r.err
+
+
+def test_a_second_process_on_the_robot_is_told_that_another_uses_it(tmp_path, monkeypatch):
+    from skingrip_cli.rig.stretch import RobotError
+    from skingrip_cli.rig.stretch_process import StretchProcess
+
+    with StretchBoardsEmulator(tmp_path, initial={"lift_m": 0.7, "arm_m": 0.25, "base_x_m": 0.2,
+                                                  "wrist_pitch": PROFILE.pitch_down_rad}) as emu:
+        for name, value in emu.env.items():
+            monkeypatch.setenv(name, value)
+        first = StretchProcess(PROFILE, SIM_TRUE_FRAME)
+        try:
+            with pytest.raises(RobotError) as info:
+                StretchProcess(PROFILE, SIM_TRUE_FRAME)
+            assert first.runstopped() is False  # the first still has the robot
+        finally:
+            first.close()
+    message = str(info.value)
+    assert message.startswith("Stretch: startup() failed")
+    assert "Another process is already using Stretch" in message.split("wrote:", 1)[1]

@@ -250,7 +250,8 @@ def doctor(
         _emit({"ok": ok, "target": target, "checks": [c.to_dict() for c in checks]})
     else:
         for c in checks:
-            typer.echo(f"{_MARK[c.status]}  {c.part}: {c.name}: {c.detail}")
+            detail = c.detail.replace("\n", "\n      ")  # a detail's further lines under its first
+            typer.echo(f"{_MARK[c.status]}  {c.part}: {c.name}: {detail}")
             if c.status == "fail" and c.fix:
                 typer.echo(f"      fix: {c.fix}")
         n_fail = sum(c.status == "fail" for c in checks)
