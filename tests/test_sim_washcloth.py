@@ -33,12 +33,14 @@ def test_drape_cleans_past_the_tools_edges_and_less_far_around_a_thicker_limb():
     cloth = Washcloth(drape_m=0.08, drape_strength=0.6)
     bare, draped = _top_pass(0.039, BARE), _top_pass(0.039, cloth)
     assert draped["side"] > bare["side"] + 10 and draped["top"] >= bare["top"]
-    ang, st = washcloth.drape(np.array([-0.5, 0.0, 0.5]), np.array([0.2, 1.0, 0.2]), 0.04, cloth)
+    rows = washcloth.drape(np.array([[-0.5, 0.0, 0.5], [0.1, 0.2, 0.3]]), np.array([[0.2, 1.0, 0.2], [0.0, 0.0, 0.0]]),
+                           [0.04, 0.04], cloth)
+    (ang, idle_ang), (st, idle_st) = rows
     assert math.isclose(ang.max(), 0.5 + 0.08 / 0.04) and math.isclose(ang.min(), -ang.max())  # drape_m / r radians on
     assert st[3] == pytest.approx(0.6 * (1 - 1 / 12))  # from the strongest contact, falling along the cloth
-    thin = washcloth.drape(np.zeros(1), np.ones(1), 0.03, cloth)[0].max()
-    thick = washcloth.drape(np.zeros(1), np.ones(1), 0.05, cloth)[0].max()
-    assert thin > thick  # the same cloth reaches a smaller angle around a thicker limb
+    assert not idle_st.any()  # a tick that wipes nowhere drags no cloth
+    ang, _ = washcloth.drape(np.zeros((2, 1)), np.ones((2, 1)), [0.03, 0.05], cloth)
+    assert ang[0].max() > ang[1].max()  # the same cloth reaches a smaller angle around a thicker limb
 
 
 def test_foam_compliance_grips_light_contact_more_than_linearly():

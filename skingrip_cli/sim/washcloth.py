@@ -45,15 +45,21 @@ DRAPE_SAMPLES = np.arange(1, 13) / 12  # points along the dragged cloth, as shar
 _DRAPE_FALL = 1.0 - DRAPE_SAMPLES  # the dragged cloth's strength falls linearly along it
 
 
-def drape(angles: np.ndarray, strength: np.ndarray, radius: float, cloth):
-    """Extend a wipe (surface ``angles``, world frame, unwrapped around the tool's direction;
-    ``strength`` 0..1) by the cloth dragged past its two edges on a limb of ``radius`` (m)."""
-    if len(angles) == 0 or cloth.drape_m <= 0.0 or cloth.drape_strength <= 0.0:
+def drape(angles: np.ndarray, strength: np.ndarray, radii, cloth) -> tuple[np.ndarray, np.ndarray]:
+    """Extend wipes by the cloth dragged past their two edges: a row per tick, ``angles`` the
+    surface angles (world frame, unwrapped around the tool's direction), ``strength`` 0..1 (0
+    where a point does not wipe), on a limb of ``radii[i]`` (m) at row ``i``. A row that wipes
+    nowhere gains points of strength 0."""
+    if cloth is None or cloth.drape_m <= 0.0 or cloth.drape_strength <= 0.0:
         return angles, strength
-    arc = DRAPE_SAMPLES * (cloth.drape_m / radius)
-    fall = (cloth.drape_strength * float(strength.max())) * _DRAPE_FALL
-    ang = np.concatenate((angles, angles[angles.argmin()] - arc, angles[angles.argmax()] + arc))
-    return ang, np.concatenate((strength, fall, fall))
+    keep = strength > 0
+    arc = DRAPE_SAMPLES * (cloth.drape_m / np.asarray(radii, float))[:, None]
+    fall = (cloth.drape_strength * strength.max(axis=1, initial=0.0))[:, None] * _DRAPE_FALL
+    low = np.where(keep, angles, np.inf).min(axis=1, initial=np.inf)[:, None] - arc
+    high = np.where(keep, angles, -np.inf).max(axis=1, initial=-np.inf)[:, None] + arc
+    w = keep.any(axis=1)[:, None]
+    angles = np.concatenate((angles, np.where(w, low, 0.0), np.where(w, high, 0.0)), axis=1)
+    return angles, np.concatenate((strength, fall, fall), axis=1)
 
 
 def pickup_share(load_cm2: float, cloth) -> float:
@@ -78,7 +84,7 @@ def wipe_many(cream, cloth, ys, wiped, radii, load_cm2: float) -> float:
     """Wipe ``cream`` at many ticks in their order (``ys`` and ``radii`` per tick, ``wiped`` from a
     geometry's ``wipe_many``: a row per tick, strength 0 where a point does not wipe): each tick's
     contact strength through the foam (:func:`foam_strength`), extended by the cloth dragged past
-    its edges (:func:`drape`, row by row), then wiped with the share the cloth still takes up
+    its edges (:func:`drape`), then wiped with the share the cloth still takes up
     (:func:`pickup_share`). Returns the cloth's load after them, added up in the ticks' order: only
     the work that does not depend on the cream is done for all at once."""
     half, angles, strength = wiped
@@ -87,15 +93,7 @@ def wipe_many(cream, cloth, ys, wiped, radii, load_cm2: float) -> float:
     if cloth is not None:
         strength = foam_strength(strength, cloth)
     strength = np.where(keep, strength, 0.0)
-    angles = np.where(keep, angles, 0.0)
-    if cloth is not None and cloth.drape_m > 0.0 and cloth.drape_strength > 0.0:  # drape(), row by row
-        arc = DRAPE_SAMPLES * (cloth.drape_m / np.asarray(radii, float))[:, None]
-        fall = (cloth.drape_strength * strength.max(axis=1))[:, None] * _DRAPE_FALL
-        low = np.where(keep, angles, np.inf).min(axis=1, initial=np.inf)[:, None] - arc
-        high = np.where(keep, angles, -np.inf).max(axis=1, initial=-np.inf)[:, None] + arc
-        w = wiping[:, None]
-        angles = np.concatenate((angles, np.where(w, low, 0.0), np.where(w, high, 0.0)), axis=1)
-        strength = np.concatenate((strength, fall, fall), axis=1)
+    angles, strength = drape(np.where(keep, angles, 0.0), strength, radii, cloth)
     columns = cream.columns(angles, strength)
     for i in np.flatnonzero(wiping).tolist():
         if cloth is None:
