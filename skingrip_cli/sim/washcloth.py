@@ -57,7 +57,7 @@ def drape(angles: np.ndarray, strength: np.ndarray, radii, cloth) -> tuple[np.nd
     fall = (cloth.drape_strength * strength.max(axis=1, initial=0.0))[:, None] * _DRAPE_FALL
     low = np.where(keep, angles, np.inf).min(axis=1, initial=np.inf)[:, None] - arc
     high = np.where(keep, angles, -np.inf).max(axis=1, initial=-np.inf)[:, None] + arc
-    w = keep.any(axis=1)[:, None]
+    w = np.any(keep, axis=1, keepdims=True)
     angles = np.concatenate((angles, np.where(w, low, 0.0), np.where(w, high, 0.0)), axis=1)
     return angles, np.concatenate((strength, fall, fall), axis=1)
 
