@@ -26,6 +26,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
+from unattended import name_the_operator  # noqa: E402
+
 PLAIN_DUMP = r"""
 import csv, sqlite3, sys
 db, out = sys.argv[1], sys.argv[2]
@@ -85,6 +87,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--ticks", type=int, default=600)
     args = ap.parse_args()
+    name_the_operator()
 
     from helpers_fakestudy import make_fake_study
 

@@ -59,6 +59,7 @@ sys.path.insert(0, str(HERE))
 import bench_export  # noqa: E402
 import sim_speed  # noqa: E402
 from bench_emulated_tick import percentile  # noqa: E402
+from unattended import name_the_operator  # noqa: E402
 
 GOALS = {
     "loop_jitter_p99_ms_10hz": ("<=", 1.0),
@@ -621,6 +622,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--only", action="append", choices=PARTS, help="measure only this part (repeatable; default: all)")
     args = ap.parse_args(argv)
+    name_the_operator()
     mode = "quick" if args.quick else "full"
     log = (lambda msg: None) if args.json else (lambda msg: print(msg, flush=True))
     doc = run(mode, log, tuple(args.only) if args.only else PARTS)

@@ -15,6 +15,8 @@ import argparse
 import json
 import time
 
+from unattended import name_the_operator
+
 from skingrip_cli.sim.parallel import default_workers, process_pool, simulate_protocol
 
 
@@ -59,6 +61,7 @@ if __name__ == "__main__":
     ap.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    name_the_operator()
     res = measure(args.participants, workers=args.workers)
     if args.json:
         print(json.dumps(res))

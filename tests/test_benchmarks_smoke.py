@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +13,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
+UNNAMED = {k: v for k, v in os.environ.items() if k != "SKINGRIP_OPERATOR"}
+"""The environment of someone following the README: no operator named (the tests name one)."""
 KEYS = (
     "loop_jitter_p99_ms_10hz",
     "loop_jitter_p99_ms_100hz",
@@ -33,7 +36,7 @@ KEYS = (
 @pytest.mark.slow  # real-time trials on the emulated bench, a quick demo study and fresh CLI processes: about a minute
 def test_quick_benchmark_prints_every_figure():
     proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "run.py"), "--quick", "--json"],
-                          capture_output=True, text=True, timeout=600, cwd=REPO)
+                          capture_output=True, text=True, timeout=600, cwd=REPO, env=UNNAMED, stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, proc.stderr[-3000:]
     doc = json.loads(proc.stdout)  # one JSON object, nothing else on stdout
     for key in KEYS:
@@ -52,3 +55,18 @@ def test_quick_benchmark_prints_every_figure():
     # the hardware rig (stretch_body against the emulated bench) at 10 Hz: the same stages
     assert doc["hardware_ticks_10hz"] >= 100
     assert list(doc["hardware_stages"]["10hz"]) == list(TICK_STAGES), doc["hardware_stages"]["10hz"]
+
+
+@pytest.mark.parametrize("script", [["sim_speed.py", "--participants", "1", "--json"],
+                                    ["bench_export.py", "--runs", "1", "--ticks", "20"]])
+def test_a_benchmark_that_writes_a_study_names_its_own_operator(script, tmp_path):
+    """As the README runs them: no $SKINGRIP_OPERATOR and no terminal to ask at, so the script
+    names itself (benchmarks/unattended.py), its workers and the CLI it times included."""
+    env = {**UNNAMED, "TMPDIR": str(tmp_path)}
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / script[0]), *script[1:]], capture_output=True,
+                          text=True, timeout=300, cwd=REPO, env=env, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    if script[0] == "sim_speed.py":
+        assert json.loads(proc.stdout)["trials"] == 8  # one participant's eight trials, simulated
+    else:
+        assert "ratio export / plain dump" in proc.stdout
