@@ -606,9 +606,12 @@ def table(doc: dict) -> str:
 
 def stage_table(doc: dict) -> str:
     """The per-stage profile of a tick, p50 / p99 in ms: the emulated rig at each rate, then the
-    hardware rig against the emulated bench (whose ``advance`` is its pacing sleep)."""
+    hardware rig against the emulated bench (whose ``advance`` is its pacing sleep). '' when the
+    run measured neither rig (``--only sim``)."""
     columns = [(f"emulated {r}", st) for r, st in doc.get("stages", {}).items()]
     columns += [(f"hardware {r}", st) for r, st in doc.get("hardware_stages", {}).items()]
+    if not columns:
+        return ""
     rows = ["| stage | " + " | ".join(f"{name} p50 / p99 ms" for name, _ in columns) + " |", "|---|" + "---|" * len(columns)]
     for stage in columns[0][1]:
         cells = [f"{st[stage]['p50_ms']} / {st[stage]['p99_ms']}" if stage in st else "-" for _, st in columns]
@@ -630,7 +633,8 @@ def main(argv=None) -> int:
         print(json.dumps(doc))
     elif args.only:
         print(table(doc))
-        print(stage_table(doc))
+        if stages := stage_table(doc):
+            print(stages)
     else:
         m = doc["machine"]
         print(f"\n{mode} run on {m['cpu']}, {m['cores']} cores, Python {m['python']}, load {m.get('loadavg_start')}: "

@@ -70,3 +70,13 @@ def test_a_benchmark_that_writes_a_study_names_its_own_operator(script, tmp_path
         assert json.loads(proc.stdout)["trials"] == 8  # one participant's eight trials, simulated
     else:
         assert "ratio export / plain dump" in proc.stdout
+
+
+def test_one_part_alone_prints_its_own_figures():
+    """``--only`` with the table (no --json): a part without ticks has no per-stage table."""
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "run.py"), "--quick", "--only", "sim", "--only", "cli"],
+                          capture_output=True, text=True, timeout=600, cwd=REPO, env=UNNAMED, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("| `")]
+    assert [row.split("`")[1] for row in rows] == ["sim_realtime_factor", "cli_help_ratio"], proc.stdout
+    assert "| stage |" not in proc.stdout
