@@ -142,6 +142,13 @@ def _take_thresholds_and_save(child):
     child.sendline("")
 
 
+COMFORTABLE = "comfortable, full contact"
+
+
+def _participant_says(bench) -> str:
+    return bench.say("status")["participant_says"]["thresholds"]
+
+
 def _skingrip_calibration(child, bench):
     child.expect("Press Enter to record open air")
     _enter_until(child, "Recording open air")
@@ -160,9 +167,17 @@ def _skingrip_calibration(child, bench):
     child.send("]" * 8)  # the palm stays where tight contact left it; the fingers close onto the limb
     for _ in range(60):
         _wait(child, 0.4)
-        if bench.say("status")["participant_says"]["thresholds"] == "comfortable, full contact":
-            break
-        child.send("+")
+        says = _participant_says(bench)
+        if says == COMFORTABLE:
+            # as an operator would: let the fingers come to rest and the participant confirm. The
+            # thresholds are the last 0.5 s of readings; taken while a finger still closes, they
+            # hold a pattern a trial's Closure cannot reach within eta_s (a CI run's did not:
+            # electrodes 4-6 at 0.79 / 0.70 / 0.70, three attempts ended at the 300-tick limit)
+            _wait(child, 1.5)
+            if _participant_says(bench) == COMFORTABLE:
+                break
+            continue
+        child.send("-" if says.startswith("too tight") else "+")
     else:
         raise AssertionError("the simulated participant never reported comfortable full contact")
     _take_thresholds_and_save(child)
