@@ -19,6 +19,8 @@ from calibration_helpers import (
     PID,
     RIGHT,
     RIGS,
+    do_open_air,
+    do_tight,
     finish,
     make_study,
     open_session,
@@ -30,6 +32,7 @@ from calibration_helpers import (
     stored,
     ticks_until,
 )
+from skingrip_cli.calibration.interactive import MOTOR_TOL_UNITS
 from skingrip_cli.calibration.service import calibrate_auto, save_operator_calibration
 from skingrip_cli.cli.keys import parse_keys
 from skingrip_cli.study.calibrations import latest_calibration
@@ -316,6 +319,39 @@ def test_esc_stops_the_closing_fingers_at_once_and_opens_them(tmp_path, rig):
     ticks_until(s, lambda m, v: m.arrived() and m.reading.motors.present_left == 2048)
     ticks_until(s, phase("done"), ["enter"])  # closing again runs to tight contact
     assert m.c_max is not None and m.tight_reason
+    s.rig.close()
+
+
+def test_thresholds_asked_for_while_the_fingers_close_are_taken_once_they_are_still(tmp_path, rig):
+    """Enter pressed with the keys that close the fingers: the window then would hold a finger
+    still closing. The thresholds wait until the fingers and the tool have been still for a
+    whole window; a key that adjusts, or Esc, cancels the wait."""
+    study = make_study(tmp_path, rig)
+    s = open_session(study, "skingrip")
+    m = s.machine
+    window = m.profile.control.window
+    do_open_air(s)
+    do_tight(s)
+    ticks_until(s, settled(3, "adjust"), ["enter"])
+    v = s.tick(["]"] * 3 + ["enter"])
+    assert m.st.phase == "settling" and m.th_raw is None
+    assert v.doing.startswith("Taking the thresholds once the fingers and tool are still (5 samples)")
+    v = s.tick(["esc"])  # cancelled: nothing taken, and Enter is needed again
+    assert m.st.phase == "adjust" and v.message == "not taken: adjust, then Enter"
+    for _ in range(3 * window):
+        s.tick()
+    assert m.st.phase == "adjust" and m.th_raw is None
+    v = s.tick(["]"] * 4 + ["enter"])
+    holds, lefts = [], []  # still samples in a row before each tick of the wait; the left finger's position
+    while m.st.phase == "settling":
+        holds.append(m.st.hold)
+        s.tick()
+        lefts.append(m.reading.motors.present_left)
+        assert len(holds) < 200, v.doing
+    assert m.st.phase == "done" and m.th_raw is not None
+    # the fingers moved first, then the tick that completed a whole still window took them
+    assert 0 in holds[:3] and holds[-1] == window - 1 and len(holds) > window, holds
+    assert max(lefts) - min(lefts) > 100 and max(lefts[-window:]) - min(lefts[-window:]) <= 2 * MOTOR_TOL_UNITS
     s.rig.close()
 
 

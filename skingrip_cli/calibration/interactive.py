@@ -16,7 +16,9 @@ Four steps, each shown on screen with what to do and which keys do it:
    the operator tightens and loosens the fingers while the participant speaks; when they confirm
    comfortable *full contact*, one key takes C_th^{s1} (electrodes 1-6), C_th^{s2} (7) and
    C_th^{s3} (8) from the window mean of the last ``window`` samples, normalized. Baseline: at
-   comfortable pressure, C_th^r (1-6).
+   comfortable pressure, C_th^r (1-6). The window is taken at rest: pressed while the tool or a
+   finger still moves, the key waits until they have been still for a whole window (a window
+   of a closing finger holds a pattern no trial's Closure reaches within eta_s).
 4. **Review** — C_min, C_max, thresholds and noise per electrode; save, redo a step, or discard.
 
 :class:`Calibrator` is plain: it takes key names (:meth:`Calibrator.key`) and rig readings
@@ -193,6 +195,7 @@ class Calibrator:
         self.theta = np.zeros(2)  # the tendon angles θ (left, right), rad: they stay 0 on a tool without fingers
         self.target = Pose(y=site.y, z=start.z, x=start.x)
         self.reading: Reading | None = None
+        self._motors_before: MotorState | None = None  # the previous tick's, to tell a still finger
         self.raw_scale: float | None = None  # the raw bars' common full scale, counts
         # results
         self.air: OpenAir | None = None
@@ -296,6 +299,8 @@ class Calibrator:
         getattr(self, f"_key_{self.step}")(k, phase)
 
     def _jog_z(self, k: str) -> None:
+        if self.step == 3 and self.st.phase == "settling":
+            self.st.phase = "adjust"  # the operator adjusts again: the thresholds wait for Enter
         if self.step not in (2, 3) or self.st.phase not in ("position", "adjust"):
             self.message = ("wait until the fingers have opened, or stop them with Esc" if self.st.phase in ("closing", "holding")
                             else "the tool moves with the arrows only while you position it in steps 2 and 3")
@@ -306,15 +311,17 @@ class Calibrator:
             z = self.z_floor
             self.message = f"the tool may press at most {self.profile.safety.max_press_m * 1000:.0f} mm into the limb"
         self.target = replace(self.target, z=z)
+        self.st.hold = 0  # the tool moves now
+
+    def _tool_arrived(self, r: Reading) -> bool:
+        tol = self.lim.arrive_tol_m
+        p, t = r.pose, self.target
+        return abs(p.z - t.z) <= tol and abs(p.x - t.x) <= tol and abs(p.y - t.y) <= tol
 
     def arrived(self) -> bool:
         """The tool (and the fingers) have reached where they were sent."""
         r = self.reading
-        if r is None:
-            return False
-        tol = self.lim.arrive_tol_m
-        p, t = r.pose, self.target
-        if abs(p.z - t.z) > tol or abs(p.x - t.x) > tol or abs(p.y - t.y) > tol:
+        if r is None or not self._tool_arrived(r):
             return False
         if self.fingers and r.motors is not None:
             m = self.profile.motors
@@ -322,6 +329,17 @@ class Calibrator:
                 if abs(present - theta_to_goal(th, side, m)) > MOTOR_TOL_UNITS:
                     return False
         return True
+
+    def _at_rest(self, r: Reading) -> bool:
+        """The tool has arrived and each finger is still: at its goal (:meth:`arrived`), or held
+        against the limb short of it, moved at most ``MOTOR_TOL_UNITS`` since the last tick."""
+        if self.arrived():
+            return True
+        m, before = r.motors, self._motors_before
+        if not self.fingers or m is None or before is None or not self._tool_arrived(r):
+            return False
+        return (abs(m.present_left - before.present_left) <= MOTOR_TOL_UNITS
+                and abs(m.present_right - before.present_right) <= MOTOR_TOL_UNITS)
 
     def _key_1(self, k: str, phase: str) -> None:
         if k == "enter":
@@ -366,6 +384,11 @@ class Calibrator:
             self._enter(2)
 
     def _key_3(self, k: str, phase: str) -> None:
+        if phase == "settling" and (k in FINGER_KEYS or k == "esc"):
+            self.st.phase = phase = "adjust"  # the operator adjusts again: the thresholds wait for Enter
+            if k == "esc":
+                self.message = "not taken: adjust, then Enter"
+                return
         if phase == "adjust":
             if k in FINGER_KEYS and self.fingers:
                 r = self.reading
@@ -374,25 +397,36 @@ class Calibrator:
                     self.message = "the motors are near their current limit: loosen with -"
                     return
                 self.theta = np.clip(self.theta + step, 0.0, self.profile.motors.theta_max_rad)
+                self.st.hold = 0  # the fingers move now: the samples before this are not of where they go
             elif k in ("enter", "space"):
                 if not self.full:
                     self.message = "wait: too few samples yet"
                     return
-                self.th_raw = self.window_mean()
-                th = thresholds_from(self.th_raw, self._air.c_min, self.c_max, self.profile.effector)
-                problems = threshold_problems(th, self._air.c_min, self.c_max, self._air.noise, self.lim, self.profile.effector)
-                self._leave_contact()
-                if problems:
-                    self.problems = tuple(problems)
-                    self.th_raw = None
-                    self.st = _StepState("refused")
-                else:
-                    self.st = _StepState("done")
+                if self.st.hold < self.profile.control.window:
+                    self.st.phase = "settling"  # taken by the tick that completes a still window
+                    return
+                self._take_thresholds()
         elif phase == "done":
             if k == "enter":
                 self._finish_step()
             elif k == "r":
                 self._enter(3)
+
+    def _take_thresholds(self) -> None:
+        self.th_raw = self.window_mean()
+        th = thresholds_from(self.th_raw, self._air.c_min, self.c_max, self.profile.effector)
+        problems = threshold_problems(th, self._air.c_min, self.c_max, self._air.noise, self.lim, self.profile.effector)
+        self._leave_contact()
+        if problems:
+            self.problems = tuple(problems)
+            self.th_raw = None
+            self.st = _StepState("refused")
+        else:
+            self.st = _StepState("done")
+
+    def _tick_3(self, r: Reading) -> None:
+        if self.st.phase == "settling" and self.st.hold >= self.profile.control.window:
+            self._take_thresholds()
 
     def _key_4(self, k: str, phase: str) -> None:
         if k in ("enter", "s"):
@@ -418,6 +452,9 @@ class Calibrator:
             self.raw_scale = max(4.0 * highest if self.raw_scale is None else self.raw_scale, highest)
             if self.step == 2:
                 self.c_max_run = np.fmax(self.c_max_run, self.held_level())
+            if self.step == 3:
+                self.st.hold = self.st.hold + 1 if self._at_rest(reading) else 0  # samples taken still
+        self._motors_before = reading.motors
         getattr(self, f"_tick_{self.step}", lambda r: None)(reading)
         return Command(self.target, (float(self.theta[0]), float(self.theta[1])) if self.fingers else None)
 
@@ -569,7 +606,7 @@ class Calibrator:
             (float(self.theta[0]), float(self.theta[1])) if self.fingers else None,
             (motors.present_left, motors.present_right) if motors else None,
             (motors.current_left_ma, motors.current_right_ma) if motors else None,
-            r.participant if r is not None and self.st.phase in ("position", "closing", "holding", "adjust") else None,
+            r.participant if r is not None and self.st.phase in ("position", "closing", "holding", "adjust", "settling") else None,
             self.message, self.problems, progress, review,
         )
 
@@ -621,6 +658,12 @@ class Calibrator:
             return ("Tight contact recorded: C_max for every electrode.", ("Press Enter to go on to the thresholds.",),
                     (("Enter", "next step"), ("r", "redo tight contact"), quit_key))
         if self.step == 3:
+            if ph == "settling":
+                what = "the fingers and tool are" if self.fingers else "the tool is"
+                return (f"Taking the thresholds once {what} still ({self.profile.control.window} samples)…",
+                        ("They are taken from readings at rest, not from a finger still closing.",
+                         "A key that adjusts (+/-, the arrows) or Esc cancels; then Enter again."),
+                        (("Esc", "cancel: adjust again"), quit_key))
             if ph == "adjust":
                 if self.fingers:
                     return ("The tool is moving onto the limb." if moving
