@@ -55,6 +55,7 @@ from skingrip_cli.trial.loop import theta_to_goal
 
 QUIT_QUESTION = "quit without saving anything? y: quit · n: carry on"
 STEPS = {1: "Open air", 2: "Tight contact", 3: "Thresholds", 4: "Review and save"}
+JOG_KEYS = ("up", "down", "pgup", "pgdn")  # the tool's z
 FINGER_KEYS = {"+": 1, "=": 1, "-": -1, "_": -1, "]": 5, "[": -5}  # finger steps per key (× finger_step_rad)
 MOTOR_TOL_UNITS = 25  # the fingers have arrived once each motor is this close to its goal
 
@@ -293,14 +294,17 @@ class Calibrator:
             elif k == "2" and self.step == 3 and c_max_too_low(self.problems):
                 self._enter(2)
             return
-        if k in ("up", "down", "pgup", "pgdn"):
+        if phase == "settling" and (k in FINGER_KEYS or k in JOG_KEYS or k == "esc"):
+            self.st.phase = phase = "adjust"  # the operator adjusts again: the thresholds wait for Enter
+            if k == "esc":
+                self.message = "not taken: adjust, then Enter"
+                return
+        if k in JOG_KEYS:
             self._jog_z(k)
             return
         getattr(self, f"_key_{self.step}")(k, phase)
 
     def _jog_z(self, k: str) -> None:
-        if self.step == 3 and self.st.phase == "settling":
-            self.st.phase = "adjust"  # the operator adjusts again: the thresholds wait for Enter
         if self.step not in (2, 3) or self.st.phase not in ("position", "adjust"):
             self.message = ("wait until the fingers have opened, or stop them with Esc" if self.st.phase in ("closing", "holding")
                             else "the tool moves with the arrows only while you position it in steps 2 and 3")
@@ -318,25 +322,28 @@ class Calibrator:
         p, t = r.pose, self.target
         return abs(p.z - t.z) <= tol and abs(p.x - t.x) <= tol and abs(p.y - t.y) <= tol
 
+    def _fingers_at_goal(self, r: Reading) -> bool:
+        if not self.fingers or r.motors is None:
+            return True
+        m = self.profile.motors
+        return all(abs(present - theta_to_goal(th, side, m)) <= MOTOR_TOL_UNITS
+                   for present, side, th in ((r.motors.present_left, "left", self.theta[0]),
+                                             (r.motors.present_right, "right", self.theta[1])))
+
     def arrived(self) -> bool:
         """The tool (and the fingers) have reached where they were sent."""
         r = self.reading
-        if r is None or not self._tool_arrived(r):
-            return False
-        if self.fingers and r.motors is not None:
-            m = self.profile.motors
-            for present, side, th in ((r.motors.present_left, "left", self.theta[0]), (r.motors.present_right, "right", self.theta[1])):
-                if abs(present - theta_to_goal(th, side, m)) > MOTOR_TOL_UNITS:
-                    return False
-        return True
+        return r is not None and self._tool_arrived(r) and self._fingers_at_goal(r)
 
     def _at_rest(self, r: Reading) -> bool:
-        """The tool has arrived and each finger is still: at its goal (:meth:`arrived`), or held
-        against the limb short of it, moved at most ``MOTOR_TOL_UNITS`` since the last tick."""
-        if self.arrived():
+        """The tool has arrived and each finger is still: at its goal, or held against the limb
+        short of it, moved at most ``MOTOR_TOL_UNITS`` since the last tick."""
+        if not self._tool_arrived(r):
+            return False
+        if self._fingers_at_goal(r):
             return True
         m, before = r.motors, self._motors_before
-        if not self.fingers or m is None or before is None or not self._tool_arrived(r):
+        if m is None or before is None:
             return False
         return (abs(m.present_left - before.present_left) <= MOTOR_TOL_UNITS
                 and abs(m.present_right - before.present_right) <= MOTOR_TOL_UNITS)
@@ -384,11 +391,6 @@ class Calibrator:
             self._enter(2)
 
     def _key_3(self, k: str, phase: str) -> None:
-        if phase == "settling" and (k in FINGER_KEYS or k == "esc"):
-            self.st.phase = phase = "adjust"  # the operator adjusts again: the thresholds wait for Enter
-            if k == "esc":
-                self.message = "not taken: adjust, then Enter"
-                return
         if phase == "adjust":
             if k in FINGER_KEYS and self.fingers:
                 r = self.reading
