@@ -260,6 +260,9 @@ class CapBoardReader:
         self._stop = threading.Event()
         self._caller_reads = False  # read_in_caller(): the background thread rests
         self._buf = bytearray()  # a line's bytes so far
+        # read_in_caller(): the caller waits for the port in poll (select.select refuses
+        # descriptors past 1024); made once, not at every wait of a tick
+        self._poller = select.poll()
         self._newest: CapSample | None = None
         self._newest_n = 0
         self._returned_n = 0
@@ -337,9 +340,7 @@ class CapBoardReader:
             if not waiting and wait_s is not None:
                 if wait_s <= 0.0:
                     return True
-                poller = select.poll()  # not select.select: it refuses descriptors past 1024
-                poller.register(ser.fileno(), select.POLLIN)
-                if not poller.poll(wait_s * 1000.0):
+                if not self._poller.poll(wait_s * 1000.0):
                     return True
             chunk = ser.read(waiting if waiting > 0 else 1)
         except self._serial_exc as exc:
@@ -383,10 +384,11 @@ class CapBoardReader:
         tick's work later. Yields whether the caller reads (not for a port without a file
         descriptor to wait on); the background thread reads again afterwards. Not nested."""
         try:
-            self._ser.fileno()
+            fd = self._ser.fileno()
         except Exception:  # a URL handler (loop://, socket://...) without one: the thread reads on
             yield False
             return
+        self._poller.register(fd, select.POLLIN)  # again in a later read_in_caller: it modifies
         self._caller_reads = True
         self._thread.join(timeout=1.0)  # within the port's read timeout (0.05 s)
         try:
