@@ -137,7 +137,10 @@ def test_fault_drill_ends_in_a_safe_stop(tmp_path, capsys, opened, rig, effector
         assert goals == (profile.motors.open_position,) * 2
         assert max(abs(t) for t in theta) < 0.02
         assert max(abs(rows[-1]["theta_left"]), abs(rows[-1]["theta_right"])) > 0.5  # they were closed on the limb
-        assert report["open_fingers"] == "ok"
+        if fault in ("motor-no-reply", "motor-crc"):  # sent, but the motors cannot be read back: the report says so
+            assert report["open_fingers"].startswith("sent, not confirmed: the motors do not answer")
+        else:
+            assert report["open_fingers"] == "ok"
 
     # the slot runs again as attempt 2 and completes
     code, out, err = cli(capsys, "--study", root, "run-trial", "--no-images", "--participant", pid, "--next")

@@ -735,9 +735,10 @@ class Session:
         self.ticks += 1
         return m.view()
 
-    def abort(self) -> None:
-        """Ctrl-C or a safety stop: stop the robot, open the fingers, back the tool away (the
-        trial runner's safe stop)."""
-        from skingrip_cli.trial.runner import _safe_stop
+    def abort(self) -> dict:
+        """Every way out of the calibration but a save (Ctrl-C, a safety stop, a discard, a
+        refusal, a lost device): stop the robot, open the fingers, back the tool away (the safe
+        stop of :mod:`skingrip_cli.safety.stop`). Returns its report, measured."""
+        from skingrip_cli.safety.stop import safe_stop
 
-        _safe_stop(self.rig, self.rig.profile)
+        return safe_stop(self.rig, self.rig.profile)

@@ -211,8 +211,8 @@ def _questionnaire(s, run, step) -> bool:
 def _trial(s, run, step) -> bool:
     from skingrip_cli.cli.capture import take_images
     from skingrip_cli.cli.register import still_registered
-    from skingrip_cli.cli.trial import LiveView, offer_back_away, offer_recalibration, stop_summary
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.cli.trial import offer_back_away, offer_recalibration, watched_trial
+    from skingrip_cli.safety.stop import describe
 
     pid, auto = run.participant, run.auto
     what = f"slot {step.slot}: {step.effector} on the {step.limb}" + (f" (attempt {step.attempt})" if step.attempt > 1 else "")
@@ -226,16 +226,15 @@ def _trial(s, run, step) -> bool:
         return False
     if not run.simulated and not still_registered(s, pid, step.limb, step.effector):
         return True  # registered again: ask for the next step afresh
-    take_images(s, pid, step.slot, "before", not auto)
-    with LiveView(f"{pid} {what} (rig {s.rig})", enabled=True, plain=not sys.stdout.isatty()) as view:
-        result = run_trial(s, pid, step.slot, realtime=run.realtime, observer=view)
+    result = watched_trial(s, pid, step.slot, f"{pid} {what} (rig {s.rig})",
+                           lambda: take_images(s, pid, step.slot, "before", not auto), realtime=run.realtime)
     if result.status == "completed":
         typer.echo(f"Slot {result.slot} completed ({result.duration_s:.1f} s).")
         take_images(s, pid, result.slot, "after", not auto, attempt=result.attempt)
         if not auto:
             ask_note(s, pid, result.slot, result.attempt)
         return True
-    typer.echo(f"Slot {result.slot} ABORTED: {result.reason}. {stop_summary(result.safe_stop)}.", err=True)
+    typer.echo(f"Slot {result.slot} ABORTED: {result.reason}. {describe(result.safe_stop)}.", err=True)
     offer_back_away(s, result)
     offer_recalibration(s, result, not auto)
     if result.ticks > 0:

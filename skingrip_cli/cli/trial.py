@@ -131,18 +131,6 @@ def operator_calibration(study, pid: str, effector: str, note, limb: str | None 
     return run_calibration(study, pid, effector, note, limb=limb)
 
 
-def stop_summary(report: dict | None) -> str:
-    """One sentence on what the safe stop did."""
-    if not report:
-        return "Nothing had moved yet"
-    words = {"robot_stop": "the robot stopped", "open_fingers": "the fingers opened", "back_away": "the tool backed away"}
-    done = [w for k, w in words.items() if report.get(k) == "ok"]
-    failed = [f"{k.replace('_', ' ')} {v}" for k, v in report.items() if k in words and v != "ok"]
-    text = ", ".join(done) if done else "no step of the safe stop succeeded"
-    text = text[0].upper() + text[1:]
-    return text + ("" if not failed else " (" + "; ".join(failed) + ")")
-
-
 class AbortKeys:
     """The operator's abort key in the live view: ``q`` or ``Esc`` asks for a safe stop.
 
@@ -216,6 +204,35 @@ class AbortKeys:
                 termios.tcsetattr(self._fd, termios.TCSADRAIN, self._saved)
             except OSError:
                 pass
+
+
+def watched_trial(study, pid: str, slot: int, title: str, before=None, **run):
+    """Run the slot with the live view and the operator's stop keys: q or Esc (AbortKeys), or
+    Ctrl-C, make the safe stop; ``run`` goes to :func:`~skingrip_cli.trial.runner.run_trial`.
+    ``before()`` (the before images) runs once the rig is open and ready, before the attempt
+    exists; the live view and the keys start after it. The one way ``run-trial`` and ``session``
+    run a trial, so their footers' promise holds on both."""
+    from contextlib import ExitStack
+
+    from skingrip_cli.trial.runner import run_trial
+
+    plain = not sys.stdout.isatty()
+    with ExitStack() as stack:
+        shown: dict[str, Any] = {}
+
+        def ready():
+            if before is not None:
+                before()
+            if plain:
+                typer.echo(title)
+            shown["view"] = stack.enter_context(LiveView(title, enabled=True, plain=plain))
+            shown["keys"] = stack.enter_context(AbortKeys())
+
+        def observe(snapshot):
+            shown["keys"].check()
+            shown["view"](snapshot)
+
+        return run_trial(study, pid, slot, observer=observe, on_ready=ready, **run)
 
 
 def calibrate(
@@ -340,9 +357,9 @@ def run_trial_cmd(
     from skingrip_cli.errors import UsageError
     from skingrip_cli.rig import registry
     from skingrip_cli.safety.faults import parse_specs
+    from skingrip_cli.safety.stop import describe
     from skingrip_cli.study.lock import trial_lock
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import run_trial
 
     if next_slot and slot is not None:
         raise UsageError("give --next or --slot N, not both")
@@ -367,20 +384,9 @@ def run_trial_cmd(
             if faults is not None:
                 title += f" — DRILL {faults}"
             ask = sys.stdin.isatty() and not auto  # the operator at a terminal sees the images and may retake
-            if images:
-                take_images(s, participant, chosen, "before", ask)
-            plain = not sys.stdout.isatty()
-            with LiveView(title, enabled=True, plain=plain) as view, AbortKeys() as keys:
-                if plain:
-                    typer.echo(title)
-
-                def observe(snapshot):
-                    keys.check()
-                    view(snapshot)
-
-                result = run_trial(
-                    s, participant, chosen, realtime=realtime, observer=observe, faults=faults, reason=reason, counts=counts, note=note
-                )
+            before = (lambda: take_images(s, participant, chosen, "before", ask)) if images else None
+            result = watched_trial(s, participant, chosen, title, before, realtime=realtime, faults=faults, reason=reason,
+                                   counts=counts, note=note)
         clean = ", ".join(f"{k} {v:.1f}%" for k, v in result.cleaning.items())
         if faults is not None and faults.pending:
             typer.echo(
@@ -399,7 +405,7 @@ def run_trial_cmd(
             return
         typer.echo(
             f"Slot {result.slot} attempt {result.attempt} ABORTED after {result.duration_s:.1f} s: {result.reason}. "
-            f"{stop_summary(result.safe_stop)}; every sample is kept. "
+            f"{describe(result.safe_stop)}; every sample is kept. "
             f"Run the slot again with `skingrip run-trial --participant {participant} --slot {result.slot}`.",
             err=True,
         )

@@ -3,6 +3,7 @@ period, and the resources it owns. Each backend's module subclasses :class:`Rig`
 
 from __future__ import annotations
 
+import time
 from contextlib import AbstractContextManager, ExitStack, nullcontext
 from typing import TYPE_CHECKING, Callable
 
@@ -53,6 +54,13 @@ class Rig:
         is present on this rig, latched until it is closed. The error then reaches the runner
         through the normal interfaces. Backends without drills refuse (UsageError)."""
         raise UsageError(f"the {self.name} rig does not take fault drills")
+
+    def clock(self) -> float:
+        """Seconds on the rig's own clock, for timeouts: the simulated world's time where there is
+        one (sim, emulated: it passes as :meth:`advance` steps it, however fast that runs), else
+        the wall clock (hardware: its :meth:`advance` waits for the board's next line, which may
+        come sooner than ``dt``, so a count of calls is no clock)."""
+        return self.world.t if self.world is not None else time.monotonic()
 
     def advance(self, dt: float) -> None:
         """Let ``dt`` of physics pass (here: the simulated world steps, if there is one)."""

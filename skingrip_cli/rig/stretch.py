@@ -506,9 +506,9 @@ class StretchRobot:
                 return False
         return abs(self.measured_y() - pose.y) <= max(p.lift_tolerance_m, 0.005)
 
-    def move_and_wait(self, pose: Pose, y_velocity: float, *, wait=None, timeout_s: float | None = None) -> bool:
+    def move_and_wait(self, pose: Pose, y_velocity: float, *, wait=None, timeout_s: float | None = None, clock=None) -> bool:
         """:func:`move_and_wait` on this robot."""
-        return move_and_wait(self, pose, y_velocity, wait=wait, timeout_s=timeout_s)
+        return move_and_wait(self, pose, y_velocity, wait=wait, timeout_s=timeout_s, clock=clock)
 
     def stop(self) -> None:
         """Hold every joint where it is now, in position mode (behaviour 5): an incremental
@@ -561,23 +561,23 @@ class StretchRobot:
             self._end()
 
 
-def move_and_wait(robot, pose: Pose, y_velocity: float, *, wait=None, timeout_s: float | None = None) -> bool:
+def move_and_wait(robot, pose: Pose, y_velocity: float, *, wait=None, timeout_s: float | None = None, clock=None) -> bool:
     """Send ``pose`` to ``robot`` (a :class:`StretchRobot`, here or in a process of its own) until
     every joint has arrived (the profile's tolerances, :meth:`StretchRobot.arrived`) or
-    ``timeout_s`` (default the profile's ``motion_timeout_s``) passes; ``wait(dt)`` lets time pass
-    (the rig's ``advance``). Returns whether it arrived."""
+    ``timeout_s`` (default the profile's ``motion_timeout_s``) has passed on ``clock`` (the rig's
+    :meth:`~skingrip_cli.rig.rig.Rig.clock`; default the wall clock); ``wait(dt)`` lets time pass
+    (the rig's ``advance``, which on hardware may return sooner than ``dt``). Returns whether it arrived."""
     timeout_s = robot.profile.motion_timeout_s if timeout_s is None else timeout_s
     wait = wait or time.sleep
-    t0 = time.monotonic()
-    waited = 0.0
+    clock = clock or time.monotonic
+    t0 = clock()
     while True:
         robot.command(pose, y_velocity)
         if robot.arrived(pose):
             return True
-        if waited >= timeout_s or time.monotonic() - t0 >= timeout_s:
+        if clock() - t0 >= timeout_s:
             return False
         wait(0.1)
-        waited += 0.1
 
 
 def close_servo_ports(body) -> int:

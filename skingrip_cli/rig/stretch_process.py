@@ -171,10 +171,10 @@ class StretchProcess:
     def arrived(self, pose: Pose) -> bool:
         return self._call("arrived", pose)
 
-    def move_and_wait(self, pose: Pose, y_velocity: float, *, wait=None, timeout_s: float | None = None) -> bool:
+    def move_and_wait(self, pose: Pose, y_velocity: float, *, wait=None, timeout_s: float | None = None, clock=None) -> bool:
         """:func:`~skingrip_cli.rig.stretch.move_and_wait`: each command and check a call, the
-        waits here (``wait`` is the rig's)."""
-        return move_and_wait(self, pose, y_velocity, wait=wait, timeout_s=timeout_s)
+        waits here (``wait`` and ``clock`` are the rig's)."""
+        return move_and_wait(self, pose, y_velocity, wait=wait, timeout_s=timeout_s, clock=clock)
 
     def joints(self) -> Joints:
         return self._call("joints")

@@ -26,6 +26,7 @@ from skingrip_cli.errors import FaultError, OperatorAbort, ProcessStopped, Safet
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.realtime import tidy, timekeeping
 from skingrip_cli.rig.base import MotorState, Pose
+from skingrip_cli.safety.stop import safe_stop, settle, tool_may_be_on_limb
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import calibrations, participants
@@ -137,6 +138,14 @@ def _start_records(study: Study, prep: Prepared, pid: str, note: str | None):
     return write
 
 
+def _check_runstop(rig) -> None:
+    """Refuse (exit 2, before the attempt exists) a trial whose robot's runstop is pressed: nothing
+    would move, and it is no trial to record."""
+    if rig.robot.runstopped():
+        raise UsageError("the robot's runstop is pressed: release it (hold the glowing button until it goes out), "
+                         "then start the trial again; nothing was recorded")
+
+
 def _check_plan(rig, legs) -> None:
     """Refuse (exit 2, before the attempt exists) a plan whose beta the robot's wrist cannot reach."""
     check = getattr(rig.robot, "check_betas", None)
@@ -152,7 +161,7 @@ def _go_to_start(rig, legs, measurement) -> None:
     robot = rig.robot
     if rig.world is None and hasattr(robot, "move_and_wait"):
         start = Pose(y=legs[0].y_from, z=clearance_z(measurement), beta=legs[0].beta)
-        if not robot.move_and_wait(start, 0.05, wait=rig.advance):
+        if not robot.move_and_wait(start, 0.05, wait=rig.advance, clock=rig.clock):
             raise FaultError("the robot did not reach the start of trajectory #1 within the profile's motion_timeout_s")
 
 
@@ -168,7 +177,8 @@ TICK_STAGES = ("sample", "sensor_check", "controller", "goals", "robot", "motor_
 
 def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool | None = None, observer=None,
               settings=None, faults=None, profile=None, trace=None, reason: str | None = None, counts: bool = False,
-              note: str | None = None, open_rig: RigOpener | None = None) -> TrialResult:
+              note: str | None = None, open_rig: RigOpener | None = None,
+              on_ready: Callable[[], object] | None = None) -> TrialResult:
     """Run the slot (default: the next one) as a new attempt and record it.
 
     A protocol deviation (a completed slot again, a slot out of order) needs ``reason`` and is
@@ -184,14 +194,16 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
     ``trace(event, data)``, if given, is called inside every tick for timing: ``"tick"`` at its
     start (after the pacing sleep), then once after each stage of :data:`TICK_STAGES` (``"sample"``
     with the CapSample read, ``"goals"`` with the motor goals sent, the others with None; a stage
-    the tick skips is not traced)."""
+    the tick skips is not traced). ``on_ready()`` runs once the rig is open and ready to move
+    (its runstop released, the plan reachable) and before the attempt exists: the before images."""
     from skingrip_cli.rig.study_rig import open_study_rig
     from skingrip_cli.study.lock import trial_lock
 
     with trial_lock(study.root, f"run-trial --participant {pid}" + (f" --slot {slot}" if slot is not None else "")):
         A.mark_interrupted(study, lock_held=True)
         prep = prepare(study, pid, slot, reason, counts)
-        run = _start(study, pid, prep, realtime, observer, settings, faults, profile, trace, note, open_rig or open_study_rig)
+        run = _start(study, pid, prep, realtime, observer, settings, faults, profile, trace, note, open_rig or open_study_rig,
+                     on_ready)
         return _run_and_record(run)
 
 
@@ -222,9 +234,10 @@ class _Run:
 
 
 def _start(study: Study, pid: str, prep: Prepared, realtime, observer, settings, faults, profile, trace, note,
-           open_rig: RigOpener) -> _Run:
-    """Check the drills, open the rig, then create the attempt (the rig opens before the attempt
-    exists: a port, robot or plan it refuses leaves nothing written)."""
+           open_rig: RigOpener, on_ready: Callable[[], object] | None) -> _Run:
+    """Check the drills, open the rig, refuse a pressed runstop, call ``on_ready`` (the before
+    images), then create the attempt (the rig opens before the attempt exists: a port, robot,
+    runstop or plan it refuses leaves nothing written)."""
     from skingrip_cli.rig import registry
     from skingrip_cli.rig.study_rig import rig_setup, simulated_world
     from skingrip_cli.sim.setup import tool_margin
@@ -250,6 +263,9 @@ def _start(study: Study, pid: str, prep: Prepared, realtime, observer, settings,
     rig = open_rig(study, profile, world, devices=devices, registration=reg)
     try:
         _check_plan(rig, legs)
+        _check_runstop(rig)
+        if on_ready is not None:
+            on_ready()
         attempt_id, started_no = A.start_attempt(study, pid, slot, stored_cal.id, reg.id if reg is not None else None,
                                                  on_start=_start_records(study, prep, pid, note))
         assert started_no == attempt_no  # the trial lock is held: nobody else adds attempts
@@ -289,7 +305,7 @@ def _run_and_record(run: _Run) -> TrialResult:
         _quiet_signals()  # from here to the end of the record, a second Ctrl-C cannot cut the stop short
         try:
             if outcome.status != "completed":
-                stop_report = _safe_stop(run.rig, run.profile)
+                stop_report = safe_stop(run.rig, run.profile)
         finally:
             run.rig.close()
     try:
@@ -484,89 +500,13 @@ def _finish(run: _Run, outcome: _Outcome, duration: float, cleaning: dict, stop_
         run.event("safe_stop_report", json.dumps(stop_report, sort_keys=True), duration)
     kind = A.abort_kind(outcome.failure, outcome.by_operator)
     A.finish_attempt(study, run.attempt_id, "aborted", duration, outcome.reason, kind)
-    if kind in INCIDENT_KINDS:  # a safe stop the operator did not ask for: a draft incident to complete or dismiss
-        open_safety_draft(study, pid, slot, run.attempt_no, outcome.reason)
+    on_limb = tool_may_be_on_limb(stop_report)
+    if kind in INCIDENT_KINDS or on_limb:  # a stop nobody asked for, or a tool that may be left on the limb: a draft
+        why = outcome.reason or "no reason recorded"
+        if on_limb:
+            why += f"; the tool may still be on the participant (back-away: {stop_report['back_away']})"  # type: ignore[index]
+        open_safety_draft(study, pid, slot, run.attempt_no, why)
     return {}
-
-
-SAFE_STOP_OPEN_TRIES = 3
-SAFE_STOP_SETTLE_S = 3.0  # longest the safe stop waits for the fingers to open, then for the back-away
-
-
-def _safe_stop(rig, profile) -> dict:
-    """Stop the robot, open the fingers, back the tool away from the limb (in that order: the
-    fingers let go of the limb before the tool moves). Every step is tried whatever the others
-    did; returns what happened, for the ``safe_stop_report`` event.
-
-    With the runstop pressed the robot holds still and the tool is not backed away (see
-    :mod:`skingrip_cli.safety.faults`, "Runstop"): :func:`back_away_after_runstop` does it
-    once the operator has released the runstop and asks for it."""
-    report: dict = {}
-
-    def attempt(name, action, tries=1):
-        err = None
-        for _ in range(tries):
-            try:
-                action()
-                report[name] = "ok"
-                return True
-            except Exception as exc:
-                err = exc
-        report[name] = f"failed: {type(err).__name__}: {err}"
-        return False
-
-    def z_now():
-        try:
-            return float(rig.robot.pose().z)
-        except Exception:
-            return None
-
-    attempt("robot_stop", rig.robot.stop)
-    z_before = z_now()
-    if rig.motors is not None:
-        if attempt("open_fingers", rig.motors.open_fingers, SAFE_STOP_OPEN_TRIES):
-            _settle(rig, lambda: _fingers_open(rig, profile))
-    try:
-        runstopped = bool(rig.robot.runstopped())
-    except Exception:
-        runstopped = False
-    if runstopped:
-        report["back_away"] = "skipped: the runstop is pressed; the tool holds its position until it is released"
-    elif attempt("back_away", lambda: rig.robot.back_away(profile.safety.backoff_m)) and z_before is not None:
-        target = z_before + profile.safety.backoff_m
-        _settle(rig, lambda: (z := z_now()) is None or z >= target - 1e-3)
-    z_after = z_now()
-    report["z_before_m"], report["z_after_m"] = z_before, z_after
-    if rig.motors is not None:
-        try:
-            st = rig.motors.read_state()
-            report["motor_present"] = [st.present_left, st.present_right]
-        except Exception as exc:
-            report["motor_present"] = f"unknown: {type(exc).__name__}: {exc}"
-    return report
-
-
-def _fingers_open(rig, profile, tol_units: int = 20) -> bool:
-    try:
-        st = rig.motors.read_state()
-    except Exception:
-        return False
-    o = profile.motors.open_position
-    return abs(st.present_left - o) <= tol_units and abs(st.present_right - o) <= tol_units
-
-
-def _settle(rig, done) -> None:
-    """Let the rig carry out the stop: the sim (and emulator) step their physics; on hardware
-    time passes by itself. Returns once ``done()`` or after SAFE_STOP_SETTLE_S."""
-    for _ in range(int(round(SAFE_STOP_SETTLE_S / rig.dt))):
-        try:
-            if done():
-                return
-            rig.advance(rig.dt)
-        except Exception:
-            return
-        if rig.world is None:
-            time.sleep(rig.dt)
 
 
 _SIGNALS = tuple(s for s in (getattr(signal, n, None) for n in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT", "SIGTSTP")) if s is not None)
@@ -641,7 +581,7 @@ def back_away_after_runstop(study: Study, pid: str, slot: int) -> dict:
             raise UsageError("the runstop is still pressed: release it (hold the glowing button), then ask again")
         z0 = rig.robot.pose().z
         rig.robot.back_away(profile.safety.backoff_m)
-        _settle(rig, lambda: rig.robot.pose().z >= z0 + profile.safety.backoff_m - 1e-3)
+        settle(rig, lambda: rig.robot.pose().z >= z0 + profile.safety.backoff_m - 1e-3)
         done = {"z_before_m": z0, "z_after_m": rig.robot.pose().z}
     finally:
         rig.close()
