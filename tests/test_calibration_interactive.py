@@ -127,7 +127,7 @@ def _ctrl_c_at_terminal(child):
     child.send("\r")
     child.expect("Closing the fingers step by step")
     child.sendintr()
-    child.expect(r"error: interrupted \(Ctrl-C\): the fingers opened and the tool backed away; nothing was saved")
+    child.expect(r"error: interrupted \(Ctrl-C\): the robot stopped, the fingers opened, the tool backed away; nothing was saved")
 
 
 SESSIONS = {  # name: (effector, extra arguments, the operator's keys, an auto calibration first)

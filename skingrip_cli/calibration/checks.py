@@ -14,11 +14,15 @@ import numpy as np
 
 from skingrip_cli import effectors
 from skingrip_cli.control.normalize import normalize
-from skingrip_cli.errors import UsageError
+from skingrip_cli.errors import OperatorAbort, UsageError
 
 
 class CalibrationRefused(UsageError):
     """The readings cannot make a valid calibration; nothing was saved (exit 2)."""
+
+
+class CalibrationDiscarded(OperatorAbort):
+    """The operator quit the calibration and discarded it; nothing was saved (exit 130)."""
 
 
 @dataclass(frozen=True)

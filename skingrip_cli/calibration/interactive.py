@@ -708,6 +708,11 @@ class Session:
             self.sup.touched(machine.site.touch_z)
         self.stale = 0
         self.ticks = 0
+        self.stop_report: dict | None = None  # the safe stop's, once it ran
+
+    @property
+    def stopped(self) -> bool:
+        return self.stop_report is not None
 
     def tick(self, keys=()) -> View:
         rig, m = self.rig, self.machine
@@ -738,7 +743,9 @@ class Session:
     def abort(self) -> dict:
         """Every way out of the calibration but a save (Ctrl-C, a safety stop, a discard, a
         refusal, a lost device): stop the robot, open the fingers, back the tool away (the safe
-        stop of :mod:`skingrip_cli.safety.stop`). Returns its report, measured."""
+        stop of :mod:`skingrip_cli.safety.stop`), once. Returns its report, measured."""
         from skingrip_cli.safety.stop import safe_stop
 
-        return safe_stop(self.rig, self.rig.profile)
+        if self.stop_report is None:
+            self.stop_report = safe_stop(self.rig, self.rig.profile)
+        return self.stop_report

@@ -118,15 +118,25 @@ def render(view: View, header: str, width: int | None = None) -> Group:
     return Group(*parts)
 
 
+def _stopped(session) -> str:
+    """The safe stop of a calibration left early, and what it did (measured), as a phrase."""
+    from skingrip_cli.safety.stop import describe
+
+    text = describe(session.abort())
+    return text[0].lower() + text[1:]
+
+
 def run_calibration(study, pid: str, effector: str, note: str | None, settings=None, limb: str | None = None):
     """Run the operator's calibration at this terminal and save it if the operator accepts.
 
     Returns the stored calibration. Raises CalibrationRefused (exit 2) if the operator quits on a
-    refusal, OperatorAbort (exit 130) on Ctrl-C or a discard, FaultError (exit 1) on a safety
-    stop; in each case nothing is saved and the fingers are open."""
+    refusal, CalibrationDiscarded (exit 130) on a discard, OperatorAbort (exit 130) on Ctrl-C,
+    FaultError (exit 1) on a safety stop or a lost device; in each case nothing is saved, and
+    the safe stop has run first (robot stopped, fingers opened, tool backed away): the message
+    says what it measured."""
     from rich.live import Live
 
-    from skingrip_cli.calibration.checks import CalibrationRefused
+    from skingrip_cli.calibration.checks import CalibrationDiscarded, CalibrationRefused
     from skingrip_cli.calibration.service import save_operator_calibration, start_operator_calibration
     from skingrip_cli.cli.keys import KeyReader
     from skingrip_cli.errors import FaultError, OperatorAbort, UsageError
@@ -138,6 +148,7 @@ def run_calibration(study, pid: str, effector: str, note: str | None, settings=N
     rig, machine = session.rig, session.machine
     header = f"Calibrate {pid} · {effector} · {setup.where()} · rig {study.rig}"
     console = Console(highlight=False)
+    saved = False
     try:
         try:
             with KeyReader(sys.stdin.fileno()) as keys, Live(console=console, auto_refresh=False, screen=True) as live:
@@ -151,23 +162,29 @@ def run_calibration(study, pid: str, effector: str, note: str | None, settings=N
                         pressed += keys.read(left)
                     live.update(render(session.tick(pressed), header, console.width), refresh=True)
         except KeyboardInterrupt:
-            session.abort()
-            raise OperatorAbort("interrupted (Ctrl-C): the fingers opened and the tool backed away; nothing was saved") from None
+            raise OperatorAbort(f"interrupted (Ctrl-C): {_stopped(session)}; nothing was saved") from None
         except FaultError as exc:
-            session.abort()
-            raise FaultError(f"calibration stopped: {exc}; the fingers opened and the tool backed away; nothing was saved") from None
+            raise FaultError(f"calibration stopped: {exc}; {_stopped(session)}; nothing was saved") from None
+        except OSError as exc:  # a device lost the driver did not type
+            raise FaultError(f"calibration stopped: {type(exc).__name__}: {exc}; {_stopped(session)}; nothing was saved") from None
         if machine.outcome == "discard":
+            stopped = _stopped(session)
             if machine.st.phase == "refused":
-                raise CalibrationRefused(f"calibration of {pid} {effector} refused, nothing saved: " + "; ".join(machine.problems))
-            raise OperatorAbort(f"calibration of {pid} {effector} discarded by the operator; nothing was saved")
+                raise CalibrationRefused(f"calibration of {pid} {effector} refused, nothing saved: " + "; ".join(machine.problems)
+                                         + f". {stopped[0].upper()}{stopped[1:]}")
+            raise CalibrationDiscarded(f"calibration of {pid} {effector} discarded by the operator; nothing was saved. "
+                                       f"{stopped[0].upper()}{stopped[1:]}")
         console.print(Group(Text(header, style="bold"), *review(machine.view())))
         if note is None:
             try:
                 note = typer.prompt("Operator note for this version (Enter for none)", default="", show_default=False).strip() or None
             except (KeyboardInterrupt, EOFError, typer.Abort):
-                raise OperatorAbort("interrupted at the note: nothing was saved") from None
+                raise OperatorAbort(f"interrupted at the note: nothing was saved; {_stopped(session)}") from None
         cal = save_operator_calibration(study, pid, session, note, setup.limb)
+        saved = True
     finally:
+        if not saved and not session.stopped:  # any other way out (an error of ours too): the safe stop first
+            session.abort()
         rig.close()
     typer.echo(f"Saved {pid} {effector} calibration version {cal.version} (operator, rig {cal.rig}, {cal.created_at})"
                + (f", note: {cal.note}" if cal.note else "") + f"; thresholds {thresholds_text(cal.thresholds)}")

@@ -178,6 +178,7 @@ def _register(s, run, step) -> bool:
 
 
 def _calibrate(s, run, step) -> bool:
+    from skingrip_cli.calibration.checks import CalibrationDiscarded, CalibrationRefused
     from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.cli.trial import operator_calibration
     from skingrip_cli.session import calibration_site_limb
@@ -187,8 +188,14 @@ def _calibrate(s, run, step) -> bool:
     if run.calibration == "auto":
         cal = calibrate_auto(s, run.participant, step.effector, limb=site)
         typer.echo(f"  calibrated by the simulated participant on the {cal.limb}: version {cal.version}")
-    else:
+        return True
+    try:
         operator_calibration(s, run.participant, step.effector, None, site)
+    except (CalibrationDiscarded, CalibrationRefused) as exc:  # nothing saved; the session goes on if the operator says so
+        typer.echo(str(exc), err=True)
+        if not _confirm(f"Calibrate the {step.effector} again now (the robot moves)?", run.auto):
+            typer.echo("Session stopped; run `skingrip session` again to resume.")
+            return False
     return True
 
 

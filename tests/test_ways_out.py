@@ -1,0 +1,268 @@
+"""Every way out of a screen that moves the robot ends with the safe stop, and the screen and the
+record say what the robot did, as measured (issue: "Safe on the operator's real path").
+
+The sim rig here, at real pseudo-terminals and in process; the hardware rig against the
+emulated bench is in tests/test_hardware_rig.py."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import pexpect
+import pytest
+
+from calibration_helpers import DOWN, spawn_calibrate, stored
+from calibration_helpers import make_study as make_calibration_study
+from safety_support import attempts, events, make_study, samples, skingrip_cmd, slot_of
+from skingrip_cli.errors import UsageError
+from skingrip_cli.rig.base import Pose
+from skingrip_cli.rig.study_rig import open_study_rig
+from skingrip_cli.safety.stop import back_away_outcome, describe, safe_stop, tool_may_be_on_limb
+from skingrip_cli.study.study import open_study
+from skingrip_cli.trial.runner import run_trial
+
+MEASURED = "The robot stopped, the fingers opened, the tool backed away"
+
+
+def _spawn(*args, timeout=60, rows=40, cols=120):
+    program, *rest = skingrip_cmd(*args)
+    env = dict(os.environ, TERM="xterm", COLUMNS=str(cols), LINES=str(rows))
+    return pexpect.spawn(program, rest, env=env, timeout=timeout, encoding="utf-8", dimensions=(rows, cols))
+
+
+def _end(child) -> int:
+    child.expect(pexpect.EOF)
+    child.close()
+    return child.exitstatus
+
+
+# ------------------------------------------------------------------ session: the live view's stop keys
+
+
+@pytest.mark.parametrize("key,name", [("q", "q"), ("\x1b", "Esc")])
+def test_q_and_esc_stop_a_trial_in_session(tmp_path, key, name):
+    root = make_study(tmp_path / "study")
+    child = _spawn("--study", root, "session", "--participant", "P01", "--calibration", "auto", "--realtime")
+    child.expect(r"Start it \(the robot moves\)\?")
+    child.sendline("y")
+    child.expect(r"Keep these images\? \[r = retake them all, k = keep\] ")
+    child.sendline("k")
+    child.expect("q, Esc or Ctrl-C: safe stop")  # the live view is up and promises the keys
+    child.expect("approach")
+    child.send(key)
+    child.expect(r"ABORTED: operator abort \(key " + name + r"\)\. (.*)\.")
+    said = child.match.group(1)
+    child.expect(r"Keep these images\? \[r = retake them all, k = keep\] ")  # the after images
+    child.sendline("k")
+    child.expect(r"Offer slot \d again as a new attempt\?")
+    child.sendline("n")
+    assert _end(child) == 0
+    [att] = attempts(root)
+    assert att["status"] == "aborted" and att["abort_reason"] == f"operator abort (key {name})"
+    ticks = len(samples(root, att["id"]))
+    assert 1 <= ticks < 100  # stopped within seconds, not at the end of the trajectories
+    report = json.loads(events(root, att["id"], "safe_stop_report")[0]["detail"])
+    assert report["back_away"] == "ok" and report["z_after_m"] > report["z_before_m"]
+    assert said.startswith(MEASURED)  # the screen says what the stop measured
+
+
+# ------------------------------------------------------------------ calibration: discard and refusal stop safely
+
+
+def _to_pressed(child):
+    """Baseline calibration: open air, then the tool pressed 15 mm into the limb (its limit)."""
+    child.expect("Press Enter to record open air")
+    child.send("\r")
+    child.expect("Open air recorded")
+    child.send("\r")
+    child.expect("The tool rests on the limb, centred")
+    child.send(DOWN * 15)
+    child.expect([pexpect.TIMEOUT], timeout=1.5)
+
+
+def test_discarding_a_calibration_with_the_tool_pressed_in_backs_it_away(tmp_path):
+    study = make_calibration_study(tmp_path, "sim")
+    root = study.root
+    study.close()
+    child = spawn_calibrate(root, "baseline")
+    _to_pressed(child)
+    child.send("q")
+    child.expect(r"quit without saving anything\? y: quit")
+    child.send("y")
+    child.expect(r"discarded by the operator; nothing was saved\. (.*)\r?\n")
+    said = child.match.group(1)
+    assert _end(child) == 130
+    assert said.startswith("The robot stopped, the tool backed away"), said
+    with open_study(root) as s:
+        assert stored(s) == []
+
+
+def test_a_calibration_discarded_in_session_backs_away_and_the_session_goes_on(tmp_path):
+    root = make_study(tmp_path / "study", calibrate=False)
+    first = "skingrip" if slot_of(root, "skingrip") == 1 else "baseline"
+    child = _spawn("--study", root, "session", "--participant", "P01")
+    child.expect("Press Enter to record open air")
+    child.send("\r")
+    child.expect("Open air recorded")
+    child.send("\r")
+    child.expect("Step 2/4")
+    child.expect([pexpect.TIMEOUT], timeout=0.5)
+    child.send("q")
+    child.expect(r"quit without saving anything\? y: quit")
+    child.send("y")
+    child.expect(r"discarded by the operator; nothing was saved\. The robot stopped, the fingers opened, the tool backed away")
+    child.expect(rf"Calibrate the {first} again now \(the robot moves\)\? \[y = yes, n = stop the session\]")
+    child.sendline("n")
+    child.expect("Session stopped")
+    assert _end(child) == 0  # the discard did not end the session with 130: the operator stopped it
+
+
+# ------------------------------------------------------------------ the record tells the truth
+
+
+def _opener(action):
+    opened = []
+
+    def open_rig(*args, **kw):
+        rig = open_study_rig(*args, **kw)
+        action(rig)
+        opened.append(rig)
+        return rig
+
+    return open_rig, opened
+
+
+def test_a_back_away_that_does_not_move_is_not_reported_ok_and_opens_an_incident(tmp_path):
+    """The robot's boards gone: the adapter takes the request without an error and nothing moves."""
+    root = make_study(tmp_path / "study")
+
+    def boards_gone(rig):
+        rig.robot.back_away = lambda distance: None
+        read = rig.capacitance.read
+        calls = {"n": 0}
+
+        def read_then_vanish():
+            calls["n"] += 1
+            if calls["n"] > 60:
+                raise OSError(5, "Input/output error")
+            return read()
+
+        rig.capacitance.read = read_then_vanish
+
+    open_rig, _ = _opener(boards_gone)
+    with open_study(root) as s:
+        result = run_trial(s, "P01", 1, open_rig=open_rig)
+        assert result.status == "aborted"
+        report = result.safe_stop
+        assert report["back_away"].startswith("did not move: the tool stayed at z"), report
+        assert report["z_after_m"] == pytest.approx(report["z_before_m"], abs=1e-3)
+        assert tool_may_be_on_limb(report)
+        text = describe(report)
+        assert "the tool backed away" not in text and "THE TOOL MAY STILL BE ON THE PARTICIPANT" in text
+        [inc] = s.conn.execute("SELECT status, description FROM incidents").fetchall()
+        assert inc["status"] == "draft" and "the tool may still be on the participant" in inc["description"]
+
+
+def test_a_robot_that_does_not_answer_is_reported_so():
+    class Gone:
+        def stop(self):
+            pass
+
+        def pose(self):
+            raise OSError("the robot's process is gone")
+
+        def runstopped(self):
+            raise OSError("the robot's process is gone")
+
+        def back_away(self, d):
+            raise AssertionError("never asked: its pose cannot be read")
+
+    class Rig:
+        robot, motors, dt = Gone(), None, 0.1
+
+        def clock(self):
+            return time.monotonic()
+
+        def advance(self, dt):
+            pass
+
+    class Profile:
+        class safety:
+            backoff_m = 0.05
+
+    report = safe_stop(Rig(), Profile())
+    assert report["robot_stop"].startswith("could not be asked")
+    assert report["back_away"].startswith("could not be asked")
+    assert tool_may_be_on_limb(report) and "MAY STILL BE ON THE PARTICIPANT" in describe(report)
+
+
+def test_back_away_outcome_is_measured():
+    assert back_away_outcome(0.0, 0.05, 0.05) == "ok"
+    assert back_away_outcome(0.0, 0.0495, 0.05) == "ok"
+    assert back_away_outcome(0.0, 0.0, 0.05).startswith("did not move")
+    assert back_away_outcome(0.0, 0.02, 0.05) == "did not move far enough: the tool rose 20.0 of 50 mm"
+    assert back_away_outcome(0.0, None, 0.05).startswith("could not be asked")
+
+
+# ------------------------------------------------------------------ a pressed runstop refuses a trial, nothing written
+
+
+def test_a_runstop_pressed_before_a_trial_refuses_it_and_writes_nothing(tmp_path):
+    root = make_study(tmp_path / "study")
+    open_rig, opened = _opener(lambda rig: rig.robot.press_runstop())
+    before = []
+    with open_study(root) as s:
+        with pytest.raises(UsageError, match="runstop is pressed: release it"):
+            run_trial(s, "P01", 1, open_rig=open_rig, on_ready=lambda: before.append("images"))
+        assert s.conn.execute("SELECT COUNT(*) FROM attempts").fetchone()[0] == 0
+        assert s.conn.execute("SELECT COUNT(*) FROM incidents").fetchone()[0] == 0
+        assert s.conn.execute("SELECT COUNT(*) FROM deviations").fetchone()[0] == 0
+    assert before == [] and len(opened) == 1  # the rig was opened (and closed), no before images taken
+
+
+# ------------------------------------------------------------------ timeouts in seconds, on the rig's clock
+
+
+def test_the_move_to_the_start_times_out_in_the_profiles_seconds_however_fast_advance_returns():
+    """The hardware rig's advance returns as a board line arrives, which may be at once: the
+    timeout is the wall clock's, not a count of calls."""
+    from skingrip_cli.rig.stretch import move_and_wait
+
+    class Never:
+        class profile:
+            motion_timeout_s = 0.6
+
+        def command(self, pose, v):
+            pass
+
+        def arrived(self, pose):
+            return False
+
+    calls = []
+    t0 = time.monotonic()
+    assert move_and_wait(Never(), Pose(), 0.05, wait=calls.append, clock=time.monotonic) is False
+    assert time.monotonic() - t0 >= 0.6
+    assert len(calls) > 6  # far more than 0.6 s / 0.1 s calls of an advance that returns at once
+
+
+def test_the_rigs_clock_is_the_simulated_worlds_time(tmp_path):
+    root = make_study(tmp_path / "study")
+    from skingrip_cli.profiles import load_profile
+
+    with open_study(root) as s:
+        from skingrip_cli.rig.study_rig import rig_setup, simulated_world
+        from skingrip_cli.study.participants import limb_measurements
+
+        profile = load_profile("skingrip")
+        devices, reg = rig_setup(s, "skingrip", "P01", "arm")
+        world = simulated_world(s, profile, "P01", "arm", limb_measurements(s, "P01")["arm"], key=(1, 1, 1))
+        rig = open_study_rig(s, profile, world, devices=devices, registration=reg)
+        try:
+            t0 = rig.clock()
+            for _ in range(5):
+                rig.advance(rig.dt)
+            assert rig.clock() - t0 == pytest.approx(5 * rig.dt)
+        finally:
+            rig.close()
