@@ -95,6 +95,7 @@ class Session:
     realtime: bool | None = None  # trials paced to the wall clock (None: the rig's default)
     later: set[tuple[int, int]] = field(default_factory=set)  # (slot, attempt) whose questionnaire waits for the end
     retries: dict[int, int] = field(default_factory=dict)  # slot: how often it was offered again
+    interrupted: list = field(default_factory=list)  # draft incidents opened at the start for attempts a dead process left
 
     def leave_for_later(self, step: Step) -> None:
         """The questionnaire of ``step`` is not asked again in this session (it was answered, or left)."""
@@ -115,10 +116,14 @@ def start_session(study: Study, pid: str, *, auto: bool, calibration: str | None
     simulated = registry.backend(study.rig).simulated_world
     if (auto or calibration == "auto") and not simulated:
         raise UsageError("the simulated participant only exists on the sim and emulated rigs; drop --auto / --calibration auto")
+    participants.check_participant_id(study, pid)
+    from skingrip_cli.study.incidents import draft_interrupted
+
     A.mark_interrupted(study, lock_held=True)
+    interrupted = draft_interrupted(study, pid)
     if participants.withdrawal(study, pid) is not None:
         participants.require_active(study, pid)  # refused: one line, exit 2
-    return Session(pid, auto, calibration or ("auto" if auto else "operator"), simulated, realtime)
+    return Session(pid, auto, calibration or ("auto" if auto else "operator"), simulated, realtime, interrupted=interrupted)
 
 
 def session_step(study: Study, session: Session) -> Step:

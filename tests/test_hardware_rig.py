@@ -447,7 +447,8 @@ def test_a_runstop_holds_the_tool_until_the_operator_releases_it_and_asks(hw):
     bench.say("runstop press")
     child.expect("ABORTED", timeout=30)
     child.expect("The runstop is pressed: the robot holds where it is")
-    child.expect(r"Back the tool away from the limb now \(the robot moves\)\? \[y = yes, n = leave it where it is\]")
+    child.expect(r"Back the tool away from the limb now \(the fingers open, the tool rises; the robot moves\)\? "
+                 r"\[y = yes, n = leave it where it is\]")
     lift_held = bench.say("status")["joints"]["lift_m"]
     child.sendline("y")  # not yet released: refused, asked again
     child.expect("the runstop is still pressed")
@@ -455,12 +456,13 @@ def test_a_runstop_holds_the_tool_until_the_operator_releases_it_and_asks(hw):
     assert bench.say("status")["joints"]["lift_m"] == pytest.approx(lift_held, abs=1e-4)  # nothing was replayed
     bench.say("runstop release")
     child.sendline("y")
-    child.expect(r"backed away: the tool is ([0-9.]+) cm further from the limb", timeout=60)
-    assert float(child.match.group(1)) == pytest.approx(8.0, abs=0.5)  # the profile's backoff_m
+    child.expect(r"The robot stopped, (the fingers opened, )?the tool backed away\.", timeout=60)  # measured: it rose by backoff_m
     assert _finish(child) == 1  # a safety stop
     last = _attempts(hw, 3)[-1]
     assert last["status"] == "aborted" and "runstop" in last["abort_reason"]
     con = sqlite3.connect(hw["root"] / "study.sqlite")
     kinds = [k for (k,) in con.execute("SELECT kind FROM events WHERE attempt_id=? ORDER BY id", (last["id"],))]
-    assert kinds[-1] == "back_away_after_runstop"
+    assert kinds[-1] == "back_away"
+    report = json.loads(con.execute("SELECT detail FROM events WHERE attempt_id=? AND kind='back_away'", (last["id"],)).fetchone()[0])
+    assert report["back_away"] == "ok" and report["z_after_m"] - report["z_before_m"] == pytest.approx(0.08, abs=0.005)
     assert bench.say("status")["joints"]["lift_m"] > lift_held + 0.07

@@ -12,6 +12,7 @@ from skingrip_cli.profiles import Profile, load_profile
 from skingrip_cli.study import calibrations, participants
 from skingrip_cli.study.participants import LimbMeasurement
 from skingrip_cli.study.study import Study
+from skingrip_cli.study.toolstate import clear_near_limb, mark_near_limb
 
 if TYPE_CHECKING:
     from skingrip_cli.study.devices import DeviceConfig
@@ -141,10 +142,27 @@ def start_operator_calibration(study: Study, pid: str, effector: str, settings=N
         report = (lambda step: participant_report(rig.world, step)) if rig.world is not None else None
         session = Session(rig, machine, report)
         rig.start_loop()
+        if rig.world is None:  # a real robot: the tool goes to the limb now
+            mark_near_limb(study.root, "calibration", pid, effector, setup.limb)
         return session, setup
     except BaseException:
         rig.close()
         raise
+
+
+def end_operator_calibration(study: Study, session, saved: bool) -> None:
+    """However the operator's calibration ended: unless it was saved (the tool left the limb at
+    its last step), the safe stop first; then the rig closes. On a real robot the study forgets
+    the tool was near the limb only once it is away (saved, or the stop's back-away measured ok)."""
+    from skingrip_cli.safety.stop import tool_may_be_on_limb
+
+    try:
+        if not saved:
+            session.abort()
+    finally:
+        session.rig.close()
+    if session.rig.world is None and (saved or not tool_may_be_on_limb(session.stop_report)):
+        clear_near_limb(study.root)
 
 
 def save_operator_calibration(study: Study, pid: str, session, note: str | None, limb: str | None = None) -> calibrations.StoredCalibration:

@@ -137,7 +137,7 @@ def run_calibration(study, pid: str, effector: str, note: str | None, settings=N
     from rich.live import Live
 
     from skingrip_cli.calibration.checks import CalibrationDiscarded, CalibrationRefused
-    from skingrip_cli.calibration.service import save_operator_calibration, start_operator_calibration
+    from skingrip_cli.calibration.service import end_operator_calibration, save_operator_calibration, start_operator_calibration
     from skingrip_cli.cli.keys import KeyReader
     from skingrip_cli.errors import FaultError, OperatorAbort, UsageError
     from skingrip_cli.study import calibrations
@@ -182,10 +182,8 @@ def run_calibration(study, pid: str, effector: str, note: str | None, settings=N
                 raise OperatorAbort(f"interrupted at the note: nothing was saved; {_stopped(session)}") from None
         cal = save_operator_calibration(study, pid, session, note, setup.limb)
         saved = True
-    finally:
-        if not saved and not session.stopped:  # any other way out (an error of ours too): the safe stop first
-            session.abort()
-        rig.close()
+    finally:  # any other way out (an error of ours too): the safe stop first
+        end_operator_calibration(study, session, saved)
     typer.echo(f"Saved {pid} {effector} calibration version {cal.version} (operator, rig {cal.rig}, {cal.created_at})"
                + (f", note: {cal.note}" if cal.note else "") + f"; thresholds {thresholds_text(cal.thresholds)}")
     typer.echo(f"Trials of this effector {calibrations.scope(study, setup.limb)} now use this version; `skingrip study status` shows it.")

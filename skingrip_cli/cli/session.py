@@ -285,6 +285,7 @@ def session(
     """Everything for one participant in the planned order: measurements if missing, calibration of
     each effector before its first trial, every slot with its questionnaire, cleaning scores, the
     final questionnaire. Resumes where the participant left off; an aborted slot is offered again."""
+    from skingrip_cli.cli.trial import free_the_limb_first
     from skingrip_cli.errors import UsageError
     from skingrip_cli.session import session_step, start_session
     from skingrip_cli.study.lock import trial_lock
@@ -296,7 +297,12 @@ def session(
         raise UsageError("the guided session needs a person at a terminal; use --auto for an unattended simulated session")
     with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, f"session --participant {participant}"):
         run = start_session(s, participant, auto=auto, calibration=calibration, realtime=realtime)
-        typer.echo(f"Session for {participant} — study {s.root} (rig {s.rig}). Ctrl-C during a trial makes a safe stop.")
+        typer.echo(f"Session for {participant} — study {s.root} (rig {s.rig}). "
+                   "q, Esc or Ctrl-C during a trial makes a safe stop.")
+        for inc in run.interrupted:
+            typer.echo(f"Slot {inc.slot} attempt {inc.attempt} was interrupted: the process ended during the trial; "
+                       f"draft incident {inc.id} is open for it (the tool may have been left on the participant).", err=True)
+        free_the_limb_first(s)
         while (step := session_step(s, run)).kind != "done":
             if not STEPS[step.kind](s, run, step):
                 return

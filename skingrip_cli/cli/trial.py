@@ -277,6 +277,8 @@ def calibrate_recorded(study, pid: str, effector: str, note, limb, reason, *, au
 
     with trial_lock(study.root, f"calibrate --participant {pid} --effector {effector}" + (f" --limb {limb}" if limb else "")):
         setup = prepare_calibration(study, pid, effector, limb)  # refusals first (participant, consent, effector, limb)
+        if ask:
+            free_the_limb_first(study)
         found = records.calibration_deviation(study, pid, effector, setup.limb)
         deviations = [found] if found else []
         reason = records.require_reason(deviations, reason_for(deviations, reason, ask, yes))
@@ -374,6 +376,7 @@ def run_trial_cmd(
         with trial_lock(s.root, f"run-trial --participant {participant}"):
             prep = prepare_with_reason(s, participant, slot, reason, counts, faults, ask=sys.stdin.isatty() and not auto, yes=yes)
             chosen, row, cal, reason = prep.slot, prep.row, prep.calibration, prep.reason
+            free_the_limb_first(s)
             if registry.backend(s.rig).needs_registration and sys.stdin.isatty():
                 from skingrip_cli.cli.register import still_registered
                 from skingrip_cli.rig.study_rig import rig_setup
@@ -440,50 +443,90 @@ def offer_recalibration(study, result, ask: bool) -> None:
 
 
 def offer_back_away(study, result) -> None:
-    """After a safe stop under a pressed runstop on the robot: the tool holds where it is; it
-    backs away only when the operator asks, after releasing the runstop."""
-    from skingrip_cli.errors import SkingripError, UsageError
+    """After a safe stop that left the tool possibly on the limb (a pressed runstop, a robot that
+    did not move or answer): the tool holds where it is; it backs away when the operator asks."""
     from skingrip_cli.rig import registry
-    from skingrip_cli.trial.runner import back_away_after_runstop
+    from skingrip_cli.safety.stop import RUNSTOP_SKIP, tool_may_be_on_limb
 
     report = result.safe_stop or {}
-    if not str(report.get("back_away", "")).startswith("skipped: the runstop") or registry.backend(study.rig).simulated_world:
+    if not tool_may_be_on_limb(report) or registry.backend(study.rig).simulated_world:
         return
-    typer.echo("The runstop is pressed: the robot holds where it is and the fingers are open.", err=True)
-    if not sys.stdin.isatty():
-        typer.echo(
-            f"Once it is released, back the tool away with `skingrip back-away --participant {result.participant} --slot {result.slot}`.",
-            err=True,
-        )
-        return
-    from skingrip_cli.cli.prompts import yes_no
+    if report.get("back_away") == RUNSTOP_SKIP:
+        typer.echo("The runstop is pressed: the robot holds where it is and the fingers are open.", err=True)
+    offer_to_free_the_limb(study, "Release the runstop first if it is pressed. ",
+                           f"skingrip back-away --participant {result.participant} --slot {result.slot}",
+                           pid=result.participant, slot=result.slot)
 
+
+def offer_to_free_the_limb(study, first: str, later: str, *, pid: str | None = None, slot: int | None = None) -> None:
+    """Ask the operator (at a terminal) to back the tool away now: the safe stop on a rig opened
+    again (:func:`~skingrip_cli.trial.runner.back_away`), until it works or they leave it;
+    without a terminal, say which command does it."""
+    from skingrip_cli.cli.prompts import yes_no
+    from skingrip_cli.errors import SkingripError, UsageError
+    from skingrip_cli.safety.stop import describe, tool_may_be_on_limb
+    from skingrip_cli.trial.runner import back_away
+
+    if not sys.stdin.isatty():
+        typer.echo(f"Back the tool away with `{later}`.", err=True)
+        return
     while True:
-        if not yes_no("Release the runstop first. Back the tool away from the limb now (the robot moves)?", no="leave it where it is"):
+        if not yes_no(f"{first}Back the tool away from the limb now (the fingers open, the tool rises; the robot moves)?",
+                      no="leave it where it is"):
+            typer.echo(f"  left where it is; `{later}` backs it away.", err=True)
             return
         try:
-            done = back_away_after_runstop(study, result.participant, result.slot)
+            report = back_away(study, pid, slot)
         except UsageError as exc:
             typer.echo(f"  {exc}", err=True)
             continue
         except SkingripError as exc:
             typer.echo(f"  the tool could not back away: {exc}", err=True)
             return
-        typer.echo(f"  backed away: the tool is {100 * (done['z_after_m'] - done['z_before_m']):.1f} cm further from the limb")
+        typer.echo("  " + describe(report) + ".")
+        if not tool_may_be_on_limb(report):
+            return
+
+
+def free_the_limb_first(study) -> None:
+    """At the start of a command that moves the robot: if the last one that moved it to a limb
+    did not end with the tool measured away (killed, or a stop that could not back away), say so
+    and offer the back-away first."""
+    from skingrip_cli.rig import registry
+    from skingrip_cli.study.toolstate import left_near_limb
+
+    if registry.backend(study.rig).simulated_world:
         return
+    near = left_near_limb(study.root)
+    if near is None:
+        return
+    typer.echo(f"Careful: {near.text()}.", err=True)
+    offer_to_free_the_limb(study, "", "skingrip back-away")
 
 
 def back_away_cmd(
     ctx: typer.Context,
-    participant: ParticipantOpt,
-    slot: Annotated[int, typer.Option("--slot", help="The slot whose trial stopped under the runstop.")],
+    participant: Annotated[
+        Optional[str], typer.Option("--participant", help="The participant (default: the one the interrupted command left).")
+    ] = None,
+    slot: Annotated[
+        Optional[int], typer.Option("--slot", help="The slot whose tool is mounted (default: what the interrupted command left).")
+    ] = None,
     study: StudyOpt = None,
 ):
-    """Back the tool away from the limb after a safe stop under the runstop, once it is released."""
+    """Free the limb: the fingers open and the tool rises away from it (the safe stop, measured),
+    after a stop under the runstop once it is released, or after any interrupted command that
+    left the tool near a limb (no --slot needed)."""
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.safety.stop import describe, tool_may_be_on_limb
     from skingrip_cli.study.lock import trial_lock
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import back_away_after_runstop
+    from skingrip_cli.trial.runner import back_away
 
-    with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, f"back-away --participant {participant}"):
-        done = back_away_after_runstop(s, participant, slot)
-    typer.echo(f"Backed away: the tool is {100 * (done['z_after_m'] - done['z_before_m']):.1f} cm further from the limb.")
+    if slot is not None and participant is None:
+        raise UsageError("--slot needs --participant")
+    with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, "back-away" + (f" --participant {participant}" if participant else "")):
+        report = back_away(s, participant, slot)
+    typer.echo(describe(report) + ".")
+    if tool_may_be_on_limb(report):
+        raise SystemExit(1)

@@ -139,7 +139,7 @@ def _fingers_not_open(rig, profile) -> str:
 def tool_may_be_on_limb(report: dict | None) -> bool:
     """Whether the tool may still be on or near the limb after this stop: its back-away did not
     happen as measured (the runstop, a robot that is gone or did not move)."""
-    return bool(report) and report.get("back_away", "ok") != "ok"
+    return report is not None and report.get("back_away", "ok") != "ok"
 
 
 def describe(report: dict | None) -> str:

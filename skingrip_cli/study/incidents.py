@@ -134,6 +134,27 @@ def open_safety_draft(study: Study, pid: str, slot: int, attempt: int, reason: s
     return get_incident(study, inserted_id(cur))
 
 
+def draft_interrupted(study: Study, pid: str | None = None) -> list[Incident]:
+    """A draft incident for each interrupted attempt (a process that died during the trial:
+    kill -9, a power cut) that has none yet: nobody saw how it ended, and the tool may have been
+    left on the participant. Idempotent; returns the drafts it opened."""
+    rows = study.conn.execute(
+        "SELECT a.participant, a.slot, a.attempt, a.abort_reason FROM attempts a WHERE a.status='interrupted'"
+        + (" AND a.participant=?" if pid else "")
+        + " AND NOT EXISTS (SELECT 1 FROM incidents i WHERE i.participant=a.participant AND i.slot=a.slot"
+          " AND i.attempt=a.attempt AND i.source='interrupted') ORDER BY a.id", (pid,) if pid else ()).fetchall()
+    opened = []
+    for r in rows:
+        cur = study.conn.execute(
+            "INSERT INTO incidents (participant, slot, attempt, status, description, source, opened_at, opened_by)"
+            " VALUES (?,?,?, 'draft', ?, 'interrupted', ?,?)",
+            (r["participant"], r["slot"], r["attempt"],
+             f"interrupted: {r['abort_reason'] or 'the process ended during the trial'}; nobody saw how it ended, "
+             "and the tool may have been left on the participant", now(), study.operator))
+        opened.append(get_incident(study, inserted_id(cur)))
+    return opened
+
+
 def _open_draft(study: Study, incident_id: int) -> Incident:
     inc = get_incident(study, incident_id)
     if inc.status != "draft":

@@ -26,13 +26,14 @@ from skingrip_cli.errors import FaultError, OperatorAbort, ProcessStopped, Safet
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.realtime import tidy, timekeeping
 from skingrip_cli.rig.base import MotorState, Pose
-from skingrip_cli.safety.stop import safe_stop, settle, tool_may_be_on_limb
+from skingrip_cli.safety.stop import safe_stop, tool_may_be_on_limb
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import calibrations, participants
-from skingrip_cli.study.incidents import INCIDENT_KINDS, open_safety_draft
+from skingrip_cli.study.incidents import INCIDENT_KINDS, draft_interrupted, open_safety_draft
 from skingrip_cli.study.store import checkpoints_aside
 from skingrip_cli.study.study import Study
+from skingrip_cli.study.toolstate import clear_near_limb, mark_near_limb
 from skingrip_cli.trial.loop import Calibration, TrialLoop, theta_to_goal
 
 if TYPE_CHECKING:
@@ -201,6 +202,7 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
 
     with trial_lock(study.root, f"run-trial --participant {pid}" + (f" --slot {slot}" if slot is not None else "")):
         A.mark_interrupted(study, lock_held=True)
+        draft_interrupted(study)
         prep = prepare(study, pid, slot, reason, counts)
         run = _start(study, pid, prep, realtime, observer, settings, faults, profile, trace, note, open_rig or open_study_rig,
                      on_ready)
@@ -228,6 +230,7 @@ class _Run:
     t_s: float = 0.0
     trajectory: int | None = None  # the trajectory and phase of the last tick (their events mark each change)
     phase: str | None = None
+    parked: bool = False  # a real robot's tool brought to its clearance height, pointing down, after the trial
 
     def event(self, kind: str, detail: str | None, t_s: float | None) -> None:
         A.record_event(self.study, self.attempt_id, self.pid, kind, detail, t_s)
@@ -267,8 +270,10 @@ def _start(study: Study, pid: str, prep: Prepared, realtime, observer, settings,
         if on_ready is not None:
             on_ready()
         attempt_id, started_no = A.start_attempt(study, pid, slot, stored_cal.id, reg.id if reg is not None else None,
-                                                 on_start=_start_records(study, prep, pid, note))
+                                                 on_start=_start_records(study, prep, pid, note), devices=devices)
         assert started_no == attempt_no  # the trial lock is held: nobody else adds attempts
+        if rig.world is None:  # a real robot: the tool goes to the limb now
+            mark_near_limb(study.root, "trial", pid, effector, limb, slot=slot, attempt=attempt_no)
     except BaseException:
         rig.close()
         raise
@@ -311,6 +316,9 @@ def _run_and_record(run: _Run) -> TrialResult:
     try:
         duration = run.ticks * (1.0 / run.profile.control.rate_hz)
         cleaning = _finish(run, outcome, duration, cleaning, stop_report)
+        away = run.parked if outcome.status == "completed" else not tool_may_be_on_limb(stop_report)
+        if run.rig.world is None and away:
+            clear_near_limb(run.study.root)
     finally:
         _restore_signals(saved_signals)
     if outcome.reraise is not None:
@@ -364,7 +372,32 @@ def _run_loop(run: _Run) -> dict:
             run.event("fault_plan", f"drill: {run.faults}", 0.0)
         with rig.ticking() if run.realtime else nullcontext():
             _ticks(run, loop, sup)
+    if world is None:
+        run.parked = park(rig, measurement)
+        run.event("parked" if run.parked else "park_failed",
+                  "the tool at clearance height, pointing down" if run.parked
+                  else "the tool did not reach its clearance height pointing down within motion_timeout_s", run.t_s)
     return world.cleaning_percent() if world is not None else {}
+
+
+PARK_STEP_RAD = math.radians(10.0)
+
+
+def park(rig, measurement) -> bool:
+    """On a robot outside the simulation, once a trial has retracted: out to the clearance height
+    at the angle it ended at, then round the limb at that radius back to the top (beta 0, the
+    wrist pointing down, as registration and the next trial expect), in steps of 10 degrees so
+    the tool never cuts closer to the limb. Returns whether every step arrived."""
+    from skingrip_cli.rig.study_rig import clearance_z
+
+    robot = rig.robot
+    if not hasattr(robot, "move_and_wait"):
+        return True
+    here = robot.pose()
+    z = max(here.z, clearance_z(measurement))
+    n = int(math.ceil(abs(here.beta) / PARK_STEP_RAD))
+    betas = [here.beta * (1 - i / n) for i in range(n)] + [0.0] if n else [0.0]
+    return all(robot.move_and_wait(Pose(y=here.y, z=z, beta=b), 0.0, wait=rig.advance, clock=rig.clock) for b in betas)
 
 
 def _ticks(run: _Run, loop: TrialLoop, sup: Supervisor) -> None:
@@ -560,31 +593,42 @@ def record_simulated_scores(study: Study, pid: str, slot: int, attempt_no: int, 
         record_score(study, pid, slot, attempt_no, view, before, after, source="simulator")
 
 
-def back_away_after_runstop(study: Study, pid: str, slot: int) -> dict:
-    """After a safe stop under a pressed runstop, once the operator has released it and asks:
-    open the rig again and raise the tool away from the limb (stretch_body dropped everything
-    sent while the runstop was pressed, so nothing was queued). Refuses (exit 2) while it is
-    still pressed. Records a ``back_away_after_runstop`` event on the slot's last attempt."""
+def back_away(study: Study, pid: str | None = None, slot: int | None = None) -> dict:
+    """Free the limb on a robot outside the simulation: open the rig again and run the safe stop
+    (robot held, fingers opened, tool raised by the profile's ``backoff_m``, each step measured;
+    :func:`~skingrip_cli.safety.stop.safe_stop`). For a slot's tool and limb (``slot``), else for
+    what the last interrupted command left near a limb (:mod:`skingrip_cli.study.toolstate`).
+    Refuses (exit 2) while the runstop is pressed, and when there is nothing to back away. Records
+    a ``back_away`` event (on the slot's last attempt, if any) and, once the tool is measured away,
+    forgets that it was near the limb. Returns the stop's report."""
     from skingrip_cli.rig import registry
     from skingrip_cli.rig.study_rig import open_study_rig, rig_setup
+    from skingrip_cli.study.toolstate import left_near_limb
 
     if registry.backend(study.rig).simulated_world:
-        raise UsageError(f"nothing to back away on the {study.rig} rig: its simulated robot ends with each trial")
-    row = A.slot_row(study, pid, slot)
-    effector, limb = row["effector"], row["limb"]
+        raise UsageError(f"nothing to back away on the {study.rig} rig: its simulated robot ends with each command")
+    near = left_near_limb(study.root)
+    if slot is None and near is not None and near.effector in study.protocol.effectors:
+        pid, slot_row = pid or near.participant, {"effector": near.effector, "limb": near.limb}
+        slot = near.slot
+    elif slot is not None and pid is not None:
+        slot_row = A.slot_row(study, pid, slot)
+    else:
+        raise UsageError("no interrupted command left the tool near a limb; to raise it anyway, name the slot whose tool "
+                         "is mounted: skingrip back-away --participant ID --slot N")
+    assert pid is not None
+    effector, limb = slot_row["effector"], slot_row["limb"]
     profile = load_profile(study.protocol.effectors[effector].profile)
     devices, reg = rig_setup(study, effector, pid, limb)
-    last = A.latest_attempt(study, pid, slot)
     rig = open_study_rig(study, profile, None, devices=devices, registration=reg)
     try:
         if rig.robot.runstopped():
             raise UsageError("the runstop is still pressed: release it (hold the glowing button), then ask again")
-        z0 = rig.robot.pose().z
-        rig.robot.back_away(profile.safety.backoff_m)
-        settle(rig, lambda: rig.robot.pose().z >= z0 + profile.safety.backoff_m - 1e-3)
-        done = {"z_before_m": z0, "z_after_m": rig.robot.pose().z}
+        report = safe_stop(rig, profile)
     finally:
         rig.close()
-    if last is not None:
-        A.record_event(study, last["id"], pid, "back_away_after_runstop", json.dumps(done, sort_keys=True), None)
-    return done
+    last = A.latest_attempt(study, pid, slot) if slot is not None else None
+    A.record_event(study, last["id"] if last is not None else None, pid, "back_away", json.dumps(report, sort_keys=True), None)
+    if not tool_may_be_on_limb(report):
+        clear_near_limb(study.root)
+    return report
