@@ -95,6 +95,9 @@ class Session:
     realtime: bool | None = None  # trials paced to the wall clock (None: the rig's default)
     later: set[tuple[int, int]] = field(default_factory=set)  # (slot, attempt) whose questionnaire waits for the end
     retries: dict[int, int] = field(default_factory=dict)  # slot: how often it was offered again
+    registered: set[str] = field(default_factory=set)  # limbs this session registered
+    mounted: str | None = None  # the tool on the robot, as far as the session knows
+    placed: str | None = None  # the participant's limb in place, as far as the session knows
     interrupted: list = field(default_factory=list)  # draft incidents opened at the start for attempts a dead process left
 
     def leave_for_later(self, step: Step) -> None:
@@ -123,7 +126,9 @@ def start_session(study: Study, pid: str, *, auto: bool, calibration: str | None
     interrupted = draft_interrupted(study, pid)
     if participants.withdrawal(study, pid) is not None:
         participants.require_active(study, pid)  # refused: one line, exit 2
-    return Session(pid, auto, calibration or ("auto" if auto else "operator"), simulated, realtime, interrupted=interrupted)
+    mounted, placed = last_setup(study, pid)
+    return Session(pid, auto, calibration or ("auto" if auto else "operator"), simulated, realtime, mounted=mounted,
+                   placed=placed, interrupted=interrupted)
 
 
 def session_step(study: Study, session: Session) -> Step:
@@ -141,6 +146,38 @@ def session_step(study: Study, session: Session) -> Step:
     if step.kind == "trial" and step.slot is not None and step.attempt is not None and step.attempt > 1:
         session.retries[step.slot] = session.retries.get(step.slot, 0) + 1
     return step
+
+
+def last_setup(study: Study, pid: str) -> tuple[str | None, str | None]:
+    """(effector, limb) of the participant's last trial or calibration, whichever came last: the
+    tool that was on the robot and the limb that was placed then (None: nothing yet)."""
+    row = study.conn.execute(
+        "SELECT effector, limb FROM (SELECT s.effector, s.limb, a.started_at AS at FROM attempts a JOIN schedule s"
+        " ON s.participant=a.participant AND s.slot=a.slot WHERE a.participant=?"
+        " UNION ALL SELECT effector, limb, created_at AS at FROM calibrations WHERE participant=?) ORDER BY at DESC LIMIT 1",
+        (pid, pid)).fetchone()
+    return (row["effector"], row["limb"]) if row is not None else (None, None)
+
+
+def hands_on(session: Session, step: Step, label: dict[str, str]) -> list[str]:
+    """What the operator must do by hand before ``step`` moves the robot: mount its tool, place
+    the participant's limb, when either differs from what the session last used (or nothing is
+    known yet). ``label`` names each limb for the screen. Empty for steps that do not move the robot."""
+    if step.kind not in MOVING_STEPS or step.effector is None or step.limb is None:
+        return []
+    todo = []
+    if step.effector != session.mounted:
+        off = f" (take the {session.mounted} off)" if session.mounted else ""
+        todo.append(f"mount the {step.effector} tool on the robot's wrist{off}")
+    if step.limb != session.placed:
+        todo.append(f"place {session.participant}'s {label.get(step.limb, step.limb).lower()} on its holder, "
+                    "under the robot's arm")
+    return todo
+
+
+def setup_done(session: Session, step: Step) -> None:
+    """The operator confirmed the tool and the limb of ``step``."""
+    session.mounted, session.placed = step.effector, step.limb
 
 
 def answer_simulated_questionnaire(study: Study, pid: str, slot: int, attempt: int) -> dict:

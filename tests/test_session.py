@@ -100,8 +100,10 @@ def test_session_through_a_terminal(tmp_path):
         r"every slot completed; still open: 1 questionnaire item skipped "
         r"\(ask again with skingrip questionnaire --participant P01 --slot N\)\.",
         r"skipped before\.\s+Answer it now, as an amendment\? \[y = yes, n = no\] ",  # the end of the session offers the skipped item again
+        r"Done, and the robot may move\? \[y = yes, n = stop the session\]",  # a tool or limb change: by hand first
         pexpect.EOF,
     ]
+    hands_on = 0
     answers = 0
     kept = 0
     starts = 0
@@ -152,11 +154,15 @@ def test_session_through_a_terminal(tmp_path):
         elif i == 9:
             offered += 1
             child.sendline("n")  # left skipped, for later
+        elif i == 10:
+            hands_on += 1
+            child.sendline("y")
         else:
             break
     child.expect(pexpect.EOF)
     child.close()
     assert child.exitstatus == 0
+    assert hands_on >= 2  # the first tool and limb, and at least the other tool
     assert _rows(root, "SELECT status FROM attempts") == [("completed",)] * 4
     likert = _rows(root, "SELECT slot, item, response, skipped FROM likert ORDER BY slot, rowid")
     assert len(likert) == 16

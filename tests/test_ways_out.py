@@ -45,6 +45,8 @@ def _end(child) -> int:
 def test_q_and_esc_stop_a_trial_in_session(tmp_path, key, name):
     root = make_study(tmp_path / "study")
     child = _spawn("--study", root, "session", "--participant", "P01", "--calibration", "auto", "--realtime")
+    child.expect(r"Done, and the robot may move\?")  # the other tool than the last calibration's: mount it first
+    child.sendline("y")
     child.expect(r"Start it \(the robot moves\)\?")
     child.sendline("y")
     child.expect(r"Keep these images\? \[r = retake them all, k = keep\] ")
@@ -103,6 +105,9 @@ def test_a_calibration_discarded_in_session_backs_away_and_the_session_goes_on(t
     root = make_study(tmp_path / "study", calibrate=False)
     first = "skingrip" if slot_of(root, "skingrip") == 1 else "baseline"
     child = _spawn("--study", root, "session", "--participant", "P01")
+    child.expect(rf"mount the {first} tool on the robot's wrist")
+    child.expect(r"Done, and the robot may move\?")
+    child.sendline("y")
     child.expect("Press Enter to record open air")
     child.send("\r")
     child.expect("Open air recorded")
@@ -117,6 +122,30 @@ def test_a_calibration_discarded_in_session_backs_away_and_the_session_goes_on(t
     child.sendline("n")
     child.expect("Session stopped")
     assert _end(child) == 0  # the discard did not end the session with 130: the operator stopped it
+
+
+def test_session_asks_for_the_tool_and_the_limb_before_anything_moves(tmp_path):
+    """After slot 1's questionnaire the next slot uses the other tool: nothing moves before y."""
+    root = make_study(tmp_path / "study")
+    with open_study(root) as s:
+        run_trial(s, "P01", 1)
+        from skingrip_cli.session import answer_simulated_questionnaire
+
+        answer_simulated_questionnaire(s, "P01", 1, 1)
+        row1 = s.conn.execute("SELECT effector, limb FROM schedule WHERE participant='P01' AND slot=1").fetchone()
+        row2 = s.conn.execute("SELECT effector, limb FROM schedule WHERE participant='P01' AND slot=2").fetchone()
+    assert (row1["effector"], row1["limb"]) != (row2["effector"], row2["limb"])
+    child = _spawn("--study", root, "session", "--participant", "P01", "--calibration", "auto")
+    child.expect("First, by hand:")
+    if row2["effector"] != row1["effector"]:
+        child.expect(rf"mount the {row2['effector']} tool on the robot's wrist \(take the {row1['effector']} off\)")
+    if row2["limb"] != row1["limb"]:
+        child.expect(rf"place P01's [a-z ]*{row2['limb']} on its holder")
+    child.expect(r"Done, and the robot may move\? \[y = yes, n = stop the session\]")
+    child.sendline("n")
+    child.expect("Session stopped")
+    assert _end(child) == 0
+    assert len(attempts(root)) == 1  # nothing ran
 
 
 # ------------------------------------------------------------------ the record tells the truth

@@ -140,6 +140,26 @@ def _typed_scores(study, pid: str, slot: int, attempt: int) -> None:
 # ---------------------------------------------------------------- the steps: each returns False when the session stops
 
 
+def _hands_on(s, run, step) -> bool:
+    """Before a step that moves the robot with another tool or limb than the last: what to do by
+    hand first, and nothing moves until the operator's y (n stops the session)."""
+    from skingrip_cli.session import hands_on, setup_done
+
+    todo = hands_on(run, step, {name: spec.label for name, spec in s.protocol.limbs.items()})
+    if not todo or run.auto:
+        setup_done(run, step)
+        return True
+    typer.echo(f"Next: {step.kind} with the {step.effector} on the {step.limb}" + (f" (slot {step.slot})" if step.slot else "")
+               + ". First, by hand:")
+    for line in todo:
+        typer.echo(f"  - {line}")
+    if not _confirm("Done, and the robot may move?", False):
+        typer.echo("Session stopped; run `skingrip session` again to resume.")
+        return False
+    setup_done(run, step)
+    return True
+
+
 def _enroll(s, run, step) -> bool:
     from skingrip_cli.cli import prompts
     from skingrip_cli.study import participants as P
@@ -174,6 +194,7 @@ def _register(s, run, step) -> bool:
 
     typer.echo(f"Register {run.participant}'s {step.limb} before its first use: jog the tool over its start.")
     typer.echo("  " + registered_text(run_registration(s, run.participant, step.limb, step.effector, None)))
+    run.registered.add(step.limb)  # just registered: not asked again in this session whether it moved
     return True
 
 
@@ -231,7 +252,7 @@ def _trial(s, run, step) -> bool:
     if not _confirm(f"Next: {what}. Apply the shaving cream and a fresh washcloth. Start it (the robot moves)?", auto):
         typer.echo("Session stopped; run `skingrip session` again to resume.")
         return False
-    if not run.simulated and not still_registered(s, pid, step.limb, step.effector):
+    if not run.simulated and step.limb not in run.registered and not still_registered(s, pid, step.limb, step.effector):
         return True  # registered again: ask for the next step afresh
     result = watched_trial(s, pid, step.slot, f"{pid} {what} (rig {s.rig})",
                            lambda: take_images(s, pid, step.slot, "before", not auto), realtime=run.realtime)
@@ -304,7 +325,7 @@ def session(
                        f"draft incident {inc.id} is open for it (the tool may have been left on the participant).", err=True)
         free_the_limb_first(s)
         while (step := session_step(s, run)).kind != "done":
-            if not STEPS[step.kind](s, run, step):
+            if not _hands_on(s, run, step) or not STEPS[step.kind](s, run, step):
                 return
         offer_open_items(s, participant, auto)
         typer.echo(session_end_text(s, participant))
