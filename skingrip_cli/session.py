@@ -159,25 +159,35 @@ def last_setup(study: Study, pid: str) -> tuple[str | None, str | None]:
     return (row["effector"], row["limb"]) if row is not None else (None, None)
 
 
-def hands_on(session: Session, step: Step, label: dict[str, str]) -> list[str]:
-    """What the operator must do by hand before ``step`` moves the robot: mount its tool, place
-    the participant's limb, when either differs from what the session last used (or nothing is
-    known yet). ``label`` names each limb for the screen. Empty for steps that do not move the robot."""
-    if step.kind not in MOVING_STEPS or step.effector is None or step.limb is None:
+def robot_limb(study: Study, pid: str, step: Step) -> str | None:
+    """The limb the robot goes to in ``step``: a calibration's site (the protocol's first
+    measured limb, unless it calibrates per limb), else the step's own."""
+    from skingrip_cli.calibration.service import calibration_limb
+
+    if step.kind == "calibrate" and step.limb is not None:
+        return calibration_limb(study, pid, calibration_site_limb(study, step.limb))[0]
+    return step.limb
+
+
+def hands_on(session: Session, effector: str | None, limb: str | None, label: dict[str, str]) -> list[str]:
+    """What the operator must do by hand before the robot moves with ``effector`` to ``limb``:
+    mount the tool, place the participant's limb, when either differs from what the session
+    last used (or nothing is known yet). ``label`` names each limb for the screen."""
+    if effector is None or limb is None:
         return []
     todo = []
-    if step.effector != session.mounted:
+    if effector != session.mounted:
         off = f" (take the {session.mounted} off)" if session.mounted else ""
-        todo.append(f"mount the {step.effector} tool on the robot's wrist{off}")
-    if step.limb != session.placed:
-        todo.append(f"place {session.participant}'s {label.get(step.limb, step.limb).lower()} on its holder, "
+        todo.append(f"mount the {effector} tool on the robot's wrist{off}")
+    if limb != session.placed:
+        todo.append(f"place {session.participant}'s {label.get(limb, limb).lower()} ({limb}) on its holder, "
                     "under the robot's arm")
     return todo
 
 
-def setup_done(session: Session, step: Step) -> None:
-    """The operator confirmed the tool and the limb of ``step``."""
-    session.mounted, session.placed = step.effector, step.limb
+def setup_done(session: Session, effector: str | None, limb: str | None) -> None:
+    """The operator confirmed the tool and the limb."""
+    session.mounted, session.placed = effector, limb
 
 
 def answer_simulated_questionnaire(study: Study, pid: str, slot: int, attempt: int) -> dict:

@@ -256,8 +256,9 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
         r"every slot completed, every questionnaire answered and every view scored",
         r"ABORTED",
         r"Note for slot \d \(Enter for none\): ",
+        r"Next: \w+ with the (\w+) on the (\w+)(?: \(slot \d\))?\. First, by hand:",
     ]
-    screens, aborts = [], []
+    screens, aborts, hands_on = [], [], []
     while True:
         i = child.expect(prompts, timeout=240)
         if i == 0:
@@ -268,12 +269,6 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
             child.sendline("y")
         elif i == 1:
             child.sendline("y")
-            child.expect(r"Before images of P01 slot \d attempt \d:(.*?)Keep these images\?", timeout=60)
-            assert child.match.group(1).count("(automatic mask)") == 3, child.match.group(1)
-            child.sendline("k")
-            child.expect(r"trajectory #1")
-            _wait(child, 8.0)
-            screens.append(child.before)
         elif i == 2:
             bench.say(f"place {child.match.group(1)}")
             _register_at_terminal(child, bench, child.match.group(1))
@@ -283,6 +278,12 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
             (_skingrip_calibration if child.match.group(1) == "skingrip" else _baseline_calibration)(child, bench)
         elif i == 4:
             child.sendline("6")
+        elif i == 5 and "Before images of P01 slot" in child.before:
+            assert child.before.count("(automatic mask)") == 3, child.before
+            child.sendline("k")
+            child.expect(r"trajectory #1")
+            _wait(child, 8.0)
+            screens.append(child.before)
         elif i == 5:  # the after images, once the tool has backed away
             child.sendline("k")
         elif i == 6:
@@ -297,10 +298,18 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
             break
         elif i == 12:
             child.sendline("")  # no note
+        elif i == 13:  # another tool or limb: the operator's hands first, then y
+            effector, limb = child.match.groups()
+            bench.say(f"mount {effector}")
+            bench.say(f"place {limb}")
+            child.expect(r"Done, and the robot may move\? \[y = yes, n = stop the session\]")
+            hands_on.append((effector, limb))
+            child.sendline("y")
         else:  # the session offers the slot again as a new attempt, as it would to an operator
             aborts.append(child.before[-300:])
             assert len(aborts) <= 2, aborts
     assert _finish(child) == 0
+    assert len(hands_on) >= 1  # the baseline mounted by hand before it moved (issue: no question at an effector change)
     assert len(screens) == 4 + len(aborts)  # the live view of each trial: phase, electrodes, motors, progress
     for screen in screens:
         assert all(w in screen for w in ("trajectory #1", "phase", "electrode", "motors:" if "skingrip" in screen else "",
@@ -415,10 +424,31 @@ def test_kill_9_during_a_hardware_trial(hw):
     aid = con.execute("SELECT id FROM attempts WHERE participant=? AND slot=2 ORDER BY attempt DESC LIMIT 1", (PID,)).fetchone()[0]
     ticks = [r[0] for r in con.execute("SELECT tick FROM samples WHERE attempt_id=? ORDER BY tick", (aid,))]
     assert ticks == list(range(1, len(ticks) + 1)) and len(ticks) > 10  # every committed tick kept
-    r = _cli("--study", hw["root"], "study", "status", "--json")
-    assert r.returncode == 0
-    assert _attempts(hw, 2)[-1]["status"] == "interrupted"
     assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+    # the next session notices: the interrupted attempt, its draft incident, the tool on the limb, the back-away first
+    bench = hw["bench"]
+    lift_left = bench.say("status")["joints"]["lift_m"]
+    attempt = _attempts(hw, 2)[-1]["attempt"]
+    child = _spawn(hw, "session", "--participant", PID, timeout=120)
+    child.expect(rf"Slot 2 attempt {attempt} was interrupted: the process ended during the trial; draft incident \d+ is open")
+    child.expect(rf"Careful: slot 2 attempt {attempt} \(\w+ on P01's \w+, started [^)]+\) did not end with the tool measured "
+                 r"away from the limb")
+    child.expect(r"Back the tool away from the limb now \(the fingers open, the tool rises; the robot moves\)\? "
+                 r"\[y = yes, n = leave it where it is\]")
+    child.sendline("y")
+    child.expect(r"The robot stopped, (the fingers opened, )?the tool backed away\.", timeout=60)
+    child.expect(r"\[y = yes, n = stop the session\]")
+    child.sendline("n")
+    assert _finish(child) == 0
+    st = bench.say("status")
+    assert st["joints"]["lift_m"] > lift_left + 0.07  # measured on the bench: the tool rose by backoff_m
+    fingers = st["tendon_motors"]
+    assert not fingers or all(abs(m["present"] - 2048) <= 30 for m in fingers.values()), fingers  # open
+    assert _attempts(hw, 2)[-1]["status"] == "interrupted"
+    [(desc,)] = con.execute("SELECT description FROM incidents WHERE slot=2 AND attempt=? AND source='interrupted'", (attempt,))
+    assert "the tool may have been left on the participant" in desc
+    assert not (hw["root"] / ".tool-near-limb.json").exists()
 
 
 def test_a_wrong_port_is_refused_before_anything_is_written(hw):

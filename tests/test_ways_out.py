@@ -140,7 +140,7 @@ def test_session_asks_for_the_tool_and_the_limb_before_anything_moves(tmp_path):
     if row2["effector"] != row1["effector"]:
         child.expect(rf"mount the {row2['effector']} tool on the robot's wrist \(take the {row1['effector']} off\)")
     if row2["limb"] != row1["limb"]:
-        child.expect(rf"place P01's [a-z ]*{row2['limb']} on its holder")
+        child.expect(rf"place P01's [a-z ]* \({row2['limb']}\) on its holder")
     child.expect(r"Done, and the robot may move\? \[y = yes, n = stop the session\]")
     child.sendline("n")
     child.expect("Session stopped")

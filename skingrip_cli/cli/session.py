@@ -143,20 +143,21 @@ def _typed_scores(study, pid: str, slot: int, attempt: int) -> None:
 def _hands_on(s, run, step) -> bool:
     """Before a step that moves the robot with another tool or limb than the last: what to do by
     hand first, and nothing moves until the operator's y (n stops the session)."""
-    from skingrip_cli.session import hands_on, setup_done
+    from skingrip_cli.session import MOVING_STEPS, hands_on, robot_limb, setup_done
 
-    todo = hands_on(run, step, {name: spec.label for name, spec in s.protocol.limbs.items()})
-    if not todo or run.auto:
-        setup_done(run, step)
+    if step.kind not in MOVING_STEPS:
         return True
-    typer.echo(f"Next: {step.kind} with the {step.effector} on the {step.limb}" + (f" (slot {step.slot})" if step.slot else "")
-               + ". First, by hand:")
-    for line in todo:
-        typer.echo(f"  - {line}")
-    if not _confirm("Done, and the robot may move?", False):
-        typer.echo("Session stopped; run `skingrip session` again to resume.")
-        return False
-    setup_done(run, step)
+    limb = robot_limb(s, run.participant, step)
+    todo = hands_on(run, step.effector, limb, {name: spec.label for name, spec in s.protocol.limbs.items()})
+    if todo and not run.auto:
+        typer.echo(f"Next: {step.kind} with the {step.effector} on the {limb}" + (f" (slot {step.slot})" if step.slot else "")
+                   + ". First, by hand:")
+        for line in todo:
+            typer.echo(f"  - {line}")
+        if not _confirm("Done, and the robot may move?", False):
+            typer.echo("Session stopped; run `skingrip session` again to resume.")
+            return False
+    setup_done(run, step.effector, limb)
     return True
 
 

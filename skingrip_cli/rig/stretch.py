@@ -268,8 +268,9 @@ class StretchRobot:
             finally:
                 _restore_handlers(saved)
             if ok is False:
-                raise RobotError("Stretch: startup() failed (another process using the robot? run "
-                                 "stretch_free_robot_process.py; is it powered and its USB hub connected?)")
+                raise RobotError("Stretch: startup() failed: another program may be using the robot (stretch_body lets one "
+                                 "process at a time hold it: end that skingrip command, stretch_body tool or ROS node), or "
+                                 "the robot is off or its USB hub unplugged")
         try:
             self._check_homed()
             self._check_tool()
