@@ -295,3 +295,32 @@ def test_the_rigs_clock_is_the_simulated_worlds_time(tmp_path):
             assert rig.clock() - t0 == pytest.approx(5 * rig.dt)
         finally:
             rig.close()
+
+
+def test_a_robot_whose_boards_are_gone_is_not_reported_stopped_nor_backed_away(tmp_path):
+    """The emulated rig's Stretch stops sending status mid-trial (its boards gone): stretch_body's
+    last status stays, so positions look still; the board's own timestamp shows nothing answers."""
+    root = make_study(tmp_path / "study", rig="emulated")
+
+    def boards_gone_at_tick_60(rig):
+        read = rig.capacitance.read
+        calls = {"n": 0}
+
+        def read_then_vanish():
+            calls["n"] += 1
+            if calls["n"] == 60:
+                rig.standin.update = lambda *a, **k: None  # the robot's boards stop answering
+            if calls["n"] > 60:
+                raise OSError(5, "Input/output error")
+            return read()
+
+        rig.capacitance.read = read_then_vanish
+
+    open_rig, _ = _opener(boards_gone_at_tick_60)
+    with open_study(root) as s:
+        result = run_trial(s, "P01", 1, open_rig=open_rig)
+        report = result.safe_stop
+    assert report["robot_stop"].startswith("not confirmed: the robot's status stopped updating"), report
+    assert report["back_away"].startswith("did not move"), report
+    assert "THE TOOL MAY STILL BE ON THE PARTICIPANT" in describe(report)
+    assert not describe(report).startswith("The robot stopped")

@@ -423,6 +423,8 @@ class StretchStandIn:
             self.base.step_sentry(self)
             for d in (self.lift.status, self.arm.status, self.base.status):
                 d["timestamp_pc"] = now
+            for j in (self.lift, self.arm):  # the stepper board's own clock, in every status it sends
+                j.motor_status["timestamp"] = now
 
     # -------------------------------------------------------------- fault hooks
 

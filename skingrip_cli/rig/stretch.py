@@ -370,6 +370,12 @@ class StretchRobot:
     def runstopped(self) -> bool:
         return bool(self._status()["pimu"]["runstop_event"])
 
+    def status_stamp(self) -> float:
+        """The lift stepper board's own timestamp in stretch_body's status: it changes with every
+        status the board sends, and stands still when the board is gone (stretch_body keeps the
+        last status it read, so positions alone cannot tell a still robot from a dead one)."""
+        return float(self._status()["lift"]["motor"].get("timestamp", 0.0))
+
     def faults(self) -> list[str]:
         """Joint faults now: stepper safety events, wheel guarded events, wrist Dynamixel
         hardware errors. Lift/arm guarded events are contact (:attr:`contacts`), not faults."""

@@ -188,6 +188,9 @@ class StretchProcess:
     def faults(self) -> list[str]:
         return self._call("faults")
 
+    def status_stamp(self) -> float:
+        return self._call("status_stamp")
+
     def tool_name(self) -> str | None:
         return self._call("tool_name")
 

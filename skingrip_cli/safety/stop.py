@@ -14,6 +14,8 @@ A step's outcome in the report (``robot_stop``, ``open_fingers``, ``back_away``)
 - ``sent, not confirmed: ...``: asked without an error, but nothing can be read back;
 - ``failed: ...``: the request raised;
 - ``could not be asked: ...``: the robot did not answer at all;
+- ``not confirmed: ...`` (``robot_stop``): the robot's status stopped updating, so its readings
+  are the last ones it sent (a robot whose boards are gone);
 - ``skipped: the runstop ...``: the tool holds while the runstop is pressed.
 
 :func:`tool_may_be_on_limb` says whether the report leaves the tool possibly on the limb; the
@@ -68,6 +70,9 @@ def safe_stop(rig, profile) -> dict:
     z_before = z_now()
     if z_before is None and report["robot_stop"] == "ok":
         report["robot_stop"] = "could not be asked: the robot does not answer (its pose cannot be read)"
+    elif report["robot_stop"] == "ok" and not _answering(rig):
+        report["robot_stop"] = ("not confirmed: the robot's status stopped updating (its boards may be gone or "
+                                "unpowered); what it reads is its last status")
     if rig.motors is not None:
         if _ask(report, "open_fingers", rig.motors.open_fingers, SAFE_STOP_OPEN_TRIES):
             if not settle(rig, lambda: _fingers_open(rig, profile)):
@@ -92,6 +97,21 @@ def safe_stop(rig, profile) -> dict:
         except Exception as exc:
             report["motor_present"] = f"unknown: {type(exc).__name__}: {exc}"
     return report
+
+
+ANSWER_WAIT_S = 0.5  # stretch_body reads each board's status many times a second
+
+
+def _answering(rig) -> bool:
+    """Whether the robot's status still updates (a robot without a status stamp: assumed so)."""
+    stamp = getattr(rig.robot, "status_stamp", None)
+    if not callable(stamp):
+        return True
+    try:
+        first = stamp()
+        return settle(rig, lambda: stamp() != first, ANSWER_WAIT_S)
+    except Exception:
+        return False
 
 
 def back_away_outcome(z_before: float, z_after: float | None, distance_m: float) -> str:
