@@ -12,8 +12,14 @@ On the sim and emulated rigs the simulated limb is where it really is
 (:data:`~skingrip_cli.rig.stretch.SIM_TRUE_FRAME`): the tool starts off the limb, a sloppy
 registration gives a worse trial, and the registration's error against the truth is stored.
 
+The jog's frame on the robot is a guess (the adapter's default heights), so the screen never
+shows a height in it: :func:`reading` gives the robot's own joint readings and, only where
+something knows where the limb's start is (the simulated limb; the emulated bench, from what it
+writes beside its fleet), the tool's offset from it. A registration on the emulated bench
+records so (``emulated``): a rehearsal.
+
 :class:`Jog` is the functional core (keys -> target pose); :func:`start_registration`,
-:func:`joint_reading` and :func:`save` are the shell.
+:func:`joint_reading`, :func:`reading` and :func:`save` are the shell.
 """
 
 from __future__ import annotations
@@ -76,6 +82,22 @@ class RegistrationSession:
     radius_m: float
     jog: Jog
     robot_profile: RobotProfile
+    emulated: str | None = None  # what showed, when the rig opened, that its devices are emulated (the bench)
+
+
+@dataclass(frozen=True)
+class Reading:
+    """What the registration screen shows: the robot's own joint readings and, where something
+    knows where the limb's start is (the simulated limb, the emulated bench), the tool's offset
+    from the joints that put its face on the start's top line. Elsewhere nothing knows it until
+    the operator confirms: the jog's frame is a guess, never shown as a height over the limb."""
+
+    base_x_m: float
+    lift_m: float
+    arm_m: float
+    known_by: str | None = None  # "the simulated limb", "the emulated bench"; None: not known
+    to_start_mm: tuple[float, float, float] | None = None  # (base, lift, arm) minus the start's, mm
+    problem: str | None = None  # why the bench's facts do not apply (another limb in its holder)
 
 
 def joint_reading(rig) -> tuple[float, float, float]:
@@ -93,10 +115,51 @@ def joint_reading(rig) -> tuple[float, float, float]:
     return pose.y, j.lift_m, j.arm_m
 
 
+def _bench(session: RegistrationSession) -> dict | None:
+    """What the emulated bench wrote beside its fleet when it is the robot
+    (:func:`~skingrip_cli.bench_marker.bench_facts`), else None."""
+    from skingrip_cli.bench_marker import bench_facts
+
+    return bench_facts() if session.rig.world is None and session.emulated else None
+
+
+def true_start(session: RegistrationSession) -> tuple[str, dict] | None:
+    """Who knows where the limb's start (its top line) is, and the joint readings there
+    (``base_x_m``, ``lift_m``, ``arm_m``): the simulated limb on the sim and emulated rigs, the
+    emulated bench when it is the robot and holds this limb; None when nothing knows it."""
+    from skingrip_cli.rig.stretch import SIM_TRUE_FRAME
+
+    world = session.rig.world
+    if world is not None:
+        f, tool = SIM_TRUE_FRAME, session.robot_profile.tool_length_m
+        return "the simulated limb", {"base_x_m": f.base_x0_m or 0.0, "lift_m": f.center_lift_m + world.surface_z(0.0) + tool,
+                                      "arm_m": f.center_arm_m}
+    bench = _bench(session)
+    if bench is None or bench.get("limb") != session.limb:
+        return None
+    return "the emulated bench", bench["start_top"]
+
+
+def reading(session: RegistrationSession) -> Reading:
+    """The robot's joints now, and the tool's offset from the limb's start where it is known."""
+    base_x, lift, arm = joint_reading(session.rig)
+    bench = _bench(session)
+    if bench is not None and bench.get("limb") != session.limb:
+        return Reading(base_x, lift, arm, problem=f"the emulated bench has the {bench.get('limb')} in its holder, not the "
+                                                  f"{session.limb}: type `place {session.limb}` there")
+    known = true_start(session)
+    if known is None:
+        return Reading(base_x, lift, arm)
+    who, start = known
+    return Reading(base_x, lift, arm, who, ((base_x - start["base_x_m"]) * 1000.0, (lift - start["lift_m"]) * 1000.0,
+                                            (arm - start["arm_m"]) * 1000.0))
+
+
 def start_registration(study, pid: str, limb: str, effector: str | None = None, *, seed_offset: Pose = START_OFFSET):
     """Open the study's rig for registering ``pid``'s ``limb`` with ``effector``'s tool (default:
     the protocol's first). Refuses (exit 2) an unknown participant, limb or effector and an
     unmeasured limb."""
+    from skingrip_cli.bench_marker import emulated_rig
     from skingrip_cli.profiles import load_profile, load_robot_profile
     from skingrip_cli.rig.stretch import LimbFrame
     from skingrip_cli.rig.study_rig import open_study_rig, simulated_world, study_devices
@@ -118,11 +181,13 @@ def start_registration(study, pid: str, limb: str, effector: str | None = None, 
     if world is not None:
         world.cleaning_on = False
         world.place(Pose(y=seed_offset.y, z=world.clearance_z(), x=seed_offset.x))
-    # jogging in a provisional frame on a real robot: where the base stands now, the adapter's default heights
+    # jogging in a provisional frame on a real robot: where the base stands now, the adapter's default
+    # heights; a guess, so the screen shows the joints (reading), never a height in it
     rig = open_study_rig(study, profile, world, devices=devices, frame=None if world is not None else LimbFrame())
     try:
         start = rig.robot.pose()
-        return RegistrationSession(study, pid, limb, rig, m.diameters_cm[0] / 200.0, Jog(start), load_robot_profile())
+        return RegistrationSession(study, pid, limb, rig, m.diameters_cm[0] / 200.0, Jog(start), load_robot_profile(),
+                                   emulated_rig(devices))
     except BaseException:
         rig.close()
         raise
@@ -140,14 +205,11 @@ def tick(session: RegistrationSession, keys=()) -> Pose:
 
 def truth_error(session: RegistrationSession, base_x: float, lift: float, arm: float) -> tuple[float, float] | None:
     """(mm, degrees) from the simulated truth, on rigs with a simulated limb; else None."""
-    from skingrip_cli.rig.stretch import SIM_TRUE_FRAME
-
-    world = session.rig.world
-    if world is None:
+    known = true_start(session) if session.rig.world is not None else None
+    if known is None:
         return None
-    true_lift = SIM_TRUE_FRAME.center_lift_m + world.surface_z(0.0) + session.robot_profile.tool_length_m
-    err = math.sqrt((base_x - (SIM_TRUE_FRAME.base_x0_m or 0.0)) ** 2 + (lift - true_lift) ** 2
-                    + (arm - SIM_TRUE_FRAME.center_arm_m) ** 2)
+    start = known[1]
+    err = math.dist((base_x, lift, arm), (start["base_x_m"], start["lift_m"], start["arm_m"]))
     return err * 1000.0, 0.0  # one point: the direction is taken as the truth's (parallel)
 
 
@@ -159,7 +221,7 @@ def save(session: RegistrationSession, note: str | None = None):
     err = truth_error(session, base_x, lift, arm)
     return save_registration(session.study, session.participant, session.limb, base_x_m=base_x, lift_m=lift, arm_m=arm,
                              radius_m=session.radius_m, error_mm=err[0] if err else None,
-                             error_deg=err[1] if err else None, note=note)
+                             error_deg=err[1] if err else None, note=note, emulated=session.emulated)
 
 
 def register_auto(study, pid: str, limb: str, effector: str | None = None, note: str | None = None, *,

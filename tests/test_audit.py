@@ -292,6 +292,8 @@ def test_a_study_from_before_the_audit_log_is_upgraded_with_a_baseline(cli, stud
         raw.execute(f"DROP TABLE {table}")
     for table in (*OPERATOR_TABLES, "registrations"):
         raw.execute(f"ALTER TABLE {table} DROP COLUMN operator")
+    for table in ("attempts", "registrations", "calibrations"):  # and what schema 9 added
+        raw.execute(f"ALTER TABLE {table} DROP COLUMN emulated")
     raw.execute(f"PRAGMA user_version={AUDIT_VERSION - 1}")
     raw.commit()
     raw.close()

@@ -45,7 +45,7 @@ class BenchProcess:
         for e in effectors:
             args += ["--effector", e]
         self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                     text=True, bufsize=1)
+                                     text=True, bufsize=1, start_new_session=True)
         lines = []
         while True:
             line = self.proc.stdout.readline()
@@ -63,7 +63,13 @@ class BenchProcess:
         return answer
 
     def stop(self):
-        self.proc.send_signal(signal.SIGTERM)
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            self.proc.wait(timeout=20)
+
+    def kill(self):
+        """Every process of the bench at once (kill -9 of its group): its boards vanish."""
+        os.killpg(self.proc.pid, signal.SIGKILL)
         self.proc.wait(timeout=20)
 
 
@@ -319,7 +325,11 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
     out = hw["base"] / "export"
     r = _cli("--study", hw["root"], "export", "--out", out, "--no-plots")
     assert r.returncode == 0, r.stderr
-    trials = [t for t in csv.DictReader(open(out / "trials.csv")) if t["counted"] == "true"]
+    rows = list(csv.DictReader(open(out / "trials.csv")))
+    # the bench is a rehearsal: every row says so and none counts for the study's statistics
+    assert rows and all(t["rehearsal"] == "true" and t["emulated"] and t["counted"] == "false" for t in rows)
+    trials = [t for t in rows if t["status"] == "completed"]
+    trials = [next(t for t in trials if t["slot"] == str(s)) for s in (1, 2, 3, 4)]  # each slot's first completed attempt
     assert [(t["slot"], t["status"], t["rig"]) for t in trials] == [(str(s), "completed", "hardware") for s in (1, 2, 3, 4)]
     assert all(t["registration_version"] == "1" and t["cleaning_source"] == "automatic" for t in trials)
     images = [i for i in csv.DictReader(open(out / "images.csv")) if i["current"] == "true"]
@@ -496,3 +506,67 @@ def test_a_runstop_holds_the_tool_until_the_operator_releases_it_and_asks(hw):
     report = json.loads(con.execute("SELECT detail FROM events WHERE attempt_id=? AND kind='back_away'", (last["id"],)).fetchone()[0])
     assert report["back_away"] == "ok" and report["z_after_m"] - report["z_before_m"] == pytest.approx(0.08, abs=0.005)
     assert bench.say("status")["joints"]["lift_m"] > lift_held + 0.07
+
+
+def test_a_runstop_pressed_before_a_trial_refuses_it_and_writes_nothing(hw):
+    assert "trials" in hw, "needs the session test's calibrations and registrations first"
+    bench = hw["bench"]
+    before = len(_attempts(hw, 4))
+    con = sqlite3.connect(hw["root"] / "study.sqlite")
+    incidents = con.execute("SELECT COUNT(*) FROM incidents").fetchone()[0]
+    bench.say("runstop press")
+    try:
+        r = _cli("--study", hw["root"], "run-trial", "--participant", PID, "--slot", "4", "--no-questionnaire",
+                 "--reason", "test: a runstop before the trial", env=hw["env"])
+    finally:
+        bench.say("runstop release")
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "runstop is pressed: release it" in r.stderr and "Traceback" not in r.stderr
+    assert "Back the tool away" not in r.stdout + r.stderr  # nothing moved: nothing to back away
+    assert len(_attempts(hw, 4)) == before
+    assert con.execute("SELECT COUNT(*) FROM incidents").fetchone()[0] == incidents
+
+
+def test_a_discarded_calibration_backs_the_tool_away_on_the_bench(hw):
+    assert "trials" in hw, "needs the session test's calibrations and registrations first"
+    bench = hw["bench"]
+    bench.say("mount baseline")
+    bench.say("place arm")
+    child = _spawn(hw, "calibrate", "--participant", PID, "--effector", "baseline", "--reason", "test: discarded", timeout=90)
+    child.expect("Press Enter to record open air")
+    _enter_until(child, "Recording open air")
+    child.expect("Open air recorded")
+    child.send("\r")
+    child.expect("The tool rests on the limb, centred")
+    child.send(DOWN * 15)  # pressed in to the limit
+    _wait(child, 3.0)
+    pressed = bench.say("status")["joints"]["lift_m"]
+    child.send("q")
+    child.expect(r"quit without saving anything\? y: quit")
+    child.send("y")
+    child.expect(r"discarded by the operator; nothing was saved\. The robot stopped, the tool backed away", timeout=60)
+    assert _finish(child) == 130
+    assert bench.say("status")["joints"]["lift_m"] > pressed + 0.07  # measured on the bench: off the limb
+    assert not (hw["root"] / ".tool-near-limb.json").exists()
+
+
+def test_a_bench_gone_mid_trial_is_reported_as_the_tool_maybe_on_the_participant(hw):
+    """Last: it kills the bench. Its boards, the robot's with them, vanish mid-trial: the record
+    and the screen say the tool may still be on the participant, never that it backed away."""
+    assert "trials" in hw, "needs the session test's calibrations and registrations first"
+    child = _trial_in_a_terminal(hw, 1)
+    child.expect("cleaning", timeout=90)
+    hw["bench"].kill()
+    child.expect("ABORTED", timeout=60)
+    child.expect("THE TOOL MAY STILL BE ON THE PARTICIPANT", timeout=60)
+    child.expect(r"Back the tool away from the limb now", timeout=60)
+    child.sendline("n")
+    assert _finish(child) == 1
+    last = _attempts(hw, 1)[-1]
+    con = sqlite3.connect(hw["root"] / "study.sqlite")
+    report = json.loads(con.execute("SELECT detail FROM events WHERE attempt_id=? AND kind='safe_stop_report'",
+                                    (last["id"],)).fetchone()[0])
+    assert report["back_away"] != "ok" and report["robot_stop"] != "ok", report
+    [(desc,)] = con.execute("SELECT description FROM incidents WHERE slot=1 AND attempt=? AND status='draft'", (last["attempt"],))
+    assert "the tool may still be on the participant" in desc
+    assert (hw["root"] / ".tool-near-limb.json").exists()  # the next command will ask first

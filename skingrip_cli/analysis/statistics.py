@@ -5,7 +5,8 @@ Which trials count (``analysis_keys``)
     Per (participant, slot) one *completed* attempt: the one the operator chose (recorded as a
     deviation with its reason), else the first completed attempt that has its Likert answers,
     else the first completed. A repeat never silently replaces an answered attempt. Aborted,
-    interrupted and running attempts never count. Sim and emulated attempts are rehearsal: in a ``hardware`` study they
+    interrupted and running attempts never count. Sim and emulated attempts are rehearsal, and so are
+    hardware attempts whose devices were emulated (the emulated bench: trials.emulated): in a ``hardware`` study they
     are left out of every statistic; in a sim or emulated study everything is rehearsal, so it is
     used and the summary says "rehearsal data".
 
@@ -45,14 +46,16 @@ X_EFFECTOR, Y_EFFECTOR = "skingrip", "baseline"
 """The Wilcoxon tests compare x = SkinGrip against y = baseline: differences d = x - y."""
 
 
-def is_rehearsal(rig: str | None) -> bool:
-    return rig in REHEARSAL_RIGS
+def is_rehearsal(rig: str | None, emulated: str | None = None) -> bool:
+    """Rehearsal data: a sim or emulated rig's, or a hardware rig's whose devices were emulated
+    (``emulated``: what showed it, e.g. the emulated bench's fleet directory; empty or None: real)."""
+    return rig in REHEARSAL_RIGS or bool(emulated)
 
 
 def counts_for_statistics(trial: dict, study_rig: str) -> bool:
-    """Whether an attempt's rig lets it into the statistics of a study on ``study_rig``."""
+    """Whether an attempt's rig (and its devices) lets it into the statistics of a study on ``study_rig``."""
     if not is_rehearsal(study_rig):
-        return not is_rehearsal(trial.get("rig"))
+        return not is_rehearsal(trial.get("rig"), trial.get("emulated"))
     return True
 
 

@@ -29,10 +29,21 @@ def _num(v):
     return float(v)
 
 
-def data_label(rig: str) -> str:
-    if not S.is_rehearsal(rig):
-        return "study data (hardware rig); rehearsal attempts (sim, emulated) are left out of every statistic"
-    return f"rehearsal data ({rig} rig): not study data"
+REHEARSAL_KINDS = "sim, emulated, or the hardware rig with emulated devices: the emulated bench"
+
+
+def data_label(rig: str, trials: list[dict] | None = None) -> str:
+    """What the numbers are: a rehearsal study's, a hardware study's (its rehearsal attempts left
+    out), or none yet when every attempt of a hardware study is a rehearsal."""
+    if S.is_rehearsal(rig):
+        return f"rehearsal data ({rig} rig): not study data"
+    if trials and all(_rehearsal(t) for t in trials):
+        return f"no study data: every attempt of this hardware study is a rehearsal ({REHEARSAL_KINDS})"
+    return f"study data (hardware rig); rehearsal attempts ({REHEARSAL_KINDS}) are left out of every statistic"
+
+
+def _rehearsal(trial: dict) -> bool:
+    return S.is_rehearsal(trial.get("rig"), trial.get("emulated"))
 
 
 def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
@@ -48,12 +59,12 @@ def build_summary(tables: dict[str, list[dict]], meta: dict) -> dict:
     keys = S.analysis_keys(trials, rig)
     counted = [t for t in trials if _key(t) in keys]
 
-    rehearsal_excluded = sum(1 for t in trials if not S.is_rehearsal(rig) and S.is_rehearsal(t.get("rig")))
+    rehearsal_excluded = sum(1 for t in trials if not S.is_rehearsal(rig) and _rehearsal(t))
     doc: dict = {
         "protocol": {"name": meta.get("protocol_name"), "sha256": meta.get("protocol_sha256")},
         "rig": rig,
         "rehearsal": S.is_rehearsal(rig),
-        "data": data_label(rig),
+        "data": data_label(rig, trials),
         "selection": {
             "rule": S.COUNTED_RULE + (" among hardware attempts" if not S.is_rehearsal(rig) else "")
                     + "; withdrawn participants are left out",
@@ -216,8 +227,10 @@ def render_markdown(doc: dict, meta: dict) -> str:
     if doc["rehearsal"]:
         out += [f"> **Rehearsal data** ({doc['rig']} rig): these numbers come from simulated or emulated trials, not from the study.", ""]
     else:
-        out += [f"> Study data (hardware rig). {doc['selection']['rehearsal_attempts_excluded']} rehearsal attempts "
-                "(sim/emulated) are left out.", ""]
+        n = doc["selection"]["rehearsal_attempts_excluded"]
+        out += [f"> **No study data**: every attempt of this hardware study ({n}) is a rehearsal ({REHEARSAL_KINDS}); "
+                "each is left out of every statistic." if doc["data"].startswith("no study data") else
+                f"> Study data (hardware rig). {n} rehearsal attempts ({REHEARSAL_KINDS}) are left out.", ""]
     sel = doc["selection"]
     status = ", ".join(f"{k} {v}" for k, v in sel["attempts_by_status"].items()) or "none"
     out += [f"Protocol sha256 `{doc['protocol']['sha256']}`. {sel['attempts']} attempts ({status}); "

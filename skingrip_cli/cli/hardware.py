@@ -66,9 +66,11 @@ def emulate(
     Point pyserial, the Dynamixel SDK (its example programs too) or `skingrip doctor` at the
     printed device paths. With `--robot stretch-re1 --study DIR --participant ID` it also serves
     the Stretch's boards, writes a fleet directory for stretch_body (set the printed
-    environment), and couples every device to that participant's simulated limbs; lines on
-    stdin are the operator's hands: `mount E`, `place LIMB`, `cream`, `runstop press|release`,
-    `status` (each answered with one JSON line).
+    environment), and couples every device to that participant's simulated limbs. It prints the
+    shell lines that point the study at it (the fleet's `export`, each `devices set`, the cameras'
+    size) and where the limb lies in the robot's joint coordinates. Lines on stdin are the
+    operator's hands: `mount E`, `place LIMB`, `cream`, `runstop press|release`, `unplug DEVICE`,
+    `status`, `motion`, `help` (each answered with one JSON line).
     """
     if robot is not None:
         return _emulate_bench(
@@ -165,7 +167,7 @@ def _emulate_bench(ctx_study, participant, effectors, fleet, json_out):
 
     if not participant:
         raise UsageError("--robot needs --participant ID (and --study DIR): the simulated participant in the bed")
-    root = Path(fleet) if fleet else Path(tempfile.mkdtemp(prefix="skingrip-fleet-"))
+    root = Path(fleet).absolute() if fleet else Path(tempfile.mkdtemp(prefix="skingrip-fleet-"))
     with open_study(find_study_dir(ctx_study)) as s:
         bench = Bench(root, s, participant, effectors)
 
@@ -181,12 +183,11 @@ def _emulate_bench(ctx_study, participant, effectors, fleet, json_out):
                         + (f", tendon motors {d['motors']['port']}" if d["motors"] else "")
                     )
                 typer.echo("Stretch RE1 (Dex Wrist) boards: " + ", ".join(f"{k} {v}" for k, v in doc["robot"]["ports"].items()))
-                typer.echo("set: " + " ".join(f"{k}={v}" for k, v in doc["robot"]["env"].items()))
-                typer.echo("cameras: skingrip devices set " + " ".join(f"--camera {v}={u}" for v, u in doc["cameras"].items()))
-                typer.echo(
-                    "serving; control lines on stdin (mount E, place LIMB, cream, runstop press|release, status, motion); Ctrl-C stops",
-                    err=True,
-                )
+                typer.echo(_bench_where(doc["where"]))
+                typer.echo("Ready to paste, in the shell that runs skingrip against this bench:")
+                for line in doc["commands"]:
+                    typer.echo(f"  {line}")
+                typer.echo("serving; control lines on stdin (" + ", ".join(Bench.COMMANDS) + "); Ctrl-C stops", err=True)
                 sys.stdout.flush()
 
             def control():  # until stdin ends; serving goes on until Ctrl-C or SIGTERM
@@ -201,6 +202,12 @@ def _emulate_bench(ctx_study, participant, effectors, fleet, json_out):
             threading.Thread(target=control, name="bench-control", daemon=True).start()
 
         _serve(start, bench.stop)
+
+
+def _bench_where(where: dict) -> str:
+    axis, top = where["limb_axis"], where["start_top"]
+    return (f"bench: the {where['limb']} in the holder, its axis at lift {axis['lift_m']:.3f} m, arm {axis['arm_m']:.3f} m; "
+            f"its start's top line at lift {top['lift_m']:.3f} m, base {top['base_x_m']:+.3f} m; {where['mounted']} mounted")
 
 
 _MARK = {"pass": "PASS", "fail": "FAIL", "skip": "skip"}

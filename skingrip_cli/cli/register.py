@@ -20,7 +20,9 @@ class Limb(str, enum.Enum):
     leg = "leg"
 
 
-def _render(session, pose, header: str):
+def _render(r, header: str, radius_m: float):
+    """The screen: the robot's own joint readings, and the tool's offset from the limb's start
+    only where something knows it (a :class:`~skingrip_cli.registration.Reading`)."""
     from rich.console import Group
     from rich.table import Table
     from rich.text import Text
@@ -28,9 +30,14 @@ def _render(session, pose, header: str):
     from skingrip_cli.registration import Jog
 
     t = Table.grid(padding=(0, 2))
-    t.add_row("along the limb y", f"{pose.y * 1000:+7.1f} mm")
-    t.add_row("height above the axis z", f"{pose.z * 1000:7.1f} mm  (start radius {session.radius_m * 1000:.0f} mm)")
-    t.add_row("across the limb x", f"{pose.x * 1000:+7.1f} mm")
+    t.add_row("robot (its joints)", f"base {r.base_x_m:+.3f} m   lift {r.lift_m:.3f} m   arm {r.arm_m:.3f} m")
+    if r.to_start_mm is not None:
+        base, lift, arm = r.to_start_mm
+        t.add_row(f"from the start, by {r.known_by}",
+                  f"base {base:+.1f} mm   lift {lift:+.1f} mm (0: the face on the top line)   arm {arm:+.1f} mm")
+    else:
+        t.add_row("height over the limb", r.problem or "not known until you confirm the tool's face is on the top line at "
+                  f"the wrist/ankle (start radius {radius_m * 1000:.0f} mm)")
     keys = Table.grid(padding=(0, 2))
     for k, what in Jog.GUIDE:
         keys.add_row(Text(k, style="bold"), what)
@@ -94,20 +101,20 @@ def run_registration(s, participant: str, limb: str, effector: str | None, note:
 
     from skingrip_cli.cli.keys import KeyReader
     from skingrip_cli.errors import OperatorAbort, UsageError
-    from skingrip_cli.registration import save, start_registration, tick
+    from skingrip_cli.registration import reading, save, start_registration, tick
 
     if not sys.stdin.isatty():
         raise UsageError("registration needs the operator at a terminal (stdin is not one); on sim or emulated use --auto")
     session = start_registration(s, participant, limb, effector)
-    header = f"Register {participant} · {limb} · rig {s.rig}"
+    header = f"Register {participant} · {limb} · rig {s.rig}" + (" (emulated devices: a rehearsal)" if session.emulated else "")
     try:
         with KeyReader(sys.stdin.fileno()) as keys, Live(console=Console(highlight=False), auto_refresh=False,
                                                         screen=True) as live:
             pressed: list[str] = []
             while session.jog.outcome is None:
                 due = time.monotonic() + session.rig.dt
-                pose = tick(session, pressed)
-                live.update(_render(session, pose, header), refresh=True)
+                tick(session, pressed)
+                live.update(_render(reading(session), header, session.radius_m), refresh=True)
                 pressed = keys.read(0.0)  # typed during the tick (on hardware advance waits for the wall clock)
                 while (left := due - time.monotonic()) > 0:
                     pressed += keys.read(left)

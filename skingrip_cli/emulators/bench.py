@@ -172,6 +172,7 @@ class Bench:
         with self.lock:
             self.mounted = effector
             self._publish_resting()
+            self._publish_where()
 
     def place(self, limb: str) -> None:
         if limb not in self.measured:
@@ -179,6 +180,7 @@ class Bench:
         with self.lock:
             self.limb = limb
             self._publish_resting()
+            self._publish_where()
 
     def fresh_cream(self) -> None:
         with self.lock:
@@ -187,13 +189,48 @@ class Bench:
             w.cleaning_on = True
             self._direction = 0
 
+    def where(self) -> dict:
+        """What is where, in the robot's joint coordinates, as an operator at the bed sees it: the
+        placed limb, the mounted tool, the limb's axis (the lift and arm extension that put the
+        tool's face on it, pointing down), the joints that put the face on the limb's top line at
+        its start (``start_top``: where a registration is confirmed) and the limb's length along
+        the base's travel from there."""
+        with self.lock:
+            w, f, tool = self.world(), self.frame, self.wrist.tool_length_m
+            base = f.base_x0_m or 0.0
+            return {"limb": self.limb, "mounted": self.mounted, "limb_length_m": w.limb.length,
+                    "limb_axis": {"lift_m": f.center_lift_m + tool, "arm_m": f.center_arm_m, "base_x_m": base},
+                    "start_top": {"lift_m": f.center_lift_m + w.surface_z(0.0) + tool, "arm_m": f.center_arm_m,
+                                  "base_x_m": base}}
+
+    def tool_gap(self) -> dict:
+        """Where the tool's face is against the placed limb now: how far along it from its start,
+        and its distance from the skin below it (None off the limb's length)."""
+        pose = self.true_pose()
+        with self.lock:
+            w = self.world()
+            over = 0.0 <= pose.y <= w.limb.length
+            gap = (pose.z - w.surface_z(pose.y)) * 1000.0 if over else None
+            return {"along_limb_mm": pose.y * 1000.0, "over_limb": over, "face_to_skin_mm": gap}
+
+    def _publish_where(self) -> None:
+        """The bench's facts beside the fleet's marker, for the registration screen."""
+        from skingrip_cli.bench_marker import write_marker
+
+        if not self.boards.started:
+            return
+        write_marker(self.boards.fleet_dir, {"written_by": "skingrip emulate --robot stretch-re1 (the emulated bench)",
+                                             "fleet_id": self.boards.fleet_id, "participant": self.pid,
+                                             "bench": self.where()})
+
     def status(self) -> dict:
         from skingrip_cli.calibration.auto import participant_report
 
         with self.lock:
             w = self.world()
             areas = {v: w.cream.areas(v) for v in ("top", "side", "bottom")}
-            return {"mounted": self.mounted, "limb": self.limb, "pose": self.true_pose().__dict__,
+            return {"mounted": self.mounted, "limb": self.limb, "where": self.where(), "tool": self.tool_gap(),
+                    "pose": self.true_pose().__dict__,
                     "joints": self.boards.joints(), "runstop": self.boards.runstop_active,
                     "cleaning_percent": w.cleaning_percent(),
                     "cream_area": {v: {"before": a[0], "after": a[1]} for v, a in areas.items()},
@@ -233,6 +270,7 @@ class Bench:
         keep_time_in_this_process()
         try:
             self.boards.start()
+            self._publish_where()
             for e, prof in self.profiles.items():
                 self._counts[e] = SharedCounts.create(prof.n_electrodes)
                 with self.lock:
@@ -276,11 +314,41 @@ class Bench:
             "robot": {"model": "stretch-re1", "tool": "tool_stretch_dex_wrist" if self.boards.dex_wrist else "tool_stretch_gripper",
                       "ports": self.boards.ports, "fleet_dir": str(self.boards.fleet_dir), "env": self.boards.env},
             "cameras": {v: self.cameras.url(v) for v in ("top", "side", "bottom")} if self.cameras else {},
-            "participant": self.pid, "mounted": self.mounted, "limb": self.limb,
+            "participant": self.pid, "mounted": self.mounted, "limb": self.limb, "where": self.where(),
+            "commands": self.setup_commands(),
         }
 
+    def setup_commands(self) -> list[str]:
+        """The shell lines that point a study's tool at this bench, ready to paste: the fleet's
+        environment, each tool's ports and the cameras at the size they produce."""
+        import shlex
+
+        from skingrip_cli.imaging.scene import IMAGE_SIZE
+
+        study = f"skingrip --study {shlex.quote(str(Path(self.study.root).absolute()))} devices set"
+        lines = ["export " + " ".join(f"{k}={shlex.quote(v)}" for k, v in self.boards.env.items())]
+        for e in self.effectors:
+            motors = f" --motor-port {self.buses[e].path}" if e in self.buses else ""
+            lines.append(f"{study} --effector {e} --capacitance-port {self.capboards[e].paths['board']}{motors}")
+        if self.cameras is not None:
+            cams = " ".join(f"--camera {v}={shlex.quote(self.cameras.url(v))}" for v in ("top", "side", "bottom"))
+            lines.append(f"{study} {cams} --camera-size {IMAGE_SIZE[0]}x{IMAGE_SIZE[1]}")
+        return lines
+
+    COMMANDS = {
+        "mount E": "mount tool E on the wrist (the other one lies on the table, reading open air)",
+        "place LIMB": "lay the participant's LIMB in the holder",
+        "cream": "fresh shaving cream on the placed limb",
+        "runstop press|release": "press the runstop button, or hold it to release it",
+        "unplug DEVICE": "pull one device's USB cable (its port hangs up; plugging it back in is a new bench)",
+        "status": "what is where: the limb's axis in joint coordinates, the tool, the cream, the participant's words",
+        "motion": "when each joint and tendon motor last moved",
+        "help": "these commands",
+    }
+    """The bench's stdin lines (``skingrip emulate --robot``), each answered with one JSON line."""
+
     def command(self, line: str) -> dict:
-        """One control line: ``mount E``, ``place LIMB``, ``cream``, ``runstop press|release``, ``status``."""
+        """One control line (see :data:`COMMANDS`)."""
         words = line.split()
         if not words:
             return {"ok": True}
@@ -293,12 +361,30 @@ class Bench:
             self.fresh_cream()
         elif verb == "runstop" and args in (["press"], ["release"]):
             (self.boards.press_runstop if args[0] == "press" else self.boards.release_runstop)()
+        elif verb == "unplug" and len(args) == 1:
+            self.unplug(args[0])
         elif verb == "motion" and not args:
             return {"ok": True, **self.motion()}
+        elif verb == "help" and not args:
+            return {"ok": True, "commands": self.COMMANDS, "devices": sorted(self._devices())}
         elif verb != "status":
-            raise UsageError(f"unknown bench command {line!r} (mount E, place LIMB, cream, runstop press|release, "
-                             "status, motion)")
+            raise UsageError(f"unknown bench command {line!r} ({', '.join(self.COMMANDS)})")
         return {"ok": True, **self.status()}
+
+    def _devices(self) -> dict:
+        """Each device the bench serves, by name: its ``unplug``."""
+        out = {f"{e}-capacitance": host.device("board").unplug for e, host in self.capboards.items()}
+        out.update({f"{e}-motors": bus.unplug for e, bus in self.buses.items()})
+        out.update({name: d.unplug for name, d in self.boards.devices().items()})
+        return out
+
+    def unplug(self, device: str) -> None:
+        """Pull one device's cable: its pty hangs up, so its client's next read or write fails
+        (stays unplugged: a new cable is a new port, so a new bench)."""
+        devices = self._devices()
+        if device not in devices:
+            raise UsageError(f"the bench has no device {device!r} ({', '.join(sorted(devices))})")
+        devices[device]()
 
     def _tendon_motors(self) -> dict:
         bus = self.buses.get(self.mounted)

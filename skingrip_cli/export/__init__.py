@@ -270,7 +270,8 @@ def _write_export(study, root: Path, fmt: str, plots: bool, say) -> ExportResult
         "Seed": study.seed,
         "Rig": study.rig,
         "Rehearsal": is_rehearsal(study.rig),
-        "RehearsalNote": "sim and emulated attempts are rehearsal data (trials.rehearsal); "
+        "RehearsalNote": "sim and emulated attempts, and hardware attempts whose devices were emulated (the emulated bench: "
+                         "trials.emulated), are rehearsal data (trials.rehearsal); "
                          + ("this is a rehearsal study" if is_rehearsal(study.rig) else "they are left out of the summary statistics"),
         "ExportedAt": now(),
         "Format": fmt,

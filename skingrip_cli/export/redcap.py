@@ -263,7 +263,8 @@ def _trial(protocol, ctx) -> list[Field]:
         Field("trial_trajectories", f, "text", "Planned trajectories", note="space separated, e.g. 1 2",
               annotation="skingrip: trials.trajectories"),
         Field("trial_rig", f, "radio", "Rig the trial ran on", choices=_coded((n, n) for n in BACKENDS), annotation="skingrip: trials.rig"),
-        Field("trial_rehearsal", f, "yesno", "Rehearsal data (sim or emulated rig), never study data",
+        Field("trial_rehearsal", f, "yesno",
+              "Rehearsal data (sim or emulated rig, or hardware with emulated devices: the emulated bench), never study data",
               annotation="skingrip: trials.rehearsal"),
     ]
     names = item_fields(ctx)

@@ -100,6 +100,7 @@ def write_attempt_samples(conn, out: Path, ctx: ExportContext, trial: dict, fmt:
             "Repetition": trial["repetition"],
             "Rig": trial["rig"],
             "Rehearsal": trial["rehearsal"],
+            "Emulated": trial["emulated"],
             "Status": trial["status"],
             "AbortReason": trial["abort_reason"],
             "StartedAt": trial["started_at"],

@@ -30,7 +30,10 @@ ATTEMPT_STATUSES = {
     "aborted": "stopped by the safety supervisor or the operator (see abort_reason)",
     "interrupted": "the process died mid-trial (found by a later command)",
 }
-REHEARSAL_DESC = "true for attempts run on the sim or emulated rig: rehearsal data, never study data"
+REHEARSAL_DESC = ("true for attempts run on the sim or emulated rig, or on the hardware rig with emulated devices (the "
+                  "emulated bench, see emulated): rehearsal data, never study data")
+EMULATED_DESC = ("hardware rig: what showed, when its rig was opened, that its devices were emulated (the emulated bench's "
+                 "fleet directory, a pseudo-terminal port): a rehearsal; empty: real devices (or a sim/emulated rig)")
 
 
 @dataclass
@@ -173,6 +176,7 @@ def trials_table(conn, ctx: ExportContext):
                "planned trajectories, space separated (#1 start to end, #2 back at beta +60 deg, #3 at beta -60 deg)"),
         Column("rig", "string", "rig the attempt ran on", levels={n: b.description for n, b in BACKENDS.items()}),
         Column("rehearsal", "boolean", REHEARSAL_DESC),
+        Column("emulated", "string", EMULATED_DESC),
         Column("status", "string", "attempt outcome", levels=ATTEMPT_STATUSES),
         Column("abort_reason", "string", "why the attempt was stopped (aborted/interrupted), else empty"),
         Column("abort_kind", "string", "what kind of stop it was (aborted/interrupted), else empty", levels=ABORT_KINDS),
@@ -221,10 +225,10 @@ def trials_table(conn, ctx: ExportContext):
     rows = []
     withdrawn = {r[0] for r in conn.execute("SELECT participant FROM withdrawals")}
     for (aid, pid, slot, att, eff, limb, rep, block, traj, rig, status, reason, kind, start, end, dur, cal_v, thr, reg_v,
-         ran_by) in conn.execute(
+         ran_by, emulated) in conn.execute(
         """SELECT a.id, a.participant, a.slot, a.attempt, s.effector, s.limb, s.repetition, s.block, s.trajectories,
                   a.rig, a.status, a.abort_reason, a.abort_kind, a.started_at, a.ended_at, a.duration_s, c.version, c.thresholds, r.version,
-                  a.operator
+                  a.operator, a.emulated
            FROM attempts a JOIN schedule s ON s.participant = a.participant AND s.slot = a.slot
            LEFT JOIN calibrations c ON c.id = a.calibration_id
            LEFT JOIN registrations r ON r.id = a.registration_id"""
@@ -235,7 +239,7 @@ def trials_table(conn, ctx: ExportContext):
         row = {
             "attempt_id": aid, "participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb,
             "repetition": rep, "block": block, "trajectories": " ".join(str(t) for t in json.loads(traj)),
-            "rig": rig, "rehearsal": is_rehearsal(rig), "status": status, "abort_reason": reason,
+            "rig": rig, "rehearsal": is_rehearsal(rig, emulated), "emulated": emulated, "status": status, "abort_reason": reason,
             "abort_kind": abort_kind_of(status, kind, reason), "participant_withdrawn": pid in withdrawn, "started_at": start,
             "ended_at": end, "duration_s": dur, "n_samples": nsamples.get(aid, 0), "calibration_version": cal_v,
             "registration_version": reg_v, "thresholds": thr,
@@ -287,16 +291,16 @@ def likert_table(conn, ctx: ExportContext):
     ]
     order = {k: i for i, (k, _, _) in enumerate(ctx.items)}
     rows = []
-    for pid, slot, att, item, resp, skipped, at, who, eff, limb, rep, status, rig in conn.execute(
+    for pid, slot, att, item, resp, skipped, at, who, eff, limb, rep, status, rig, emulated in conn.execute(
         """SELECT l.participant, l.slot, l.attempt, l.item, l.response, l.skipped, l.answered_at, l.operator,
-                  s.effector, s.limb, s.repetition, a.status, a.rig
+                  s.effector, s.limb, s.repetition, a.status, a.rig, a.emulated
            FROM likert l JOIN schedule s ON s.participant = l.participant AND s.slot = l.slot
            LEFT JOIN attempts a ON a.participant = l.participant AND a.slot = l.slot AND a.attempt = l.attempt"""
     ):
         rows.append({
             "participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb, "repetition": rep,
             "item": item, "response": None if skipped else resp, "skipped": bool(skipped), "answered_at": at, "operator": who,
-            "attempt_status": status, "rig": rig, "rehearsal": is_rehearsal(rig),
+            "attempt_status": status, "rig": rig, "rehearsal": is_rehearsal(rig, emulated),
             "counted": (pid, slot, att) in ctx.keys,
         })
     rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"],
@@ -355,6 +359,7 @@ def calibrations_table(conn, ctx: ExportContext):
         Column("created_at", "string", "when it was made (UTC, ISO 8601)"),
         Column("rig", "string", "rig it was made on"),
         Column("rehearsal", "boolean", REHEARSAL_DESC),
+        Column("emulated", "string", EMULATED_DESC + "; from the registration its rig used"),
         Column("method", "string", "who reported comfortable full contact",
                levels={"auto": "the simulated participant", "operator": "the participant, through the operator"}),
         Column("limb", "string",
@@ -374,12 +379,13 @@ def calibrations_table(conn, ctx: ExportContext):
             cols.append(Column(f"threshold_{key}", "number", desc, "1 (normalized capacitance)"))
     cols += [Column("thresholds_json", "string", "the thresholds exactly as stored (JSON)"), Column("note", "string", "operator note")]
     rows = []
-    for cid, pid, eff, ver, at, rig, method, cmin, cmax, noise, thr, note, limb, who in conn.execute(
-        "SELECT id, participant, effector, version, created_at, rig, method, c_min, c_max, noise, thresholds, note, limb, operator "
-        "FROM calibrations"
+    for cid, pid, eff, ver, at, rig, method, cmin, cmax, noise, thr, note, limb, who, emulated in conn.execute(
+        "SELECT id, participant, effector, version, created_at, rig, method, c_min, c_max, noise, thresholds, note, limb, operator,"
+        " emulated FROM calibrations"
     ):
         row = {"calibration_id": cid, "participant": pid, "effector": eff, "version": ver, "created_at": at, "rig": rig,
-               "rehearsal": is_rehearsal(rig), "method": method, "limb": limb, "operator": who, "thresholds_json": thr, "note": note}
+               "rehearsal": is_rehearsal(rig, emulated), "emulated": emulated, "method": method, "limb": limb, "operator": who,
+               "thresholds_json": thr, "note": note}
         for what, text in (("c_min", cmin), ("c_max", cmax), ("noise", noise)):
             for i, v in enumerate(json.loads(text)[:MAX_ELECTRODES], 1):
                 row[f"{what}_{i}"] = v
@@ -413,12 +419,12 @@ def events_table(conn, ctx: ExportContext):
         Column("rehearsal", "boolean", REHEARSAL_DESC + " (false outside a trial)"),
     ]
     rows = []
-    for eid, pid, slot, att, at, t_s, kind, detail, rig in conn.execute(
-        """SELECT e.id, COALESCE(e.participant, a.participant), a.slot, a.attempt, e.at, e.t_s, e.kind, e.detail, a.rig
+    for eid, pid, slot, att, at, t_s, kind, detail, rig, emulated in conn.execute(
+        """SELECT e.id, COALESCE(e.participant, a.participant), a.slot, a.attempt, e.at, e.t_s, e.kind, e.detail, a.rig, a.emulated
            FROM events e LEFT JOIN attempts a ON a.id = e.attempt_id ORDER BY e.id"""
     ):
         rows.append({"event_id": eid, "participant": pid, "slot": slot, "attempt": att, "at": at, "t_s": t_s, "kind": kind,
-                     "detail": detail, "rig": rig, "rehearsal": is_rehearsal(rig)})
+                     "detail": detail, "rig": rig, "rehearsal": is_rehearsal(rig, emulated)})
     return "Everything that happened during the study, in order (phase changes, safety stops, aborts).", cols, rows
 
 
@@ -451,17 +457,17 @@ def cleaning_scores_table(conn, ctx: ExportContext):
     ]
     order = {v: i for i, v in enumerate(ctx.views)}
     rows = []
-    for pid, slot, att, view, src, who, ab, aa, pct, at, op, eff, limb, rep, rig, mb, ma in conn.execute(
+    for pid, slot, att, view, src, who, ab, aa, pct, at, op, eff, limb, rep, rig, mb, ma, emulated in conn.execute(
         """SELECT c.participant, c.slot, c.attempt, c.view, c.source, c.reviewer, c.area_before, c.area_after, c.percent,
                   c.scored_at, c.operator,
-                  s.effector, s.limb, s.repetition, a.rig, mb.path, ma.path
+                  s.effector, s.limb, s.repetition, a.rig, mb.path, ma.path, a.emulated
            FROM cleaning_scores c JOIN schedule s ON s.participant = c.participant AND s.slot = c.slot
            LEFT JOIN attempts a ON a.participant = c.participant AND a.slot = c.slot AND a.attempt = c.attempt
            LEFT JOIN masks mb ON mb.id = c.mask_before LEFT JOIN masks ma ON ma.id = c.mask_after"""
     ):
         rows.append({"participant": pid, "slot": slot, "attempt": att, "effector": eff, "limb": limb, "repetition": rep, "view": view,
                      "source": src, "reviewer": who or None, "area_before": ab, "area_after": aa, "mask_before": mb, "mask_after": ma,
-                     "percent": pct, "scored_at": at, "operator": op, "rig": rig, "rehearsal": is_rehearsal(rig),
+                     "percent": pct, "scored_at": at, "operator": op, "rig": rig, "rehearsal": is_rehearsal(rig, emulated),
                      "counted": (pid, slot, att) in ctx.keys})
     rank = {x: i for i, x in enumerate(PREFERRED_SOURCE_ORDER)}
     rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], rank.get(r["source"], 9),
@@ -476,6 +482,8 @@ def registrations_table(conn, ctx: ExportContext):
         Column("version", "integer", "version of this participant's registration of the limb (1-based); trials name the one they used"),
         Column("created_at", "string", "when it was registered (UTC, ISO 8601)"),
         Column("rig", "string", "rig it was registered on", levels={n: b.description for n, b in BACKENDS.items()}),
+        Column("rehearsal", "boolean", REHEARSAL_DESC.replace("attempts", "registrations")),
+        Column("emulated", "string", EMULATED_DESC),
         Column("base_x_m", "number", "base position (from the wheels) with the tool over the limb's start", "m"),
         Column("lift_m", "number", "lift height with the tool's face on the limb's top line at its start", "m"),
         Column("arm_m", "number", "arm extension there", "m"),
@@ -487,9 +495,11 @@ def registrations_table(conn, ctx: ExportContext):
         Column("note", "string", "operator's note"),
     ]
     rows = [dict(zip(("participant", "limb", "version", "created_at", "rig", "base_x_m", "lift_m", "arm_m", "radius_m",
-                      "direction_rad", "error_mm", "error_deg", "note"), r))
+                      "direction_rad", "error_mm", "error_deg", "note", "emulated"), r))
             for r in conn.execute("SELECT participant, limb, version, created_at, rig, base_x_m, lift_m, arm_m, radius_m,"
-                                  " direction_rad, error_mm, error_deg, note FROM registrations")]
+                                  " direction_rad, error_mm, error_deg, note, emulated FROM registrations")]
+    for r in rows:
+        r["rehearsal"] = is_rehearsal(r["rig"], r["emulated"])
     rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["limb"], r["version"]))
     return "Limb registrations: where each limb lay for the robot, per version.", cols, rows
 
@@ -538,12 +548,12 @@ def images_table(conn, ctx: ExportContext):
         masks.setdefault(r[0], []).append(r)
     rank = {"reviewed": 0, "imported": 1, "automatic": 2}
     rows = []
-    for (iid, pid, slot, att, view, phase, take, path, sha, w, h, at, rig, src, settings, newest) in conn.execute(
+    for (iid, pid, slot, att, view, phase, take, path, sha, w, h, at, rig, src, settings, newest, emulated) in conn.execute(
         """SELECT i.id, i.participant, i.slot, i.attempt, i.view, i.phase, i.take, i.path, i.sha256, i.width, i.height,
                   i.captured_at, i.rig, i.camera_source, i.camera_settings,
                   i.take = (SELECT MAX(take) FROM images j WHERE j.participant=i.participant AND j.slot=i.slot
-                            AND j.attempt=i.attempt AND j.view=i.view AND j.phase=i.phase)
-           FROM images i"""
+                            AND j.attempt=i.attempt AND j.view=i.view AND j.phase=i.phase), a.emulated
+           FROM images i LEFT JOIN attempts a ON a.participant = i.participant AND a.slot = i.slot AND a.attempt = i.attempt"""
     ):
         usable = [m for m in masks.get(iid, []) if m[1] == "automatic" or (m[1] in ("reviewed", "imported") and m[2] == primary)]
         best = min(usable, key=lambda m: (rank[m[1]], -m[3])) if usable else None
@@ -552,7 +562,7 @@ def images_table(conn, ctx: ExportContext):
                      "rig": rig, "camera_source": src, "camera_settings": settings,
                      "mask": best[4] if best else None, "mask_source": best[1] if best else None,
                      "mask_version": best[3] if best else None, "mask_reviewer": best[2] if best else None,
-                     "cream_px": best[5] if best else None, "rehearsal": is_rehearsal(rig)})
+                     "cream_px": best[5] if best else None, "rehearsal": is_rehearsal(rig, emulated)})
     order = {v: i for i, v in enumerate(ctx.views)}
     rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], order.get(r["view"], 9),
                              r["when"] != "before", r["take"]))

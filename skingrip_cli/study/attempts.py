@@ -52,18 +52,23 @@ def next_attempt_number(study: Study, pid: str, slot: int) -> int:
 
 
 def start_attempt(study: Study, pid: str, slot: int, calibration_id: int | None,
-                  registration_id: int | None = None, on_start=None) -> tuple[int, int]:
+                  registration_id: int | None = None, on_start=None, devices=None) -> tuple[int, int]:
     """A new attempt of the slot, status running. Returns (attempt id, attempt number).
-    ``on_start(conn, number)``, if given, writes what belongs with it in the same transaction."""
+    ``on_start(conn, number)``, if given, writes what belongs with it in the same transaction.
+    ``devices``: the study's devices the rig was just opened with (hardware), from which the
+    attempt records whether they were emulated (attempts.emulated: the bench is a rehearsal)."""
+    from skingrip_cli.bench_marker import emulated_rig
+
+    emulated = emulated_rig(devices)
     conn = study.conn
     with conn:
         conn.execute("BEGIN IMMEDIATE")
         number = conn.execute(_NEXT_ATTEMPT, (pid, slot)).fetchone()[0]
         cur = conn.execute(
             "INSERT INTO attempts (participant, slot, attempt, rig, status, started_at, calibration_id, registration_id,"
-            " pid, hostname, operator) VALUES (?,?,?,?, 'running', ?,?,?,?,?,?)",
+            " pid, hostname, operator, emulated) VALUES (?,?,?,?, 'running', ?,?,?,?,?,?,?)",
             (pid, slot, number, study.rig, now(), calibration_id, registration_id, os.getpid(), socket.gethostname(),
-             study.operator),
+             study.operator, emulated),
         )
         attempt_id = cur.lastrowid
         assert attempt_id is not None  # an INSERT always gives its row id

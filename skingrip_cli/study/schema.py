@@ -4,6 +4,19 @@ Each entry of MIGRATIONS upgrades the schema by one version; a study made by an 
 upgraded in place when opened. Never edit a released migration: append a new one.
 """
 
+
+def _pty_then(at: str, effector: str | None = None) -> str:
+    """SQL: which pseudo-terminal port the study's devices in effect at ``at`` had for
+    ``effector`` (None: for any tool), in words; NULL when none had one. (A NULL left NULL
+    changes no row's audit hash.)"""
+    which = f"d.effector = {effector} AND " if effector else ""
+    return ("(SELECT 'a pseudo-terminal port in the study''s devices then (' || COALESCE(d.capacitance_port, '') || ' '"
+            " || COALESCE(d.motor_port, '') || '), found when the study was upgraded to schema 9' FROM devices d"
+            f" WHERE {which}(d.capacitance_port LIKE '/dev/pts/%' OR d.motor_port LIKE '/dev/pts/%')"
+            f" AND d.version = (SELECT MAX(e.version) FROM devices e WHERE e.effector = d.effector AND e.set_at <= {at})"
+            " LIMIT 1)")
+
+
 MIGRATIONS: list[str] = [
     # 1: the study as DESIGN.md section 5 describes it.
     """
@@ -361,6 +374,28 @@ MIGRATIONS: list[str] = [
     CREATE TRIGGER audit_no_delete BEFORE DELETE ON audit BEGIN SELECT RAISE(ABORT, 'the audit log is append-only'); END;
     CREATE TRIGGER audit_changes_no_update BEFORE UPDATE ON audit_changes BEGIN SELECT RAISE(ABORT, 'the audit log is append-only'); END;
     CREATE TRIGGER audit_changes_no_delete BEFORE DELETE ON audit_changes BEGIN SELECT RAISE(ABORT, 'the audit log is append-only'); END;
+    """,
+    # 9 (issue 26): a hardware rig whose devices were the tool's own emulators (the emulated bench,
+    # skingrip emulate --robot stretch-re1) is a rehearsal: what showed it, in words, recorded with
+    # each attempt and registration when its rig was opened (skingrip_cli.bench_marker), and
+    # with each calibration from the registration its rig used (a hardware calibration always uses
+    # the limb's newest; the trigger below). NULL: real devices. Existing hardware rows are filled
+    # from the one fact the study kept: a port of the study's devices then was a pseudo-terminal.
+    f"""
+    ALTER TABLE attempts ADD COLUMN emulated TEXT;
+    ALTER TABLE registrations ADD COLUMN emulated TEXT;
+    ALTER TABLE calibrations ADD COLUMN emulated TEXT;
+    UPDATE attempts SET emulated = {_pty_then("attempts.started_at", "(SELECT s.effector FROM schedule s WHERE "
+                                              "s.participant = attempts.participant AND s.slot = attempts.slot)")}
+        WHERE rig = 'hardware';
+    UPDATE calibrations SET emulated = {_pty_then("calibrations.created_at", "calibrations.effector")} WHERE rig = 'hardware';
+    UPDATE registrations SET emulated = {_pty_then("registrations.created_at")} WHERE rig = 'hardware';
+    CREATE TRIGGER calibrations_emulated AFTER INSERT ON calibrations
+        WHEN NEW.rig = 'hardware' AND NEW.emulated IS NULL BEGIN
+        UPDATE calibrations SET emulated = (SELECT r.emulated FROM registrations r WHERE r.participant = NEW.participant
+                                            AND r.limb = NEW.limb ORDER BY r.version DESC LIMIT 1)
+            WHERE id = NEW.id;
+    END;
     """,
 ]
 

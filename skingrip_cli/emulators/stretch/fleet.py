@@ -15,7 +15,8 @@ prismatic_joint.py PrismaticJoint.contact_thresh_to_motor_current needs and the 
 lack; a migrated file has them *instead of* the legacy ``contact_thresh_N`` /
 ``contact_thresh_max_N`` / ``homing_force_N``, whose presence makes every move exit the process,
 hello_utils.check_deprecated_contact_model_prismatic_joint / _base), and every ``usb_name``
-pointed at the emulator's ptys.
+pointed at the emulator's ptys. Beside them, :data:`~skingrip_cli.bench_marker.MARKER_FILE`
+(stretch_body never reads it): how the tool knows this robot is emulated, never study data.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import yaml
+
+from skingrip_cli.bench_marker import write_marker
 
 BATCH_NAME = "Guthrie"
 
@@ -101,4 +104,5 @@ def write_fleet(root_dir: Path, fleet_id: str, ports: dict[str, str], *, dex_wri
     (fleet_dir / "stretch_configuration_params.yaml").write_text(
         header_cfg + yaml.safe_dump(configuration_params(fleet_id, ports, dex_wrist=dex_wrist), sort_keys=True))
     (fleet_dir / "stretch_user_params.yaml").write_text(header_user + yaml.safe_dump(user_params(), sort_keys=True))
+    write_marker(fleet_dir, {"written_by": "skingrip's emulated Stretch boards", "fleet_id": fleet_id})
     return fleet_dir

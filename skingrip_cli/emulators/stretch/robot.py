@@ -181,12 +181,15 @@ class StretchBoardsEmulator:
     def env(self) -> dict:
         return {"HELLO_FLEET_PATH": str(self.root_dir), "HELLO_FLEET_ID": self.fleet_id}
 
+    def devices(self) -> dict:
+        """Each USB device by its udev name (``hello-pimu``, ``hello-motor-lift``, ...): its
+        :class:`~skingrip_cli.emulators.pty.PtyDevice`."""
+        return {"hello-pimu": self.pimu, "hello-wacc": self.wacc, "hello-dynamixel-wrist": self.wrist_bus,
+                "hello-dynamixel-head": self.head_bus, **self.steppers}
+
     @property
     def ports(self) -> dict[str, str]:
-        out = {"hello-pimu": self.pimu.path, "hello-wacc": self.wacc.path,
-               "hello-dynamixel-wrist": self.wrist_bus.path, "hello-dynamixel-head": self.head_bus.path}
-        out.update({name: s.path for name, s in self.steppers.items()})
-        return out
+        return {name: d.path for name, d in self.devices().items()}
 
     @property
     def fleet_dir(self) -> Path:
