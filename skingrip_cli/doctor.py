@@ -440,9 +440,11 @@ def check_camera(handle) -> Check:
     asked = f"{handle.settings.width}x{handle.settings.height}"
     rep = frame.reported.get("reported", {})
     note = ""
+    if size != asked:  # the image's provenance would name a size it does not have
+        return Check(part, "camera", FAIL, f"delivers {size} frames, but the study asks for {asked}: the camera does not "
+                                           "take that size", fix=f"skingrip devices set --camera-size {size} records the size "
+                                                                 "it delivers (or choose a camera that takes the size asked)")
     if handle.source_label.startswith("/dev/") or handle.source_label.isdigit():
-        if size != asked:
-            note = f"; asked for {asked}"
         refused = [k for k, want in (("auto_exposure", 1.0), ("auto_wb", 0.0), ("autofocus", 0.0))
                    if rep.get(k) is not None and rep.get(k) != want]
         if refused:
@@ -454,17 +456,19 @@ def check_camera(handle) -> Check:
 def camera_checks(study, scene_fn=None, *, open_timeout_ms: int | None = None, read_timeout_ms: int | None = None) -> list[Check]:
     """A check per view of the study's rig's cameras (:func:`skingrip_cli.imaging.sources.open_cameras`):
     the simulated cameras on sim, their MJPEG streams read through OpenCV on emulated, the
-    study's configured cameras on hardware (none configured: one skipped check naming
-    ``skingrip devices set --camera``; some views only: a failed one). ``scene_fn`` defaults to a
+    study's configured cameras on hardware (none configured: one check naming ``skingrip devices
+    set --camera``, failed when the protocol applies cream, skipped otherwise; some views only: a
+    failed one). A camera whose frames are not the size the study asks for fails. ``scene_fn`` defaults to a
     neutral scene."""
     from skingrip_cli.errors import UsageError
     from skingrip_cli.imaging.sources import open_cameras
     from skingrip_cli.study.devices import CAMERA_FIX, camera_config
 
     if study.rig == "hardware" and not camera_config(study):
-        # not a failure of the rig (its ports and robot may be fine), but no images can be taken
-        # until they are set: the trial refuses then, naming the same command
-        return [Check("cameras", "camera", SKIP,
+        # the cleaning outcome comes from the cameras: a protocol that applies cream cannot run
+        # its trials' images without them (the trial takes none and lists them as outstanding)
+        status = FAIL if study.protocol.cream.sections else SKIP
+        return [Check("cameras", "camera", status,
                       f"no cameras set in this study, so no images can be taken yet; set them with "
                       f"skingrip --study {study.root} {CAMERA_FIX[len('skingrip '):]}",
                       fix=f"skingrip --study {study.root} {CAMERA_FIX[len('skingrip '):]}")]

@@ -164,6 +164,7 @@ def start_registration(study, pid: str, limb: str, effector: str | None = None, 
     from skingrip_cli.rig.stretch import LimbFrame
     from skingrip_cli.rig.study_rig import open_study_rig, simulated_world, study_devices
     from skingrip_cli.study import participants
+    from skingrip_cli.study.toolstate import mark_near_limb
 
     participants.require_active(study, pid)
     if limb not in study.protocol.limbs:
@@ -185,12 +186,34 @@ def start_registration(study, pid: str, limb: str, effector: str | None = None, 
     # heights; a guess, so the screen shows the joints (reading), never a height in it
     rig = open_study_rig(study, profile, world, devices=devices, frame=None if world is not None else LimbFrame())
     try:
-        start = rig.robot.pose()
+        here = rig.robot.pose()
+        # the jog starts with the tool pointing down (beta, gamma and the wrist's roll 0), whatever
+        # a stopped trial left the wrist at
+        start = Pose(y=here.y, z=here.z, x=here.x)
+        if world is None:  # a real robot: the operator jogs the tool onto the limb now
+            mark_near_limb(study.root, "registration", pid, effector, limb)
         return RegistrationSession(study, pid, limb, rig, m.diameters_cm[0] / 200.0, Jog(start), load_robot_profile(),
                                    emulated_rig(devices))
     except BaseException:
         rig.close()
         raise
+
+
+def end_registration(session: RegistrationSession) -> dict:
+    """However the registration ended (confirmed, quit, Ctrl-C, a fault): the safe stop, so the
+    tool rises off the limb's start where the operator jogged it (measured,
+    :func:`~skingrip_cli.safety.stop.safe_stop`), then the rig closes. On a real robot the study
+    forgets the tool was near the limb once it is measured away. Returns the stop's report."""
+    from skingrip_cli.safety.stop import safe_stop, tool_may_be_on_limb
+    from skingrip_cli.study.toolstate import clear_near_limb
+
+    try:
+        report = safe_stop(session.rig, session.rig.profile)
+    finally:
+        session.rig.close()
+    if session.rig.world is None and not tool_may_be_on_limb(report):
+        clear_near_limb(session.study.root)
+    return report
 
 
 def tick(session: RegistrationSession, keys=()) -> Pose:

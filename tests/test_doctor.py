@@ -360,8 +360,8 @@ def test_doctor_reports_a_failing_camera_by_view(hw_study):
     from skingrip_cli.imaging.mjpeg import MjpegServer
     from skingrip_cli.study.devices import set_cameras
 
-    missing = camera_checks(hw_study)  # none set: skipped (no images yet), naming the command
-    assert len(missing) == 1 and missing[0].status == SKIP and missing[0].part == "cameras"
+    missing = camera_checks(hw_study)  # none set: failed (the protocol applies cream: no images, no cleaning), naming the command
+    assert len(missing) == 1 and missing[0].status == FAIL and missing[0].part == "cameras"
     assert "devices set --camera top=SOURCE" in missing[0].detail and "devices set --camera top=SOURCE" in missing[0].fix
     set_cameras(hw_study, {"top": "0"})
     partly = camera_checks(hw_study)  # some views only: failed, naming the rest
@@ -373,8 +373,13 @@ def test_doctor_reports_a_failing_camera_by_view(hw_study):
         server.set_fault("side", "frozen")
         dead = f"http://127.0.0.1:{server.port}/bottom.mjpg"
         set_cameras(hw_study, {"top": server.url("top"), "side": server.url("side"), "bottom": dead},
-                    CameraSettings(warmup_frames=3))
+                    CameraSettings(width=64, height=48, warmup_frames=3))
         checks = camera_checks(hw_study, open_timeout_ms=1500, read_timeout_ms=1500)
+        set_cameras(hw_study, {"top": server.url("top"), "side": server.url("side"), "bottom": dead},
+                    CameraSettings(warmup_frames=3))  # 1280x720 asked, 64x48 delivered
+        wrong_size = camera_checks(hw_study, open_timeout_ms=1500, read_timeout_ms=1500)[0]
+    assert wrong_size.status == FAIL and "delivers 64x48 frames, but the study asks for 1280x720" in wrong_size.detail
+    assert "--camera-size 64x48" in wrong_size.fix
     by_part = {c.part: c for c in checks}
     assert list(by_part) == [f"camera top ({server.url('top')})", f"camera side ({server.url('side')})", f"camera bottom ({dead})"]
     top, side, bottom = checks

@@ -22,6 +22,7 @@ import pytest
 
 from calibration_helpers import DOWN, LEFT, RIGHT
 from safety_support import real_time_permitted
+from terminal import words
 
 pytestmark = pytest.mark.slow
 
@@ -249,13 +250,13 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
 
     child = _spawn(hw, "session", "--participant", PID, timeout=180)
     prompts = [
-        r"Next: slot (\d): (\w+) on the (\w+)(?: \(attempt \d+\))?\. Apply the shaving cream.*\[y = yes, n = stop the session\]",
-        r"still where it was registered .*\[y = yes, r = register again \(the robot moves\), q = stop\]",
+        words(r"Next: slot (\d): (\w+) on the (\w+)(?: \(attempt \d+\))?\. Apply the shaving cream.*\[y = yes, n = stop the session\]"),
+        words(r"still where it was registered .*\[y = yes, r = register again \(the robot moves\), q = stop\]"),
         r"Register P01's (\w+) before its first use",
         r"Calibrate the (\w+) before its first trial",
         r"Answer \(1-7, s to skip\): ",
-        r"Keep these images\? \[r = retake them all, k = keep\] ",
-        r"typed cleaning scores from your own labelling now\? \[y = yes, n = no\] ",
+        words(r"Keep these images\? \[r = retake them all, k = keep\] "),
+        words(r"typed cleaning scores from your own labelling now\? \[y = yes, n = no\] "),
         r"Preferred end effector",
         r"Reasons \(numbers",
         r"Own reason",
@@ -308,7 +309,7 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
             effector, limb = child.match.groups()
             bench.say(f"mount {effector}")
             bench.say(f"place {limb}")
-            child.expect(r"Done, and the robot may move\? \[y = yes, n = stop the session\]")
+            child.expect(words(r"Done, and the robot may move\? \[y = yes, n = stop the session\]"))
             hands_on.append((effector, limb))
             child.sendline("y")
         else:  # the session offers the slot again as a new attempt, as it would to an operator
@@ -444,11 +445,11 @@ def test_kill_9_during_a_hardware_trial(hw):
     child.expect(rf"Slot 2 attempt {attempt} was interrupted: the process ended during the trial; draft incident \d+ is open")
     child.expect(rf"Careful: slot 2 attempt {attempt} \(\w+ on P01's \w+, started [^)]+\) did not end with the tool measured "
                  r"away from the limb")
-    child.expect(r"Back the tool away from the limb now \(the fingers open, the tool rises; the robot moves\)\? "
-                 r"\[y = yes, n = leave it where it is\]")
+    child.expect(words(r"Back the tool away from the limb now \(the fingers open, the tool rises; the robot moves\)\? "
+                       r"\[y = yes, n = leave it where it is\]"))
     child.sendline("y")
     child.expect(r"The robot stopped, (the fingers opened, )?the tool backed away\.", timeout=60)
-    child.expect(r"\[y = yes, n = stop the session\]")
+    child.expect(words(r"\[y = yes, n = stop the session\]"))
     child.sendline("n")
     assert _finish(child) == 0
     st = bench.say("status")
@@ -487,12 +488,12 @@ def test_a_runstop_holds_the_tool_until_the_operator_releases_it_and_asks(hw):
     bench.say("runstop press")
     child.expect("ABORTED", timeout=30)
     child.expect("The runstop is pressed: the robot holds where it is")
-    child.expect(r"Back the tool away from the limb now \(the fingers open, the tool rises; the robot moves\)\? "
-                 r"\[y = yes, n = leave it where it is\]")
+    child.expect(words(r"Back the tool away from the limb now \(the fingers open, the tool rises; the robot moves\)\? "
+                       r"\[y = yes, n = leave it where it is\]"))
     lift_held = bench.say("status")["joints"]["lift_m"]
     child.sendline("y")  # not yet released: refused, asked again
     child.expect("the runstop is still pressed")
-    child.expect(r"Back the tool away from the limb now")
+    child.expect(words(r"Back the tool away from the limb now"))
     assert bench.say("status")["joints"]["lift_m"] == pytest.approx(lift_held, abs=1e-4)  # nothing was replayed
     bench.say("runstop release")
     child.sendline("y")
@@ -559,7 +560,7 @@ def test_a_bench_gone_mid_trial_is_reported_as_the_tool_maybe_on_the_participant
     hw["bench"].kill()
     child.expect("ABORTED", timeout=60)
     child.expect("THE TOOL MAY STILL BE ON THE PARTICIPANT", timeout=60)
-    child.expect(r"Back the tool away from the limb now", timeout=60)
+    child.expect(words(r"Back the tool away from the limb now"), timeout=60)
     child.sendline("n")
     assert _finish(child) == 1
     last = _attempts(hw, 1)[-1]

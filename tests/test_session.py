@@ -14,6 +14,7 @@ from skingrip_cli.resources import protocol_path
 from skingrip_cli.session import next_step
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study, open_study
+from terminal import words
 
 
 def _pilot(tmp_path):
@@ -89,18 +90,19 @@ def test_session_through_a_terminal(tmp_path):
         dimensions=(40, 120),
     )
     prompts = [
-        r"Start it \(the robot moves\)\? \[y = yes, n = stop the session\]",
+        words(r"Start it \(the robot moves\)\? \[y = yes, n = stop the session\]"),
         r"Answer \(1-7, s to skip\): ",
-        r"Keep these images\? \[r = retake them all, k = keep\] ",
-        r"typed cleaning scores from your own labelling now\? \[y = yes, n = no\] ",
+        words(r"Keep these images\? \[r = retake them all, k = keep\] "),
+        words(r"typed cleaning scores from your own labelling now\? \[y = yes, n = no\] "),
         r"Preferred end effector",
         r"Reasons \(numbers",
         r"Own reason",
         r"Note for slot \d \(Enter for none\): ",
         r"every slot completed; still open: 1 questionnaire item skipped "
         r"\(ask again with skingrip questionnaire --participant P01 --slot N\)\.",
-        r"skipped before\.\s+Answer it now, as an amendment\? \[y = yes, n = no\] ",  # the end of the session offers the skipped item again
-        r"Done, and the robot may move\? \[y = yes, n = stop the session\]",  # a tool or limb change: by hand first
+        # the end of the session offers the skipped item again
+        words(r"skipped before\.\s+Answer it now, as an amendment\? \[y = yes, n = no\] "),
+        words(r"Done, and the robot may move\? \[y = yes, n = stop the session\]"),  # a tool or limb change: by hand first
         pexpect.EOF,
     ]
     hands_on = 0
@@ -145,7 +147,7 @@ def test_session_through_a_terminal(tmp_path):
             notes += 1
             if notes == 1:  # a name is caught: refused at the confirmation, asked again
                 child.sendline("Mrs Jones came in")
-                child.expect(r"Store it anyway\? \[y = yes, n = no\] ")
+                child.expect(words(r"Store it anyway\? \[y = yes, n = no\] "))
                 child.sendline("n")
                 child.expect(prompts[7])
                 child.sendline("participant asked for a break")

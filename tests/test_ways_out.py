@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import time
 
 import pexpect
@@ -22,6 +23,7 @@ from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.safety.stop import back_away_outcome, describe, safe_stop, tool_may_be_on_limb
 from skingrip_cli.study.study import open_study
 from skingrip_cli.trial.runner import run_trial
+from terminal import words
 
 MEASURED = "The robot stopped, the fingers opened, the tool backed away"
 
@@ -45,20 +47,20 @@ def _end(child) -> int:
 def test_q_and_esc_stop_a_trial_in_session(tmp_path, key, name):
     root = make_study(tmp_path / "study")
     child = _spawn("--study", root, "session", "--participant", "P01", "--calibration", "auto", "--realtime")
-    child.expect(r"Done, and the robot may move\?")  # the other tool than the last calibration's: mount it first
+    child.expect(words(r"Done, and the robot may move\?"))  # the other tool than the last calibration's: mount it first
     child.sendline("y")
-    child.expect(r"Start it \(the robot moves\)\?")
+    child.expect(words(r"Start it \(the robot moves\)\?"))
     child.sendline("y")
-    child.expect(r"Keep these images\? \[r = retake them all, k = keep\] ")
+    child.expect(words(r"Keep these images\? \[r = retake them all, k = keep\] "))
     child.sendline("k")
     child.expect("q, Esc or Ctrl-C: safe stop")  # the live view is up and promises the keys
     child.expect("approach")
     child.send(key)
     child.expect(r"ABORTED: operator abort \(key " + name + r"\)\. (.*)\.")
     said = child.match.group(1)
-    child.expect(r"Keep these images\? \[r = retake them all, k = keep\] ")  # the after images
+    child.expect(words(r"Keep these images\? \[r = retake them all, k = keep\] "))  # the after images
     child.sendline("k")
-    child.expect(r"Offer slot \d again as a new attempt\?")
+    child.expect(words(r"Offer slot \d again as a new attempt\?"))
     child.sendline("n")
     assert _end(child) == 0
     [att] = attempts(root)
@@ -106,7 +108,7 @@ def test_a_calibration_discarded_in_session_backs_away_and_the_session_goes_on(t
     first = "skingrip" if slot_of(root, "skingrip") == 1 else "baseline"
     child = _spawn("--study", root, "session", "--participant", "P01")
     child.expect(rf"mount the {first} tool on the robot's wrist")
-    child.expect(r"Done, and the robot may move\?")
+    child.expect(words(r"Done, and the robot may move\?"))
     child.sendline("y")
     child.expect("Press Enter to record open air")
     child.send("\r")
@@ -118,7 +120,7 @@ def test_a_calibration_discarded_in_session_backs_away_and_the_session_goes_on(t
     child.expect(r"quit without saving anything\? y: quit")
     child.send("y")
     child.expect(r"discarded by the operator; nothing was saved\. The robot stopped, the fingers opened, the tool backed away")
-    child.expect(rf"Calibrate the {first} again now \(the robot moves\)\? \[y = yes, n = stop the session\]")
+    child.expect(words(rf"Calibrate the {first} again now \(the robot moves\)\? \[y = yes, n = stop the session\]"))
     child.sendline("n")
     child.expect("Session stopped")
     assert _end(child) == 0  # the discard did not end the session with 130: the operator stopped it
@@ -141,7 +143,7 @@ def test_session_asks_for_the_tool_and_the_limb_before_anything_moves(tmp_path):
         child.expect(rf"mount the {row2['effector']} tool on the robot's wrist \(take the {row1['effector']} off\)")
     if row2["limb"] != row1["limb"]:
         child.expect(rf"place P01's [a-z ]* \({row2['limb']}\) on its holder")
-    child.expect(r"Done, and the robot may move\? \[y = yes, n = stop the session\]")
+    child.expect(words(r"Done, and the robot may move\? \[y = yes, n = stop the session\]"))
     child.sendline("n")
     child.expect("Session stopped")
     assert _end(child) == 0
@@ -324,3 +326,61 @@ def test_a_robot_whose_boards_are_gone_is_not_reported_stopped_nor_backed_away(t
     assert report["back_away"].startswith("did not move"), report
     assert "THE TOOL MAY STILL BE ON THE PARTICIPANT" in describe(report)
     assert not describe(report).startswith("The robot stopped")
+
+
+def test_the_baseline_calibration_screens_never_speak_of_fingers(tmp_path):
+    from calibration_helpers import do_open_air, do_thresholds, do_tight, open_session
+
+    study = make_calibration_study(tmp_path, "sim")
+    s = open_session(study, "baseline")
+    texts = []
+    tick = s.tick
+
+    def watched(keys=()):
+        v = tick(keys)
+        texts.append(" ".join([v.title, v.doing, *v.todo, *(f"{k} {w}" for k, w in v.keys), v.message or ""]))
+        return v
+
+    s.tick = watched
+    try:
+        for step in (do_open_air, do_tight, do_thresholds):
+            step(s)
+    finally:
+        s.rig.close()
+        study.close()
+    assert len(texts) > 50
+    assert not [t for t in texts if "finger" in t.lower()], {t for t in texts if "finger" in t.lower()}
+
+
+def test_at_80_columns_prompts_wrap_between_words(tmp_path):
+    """The session's start question at 80x24: wrapped by the tool at word boundaries, never by the
+    terminal in the middle of a word ("Start it (the robo|t moves)?")."""
+    root = make_study(tmp_path / "study")
+    child = _spawn("--study", root, "session", "--participant", "P01", "--calibration", "auto", rows=24, cols=80)
+    child.expect(words(r"Done, and the robot may move\? \[y = yes, n = stop the session\] "))
+    child.sendline("y")
+    child.expect(r"(Next: slot 1:[\s\S]*?\[y = yes,\s+n = stop the session\]) ")
+    lines = child.match.group(1).replace("\r", "").split("\n")
+    assert len(lines) >= 2 and all(len(line) <= 79 for line in lines), lines
+    text = " ".join(lines)
+    assert "Start it (the robot moves)? [y = yes, n = stop the session]" in text  # every word whole
+    child.sendline("n")
+    child.expect("Session stopped")
+    assert _end(child) == 0
+
+
+@pytest.mark.parametrize("key,how", [("q", "quit"), ("\x1b", "quit"), ("ctrl-c", "interrupted (Ctrl-C)")])
+def test_every_way_out_of_registration_raises_the_tool_off_the_limb(tmp_path, key, how):
+    root = make_study(tmp_path / "study")
+    child = _spawn("--study", root, "register", "--participant", "P01", "--limb", "arm")
+    child.expect("Jog the tool")
+    child.send("\x1b[6~" * 4)  # PgDn: 20 mm lower, toward the skin
+    child.expect([pexpect.TIMEOUT], timeout=1.0)
+    if key == "ctrl-c":
+        child.sendintr()
+    else:
+        child.send(key)
+    child.expect(rf"registration {re.escape(how)}: nothing was saved; the robot stopped, (the fingers opened, )?the tool backed away")
+    assert _end(child) == 130
+    with open_study(root) as s:
+        assert s.conn.execute("SELECT COUNT(*) FROM registrations").fetchone()[0] == 0

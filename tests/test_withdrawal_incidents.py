@@ -15,6 +15,7 @@ from skingrip_cli.analysis.flow import flow_counts
 from skingrip_cli.study.audit import LOG_TABLES
 from skingrip_cli.study.completeness import open_items
 from skingrip_cli.study.study import open_study
+from terminal import words
 
 
 @pytest.fixture
@@ -299,16 +300,17 @@ def test_the_end_of_a_session_offers_the_skipped_items_the_images_and_the_draft_
         open_safety_draft(s, "P03", 5, 1, "sensor data stale for 3 ticks")
     child = pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(fake.root), "session", "--participant", "P03"],
                           encoding="utf-8", timeout=60, dimensions=(40, 200))
-    child.expect(r"skipped before\.\s+Answer it now, as an amendment\? \[y = yes, n = no\] ")
+    child.expect(words(r"skipped before\.\s+Answer it now, as an amendment\? \[y = yes, n = no\] "))
     child.sendline("y")
     child.expect(r"Answer \(1-7\): ")
     child.sendline("5")
     child.expect(r"Reason for the amendment: ")
     child.sendline("the participant answered it after the break")
     offers = []
-    while child.expect([r"Slot (\d) attempt 1: no (before|after) image of the top, side, bottom views\. "
-                        r"Take them now\? \[y = yes, n = no\] ",
-                        r"Draft incident 1: safety stop: robot runstop pressed\. \[c = complete it, d = dismiss it, l = later\] "]) == 0:
+    while child.expect([words(r"Slot (\d) attempt 1: no (before|after) image of the top, side, bottom views\. "
+                              r"Take them now\? \[y = yes, n = no\] "),
+                        words(r"Draft incident 1: safety stop: robot runstop pressed\. "
+                              r"\[c = complete it, d = dismiss it, l = later\] ")]) == 0:
         offers.append((int(child.match.group(1)), child.match.group(2)))
         child.sendline("n")  # later
     assert offers == [(slot, phase) for slot in range(1, 9) for phase in ("before", "after")]  # before images first
@@ -322,7 +324,7 @@ def test_the_end_of_a_session_offers_the_skipped_items_the_images_and_the_draft_
     child.expect(r"what happened")
     child.sendline("a red mark on the wrist")
     child.expect("incident 1 recorded: moderate pinch")
-    child.expect(r"Draft incident 2: .*\[c = complete it, d = dismiss it, l = later\] ")
+    child.expect(words(r"Draft incident 2: .*\[c = complete it, d = dismiss it, l = later\] "))
     child.sendline("d")
     child.expect("why was it no incident")
     child.sendline("a loose cable, found before the trial touched the participant")
@@ -406,9 +408,9 @@ def test_the_end_of_a_session_takes_the_missing_images(pilot, cli):
                           encoding="utf-8", timeout=90, dimensions=(40, 200))
     taken = []
     while True:
-        i = child.expect([r"Slot (\d) attempt 1: no (before|after) image of the top, side, bottom views\. "
-                          r"Take them now\? \[y = yes, n = no\] ",
-                          r"Keep these images\? \[r = retake them all, k = keep\] ",
+        i = child.expect([words(r"Slot (\d) attempt 1: no (before|after) image of the top, side, bottom views\. "
+                                r"Take them now\? \[y = yes, n = no\] "),
+                          words(r"Keep these images\? \[r = retake them all, k = keep\] "),
                           r"P01: every slot completed; still open: 9 views without images or a score"])
         if i == 0:
             slot, phase = int(child.match.group(1)), child.match.group(2)

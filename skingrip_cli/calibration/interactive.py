@@ -625,7 +625,8 @@ class Calibrator:
         if self.step == 1:
             if ph == "ready":
                 if moving:
-                    return ("The tool is moving away from the body; the fingers open.", ("Wait until the tool stops.",), (quit_key,))
+                    return ("The tool is moving away from the body" + ("; the fingers open." if self.fingers else "."),
+                            ("Wait until the tool stops.",), (quit_key,))
                 return ("The tool is away from the body (open air).",
                         ("Check that nothing touches or comes near the electrodes: no hands, no limb, no cloth.",
                          f"Press Enter to record open air ({self.lim.open_air_samples} samples)."),
@@ -663,8 +664,9 @@ class Calibrator:
             if ph == "settling":
                 what = "the fingers and tool are" if self.fingers else "the tool is"
                 return (f"Taking the thresholds once {what} still ({self.profile.control.window} samples)…",
-                        ("They are taken from readings at rest, not from a finger still closing.",
-                         "A key that adjusts (+/-, the arrows) or Esc cancels; then Enter again."),
+                        ("They are taken from readings at rest, not from " + ("a finger still closing." if self.fingers
+                                                                                  else "a tool still moving."),
+                         "A key that adjusts (" + ("+/-, " if self.fingers else "") + "the arrows) or Esc cancels; then Enter again."),
                         (("Esc", "cancel: adjust again"), quit_key))
             if ph == "adjust":
                 if self.fingers:
@@ -679,7 +681,8 @@ class Calibrator:
                         ("Lower (↓) or raise (↑) the tool while the participant speaks. At comfortable pressure,",
                          f"press Enter to take {self._threshold_symbols()} ({self.n} electrodes)."),
                         (*jog, ("Enter", "participant confirms: take thresholds"), quit_key))
-            return ("Thresholds taken; the fingers open and the tool goes away from the body.", ("Press Enter to review.",),
+            return ("Thresholds taken; " + ("the fingers open and " if self.fingers else "") + "the tool goes away from the body.",
+                    ("Press Enter to review.",),
                     (("Enter", "review"), ("r", "redo the thresholds"), quit_key))
         return ("Review the calibration below.",
                 ("Enter saves it as a new version; 1, 2 or 3 redoes that step; q discards it.",),

@@ -8,10 +8,26 @@ from skingrip_cli.errors import UsageError
 from skingrip_cli.study import participants as P
 
 
+def fit(text: str) -> str:
+    """``text`` wrapped at word boundaries to the terminal's width (when stdout is a terminal), so
+    that the terminal never breaks a word in two; otherwise as it is."""
+    import shutil
+    import sys
+    import textwrap
+
+    if not sys.stdout.isatty():
+        return text
+    width = shutil.get_terminal_size((0, 0)).columns - 1  # the cursor's column after a prompt
+    if width < 20 or len(text) <= width:
+        return text
+    return "\n".join(textwrap.fill(line, width, break_long_words=False, break_on_hyphens=False) for line in text.split("\n"))
+
+
 def ask_valid(text: str, check, *, optional: bool = False):
     """Prompt until ``check(answer)`` accepts; an empty answer skips an optional value."""
     while True:
-        answer = typer.prompt(text + (" (Enter to skip)" if optional else ""), default="" if optional else None, show_default=False)
+        answer = typer.prompt(fit(text + (" (Enter to skip)" if optional else "") + ":")[:-1], default="" if optional else None,
+                              show_default=False)
         if optional and not str(answer).strip():
             return None
         try:
@@ -111,9 +127,10 @@ def choose(question: str, keys: dict[str, str], *, input=None, output=None) -> s
     read = input or builtins.input  # looked up at call time (tests replace builtins.input)
     output = output or typer.echo
     shown = ", ".join(f"{k} = {v}" for k, v in keys.items())
+    prompt = fit(f"{question} [{shown}]") + " "
     while True:
         try:
-            a = read(f"{question} [{shown}] ").strip().lower()
+            a = read(prompt).strip().lower()
         except EOFError:
             return list(keys)[-1]
         if a in keys:

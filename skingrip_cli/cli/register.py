@@ -101,12 +101,22 @@ def run_registration(s, participant: str, limb: str, effector: str | None, note:
 
     from skingrip_cli.cli.keys import KeyReader
     from skingrip_cli.errors import OperatorAbort, UsageError
-    from skingrip_cli.registration import reading, save, start_registration, tick
+    from skingrip_cli.registration import end_registration, reading, save, start_registration, tick
+    from skingrip_cli.safety.stop import describe
 
     if not sys.stdin.isatty():
         raise UsageError("registration needs the operator at a terminal (stdin is not one); on sim or emulated use --auto")
     session = start_registration(s, participant, limb, effector)
     header = f"Register {participant} · {limb} · rig {s.rig}" + (" (emulated devices: a rehearsal)" if session.emulated else "")
+    ended: list[dict] = []
+
+    def stopped() -> str:
+        """The safe stop, once; what it did, as a phrase."""
+        if not ended:
+            ended.append(end_registration(session))
+        text = describe(ended[0])
+        return text[0].lower() + text[1:]
+
     try:
         with KeyReader(sys.stdin.fileno()) as keys, Live(console=Console(highlight=False), auto_refresh=False,
                                                         screen=True) as live:
@@ -119,12 +129,9 @@ def run_registration(s, participant: str, limb: str, effector: str | None, note:
                 while (left := due - time.monotonic()) > 0:
                     pressed += keys.read(left)
         if session.jog.outcome != "confirm":
-            raise OperatorAbort("registration quit: nothing was saved")
+            raise OperatorAbort(f"registration quit: nothing was saved; {stopped()}")
         return save(session, note)
     except KeyboardInterrupt:
-        raise OperatorAbort("registration interrupted (Ctrl-C): nothing was saved") from None
+        raise OperatorAbort(f"registration interrupted (Ctrl-C): nothing was saved; {stopped()}") from None
     finally:
-        try:
-            session.rig.robot.stop()
-        finally:
-            session.rig.close()
+        stopped()

@@ -451,9 +451,11 @@ def offer_back_away(study, result) -> None:
     report = result.safe_stop or {}
     if not tool_may_be_on_limb(report) or registry.backend(study.rig).simulated_world:
         return
-    if report.get("back_away") == RUNSTOP_SKIP:
-        typer.echo("The runstop is pressed: the robot holds where it is and the fingers are open.", err=True)
-    offer_to_free_the_limb(study, "Release the runstop first if it is pressed. ",
+    runstop = report.get("back_away") == RUNSTOP_SKIP
+    if runstop:
+        typer.echo("The runstop is pressed: the robot holds where it is"
+                   + (" and the fingers are open." if report.get("open_fingers") == "ok" else "."), err=True)
+    offer_to_free_the_limb(study, "Release the runstop first. " if runstop else "",
                            f"skingrip back-away --participant {result.participant} --slot {result.slot}",
                            pid=result.participant, slot=result.slot)
 
