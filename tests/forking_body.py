@@ -32,3 +32,12 @@ class ForkingStandIn(StretchStandIn):
         self.worker.terminate()
         self.worker.join()
         super().stop()
+
+
+class TakenStandIn(StretchStandIn):
+    """A robot whose stretch_body lock another process holds: ``Robot.startup()`` prints its
+    message and fails (stretch_body robot.py, ``Robot.startup``)."""
+
+    def startup(self):
+        print('Another process is already using Stretch. Try running "stretch_free_robot_process.py"', flush=True)
+        return False

@@ -540,6 +540,7 @@ def test_a_discarded_calibration_backs_the_tool_away_on_the_bench(hw):
     child.send("\r")
     child.expect("The tool rests on the limb, centred")
     child.send(DOWN * 15)  # pressed in to the limit
+    child.expect(r'Simulated participant says: "[^"]+"', timeout=10)  # on the bench the screen hears the participant
     _wait(child, 3.0)
     pressed = bench.say("status")["joints"]["lift_m"]
     child.send("q")

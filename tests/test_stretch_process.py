@@ -148,3 +148,17 @@ def test_close_ends_the_bodys_worker_through_its_own_stop(tmp_path):
     worker = int(pid_file.read_text())
     r.close()
     assert r.released and process_gone(worker)
+
+
+def test_a_robot_another_process_holds_is_refused_without_stretch_bodys_advice_to_kill_it(tmp_path):
+    """stretch_body's lock is held elsewhere: the message says another program uses the robot and
+    who, if the lock says, never "run stretch_free_robot_process.py" (it kills whatever holds it)."""
+    from skingrip_cli.rig.stretch_process import ROBOT_TAKEN_BY_ANOTHER, robot_taken_text
+
+    with pytest.raises(RobotError) as err:
+        StretchProcess(PROFILE, FRAME, body="tests.forking_body:TakenStandIn")
+    text = str(err.value)
+    assert text.startswith(ROBOT_TAKEN_BY_ANOTHER) and "stretch_free_robot_process" not in text, text
+    lock = tmp_path / "stretch_body_robot_pid.txt"
+    lock.write_text(str(os.getpid()))
+    assert f"(pid {os.getpid()}: " in robot_taken_text(str(lock)) and "python" in robot_taken_text(str(lock))

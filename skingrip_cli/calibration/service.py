@@ -139,7 +139,7 @@ def start_operator_calibration(study: Study, pid: str, effector: str, settings=N
     rig = open_calibration_rig(study, pid, setup, settings)
     try:
         machine = Calibrator(setup.profile, calibration_site(rig, setup), rig.robot.pose())
-        report = (lambda step: participant_report(rig.world, step)) if rig.world is not None else None
+        report = (lambda step: participant_report(rig.world, step)) if rig.world is not None else bench_participant()
         session = Session(rig, machine, report)
         rig.start_loop()
         if rig.world is None:  # a real robot: the tool goes to the limb now
@@ -148,6 +148,23 @@ def start_operator_calibration(study: Study, pid: str, effector: str, settings=N
     except BaseException:
         rig.close()
         raise
+
+
+def bench_participant():
+    """On the emulated bench (its marker in the robot's fleet directory), what its simulated
+    participant says at each calibration step, as the bench last wrote it (every half second):
+    nobody is in the bed to hear them. None on a real robot."""
+    from skingrip_cli.bench_marker import bench_facts
+
+    if bench_facts() is None:
+        return None
+
+    def says(step: str) -> str | None:
+        facts = bench_facts() or {}
+        words = facts.get("participant_says", {})
+        return words.get(step) if isinstance(words, dict) else None
+
+    return says
 
 
 def end_operator_calibration(study: Study, session, saved: bool) -> None:

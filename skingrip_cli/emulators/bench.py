@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from skingrip_cli.imaging.scene import Scene
     from skingrip_cli.profiles import MotorIds
 
+SAYS_EVERY_S = 0.5
 PHYSICS_DT_S = 0.01
 START_OFFSET = Pose(y=0.06, z=0.0, x=0.03)
 """Where the tool starts relative to the limb's start (and 8 cm above the thickest section):
@@ -158,11 +159,14 @@ class Bench:
         return motors.ids
 
     def _run(self) -> None:
-        last = time.monotonic()
+        last = published = time.monotonic()
         while not self._stop.wait(PHYSICS_DT_S):
             now = time.monotonic()
             self._step(min(now - last, 0.1))
             last = now
+            if now - published >= SAYS_EVERY_S:  # what the participant says, for the calibration screen
+                self._publish_where()
+                published = now
 
     # ------------------------------------------------------------ the operator's hands
 
@@ -214,14 +218,21 @@ class Bench:
             return {"along_limb_mm": pose.y * 1000.0, "over_limb": over, "face_to_skin_mm": gap}
 
     def _publish_where(self) -> None:
-        """The bench's facts beside the fleet's marker, for the registration screen."""
+        """The bench's facts beside the fleet's marker, for the registration screen, and what the
+        participant in the bed would say now, for the calibration screen (rewritten every
+        SAYS_EVERY_S: on the bench nobody is in the bed to hear)."""
         from skingrip_cli.bench_marker import write_marker
 
         if not self.boards.started:
             return
+        from skingrip_cli.calibration.auto import participant_report
+
+        with self.lock:
+            w = self.world()
+            says = {step: participant_report(w, step) for step in ("tight", "thresholds")}
+            bench = {**self.where(), "participant_says": says}
         write_marker(self.boards.fleet_dir, {"written_by": "skingrip emulate --robot stretch-re1 (the emulated bench)",
-                                             "fleet_id": self.boards.fleet_id, "participant": self.pid,
-                                             "bench": self.where()})
+                                             "fleet_id": self.boards.fleet_id, "participant": self.pid, "bench": bench})
 
     def status(self) -> dict:
         from skingrip_cli.calibration.auto import participant_report

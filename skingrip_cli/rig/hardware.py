@@ -157,6 +157,9 @@ def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None 
                                       resources=resources)
             return HardwareRig(profile, stack, resources.pop_all())
     except SkingripError as exc:
-        hint = (f"; nothing moved and nothing was recorded. Check the {profile.effector} tool's ports "
+        from skingrip_cli.rig.stretch_process import ROBOT_TAKEN_BY_ANOTHER
+
+        hint = ("; nothing moved and nothing was recorded" if str(exc).startswith(ROBOT_TAKEN_BY_ANOTHER) else
+                f"; nothing moved and nothing was recorded. Check the {profile.effector} tool's ports "
                 "(skingrip devices show) and run skingrip doctor")
         raise (UsageError if isinstance(exc, UsageError) else FaultError)(f"{exc}{hint}") from None

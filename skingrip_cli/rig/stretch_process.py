@@ -118,6 +118,26 @@ def _close(robot: StretchRobot) -> list[str]:
     return robot.released
 
 
+ROBOT_TAKEN = "Another process is already using Stretch"  # stretch_body robot.py, Robot.startup, when its lock is held
+
+
+ROBOT_TAKEN_BY_ANOTHER = "another program is using the robot"
+
+
+def robot_taken_text(lock_file: str = "/tmp/stretch_pid_dir/stretch_body_robot_pid.txt") -> str:
+    """Why the robot could not start when another process holds stretch_body's robot lock (one
+    pid file for the whole machine, hello_utils.py ``BODY_FILE``), and who holds it, if it says."""
+    holder = ""
+    try:
+        pid = int(open(lock_file, encoding="utf-8").read().strip())
+        cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode("utf-8", "replace").strip()
+        holder = f" (pid {pid}: {cmd[:120]})" if cmd else f" (pid {pid})"
+    except (OSError, ValueError):
+        pass
+    return (f"{ROBOT_TAKEN_BY_ANOTHER}{holder}: stretch_body lets one process at a time hold it. End that "
+            "program (another skingrip command, a stretch_body tool, a ROS driver), then try again")
+
+
 class StretchProcess:
     """The :class:`~skingrip_cli.rig.stretch.StretchRobot` adapter over ``stretch_body`` in a
     process of its own (see the module's docstring); the same methods.
@@ -137,8 +157,13 @@ class StretchProcess:
         self.call_timeout_s = call_timeout_s
         self.released: list[str] = []
         """What ``Robot.stop()`` left free when the process closed the robot."""
-        self._child = Child(__name__, (profile, self.frame, body, body_kwargs or {}), name="the Stretch robot's process",
-                            error=RobotError, start_timeout_s=START_TIMEOUT_S, own_group=True)
+        try:
+            self._child = Child(__name__, (profile, self.frame, body, body_kwargs or {}), name="the Stretch robot's process",
+                                error=RobotError, start_timeout_s=START_TIMEOUT_S, own_group=True)
+        except RobotError as exc:
+            if ROBOT_TAKEN in str(exc):  # stretch_body's own advice would kill whatever holds the robot
+                raise RobotError(robot_taken_text()) from None
+            raise
 
     @property
     def pid(self) -> int:
