@@ -384,3 +384,18 @@ def test_every_way_out_of_registration_raises_the_tool_off_the_limb(tmp_path, ke
     assert _end(child) == 130
     with open_study(root) as s:
         assert s.conn.execute("SELECT COUNT(*) FROM registrations").fetchone()[0] == 0
+
+
+def test_a_key_that_does_nothing_on_the_calibration_screen_says_so(tmp_path):
+    from calibration_helpers import open_session
+
+    study = make_calibration_study(tmp_path, "sim")
+    s = open_session(study, "baseline")
+    try:
+        v = s.tick(["x"])  # the tool is still on its way to open air
+        assert v.message is not None and v.message.startswith("x: nothing to do now (wait: the tool is moving)"), v.message
+        v = s.tick(["down"])  # the arrows have their own word in step 1
+        assert v.message is not None and "only while you position it" in v.message
+    finally:
+        s.rig.close()
+        study.close()

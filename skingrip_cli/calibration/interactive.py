@@ -269,9 +269,19 @@ class Calibrator:
     # ------------------------------------------------------------ inputs
     def key(self, k: str) -> None:
         """One key press: a character, or ``enter``, ``esc``, ``space``, ``up``, ``down``,
-        ``left``, ``right``, ``pgup``, ``pgdn``."""
+        ``left``, ``right``, ``pgup``, ``pgdn``. A key that does nothing now says so."""
         if self.outcome is not None:
             return
+        before = self._state()
+        self._key(k)
+        if self.message is None and self._state() == before:
+            self.message = f"{k}: nothing to do now ({'wait: the tool is moving' if not self.arrived() else 'the keys are below'})"
+
+    def _state(self) -> tuple:
+        return (self.step, id(self.st), self.st.phase, self.target, tuple(self.theta), self.outcome, self.confirm_quit,
+                self.back_to_review)
+
+    def _key(self, k: str) -> None:
         self.message = None
         if self.confirm_quit:  # a confirmation takes only y or n: nothing else typed now acts (nor moves anything)
             if k == "y":
