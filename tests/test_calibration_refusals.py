@@ -204,6 +204,7 @@ def test_refusal_at_the_terminal_exits_2_with_one_message_and_saves_nothing(tmp_
     child.expect(r"quit without saving anything\? y: quit · n: carry on")
     child.send("y")
     child.expect(r"error: calibration of P01 baseline refused, nothing saved: electrode 1: C_max \d+ is not above C_min")
+    child.expect(r"The robot stopped, the tool backed away")  # the refusal's way out is the safe stop too, measured
     assert finish(child) == 2
     assert stored(study) == []
     assert json.loads(json.dumps(stored(study))) == []

@@ -43,8 +43,8 @@ def _end(child) -> int:
 # ------------------------------------------------------------------ session: the live view's stop keys
 
 
-@pytest.mark.parametrize("key,name", [("q", "q"), ("\x1b", "Esc")])
-def test_q_and_esc_stop_a_trial_in_session(tmp_path, key, name):
+@pytest.mark.parametrize("key,name", [("q", "key q"), ("\x1b", "key Esc"), ("\x03", "Ctrl-C")])
+def test_q_esc_and_ctrl_c_stop_a_trial_in_session(tmp_path, key, name):
     root = make_study(tmp_path / "study")
     child = _spawn("--study", root, "session", "--participant", "P01", "--calibration", "auto", "--realtime")
     child.expect(words(r"Done, and the robot may move\?"))  # the other tool than the last calibration's: mount it first
@@ -56,7 +56,7 @@ def test_q_and_esc_stop_a_trial_in_session(tmp_path, key, name):
     child.expect("q, Esc or Ctrl-C: safe stop")  # the live view is up and promises the keys
     child.expect("approach")
     child.send(key)
-    child.expect(r"ABORTED: operator abort \(key " + name + r"\)\. (.*)\.")
+    child.expect(r"ABORTED: operator abort \(" + name + r"\)\. (.*)\.")
     said = child.match.group(1)
     child.expect(words(r"Keep these images\? \[r = retake them all, k = keep\] "))  # the after images
     child.sendline("k")
@@ -64,7 +64,7 @@ def test_q_and_esc_stop_a_trial_in_session(tmp_path, key, name):
     child.sendline("n")
     assert _end(child) == 0
     [att] = attempts(root)
-    assert att["status"] == "aborted" and att["abort_reason"] == f"operator abort (key {name})"
+    assert att["status"] == "aborted" and att["abort_reason"] == f"operator abort ({name})"
     ticks = len(samples(root, att["id"]))
     assert 1 <= ticks < 100  # stopped within seconds, not at the end of the trajectories
     report = json.loads(events(root, att["id"], "safe_stop_report")[0]["detail"])
