@@ -317,6 +317,12 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
             assert len(aborts) <= 2, aborts
     assert _finish(child) == 0
     assert len(hands_on) >= 1  # the baseline mounted by hand before it moved (issue: no question at an effector change)
+    # each completed trial parked the tool: at clearance height, the wrist pointing down again (pitch_down_rad -1.1)
+    con = sqlite3.connect(hw["root"] / "study.sqlite")
+    parked = con.execute("SELECT COUNT(*) FROM events e JOIN attempts a ON a.id = e.attempt_id "
+                         "WHERE a.status='completed' AND e.kind='parked'").fetchone()[0]
+    assert parked == con.execute("SELECT COUNT(*) FROM attempts WHERE status='completed'").fetchone()[0] >= 4
+    assert bench.say("status")["joints"]["wrist_pitch"] == pytest.approx(-1.1, abs=0.03)
     assert len(screens) == 4 + len(aborts)  # the live view of each trial: phase, electrodes, motors, progress
     for screen in screens:
         assert all(w in screen for w in ("trajectory #1", "phase", "electrode", "motors:" if "skingrip" in screen else "",

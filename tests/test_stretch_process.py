@@ -162,3 +162,23 @@ def test_a_robot_another_process_holds_is_refused_without_stretch_bodys_advice_t
     lock = tmp_path / "stretch_body_robot_pid.txt"
     lock.write_text(str(os.getpid()))
     assert f"(pid {os.getpid()}: " in robot_taken_text(str(lock)) and "python" in robot_taken_text(str(lock))
+
+
+def test_every_call_the_process_offers_is_one_its_child_answers():
+    """Each StretchProcess method that asks the child names a call the child answers (CALLS): one
+    missing made the safe stop read every robot as silent on the hardware rig."""
+    import ast
+    import inspect
+
+    from skingrip_cli.rig import stretch_process
+
+    tree = ast.parse(inspect.getsource(stretch_process.StretchProcess))
+    asked = {node.args[0].value for node in ast.walk(tree) if isinstance(node, ast.Call)
+             and isinstance(node.func, ast.Attribute) and node.func.attr == "_call" and node.args
+             and isinstance(node.args[0], ast.Constant)}
+    assert "status_stamp" in asked and asked <= stretch_process.CALLS, asked - stretch_process.CALLS
+    r = StretchProcess(PROFILE, FRAME, body=STANDIN)
+    try:
+        assert isinstance(r.status_stamp(), float)
+    finally:
+        r.close()

@@ -64,7 +64,7 @@ CLOSE_TIMEOUT_S = 15.0  # holding, then Robot.stop()
 
 CALLS = frozenset({"command", "pose", "runstopped", "stop", "back_away", "check_betas", "check_ready", "arrived",
                    "joints", "base_position", "measured_y", "faults", "tool_name", "end_of_arm_joints",
-                   "joint_range"})
+                   "joint_range", "status_stamp"})
 """The adapter's methods the child answers (everything :class:`StretchProcess` offers)."""
 
 IGNORED_SIGNALS = ("SIGINT", "SIGTSTP", "SIGHUP", "SIGTERM")
