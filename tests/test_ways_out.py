@@ -399,3 +399,44 @@ def test_a_key_that_does_nothing_on_the_calibration_screen_says_so(tmp_path):
     finally:
         s.rig.close()
         study.close()
+
+
+def test_the_back_away_is_waited_for_when_the_board_that_stopped_the_trial_is_gone():
+    """A real robot's rig whose capacitance board is gone: its advance raises, yet the robot is
+    fine and rises in its own time; the stop waits for it on the wall clock and sees it rise."""
+    from skingrip_cli.rig.base import Pose
+
+    class Rising:
+        def __init__(self):
+            self.z0, self.asked = 0.0, None
+
+        def stop(self):
+            pass
+
+        def pose(self):
+            if self.asked is None:
+                return Pose(z=self.z0)
+            return Pose(z=self.z0 + min(0.08, 0.2 * (time.monotonic() - self.asked)))  # 0.4 s to rise 8 cm
+
+        def runstopped(self):
+            return False
+
+        def back_away(self, d):
+            self.asked = time.monotonic()
+
+    class Rig:
+        robot, motors, world, dt = Rising(), None, None, 0.1
+
+        def clock(self):
+            return time.monotonic()
+
+        def advance(self, dt):
+            raise OSError(5, "Input/output error: the capacitance board is gone")
+
+    class Profile:
+        class safety:
+            backoff_m = 0.08
+
+    report = safe_stop(Rig(), Profile())
+    assert report["back_away"] == "ok", report
+    assert report["z_after_m"] == pytest.approx(0.08, abs=1e-3)

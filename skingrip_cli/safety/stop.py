@@ -24,6 +24,8 @@ records then open a draft incident that says so.
 
 from __future__ import annotations
 
+import time
+
 SAFE_STOP_OPEN_TRIES = 3
 SAFE_STOP_SETTLE_S = 3.0  # longest the safe stop waits for the fingers to open, then for the back-away
 REACHED_TOL_M = 1e-3  # the back-away counts as done within a millimetre of its distance
@@ -42,11 +44,16 @@ def settle(rig, done, limit_s: float = SAFE_STOP_SETTLE_S) -> bool:
         try:
             if done():
                 return True
-            if rig.clock() - t0 >= limit_s:
-                return False
-            rig.advance(rig.dt)
         except Exception:
             return False
+        if rig.clock() - t0 >= limit_s:
+            return False
+        try:
+            rig.advance(rig.dt)
+        except Exception:  # a device gone (the capacitance board that stopped the trial): time passes anyway
+            if rig.world is not None:
+                return False  # a simulated world that cannot step: nothing more will happen
+            time.sleep(rig.dt)
 
 
 def safe_stop(rig, profile) -> dict:
