@@ -180,7 +180,8 @@ def hands_on(session: Session, effector: str | None, limb: str | None, label: di
         off = f" (take the {session.mounted} off)" if session.mounted else ""
         todo.append(f"mount the {effector} tool on the robot's wrist{off}")
     if limb != session.placed:
-        todo.append(f"place {session.participant}'s {label.get(limb, limb).lower()} ({limb}) on its holder, "
+        name = label.get(limb, limb).lower()
+        todo.append(f"place {session.participant}'s {name}{'' if name == limb else f' ({limb})'} on its holder, "
                     "under the robot's arm")
     return todo
 

@@ -448,7 +448,7 @@ def test_kill_9_during_a_hardware_trial(hw):
     lift_left = bench.say("status")["joints"]["lift_m"]
     attempt = _attempts(hw, 2)[-1]["attempt"]
     child = _spawn(hw, "session", "--participant", PID, timeout=120)
-    child.expect(rf"Slot 2 attempt {attempt} was interrupted: the process ended during the trial; draft incident \d+ is open")
+    child.expect(words(rf"Slot 2 attempt {attempt} was interrupted: the process ended during the trial; draft incident \d+ is open"))
     child.expect(rf"Careful: slot 2 attempt {attempt} \(\w+ on P01's \w+, started [^)]+\) did not end with the tool measured "
                  r"away from the limb")
     child.expect(words(r"Back the tool away from the limb now \(the fingers open, the tool rises; the robot moves\)\? "

@@ -98,8 +98,8 @@ def test_session_through_a_terminal(tmp_path):
         r"Reasons \(numbers",
         r"Own reason",
         r"Note for slot \d \(Enter for none\): ",
-        r"every slot completed; still open: 1 questionnaire item skipped "
-        r"\(ask again with skingrip questionnaire --participant P01 --slot N\)\.",
+        words(r"every slot completed; still open: 1 questionnaire item skipped "
+              r"\(ask again with skingrip questionnaire --participant P01 --slot N\)\."),
         # the end of the session offers the skipped item again
         words(r"skipped before\.\s+Answer it now, as an amendment\? \[y = yes, n = no\] "),
         words(r"Done, and the robot may move\? \[y = yes, n = stop the session\]"),  # a tool or limb change: by hand first

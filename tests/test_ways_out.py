@@ -142,7 +142,7 @@ def test_session_asks_for_the_tool_and_the_limb_before_anything_moves(tmp_path):
     if row2["effector"] != row1["effector"]:
         child.expect(rf"mount the {row2['effector']} tool on the robot's wrist \(take the {row1['effector']} off\)")
     if row2["limb"] != row1["limb"]:
-        child.expect(rf"place P01's [a-z ]* \({row2['limb']}\) on its holder")
+        child.expect(rf"place P01's ([a-z ]+ \()?{row2['limb']}\)? on its holder")
     child.expect(words(r"Done, and the robot may move\? \[y = yes, n = stop the session\]"))
     child.sendline("n")
     child.expect("Session stopped")
@@ -358,6 +358,8 @@ def test_at_80_columns_prompts_wrap_between_words(tmp_path):
     root = make_study(tmp_path / "study")
     child = _spawn("--study", root, "session", "--participant", "P01", "--calibration", "auto", rows=24, cols=80)
     child.expect(words(r"Done, and the robot may move\? \[y = yes, n = stop the session\] "))
+    shown = (child.before + child.after).replace("\r", "").split("\n")
+    assert "makes a safe stop." in " ".join(shown) and all(len(line) <= 79 for line in shown), shown  # the header too
     child.sendline("y")
     child.expect(r"(Next: slot 1:[\s\S]*?\[y = yes,\s+n = stop the session\]) ")
     lines = child.match.group(1).replace("\r", "").split("\n")
@@ -440,3 +442,12 @@ def test_the_back_away_is_waited_for_when_the_board_that_stopped_the_trial_is_go
     report = safe_stop(Rig(), Profile())
     assert report["back_away"] == "ok", report
     assert report["z_after_m"] == pytest.approx(0.08, abs=1e-3)
+
+
+def test_a_session_for_an_unknown_id_is_refused_before_it_says_anything(tmp_path, capsys):
+    from safety_support import cli
+
+    root = make_study(tmp_path / "study")
+    code, out, err = cli(capsys, "--study", root, "session", "--participant", "P1", "--auto")
+    assert code == 2 and "P1" in err and "Traceback" not in err
+    assert "Session for" not in out + err

@@ -8,14 +8,21 @@ from skingrip_cli.errors import UsageError
 from skingrip_cli.study import participants as P
 
 
-def fit(text: str) -> str:
-    """``text`` wrapped at word boundaries to the terminal's width (when stdout is a terminal), so
-    that the terminal never breaks a word in two; otherwise as it is."""
+def say(text: str, err: bool = False) -> None:
+    """``typer.echo`` of ``text`` wrapped at word boundaries to the terminal's width (:func:`fit`)."""
+    import sys
+
+    typer.echo(fit(text, sys.stderr if err else sys.stdout), err=err)
+
+
+def fit(text: str, stream=None) -> str:
+    """``text`` wrapped at word boundaries to the terminal's width (when ``stream``, default
+    stdout, is a terminal), so that the terminal never breaks a word in two; otherwise as it is."""
     import shutil
     import sys
     import textwrap
 
-    if not sys.stdout.isatty():
+    if not (stream or sys.stdout).isatty():
         return text
     width = shutil.get_terminal_size((0, 0)).columns - 1  # the cursor's column after a prompt
     if width < 20 or len(text) <= width:

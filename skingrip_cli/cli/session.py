@@ -10,6 +10,13 @@ import typer
 from skingrip_cli.cli.options import ParticipantOpt, StudyOpt, study_dir
 
 
+def say(text: str, err: bool = False) -> None:
+    """A line for the operator, wrapped at word boundaries to the terminal (cli.prompts.say)."""
+    from skingrip_cli.cli import prompts
+
+    prompts.say(text, err)
+
+
 def _confirm(text: str, auto: bool) -> bool:
     """y goes on, n stops the session; nothing else counts. Always yes when unattended."""
     from skingrip_cli.cli.prompts import yes_no
@@ -30,10 +37,10 @@ def ask_note(study, pid: str, slot: int, attempt: int) -> None:
         try:
             confirm_free_text(text, yes=False)
         except UsageError as exc:
-            typer.echo(f"  {exc}")
+            say(f"  {exc}")
             continue
         add_note(study, pid, text, slot=slot, attempt=attempt, attached_to="session")
-        typer.echo("  noted.")
+        say("  noted.")
         return
 
 
@@ -95,13 +102,13 @@ def _offer_incident(study, item) -> None:
         category = ask_valid(f"  category ({', '.join(I.CATEGORIES)})", I.check_category)
         text = input("  what happened (Enter: the stop's reason says it): ").strip() or None
         inc = I.complete_incident(study, item.incident, severity=severity, category=category, text=text)
-        typer.echo(f"  incident {inc.id} recorded: {inc.severity} {inc.category}")
+        say(f"  incident {inc.id} recorded: {inc.severity} {inc.category}")
     elif answer == "d":
         reason = ask_valid("  why was it no incident", lambda t: I.check_text(t, "the reason"))
         I.dismiss_incident(study, item.incident, reason)
-        typer.echo(f"  incident {item.incident} dismissed")
+        say(f"  incident {item.incident} dismissed")
     else:
-        typer.echo("  later: skingrip incident list --open")
+        say("  later: skingrip incident list --open")
 
 
 def _offer_likert(study, item) -> None:
@@ -124,7 +131,7 @@ def _typed_scores(study, pid: str, slot: int, attempt: int) -> None:
         return
     if not yes_no(f"The {', '.join(views)} view{'s' if len(views) > 1 else ''} have no score from the images: "
                   "typed cleaning scores from your own labelling now?"):
-        typer.echo(f"  later: skingrip score --participant {pid} --slot {slot} --view top|side|bottom --before A --after A")
+        say(f"  later: skingrip score --participant {pid} --slot {slot} --view top|side|bottom --before A --after A")
         return
     for view in views:
         def check(text, view=view):
@@ -150,12 +157,12 @@ def _hands_on(s, run, step) -> bool:
     limb = robot_limb(s, run.participant, step)
     todo = hands_on(run, step.effector, limb, {name: spec.label for name, spec in s.protocol.limbs.items()})
     if todo and not run.auto:
-        typer.echo(f"Next: {step.kind} with the {step.effector} on the {limb}" + (f" (slot {step.slot})" if step.slot else "")
+        say(f"Next: {step.kind} with the {step.effector} on the {limb}" + (f" (slot {step.slot})" if step.slot else "")
                    + ". First, by hand:")
         for line in todo:
-            typer.echo(f"  - {line}")
+            say(f"  - {line}")
         if not _confirm("Done, and the robot may move?", False):
-            typer.echo("Session stopped; run `skingrip session` again to resume.")
+            say("Session stopped; run `skingrip session` again to resume.")
             return False
     setup_done(run, step.effector, limb)
     return True
@@ -166,11 +173,11 @@ def _enroll(s, run, step) -> bool:
     from skingrip_cli.study import participants as P
 
     pid = run.participant
-    typer.echo(f"{pid} is not enrolled yet: demographics and limb measurements first.")
+    say(f"{pid} is not enrolled yet: demographics and limb measurements first.")
     demographics, limbs = prompts.enrollment(s, {"age": None, "sex": None, "weight": None, "height": None}, {}, True)
     consent = prompts.consent(s, None, None, True)
     if not prompts.review_enrollment(pid, demographics, limbs, consent):
-        typer.echo("Nothing was saved; the session asks again.")
+        say("Nothing was saved; the session asks again.")
         return True
     P.enroll(s, pid, demographics, limbs, consent)
     return True
@@ -182,7 +189,7 @@ def _measure(s, run, step) -> bool:
 
     spec = s.protocol.limbs[step.limb]
     n = s.protocol.measurements.sections
-    typer.echo(f"Measure the {spec.label.lower()}: length {spec.start} to {spec.end}, and {n} section diameters.")
+    say(f"Measure the {spec.label.lower()}: length {spec.start} to {spec.end}, and {n} section diameters.")
     length = prompts.ask_valid(f"{spec.label} length (cm)", lambda a: P.check_number(f"{step.limb}_length_cm", a, "cm"))
     diameters = prompts.ask_valid(f"{spec.label}: {n} diameters, {spec.start} to {spec.end} (cm, comma separated)",
                                   lambda a: P.parse_diameters(a, step.limb, n))
@@ -193,8 +200,8 @@ def _measure(s, run, step) -> bool:
 def _register(s, run, step) -> bool:
     from skingrip_cli.cli.register import registered_text, run_registration
 
-    typer.echo(f"Register {run.participant}'s {step.limb} before its first use: jog the tool over its start.")
-    typer.echo("  " + registered_text(run_registration(s, run.participant, step.limb, step.effector, None)))
+    say(f"Register {run.participant}'s {step.limb} before its first use: jog the tool over its start.")
+    say("  " + registered_text(run_registration(s, run.participant, step.limb, step.effector, None)))
     run.registered.add(step.limb)  # just registered: not asked again in this session whether it moved
     return True
 
@@ -206,17 +213,17 @@ def _calibrate(s, run, step) -> bool:
     from skingrip_cli.session import calibration_site_limb
 
     site = calibration_site_limb(s, step.limb)
-    typer.echo(f"Calibrate the {step.effector}" + (f" on the {site}" if site else "") + f" before its first trial (slot {step.slot}).")
+    say(f"Calibrate the {step.effector}" + (f" on the {site}" if site else "") + f" before its first trial (slot {step.slot}).")
     if run.calibration == "auto":
         cal = calibrate_auto(s, run.participant, step.effector, limb=site)
-        typer.echo(f"  calibrated by the simulated participant on the {cal.limb}: version {cal.version}")
+        say(f"  calibrated by the simulated participant on the {cal.limb}: version {cal.version}")
         return True
     try:
         operator_calibration(s, run.participant, step.effector, None, site)
     except (CalibrationDiscarded, CalibrationRefused) as exc:  # nothing saved; the session goes on if the operator says so
-        typer.echo(str(exc), err=True)
+        say(str(exc), err=True)
         if not _confirm(f"Calibrate the {step.effector} again now (the robot moves)?", run.auto):
-            typer.echo("Session stopped; run `skingrip session` again to resume.")
+            say("Session stopped; run `skingrip session` again to resume.")
             return False
     return True
 
@@ -229,7 +236,7 @@ def _questionnaire(s, run, step) -> bool:
     if run.auto:
         answer_simulated_questionnaire(s, run.participant, step.slot, step.attempt)
     else:
-        typer.echo(f"Questionnaire for slot {step.slot} (attempt {step.attempt}): please ask the participant.")
+        say(f"Questionnaire for slot {step.slot} (attempt {step.attempt}): please ask the participant.")
         ask_likert(s, run.participant, step.slot, step.attempt, input=input, output=typer.echo)
         if slot_row(s, run.participant, step.slot) and s.protocol.cream:
             _typed_scores(s, run.participant, step.slot, step.attempt)
@@ -246,24 +253,24 @@ def _trial(s, run, step) -> bool:
     pid, auto = run.participant, run.auto
     what = f"slot {step.slot}: {step.effector} on the {step.limb}" + (f" (attempt {step.attempt})" if step.attempt > 1 else "")
     if step.attempt > 1:
-        typer.echo(f"Slot {step.slot} did not complete before; it runs again as attempt {step.attempt}.")
+        say(f"Slot {step.slot} did not complete before; it runs again as attempt {step.attempt}.")
         if run.gives_up(step.slot):
-            typer.echo(f"Slot {step.slot} failed three times; stopping the session.", err=True)
+            say(f"Slot {step.slot} failed three times; stopping the session.", err=True)
             raise typer.Exit(1)
     if not _confirm(f"Next: {what}. Apply the shaving cream and a fresh washcloth. Start it (the robot moves)?", auto):
-        typer.echo("Session stopped; run `skingrip session` again to resume.")
+        say("Session stopped; run `skingrip session` again to resume.")
         return False
     if not run.simulated and step.limb not in run.registered and not still_registered(s, pid, step.limb, step.effector):
         return True  # registered again: ask for the next step afresh
     result = watched_trial(s, pid, step.slot, f"{pid} {what} (rig {s.rig})",
                            lambda: take_images(s, pid, step.slot, "before", not auto), realtime=run.realtime)
     if result.status == "completed":
-        typer.echo(f"Slot {result.slot} completed ({result.duration_s:.1f} s).")
+        say(f"Slot {result.slot} completed ({result.duration_s:.1f} s).")
         take_images(s, pid, result.slot, "after", not auto, attempt=result.attempt)
         if not auto:
             ask_note(s, pid, result.slot, result.attempt)
         return True
-    typer.echo(f"Slot {result.slot} ABORTED: {result.reason}. {describe(result.safe_stop)}.", err=True)
+    say(f"Slot {result.slot} ABORTED: {result.reason}. {describe(result.safe_stop)}.", err=True)
     offer_back_away(s, result)
     offer_recalibration(s, result, not auto)
     if result.ticks > 0:
@@ -280,7 +287,7 @@ def _final(s, run, step) -> bool:
         from skingrip_cli.sim.participant import answer_preference
 
         pref = answer_preference(s, run.participant)
-        typer.echo(f"Final questionnaire (simulated participant): prefers {pref.preferred}")
+        say(f"Final questionnaire (simulated participant): prefers {pref.preferred}")
     else:
         ask_preference(s, run.participant, input=input, output=typer.echo)
     return True
@@ -319,14 +326,14 @@ def session(
         raise UsageError("the guided session needs a person at a terminal; use --auto for an unattended simulated session")
     with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, f"session --participant {participant}"):
         run = start_session(s, participant, auto=auto, calibration=calibration, realtime=realtime)
-        typer.echo(f"Session for {participant} — study {s.root} (rig {s.rig}). "
+        say(f"Session for {participant} — study {s.root} (rig {s.rig}). "
                    "q, Esc or Ctrl-C during a trial makes a safe stop.")
         for inc in run.interrupted:
-            typer.echo(f"Slot {inc.slot} attempt {inc.attempt} was interrupted: the process ended during the trial; "
+            say(f"Slot {inc.slot} attempt {inc.attempt} was interrupted: the process ended during the trial; "
                        f"draft incident {inc.id} is open for it (the tool may have been left on the participant).", err=True)
         free_the_limb_first(s)
         while (step := session_step(s, run)).kind != "done":
             if not _hands_on(s, run, step) or not STEPS[step.kind](s, run, step):
                 return
         offer_open_items(s, participant, auto)
-        typer.echo(session_end_text(s, participant))
+        say(session_end_text(s, participant))
