@@ -119,7 +119,7 @@ def test_a_calibration_discarded_in_session_backs_away_and_the_session_goes_on(t
     child.send("q")
     child.expect(r"quit without saving anything\? y: quit")
     child.send("y")
-    child.expect(r"discarded by the operator; nothing was saved\. The robot stopped, the fingers opened, the tool backed away")
+    child.expect(words(r"discarded by the operator; nothing was saved\. The robot stopped, the fingers opened, the tool backed away"))
     child.expect(words(rf"Calibrate the {first} again now \(the robot moves\)\? \[y = yes, n = stop the session\]"))
     child.sendline("n")
     child.expect("Session stopped")
@@ -231,9 +231,10 @@ def test_a_robot_that_does_not_answer_is_reported_so():
 
 def test_back_away_outcome_is_measured():
     assert back_away_outcome(0.0, 0.05, 0.05) == "ok"
-    assert back_away_outcome(0.0, 0.0495, 0.05) == "ok"
+    assert back_away_outcome(0.0, 0.0788, 0.08) == "ok"  # a stepper stops near its target: 78.8 of 80 mm is away
     assert back_away_outcome(0.0, 0.0, 0.05).startswith("did not move")
     assert back_away_outcome(0.0, 0.02, 0.05) == "did not move far enough: the tool rose 20.0 of 50 mm"
+    assert back_away_outcome(0.0, 0.044, 0.05).startswith("did not move far enough")
     assert back_away_outcome(0.0, None, 0.05).startswith("could not be asked")
 
 

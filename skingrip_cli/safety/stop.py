@@ -8,7 +8,7 @@ Used wherever the robot may be near a limb when something ends: a trial that sto
 A step's outcome in the report (``robot_stop``, ``open_fingers``, ``back_away``) is one of:
 
 - ``ok``: asked, and the robot shows it done (the fingers read open; the tool rose by the
-  profile's ``backoff_m``, less a millimetre);
+  profile's ``backoff_m``, less 5 mm);
 - ``did not move: ...``/``did not open: ...``: asked without an error, but the readings
   afterwards show it did not happen (a robot whose boards are gone keeps its last readings);
 - ``sent, not confirmed: ...``: asked without an error, but nothing can be read back;
@@ -28,7 +28,7 @@ import time
 
 SAFE_STOP_OPEN_TRIES = 3
 SAFE_STOP_SETTLE_S = 3.0  # longest the safe stop waits for the fingers to open, then for the back-away
-REACHED_TOL_M = 1e-3  # the back-away counts as done within a millimetre of its distance
+REACHED_TOL_M = 0.005  # the back-away counts as done within 5 mm of its distance (steppers stop near a target, not on it)
 MOVED_M = 1e-3  # less than this is no movement
 FINGER_TOL_UNITS = 20
 STEPS = {"robot_stop": "the robot stopped", "open_fingers": "the fingers opened", "back_away": "the tool backed away"}
@@ -94,7 +94,12 @@ def safe_stop(rig, profile) -> dict:
     elif z_before is None:
         report["back_away"] = "could not be asked: the robot does not answer (its pose cannot be read)"
     elif _ask(report, "back_away", lambda: rig.robot.back_away(distance)):
-        settle(rig, lambda: (z := z_now()) is None or z >= z_before + distance - REACHED_TOL_M)
+        def risen() -> bool:
+            if rig.motors is not None:  # a read keeps the motors' Bus Watchdog fed while the tool rises
+                _fingers_open(rig, profile)
+            return (z := z_now()) is None or z >= z_before + distance - REACHED_TOL_M
+
+        settle(rig, risen)
         report["back_away"] = back_away_outcome(z_before, z_now(), distance)
     report["z_before_m"], report["z_after_m"] = z_before, z_now()
     if rig.motors is not None:
