@@ -455,8 +455,10 @@ def test_kill_9_during_a_hardware_trial(hw):
                        r"\[y = yes, n = leave it where it is\]"))
     child.sendline("y")
     child.expect(r"The robot stopped, (the fingers opened, )?the tool backed away\.", timeout=60)
-    child.expect(words(r"\[y = yes, n = stop the session\]"))
-    child.sendline("n")
+    # every slot is done: the session offers what is open (the draft incidents: later), or a slot (stop)
+    while (i := child.expect([words(r"\[c = complete it, d = dismiss it, l = later\]"),
+                              words(r"\[y = yes, n = stop the session\]"), pexpect.EOF], timeout=60)) != 2:
+        child.sendline("l" if i == 0 else "n")
     assert _finish(child) == 0
     st = bench.say("status")
     assert st["joints"]["lift_m"] > lift_left + 0.07  # measured on the bench: the tool rose by backoff_m

@@ -602,7 +602,9 @@ def back_away(study: Study, pid: str | None = None, slot: int | None = None) -> 
     a ``back_away`` event (on the slot's last attempt, if any) and, once the tool is measured away,
     forgets that it was near the limb. Returns the stop's report."""
     from skingrip_cli.rig import registry
-    from skingrip_cli.rig.study_rig import open_study_rig, rig_setup
+    from skingrip_cli.rig.stretch import LimbFrame
+    from skingrip_cli.rig.study_rig import open_study_rig, study_devices
+    from skingrip_cli.study.registrations import latest_registration
     from skingrip_cli.study.toolstate import left_near_limb
 
     if registry.backend(study.rig).simulated_world:
@@ -619,8 +621,9 @@ def back_away(study: Study, pid: str | None = None, slot: int | None = None) -> 
     assert pid is not None
     effector, limb = slot_row["effector"], slot_row["limb"]
     profile = load_profile(study.protocol.effectors[effector].profile)
-    devices, reg = rig_setup(study, effector, pid, limb)
-    rig = open_study_rig(study, profile, None, devices=devices, registration=reg)
+    devices, reg = study_devices(study, effector), latest_registration(study, pid, limb)
+    # a limb killed mid-registration has none yet: the tool still rises, in the registration's own provisional frame
+    rig = open_study_rig(study, profile, None, devices=devices, registration=reg, frame=None if reg else LimbFrame())
     try:
         if rig.robot.runstopped():
             raise UsageError("the runstop is still pressed: release it (hold the glowing button), then ask again")
