@@ -264,8 +264,9 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
         r"ABORTED",
         r"Note for slot \d \(Enter for none\): ",
         r"Next: \w+ with the (\w+) on the (\w+)(?: \(slot \d\))?\. First, by hand:",
+        words(r"Offer slot \d again as a new attempt\? \[y = yes, n = stop the session\]"),
     ]
-    screens, aborts, hands_on = [], [], []
+    screens, aborts, hands_on, gaps = [], [], [], []
     while True:
         i = child.expect(prompts, timeout=240)
         if i == 0:
@@ -291,6 +292,10 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
             child.expect(r"trajectory #1")
             _wait(child, 8.0)
             screens.append(child.before)
+            if len(screens) == 1:  # the first trial: q in the live view makes the safe stop (issue: q did nothing in session)
+                child.send("q")
+                child.expect(r"ABORTED: operator abort \(key q\)", timeout=60)
+                gaps.append(bench.say("status")["tool"]["face_to_skin_mm"])
         elif i == 5:  # the after images, once the tool has backed away
             child.sendline("k")
         elif i == 6:
@@ -312,6 +317,8 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
             child.expect(words(r"Done, and the robot may move\? \[y = yes, n = stop the session\]"))
             hands_on.append((effector, limb))
             child.sendline("y")
+        elif i == 14:  # after the operator's q: the slot again, as a new attempt
+            child.sendline("y")
         else:  # the session offers the slot again as a new attempt, as it would to an operator
             aborts.append(child.before[-300:])
             assert len(aborts) <= 2, aborts
@@ -323,7 +330,12 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
                          "WHERE a.status='completed' AND e.kind='parked'").fetchone()[0]
     assert parked == con.execute("SELECT COUNT(*) FROM attempts WHERE status='completed'").fetchone()[0] >= 4
     assert bench.say("status")["joints"]["wrist_pitch"] == pytest.approx(-1.1, abs=0.03)
-    assert len(screens) == 4 + len(aborts)  # the live view of each trial: phase, electrodes, motors, progress
+    assert len(screens) == 4 + 1 + len(aborts)  # the live view of each trial (and the one q stopped): phase, electrodes, ...
+    assert len(gaps) == 1 and (gaps[0] is None or gaps[0] > 40.0), gaps  # after q the bench shows the tool off the skin
+    [(q_report,)] = con.execute("SELECT e.detail FROM events e JOIN attempts a ON a.id = e.attempt_id WHERE "
+                                "a.abort_reason = 'operator abort (key q)' AND e.kind = 'safe_stop_report'").fetchall()
+    q_report = json.loads(q_report)
+    assert q_report["robot_stop"] == "ok" and q_report["back_away"] == "ok", q_report  # measured on the robot
     for screen in screens:
         assert all(w in screen for w in ("trajectory #1", "phase", "electrode", "motors:" if "skingrip" in screen else "",
                                          "along the limb:"))
@@ -557,6 +569,42 @@ def test_a_discarded_calibration_backs_the_tool_away_on_the_bench(hw):
     child.expect(r"discarded by the operator; nothing was saved\. The robot stopped, the tool backed away", timeout=60)
     assert _finish(child) == 130
     assert bench.say("status")["joints"]["lift_m"] > pressed + 0.07  # measured on the bench: off the limb
+    assert not (hw["root"] / ".tool-near-limb.json").exists()
+
+
+def test_ctrl_c_in_a_calibration_and_q_in_a_registration_back_the_tool_away_on_the_bench(hw):
+    assert "trials" in hw, "needs the session test's calibrations and registrations first"
+    bench = hw["bench"]
+    bench.say("mount baseline")
+    bench.say("place arm")
+    child = _spawn(hw, "calibrate", "--participant", PID, "--effector", "baseline", "--reason", "test: Ctrl-C", timeout=90)
+    child.expect("Press Enter to record open air")
+    _enter_until(child, "Recording open air")
+    child.expect("Open air recorded")
+    child.send("\r")
+    child.expect("The tool rests on the limb, centred")
+    child.send(DOWN * 10)
+    _wait(child, 3.0)
+    pressed = bench.say("status")["joints"]["lift_m"]
+    child.sendintr()
+    child.expect(words(r"interrupted \(Ctrl-C\): the robot stopped, the tool backed away; nothing was saved"), timeout=60)
+    assert _finish(child) == 130
+    assert bench.say("status")["joints"]["lift_m"] > pressed + 0.07
+
+    con = sqlite3.connect(hw["root"] / "study.sqlite")
+    registrations = con.execute("SELECT COUNT(*) FROM registrations").fetchone()[0]
+    child = _spawn(hw, "register", "--participant", PID, "--limb", "arm", "--effector", "baseline", timeout=90)
+    child.expect("Jog the tool")
+    for _ in range(4):
+        child.send(PGDN)  # 20 mm toward the skin
+        _wait(child, 0.1)
+    _wait(child, 2.0)
+    lowered = bench.say("status")["joints"]["lift_m"]
+    child.send("q")
+    child.expect(words(r"registration quit: nothing was saved; the robot stopped, the tool backed away"), timeout=60)
+    assert _finish(child) == 130
+    assert bench.say("status")["joints"]["lift_m"] > lowered + 0.07
+    assert con.execute("SELECT COUNT(*) FROM registrations").fetchone()[0] == registrations
     assert not (hw["root"] / ".tool-near-limb.json").exists()
 
 
