@@ -28,6 +28,7 @@ import time
 
 SAFE_STOP_OPEN_TRIES = 3
 SAFE_STOP_SETTLE_S = 3.0  # longest the safe stop waits for the fingers to open, then for the back-away
+SETTLED_TOL_M = 1e-3  # the stop waits (up to SAFE_STOP_SETTLE_S) for the tool to come within a millimetre
 REACHED_TOL_M = 0.005  # the back-away counts as done within 5 mm of its distance (steppers stop near a target, not on it)
 MOVED_M = 1e-3  # less than this is no movement
 FINGER_TOL_UNITS = 20
@@ -97,7 +98,7 @@ def safe_stop(rig, profile) -> dict:
         def risen() -> bool:
             if rig.motors is not None:  # a read keeps the motors' Bus Watchdog fed while the tool rises
                 _fingers_open(rig, profile)
-            return (z := z_now()) is None or z >= z_before + distance - REACHED_TOL_M
+            return (z := z_now()) is None or z >= z_before + distance - SETTLED_TOL_M
 
         settle(rig, risen)
         report["back_away"] = back_away_outcome(z_before, z_now(), distance)
