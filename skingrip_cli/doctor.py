@@ -422,9 +422,11 @@ def _port_fix(check: Check, study, config) -> Check:
 # ---------------------------------------------------------------- cameras
 
 
-def check_camera(handle) -> Check:
+def check_camera(handle, real: bool = True) -> Check:
     """One view's camera (:class:`skingrip_cli.imaging.sources.CameraHandle`): it opened, and a
-    grab delivers frames that are not black, saturated or frozen. Part ``camera top (SOURCE)``."""
+    grab delivers frames that are not black, saturated or frozen, and (``real``: a hardware
+    study's camera, not one the simulation renders at its own size) of the size the study asks
+    for. Part ``camera top (SOURCE)``."""
     from skingrip_cli.imaging.camera import CameraError
 
     part = f"camera {handle.view} ({handle.source_label})"
@@ -440,7 +442,7 @@ def check_camera(handle) -> Check:
     asked = f"{handle.settings.width}x{handle.settings.height}"
     rep = frame.reported.get("reported", {})
     note = ""
-    if size != asked:  # the image's provenance would name a size it does not have
+    if real and size != asked:  # the image's provenance would name a size it does not have
         return Check(part, "camera", FAIL, f"delivers {size} frames, but the study asks for {asked}: the camera does not "
                                            "take that size", fix=f"skingrip devices set --camera-size {size} records the size "
                                                                  "it delivers (or choose a camera that takes the size asked)")
@@ -474,7 +476,7 @@ def camera_checks(study, scene_fn=None, *, open_timeout_ms: int | None = None, r
                       fix=f"skingrip --study {study.root} {CAMERA_FIX[len('skingrip '):]}")]
     try:
         with open_cameras(study, scene_fn, open_timeout_ms=open_timeout_ms, read_timeout_ms=read_timeout_ms) as cams:
-            return [check_camera(h) for h in cams.values()]
+            return [check_camera(h, real=study.rig == "hardware") for h in cams.values()]
     except UsageError as exc:  # some views set, others not
         return [Check("cameras", "camera", FAIL, str(exc), fix=f"skingrip --study {study.root} {CAMERA_FIX[len('skingrip '):]}")]
 

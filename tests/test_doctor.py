@@ -229,7 +229,8 @@ def test_hardware_doctor_uses_the_study_devices(hw_study, tmp_path):
     finally:
         for emu in (cap, bus, bcap):
             emu.stop()
-    assert all_passed(checks), [c for c in checks if c.status == FAIL]
+    failed = [c for c in checks if c.status == FAIL]  # every device passes; no cameras are set, and the pilot applies cream
+    assert [(c.part, c.name) for c in failed] == [("cameras", "camera")], failed
     parts = [c.part for c in checks]
     assert any(str(by_id / "usb-1a86_USB_Serial-if00-port0") in p for p in parts)  # the study's port, not the profile's
     assert any(bus.path in p for p in parts) and any(bcap.path in p for p in parts)
