@@ -47,9 +47,10 @@ def _end(child) -> int:
 def test_q_esc_and_ctrl_c_stop_a_trial_in_session(tmp_path, key, name):
     root = make_study(tmp_path / "study")
     child = _spawn("--study", root, "session", "--participant", "P01", "--calibration", "auto", "--realtime")
-    child.expect(words(r"Done, and the robot may move\?"))  # the other tool than the last calibration's: mount it first
-    child.sendline("y")
-    child.expect(words(r"Start it \(the robot moves\)\?"))
+    # the other tool than the last calibration's: mount it first (tested on its own below), then the start
+    if child.expect([words(r"Done, and the robot may move\?"), words(r"Start it \(the robot moves\)\?")]) == 0:
+        child.sendline("y")
+        child.expect(words(r"Start it \(the robot moves\)\?"))
     child.sendline("y")
     child.expect(words(r"Keep these images\? \[r = retake them all, k = keep\] "))
     child.sendline("k")
@@ -107,10 +108,9 @@ def test_a_calibration_discarded_in_session_backs_away_and_the_session_goes_on(t
     root = make_study(tmp_path / "study", calibrate=False)
     first = "skingrip" if slot_of(root, "skingrip") == 1 else "baseline"
     child = _spawn("--study", root, "session", "--participant", "P01")
-    child.expect(rf"mount the {first} tool on the robot's wrist")
-    child.expect(words(r"Done, and the robot may move\?"))
-    child.sendline("y")
-    child.expect("Press Enter to record open air")
+    if child.expect([words(r"Done, and the robot may move\?"), "Press Enter to record open air"]) == 0:
+        child.sendline("y")  # the tool mounted by hand first (tested on its own below)
+        child.expect("Press Enter to record open air")
     child.send("\r")
     child.expect("Open air recorded")
     child.send("\r")
