@@ -157,7 +157,8 @@ def test_the_bench_says_what_is_where_prints_its_setup_and_unplugs_a_device(cli,
         assert where["limb_axis"] == {"lift_m": pytest.approx(0.6 + TOOL), "arm_m": 0.25, "base_x_m": 0.0}
         assert where["start_top"]["lift_m"] == pytest.approx(0.6 + TOOL + 0.062 / 2)  # the wrist's diameter 6.2 cm
         marker = json.loads((fleet / "stretch-re1-1001" / MARKER_FILE).read_text())
-        assert marker["bench"] == where
+        assert {k: v for k, v in marker["bench"].items() if k != "participant_says"} == where
+        assert set(marker["bench"]["participant_says"]) == {"tight", "thresholds"}  # for the calibration screen
 
         # the printed lines are the whole setup: the fleet's environment and each devices set
         export, *sets = doc["commands"]

@@ -342,5 +342,9 @@ def test_a_second_process_on_the_robot_is_told_that_another_uses_it(tmp_path, mo
         finally:
             first.close()
     message = str(info.value)
-    assert message.startswith("Stretch: startup() failed")
-    assert "Another process is already using Stretch" in message.split("wrote:", 1)[1]
+    from skingrip_cli.rig.stretch_process import ROBOT_TAKEN_BY_ANOTHER
+
+    # who holds the robot, from stretch_body's own lock file (the first process's child), and not
+    # stretch_body's advice to run stretch_free_robot_process.py, which kills whatever holds it
+    assert message.startswith(ROBOT_TAKEN_BY_ANOTHER), message
+    assert "skingrip_cli.rig.stretch_process" in message and "stretch_free_robot_process" not in message, message

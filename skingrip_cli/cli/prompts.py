@@ -18,13 +18,18 @@ def say(text: str, err: bool = False) -> None:
 def fit(text: str, stream=None) -> str:
     """``text`` wrapped at word boundaries to the terminal's width (when ``stream``, default
     stdout, is a terminal), so that the terminal never breaks a word in two; otherwise as it is."""
+    import os
     import shutil
     import sys
     import textwrap
 
-    if not (stream or sys.stdout).isatty():
+    stream = stream or sys.stdout
+    if not stream.isatty():
         return text
-    width = shutil.get_terminal_size((0, 0)).columns - 1  # the cursor's column after a prompt
+    try:  # the terminal's own width (not $COLUMNS, which a parent process may have left behind)
+        width = os.get_terminal_size(stream.fileno()).columns - 1  # the cursor's column after a prompt
+    except (OSError, ValueError):
+        width = shutil.get_terminal_size((0, 0)).columns - 1
     if width < 20 or len(text) <= width:
         return text
     return "\n".join(textwrap.fill(line, width, break_long_words=False, break_on_hyphens=False) for line in text.split("\n"))
