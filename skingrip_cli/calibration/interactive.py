@@ -723,10 +723,6 @@ class Session:
         self.ticks = 0
         self.stop_report: dict | None = None  # the safe stop's, once it ran
 
-    @property
-    def stopped(self) -> bool:
-        return self.stop_report is not None
-
     def tick(self, keys=()) -> View:
         rig, m = self.rig, self.machine
         for k in keys:

@@ -120,10 +120,9 @@ def render(view: View, header: str, width: int | None = None) -> Group:
 
 def _stopped(session) -> str:
     """The safe stop of a calibration left early, and what it did (measured), as a phrase."""
-    from skingrip_cli.safety.stop import describe
+    from skingrip_cli.safety.stop import what_stopped
 
-    text = describe(session.abort())
-    return text[0].lower() + text[1:]
+    return what_stopped(session.abort())
 
 
 def run_calibration(study, pid: str, effector: str, note: str | None, settings=None, limb: str | None = None):
@@ -140,6 +139,7 @@ def run_calibration(study, pid: str, effector: str, note: str | None, settings=N
     from skingrip_cli.calibration.service import end_operator_calibration, save_operator_calibration, start_operator_calibration
     from skingrip_cli.cli.keys import KeyReader
     from skingrip_cli.errors import FaultError, OperatorAbort, UsageError
+    from skingrip_cli.safety.stop import describe
     from skingrip_cli.study import calibrations
 
     if not sys.stdin.isatty():
@@ -168,12 +168,11 @@ def run_calibration(study, pid: str, effector: str, note: str | None, settings=N
         except OSError as exc:  # a device lost the driver did not type
             raise FaultError(f"calibration stopped: {type(exc).__name__}: {exc}; {_stopped(session)}; nothing was saved") from None
         if machine.outcome == "discard":
-            stopped = _stopped(session)
+            stopped = describe(session.abort())
             if machine.st.phase == "refused":
                 raise CalibrationRefused(f"calibration of {pid} {effector} refused, nothing saved: " + "; ".join(machine.problems)
-                                         + f". {stopped[0].upper()}{stopped[1:]}")
-            raise CalibrationDiscarded(f"calibration of {pid} {effector} discarded by the operator; nothing was saved. "
-                                       f"{stopped[0].upper()}{stopped[1:]}")
+                                         + f". {stopped}")
+            raise CalibrationDiscarded(f"calibration of {pid} {effector} discarded by the operator; nothing was saved. {stopped}")
         console.print(Group(Text(header, style="bold"), *review(machine.view())))
         if note is None:
             try:

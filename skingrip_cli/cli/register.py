@@ -102,7 +102,7 @@ def run_registration(s, participant: str, limb: str, effector: str | None, note:
     from skingrip_cli.cli.keys import KeyReader
     from skingrip_cli.errors import OperatorAbort, UsageError
     from skingrip_cli.registration import end_registration, reading, save, start_registration, tick
-    from skingrip_cli.safety.stop import describe
+    from skingrip_cli.safety.stop import what_stopped
 
     if not sys.stdin.isatty():
         raise UsageError("registration needs the operator at a terminal (stdin is not one); on sim or emulated use --auto")
@@ -114,8 +114,7 @@ def run_registration(s, participant: str, limb: str, effector: str | None, note:
         """The safe stop, once; what it did, as a phrase."""
         if not ended:
             ended.append(end_registration(session))
-        text = describe(ended[0])
-        return text[0].lower() + text[1:]
+        return what_stopped(ended[0])
 
     try:
         with KeyReader(sys.stdin.fileno()) as keys, Live(console=Console(highlight=False), auto_refresh=False,

@@ -177,14 +177,18 @@ def tool_may_be_on_limb(report: dict | None) -> bool:
 
 def describe(report: dict | None) -> str:
     """One sentence on what the safe stop did, from what it measured."""
+    text = what_stopped(report)
+    return text[0].upper() + text[1:]
+
+
+def what_stopped(report: dict | None) -> str:
+    """:func:`describe` as a phrase for the middle of a sentence (lower case first)."""
     if not report:
-        return "Nothing had moved yet"
+        return "nothing had moved yet"
     done = [w for k, w in STEPS.items() if report.get(k) == "ok"]
     failed = [f"{k.replace('_', ' ')} {v}" for k, v in report.items() if k in STEPS and v != "ok"]
     text = ", ".join(done) if done else "no step of the safe stop succeeded"
-    text = text[0].upper() + text[1:]
     text += "" if not failed else " (" + "; ".join(failed) + ")"
-    if tool_may_be_on_limb(report) and not str(report.get("back_away", "")).startswith("skipped: the runstop"):
+    if tool_may_be_on_limb(report) and report.get("back_away") != RUNSTOP_SKIP:
         text += ". THE TOOL MAY STILL BE ON THE PARTICIPANT: check, and free them by hand if the robot does not answer"
     return text
-
