@@ -165,22 +165,30 @@ def _opener(action):
     return open_rig, opened
 
 
+def _board_gone_after(rig, ticks: int, also=None) -> None:
+    """The rig's capacitance board answers ``ticks`` reads, then fails with an I/O error (unplugged);
+    ``also()`` runs at the last good read."""
+    read = rig.capacitance.read
+    calls = {"n": 0}
+
+    def read_then_vanish():
+        calls["n"] += 1
+        if calls["n"] == ticks and also is not None:
+            also()
+        if calls["n"] > ticks:
+            raise OSError(5, "Input/output error")
+        return read()
+
+    rig.capacitance.read = read_then_vanish
+
+
 def test_a_back_away_that_does_not_move_is_not_reported_ok_and_opens_an_incident(tmp_path):
     """The robot's boards gone: the adapter takes the request without an error and nothing moves."""
     root = make_study(tmp_path / "study")
 
     def boards_gone(rig):
         rig.robot.back_away = lambda distance: None
-        read = rig.capacitance.read
-        calls = {"n": 0}
-
-        def read_then_vanish():
-            calls["n"] += 1
-            if calls["n"] > 60:
-                raise OSError(5, "Input/output error")
-            return read()
-
-        rig.capacitance.read = read_then_vanish
+        _board_gone_after(rig, 60)
 
     open_rig, _ = _opener(boards_gone)
     with open_study(root) as s:
@@ -306,18 +314,10 @@ def test_a_robot_whose_boards_are_gone_is_not_reported_stopped_nor_backed_away(t
     root = make_study(tmp_path / "study", rig="emulated")
 
     def boards_gone_at_tick_60(rig):
-        read = rig.capacitance.read
-        calls = {"n": 0}
+        def robot_silent():
+            rig.standin.update = lambda *a, **k: None  # the robot's boards stop answering
 
-        def read_then_vanish():
-            calls["n"] += 1
-            if calls["n"] == 60:
-                rig.standin.update = lambda *a, **k: None  # the robot's boards stop answering
-            if calls["n"] > 60:
-                raise OSError(5, "Input/output error")
-            return read()
-
-        rig.capacitance.read = read_then_vanish
+        _board_gone_after(rig, 60, robot_silent)
 
     open_rig, _ = _opener(boards_gone_at_tick_60)
     with open_study(root) as s:
