@@ -548,17 +548,24 @@ def test_a_runstop_pressed_before_a_trial_refuses_it_and_writes_nothing(hw):
     assert con.execute("SELECT COUNT(*) FROM incidents").fetchone()[0] == incidents
 
 
-def test_a_discarded_calibration_backs_the_tool_away_on_the_bench(hw):
-    assert "trials" in hw, "needs the session test's calibrations and registrations first"
-    bench = hw["bench"]
-    bench.say("mount baseline")
-    bench.say("place arm")
-    child = _spawn(hw, "calibrate", "--participant", PID, "--effector", "baseline", "--reason", "test: discarded", timeout=90)
+def _baseline_calibration_at_tight_contact(hw, reason: str):
+    """A baseline calibration again on the bench's arm (a deviation: ``reason``), through open air
+    to tight contact, the tool resting on the limb."""
+    hw["bench"].say("mount baseline")
+    hw["bench"].say("place arm")
+    child = _spawn(hw, "calibrate", "--participant", PID, "--effector", "baseline", "--reason", reason, timeout=90)
     child.expect("Press Enter to record open air")
     _enter_until(child, "Recording open air")
     child.expect("Open air recorded")
     child.send("\r")
     child.expect("The tool rests on the limb, centred")
+    return child
+
+
+def test_a_discarded_calibration_backs_the_tool_away_on_the_bench(hw):
+    assert "trials" in hw, "needs the session test's calibrations and registrations first"
+    bench = hw["bench"]
+    child = _baseline_calibration_at_tight_contact(hw, "test: discarded")
     child.send(DOWN * 15)  # pressed in to the limit
     child.expect(r'Simulated participant says: "[^"]+"', timeout=10)  # on the bench the screen hears the participant
     _wait(child, 3.0)
@@ -575,14 +582,7 @@ def test_a_discarded_calibration_backs_the_tool_away_on_the_bench(hw):
 def test_ctrl_c_in_a_calibration_and_q_in_a_registration_back_the_tool_away_on_the_bench(hw):
     assert "trials" in hw, "needs the session test's calibrations and registrations first"
     bench = hw["bench"]
-    bench.say("mount baseline")
-    bench.say("place arm")
-    child = _spawn(hw, "calibrate", "--participant", PID, "--effector", "baseline", "--reason", "test: Ctrl-C", timeout=90)
-    child.expect("Press Enter to record open air")
-    _enter_until(child, "Recording open air")
-    child.expect("Open air recorded")
-    child.send("\r")
-    child.expect("The tool rests on the limb, centred")
+    child = _baseline_calibration_at_tight_contact(hw, "test: Ctrl-C")
     child.send(DOWN * 10)
     _wait(child, 3.0)
     pressed = bench.say("status")["joints"]["lift_m"]
