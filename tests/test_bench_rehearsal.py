@@ -9,6 +9,7 @@ import csv
 import json
 import os
 import sqlite3
+import time
 
 import pytest
 
@@ -142,6 +143,13 @@ def test_a_rehearsal_on_the_bench_is_exported_as_rehearsal_and_left_out(cli, tmp
     assert r.code == 0, r.out
 
 
+def _next_millisecond(store):
+    """Wait until the store's clock (milliseconds) has moved on: two commands never share one."""
+    t = store.now()
+    while store.now() == t:
+        time.sleep(0.0005)
+
+
 def test_the_upgrade_marks_existing_bench_rows_from_the_devices_then(tmp_path, ptys, monkeypatch):
     from skingrip_cli.protocol import load_protocol
     from skingrip_cli.study import schema, store
@@ -158,7 +166,8 @@ def test_the_upgrade_marks_existing_bench_rows_from_the_devices_then(tmp_path, p
             enroll(s, pid, validate_demographics(40, "f", 70, 170), [validate_limb(s, "arm", 55, [6, 7, 8, 9, 10])])
         set_devices(s, "skingrip", ptys[0], ptys[1])
         for pid in ("P01", "P02"):
-            if pid == "P02":  # on the real robot's ports by then
+            if pid == "P02":  # on the real robot's ports by then (a later millisecond: the store's clock)
+                _next_millisecond(store)
                 set_devices(s, "skingrip", "/dev/serial/by-id/usb-cap", "/dev/serial/by-id/usb-motors")
             slot = s.conn.execute("SELECT MIN(slot) FROM schedule WHERE participant=? AND effector='skingrip'", (pid,)).fetchone()[0]
             s.conn.execute("INSERT INTO attempts (participant, slot, attempt, rig, status, started_at) VALUES (?,?,1,"
