@@ -124,7 +124,8 @@ def _register_at_terminal(child, bench, limb):
         _wait(child, 0.05)
     _wait(child, 5.0)  # the base, lift and arm get there
     child.send("\r")
-    child.expect(f"Registered {PID}'s {limb}: version")
+    child.expect(rf"Registered {PID}'s {limb}: version \d+ \([^)]*\); then the robot stopped, (the fingers opened, )?the tool "
+                 "backed away")  # what the safe stop after the confirm measured
 
 
 def _enter_until(child, pattern, tries=40):

@@ -38,10 +38,10 @@ def _study(cli, root, rig):
     assert r.code == 0, r.output
 
 
-def _screen(r, radius_m: float = 0.031) -> str:
+def _screen(r, radius_m: float = 0.031, width: int = 160) -> str:
     from skingrip_cli.cli.register import _render
 
-    console = Console(file=io.StringIO(), width=160, highlight=False, color_system=None)
+    console = Console(file=io.StringIO(), width=width, highlight=False, color_system=None)
     console.print(_render(r, "Register P01 · arm", radius_m))
     return console.file.getvalue()
 
@@ -94,7 +94,10 @@ def test_on_the_bench_the_screen_shows_where_the_limb_start_is(monkeypatch, tmp_
     assert r.known_by == "the emulated bench"
     assert r.to_start_mm == pytest.approx((60.0, 80.0, 30.0))
     text = _screen(r)
-    assert "from the start, by the emulated bench" in text and "lift +80.0 mm" in text and "lift 0.712 m" in text
+    assert "(by the emulated bench;" in text and "lift +80.0 mm" in text and "lift 0.712 m" in text
+    narrow = _screen(r, width=80).splitlines()  # at 80 columns each reading stays on its line, whole
+    assert any("base +0.060 m" in ln and "arm 0.280 m" in ln for ln in narrow), narrow
+    assert any("base +60.0 mm" in ln and "arm +30.0 mm" in ln for ln in narrow), narrow
     other = reading(_session(limb="leg"))  # the bench holds the arm: its facts are not the leg's
     assert other.to_start_mm is None and "`place leg`" in (other.problem or "") and "`place leg`" in _screen(other)
 

@@ -372,7 +372,7 @@ def test_at_80_columns_prompts_wrap_between_words(tmp_path):
     assert _end(child) == 0
 
 
-@pytest.mark.parametrize("key,how", [("q", "quit"), ("\x1b", "quit"), ("ctrl-c", "interrupted (Ctrl-C)")])
+@pytest.mark.parametrize("key,how", [("q", "quit"), ("\x1b", "quit"), ("ctrl-c", "interrupted (Ctrl-C)"), ("\r", None)])
 def test_every_way_out_of_registration_raises_the_tool_off_the_limb(tmp_path, key, how):
     root = make_study(tmp_path / "study")
     child = _spawn("--study", root, "register", "--participant", "P01", "--limb", "arm")
@@ -383,10 +383,14 @@ def test_every_way_out_of_registration_raises_the_tool_off_the_limb(tmp_path, ke
         child.sendintr()
     else:
         child.send(key)
-    child.expect(rf"registration {re.escape(how)}: nothing was saved; the robot stopped, (the fingers opened, )?the tool backed away")
-    assert _end(child) == 130
+    stopped = "the robot stopped, (the fingers opened, )?the tool backed away"
+    if how is None:  # Enter: saved, and the screen says what the stop after it measured
+        child.expect(r"Registered P01's arm: version 1 \(base [^)]*\); then " + stopped)
+    else:
+        child.expect(rf"registration {re.escape(how)}: nothing was saved; " + stopped)
+    assert _end(child) == (0 if how is None else 130)
     with open_study(root) as s:
-        assert s.conn.execute("SELECT COUNT(*) FROM registrations").fetchone()[0] == 0
+        assert s.conn.execute("SELECT COUNT(*) FROM registrations").fetchone()[0] == (1 if how is None else 0)
 
 
 def test_a_key_that_does_nothing_on_the_calibration_screen_says_so(tmp_path):

@@ -29,15 +29,15 @@ def _render(r, header: str, radius_m: float):
 
     from skingrip_cli.registration import Jog
 
-    t = Table.grid(padding=(0, 2))
-    t.add_row("robot (its joints)", f"base {r.base_x_m:+.3f} m   lift {r.lift_m:.3f} m   arm {r.arm_m:.3f} m")
+    t = Table.grid(padding=(0, 2))  # short labels and values: one line each at 80 columns
+    t.add_row("robot's joints", f"base {r.base_x_m:+.3f} m   lift {r.lift_m:.3f} m   arm {r.arm_m:.3f} m")
     if r.to_start_mm is not None:
         base, lift, arm = r.to_start_mm
-        t.add_row(f"from the start, by {r.known_by}",
-                  f"base {base:+.1f} mm   lift {lift:+.1f} mm (0: the face on the top line)   arm {arm:+.1f} mm")
+        t.add_row("to the start", f"base {base:+.1f} mm   lift {lift:+.1f} mm   arm {arm:+.1f} mm")
+        t.add_row("", f"(by {r.known_by}; lift 0: the face on the top line)")
     else:
-        t.add_row("height over the limb", r.problem or "not known until you confirm the tool's face is on the top line at "
-                  f"the wrist/ankle (start radius {radius_m * 1000:.0f} mm)")
+        t.add_row("over the limb", r.problem or "height not known until you confirm the tool's face is on the top line "
+                  f"at the wrist/ankle (start radius {radius_m * 1000:.0f} mm)")
     keys = Table.grid(padding=(0, 2))
     for k, what in Jog.GUIDE:
         keys.add_row(Text(k, style="bold"), what)
@@ -63,15 +63,18 @@ def register_cmd(
     from skingrip_cli.study.study import open_study
 
     with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, f"register --participant {participant}"):
-        reg = register_auto(s, participant, limb.value, effector, note) if auto else run_registration(
-            s, participant, limb.value, effector, note)
-    typer.echo(registered_text(reg))
+        if auto:
+            typer.echo(registered_text(register_auto(s, participant, limb.value, effector, note)))
+        else:
+            typer.echo(registered_text(*run_registration(s, participant, limb.value, effector, note)))
 
 
-def registered_text(reg) -> str:
+def registered_text(reg, stopped: str | None = None) -> str:
+    """The saved registration in one line; ``stopped``: what the safe stop after it did (a phrase)."""
     err = f"; error against the simulated limb {reg.error_mm:.1f} mm, {reg.error_deg:.1f} deg" if reg.error_mm is not None else ""
+    then = f"; then {stopped}" if stopped else ""
     return (f"Registered {reg.participant}'s {reg.limb}: version {reg.version} (base {reg.base_x_m:+.3f} m, lift "
-            f"{reg.lift_m:.3f} m, arm {reg.arm_m:.3f} m{err})")
+            f"{reg.lift_m:.3f} m, arm {reg.arm_m:.3f} m{err}){then}")
 
 
 def still_registered(study, pid: str, limb: str, effector: str | None) -> bool:
@@ -88,13 +91,14 @@ def still_registered(study, pid: str, limb: str, effector: str | None) -> bool:
     if answer == "y":
         return True
     if answer == "r":
-        typer.echo("  " + registered_text(run_registration(study, pid, limb, effector, None)))
+        typer.echo("  " + registered_text(*run_registration(study, pid, limb, effector, None)))
         return False
     raise OperatorAbort("session stopped before the trial: register the limb again when the participant is settled")
 
 
 def run_registration(s, participant: str, limb: str, effector: str | None, note: str | None):
-    """The operator's registration screen at this terminal; returns the stored registration.
+    """The operator's registration screen at this terminal; returns the stored registration and
+    what the safe stop after it measured (a phrase: :func:`~skingrip_cli.safety.stop.what_stopped`).
     Raises OperatorAbort (exit 130) on q or Ctrl-C, with nothing saved."""
     from rich.console import Console
     from rich.live import Live
@@ -129,7 +133,7 @@ def run_registration(s, participant: str, limb: str, effector: str | None, note:
                     pressed += keys.read(left)
         if session.jog.outcome != "confirm":
             raise OperatorAbort(f"registration quit: nothing was saved; {stopped()}")
-        return save(session, note)
+        return save(session, note), stopped()
     except KeyboardInterrupt:
         raise OperatorAbort(f"registration interrupted (Ctrl-C): nothing was saved; {stopped()}") from None
     finally:

@@ -201,7 +201,7 @@ def _register(s, run, step) -> bool:
     from skingrip_cli.cli.register import registered_text, run_registration
 
     say(f"Register {run.participant}'s {step.limb} before its first use: jog the tool over its start.")
-    say("  " + registered_text(run_registration(s, run.participant, step.limb, step.effector, None)))
+    say("  " + registered_text(*run_registration(s, run.participant, step.limb, step.effector, None)))
     run.registered.add(step.limb)  # just registered: not asked again in this session whether it moved
     return True
 
