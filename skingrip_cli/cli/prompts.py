@@ -147,7 +147,8 @@ def choose(question: str, keys: dict[str, str], *, input=None, output=None) -> s
             return list(keys)[-1]
         if a in keys:
             return a
-        output("  type " + " or ".join(keys) + ", then Enter")
+        *rest, last = keys
+        output("  type " + (", ".join(rest) + " or " if rest else "") + last + ", then Enter")
 
 
 def yes_no(question: str, *, yes: str = "yes", no: str = "no", input=None, output=None) -> bool:

@@ -1,7 +1,7 @@
 """Whether the last command that moved the real robot left the tool near a limb.
 
 A command that moves the tool to a limb on a robot outside the simulation (a trial, a
-calibration) writes ``DIR/.tool-near-limb.json`` before the tool goes near the limb, and removes
+calibration, a registration) writes ``DIR/.tool-near-limb.json`` before the tool goes near the limb, and removes
 it once the tool is measured away (a trial's end at its clearance, a safe stop whose back-away
 is measured ``ok``, a saved calibration, ``skingrip back-away``). A process killed in between (kill
 -9, a power cut) or a stop that could not back away leaves it behind; the next command that
@@ -28,7 +28,7 @@ TOOL_FILE = ".tool-near-limb.json"
 class NearLimb:
     """What moved the tool to the limb, and where."""
 
-    command: str  # trial, calibration
+    command: str  # trial, calibration, registration (unknown: the file could not be read)
     participant: str
     effector: str
     limb: str
@@ -39,8 +39,12 @@ class NearLimb:
     since: str | None = None
 
     def text(self) -> str:
-        what = (f"slot {self.slot} attempt {self.attempt}" if self.command == "trial" and self.slot is not None
-                else f"the {self.effector} calibration")
+        if self.command == "trial" and self.slot is not None:
+            what = f"slot {self.slot} attempt {self.attempt}"
+        elif self.command in ("calibration", "registration"):
+            what = f"the {self.effector} {self.command}"
+        else:
+            what = "a command that moved the robot"
         return (f"{what} ({self.effector} on {self.participant}'s {self.limb}, started {self.since}) did not end with "
                 f"the tool measured away from the limb: it may still be on or near {self.participant}'s {self.limb}")
 
