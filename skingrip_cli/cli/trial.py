@@ -21,6 +21,7 @@ from skingrip_cli.cli.options import (
     study_dir,
     with_reason,
 )
+from skingrip_cli.cli.prompts import say
 
 if TYPE_CHECKING:
     from rich.live import Live
@@ -392,12 +393,12 @@ def run_trial_cmd(
                                    counts=counts, note=note)
         clean = ", ".join(f"{k} {v:.1f}%" for k, v in result.cleaning.items())
         if faults is not None and faults.pending:
-            typer.echo(
+            say(
                 f"Note: the drill {', '.join(str(i) for i in faults.pending)} never fired: the trial ended at {result.duration_s:.1f} s.",
                 err=True,
             )
         if result.status == "completed":
-            typer.echo(
+            say(
                 f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
                 + (f"; simulated cleaning {clean}" if clean else "")
             )
@@ -406,7 +407,7 @@ def run_trial_cmd(
             if questionnaire:
                 after_trial_questionnaire(s, result, auto)
             return
-        typer.echo(
+        say(
             f"Slot {result.slot} attempt {result.attempt} ABORTED after {result.duration_s:.1f} s: {result.reason}. "
             f"{describe(result.safe_stop)}; every sample is kept. "
             f"Run the slot again with `skingrip run-trial --participant {participant} --slot {result.slot}`.",
@@ -431,7 +432,7 @@ def offer_recalibration(study, result, ask: bool) -> None:
     advice = recalibration_advice(study, result.participant, result.effector, result.limb, result.reason, result.calibration_version)
     if advice is None:
         return
-    typer.echo(advice, err=True)
+    say(advice, err=True)
     if not ask or not yes_no(
         f"Calibrate the {result.effector} on the {result.limb} now (the robot moves: the calibration screen guides it)?"
     ):
@@ -439,7 +440,7 @@ def offer_recalibration(study, result, ask: bool) -> None:
     try:
         calibrate_recorded(study, result.participant, result.effector, None, result.limb, None, auto=False, ask=True, yes=False)
     except ReasonRequired as exc:  # the trial's own exit code stands
-        typer.echo(f"Not calibrated: {'; '.join(d.detail for d in exc.deviations)}, a protocol deviation that needs its reason.", err=True)
+        say(f"Not calibrated: {'; '.join(d.detail for d in exc.deviations)}, a protocol deviation that needs its reason.", err=True)
 
 
 def offer_back_away(study, result) -> None:
@@ -453,7 +454,7 @@ def offer_back_away(study, result) -> None:
         return
     runstop = report.get("back_away") == RUNSTOP_SKIP
     if runstop:
-        typer.echo("The runstop is pressed: the robot holds where it is"
+        say("The runstop is pressed: the robot holds where it is"
                    + (" and the fingers are open." if report.get("open_fingers") == "ok" else "."), err=True)
     offer_to_free_the_limb(study, "Release the runstop first. " if runstop else "",
                            f"skingrip back-away --participant {result.participant} --slot {result.slot}",
@@ -470,22 +471,22 @@ def offer_to_free_the_limb(study, first: str, later: str, *, pid: str | None = N
     from skingrip_cli.trial.runner import back_away
 
     if not sys.stdin.isatty():
-        typer.echo(f"Back the tool away with `{later}`.", err=True)
+        say(f"Back the tool away with `{later}`.", err=True)
         return
     while True:
         if not yes_no(f"{first}Back the tool away from the limb now (the fingers open, the tool rises; the robot moves)?",
                       no="leave it where it is"):
-            typer.echo(f"  left where it is; `{later}` backs it away.", err=True)
+            say(f"  left where it is; `{later}` backs it away.", err=True)
             return
         try:
             report = back_away(study, pid, slot)
         except UsageError as exc:
-            typer.echo(f"  {exc}", err=True)
+            say(f"  {exc}", err=True)
             continue
         except SkingripError as exc:
-            typer.echo(f"  the tool could not back away: {exc}", err=True)
+            say(f"  the tool could not back away: {exc}", err=True)
             return
-        typer.echo("  " + describe(report) + ".")
+        say("  " + describe(report) + ".")
         if not tool_may_be_on_limb(report):
             return
 
@@ -502,7 +503,7 @@ def free_the_limb_first(study) -> None:
     near = left_near_limb(study.root)
     if near is None:
         return
-    typer.echo(f"Careful: {near.text()}.", err=True)
+    say(f"Careful: {near.text()}.", err=True)
     offer_to_free_the_limb(study, "", "skingrip back-away")
 
 
@@ -529,6 +530,6 @@ def back_away_cmd(
         raise UsageError("--slot needs --participant")
     with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, "back-away" + (f" --participant {participant}" if participant else "")):
         report = back_away(s, participant, slot)
-    typer.echo(describe(report) + ".")
+    say(describe(report) + ".")
     if tool_may_be_on_limb(report):
         raise SystemExit(1)
