@@ -298,12 +298,24 @@ def check_robot(part: str, factory: Callable[[], Robot]) -> Check:
         tool = robot.tool_name() if hasattr(robot, "tool_name") else None
         joints = robot.end_of_arm_joints() if hasattr(robot, "end_of_arm_joints") else []
         return Check(part, "robot", PASS, "reachable, homed, not runstopped"
-                     + (f"; end of arm {tool or 'tool unknown'} ({', '.join(joints)})" if joints else ""))
+                     + (f"; end of arm {tool or 'tool unknown'} ({', '.join(joints)})" if joints else "")
+                     + (robot_about_text(robot.about()) if hasattr(robot, "about") else ""))
     finally:
         try:
             robot.close()
         except Exception:
             pass
+
+
+def robot_about_text(about: dict) -> str:
+    """What the robot runs, for the robot's check: stretch_body and where it came from, the
+    interpreter that runs it, each board's firmware (boards with the same firmware together)."""
+    by_fw: dict[str, list[str]] = {}
+    for board, fw in (about.get("firmware") or {}).items():
+        by_fw.setdefault(fw or "no answer", []).append(board.removeprefix("hello-"))
+    firmware = "; ".join(f"{fw} ({', '.join(boards)})" for fw, boards in by_fw.items())
+    return (f"; stretch_body {about.get('stretch_body') or 'version unknown'} from {about.get('stretch_body_path') or '?'}, "
+            f"Python {about.get('python_version')} ({about.get('python')})" + (f"; firmware {firmware}" if firmware else ""))
 
 
 # ---------------------------------------------------------------- all together

@@ -13,65 +13,22 @@ import os
 import re
 import signal
 import sqlite3
-import subprocess
 import sys
 import time
 
 import pexpect
 import pytest
 
+from bench_support import PID, BenchProcess, _cli
 from calibration_helpers import DOWN, LEFT, RIGHT
 from safety_support import real_time_permitted
 from terminal import words
 
 pytestmark = pytest.mark.slow
 
-PID = "P01"
 ENROL = ["--age", "40", "--sex", "f", "--weight", "70", "--height", "170", "--arm-length", "55", "--arm-diameters",
          "6,7,8,9,10", "--leg-length", "40", "--leg-diameters", "8,9,10,11,12", "--no-prompt"]
 HOME, END, PGDN = "\x1b[H", "\x1b[F", "\x1b[6~"
-
-
-def _cli(*args, env=None, timeout=300):
-    return subprocess.run([sys.executable, "-m", "skingrip_cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=env)
-
-
-class BenchProcess:
-    """``skingrip emulate --robot stretch-re1`` in a child process; ``say(line)`` is the operator's hands."""
-
-    def __init__(self, root, fleet, effectors=("skingrip", "baseline")):
-        args = [sys.executable, "-m", "skingrip_cli", "emulate", "--robot", "stretch-re1", "--study", str(root),
-                "--participant", PID, "--fleet", str(fleet), "--json"]
-        for e in effectors:
-            args += ["--effector", e]
-        self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                     text=True, bufsize=1, start_new_session=True)
-        lines = []
-        while True:
-            line = self.proc.stdout.readline()
-            assert line, "the bench ended before printing its ports"
-            lines.append(line)
-            if line == "}\n":
-                break
-        self.doc = json.loads("".join(lines))
-
-    def say(self, line: str) -> dict:
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-        answer = json.loads(self.proc.stdout.readline())
-        assert answer["ok"], answer
-        return answer
-
-    def stop(self):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            self.proc.wait(timeout=20)
-
-    def kill(self):
-        """Every process of the bench at once (kill -9 of its group): its boards vanish."""
-        os.killpg(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(timeout=20)
 
 
 @pytest.fixture(scope="module")

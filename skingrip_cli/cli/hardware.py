@@ -59,6 +59,17 @@ def emulate(
     fleet: Annotated[
         Optional[str], typer.Option("--fleet", help="With --robot: directory for the fleet parameters (default: a new temporary one).")
     ] = None,
+    stretch_body: Annotated[
+        Optional[str],
+        typer.Option("--stretch-body", metavar="VERSION",
+                     help="With --robot: a robot as that stretch_body release has it: its fleet parameters' layout and "
+                          "the newest board firmware it speaks (default: the stretch_body installed here, else 0.7.31)."),
+    ] = None,
+    firmware: Annotated[
+        Optional[str],
+        typer.Option("--firmware", metavar="p2|p3|p4|p5",
+                     help="With --robot: the boards' firmware generation instead (older or newer than the release speaks)."),
+    ] = None,
     json_out: JsonOpt = False,
 ):
     """Run the emulated capacitance board and Dynamixel motors on pseudo-terminals until Ctrl-C (exit 0).
@@ -74,7 +85,8 @@ def emulate(
     """
     if robot is not None:
         return _emulate_bench(
-            ctx_study=study, participant=participant, effectors=[e.value for e in effector], fleet=fleet, json_out=json_out
+            ctx_study=study, participant=participant, effectors=[e.value for e in effector], fleet=fleet, json_out=json_out,
+            stretch_body=stretch_body, firmware=firmware,
         )
     if len(effector) != 1:
         from skingrip_cli.errors import UsageError
@@ -155,21 +167,28 @@ def _serve(start, stop) -> None:
     typer.echo("emulators stopped", err=True)
 
 
-def _emulate_bench(ctx_study, participant, effectors, fleet, json_out):
+def _emulate_bench(ctx_study, participant, effectors, fleet, json_out, stretch_body=None, firmware=None):
     """``emulate --robot``: the bench until Ctrl-C or SIGTERM."""
     import tempfile
     import threading
     from pathlib import Path
 
+    from skingrip_cli import stretch_facts
     from skingrip_cli.emulators.bench import Bench, finite
     from skingrip_cli.errors import SkingripError, UsageError
     from skingrip_cli.study.study import find_study_dir, open_study
 
     if not participant:
         raise UsageError("--robot needs --participant ID (and --study DIR): the simulated participant in the bed")
+    try:
+        layout = stretch_facts.parse_version(stretch_body or stretch_facts.installed_version() or "0.7.31")
+    except ValueError as exc:
+        raise UsageError(f"--stretch-body: {exc} (e.g. 0.6.8)") from None
+    if firmware is not None and firmware not in stretch_facts.BOARD_FIRMWARE:
+        raise UsageError(f"--firmware {firmware!r}: one of {', '.join(stretch_facts.BOARD_FIRMWARE)}")
     root = Path(fleet).absolute() if fleet else Path(tempfile.mkdtemp(prefix="skingrip-fleet-"))
     with open_study(find_study_dir(ctx_study)) as s:
-        bench = Bench(root, s, participant, effectors)
+        bench = Bench(root, s, participant, effectors, stretch_body=layout, firmware=firmware)
 
         def start():
             bench.start()
@@ -182,7 +201,10 @@ def _emulate_bench(ctx_study, participant, effectors, fleet, json_out):
                         f"{e}: capacitance board {d['capacitance']['port']}"
                         + (f", tendon motors {d['motors']['port']}" if d["motors"] else "")
                     )
-                typer.echo("Stretch RE1 (Dex Wrist) boards: " + ", ".join(f"{k} {v}" for k, v in doc["robot"]["ports"].items()))
+                r = doc["robot"]
+                typer.echo(f"Stretch RE1 (Dex Wrist) as stretch_body {r['stretch_body_layout']} has it, firmware "
+                           f"{r['firmware']['steppers']} / {r['firmware']['pimu']} / {r['firmware']['wacc']}; boards: "
+                           + ", ".join(f"{k} {v}" for k, v in r["ports"].items()))
                 typer.echo(_bench_where(doc["where"]))
                 typer.echo("Ready to paste, in the shell that runs skingrip against this bench:")
                 for line in doc["commands"]:

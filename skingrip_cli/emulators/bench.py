@@ -52,7 +52,8 @@ off the limb, so a registration has something to find."""
 
 
 class Bench:
-    def __init__(self, root_dir: Path, study, pid: str, effectors: list[str], *, dex_wrist: bool = True):
+    def __init__(self, root_dir: Path, study, pid: str, effectors: list[str], *, dex_wrist: bool = True,
+                 stretch_body: tuple[int, int, int] = (0, 7, 31), firmware: str | None = None):
         from skingrip_cli.emulators.stretch.robot import StretchBoardsEmulator
         from skingrip_cli.profiles import load_profile, load_robot_profile
         from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, Wrist, pose_to_joints
@@ -78,7 +79,7 @@ class Bench:
         j = pose_to_joints(start, self.frame, self.wrist)
         self.boards = StretchBoardsEmulator(Path(root_dir), dex_wrist=dex_wrist, initial={
             "lift_m": j.lift_m, "arm_m": j.arm_m, "base_x_m": start.y, "wrist_yaw": j.wrist_yaw_rad,
-            "wrist_pitch": j.wrist_pitch_rad, "wrist_roll": j.wrist_roll_rad})
+            "wrist_pitch": j.wrist_pitch_rad, "wrist_roll": j.wrist_roll_rad}, stretch_body=stretch_body, firmware=firmware)
         self.capboards: dict = {}
         self.buses: dict = {}
         self._stop = threading.Event()
@@ -323,7 +324,10 @@ class Bench:
                               "motors": {"port": self.buses[e].path} if e in self.buses else None}
                           for e in self.effectors},
             "robot": {"model": "stretch-re1", "tool": "tool_stretch_dex_wrist" if self.boards.dex_wrist else "tool_stretch_gripper",
-                      "ports": self.boards.ports, "fleet_dir": str(self.boards.fleet_dir), "env": self.boards.env},
+                      "ports": self.boards.ports, "fleet_dir": str(self.boards.fleet_dir), "env": self.boards.env,
+                      "stretch_body_layout": ".".join(map(str, self.boards.stretch_body)), "firmware": {
+                          "generation": self.boards.firmware, "pimu": self.boards.pimu.firmware, "wacc": self.boards.wacc.firmware,
+                          "steppers": next(iter(self.boards.steppers.values())).firmware}},
             "cameras": {v: self.cameras.url(v) for v in ("top", "side", "bottom")} if self.cameras else {},
             "participant": self.pid, "mounted": self.mounted, "limb": self.limb, "where": self.where(),
             "commands": self.setup_commands(),

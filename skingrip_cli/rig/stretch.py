@@ -265,12 +265,19 @@ class StretchRobot:
             saved = _saved_handlers()
             try:
                 ok = body.startup()
+            except (Exception, SystemExit) as exc:  # 0.4-0.5 raise from a busy or silent port (SerialException, IndexError)
+                self._stop_quietly()
+                said = f"exited ({exc.code})" if isinstance(exc, SystemExit) else f"{type(exc).__name__}: {exc}"
+                raise RobotError(f"Stretch: {_sb()} startup() failed: {said}") from None
             finally:
                 _restore_handlers(saved)
             if ok is False:
-                raise RobotError("Stretch: startup() failed: another program may be using the robot (stretch_body lets one "
-                                 "process at a time hold it: end that skingrip command, stretch_body tool or ROS node), or "
-                                 "the robot is off or its USB hub unplugged")
+                why = self._refused_boards()
+                self._stop_quietly()
+                raise (RobotConfigError if why else RobotError)(
+                    f"Stretch: {_sb()} startup() failed: " + (why if why else
+                    "another program may be using the robot (stretch_body lets one process at a time hold it: end that "
+                    "skingrip command, stretch_body tool or ROS node), or the robot is off or its USB hub unplugged"))
         try:
             self._check_homed()
             self._check_tool()
@@ -310,6 +317,56 @@ class StretchRobot:
         if isinstance(params, dict):
             return params.get("tool")
         return None
+
+    def _boards(self) -> dict:
+        """The robot's own boards as stretch_body holds them: name -> (kind, device)."""
+        b = self.body
+        found = {"hello-pimu": ("pimu", getattr(b, "pimu", None)), "hello-wacc": ("wacc", getattr(b, "wacc", None)),
+                 "hello-motor-lift": ("stepper", getattr(getattr(b, "lift", None), "motor", None)),
+                 "hello-motor-arm": ("stepper", getattr(getattr(b, "arm", None), "motor", None)),
+                 "hello-motor-left-wheel": ("stepper", getattr(getattr(b, "base", None), "left_wheel", None)),
+                 "hello-motor-right-wheel": ("stepper", getattr(getattr(b, "base", None), "right_wheel", None))}
+        return {name: kd for name, kd in found.items() if kd[1] is not None}
+
+    def firmware(self) -> dict[str, str | None]:
+        """Each board's firmware string as it answered at startup (``board_info``; None: it did not)."""
+        out = {}
+        for name, (_, dev) in self._boards().items():
+            info = getattr(dev, "board_info", None)
+            out[name] = (info.get("firmware_version") or None) if isinstance(info, dict) else None
+        return out
+
+    def _refused_boards(self) -> str | None:
+        """Which boards this stretch_body disabled for their firmware's protocol, in words."""
+        from skingrip_cli.stretch_facts import firmware_refusal, installed_version, parse_version
+
+        try:
+            version = parse_version(installed_version() or "")
+        except ValueError:
+            return None
+        firmware = self.firmware()
+        return firmware_refusal(version, {name: (kind, firmware.get(name)) for name, (kind, _) in self._boards().items()})
+
+    def about(self) -> dict:
+        """What this robot runs, as read here: stretch_body's version and where it was imported
+        from, the interpreter, each board's firmware, the end-of-arm tool and its joints."""
+        import platform
+        import sys
+
+        from skingrip_cli.stretch_facts import installed_version
+
+        module = sys.modules.get("stretch_body")
+        return {"stretch_body": installed_version(), "stretch_body_path": os.path.dirname(getattr(module, "__file__", "") or "") or None,
+                "python": sys.executable, "python_version": platform.python_version(), "firmware": self.firmware(),
+                "tool": self.tool_name(), "joints": self.end_of_arm_joints()}
+
+    def _stop_quietly(self) -> None:
+        """``body.stop()`` after a start that failed: 0.5-0.6 raise AttributeError from a
+        ``stop()`` whose ``startup()`` never started its threads (robot.py ``Robot.stop``)."""
+        try:
+            self.body.stop()
+        except Exception:
+            pass
 
     def _check_tool(self) -> None:
         have = self.end_of_arm_joints()
@@ -687,12 +744,25 @@ def fleet_problems(environ: dict | None = None) -> list[str]:
     return problems
 
 
+def _sb() -> str:
+    """``stretch_body X.Y.Z``, the one this interpreter imports (for messages)."""
+    from skingrip_cli.stretch_facts import installed_version
+
+    return f"stretch_body {installed_version() or '(version unknown)'}"
+
+
 def stretch_body_robot():
     """A new, not started ``stretch_body.robot.Robot`` (the only place stretch_body is imported).
 
-    Checks first what makes stretch_body ``sys.exit`` on import and raises
-    :class:`StretchUnavailable` with a clear message instead; a module stretch_body needs that
-    is missing is named as such (behaviour 9)."""
+    Refuses a release older than :data:`~skingrip_cli.stretch_facts.OLDEST_SUPPORTED`
+    (:class:`RobotConfigError`, before it is imported). Checks first what makes stretch_body
+    ``sys.exit`` on import and raises :class:`StretchUnavailable` with a clear message instead; a
+    module stretch_body needs that is missing is named as such (behaviour 9)."""
+    from skingrip_cli.stretch_facts import TOOL_SHARE_HINT, installed_version, refusal
+
+    why = refusal(installed_version())
+    if why:
+        raise RobotConfigError(why + " (nothing moved)")
     problems = fleet_problems()
     if problems:
         raise StretchUnavailable("Stretch robot unavailable: " + "; ".join(problems))
@@ -700,6 +770,11 @@ def stretch_body_robot():
         import stretch_body.robot as sb_robot  # noqa: PLC0415  (optional dependency)
     except ImportError as exc:
         missing = (exc.name or "").split(".")[0]
+        if missing == "stretch_tool_share":  # before 0.7 the Dex Wrist's parameters come from it
+            raise StretchUnavailable(
+                f"Stretch robot unavailable: {_sb()} takes the Dex Wrist from stretch_tool_share (the fleet's params "
+                f"name {exc.name!r}), which this interpreter cannot import: {TOOL_SHARE_HINT} (0.3.3 and newer no longer "
+                "ship it)") from None
         if missing == "stretch_body" or not missing:
             raise StretchUnavailable(
                 "Stretch robot unavailable: stretch_body is not installed (pip install 'skingrip-cli[stretch]')"
@@ -714,8 +789,33 @@ def stretch_body_robot():
     try:
         return sb_robot.Robot()
     except SystemExit as exc:
-        raise StretchUnavailable(f"Stretch robot unavailable: stretch_body exited ({exc.code}); check its "
+        holder = robot_lock_holder_06()
+        if holder:  # 0.6 takes its lock in Robot() and exits when another process holds it
+            raise RobotError(f"Stretch: {_sb()}: another process (pid {holder}) holds the robot; end it first") from None
+        raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} exited ({exc.code}); check its "
                                  "parameter files and the robot's tool setting") from None
+    except KeyError as exc:  # a tool the parameters name without its definition (py_module_name)
+        raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} could not build the robot from its parameters "
+                                 f"(no {exc} for the end-of-arm tool): for the Dex Wrist before stretch_body 0.7 the "
+                                 f"fleet's stretch_user_params.yaml needs 'params: [stretch_tool_share.stretch_dex_wrist"
+                                 f".params]' ({TOOL_SHARE_HINT})") from None
+    except Exception as exc:
+        raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} could not build the robot: "
+                                 f"{type(exc).__name__}: {exc}") from None
+
+
+LOCK_06 = "/tmp/stretch_body_robot_pid.txt"
+"""stretch_body 0.6's robot pid file (robot.py ``Robot.__init__``, beside its ``.lock``)."""
+
+
+def robot_lock_holder_06() -> int | None:
+    """The pid in stretch_body 0.6's robot pid file, when that process is alive; else None."""
+    try:
+        pid = int(Path(LOCK_06).read_text().strip())
+        os.kill(pid, 0)
+    except (OSError, ValueError):
+        return None
+    return pid if pid != os.getpid() else None
 
 
 def hardware_robot(profile, frame: LimbFrame | None = None, *, startup: bool = True) -> StretchRobot:

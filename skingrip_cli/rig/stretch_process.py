@@ -64,7 +64,7 @@ CLOSE_TIMEOUT_S = 15.0  # holding, then Robot.stop()
 
 CALLS = frozenset({"command", "pose", "runstopped", "stop", "back_away", "check_betas", "check_ready", "arrived",
                    "joints", "base_position", "measured_y", "faults", "tool_name", "end_of_arm_joints",
-                   "joint_range", "status_stamp"})
+                   "joint_range", "status_stamp", "about", "firmware"})
 """The adapter's methods the child answers (everything :class:`StretchProcess` offers)."""
 
 IGNORED_SIGNALS = ("SIGINT", "SIGTSTP", "SIGHUP", "SIGTERM")
@@ -89,7 +89,7 @@ def _serve() -> None:
         profile, frame, body, body_kwargs = conn.recv()
         robot = StretchRobot(make_body(body, body_kwargs), profile, frame)
     except BaseException as exc:
-        conn.send(("err", sendable(exc)))
+        conn.send(("err", sendable(ours(exc, "start"))))
         return
     conn.send(("ok", None))
     while True:
@@ -107,10 +107,26 @@ def _serve() -> None:
         answer(conn, functools.partial(_call, robot, name, args))
 
 
+def ours(exc: BaseException, what: str) -> BaseException:
+    """What stretch_body raised (or exited with), as the tool's own error naming the release
+    and what it was doing: the operator reads one line, never stretch_body's traceback. The
+    tool's own errors pass as they are."""
+    from skingrip_cli.errors import SkingripError
+    from skingrip_cli.rig.stretch import RobotError, _sb
+
+    if isinstance(exc, SkingripError):
+        return exc
+    said = f"exited ({exc.code})" if isinstance(exc, SystemExit) else f"raised {type(exc).__name__}: {exc}"
+    return RobotError(f"Stretch: {_sb()} {said} ({what})")
+
+
 def _call(robot: StretchRobot, name: str, args: tuple):
     if name not in CALLS:
         raise ValueError(f"the Stretch robot's process does not answer {name!r}")
-    return getattr(robot, name)(*args)
+    try:
+        return getattr(robot, name)(*args)
+    except BaseException as exc:
+        raise ours(exc, name) from None
 
 
 def _close(robot: StretchRobot) -> list[str]:
@@ -224,6 +240,12 @@ class StretchProcess:
 
     def joint_range(self, joint: str) -> tuple[float, float]:
         return self._call("joint_range", joint)
+
+    def about(self) -> dict:
+        return self._call("about")
+
+    def firmware(self) -> dict:
+        return self._call("firmware")
 
     def close(self) -> None:
         """Hold, end communication (the adapter's ``close``), end the process. Idempotent."""

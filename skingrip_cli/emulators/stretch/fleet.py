@@ -1,6 +1,6 @@
 """The fleet directory stretch_body reads at import: ``$HELLO_FLEET_PATH/$HELLO_FLEET_ID/``.
 
-stretch_body 0.7.31 robot_params.py RobotParams (class body, so at import) reads
+stretch_body robot_params.py RobotParams (the same in 0.4.33, 0.5.7, 0.6.8 and 0.7.31) (class body, so at import) reads
 ``stretch_configuration_params.yaml`` and ``stretch_user_params.yaml`` there and exits the process
 if either is missing; the model (``robot.model_name``) selects ``robot_params_RE1V0.nominal_params``,
 ``robot.tool`` the end-of-arm; then configuration, then user params override the nominal ones
@@ -26,6 +26,7 @@ from pathlib import Path
 import yaml
 
 from skingrip_cli.bench_marker import write_marker
+from skingrip_cli.stretch_facts import DEX_WRIST_PARAMS_MODULE, needs_tool_share
 
 BATCH_NAME = "Guthrie"
 
@@ -90,12 +91,22 @@ def configuration_params(fleet_id: str, ports: dict[str, str], *, dex_wrist: boo
     return cfg
 
 
-def user_params() -> dict:
-    # robot_params_RE1V0.user_params_template, plus: no background collision process model needs.
-    return {"robot": {"use_collision_manager": 0}}
+def user_params(*, dex_wrist: bool = True, stretch_body: tuple[int, int, int] = (0, 7, 31)) -> dict:
+    """robot_params_RE1V0.user_params_template, plus: no background collision process model needs;
+    and, for a Dex Wrist under stretch_body before 0.7, the line Hello Robot's Dex Wrist installer
+    (stretch_tool_share) adds there, which is where that release takes ``tool_stretch_dex_wrist``
+    and its wrist_pitch / wrist_roll joints from (skingrip_cli.stretch_facts)."""
+    doc: dict = {"robot": {"use_collision_manager": 0}}
+    if dex_wrist and needs_tool_share(stretch_body):
+        doc["params"] = [DEX_WRIST_PARAMS_MODULE]
+    return doc
 
 
-def write_fleet(root_dir: Path, fleet_id: str, ports: dict[str, str], *, dex_wrist: bool) -> Path:
+def write_fleet(root_dir: Path, fleet_id: str, ports: dict[str, str], *, dex_wrist: bool,
+                stretch_body: tuple[int, int, int] = (0, 7, 31)) -> Path:
+    """The fleet directory as a robot running ``stretch_body`` (a version) has it: the same two
+    files in every release from 0.4 to 0.7 (robot_params.py RobotParams reads both in each);
+    only where the Dex Wrist comes from differs (:func:`user_params`)."""
     fleet_dir = Path(root_dir) / fleet_id
     (fleet_dir / "calibration_steppers").mkdir(parents=True, exist_ok=True)
     (Path(root_dir) / "log" / "stretch_body_logger").mkdir(parents=True, exist_ok=True)
@@ -103,6 +114,7 @@ def write_fleet(root_dir: Path, fleet_id: str, ports: dict[str, str], *, dex_wri
     header_user = "#User parameters\n#You can override nominal settings here\n"
     (fleet_dir / "stretch_configuration_params.yaml").write_text(
         header_cfg + yaml.safe_dump(configuration_params(fleet_id, ports, dex_wrist=dex_wrist), sort_keys=True))
-    (fleet_dir / "stretch_user_params.yaml").write_text(header_user + yaml.safe_dump(user_params(), sort_keys=True))
+    (fleet_dir / "stretch_user_params.yaml").write_text(header_user + yaml.safe_dump(
+        user_params(dex_wrist=dex_wrist, stretch_body=stretch_body), sort_keys=True))
     write_marker(fleet_dir, {"written_by": "skingrip's emulated Stretch boards", "fleet_id": fleet_id})
     return fleet_dir

@@ -35,6 +35,7 @@ from skingrip_cli.dynamixel_facts import XM430_W350_MODEL
 from skingrip_cli.emulators.stretch.boards import Pimu, Stepper, Wacc
 from skingrip_cli.emulators.stretch.dynamixel import XL430_W250_MODEL, StretchDynamixelBus
 from skingrip_cli.emulators.stretch.fleet import write_fleet
+from skingrip_cli.stretch_facts import BOARD_FIRMWARE, NEWEST_FIRMWARE, minor
 
 TICKS_PER_RAD = 4096 / (2 * math.pi)
 
@@ -127,6 +128,13 @@ class StretchBoardsEmulator:
             gripper only; no pitch/roll servos on the bus).
         homed: the steppers report pos_calibrated and the servos' calibrated flag (661) is 1.
         initial: lift_m, arm_m, base_x_m, wrist_yaw, wrist_pitch, wrist_roll (rad).
+        stretch_body: the release whose robots this one looks like (a version tuple; default the
+            newest): the fleet directory in its layout (:func:`~skingrip_cli.emulators.stretch.fleet.write_fleet`)
+            and boards that print the newest firmware it speaks
+            (:data:`~skingrip_cli.stretch_facts.NEWEST_FIRMWARE`).
+        firmware: the boards' firmware generation instead (``p2`` ... ``p5``,
+            :data:`~skingrip_cli.stretch_facts.BOARD_FIRMWARE`): a robot whose firmware is older or
+            newer than its stretch_body speaks.
         clock: the time source of the motion (monotonic seconds).
         effort_fn: ``effort_fn(joint) -> effort_pct`` added to a stepper joint's effort
             ("lift", "arm", "base_left", "base_right"); see :meth:`set_effort` for a constant.
@@ -137,8 +145,14 @@ class StretchBoardsEmulator:
 
     def __init__(self, root_dir: Path, *, fleet_id: str = "stretch-re1-1001", dex_wrist: bool = True,
                  homed: bool = True, initial: dict[str, float] | None = None,
-                 clock: Callable[[], float] = time.monotonic, effort_fn: Callable[[str], float] | None = None):
+                 clock: Callable[[], float] = time.monotonic, effort_fn: Callable[[str], float] | None = None,
+                 stretch_body: tuple[int, int, int] = (0, 7, 31), firmware: str | None = None):
         self.root_dir = Path(root_dir)
+        self.stretch_body = stretch_body
+        self.firmware = firmware or NEWEST_FIRMWARE[minor(stretch_body)]
+        if self.firmware not in BOARD_FIRMWARE:
+            raise ValueError(f"unknown firmware generation {self.firmware!r}: one of {', '.join(BOARD_FIRMWARE)}")
+        fw = BOARD_FIRMWARE[self.firmware]
         self.fleet_id = fleet_id
         self.dex_wrist = dex_wrist
         self.homed = homed
@@ -155,15 +169,15 @@ class StretchBoardsEmulator:
         self._physics: threading.Thread | None = None
         self.started = False
 
-        self.pimu = Pimu(self.lock, clock)
-        self.wacc = Wacc(self.lock, clock)
+        self.pimu = Pimu(self.lock, clock, firmware=fw["pimu"])
+        self.wacc = Wacc(self.lock, clock, firmware=fw["wacc"])
         start = {"hello-motor-lift": lift_m_to_motor_rad(init["lift_m"]),
                  "hello-motor-arm": arm_m_to_motor_rad(init["arm_m"]),
                  "hello-motor-left-wheel": base_m_to_motor_rad(init["base_x_m"]),
                  "hello-motor-right-wheel": base_m_to_motor_rad(init["base_x_m"])}
         self.steppers: dict[str, Stepper] = {
             name: Stepper(name, joint, self.lock, clock, self.pimu, GAINS[name], position=start[name],
-                          calibrated=homed, effort_fn=self._effort, on_move=self._stepper_moved)
+                          calibrated=homed, firmware=fw["stepper"], effort_fn=self._effort, on_move=self._stepper_moved)
             for name, joint in self.STEPPER_JOINTS.items()
         }
         wrist_joints = ["wrist_yaw", "stretch_gripper"] + (["wrist_pitch", "wrist_roll"] if dex_wrist else [])
@@ -198,7 +212,7 @@ class StretchBoardsEmulator:
     def start(self) -> "StretchBoardsEmulator":
         if self.started:
             return self
-        write_fleet(self.root_dir, self.fleet_id, self.ports, dex_wrist=self.dex_wrist)
+        write_fleet(self.root_dir, self.fleet_id, self.ports, dex_wrist=self.dex_wrist, stretch_body=self.stretch_body)
         for board in (self.pimu, self.wacc, *self.steppers.values()):
             board.start()
         self.wrist_bus.start()

@@ -1,0 +1,54 @@
+"""The emulated bench (``skingrip emulate --robot stretch-re1``) in a child process, and the tool's
+command line, for the tests that run the hardware rig against it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+PID = "P01"
+
+
+def _cli(*args, env=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "skingrip_cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+class BenchProcess:
+    """``skingrip emulate --robot stretch-re1`` in a child process; ``say(line)`` is the operator's hands."""
+
+    def __init__(self, root, fleet, effectors=("skingrip", "baseline"), extra=()):
+        args = [sys.executable, "-m", "skingrip_cli", "emulate", "--robot", "stretch-re1", "--study", str(root),
+                "--participant", PID, "--fleet", str(fleet), "--json", *extra]
+        for e in effectors:
+            args += ["--effector", e]
+        self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     text=True, bufsize=1, start_new_session=True)
+        lines = []
+        while True:
+            line = self.proc.stdout.readline()
+            assert line, "the bench ended before printing its ports"
+            lines.append(line)
+            if line == "}\n":
+                break
+        self.doc = json.loads("".join(lines))
+
+    def say(self, line: str) -> dict:
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        answer = json.loads(self.proc.stdout.readline())
+        assert answer["ok"], answer
+        return answer
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            self.proc.wait(timeout=20)
+
+    def kill(self):
+        """Every process of the bench at once (kill -9 of its group): its boards vanish."""
+        os.killpg(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(timeout=20)

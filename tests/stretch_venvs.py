@@ -1,0 +1,46 @@
+"""A virtual environment per stretch_body release, for the tests that run the hardware rig with
+an older stretch_body than the one installed (0.7.31).
+
+Each holds that release of stretch_body and what it imports that the tool's environment lacks
+(installed from the package registry, stretch_body itself ``--no-deps``: the old releases pin
+packages with no wheel for this Python, e.g. matplotlib 3.5.0), and sees the tool's environment
+after its own packages (a ``.pth`` line adding the running interpreter's site-packages, with
+their ``.pth`` files: the tool's editable install), so its stretch_body is the one imported.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+RELEASES = {
+    # what each imports on Robot()/startup() beyond the tool's test environment (its sdist's
+    # robot.py, transport.py, robot_collision.py): the Dex Wrist from stretch_tool_share <= 0.3.2
+    # before 0.7; 0.6 imports IPython at import time
+    "0.4.33": [],
+    "0.5.7": ["hello-robot-stretch-tool-share==0.3.2"],
+    "0.6.8": ["hello-robot-stretch-tool-share==0.3.2", "ipython"],
+}
+
+
+def stretch_body_venv(base: Path, version: str) -> str:
+    """The interpreter of a new environment holding stretch_body ``version`` (see the module)."""
+    env = Path(base) / f"stretch-body-{version}"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env)], check=True)
+    python = env / "bin" / "python"
+    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               check=True, capture_output=True, text=True).stdout.strip())
+    parent = sysconfig.get_paths()["purelib"]
+    (site / "zz_skingrip_tool_env.pth").write_text(f"import site; site.addsitedir({parent!r})\n")
+    pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--disable-pip-version-check"]
+    subprocess.run([*pip, "--no-deps", f"hello-robot-stretch-body=={version}"], check=True)
+    extra = RELEASES[version]
+    tool_share = [p for p in extra if p.startswith("hello-robot-stretch-tool-share")]
+    if tool_share:  # its own dependency list pins the whole Stretch stack: --no-deps
+        subprocess.run([*pip, "--no-deps", *tool_share], check=True)
+    rest = [p for p in extra if p not in tool_share]
+    if rest:
+        subprocess.run([*pip, *rest], check=True)
+    return str(python)
