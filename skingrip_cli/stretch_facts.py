@@ -128,20 +128,16 @@ def protocol_of(firmware: str) -> str:
 def firmware_refusal(version: Tuple[int, int, int], boards: Dict[str, Tuple[str, Optional[str]]]) -> Optional[str]:
     """Why this stretch_body disables some of ``boards`` (name -> (kind: stepper, pimu or wacc,
     the firmware string it printed)) for their firmware's protocol, in one sentence; None when
-    it speaks every one that answered."""
+    it speaks every one that answered. Every release speaks every protocol from p0 up to its
+    newest, so a refused board always runs newer firmware than the release knows."""
     refused: Dict[str, list] = {}
-    newer = False
     for name, (kind, fw) in boards.items():
-        known = SUPPORTED_PROTOCOLS[minor(version)][kind]
-        p = protocol_of(fw or "")
-        if fw and p not in known:
+        if fw and protocol_of(fw) not in SUPPORTED_PROTOCOLS[minor(version)][kind]:
             refused.setdefault(fw, []).append(name)
-            newer = newer or p > known[-1]
     if not refused:
         return None
     v = ".".join(map(str, version))
     speaks = ", ".join(f"{k} {ps[0]}-{ps[-1]}" for k, ps in SUPPORTED_PROTOCOLS[minor(version)].items())
     which = "; ".join(f"{', '.join(names)}: {fw}" for fw, names in refused.items())
-    return (f"stretch_body {v} does not speak the firmware of these boards ({which}); it speaks {speaks}: "
-            + ("update stretch_body (0.7 speaks today's firmware, p5)" if newer else
-               "update the boards' firmware (REx_firmware_updater.py)"))
+    return (f"stretch_body {v} does not speak the firmware of these boards ({which}); it speaks {speaks}: update "
+            f"stretch_body ({INSTALL_HINT}: 0.7 speaks today's firmware, p5)")

@@ -245,9 +245,9 @@ REAL = textwrap.dedent("""
 """)
 
 
-def _run_real(emu, on_sync=None):
+def _run_real(emu, on_sync=None, python=sys.executable):
     env = {**__import__("os").environ, **emu.env, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-c", REAL], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([python, "-c", REAL], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
     result = None
     try:
@@ -267,9 +267,31 @@ def _run_real(emu, on_sync=None):
     return result
 
 
-def test_the_adapter_against_the_real_stretch_body(tmp_path):
+@pytest.fixture(scope="module")
+def releases(tmp_path_factory):
+    """Each supported stretch_body release's interpreter: the one installed here (0.7.31), and
+    0.5.7 and 0.6.8 each in an environment of its own (tests/stretch_venvs.py)."""
+    from stretch_venvs import stretch_body_venv
+
+    base = tmp_path_factory.mktemp("releases")
+    made: dict = {"0.7.31": sys.executable}
+
+    def python(version):
+        if version not in made:
+            made[version] = stretch_body_venv(base, version)
+        return made[version]
+
+    return python
+
+
+@pytest.mark.parametrize("release", ["0.7.31", "0.6.8", "0.5.7"])
+def test_the_adapter_against_the_real_stretch_body(tmp_path, releases, release):
+    from skingrip_cli.stretch_facts import parse_version
+
+    python = releases(release)
+    version = parse_version(release)
     with StretchBoardsEmulator(tmp_path, initial={"lift_m": 0.7, "arm_m": 0.25, "base_x_m": 0.2,
-                                                  "wrist_pitch": PROFILE.pitch_down_rad}) as emu:
+                                                  "wrist_pitch": PROFILE.pitch_down_rad}, stretch_body=version) as emu:
         seen = {}
 
         def on_sync(tag):
@@ -287,17 +309,20 @@ def test_the_adapter_against_the_real_stretch_body(tmp_path):
                 time.sleep(1.5)
                 seen["moved_after_stop"] = [j for tt, j, _ in emu.motion_log() if tt > t + 0.3]
 
-        out = _run_real(emu, on_sync)
+        out = _run_real(emu, on_sync, python)
         base_after = emu.joints()["base_x_m"]
     assert out["sigint_kept"]  # point 4
     assert out["base_at_start"] == pytest.approx(0.2, abs=1e-3)  # point 10: from the wheels, not odometry (0 at startup)
-    assert "wrist_pitch [-1.571, +0.451]" in out["beta80"]  # point 3: the real parameters' range
+    # point 3: the real parameters' range: 0.7's own Dex Wrist; before, stretch_tool_share's (range_t [650, 2048])
+    assert ("wrist_pitch [-1.571, +0.451]" if version >= (0, 7, 0) else "wrist_pitch [-1.571, +0.574]") in out["beta80"]
     assert out["tracked_y"] == pytest.approx(0.2 + 0.2, abs=0.01)  # point 1: 20 cm at 4 cm/s, measured + increments
     assert base_after == pytest.approx(out["tracked_y"], abs=1e-3)
     assert out["refused_while_runstopped"]  # point 7
     assert seen["lift_after_release"] == pytest.approx(seen["lift_before"], abs=1e-4)  # nothing replayed
     assert seen["moved_after_stop"] == []  # point 5: held
     assert "the base wheels (free to roll)" in out["released"]
+    assert ("the wrist (yaw torque off; pitch and roll float)" if version >= (0, 7, 0)
+            else "the wrist (yaw and roll torque off; pitch holds)") in out["released"]
 
 
 def test_a_standard_re1_without_the_dex_wrist_is_refused_by_the_adapter(tmp_path):

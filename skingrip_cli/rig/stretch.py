@@ -607,7 +607,7 @@ class StretchRobot:
         self.body.push_command()
 
     def _end(self) -> None:
-        self.released = list(RELEASED_ON_STOP)
+        self.released = list(released_on_stop())
         try:
             self.body.stop()
         finally:
@@ -660,10 +660,26 @@ def close_servo_ports(body) -> int:
 
 RELEASED_ON_STOP = ("the base wheels (free to roll)", "the arm (free to push in and out)",
                     "the wrist (yaw torque off; pitch and roll float)")
-"""What stretch_body's ``Robot.stop()`` leaves free on an RE1 (robot.py ``Robot.stop``: every
+"""What stretch_body 0.7's ``Robot.stop()`` leaves free on an RE1 (robot.py ``Robot.stop``: every
 stepper to MODE_SAFETY, where the wheels and arm have ``safety_hold`` 0; the lift floats on its
 gravity feed-forward, ``safety_hold`` 1; wrist_yaw ``disable_torque_on_stop``; wrist_pitch and
 wrist_roll ``float_on_stop``)."""
+RELEASED_ON_STOP_BEFORE_07 = ("the base wheels (free to roll)", "the arm (free to push in and out)",
+                              "the wrist (yaw and roll torque off; pitch holds)")
+"""The same before 0.7: the Dex Wrist from stretch_tool_share has no ``float_on_stop``; its
+wrist_pitch keeps its torque (``disable_torque_on_stop: 0``), wrist_roll and wrist_yaw lose it
+(``disable_torque_on_stop: 1``; tool-share 0.2.8 / 0.3.2 stretch_dex_wrist/params.py)."""
+
+
+def released_on_stop() -> tuple[str, ...]:
+    """What ``Robot.stop()`` of the stretch_body installed here leaves free."""
+    from skingrip_cli.stretch_facts import installed_version, needs_tool_share, parse_version
+
+    try:
+        old = needs_tool_share(parse_version(installed_version() or "0.7"))
+    except ValueError:
+        old = False
+    return RELEASED_ON_STOP_BEFORE_07 if old else RELEASED_ON_STOP
 
 
 class FramedSimRobot:

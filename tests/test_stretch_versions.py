@@ -1,0 +1,178 @@
+"""The hardware rig on the stretch_body a lab's robot runs (issue: "The hardware rig on the robot
+as a lab has it"): 0.5.7, 0.6.8 and 0.7.31 against the emulated bench in each release's layout
+and firmware, each release the real one from the package registry in an environment of its own
+(tests/stretch_venvs.py); 0.4 refused before anything moves; what stretch_body refuses or raises
+is one line, never a traceback. The adapter's motions per release: tests/test_stretch_adapter.py."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pexpect
+import pytest
+import yaml
+
+from bench_support import PID, BenchProcess, _cli
+from skingrip_cli import stretch_facts
+from skingrip_cli.emulators.stretch.fleet import write_fleet
+from skingrip_cli.emulators.stretch.robot import StretchBoardsEmulator
+
+ENROL = ["--age", "40", "--sex", "f", "--weight", "70", "--height", "170", "--arm-length", "55", "--arm-diameters",
+         "6,7,8,9,10", "--no-prompt"]
+BOARDS = ["hello-pimu", "hello-wacc", "hello-dynamixel-wrist", "hello-dynamixel-head", "hello-motor-lift",
+          "hello-motor-arm", "hello-motor-left-wheel", "hello-motor-right-wheel"]
+
+
+# ------------------------------------------------------------------ the facts, as plain functions
+
+
+def test_only_releases_from_0_5_are_driven():
+    assert stretch_facts.refusal("0.7.31") is None and stretch_facts.refusal("0.5.7") is None
+    assert stretch_facts.refusal("0.8.1") is None  # a newer release behaves as the newest known
+    why = stretch_facts.refusal("0.4.33")
+    assert why is not None and "stretch_body 0.4.33 is installed" in why and "oldest this tool drives is 0.5.0" in why
+    assert "pip install" in why
+    assert "cannot read" in (stretch_facts.refusal("unknown") or "")
+
+
+def test_a_board_whose_firmware_the_release_does_not_speak_is_named():
+    boards = {"hello-pimu": ("pimu", "Pimu.v0.7.0p5"), "hello-wacc": ("wacc", "Wacc.v0.5.1p3"),
+              "hello-motor-lift": ("stepper", "Stepper.v0.7.5p5"), "hello-motor-arm": ("stepper", "Stepper.v0.7.5p5")}
+    why = stretch_facts.firmware_refusal((0, 6, 8), boards)
+    assert why is not None and "stretch_body 0.6.8" in why
+    assert "hello-pimu: Pimu.v0.7.0p5" in why and "hello-motor-lift, hello-motor-arm: Stepper.v0.7.5p5" in why
+    assert "hello-wacc" not in why and "update stretch_body" in why
+    assert stretch_facts.firmware_refusal((0, 7, 31), boards) is None
+    older = {k: (kind, stretch_facts.BOARD_FIRMWARE["p2"][kind]) for k, (kind, _) in boards.items()}
+    assert all(stretch_facts.firmware_refusal(v, older) is None for v in [(0, 5, 7), (0, 6, 8), (0, 7, 31)])
+
+
+@pytest.mark.parametrize("release,dex_params", [((0, 5, 7), True), ((0, 6, 8), True), ((0, 7, 31), False)])
+def test_the_fleet_is_written_as_each_release_has_it(tmp_path, release, dex_params):
+    fleet = write_fleet(tmp_path, "stretch-re1-1001", {b: "/dev/null" for b in BOARDS}, dex_wrist=True, stretch_body=release)
+    user = yaml.safe_load((fleet / "stretch_user_params.yaml").read_text())
+    assert (user.get("params") == [stretch_facts.DEX_WRIST_PARAMS_MODULE]) is dex_params
+    cfg = yaml.safe_load((fleet / "stretch_configuration_params.yaml").read_text())
+    assert cfg["robot"]["tool"] == "tool_stretch_dex_wrist"  # the same key in every release
+
+
+@pytest.mark.parametrize("release,stepper", [((0, 5, 7), "Stepper.v0.5.1p3"), ((0, 6, 8), "Stepper.v0.6.3p4"),
+                                             ((0, 7, 31), "Stepper.v0.7.5p5")])
+def test_the_bench_boards_print_the_newest_firmware_the_release_speaks(tmp_path, release, stepper):
+    emu = StretchBoardsEmulator(tmp_path, stretch_body=release)
+    assert {s.firmware for s in emu.steppers.values()} == {stepper}
+    assert stretch_facts.protocol_of(emu.pimu.firmware) in stretch_facts.SUPPORTED_PROTOCOLS[release[:2]]["pimu"]
+    assert StretchBoardsEmulator(tmp_path, stretch_body=release, firmware="p2").pimu.firmware == "Pimu.v0.3.1p2"
+    with pytest.raises(ValueError, match="unknown firmware"):
+        StretchBoardsEmulator(tmp_path, firmware="p9")
+
+
+# ------------------------------------------------------------------ each release against the bench
+
+
+@pytest.fixture(scope="module")
+def releases(tmp_path_factory):
+    from stretch_venvs import stretch_body_venv
+
+    base = tmp_path_factory.mktemp("releases")
+    made: dict = {"0.7.31": sys.executable}
+
+    def python(version):
+        if version not in made:
+            made[version] = stretch_body_venv(base, version)
+        return made[version]
+
+    return python
+
+
+def _study(tmp_path):
+    root = tmp_path / "study"
+    assert _cli("study", "init", root, "--protocol", "protocols/pilot.yaml", "--rig", "hardware").returncode == 0
+    assert _cli("--study", root, "participant", "add", PID, *ENROL).returncode == 0
+    return root
+
+
+def _point_at(root, bench):
+    eff = bench.doc["effectors"]
+    r = _cli("--study", root, "devices", "set", "--effector", "skingrip", "--capacitance-port",
+             eff["skingrip"]["capacitance"]["port"], "--motor-port", eff["skingrip"]["motors"]["port"])
+    assert r.returncode == 0, r.stderr
+    r = _cli("--study", root, "devices", "set", "--effector", "baseline", "--capacitance-port",
+             eff["baseline"]["capacitance"]["port"])
+    assert r.returncode == 0, r.stderr
+    cameras = [a for v, url in bench.doc["cameras"].items() for a in ("--camera", f"{v}={url}")]
+    assert _cli("--study", root, "devices", "set", *cameras, "--camera-size", "640x480").returncode == 0
+    return {**os.environ, **bench.doc["robot"]["env"]}
+
+
+def _run(python, root, env, *args, timeout=120):
+    return subprocess.run([python, "-m", "skingrip_cli", "--study", str(root), *args], capture_output=True, text=True,
+                          env=env, timeout=timeout)
+
+
+@pytest.mark.slow  # each starts the bench and the real stretch_body of a release (15-30 s)
+@pytest.mark.parametrize("release", ["0.5.7", "0.6.8", "0.7.31"])
+def test_doctor_passes_on_each_release_and_names_it(tmp_path, releases, release):
+    python = releases(release)
+    root = _study(tmp_path)
+    bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", release))
+    try:
+        assert bench.doc["robot"]["stretch_body_layout"] == release
+        env = _point_at(root, bench)
+        r = _run(python, root, env, "doctor")
+    finally:
+        bench.stop()
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    [line] = [ln for ln in out.splitlines() if ln.startswith(("PASS", "FAIL")) and "Stretch RE1 robot" in ln]
+    assert line.startswith("PASS") and f"stretch_body {release} from " in line
+    assert os.path.dirname(os.path.dirname(python)) in line or release == "0.7.31"  # imported from its own environment
+    assert stretch_facts.BOARD_FIRMWARE[stretch_facts.NEWEST_FIRMWARE[stretch_facts.parse_version(release)[:2]]]["stepper"] in line
+    assert "Traceback" not in out
+
+
+@pytest.mark.slow  # each starts the bench and the real stretch_body of a release (15-30 s)
+def test_boards_newer_than_the_release_speaks_are_one_line_and_nothing_moves(tmp_path, releases):
+    python = releases("0.6.8")
+    root = _study(tmp_path)
+    bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.6.8", "--firmware", "p5"))
+    try:
+        env = _point_at(root, bench)
+        r = _run(python, root, env, "doctor")
+        moved = bench.say("motion")
+    finally:
+        bench.stop()
+    out = r.stdout + r.stderr
+    assert r.returncode == 1 and "Traceback" not in out, out
+    [line] = [ln for ln in out.splitlines() if ln.startswith(("PASS", "FAIL")) and "Stretch RE1 robot" in ln]
+    assert "stretch_body 0.6.8 does not speak the firmware of these boards" in line and "Stepper.v0.7.5p5" in line
+    assert "another program may be using the robot" not in line
+    assert [j for j in moved["last_move"] if " motor " not in j] == [], moved  # no joint of the robot ever moved
+
+
+@pytest.mark.slow  # each starts the bench and the real stretch_body of a release (15-30 s)
+def test_0_4_is_refused_in_doctor_and_in_a_trial_before_anything_moves(tmp_path, releases):
+    python = releases("0.4.33")
+    root = _study(tmp_path)
+    bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.5.7"))
+    try:
+        env = _point_at(root, bench)
+        doctor = _run(python, root, env, "doctor")
+        # the first command of a study that moves the robot: the registration, at a terminal
+        child = pexpect.spawn(python, ["-m", "skingrip_cli", "--study", str(root), "register", "--participant", PID,
+                                       "--limb", "arm"], env=env, timeout=60, encoding="utf-8")
+        child.expect(pexpect.EOF)
+        child.close()
+        moved = bench.say("motion")
+    finally:
+        bench.stop()
+    for out in (doctor.stdout + doctor.stderr, child.before):
+        assert "Traceback" not in out
+        assert "stretch_body 0.4.33 is installed; the oldest this tool drives is 0.5.0" in " ".join(out.split()), out
+    assert doctor.returncode == 1 and child.exitstatus == 2
+    assert [j for j in moved["last_move"] if " motor " not in j] == [], moved
+    import sqlite3
+
+    assert sqlite3.connect(root / "study.sqlite").execute("SELECT COUNT(*) FROM registrations").fetchone()[0] == 0
