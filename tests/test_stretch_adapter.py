@@ -342,7 +342,8 @@ def test_a_robot_that_cannot_start_says_why_in_the_doctors_report(tmp_path, exe)
     assert r.code == 1, r.output
     lines = r.out.splitlines()
     assert lines[0].startswith(("PASS", "FAIL", "skip")), r.out[:500]  # the report, and nothing before it
-    at = next(i for i, line in enumerate(lines) if line.startswith("FAIL  Stretch RE1 robot: robot: Stretch: startup() failed"))
+    at = next(i for i, line in enumerate(lines)
+              if line.startswith("FAIL  Stretch RE1 robot: robot: Stretch: stretch_body 0.7.31 startup() failed"))
     said = lines[at + 1:at + 12]
     assert said[0].strip() == "the Stretch robot's process wrote:"
     assert any("[ERROR] [pimu]" in line and "could not open port" in line for line in said), said
@@ -367,7 +368,7 @@ def test_a_second_process_on_the_robot_is_told_that_another_uses_it(tmp_path, mo
         finally:
             first.close()
     message = str(info.value)
-    from skingrip_cli.rig.stretch_process import ROBOT_TAKEN_BY_ANOTHER
+    from skingrip_cli.rig.stretch import ROBOT_TAKEN_BY_ANOTHER
 
     # who holds the robot, from stretch_body's own lock file (the first process's child), and not
     # stretch_body's advice to run stretch_free_robot_process.py, which kills whatever holds it

@@ -153,7 +153,7 @@ def test_close_ends_the_bodys_worker_through_its_own_stop(tmp_path):
 def test_a_robot_another_process_holds_is_refused_without_stretch_bodys_advice_to_kill_it(tmp_path):
     """stretch_body's lock is held elsewhere: the message says another program uses the robot and
     who, if the lock says, never "run stretch_free_robot_process.py" (it kills whatever holds it)."""
-    from skingrip_cli.rig.stretch_process import ROBOT_TAKEN_BY_ANOTHER, robot_taken_text
+    from skingrip_cli.rig.stretch import ROBOT_TAKEN_BY_ANOTHER, robot_taken_text
 
     with pytest.raises(RobotError) as err:
         StretchProcess(PROFILE, FRAME, body="tests.forking_body:TakenStandIn")

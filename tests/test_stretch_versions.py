@@ -176,3 +176,69 @@ def test_0_4_is_refused_in_doctor_and_in_a_trial_before_anything_moves(tmp_path,
     import sqlite3
 
     assert sqlite3.connect(root / "study.sqlite").execute("SELECT COUNT(*) FROM registrations").fetchone()[0] == 0
+
+
+@pytest.mark.slow  # each starts the bench and the real stretch_body of a release (15-30 s)
+@pytest.mark.parametrize("release", ["0.6.8", "0.7.31"])
+def test_a_board_that_does_not_answer_at_start_is_named(tmp_path, releases, release):
+    python = releases(release)
+    root = _study(tmp_path)
+    bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", release))
+    try:
+        env = _point_at(root, bench)
+        bench.say("unplug hello-motor-lift")
+        r = _run(python, root, env, "doctor")
+    finally:
+        bench.stop()
+    out = r.stdout + r.stderr
+    assert r.returncode == 1 and "Traceback" not in out, out
+    [line] = [ln for ln in out.splitlines() if ln.startswith(("PASS", "FAIL")) and "Stretch RE1 robot" in ln]
+    assert f"stretch_body {release} startup() failed: these boards did not answer: hello-motor-lift (" in line, line
+
+
+@pytest.mark.slow  # the bench and the real stretch_body 0.6.8 (about 20 s)
+def test_the_robot_held_by_another_process_under_0_6_is_one_line(tmp_path, releases):
+    python = releases("0.6.8")
+    root = _study(tmp_path)
+    bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.6.8"))
+    holder = None
+    try:
+        env = _point_at(root, bench)
+        # another program holds the robot: stretch_body 0.6's Robot() takes its lock (robot.py Robot.__init__)
+        holder = subprocess.Popen([python, "-c", "import time, stretch_body.robot as r; b = r.Robot(); print('held', flush=True); "
+                                   "time.sleep(120)"], env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        assert holder.stdout.readline().strip() == "held"
+        r = _run(python, root, env, "doctor")
+    finally:
+        if holder is not None:
+            holder.kill()
+            holder.wait()
+        bench.stop()
+    out = r.stdout + r.stderr
+    assert r.returncode == 1 and "Traceback" not in out, out
+    [line] = [ln for ln in out.splitlines() if ln.startswith(("PASS", "FAIL")) and "Stretch RE1 robot" in ln]
+    assert f"another program is using the robot (pid {holder.pid}: " in line, line
+
+
+class _Raising:
+    """A robot whose every call does what stretch_body may do inside one: raise or exit."""
+
+    def __init__(self, exc):
+        self.exc = exc
+
+    def pose(self):
+        raise self.exc
+
+
+@pytest.mark.parametrize("exc,said", [(KeyError("py_module_name"), "raised KeyError: 'py_module_name' (pose)"),
+                                      (SystemExit(1), "exited (1) (pose)"),
+                                      (OSError("device reports readiness to read but returned no data"),
+                                       "raised OSError: device reports readiness")])
+def test_what_stretch_body_raises_in_a_call_is_the_tools_own_error_naming_the_release(exc, said):
+    from skingrip_cli.errors import FaultError
+    from skingrip_cli.rig.stretch_process import _call
+
+    with pytest.raises(FaultError) as caught:
+        _call(_Raising(exc), "pose", ())
+    assert str(caught.value).startswith(f"Stretch: stretch_body {stretch_facts.installed_version()} ")
+    assert said in str(caught.value)

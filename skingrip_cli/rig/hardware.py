@@ -157,7 +157,7 @@ def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None 
                                       resources=resources)
             return HardwareRig(profile, stack, resources.pop_all())
     except SkingripError as exc:
-        from skingrip_cli.rig.stretch_process import ROBOT_TAKEN_BY_ANOTHER
+        from skingrip_cli.rig.stretch import ROBOT_TAKEN_BY_ANOTHER
 
         hint = ("; nothing moved and nothing was recorded" if str(exc).startswith(ROBOT_TAKEN_BY_ANOTHER) else
                 f"; nothing moved and nothing was recorded. Check the {profile.effector} tool's ports "

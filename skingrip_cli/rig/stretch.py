@@ -273,11 +273,17 @@ class StretchRobot:
                 _restore_handlers(saved)
             if ok is False:
                 why = self._refused_boards()
+                silent = self._silent_boards()
                 self._stop_quietly()
-                raise (RobotConfigError if why else RobotError)(
-                    f"Stretch: {_sb()} startup() failed: " + (why if why else
-                    "another program may be using the robot (stretch_body lets one process at a time hold it: end that "
-                    "skingrip command, stretch_body tool or ROS node), or the robot is off or its USB hub unplugged"))
+                if why:
+                    raise RobotConfigError(f"Stretch: {_sb()} startup() failed: {why}")
+                if silent and len(silent) < len(self._boards()):
+                    raise RobotError(f"Stretch: {_sb()} startup() failed: these boards did not answer: {', '.join(silent)} "
+                                     "(check their USB cables and the hub's power; ls /dev/hello-* lists the boards the "
+                                     "robot's computer sees)")
+                raise RobotError(f"Stretch: {_sb()} startup() failed: another program may be using the robot (stretch_body "
+                                 "lets one process at a time hold it: end that skingrip command, stretch_body tool or ROS "
+                                 "node), or the robot is off or its USB hub unplugged")
         try:
             self._check_homed()
             self._check_tool()
@@ -346,6 +352,10 @@ class StretchRobot:
             return None
         firmware = self.firmware()
         return firmware_refusal(version, {name: (kind, firmware.get(name)) for name, (kind, _) in self._boards().items()})
+
+    def _silent_boards(self) -> list[str]:
+        """The boards stretch_body could not open or get an answer from at startup (``hw_valid``)."""
+        return [name for name, (_, dev) in self._boards().items() if getattr(dev, "hw_valid", True) is False]
 
     def about(self) -> dict:
         """What this robot runs, as read here: stretch_body's version and where it was imported
@@ -805,9 +815,8 @@ def stretch_body_robot():
     try:
         return sb_robot.Robot()
     except SystemExit as exc:
-        holder = robot_lock_holder_06()
-        if holder:  # 0.6 takes its lock in Robot() and exits when another process holds it
-            raise RobotError(f"Stretch: {_sb()}: another process (pid {holder}) holds the robot; end it first") from None
+        if robot_lock_holder():  # 0.6 takes its lock in Robot(), and exits when another process holds it
+            raise RobotError(robot_taken_text()) from None
         raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} exited ({exc.code}); check its "
                                  "parameter files and the robot's tool setting") from None
     except KeyError as exc:  # a tool the parameters name without its definition (py_module_name)
@@ -820,18 +829,32 @@ def stretch_body_robot():
                                  f"{type(exc).__name__}: {exc}") from None
 
 
-LOCK_06 = "/tmp/stretch_body_robot_pid.txt"
-"""stretch_body 0.6's robot pid file (robot.py ``Robot.__init__``, beside its ``.lock``)."""
+ROBOT_TAKEN_BY_ANOTHER = "another program is using the robot"
 
 
-def robot_lock_holder_06() -> int | None:
-    """The pid in stretch_body 0.6's robot pid file, when that process is alive; else None."""
-    try:
-        pid = int(Path(LOCK_06).read_text().strip())
-        os.kill(pid, 0)
-    except (OSError, ValueError):
-        return None
-    return pid if pid != os.getpid() else None
+PID_FILES = ("/tmp/stretch_pid_dir/stretch_body_robot_pid.txt", "/tmp/stretch_body_robot_pid.txt")
+"""Where stretch_body writes the pid of the process holding the robot: 0.7 (hello_utils.py
+``BODY_FILE``), 0.6 (robot.py ``Robot.__init__``); one each for the whole machine."""
+
+
+def robot_lock_holder(*lock_files: str) -> str:
+    """Who holds stretch_body's robot lock, as `` (pid N: its command line)``: the first of
+    ``lock_files`` (default :data:`PID_FILES`) naming a live process; "" when none does."""
+    for lock_file in lock_files or PID_FILES:
+        try:
+            pid = int(open(lock_file, encoding="utf-8").read().strip())
+            cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode("utf-8", "replace").strip()
+        except (OSError, ValueError):
+            continue
+        return f" (pid {pid}: {cmd[:120]})" if cmd else f" (pid {pid})"
+    return ""
+
+
+def robot_taken_text(*lock_files: str) -> str:
+    """Why the robot could not start when another process holds stretch_body's robot lock, and
+    who holds it (:func:`robot_lock_holder`)."""
+    return (f"{ROBOT_TAKEN_BY_ANOTHER}{robot_lock_holder(*lock_files)}: stretch_body lets one process at a time hold "
+            "it. End that program (another skingrip command, a stretch_body tool, a ROS driver), then try again")
 
 
 def hardware_robot(profile, frame: LimbFrame | None = None, *, startup: bool = True) -> StretchRobot:

@@ -53,7 +53,7 @@ from typing import Any
 
 from skingrip_cli.child import Child, answer, connection_from_argv, sendable
 from skingrip_cli.rig.base import Pose
-from skingrip_cli.rig.stretch import Joints, LimbFrame, RobotError, StretchRobot, Wrist, move_and_wait
+from skingrip_cli.rig.stretch import Joints, LimbFrame, RobotError, StretchRobot, Wrist, move_and_wait, robot_taken_text
 
 BODY = "skingrip_cli.rig.stretch:stretch_body_robot"
 """What makes the robot body in the child: ``module:callable`` (the real stretch_body robot)."""
@@ -135,23 +135,6 @@ def _close(robot: StretchRobot) -> list[str]:
 
 
 ROBOT_TAKEN = "Another process is already using Stretch"  # stretch_body robot.py, Robot.startup, when its lock is held
-
-
-ROBOT_TAKEN_BY_ANOTHER = "another program is using the robot"
-
-
-def robot_taken_text(lock_file: str = "/tmp/stretch_pid_dir/stretch_body_robot_pid.txt") -> str:
-    """Why the robot could not start when another process holds stretch_body's robot lock (one
-    pid file for the whole machine, hello_utils.py ``BODY_FILE``), and who holds it, if it says."""
-    holder = ""
-    try:
-        pid = int(open(lock_file, encoding="utf-8").read().strip())
-        cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode("utf-8", "replace").strip()
-        holder = f" (pid {pid}: {cmd[:120]})" if cmd else f" (pid {pid})"
-    except (OSError, ValueError):
-        pass
-    return (f"{ROBOT_TAKEN_BY_ANOTHER}{holder}: stretch_body lets one process at a time hold it. End that "
-            "program (another skingrip command, a stretch_body tool, a ROS driver), then try again")
 
 
 class StretchProcess:
