@@ -29,7 +29,7 @@ import select
 import termios
 import threading
 import tty
-from typing import Self
+from typing import TypeVar
 
 # termios speed constants -> baud, to tell which baud rate the client opened the port at.
 _SPEEDS: dict[int, int] = {}
@@ -148,6 +148,9 @@ class PseudoTerminal:
         self.release()
 
 
+_Device = TypeVar("_Device", bound="PtyDevice")
+
+
 class PtyDevice:
     """An emulated serial device on a :class:`PseudoTerminal`, served by one thread.
 
@@ -180,7 +183,7 @@ class PtyDevice:
     def _thread_name(self) -> str:
         return f"{self.thread_name} {self.path}"
 
-    def start(self) -> Self:
+    def start(self: _Device) -> _Device:
         """Start serving (once; a second call does nothing). Returns the device."""
         if self._thread is None:
             self._thread = threading.Thread(target=self.serve, name=self._thread_name(), daemon=True)
@@ -203,7 +206,7 @@ class PtyDevice:
         """The thread's loop: read the client's bytes, answer them, until not :attr:`serving`."""
         raise NotImplementedError
 
-    def __enter__(self) -> Self:
+    def __enter__(self: _Device) -> _Device:
         return self.start()
 
     def __exit__(self, *exc) -> None:
