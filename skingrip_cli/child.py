@@ -53,6 +53,24 @@ def connection_from_argv() -> Connection:
     return Connection(int(sys.argv[1]))
 
 
+_TOOL_ONLY: list[str] = []
+
+
+def tool_only_path() -> str:
+    """A directory that holds the tool's own package and nothing else (a symbolic link to it), for
+    another interpreter's ``PYTHONPATH``: the directory the package is installed in would also
+    put this environment's packages (built for this Python) ahead of that interpreter's own."""
+    if not _TOOL_ONLY:
+        import atexit
+        import shutil
+
+        d = tempfile.mkdtemp(prefix="skingrip-tool-only-")
+        os.symlink(os.path.dirname(os.path.abspath(__file__)), os.path.join(d, "skingrip_cli"))
+        atexit.register(shutil.rmtree, d, True)
+        _TOOL_ONLY.append(d)
+    return _TOOL_ONLY[0]
+
+
 class Child:
     """The parent's side (see the module's docstring).
 
@@ -65,10 +83,14 @@ class Child:
         own_group: the child in a session and process group of its own: no signal from the
             operator's terminal reaches it, and when it ends, whatever it started (forked) and
             left behind is ended with it (:meth:`end`).
+        python: the interpreter that runs it (default: this one). Another interpreter imports
+            the tool's own modules from where this process has them (``PYTHONPATH``), and its
+            own packages for the rest; so the child's module and what it imports take only the
+            standard library, and its messages hold only the tool's own types and builtins.
     """
 
     def __init__(self, module: str, first: Any, *, name: str, error: type[Exception], start_timeout_s: float,
-                 own_group: bool = False):
+                 own_group: bool = False, python: str | None = None):
         self.name = name
         self.error = error
         self._conn, child = Pipe()
@@ -78,9 +100,17 @@ class Child:
         self._own_group = own_group
         fd = child.fileno()
         # unbuffered: what it printed is in the file by the time it answers, or dies
-        self._proc = subprocess.Popen([sys.executable, "-m", module, str(fd)], pass_fds=(fd,), start_new_session=own_group,
-                                      stdin=subprocess.DEVNULL, stdout=self._stderr, stderr=self._stderr,
-                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        if python is not None and python != sys.executable:
+            env["PYTHONPATH"] = os.pathsep.join([tool_only_path(), *filter(None, [os.environ.get("PYTHONPATH")])])
+        try:
+            self._proc = subprocess.Popen([python or sys.executable, "-m", module, str(fd)], pass_fds=(fd,),
+                                          start_new_session=own_group, stdin=subprocess.DEVNULL, stdout=self._stderr,
+                                          stderr=self._stderr, env=env)
+        except OSError as exc:
+            child.close()
+            self._conn.close()
+            raise error(f"{name} could not start: {python or sys.executable}: {exc.strerror or exc}") from None
         child.close()
         try:
             self._conn.send(first)

@@ -331,8 +331,10 @@ def run_doctor(
     check_robot_too: bool = True,
     sensor_seconds: float = 2.0,
     sysfs_root: str | Path = "/sys",
+    robot_python: str | None = None,
 ) -> list[Check]:
-    """Every check for one tool profile (``profiles.Profile``) and the robot.
+    """Every check for one tool profile (``profiles.Profile``) and the robot (its process run by
+    ``robot_python``, default this interpreter).
 
     Ports default to the profile's. ``robot_factory`` defaults to the real Stretch, in a process
     of its own (:class:`~skingrip_cli.rig.stretch_process.StretchProcess`); ``check_robot_too=False`` leaves it out.
@@ -371,7 +373,7 @@ def run_doctor(
             rp = robot_profile or load_robot_profile()
             # as the hardware rig opens it: stretch_body's console output stays in its process's
             # file, and what it wrote when it could not start is in the check's message
-            robot_factory = lambda: StretchProcess(rp)  # noqa: E731
+            robot_factory = lambda: StretchProcess(rp, python=robot_python)  # noqa: E731
         checks.append(check_robot(rpart, robot_factory))
     return checks
 
@@ -562,7 +564,7 @@ def _doctor_rig(study, *, sensor_seconds, check_robot_too, by_id_dir, sysfs_root
             checks += [_port_fix(c, study, config) for c in run_doctor(
                 profile, robot_profile, capacitance_port=config.capacitance_port, motor_port=config.motor_port,
                 robot_factory=robot_factory, check_robot_too=robot_too, sensor_seconds=sensor_seconds,
-                sysfs_root=sysfs_root)]
+                sysfs_root=sysfs_root, robot_python=config.robot_python)]
             continue
         from skingrip_cli.emulators.capboard import CapBoardEmulator, slow_counts
         from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator

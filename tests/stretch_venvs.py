@@ -44,3 +44,25 @@ def stretch_body_venv(base: Path, version: str) -> str:
     if rest:
         subprocess.run([*pip, *rest], check=True)
     return str(python)
+
+
+ROBOT_ONLY = {
+    # what stretch_body 0.6.8 imports on Robot()/startup(), and nothing of the tool's
+    # (robot.py, transport.py, robot_collision.py, pimu.py of its sdist): the robot as a lab keeps it
+    "0.6.8": ["numpy", "pyyaml", "pyserial", "dynamixel-sdk", "psutil", "aioserial", "lxml", "networkx", "pillow",
+              "trimesh", "filelock", "ipython"],
+}
+
+
+def robot_only_venv(base: Path, version: str) -> str:
+    """The interpreter of an environment that holds stretch_body ``version`` and its imports
+    only, none of the tool's packages (no .pth to the tool's environment): the robot's own
+    Python beside the stretch_body the lab maintains."""
+    env = Path(base) / f"robot-{version}"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env)], check=True)
+    python = env / "bin" / "python"
+    pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--disable-pip-version-check"]
+    subprocess.run([*pip, "--no-deps", f"hello-robot-stretch-body=={version}", "hello-robot-stretch-tool-share==0.3.2",
+                    "urchin"], check=True)
+    subprocess.run([*pip, *ROBOT_ONLY[version]], check=True)
+    return str(python)

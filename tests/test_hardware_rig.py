@@ -311,6 +311,13 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
     assert all(t["registration_version"] == "1" and t["cleaning_source"] == "automatic" for t in trials)
     images = [i for i in csv.DictReader(open(out / "images.csv")) if i["current"] == "true"]
     assert len(images) >= 4 * 3 * 2 and all(i["camera_source"].startswith("http://127.0.0.1:") for i in images)
+    # each attempt records what drove the robot: stretch_body, its interpreter, the boards' firmware
+    con = sqlite3.connect(hw["root"] / "study.sqlite")
+    robots = [json.loads(d) for (d,) in con.execute("SELECT e.detail FROM events e JOIN attempts a ON a.id = e.attempt_id "
+                                                     "WHERE e.kind = 'robot'")]
+    assert len(robots) == con.execute("SELECT COUNT(*) FROM attempts").fetchone()[0]
+    assert all(r["stretch_body"] == "0.7.31" and r["python"] == sys.executable and
+               r["firmware"]["hello-motor-lift"] == "Stepper.v0.7.5p5" for r in robots), robots[0]
     hw["trials"] = trials
 
     # the same participant on the sim rig: the simulated participant calibrates, the same plan runs
@@ -564,6 +571,25 @@ def test_ctrl_c_in_a_calibration_and_q_in_a_registration_back_the_tool_away_on_t
     assert bench.say("status")["joints"]["lift_m"] > lowered + 0.07
     assert con.execute("SELECT COUNT(*) FROM registrations").fetchone()[0] == registrations
     assert not (hw["root"] / ".tool-near-limb.json").exists()
+
+
+def test_a_capacitance_board_lost_in_a_calibration_backs_the_tool_away_on_the_bench(hw):
+    """Next to last: the baseline's board stays unplugged (a new cable is a new port). The tool
+    pressed into the limb when the board goes: the safe stop still raises it, measured."""
+    assert "trials" in hw, "needs the session test's calibrations and registrations first"
+    bench = hw["bench"]
+    con = sqlite3.connect(hw["root"] / "study.sqlite")
+    saved = con.execute("SELECT COUNT(*) FROM calibrations").fetchone()[0]
+    child = _baseline_calibration_at_tight_contact(hw, "test: board lost")
+    child.send(DOWN * 15)
+    _wait(child, 3.0)
+    pressed = bench.say("status")["joints"]["lift_m"]
+    bench.say("unplug baseline-capacitance")
+    child.expect(words(r"the robot stopped, the tool backed away"), timeout=60)
+    assert _finish(child) not in (0, None)
+    assert bench.say("status")["joints"]["lift_m"] > pressed + 0.07  # measured on the bench: off the limb
+    assert not (hw["root"] / ".tool-near-limb.json").exists()
+    assert con.execute("SELECT COUNT(*) FROM calibrations").fetchone()[0] == saved  # nothing saved
 
 
 def test_a_bench_gone_mid_trial_is_reported_as_the_tool_maybe_on_the_participant(hw):

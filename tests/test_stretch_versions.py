@@ -242,3 +242,60 @@ def test_what_stretch_body_raises_in_a_call_is_the_tools_own_error_naming_the_re
         _call(_Raising(exc), "pose", ())
     assert str(caught.value).startswith(f"Stretch: stretch_body {stretch_facts.installed_version()} ")
     assert said in str(caught.value)
+
+
+@pytest.mark.slow  # builds the robot's environment, then the bench and the real stretch_body 0.6.8 (about 60 s)
+def test_the_robot_runs_under_its_own_interpreter_beside_the_lab_s_stretch_body(tmp_path, releases):
+    from stretch_venvs import robot_only_venv
+
+    robot_python = robot_only_venv(tmp_path, "0.6.8")
+    gone = subprocess.run([robot_python, "-c", "import pydantic"], capture_output=True)
+    assert gone.returncode != 0  # the robot's environment has none of the tool's packages
+    root = _study(tmp_path)
+    bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.6.8"))
+    try:
+        env = _point_at(root, bench)
+        r = _cli("--study", root, "devices", "set", "--robot-python", robot_python)
+        assert r.returncode == 0 and robot_python in r.stdout, r.stdout + r.stderr
+        shown = _cli("--study", root, "devices", "show", "--json")
+        doctor = subprocess.run([sys.executable, "-m", "skingrip_cli", "--study", str(root), "doctor"], capture_output=True,
+                                text=True, env=env, timeout=120)
+    finally:
+        bench.stop()
+    import json
+
+    assert json.loads(shown.stdout)["robot"]["python"] == robot_python
+    out = doctor.stdout + doctor.stderr
+    assert doctor.returncode == 0 and "Traceback" not in out, out
+    [line] = [ln for ln in out.splitlines() if ln.startswith(("PASS", "FAIL")) and "Stretch RE1 robot" in ln]
+    assert f"stretch_body 0.6.8 from {os.path.dirname(os.path.dirname(robot_python))}" in line and f"({robot_python})" in line
+
+
+def test_a_robot_python_that_is_not_one_is_refused_and_nothing_is_written(tmp_path):
+    root = _study(tmp_path)
+    for bad, said in [("python3", "absolute path"), ("/nonexistent/python3", "cannot run it"),
+                      ("/bin/true", "not a Python interpreter")]:
+        r = _cli("--study", root, "devices", "set", "--robot-python", bad)
+        assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
+    import sqlite3
+
+    assert sqlite3.connect(root / "study.sqlite").execute("SELECT COUNT(*) FROM robot_devices").fetchone()[0] == 0
+
+
+def test_the_messages_to_the_robots_process_need_no_package_on_its_side():
+    import pickle
+
+    import numpy as np
+
+    from skingrip_cli.profiles import load_robot_profile
+    from skingrip_cli.rig.base import Pose
+    from skingrip_cli.rig.stretch_process import as_profile, plain, plain_value
+
+    profile = load_robot_profile()
+    message = pickle.dumps(plain(profile))
+    assert b"pydantic" not in message and b"skingrip_cli.profiles" not in message
+    back = as_profile(pickle.loads(message))
+    assert back.lift_m.max == profile.lift_m.max and back.wrist_joints == profile.wrist_joints
+    args = plain_value((Pose(y=np.float64(0.1), z=np.float32(0.25)), [np.int64(3)], {"v": np.float64(1.5)}))
+    assert b"numpy" not in pickle.dumps(args)
+    assert args[0].y == 0.1 and type(args[0].y) is float and args[1] == [3] and args[2] == {"v": 1.5}

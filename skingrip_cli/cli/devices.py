@@ -98,6 +98,13 @@ def devices_set(
         Optional[float],
         typer.Option("--camera-focus", help="Fixed focus, the driver's units (default 30); autofocus is off.", show_default=False),
     ] = None,
+    robot_python: Annotated[
+        Optional[str],
+        typer.Option("--robot-python", metavar="PATH",
+                     help="The interpreter that runs the Stretch's process (Python 3.8 or newer, e.g. the robot's own "
+                          "/usr/bin/python3 beside the stretch_body the lab keeps); default: the tool's own.",
+                     show_default=False),
+    ] = None,
     by_id_dir: Annotated[
         str, typer.Option("--serial-by-id", hidden=True, help="Where the stable names are (for tests).")
     ] = "/dev/serial/by-id",
@@ -112,7 +119,11 @@ def devices_set(
 
     cameras, settings = _camera_args(camera, camera_size, camera_exposure, camera_white_balance, camera_focus)
     with open_study(study_dir(ctx, study)) as s:
-        c, cams = set_study_devices(s, effector, capacitance_port, motor_port, cameras, settings)
+        c, cams = set_study_devices(s, effector, capacitance_port, motor_port, cameras, settings, robot_python)
+        if robot_python is not None:
+            from skingrip_cli.study.devices import robot_python as stored_robot_python
+
+            typer.echo(f"the robot's process of study {s.root} runs on {stored_robot_python(s)}")
         if c is not None:
             typer.echo(f"{c.effector} devices of study {s.root}: {_describe(c)}")
             for kind, message in port_notes(c, by_id_dir=by_id_dir):
@@ -163,3 +174,5 @@ def devices_show(
         else:
             c = CameraConfig(view, cam["source"], CameraSettings.from_dict(cam["settings"]), cam["version"], cam["set_at"])
             typer.echo(f"    {_describe_camera(c)}, set {cam['set_at']}")
+    python = doc["robot"]["python"]
+    typer.echo("  the robot's process runs on " + (python or "the tool's own interpreter (devices set --robot-python PATH)"))

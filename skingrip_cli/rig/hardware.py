@@ -14,6 +14,7 @@ every emulated trial also runs this composition.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
@@ -153,7 +154,8 @@ def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None 
     try:
         with ExitStack() as resources:  # closed (last opened first) if anything fails to open
             stack = open_driver_stack(profile, load_robot_profile(), capacitance_port=devices.capacitance_port,
-                                      motor_port=devices.motor_port, open_robot=StretchProcess, frame=frame,
+                                      motor_port=devices.motor_port, frame=frame,
+                                      open_robot=functools.partial(StretchProcess, python=devices.robot_python),
                                       resources=resources)
             return HardwareRig(profile, stack, resources.pop_all())
     except SkingripError as exc:

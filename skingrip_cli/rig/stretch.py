@@ -31,7 +31,15 @@ the robot's own parameters before anything moves (:meth:`StretchRobot.check_beta
 stretch_body clips out-of-range wrist targets silently
 (dynamixel_hello_XL430.py ``DynamixelHelloXL430.move_to``: ``t_des`` clipped to ``range_t``).
 
-stretch_body behaviours this adapter relies on (0.7.31, checked against its source):
+Releases: stretch_body 0.5, 0.6 and 0.7 (:mod:`skingrip_cli.stretch_facts` says what differs
+between them, from their sdists; tests/test_stretch_adapter.py runs 0.5.7, 0.6.8 and 0.7.31 against
+the emulated boards); 0.4 is refused before it is imported. A ``startup()`` that returns False is
+explained from what stretch_body read: boards whose firmware the release does not speak, boards
+that did not answer, or the robot held by another process; whatever stretch_body raises or
+exits with becomes one :class:`RobotError` naming the release.
+
+stretch_body behaviours this adapter relies on (0.7.31, checked against its source; where 0.5-0.6
+differ, said so):
 
 1. The steppers' incremental mode (``base.translate_by`` -> ``Stepper.set_command(mode=
    MODE_POS_TRAJ_INCR)``) moves to the *measured* position plus the increment, not the previous
@@ -50,7 +58,8 @@ stretch_body behaviours this adapter relies on (0.7.31, checked against its sour
 5. ``Robot.stop()`` and velocity mode leave the base free to roll and the arm and wrist
    floating: :meth:`StretchRobot.stop` holds every joint in position mode instead (an
    incremental move of 0, lift/arm/wrist ``move_to`` where they are), and :meth:`close` says
-   what ``body.stop()`` leaves free (:attr:`StretchRobot.released`).
+   what ``body.stop()`` leaves free (:attr:`StretchRobot.released`; before 0.7 the wrist pitch
+   keeps its torque, :data:`RELEASED_ON_STOP_BEFORE_07`).
 6. Guarded-contact events latch until the next command. A lift/arm guarded event is the
    contact a trial seeks (the tool meeting the skin): noted, not a fault; a wheel guarded event
    (the base pushed against something) and every safety event are faults.

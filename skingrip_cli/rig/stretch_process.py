@@ -45,6 +45,7 @@ ignores SIGINT, SIGTSTP, SIGHUP and SIGTERM sent to it by number: it ends with i
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 import os
@@ -70,6 +71,34 @@ CALLS = frozenset({"command", "pose", "runstopped", "stop", "back_away", "check_
 IGNORED_SIGNALS = ("SIGINT", "SIGTSTP", "SIGHUP", "SIGTERM")
 
 
+def plain_value(v):
+    """``v`` with numpy scalars as Python numbers, through tuples, lists, dicts and dataclasses
+    (Pose, Joints): a message that unpickles whatever numpy, if any, the other side has."""
+    if type(v) in (str, bytes, bool, int, float, type(None)):  # exactly: numpy.float64 is a float too
+        return v
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return dataclasses.replace(v, **{f.name: plain_value(getattr(v, f.name)) for f in dataclasses.fields(v) if f.init})
+    if isinstance(v, dict):
+        return {k: plain_value(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return type(v)(plain_value(x) for x in v) if type(v) in (list, tuple) else v
+    item = getattr(v, "item", None)
+    return item() if callable(item) else v
+
+
+def plain(profile) -> dict:
+    """The robot profile as plain data (its fields; a pydantic model's ``model_dump``), so the
+    message needs no package on the robot's side."""
+    return profile.model_dump() if hasattr(profile, "model_dump") else dict(vars(profile))
+
+
+def as_profile(data: dict):
+    """:func:`plain`'s data as an object with the profile's attributes (nested fields too)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(**{k: as_profile(v) if isinstance(v, dict) else v for k, v in data.items()})
+
+
 def make_body(spec: str, kwargs: dict):
     """The robot body ``spec`` (``module:callable``) makes with ``kwargs``."""
     module, _, name = spec.partition(":")
@@ -87,7 +116,7 @@ def _serve() -> None:
     conn = connection_from_argv()
     try:
         profile, frame, body, body_kwargs = conn.recv()
-        robot = StretchRobot(make_body(body, body_kwargs), profile, frame)
+        robot = StretchRobot(make_body(body, body_kwargs), as_profile(profile), frame)
     except BaseException as exc:
         conn.send(("err", sendable(ours(exc, "start"))))
         return
@@ -124,7 +153,7 @@ def _call(robot: StretchRobot, name: str, args: tuple):
     if name not in CALLS:
         raise ValueError(f"the Stretch robot's process does not answer {name!r}")
     try:
-        return getattr(robot, name)(*args)
+        return plain_value(getattr(robot, name)(*args))
     except BaseException as exc:
         raise ours(exc, name) from None
 
@@ -146,10 +175,12 @@ class StretchProcess:
         frame: where the limb is (:class:`~skingrip_cli.rig.stretch.LimbFrame`).
         body: what makes the robot body in the child (``module:callable``, :data:`BODY`).
         body_kwargs: its keyword arguments.
+        python: the interpreter of the robot's process (``devices set --robot-python``; default
+            this one): the robot's own, beside the stretch_body the lab keeps.
     """
 
     def __init__(self, profile, frame: LimbFrame | None = None, *, body: str = BODY, body_kwargs: dict | None = None,
-                 call_timeout_s: float = CALL_TIMEOUT_S):
+                 call_timeout_s: float = CALL_TIMEOUT_S, python: str | None = None):
         self.profile = profile
         self.frame = frame or LimbFrame()
         self.wrist = Wrist.from_profile(profile)
@@ -157,8 +188,8 @@ class StretchProcess:
         self.released: list[str] = []
         """What ``Robot.stop()`` left free when the process closed the robot."""
         try:
-            self._child = Child(__name__, (profile, self.frame, body, body_kwargs or {}), name="the Stretch robot's process",
-                                error=RobotError, start_timeout_s=START_TIMEOUT_S, own_group=True)
+            self._child = Child(__name__, (plain(profile), self.frame, body, body_kwargs or {}), name="the Stretch robot's process",
+                                error=RobotError, start_timeout_s=START_TIMEOUT_S, own_group=True, python=python)
         except RobotError as exc:
             if ROBOT_TAKEN in str(exc):  # stretch_body's own advice would kill whatever holds the robot
                 raise RobotError(robot_taken_text()) from None
@@ -169,7 +200,7 @@ class StretchProcess:
         return self._child.pid
 
     def _call(self, name: str, *args: Any):
-        return self._child.ask((name, args), self.call_timeout_s, name)
+        return self._child.ask((name, plain_value(args)), self.call_timeout_s, name)
 
     def command(self, pose: Pose, y_velocity: float) -> None:
         self._call("command", pose, y_velocity)

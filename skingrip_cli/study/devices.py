@@ -49,6 +49,9 @@ class DeviceConfig:
     """``"study"`` (set with ``skingrip devices set``) or ``"profile"`` (the profile's default)."""
     motor_source: str | None
     """``"study"``, ``"profile"``, or None for a tool without motors."""
+    robot_python: str | None = None
+    """The interpreter that runs the Stretch's process (``devices set --robot-python``); None:
+    the tool's own."""
 
     def to_dict(self) -> dict:
         return {
@@ -79,7 +82,13 @@ def _latest(study, effector: str):
     ).fetchone()
 
 
-def _config(effector: str, profile, row) -> DeviceConfig:
+def robot_python(study) -> str | None:
+    """The interpreter set to run the robot's process (None: the tool's own)."""
+    row = study.conn.execute("SELECT python FROM robot_devices ORDER BY version DESC LIMIT 1").fetchone()
+    return row[0] if row is not None else None
+
+
+def _config(effector: str, profile, row, robot: str | None = None) -> DeviceConfig:
     cap = row["capacitance_port"] if row is not None else None
     mot = row["motor_port"] if row is not None else None
     if profile.motors is None:
@@ -93,6 +102,7 @@ def _config(effector: str, profile, row) -> DeviceConfig:
         motor_port=motor_port,
         capacitance_source=STUDY if cap else PROFILE,
         motor_source=motor_source,
+        robot_python=robot,
     )
 
 
@@ -101,7 +111,7 @@ def device_config(study, effector: str) -> DeviceConfig:
 
     An effector not in the study's protocol raises :class:`UsageError`."""
     profile = _profile(study, effector)
-    return _config(effector, profile, _latest(study, effector))
+    return _config(effector, profile, _latest(study, effector), robot_python(study))
 
 
 def has_study_devices(study, effector: str) -> bool:
@@ -124,7 +134,8 @@ def devices_document(study) -> dict:
     out = {}
     for effector in study.protocol.effectors:
         out[effector] = device_config(study, effector).to_dict() | {"set_at": set_at(study, effector)}
-    return {"effectors": out, "cameras": {view: c.to_dict() for view, c in camera_config(study).items()}}
+    return {"effectors": out, "cameras": {view: c.to_dict() for view, c in camera_config(study).items()},
+            "robot": {"python": robot_python(study)}}
 
 
 # ---------------------------------------------------------------- writing
@@ -274,18 +285,57 @@ def set_cameras(study, cameras: dict, settings=None) -> dict:
 
 
 def set_study_devices(study, effector: str | None = None, capacitance_port: str | None = None,
-                      motor_port: str | None = None, cameras: dict | None = None, camera_settings=None):
-    """``skingrip devices set``: an effector's ports (:func:`set_devices`) and/or the cameras
-    (:func:`set_cameras`), all checked before anything is written (a refusal leaves the study as
-    it was). Returns ``(DeviceConfig or None, {view: CameraConfig} or None)``: None for the part
-    not asked for."""
+                      motor_port: str | None = None, cameras: dict | None = None, camera_settings=None,
+                      robot: str | None = None):
+    """``skingrip devices set``: an effector's ports (:func:`set_devices`), the cameras
+    (:func:`set_cameras`) and/or the robot's interpreter (``robot``: :func:`check_robot_python`),
+    all checked before anything is written (a refusal leaves the study as it was). Returns
+    ``(DeviceConfig or None, {view: CameraConfig} or None)``: None for the part not asked for."""
     want_cameras = bool(cameras) or camera_settings is not None
-    want_ports = capacitance_port is not None or motor_port is not None or not want_cameras
+    want_ports = capacitance_port is not None or motor_port is not None or not (want_cameras or robot is not None)
     plan = _plan_cameras(study, cameras or {}, camera_settings) if want_cameras else None
+    python = check_robot_python(robot) if robot is not None else None
     config = set_devices(study, effector, capacitance_port, motor_port) if want_ports else None
     if plan is not None:
         _write_cameras(study, plan)
+    if python is not None and python != robot_python(study):
+        from skingrip_cli.study.store import now
+
+        with study.conn:
+            study.conn.execute("BEGIN IMMEDIATE")
+            study.conn.execute("INSERT INTO robot_devices (version, python, set_at) VALUES "
+                               "((SELECT COALESCE(MAX(version), 0) + 1 FROM robot_devices), ?, ?)", (python, now()))
     return config, (camera_config(study) if want_cameras else None)
+
+
+OLDEST_ROBOT_PYTHON = (3, 8)
+"""The robot's process runs on Python 3.8 and newer (Ubuntu 20.04's; its module and what it
+imports are checked for it in .ci/run)."""
+
+
+def check_robot_python(path: str) -> str:
+    """The interpreter ``path`` (absolute) as it is stored, after running it once: it must be
+    Python 3.8 or newer (UsageError, one line, otherwise)."""
+    import subprocess
+
+    p = Path(path).expanduser()
+    if not p.is_absolute():
+        raise UsageError(f"--robot-python {path!r}: give the interpreter's absolute path (e.g. /usr/bin/python3); nothing was changed")
+    try:
+        out = subprocess.run([str(p), "-c", "import sys; print('%d.%d' % sys.version_info[:2])"], capture_output=True,
+                             text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise UsageError(f"--robot-python {path}: cannot run it ({exc}); nothing was changed") from None
+    try:
+        version = tuple(int(x) for x in out.stdout.strip().split("."))
+    except ValueError:
+        version = ()
+    if out.returncode != 0 or len(version) != 2:
+        raise UsageError(f"--robot-python {path}: it is not a Python interpreter that runs; nothing was changed")
+    if version < OLDEST_ROBOT_PYTHON:
+        raise UsageError(f"--robot-python {path} is Python {version[0]}.{version[1]}; the robot's process needs 3.8 or "
+                         "newer; nothing was changed")
+    return str(p)
 
 
 def _plan_cameras(study, cameras: dict, settings) -> list[tuple[str, str, object]]:

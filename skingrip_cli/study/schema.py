@@ -397,6 +397,15 @@ MIGRATIONS: list[str] = [
             WHERE id = NEW.id;
     END;
     """,
+    # 10 (issue 27): the interpreter that runs the robot's process on the hardware rig (skingrip
+    # devices set --robot-python), one new version per setting; NULL python: the tool's own.
+    """
+    CREATE TABLE robot_devices (
+        version INTEGER PRIMARY KEY,
+        python TEXT,
+        set_at TEXT NOT NULL
+    );
+    """,
 ]
 
 SCHEMA_VERSION = len(MIGRATIONS)

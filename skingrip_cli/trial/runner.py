@@ -274,6 +274,9 @@ def _start(study: Study, pid: str, prep: Prepared, realtime, observer, settings,
         assert started_no == attempt_no  # the trial lock is held: nobody else adds attempts
         if rig.world is None:  # a real robot: the tool goes to the limb now
             mark_near_limb(study.root, "trial", pid, effector, limb, slot=slot, attempt=attempt_no)
+        about = getattr(rig.robot, "about", None)
+        if callable(about):  # what drove the robot: stretch_body, its interpreter, the boards' firmware
+            A.record_event(study, attempt_id, pid, "robot", json.dumps(about(), sort_keys=True))
     except BaseException:
         rig.close()
         raise
