@@ -5,7 +5,6 @@ from __future__ import annotations
 import typer
 
 from skingrip_cli.errors import UsageError
-from skingrip_cli.study import participants as P
 
 
 def say(text: str, err: bool = False) -> None:
@@ -50,6 +49,8 @@ def ask_valid(text: str, check, *, optional: bool = False):
 
 def enrollment(study, given: dict, limbs_given: dict, ask: bool):
     """Validate the given values, asking for missing ones when ``ask``. Returns (demographics, limbs)."""
+    from skingrip_cli.study import participants as P  # numpy and the store: not at import (--help)
+
     demographics = P.validate_demographics(**given)  # refuses bad given values before any prompt
     limbs = []
     lengths, diameters_given = {}, {}  # one half of a limb given: keep it, ask only for the other
