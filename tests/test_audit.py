@@ -294,6 +294,7 @@ def test_a_study_from_before_the_audit_log_is_upgraded_with_a_baseline(cli, stud
         raw.execute(f"ALTER TABLE {table} DROP COLUMN operator")
     for table in ("attempts", "registrations", "calibrations"):  # and what schema 9 added
         raw.execute(f"ALTER TABLE {table} DROP COLUMN emulated")
+    raw.execute("DROP TABLE robot_devices")  # and schema 10
     raw.execute(f"PRAGMA user_version={AUDIT_VERSION - 1}")
     raw.commit()
     raw.close()

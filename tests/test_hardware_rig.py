@@ -81,8 +81,8 @@ def _register_at_terminal(child, bench, limb):
         _wait(child, 0.05)
     _wait(child, 5.0)  # the base, lift and arm get there
     child.send("\r")
-    child.expect(rf"Registered {PID}'s {limb}: version \d+ \([^)]*\); then the robot stopped, (the fingers opened, )?the tool "
-                 "backed away")  # what the safe stop after the confirm measured
+    child.expect(words(rf"Registered {PID}'s {limb}: version \d+ \([^)]*\); then the robot stopped, (the fingers opened, )?"
+                       "the tool backed away"))  # what the safe stop after the confirm measured (wrapped in session)
 
 
 def _enter_until(child, pattern, tries=40):
