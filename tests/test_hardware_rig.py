@@ -426,8 +426,8 @@ def test_kill_9_during_a_hardware_trial(hw):
     attempt = _attempts(hw, 2)[-1]["attempt"]
     child = _spawn(hw, "session", "--participant", PID, timeout=120)
     child.expect(words(rf"Slot 2 attempt {attempt} was interrupted: the process ended during the trial; draft incident \d+ is open"))
-    child.expect(rf"Careful: slot 2 attempt {attempt} \(\w+ on P01's \w+, started [^)]+\) did not end with the tool measured "
-                 r"away from the limb")
+    child.expect(words(rf"Careful: slot 2 attempt {attempt} \(\w+ on P01's \w+, started [^)]+\) did not end with the tool "
+                       r"measured away from the limb"))  # wrapped to the terminal, between words
     child.expect(words(r"Back the tool away from the limb now \(the fingers open, the tool rises; the robot moves\)\? "
                        r"\[y = yes, n = leave it where it is\]"))
     child.sendline("y")
@@ -472,7 +472,7 @@ def test_a_runstop_holds_the_tool_until_the_operator_releases_it_and_asks(hw):
     _wait(child, 2.0)
     bench.say("runstop press")
     child.expect("ABORTED", timeout=30)
-    child.expect("The runstop is pressed: the robot holds where it is")
+    child.expect(words("The runstop is pressed: the robot holds where it is"))
     child.expect(words(r"Back the tool away from the limb now \(the fingers open, the tool rises; the robot moves\)\? "
                        r"\[y = yes, n = leave it where it is\]"))
     lift_held = bench.say("status")["joints"]["lift_m"]
@@ -600,7 +600,7 @@ def test_a_bench_gone_mid_trial_is_reported_as_the_tool_maybe_on_the_participant
     child.expect("cleaning", timeout=90)
     hw["bench"].kill()
     child.expect("ABORTED", timeout=60)
-    child.expect("THE TOOL MAY STILL BE ON THE PARTICIPANT", timeout=60)
+    child.expect(words("THE TOOL MAY STILL BE ON THE PARTICIPANT"), timeout=60)  # wrapped between words
     child.expect(words(r"Back the tool away from the limb now"), timeout=60)
     child.sendline("n")
     assert _finish(child) == 1
