@@ -52,3 +52,19 @@ class BenchProcess:
         """Every process of the bench at once (kill -9 of its group): its boards vanish."""
         os.killpg(self.proc.pid, signal.SIGKILL)
         self.proc.wait(timeout=20)
+
+
+def point_at(root, bench) -> dict:
+    """``devices set`` for both tools and the cameras of ``bench`` (what ``emulate`` prints to paste);
+    returns the environment that points stretch_body at its fleet."""
+    eff = bench.doc["effectors"]
+    r = _cli("--study", root, "devices", "set", "--effector", "skingrip", "--capacitance-port",
+             eff["skingrip"]["capacitance"]["port"], "--motor-port", eff["skingrip"]["motors"]["port"])
+    assert r.returncode == 0, r.stderr
+    r = _cli("--study", root, "devices", "set", "--effector", "baseline", "--capacitance-port",
+             eff["baseline"]["capacitance"]["port"])
+    assert r.returncode == 0, r.stderr
+    cameras = [a for v, url in bench.doc["cameras"].items() for a in ("--camera", f"{v}={url}")]
+    r = _cli("--study", root, "devices", "set", *cameras, "--camera-size", "640x480")  # the bench's network cameras
+    assert r.returncode == 0, r.stderr
+    return {**os.environ, **bench.doc["robot"]["env"]}

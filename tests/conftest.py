@@ -210,3 +210,22 @@ def pytest_terminal_summary(terminalreporter):
         terminalreporter.section(f"tests over {LONG_TEST_S:g} s without a marker that says why ({', '.join(LONG_MARKERS)})")
         for nodeid, duration in _unmarked_long:
             terminalreporter.write_line(f"{duration:7.1f}s {nodeid}")
+
+
+@pytest.fixture(scope="module")
+def releases(tmp_path_factory):
+    """Each supported stretch_body release's interpreter, by version: the one installed here
+    (0.7.31), the others each in an environment of its own, made on first use (tests/stretch_venvs.py)."""
+    import sys
+
+    from stretch_venvs import stretch_body_venv
+
+    base = tmp_path_factory.mktemp("releases")
+    made: dict = {"0.7.31": sys.executable}
+
+    def python(version):
+        if version not in made:
+            made[version] = stretch_body_venv(base, version)
+        return made[version]
+
+    return python

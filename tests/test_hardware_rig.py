@@ -19,7 +19,7 @@ import time
 import pexpect
 import pytest
 
-from bench_support import PID, BenchProcess, _cli
+from bench_support import PID, BenchProcess, _cli, point_at
 from calibration_helpers import DOWN, LEFT, RIGHT
 from safety_support import real_time_permitted
 from terminal import words
@@ -39,17 +39,7 @@ def hw(tmp_path_factory):
     assert _cli("--study", root, "participant", "add", PID, *ENROL).returncode == 0
     bench = BenchProcess(root, base / "fleet")
     try:
-        eff = bench.doc["effectors"]
-        r = _cli("--study", root, "devices", "set", "--effector", "skingrip", "--capacitance-port",
-                 eff["skingrip"]["capacitance"]["port"], "--motor-port", eff["skingrip"]["motors"]["port"])
-        assert r.returncode == 0, r.stderr
-        r = _cli("--study", root, "devices", "set", "--effector", "baseline", "--capacitance-port",
-                 eff["baseline"]["capacitance"]["port"])
-        assert r.returncode == 0, r.stderr
-        cameras = [a for v, url in bench.doc["cameras"].items() for a in ("--camera", f"{v}={url}")]
-        r = _cli("--study", root, "devices", "set", *cameras, "--camera-size", "640x480")  # the bench's network cameras
-        assert r.returncode == 0, r.stderr
-        env = {**os.environ, **bench.doc["robot"]["env"], "TERM": "xterm-256color", "COLUMNS": "120", "LINES": "40"}
+        env = {**point_at(root, bench), "TERM": "xterm-256color", "COLUMNS": "120", "LINES": "40"}
         env.pop("NO_COLOR", None)
         yield {"root": root, "bench": bench, "env": env, "base": base}
     finally:

@@ -267,23 +267,6 @@ def _run_real(emu, on_sync=None, python=sys.executable):
     return result
 
 
-@pytest.fixture(scope="module")
-def releases(tmp_path_factory):
-    """Each supported stretch_body release's interpreter: the one installed here (0.7.31), and
-    0.5.7 and 0.6.8 each in an environment of its own (tests/stretch_venvs.py)."""
-    from stretch_venvs import stretch_body_venv
-
-    base = tmp_path_factory.mktemp("releases")
-    made: dict = {"0.7.31": sys.executable}
-
-    def python(version):
-        if version not in made:
-            made[version] = stretch_body_venv(base, version)
-        return made[version]
-
-    return python
-
-
 @pytest.mark.parametrize("release", ["0.7.31", "0.6.8", "0.5.7"])
 def test_the_adapter_against_the_real_stretch_body(tmp_path, releases, release):
     from skingrip_cli.stretch_facts import parse_version

@@ -14,7 +14,7 @@ import pexpect
 import pytest
 import yaml
 
-from bench_support import PID, BenchProcess, _cli
+from bench_support import PID, BenchProcess, _cli, point_at
 from skingrip_cli import stretch_facts
 from skingrip_cli.emulators.stretch.fleet import write_fleet
 from skingrip_cli.emulators.stretch.robot import StretchBoardsEmulator
@@ -72,39 +72,11 @@ def test_the_bench_boards_print_the_newest_firmware_the_release_speaks(tmp_path,
 # ------------------------------------------------------------------ each release against the bench
 
 
-@pytest.fixture(scope="module")
-def releases(tmp_path_factory):
-    from stretch_venvs import stretch_body_venv
-
-    base = tmp_path_factory.mktemp("releases")
-    made: dict = {"0.7.31": sys.executable}
-
-    def python(version):
-        if version not in made:
-            made[version] = stretch_body_venv(base, version)
-        return made[version]
-
-    return python
-
-
 def _study(tmp_path):
     root = tmp_path / "study"
     assert _cli("study", "init", root, "--protocol", "protocols/pilot.yaml", "--rig", "hardware").returncode == 0
     assert _cli("--study", root, "participant", "add", PID, *ENROL).returncode == 0
     return root
-
-
-def _point_at(root, bench):
-    eff = bench.doc["effectors"]
-    r = _cli("--study", root, "devices", "set", "--effector", "skingrip", "--capacitance-port",
-             eff["skingrip"]["capacitance"]["port"], "--motor-port", eff["skingrip"]["motors"]["port"])
-    assert r.returncode == 0, r.stderr
-    r = _cli("--study", root, "devices", "set", "--effector", "baseline", "--capacitance-port",
-             eff["baseline"]["capacitance"]["port"])
-    assert r.returncode == 0, r.stderr
-    cameras = [a for v, url in bench.doc["cameras"].items() for a in ("--camera", f"{v}={url}")]
-    assert _cli("--study", root, "devices", "set", *cameras, "--camera-size", "640x480").returncode == 0
-    return {**os.environ, **bench.doc["robot"]["env"]}
 
 
 def _run(python, root, env, *args, timeout=120):
@@ -120,7 +92,7 @@ def test_doctor_passes_on_each_release_and_names_it(tmp_path, releases, release)
     bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", release))
     try:
         assert bench.doc["robot"]["stretch_body_layout"] == release
-        env = _point_at(root, bench)
+        env = point_at(root, bench)
         r = _run(python, root, env, "doctor")
     finally:
         bench.stop()
@@ -139,7 +111,7 @@ def test_boards_newer_than_the_release_speaks_are_one_line_and_nothing_moves(tmp
     root = _study(tmp_path)
     bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.6.8", "--firmware", "p5"))
     try:
-        env = _point_at(root, bench)
+        env = point_at(root, bench)
         r = _run(python, root, env, "doctor")
         moved = bench.say("motion")
     finally:
@@ -158,7 +130,7 @@ def test_0_4_is_refused_in_doctor_and_in_a_trial_before_anything_moves(tmp_path,
     root = _study(tmp_path)
     bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.5.7"))
     try:
-        env = _point_at(root, bench)
+        env = point_at(root, bench)
         doctor = _run(python, root, env, "doctor")
         # the first command of a study that moves the robot: the registration, at a terminal
         child = pexpect.spawn(python, ["-m", "skingrip_cli", "--study", str(root), "register", "--participant", PID,
@@ -185,7 +157,7 @@ def test_a_board_that_does_not_answer_at_start_is_named(tmp_path, releases, rele
     root = _study(tmp_path)
     bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", release))
     try:
-        env = _point_at(root, bench)
+        env = point_at(root, bench)
         bench.say("unplug hello-motor-lift")
         r = _run(python, root, env, "doctor")
     finally:
@@ -203,7 +175,7 @@ def test_the_robot_held_by_another_process_under_0_6_is_one_line(tmp_path, relea
     bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.6.8"))
     holder = None
     try:
-        env = _point_at(root, bench)
+        env = point_at(root, bench)
         # another program holds the robot: stretch_body 0.6's Robot() takes its lock (robot.py Robot.__init__)
         holder = subprocess.Popen([python, "-c", "import time, stretch_body.robot as r; b = r.Robot(); print('held', flush=True); "
                                    "time.sleep(120)"], env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -254,7 +226,7 @@ def test_the_robot_runs_under_its_own_interpreter_beside_the_lab_s_stretch_body(
     root = _study(tmp_path)
     bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.6.8"))
     try:
-        env = _point_at(root, bench)
+        env = point_at(root, bench)
         r = _cli("--study", root, "devices", "set", "--robot-python", robot_python)
         assert r.returncode == 0 and robot_python in r.stdout, r.stdout + r.stderr
         shown = _cli("--study", root, "devices", "show", "--json")
