@@ -79,6 +79,7 @@ class Child:
         first: the first message, the child's arguments.
         name: what the child is, for messages ("the Stretch robot's process").
         error: the exception raised when it does not answer or has ended.
+        start_error: the same before it has started (default ``error``).
         start_timeout_s: how long the first answer may take (:attr:`started` holds it).
         own_group: the child in a session and process group of its own: no signal from the
             operator's terminal reaches it, and when it ends, whatever it started (forked) and
@@ -90,9 +91,9 @@ class Child:
     """
 
     def __init__(self, module: str, first: Any, *, name: str, error: type[Exception], start_timeout_s: float,
-                 own_group: bool = False, python: str | None = None):
+                 own_group: bool = False, python: str | None = None, start_error: type[Exception] | None = None):
         self.name = name
-        self.error = error
+        self.error = start_error or error
         self._conn, child = Pipe()
         self._lock = threading.Lock()
         self._broken: str | None = None  # a call not answered in time: later answers would not match
@@ -110,17 +111,18 @@ class Child:
         except OSError as exc:
             child.close()
             self._conn.close()
-            raise error(f"{name} could not start: {python or sys.executable}: {exc.strerror or exc}") from None
+            raise self.error(f"{name} could not start: {python or sys.executable}: {exc.strerror or exc}") from None
         child.close()
         try:
             self._conn.send(first)
             self.started: Any = self._receive(start_timeout_s, "start")
         except BaseException as exc:
-            said = self.said() if type(exc) is self.error else []
+            said = self.said() if type(exc) in (self.error, error) else []
             self.end()
             if said:  # the child's own account of why it could not start
-                raise self.error(f"{exc}\n{self.name} wrote:\n" + "\n".join(f"  {line}" for line in said)) from None
+                raise type(exc)(f"{exc}\n{self.name} wrote:\n" + "\n".join(f"  {line}" for line in said)) from None
             raise
+        self.error = error
 
     @property
     def pid(self) -> int:

@@ -45,6 +45,74 @@ def udev_rule(vendor: str, product: str, symlink: str, serial: str | None = None
             f'MODE="0666", GROUP="dialout", SYMLINK+="{symlink}"')
 
 
+BOARD_NAMES = {"arduino-nano": "Arduino Nano", "teensy-lc": "Teensy LC", "u2d2": "U2D2"}
+
+
+def stable_names(profiles) -> dict[str, list[tuple[str, str]]]:
+    """Board kind -> [(the stable name doctor expects, what it is)] for each tool profile:
+    ``hello-EFFECTOR-capacitance`` for its capacitance board, ``hello-EFFECTOR-u2d2`` for its motors."""
+    names: dict[str, list[tuple[str, str]]] = {}
+    for prof in profiles:
+        names.setdefault(prof.capacitance.board, []).append(
+            (f"hello-{prof.effector}-capacitance", f"the {prof.effector} tool's capacitance board"))
+        if prof.motors is not None:
+            names.setdefault("u2d2", []).append((f"hello-{prof.effector}-u2d2", f"the {prof.effector} tool's motors"))
+    return names
+
+
+def udev_rules(ports: list[dict], names: dict[str, list[tuple[str, str]]], robot_devices: set[str]) -> list[str]:
+    """The udev rules (with a comment line each) that give the tool's boards among ``ports``
+    stable names, dialout access and, for an FTDI adapter (the U2D2), a 1 ms latency timer.
+
+    ``ports``: each USB serial device as ``{"device", "vid", "pid", "serial", "location"}``
+    (pyserial's ``list_ports``); ``names``: :func:`stable_names`; ``robot_devices``: the devices
+    the robot's own udev names (``/dev/hello-*``) point at, never given a rule here. A board
+    without a serial number (a CH340 Nano clone) is matched by its USB port (``KERNELS``): keep
+    it in that socket. Two boards of one kind for one name: each rule is given, commented out,
+    to pick from."""
+    kinds = {(v, p): (kind, what) for kind, ids in USB_IDS.items() for v, p, what in ids}
+    found: dict[str, list[dict]] = {}
+    for port in ports:
+        if port.get("vid") is None or port["device"] in robot_devices:
+            continue
+        hit = kinds.get((f"{port['vid']:04x}", f"{port['pid']:04x}"))
+        if hit and hit[0] in names:
+            found.setdefault(hit[0], []).append({**port, "adapter": hit[1]})
+    lines: list[str] = []
+    for kind, boards in found.items():
+        for i, board in enumerate(boards):
+            link, what = names[kind][min(i, len(names[kind]) - 1)]
+            serial = board.get("serial")
+            match = (f'ATTRS{{serial}}=="{serial}", ' if serial else
+                     f'KERNELS=="{str(board.get("location") or "").split(":")[0]}", ')
+            rule = (f'SUBSYSTEM=="tty", ATTRS{{idVendor}}=="{board["vid"]:04x}", ATTRS{{idProduct}}=="{board["pid"]:04x}", '
+                    f'{match}MODE="0660", GROUP="dialout", SYMLINK+="{link}"')
+            ambiguous = len(boards) > len(names[kind])
+            lines.append(f"# {BOARD_NAMES.get(kind, kind)} ({board['adapter']}) now at {board['device']}"
+                         + ("" if serial else f", USB port {match.split(chr(34))[1]}: keep it in that socket")
+                         + f": {what}, /dev/{link}" + (" -- more than one found: keep the right one" if ambiguous else ""))
+            lines.append(("# " if ambiguous else "") + rule)
+    if any(b["vid"] == 0x0403 for boards in found.values() for b in boards):
+        lines += ["# FTDI adapters (the U2D2): a 1 ms USB latency timer (the motors' status in time for each tick)",
+                  LATENCY_UDEV_RULE]
+    return lines
+
+
+def usb_serial_ports() -> list[dict]:
+    """Every USB serial device this computer sees (pyserial's ``list_ports``), as plain data."""
+    from serial.tools import list_ports
+
+    return [{"device": i.device, "vid": i.vid, "pid": i.pid, "serial": i.serial_number, "location": i.location}
+            for i in list_ports.comports()]
+
+
+def robot_own_devices(dev: str | Path = "/dev") -> set[str]:
+    """The devices the Stretch's own udev rules name (``/dev/hello-*``, the robot's boards),
+    except the names this tool gives its own (``hello-EFFECTOR-...``)."""
+    ours = ("hello-skingrip-", "hello-baseline-")
+    return {os.path.realpath(p) for p in Path(dev).glob("hello-*") if not p.name.startswith(ours)}
+
+
 @dataclass(frozen=True)
 class Check:
     """One check's result."""
@@ -135,7 +203,7 @@ def permission_fix(port: str, group: str = "dialout", *, board: str | None = Non
         rules = [f"# {what}\n  " + udev_rule(v, p, symlink, "SERIAL") for v, p, what in ids]
     return (
         f"add yourself to the {group} group: sudo usermod -aG {group} $USER, then log out and back in; "
-        f"or give the device a udev rule: put the line{'' if len(rules) == 1 else ' for your board'}\n"
+        f"or give the device a udev rule (skingrip devices udev prints them for the boards plugged in): put the line{'' if len(rules) == 1 else ' for your board'}\n"
         + "".join(f"  {r}\n" for r in rules)
         + f"into {SERIAL_RULE_FILE} (udevadm info -a -n {port} | grep -m1 'ATTRS{{serial}}' gives SERIAL: it keeps "
           f"the rule off the Stretch's own FTDI and Arduino boards; a CH340 clone has no serial: match its USB port "
@@ -272,21 +340,24 @@ def check_sensor_rate(part: str, port: str, *, n_electrodes: int, baud: int, lin
 def check_robot(part: str, factory: Callable[[], Robot]) -> Check:
     """The robot starts up and is not runstopped. ``factory()`` returns a started ``Robot``."""
     from skingrip_cli.errors import SkingripError
-    from skingrip_cli.rig.stretch import RobotConfigError, StretchUnavailable
+    from skingrip_cli.rig.stretch import ROBOT_TAKEN_BY_ANOTHER, RobotConfigError, RobotStartError, fleet_problems
 
     try:
         robot = factory()
-    except StretchUnavailable as exc:
-        return Check(part, "robot", FAIL, str(exc),
-                     fix="run on the robot's own computer as its user (whose ~/.bashrc sets HELLO_FLEET_PATH and "
-                         "HELLO_FLEET_ID), with stretch_body installed (pip install 'skingrip-cli[stretch]'); "
-                         "--no-robot leaves the robot out")
-    except RobotConfigError as exc:  # the message names the fix (Dex Wrist, homing)
+    except RobotConfigError as exc:  # the message names the fix (Dex Wrist, homing, migration, firmware)
         return Check(part, "robot", FAIL, str(exc))
     except SkingripError as exc:
-        return Check(part, "robot", FAIL, str(exc),
-                     fix="power the Stretch, release the runstop, home it (stretch_robot_home.py) and check "
-                         "stretch_robot_system_check.py")
+        text = str(exc)
+        if isinstance(exc, RobotStartError) and (fleet_problems() or "stretch_body is not installed" in text):
+            fix = ("run on the robot's own computer as its user (whose ~/.bashrc sets HELLO_FLEET_PATH and "
+                   "HELLO_FLEET_ID), with stretch_body installed (pip install 'skingrip-cli[stretch]'); "
+                   "--no-robot leaves the robot out")
+        elif text.startswith(ROBOT_TAKEN_BY_ANOTHER) or (isinstance(exc, RobotStartError) and "did not answer" not in text):
+            fix = None  # the message says what to do, or what stretch_body said
+        else:
+            fix = ("power the Stretch, release the runstop, home it (stretch_robot_home.py) and check "
+                   "stretch_robot_system_check.py")
+        return Check(part, "robot", FAIL, text, fix=fix)
     try:
         if robot.runstopped():
             return Check(part, "robot", FAIL, "reachable but the runstop is pressed",
@@ -309,13 +380,25 @@ def check_robot(part: str, factory: Callable[[], Robot]) -> Check:
 
 def robot_about_text(about: dict) -> str:
     """What the robot runs, for the robot's check: stretch_body and where it came from, the
-    interpreter that runs it, each board's firmware (boards with the same firmware together)."""
+    interpreter that runs it, each board's firmware and protocol (boards with the same firmware
+    together), whether the parameters are migrated, and who holds the robot."""
+    from skingrip_cli.stretch_facts import protocol_of
+
     by_fw: dict[str, list[str]] = {}
     for board, fw in (about.get("firmware") or {}).items():
         by_fw.setdefault(fw or "no answer", []).append(board.removeprefix("hello-"))
-    firmware = "; ".join(f"{fw} ({', '.join(boards)})" for fw, boards in by_fw.items())
-    return (f"; stretch_body {about.get('stretch_body') or 'version unknown'} from {about.get('stretch_body_path') or '?'}, "
+    firmware = "; ".join(f"{fw}{f' protocol {protocol_of(fw)}' if fw != 'no answer' else ''} ({', '.join(boards)})"
+                         for fw, boards in by_fw.items())
+    text = (f"; stretch_body {about.get('stretch_body') or 'version unknown'} from {about.get('stretch_body_path') or '?'}, "
             f"Python {about.get('python_version')} ({about.get('python')})" + (f"; firmware {firmware}" if firmware else ""))
+    if "migrated" in about:
+        text += ("; parameters migrated (stretch_configuration_params.yaml and stretch_user_params.yaml, the effort_pct "
+                 "contact model)" if about["migrated"] else "; parameters NOT migrated (run RE1_migrate_contacts.py)")
+    if "pid" in about:
+        lock = about.get("lock_file")
+        text += (f"; robot lock {lock} held by this check (pid {about['pid']}), no other holder" if lock else
+                 f"; the boards' ports held by this check (pid {about['pid']}) alone (this stretch_body keeps no robot lock)")
+    return text
 
 
 # ---------------------------------------------------------------- all together

@@ -10,10 +10,23 @@ their ``.pth`` files: the tool's editable install), so its stretch_body is the o
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import sysconfig
 from pathlib import Path
+
+EVERY_RELEASE = os.environ.get("SKINGRIP_TEST_EVERY_RELEASE") == "1"
+"""Set by .ci/run: the slow tests that run for one release in the default test command run for
+every supported one (0.5.7, 0.6.8, 0.7.31) in CI."""
+
+
+def every_release_or(*default: str) -> tuple[str, ...]:
+    """The releases a slow per-release test runs for: ``default`` here, every supported one in CI."""
+    from skingrip_cli.stretch_facts import TESTED
+
+    return TESTED if EVERY_RELEASE else default
+
 
 RELEASES = {
     # what each imports on Robot()/startup() beyond the tool's test environment (its sdist's
@@ -46,11 +59,18 @@ def stretch_body_venv(base: Path, version: str) -> str:
     return str(python)
 
 
+_ROBOT_ONLY_06 = ["numpy", "pyyaml", "pyserial", "dynamixel-sdk", "psutil", "aioserial", "lxml", "networkx", "pillow",
+                  "trimesh", "filelock", "ipython", "urchin"]
 ROBOT_ONLY = {
-    # what stretch_body 0.6.8 imports on Robot()/startup(), and nothing of the tool's
-    # (robot.py, transport.py, robot_collision.py, pimu.py of its sdist): the robot as a lab keeps it
-    "0.6.8": ["numpy", "pyyaml", "pyserial", "dynamixel-sdk", "psutil", "aioserial", "lxml", "networkx", "pillow",
-              "trimesh", "filelock", "ipython"],
+    # what each release imports on Robot()/startup(), and nothing of the tool's (robot.py,
+    # transport.py, robot_collision.py, pimu.py, hello_utils.py of its sdist; found by starting
+    # each against the bench in an environment that held nothing else): the robot as a lab keeps it
+    "0.5.7": _ROBOT_ONLY_06 + ["hello-robot-stretch-tool-share==0.3.2"],
+    "0.6.8": _ROBOT_ONLY_06 + ["hello-robot-stretch-tool-share==0.3.2"],
+    # 0.7's hello_utils imports pyrealsense2, cv2, click, meshio and chime at import time; its
+    # collision model reads the robot's meshes from stretch_urdf (robot_collision.py)
+    "0.7.31": _ROBOT_ONLY_06 + ["pyrealsense2", "opencv-python-headless", "click", "meshio", "chime",
+                                "hello-robot-stretch-urdf"],
 }
 
 
@@ -62,7 +82,30 @@ def robot_only_venv(base: Path, version: str) -> str:
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env)], check=True)
     python = env / "bin" / "python"
     pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--disable-pip-version-check"]
-    subprocess.run([*pip, "--no-deps", f"hello-robot-stretch-body=={version}", "hello-robot-stretch-tool-share==0.3.2",
-                    "urchin"], check=True)
-    subprocess.run([*pip, *ROBOT_ONLY[version]], check=True)
+    # the Stretch packages pin the whole Stretch stack, urchin its mesh stack: --no-deps
+    no_deps = [p for p in ROBOT_ONLY[version] if p.startswith("hello-robot-") or p == "urchin"]
+    subprocess.run([*pip, "--no-deps", f"hello-robot-stretch-body=={version}", *no_deps], check=True)
+    subprocess.run([*pip, *[p for p in ROBOT_ONLY[version] if p not in no_deps]], check=True)
+    return str(python)
+
+
+HIDDEN_FROM_THE_TOOL = ("stretch_body", "stretch_tool_share", "hello_robot_")
+
+
+def tool_only_venv(base: Path) -> str:
+    """The interpreter of an environment that holds the tool and its dependencies and no
+    stretch_body: the running interpreter's site-packages seen through a directory of links to
+    every entry but stretch_body's and the tool share's (their packages and metadata), so the
+    tool's own environment on the robot, where stretch_body belongs to the robot's Python."""
+    env = Path(base) / "tool"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env)], check=True)
+    python = env / "bin" / "python"
+    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               check=True, capture_output=True, text=True).stdout.strip())
+    view = Path(base) / "tool-site-packages"
+    view.mkdir()
+    for entry in Path(sysconfig.get_paths()["purelib"]).iterdir():
+        if not entry.name.lower().startswith(HIDDEN_FROM_THE_TOOL):
+            (view / entry.name).symlink_to(entry)
+    (site / "zz_skingrip_tool_env.pth").write_text(f"import site; site.addsitedir({str(view)!r})\n")
     return str(python)

@@ -402,3 +402,65 @@ def test_doctor_on_the_sim_rig_says_what_it_checks_and_where_the_device_checks_a
     assert any(line.startswith("PASS  robot profile 'stretch-re1'") for line in lines)
     assert sum(line.startswith("PASS  camera ") for line in lines) == 3
     assert "--rig emulated" in r.out and "--rig hardware" in r.out and "7 passed, 0 failed" in r.out
+    from skingrip_cli import __version__
+
+    assert f"checked by skingrip {__version__} (Python " in r.out  # the tool's own version
+
+
+# ------------------------------------------------------------------ skingrip devices udev
+
+NANO_CLONE = {"device": "/dev/ttyUSB0", "vid": 0x1A86, "pid": 0x7523, "serial": None, "location": "1-2.3:1.0"}
+TEENSY = {"device": "/dev/ttyACM0", "vid": 0x16C0, "pid": 0x0483, "serial": "12345670", "location": "1-2.4:1.0"}
+U2D2 = {"device": "/dev/ttyUSB1", "vid": 0x0403, "pid": 0x6014, "serial": "FT4TFSV8", "location": "1-2.1:1.0"}
+ROBOTS_OWN_FTDI = {"device": "/dev/ttyUSB2", "vid": 0x0403, "pid": 0x6014, "serial": "FT3WHEAD", "location": "1-1.2:1.0"}
+A_MOUSE_DONGLE = {"device": "/dev/ttyUSB3", "vid": 0x1234, "pid": 0x5678, "serial": "X", "location": "1-3:1.0"}
+
+
+def _names():
+    from skingrip_cli.doctor import stable_names
+    from skingrip_cli.profiles import load_profile
+
+    return stable_names([load_profile("skingrip"), load_profile("baseline")])
+
+
+def test_the_udev_rules_name_each_board_of_the_tool_and_none_of_the_robot():
+    from skingrip_cli.doctor import LATENCY_UDEV_RULE, udev_rules
+
+    lines = udev_rules([NANO_CLONE, TEENSY, U2D2, ROBOTS_OWN_FTDI, A_MOUSE_DONGLE], _names(), {"/dev/ttyUSB2"})
+    rules = [ln for ln in lines if not ln.startswith("#")]
+    assert ('SUBSYSTEM=="tty", ATTRS{idVendor}=="1a86", ATTRS{idProduct}=="7523", KERNELS=="1-2.3", MODE="0660", '
+            'GROUP="dialout", SYMLINK+="hello-skingrip-capacitance"') in rules  # no serial: its USB socket
+    assert any('ATTRS{serial}=="12345670"' in r and 'SYMLINK+="hello-baseline-capacitance"' in r for r in rules)
+    assert any('ATTRS{serial}=="FT4TFSV8"' in r and 'SYMLINK+="hello-skingrip-u2d2"' in r for r in rules)
+    assert LATENCY_UDEV_RULE in rules and len(rules) == 4  # not the robot's own FTDI chain, not the dongle
+    assert not any("FT3WHEAD" in ln or "5678" in ln for ln in lines)
+    assert any("keep it in that socket" in ln for ln in lines if "Nano" in ln)
+
+
+def test_two_boards_of_one_kind_are_both_offered_commented_out():
+    from skingrip_cli.doctor import udev_rules
+
+    other = {**NANO_CLONE, "device": "/dev/ttyUSB4", "location": "1-2.2:1.0"}
+    lines = udev_rules([NANO_CLONE, other], _names(), set())
+    assert sum(ln.startswith('# SUBSYSTEM=="tty"') for ln in lines) == 2 and not any(ln.startswith("SUBSYSTEM") for ln in lines)
+    assert sum("more than one found" in ln for ln in lines) == 2
+
+
+def test_devices_udev_prints_the_rules_for_what_is_plugged_in_or_says_nothing_is(cli, monkeypatch):
+    from serial.tools import list_ports
+    from serial.tools.list_ports_common import ListPortInfo
+
+    monkeypatch.setattr(list_ports, "comports", lambda: [])
+    r = cli("devices", "udev")
+    assert r.code == 1 and "no board of the tool's" in r.err and r.out == ""
+
+    def port(d):
+        info = ListPortInfo(d["device"], skip_link_detection=True)
+        info.vid, info.pid, info.serial_number, info.location = d["vid"], d["pid"], d["serial"], d["location"]
+        return info
+
+    monkeypatch.setattr(list_ports, "comports", lambda: [port(U2D2), port(TEENSY)])
+    r = cli("devices", "udev")
+    assert r.code == 0, r.err
+    assert r.out.startswith("# skingrip devices udev: save as /etc/udev/rules.d/99-skingrip-serial.rules")
+    assert 'SYMLINK+="hello-skingrip-u2d2"' in r.out and 'SYMLINK+="hello-baseline-capacitance"' in r.out

@@ -13,6 +13,7 @@ import os
 import re
 import signal
 import sqlite3
+import subprocess
 import sys
 import time
 
@@ -22,6 +23,7 @@ import pytest
 from bench_support import PID, BenchProcess, _cli, point_at
 from calibration_helpers import DOWN, LEFT, RIGHT
 from safety_support import real_time_permitted
+from skingrip_cli import stretch_facts
 from terminal import words
 
 pytestmark = pytest.mark.slow
@@ -31,23 +33,40 @@ ENROL = ["--age", "40", "--sex", "f", "--weight", "70", "--height", "170", "--ar
 HOME, END, PGDN = "\x1b[H", "\x1b[F", "\x1b[6~"
 
 
-@pytest.fixture(scope="module")
-def hw(tmp_path_factory):
-    base = tmp_path_factory.mktemp("hardware")
+def _hardware_study(base, python=sys.executable, release=None, robot_python=None):
+    """A pilot ``--rig hardware`` study with P01 enrolled and the bench pointed at (what the
+    README says to paste), its tool run by ``python``, the bench in ``release``'s layout, the
+    robot's process on ``robot_python`` (``devices set --robot-python``) when given. Stop
+    ``["bench"]`` when done."""
     root = base / "study"
     assert _cli("study", "init", root, "--protocol", "protocols/pilot.yaml", "--rig", "hardware").returncode == 0
     assert _cli("--study", root, "participant", "add", PID, *ENROL).returncode == 0
-    bench = BenchProcess(root, base / "fleet")
+    bench = BenchProcess(root, base / "fleet", extra=("--stretch-body", release) if release else ())
     try:
         env = {**point_at(root, bench), "TERM": "xterm-256color", "COLUMNS": "120", "LINES": "40"}
         env.pop("NO_COLOR", None)
-        yield {"root": root, "bench": bench, "env": env, "base": base}
-    finally:
+        if robot_python:
+            r = _cli("--study", root, "devices", "set", "--robot-python", robot_python)
+            assert r.returncode == 0, r.stderr
+    except BaseException:
         bench.stop()
+        raise
+    return {"root": root, "bench": bench, "env": env, "base": base, "python": python,
+            "release": release or stretch_facts.installed_version(),
+            "robot_python": robot_python or python}
+
+
+@pytest.fixture(scope="module")
+def hw(tmp_path_factory):
+    hw = _hardware_study(tmp_path_factory.mktemp("hardware"))
+    try:
+        yield hw
+    finally:
+        hw["bench"].stop()
 
 
 def _spawn(hw, *args, timeout=60):
-    return pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(hw["root"]), *args], env=hw["env"],
+    return pexpect.spawn(hw["python"], ["-m", "skingrip_cli", "--study", str(hw["root"]), *args], env=hw["env"],
                          dimensions=(40, 120), encoding="utf-8", timeout=timeout)
 
 
@@ -185,7 +204,11 @@ def test_doctor_names_every_device_and_the_dex_wrist(hw):
     assert "0 failed" in out and "Traceback" not in r.stderr
 
 
-def test_the_operator_registers_and_calibrates_then_a_session_completes_every_slot(hw):
+def _pilot_session(hw):
+    """What an operator does on a study day, at a terminal: register the arm, calibrate SkinGrip,
+    then ``session`` through every slot (registering and calibrating what the session asks for,
+    q once in the first trial's live view), then the export. Returns each slot's first completed
+    trial (the export's rows)."""
     bench = hw["bench"]
     bench.say("mount skingrip")
     bench.say("place arm")
@@ -306,8 +329,15 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
     robots = [json.loads(d) for (d,) in con.execute("SELECT e.detail FROM events e JOIN attempts a ON a.id = e.attempt_id "
                                                      "WHERE e.kind = 'robot'")]
     assert len(robots) == con.execute("SELECT COUNT(*) FROM attempts").fetchone()[0]
-    assert all(r["stretch_body"] == "0.7.31" and r["python"] == sys.executable and
-               r["firmware"]["hello-motor-lift"] == "Stepper.v0.7.5p5" for r in robots), robots[0]
+    release = hw["release"]
+    stepper = stretch_facts.BOARD_FIRMWARE[stretch_facts.NEWEST_FIRMWARE[stretch_facts.parse_version(release)[:2]]]["stepper"]
+    assert all(r["stretch_body"] == release and r["python"] == hw["robot_python"] and
+               r["firmware"]["hello-motor-lift"] == stepper for r in robots), robots[0]
+    return trials
+
+
+def test_the_operator_registers_and_calibrates_then_a_session_completes_every_slot(hw):
+    trials = _pilot_session(hw)
     hw["trials"] = trials
 
     # the same participant on the sim rig: the simulated participant calibrates, the same plan runs
@@ -321,6 +351,40 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
         s = sim_trials[t["slot"]]
         assert (t["effector"], t["limb"]) == (s["effector"], s["limb"])
         assert abs(float(t["cleaning_mean"]) - float(s["cleaning_mean"])) <= 5.0, (t, s)
+
+
+EVERY_RELEASE = os.environ.get("SKINGRIP_TEST_EVERY_RELEASE") == "1"  # .ci/run sets it
+RUNS = [("0.6.8", "two interpreters")] + ([("0.5.7", "one environment"), ("0.6.8", "one environment"),
+                                           ("0.7.31", "two interpreters")] if EVERY_RELEASE else [])
+"""The pilot session beyond the installed stretch_body's (the module's fixture): each release in
+the tool's environment ("one environment"), or in the robot's own Python beside a tool whose
+environment has no stretch_body ("two interpreters", ``devices set --robot-python``). The
+default test command runs the robot as a lab most often has it (about 5 minutes each); CI runs
+them all. (0.5.7 under two interpreters: its doctor, tests/test_stretch_versions.py.)"""
+
+
+@pytest.mark.parametrize("release,layout", RUNS)
+def test_a_pilot_session_completes_on_each_stretch_body_release(tmp_path, releases, release, layout):
+    from stretch_venvs import robot_only_venv, tool_only_venv
+
+    if layout == "one environment":
+        python, robot_python = releases(release), None
+    else:
+        python, robot_python = tool_only_venv(tmp_path), robot_only_venv(tmp_path, release)
+        assert subprocess.run([python, "-c", "import stretch_body"], capture_output=True).returncode != 0
+        assert subprocess.run([robot_python, "-c", "import pydantic"], capture_output=True).returncode != 0
+    hw = _hardware_study(tmp_path, python, release, robot_python)
+    try:
+        assert hw["bench"].doc["robot"]["stretch_body_layout"] == release
+        doctor = subprocess.run([python, "-m", "skingrip_cli", "--study", str(hw["root"]), "doctor"], capture_output=True,
+                                text=True, env=hw["env"], timeout=180)
+        assert doctor.returncode == 0, doctor.stdout + doctor.stderr
+        [robot] = [line for line in doctor.stdout.splitlines() if "Stretch RE1 robot" in line]
+        assert f"stretch_body {release} from " in robot and f"({hw['robot_python']})" in robot, robot
+        trials = _pilot_session(hw)  # the robot events of every attempt name the release and interpreter
+    finally:
+        hw["bench"].stop()
+    assert [t["slot"] for t in trials] == ["1", "2", "3", "4"]
 
 
 def _trial_in_a_terminal(hw, slot):

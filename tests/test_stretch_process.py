@@ -159,9 +159,19 @@ def test_a_robot_another_process_holds_is_refused_without_stretch_bodys_advice_t
         StretchProcess(PROFILE, FRAME, body="tests.forking_body:TakenStandIn")
     text = str(err.value)
     assert text.startswith(ROBOT_TAKEN_BY_ANOTHER) and "stretch_free_robot_process" not in text, text
+    assert err.value.exit_code == 2  # it did not start: nothing moved
     lock = tmp_path / "stretch_body_robot_pid.txt"
-    lock.write_text(str(os.getpid()))
-    assert f"(pid {os.getpid()}: " in robot_taken_text(str(lock)) and "python" in robot_taken_text(str(lock))
+    holder = subprocess.Popen([sys.executable, "-c", "import time; print('held', flush=True); time.sleep(60)"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        lock.write_text(str(holder.pid))
+        assert f"(pid {holder.pid}: {sys.executable} -c import time" in robot_taken_text(str(lock))
+        lock.write_text(str(os.getpid()))  # this process's own lock is not another program's
+        assert "(pid" not in robot_taken_text(str(lock))
+    finally:
+        holder.kill()
+        holder.wait()
 
 
 def test_every_call_the_process_offers_is_one_its_child_answers():

@@ -7,8 +7,10 @@ is one line, never a traceback. The adapter's motions per release: tests/test_st
 from __future__ import annotations
 
 import os
+import signal
+import sqlite3
 import subprocess
-import sys
+from pathlib import Path
 
 import pexpect
 import pytest
@@ -18,6 +20,7 @@ from bench_support import PID, BenchProcess, _cli, point_at
 from skingrip_cli import stretch_facts
 from skingrip_cli.emulators.stretch.fleet import write_fleet
 from skingrip_cli.emulators.stretch.robot import StretchBoardsEmulator
+from stretch_venvs import every_release_or
 
 ENROL = ["--age", "40", "--sex", "f", "--weight", "70", "--height", "170", "--arm-length", "55", "--arm-diameters",
          "6,7,8,9,10", "--no-prompt"]
@@ -145,51 +148,124 @@ def test_0_4_is_refused_in_doctor_and_in_a_trial_before_anything_moves(tmp_path,
         assert "stretch_body 0.4.33 is installed; the oldest this tool drives is 0.5.0" in " ".join(out.split()), out
     assert doctor.returncode == 1 and child.exitstatus == 2
     assert [j for j in moved["last_move"] if " motor " not in j] == [], moved
-    import sqlite3
-
     assert sqlite3.connect(root / "study.sqlite").execute("SELECT COUNT(*) FROM registrations").fetchone()[0] == 0
 
 
-@pytest.mark.slow  # each starts the bench and the real stretch_body of a release (15-30 s)
-@pytest.mark.parametrize("release", ["0.6.8", "0.7.31"])
-def test_a_board_that_does_not_answer_at_start_is_named(tmp_path, releases, release):
+def _misname_the_tool(fleet: Path) -> None:
+    user = fleet / "stretch_user_params.yaml"
+    doc = yaml.safe_load(user.read_text()) or {}
+    doc.setdefault("robot", {})["tool"] = "tool_stretch_dex_wirst"  # a typo in the lab's own parameters
+    user.write_text(yaml.safe_dump(doc))
+
+
+def _break_the_yaml(fleet: Path) -> None:
+    user = fleet / "stretch_user_params.yaml"
+    user.write_text(user.read_text() + "\nlift: {contact_models: [\n")
+
+
+def _old_contact_model(fleet: Path) -> None:
+    user = fleet / "stretch_user_params.yaml"
+    doc = yaml.safe_load(user.read_text()) or {}
+    doc.setdefault("lift", {})["contact_thresh_max_N"] = [-100, 100]  # an RE1 never run through RE1_migrate_contacts.py
+    user.write_text(yaml.safe_dump(doc))
+
+
+FAULTS = {
+    # what goes wrong -> (how, what the one line says: by release prefix, "" for the rest)
+    "a tool the parameters misname": (_misname_the_tool, {
+        "0.7": "TOOL_STRETCH_DEX_WIRST not supported for robot",  # robot_params.py: print, sys.exit(1) on import
+        "": "its parameters name 'tool_stretch_dex_wirst', which it does not define"}),  # robot.py: KeyError
+    "a parameter file that is not YAML": (_break_the_yaml, {  # robot_params.py reads it on import
+        "": ("could not be imported: ParserError: while parsing a flow node", "stretch_user_params.yaml\", line ")}),
+    "the contact model of before 0.4": (_old_contact_model, {  # stretch_body would sys.exit(1) at the first move
+        "": "the robot's contact parameters are from before stretch_body 0.4 (lift: contact_thresh_max_N)"}),
+    "another program holding the robot": ("hold", {  # 0.5: no lock, the ports busy; 0.6: sys.exit; 0.7: False
+        "": "another program is using the robot (pid {pid}: "}),
+    "a board that does not answer": ("unplug hello-motor-lift", {  # startup() False, or an exception in 0.5
+        "": "startup() failed: these boards did not answer: hello-motor-lift ("}),
+}
+
+
+@pytest.mark.slow  # the bench and the real stretch_body of a release, five faults (about 2 minutes each)
+@pytest.mark.parametrize("release", every_release_or("0.7.31"))
+def test_what_goes_wrong_inside_stretch_body_is_one_line_in_doctor_and_in_a_trial_and_nothing_moves(tmp_path, releases,
+                                                                                                     release):
+    import time
+
     python = releases(release)
     root = _study(tmp_path)
     bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", release))
+    said = {}
     try:
         env = point_at(root, bench)
-        bench.say("unplug hello-motor-lift")
-        r = _run(python, root, env, "doctor")
+        _registered_and_calibrated(root, env)
+        fleet = Path(env["HELLO_FLEET_PATH"]) / env["HELLO_FLEET_ID"]
+        pristine = {f: (fleet / f).read_bytes() for f in ("stretch_user_params.yaml", "stretch_configuration_params.yaml")}
+        for fault, (how, lines) in FAULTS.items():
+            holder = None
+            if how == "hold":
+                holder = subprocess.Popen([python, "-c", "import time, stretch_body.robot as r; b = r.Robot(); "
+                                           "print('held', b.startup(), flush=True); time.sleep(300)"], env=env,
+                                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                                          start_new_session=True)  # with its collision worker (0.7), which holds the ports too
+                assert holder.stdout.readline().strip() == "held True"
+            elif isinstance(how, str):  # the last: the bench cannot plug it back
+                assert _run(python, root, env, "doctor").returncode == 0  # every fault before undone, the robot is fine
+                bench.say(how)
+            else:
+                how(fleet)
+            t = time.monotonic()
+            try:
+                doctor = _run(python, root, env, "doctor")
+                trial = _run(python, root, env, "run-trial", "--participant", PID, "--slot", "1", "--no-questionnaire",
+                             "--no-images")
+            finally:
+                if holder is not None:
+                    os.killpg(holder.pid, signal.SIGKILL)
+                    holder.wait()
+                for f, data in pristine.items():
+                    (fleet / f).write_bytes(data)
+            expected, *also = (w.format(pid=holder.pid if holder else "")
+                               for w in [next(v for k, v in lines.items() if release.startswith(k))] for w in
+                               ([w] if isinstance(w, str) else w))
+            out = doctor.stdout + doctor.stderr
+            [line] = [ln for ln in out.splitlines() if ln.startswith(("PASS", "FAIL")) and "Stretch RE1 robot" in ln]
+            said[fault] = line
+            assert doctor.returncode == 1 and "Traceback" not in out, (fault, out)
+            assert line.startswith("FAIL") and all(w in line for w in (expected, *also)), (fault, line)
+            errors = [ln for ln in trial.stderr.splitlines() if ln.startswith("error:")]
+            assert trial.returncode == 2 and "Traceback" not in trial.stdout + trial.stderr, (fault, trial.stderr)
+            assert len(errors) == 1 and expected in errors[0] and "nothing moved" in errors[0], (fault, trial.stderr)
+            assert f"stretch_body {release}" in errors[0] or expected.startswith("another program"), errors[0]
+            moved = bench.say("motion")
+            assert _quiet_since(moved, t) == [], (fault, moved)  # no joint or motor moved
+        attempts = sqlite3.connect(root / "study.sqlite").execute("SELECT COUNT(*) FROM attempts").fetchone()[0]
+        assert attempts == 0  # nothing was recorded as a trial: none began
     finally:
         bench.stop()
-    out = r.stdout + r.stderr
-    assert r.returncode == 1 and "Traceback" not in out, out
-    [line] = [ln for ln in out.splitlines() if ln.startswith(("PASS", "FAIL")) and "Stretch RE1 robot" in ln]
-    assert f"stretch_body {release} startup() failed: these boards did not answer: hello-motor-lift (" in line, line
+    (tmp_path / "said.txt").write_text("\n".join(f"{k}: {v}" for k, v in said.items()))
 
 
-@pytest.mark.slow  # the bench and the real stretch_body 0.6.8 (about 20 s)
-def test_the_robot_held_by_another_process_under_0_6_is_one_line(tmp_path, releases):
-    python = releases("0.6.8")
-    root = _study(tmp_path)
-    bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.6.8"))
-    holder = None
-    try:
-        env = point_at(root, bench)
-        # another program holds the robot: stretch_body 0.6's Robot() takes its lock (robot.py Robot.__init__)
-        holder = subprocess.Popen([python, "-c", "import time, stretch_body.robot as r; b = r.Robot(); print('held', flush=True); "
-                                   "time.sleep(120)"], env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        assert holder.stdout.readline().strip() == "held"
-        r = _run(python, root, env, "doctor")
-    finally:
-        if holder is not None:
-            holder.kill()
-            holder.wait()
-        bench.stop()
-    out = r.stdout + r.stderr
-    assert r.returncode == 1 and "Traceback" not in out, out
-    [line] = [ln for ln in out.splitlines() if ln.startswith(("PASS", "FAIL")) and "Stretch RE1 robot" in ln]
-    assert f"another program is using the robot (pid {holder.pid}: " in line, line
+def _quiet_since(motion: dict, t: float) -> list[str]:
+    return [k for k, last in motion["last_move"].items() if last > t]
+
+
+def _registered_and_calibrated(root, env) -> None:
+    """A registration of P01's arm and a SkinGrip calibration on it, as the bench's (recorded
+    through the tool's functions: the faults are about what comes after)."""
+    from unittest import mock
+
+    from skingrip_cli.bench_marker import emulated_rig
+    from skingrip_cli.study.calibrations import save_calibration
+    from skingrip_cli.study.devices import device_config
+    from skingrip_cli.study.registrations import save_registration
+    from skingrip_cli.study.study import open_study
+
+    with mock.patch.dict(os.environ, env), open_study(root) as s:
+        emulated = emulated_rig(device_config(s, "skingrip"))
+        save_registration(s, PID, "arm", base_x_m=0.0, lift_m=0.63, arm_m=0.25, radius_m=0.03, emulated=emulated)
+        save_calibration(s, PID, "skingrip", [1.0] * 8, [2.0] * 8, [0.01] * 8, {"s1": [0.7] * 6, "s2": 0.7, "s3": 0.7},
+                         method="operator", limb="arm")
 
 
 class _Raising:
@@ -216,21 +292,24 @@ def test_what_stretch_body_raises_in_a_call_is_the_tools_own_error_naming_the_re
     assert said in str(caught.value)
 
 
-@pytest.mark.slow  # builds the robot's environment, then the bench and the real stretch_body 0.6.8 (about 60 s)
-def test_the_robot_runs_under_its_own_interpreter_beside_the_lab_s_stretch_body(tmp_path, releases):
-    from stretch_venvs import robot_only_venv
+@pytest.mark.slow  # builds the robot's environment, then the bench and the real stretch_body (about 60 s each)
+@pytest.mark.parametrize("release", stretch_facts.TESTED)
+def test_the_robot_runs_under_its_own_interpreter_beside_the_lab_s_stretch_body(tmp_path, release):
+    from stretch_venvs import robot_only_venv, tool_only_venv
 
-    robot_python = robot_only_venv(tmp_path, "0.6.8")
+    robot_python = robot_only_venv(tmp_path, release)
+    tool_python = tool_only_venv(tmp_path)
+    assert subprocess.run([tool_python, "-c", "import stretch_body"], capture_output=True).returncode != 0
     gone = subprocess.run([robot_python, "-c", "import pydantic"], capture_output=True)
     assert gone.returncode != 0  # the robot's environment has none of the tool's packages
     root = _study(tmp_path)
-    bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", "0.6.8"))
+    bench = BenchProcess(root, tmp_path / "fleet", extra=("--stretch-body", release))
     try:
         env = point_at(root, bench)
         r = _cli("--study", root, "devices", "set", "--robot-python", robot_python)
         assert r.returncode == 0 and robot_python in r.stdout, r.stdout + r.stderr
         shown = _cli("--study", root, "devices", "show", "--json")
-        doctor = subprocess.run([sys.executable, "-m", "skingrip_cli", "--study", str(root), "doctor"], capture_output=True,
+        doctor = subprocess.run([tool_python, "-m", "skingrip_cli", "--study", str(root), "doctor"], capture_output=True,
                                 text=True, env=env, timeout=120)
     finally:
         bench.stop()
@@ -240,7 +319,7 @@ def test_the_robot_runs_under_its_own_interpreter_beside_the_lab_s_stretch_body(
     out = doctor.stdout + doctor.stderr
     assert doctor.returncode == 0 and "Traceback" not in out, out
     [line] = [ln for ln in out.splitlines() if ln.startswith(("PASS", "FAIL")) and "Stretch RE1 robot" in ln]
-    assert f"stretch_body 0.6.8 from {os.path.dirname(os.path.dirname(robot_python))}" in line and f"({robot_python})" in line
+    assert f"stretch_body {release} from {os.path.dirname(os.path.dirname(robot_python))}" in line and f"({robot_python})" in line
 
 
 def test_a_robot_python_that_is_not_one_is_refused_and_nothing_is_written(tmp_path):
@@ -249,8 +328,6 @@ def test_a_robot_python_that_is_not_one_is_refused_and_nothing_is_written(tmp_pa
                       ("/bin/true", "not a Python interpreter")]:
         r = _cli("--study", root, "devices", "set", "--robot-python", bad)
         assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
-    import sqlite3
-
     assert sqlite3.connect(root / "study.sqlite").execute("SELECT COUNT(*) FROM robot_devices").fetchone()[0] == 0
 
 

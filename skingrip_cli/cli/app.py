@@ -92,7 +92,7 @@ def build_app() -> typer.Typer:
     _commands(_command_group(root, "score", results.score), {"amend": results.score_amend})
     _commands(
         _group(root, "devices", "The study's serial ports for each end effector (instead of the profiles' defaults) and its cameras."),
-        {"set": devices.devices_set, "show": devices.devices_show},
+        {"set": devices.devices_set, "show": devices.devices_show, "udev": devices.devices_udev},
     )
     _commands(
         _command_group(

@@ -176,3 +176,24 @@ def devices_show(
             typer.echo(f"    {_describe_camera(c)}, set {cam['set_at']}")
     python = doc["robot"]["python"]
     typer.echo("  the robot's process runs on " + (python or "the tool's own interpreter (devices set --robot-python PATH)"))
+
+
+def devices_udev(ctx: typer.Context):
+    """udev rules for the tool's boards plugged in here (the SkinGrip's Nano and U2D2, the
+    baseline's Teensy): stable names (/dev/hello-skingrip-capacitance, ...), dialout access, the
+    U2D2's latency timer. Save them with: skingrip devices udev | sudo tee
+    /etc/udev/rules.d/99-skingrip-serial.rules, then sudo udevadm control --reload-rules && sudo
+    udevadm trigger. Exit 1 when no board of the tool's is plugged in."""
+    from skingrip_cli.doctor import SERIAL_RULE_FILE, robot_own_devices, stable_names, udev_rules, usb_serial_ports
+    from skingrip_cli.errors import FaultError
+    from skingrip_cli.profiles import load_profile
+
+    names = stable_names([load_profile("skingrip"), load_profile("baseline")])
+    lines = udev_rules(usb_serial_ports(), names, robot_own_devices())
+    if not lines:
+        raise FaultError("no board of the tool's (an Arduino Nano, a Teensy LC, a U2D2) is plugged in here: plug them "
+                         "in and run this again (ls /dev/serial/by-id/ lists the USB serial devices this computer sees)")
+    typer.echo(f"# skingrip devices udev: save as {SERIAL_RULE_FILE}, then sudo udevadm control --reload-rules && "
+               "sudo udevadm trigger; the operator's user in dialout: sudo usermod -aG dialout $USER")
+    for line in lines:
+        typer.echo(line)

@@ -275,8 +275,15 @@ def doctor(
             prof, rprof, capacitance_port=capacitance_port, motor_port=motor_port, check_robot_too=robot, sensor_seconds=sensor_seconds
         )
     ok = all_passed(checks)
+    import platform
+    import sys
+
+    from skingrip_cli import __version__
+
+    tool = f"skingrip {__version__} (Python {platform.python_version()}, {sys.executable})"
     if json_out:
-        _emit({"ok": ok, "target": target, "checks": [c.to_dict() for c in checks]})
+        _emit({"ok": ok, "target": target, "skingrip": __version__, "python": sys.executable,
+               "checks": [c.to_dict() for c in checks]})
     else:
         for c in checks:
             detail = c.detail.replace("\n", "\n      ")  # a detail's further lines under its first
@@ -285,7 +292,8 @@ def doctor(
                 typer.echo(f"      fix: {c.fix}")
         n_fail = sum(c.status == "fail" for c in checks)
         n_pass = sum(c.status == "pass" for c in checks)
-        typer.echo(f"{target}: {n_pass} passed, {n_fail} failed, {len(checks) - n_pass - n_fail} skipped")
+        typer.echo(f"{target}, checked by {tool}: {n_pass} passed, {n_fail} failed, "
+                   f"{len(checks) - n_pass - n_fail} skipped")
     if not ok:
         from skingrip_cli.doctor import DoctorFailed
 

@@ -164,4 +164,4 @@ def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None 
         hint = ("; nothing moved and nothing was recorded" if str(exc).startswith(ROBOT_TAKEN_BY_ANOTHER) else
                 f"; nothing moved and nothing was recorded. Check the {profile.effector} tool's ports "
                 "(skingrip devices show) and run skingrip doctor")
-        raise (UsageError if isinstance(exc, UsageError) else FaultError)(f"{exc}{hint}") from None
+        raise (UsageError if exc.exit_code == 2 else FaultError)(f"{exc}{hint}") from None

@@ -102,7 +102,15 @@ class RobotError(FaultError):
     """The robot failed or refused (exit 1)."""
 
 
-class StretchUnavailable(RobotError):
+class RobotStartError(RobotError):
+    """The robot did not start (stretch_body raised, exited, returned False or did not answer
+    in ``Robot()`` or ``startup()``; a board silent; the robot held by another program): nothing
+    moved; exit 2 with what to do."""
+
+    exit_code = 2
+
+
+class StretchUnavailable(RobotStartError):
     """stretch_body cannot be used on this machine (not installed, no fleet configuration)."""
 
 
@@ -271,13 +279,16 @@ class StretchRobot:
         """What ``body.stop()`` left free when the adapter closed (behaviour 5)."""
         self._closed = False
         if startup:
+            self._check_contact_params()
+            self._check_ports_free()
             saved = _saved_handlers()
             try:
-                ok = body.startup()
+                with _words_of_stretch_body() as words:
+                    ok = body.startup()
             except (Exception, SystemExit) as exc:  # 0.4-0.5 raise from a busy or silent port (SerialException, IndexError)
                 self._stop_quietly()
                 said = f"exited ({exc.code})" if isinstance(exc, SystemExit) else f"{type(exc).__name__}: {exc}"
-                raise RobotError(f"Stretch: {_sb()} startup() failed: {said}") from None
+                raise RobotStartError(f"Stretch: {_sb()} startup() failed: {said}{words.text()} (nothing moved)") from None
             finally:
                 _restore_handlers(saved)
             if ok is False:
@@ -287,12 +298,15 @@ class StretchRobot:
                 if why:
                     raise RobotConfigError(f"Stretch: {_sb()} startup() failed: {why}")
                 if silent and len(silent) < len(self._boards()):
-                    raise RobotError(f"Stretch: {_sb()} startup() failed: these boards did not answer: {', '.join(silent)} "
-                                     "(check their USB cables and the hub's power; ls /dev/hello-* lists the boards the "
-                                     "robot's computer sees)")
-                raise RobotError(f"Stretch: {_sb()} startup() failed: another program may be using the robot (stretch_body "
-                                 "lets one process at a time hold it: end that skingrip command, stretch_body tool or ROS "
-                                 "node), or the robot is off or its USB hub unplugged")
+                    raise RobotStartError(f"Stretch: {_sb()} startup() failed: these boards did not answer: "
+                                          f"{', '.join(silent)} (check their USB cables and the hub's power; ls /dev/hello-* "
+                                          "lists the boards the robot's computer sees; nothing moved)")
+                if robot_lock_holder():  # 0.7: startup() returns False when another process holds its lock
+                    raise RobotStartError(robot_taken_text())
+                raise RobotStartError(f"Stretch: {_sb()} startup() failed{words.text()}: another program may be using "
+                                      "the robot (stretch_body lets one process at a time hold it: end that skingrip "
+                                      "command, stretch_body tool or ROS node), or the robot is off or its USB hub "
+                                      "unplugged (nothing moved)")
         try:
             self._check_homed()
             self._check_tool()
@@ -309,6 +323,52 @@ class StretchRobot:
         self._pitch_range = self.joint_range("wrist_pitch") if "wrist_pitch" in self.wrist_joints else (-math.inf, math.inf)
 
     # -------------------------------------------------------------- checks at start
+
+    def _check_contact_params(self) -> None:
+        """Parameters from before stretch_body 0.4's contact model make every release since
+        ``sys.exit(1)`` at the lift's, arm's or base's first move (hello_utils.py
+        ``check_deprecated_contact_model_prismatic_joint`` / ``_base``): refused here, before
+        anything moves."""
+        old = self.unmigrated_contact_params()
+        if old:
+            raise RobotConfigError(f"Stretch: the robot's contact parameters are from before stretch_body 0.4 "
+                                   f"({'; '.join(f'{j}: {k}' for j, k in old.items())}); {_sb()} would exit at the "
+                                   "first move with them. Run RE1_migrate_contacts.py on the robot (nothing moved)")
+
+    def unmigrated_contact_params(self) -> dict[str, str]:
+        """Joint -> its parameters of the old contact model (empty: migrated)."""
+        old = {}
+        for joint in ("lift", "arm", "base"):
+            params = getattr(getattr(self.body, joint, None), "params", None)
+            if isinstance(params, dict):
+                keys = [k for k in DEPRECATED_CONTACT_PARAMS if k in params]
+                if keys:
+                    old[joint] = ", ".join(keys)
+        return old
+
+    def board_ports(self) -> dict[str, str]:
+        """Each board's serial port as stretch_body will open it (``usb`` of a stepper, the
+        ``usb_name`` parameter of the pimu and wacc)."""
+        ports = {}
+        for name, (_, dev) in self._boards().items():
+            params = getattr(dev, "params", None)
+            port = getattr(dev, "usb", None) or (params.get("usb_name") if isinstance(params, dict) else None)
+            if isinstance(port, str):
+                ports[name] = port
+        return ports
+
+    def _check_ports_free(self) -> None:
+        """Another process with the boards' ports: stretch_body's transport locks each port
+        (``flock``, transport.py ``TransportConnection.startup``) in every release, but only 0.6
+        and 0.7 keep a robot lock that names the process; 0.5's second ``startup()`` just finds
+        the ports busy. The holder is named from the kernel's lock table, for any release."""
+        held = port_holders(self.board_ports().values())
+        if held:
+            pid = next(iter(held.values()))
+            raise RobotStartError(f"{ROBOT_TAKEN_BY_ANOTHER}{process_text(pid)}: it holds the robot's boards "
+                                  f"({', '.join(sorted(held))}). stretch_body lets one process at a time hold them. "
+                                  "End that program (another skingrip command, a stretch_body tool, a ROS driver), then "
+                                  "try again (nothing moved)")
 
     def _check_homed(self) -> None:
         for name in ("is_homed", "is_calibrated"):  # is_homed from 0.7; is_calibrated in 0.4-0.6
@@ -368,16 +428,23 @@ class StretchRobot:
 
     def about(self) -> dict:
         """What this robot runs, as read here: stretch_body's version and where it was imported
-        from, the interpreter, each board's firmware, the end-of-arm tool and its joints."""
+        from, the interpreter, each board's firmware, the end-of-arm tool and its joints, whether
+        the parameters are in the layout this release reads (``migrated``: the two parameter
+        files of 0.3 on, checked before import; no parameter of the old contact model), and who
+        holds the robot (stretch_body's lock from 0.6; the boards' ports in every release)."""
         import platform
         import sys
 
         from skingrip_cli.stretch_facts import installed_version
 
         module = sys.modules.get("stretch_body")
+        held = port_holders(self.board_ports().values())
         return {"stretch_body": installed_version(), "stretch_body_path": os.path.dirname(getattr(module, "__file__", "") or "") or None,
                 "python": sys.executable, "python_version": platform.python_version(), "firmware": self.firmware(),
-                "tool": self.tool_name(), "joints": self.end_of_arm_joints()}
+                "tool": self.tool_name(), "joints": self.end_of_arm_joints(),
+                "migrated": not self.unmigrated_contact_params(), "pid": os.getpid(),
+                "lock_file": next((f for f in PID_FILES if _pid_in(f) == os.getpid()), None),
+                "ports_held_by": sorted(set(held.values()))}
 
     def _stop_quietly(self) -> None:
         """``body.stop()`` after a start that failed: 0.5-0.6 raise AttributeError from a
@@ -786,6 +853,49 @@ def _sb() -> str:
     return f"stretch_body {installed_version() or '(version unknown)'}"
 
 
+class _Words:
+    """What stretch_body printed while it ran (it explains its ``sys.exit`` and its refusals on
+    standard output, e.g. robot_params.py "... not supported for robot ...", "Check your YAML
+    definition of robot.tool"); passed through as well."""
+
+    def __init__(self, through):
+        self.through = through
+        self.lines: list[str] = []
+        self._part = ""
+
+    def write(self, text: str) -> int:
+        self._part += text
+        *done, self._part = self._part.split("\n")
+        self.lines += [ln.strip() for ln in done if ln.strip() and not ln.startswith(("[WARNING]", "[INFO]", "[DEBUG]"))]
+        return self.through.write(text) if self.through is not None else len(text)
+
+    def flush(self) -> None:
+        if self.through is not None:
+            self.through.flush()
+
+    def text(self, n: int = 3) -> str:
+        """``; stretch_body said: "..."`` of its last ``n`` lines, or ''."""
+        said = [ln[:160] for ln in (self.lines + ([self._part.strip()] if self._part.strip() else []))[-n:]]
+        return f'; stretch_body said: "{" / ".join(said)}"' if said else ""
+
+
+class _words_of_stretch_body:
+    """``with _words_of_stretch_body() as words:`` -- standard output through :class:`_Words`."""
+
+    def __enter__(self) -> _Words:
+        import sys
+
+        self._saved = sys.stdout
+        self.words = _Words(sys.stdout)
+        sys.stdout = self.words
+        return self.words
+
+    def __exit__(self, *exc) -> None:
+        import sys
+
+        sys.stdout = self._saved
+
+
 def stretch_body_robot():
     """A new, not started ``stretch_body.robot.Robot`` (the only place stretch_body is imported).
 
@@ -793,7 +903,7 @@ def stretch_body_robot():
     (:class:`RobotConfigError`, before it is imported). Checks first what makes stretch_body
     ``sys.exit`` on import and raises :class:`StretchUnavailable` with a clear message instead; a
     module stretch_body needs that is missing is named as such (behaviour 9)."""
-    from skingrip_cli.stretch_facts import TOOL_SHARE_HINT, installed_version, refusal
+    from skingrip_cli.stretch_facts import installed_version, refusal
 
     why = refusal(installed_version())
     if why:
@@ -801,44 +911,69 @@ def stretch_body_robot():
     problems = fleet_problems()
     if problems:
         raise StretchUnavailable("Stretch robot unavailable: " + "; ".join(problems))
-    try:
-        import stretch_body.robot as sb_robot  # noqa: PLC0415  (optional dependency)
-    except ImportError as exc:
-        missing = (exc.name or "").split(".")[0]
-        if missing == "stretch_tool_share":  # before 0.7 the Dex Wrist's parameters come from it
-            raise StretchUnavailable(
-                f"Stretch robot unavailable: {_sb()} takes the Dex Wrist from stretch_tool_share (the fleet's params "
-                f"name {exc.name!r}), which this interpreter cannot import: {TOOL_SHARE_HINT} (0.3.3 and newer no longer "
-                "ship it)") from None
-        if missing == "stretch_body" or not missing:
-            raise StretchUnavailable(
-                "Stretch robot unavailable: stretch_body is not installed (pip install 'skingrip-cli[stretch]')"
-            ) from None
-        raise StretchUnavailable(
-            f"Stretch robot unavailable: stretch_body is installed but cannot import {exc.name!r}, a module it "
-            f"needs ({exc}); install it (pip install {missing}) or reinstall stretch_body with its dependencies"
-        ) from None
-    except SystemExit as exc:
-        raise StretchUnavailable(f"Stretch robot unavailable: stretch_body exited on import ({exc.code}); "
-                                 "check its parameter files") from None
-    try:
-        return sb_robot.Robot()
-    except SystemExit as exc:
-        if robot_lock_holder():  # 0.6 takes its lock in Robot(), and exits when another process holds it
-            raise RobotError(robot_taken_text()) from None
-        raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} exited ({exc.code}); check its "
-                                 "parameter files and the robot's tool setting") from None
-    except KeyError as exc:  # a tool the parameters name without its definition (py_module_name)
-        raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} could not build the robot from its parameters "
-                                 f"(no {exc} for the end-of-arm tool): for the Dex Wrist before stretch_body 0.7 the "
-                                 f"fleet's stretch_user_params.yaml needs 'params: [stretch_tool_share.stretch_dex_wrist"
-                                 f".params]' ({TOOL_SHARE_HINT})") from None
-    except Exception as exc:
-        raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} could not build the robot: "
-                                 f"{type(exc).__name__}: {exc}") from None
+    with _words_of_stretch_body() as words:
+        try:
+            import stretch_body.robot as sb_robot  # noqa: PLC0415  (optional dependency)
+        except ImportError as exc:
+            raise _import_failed(exc) from None
+        except SystemExit as exc:
+            raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} exited on import ({exc.code}){words.text()}; "
+                                     "check its parameter files (nothing moved)") from None
+        except Exception as exc:  # it reads the fleet's parameter files on import (robot_params.py)
+            raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} could not be imported: {type(exc).__name__}: "
+                                     f"{' '.join(str(exc).split())}{words.text()}; check the fleet's parameter files "
+                                     f"(nothing moved)") from None
+        try:
+            return sb_robot.Robot()
+        except SystemExit as exc:
+            if robot_lock_holder():  # 0.6 takes its lock in Robot(), and exits when another process holds it
+                raise RobotStartError(robot_taken_text()) from None
+            raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} exited ({exc.code}) making the robot"
+                                     f"{words.text()}; check its parameter files and the robot's tool setting "
+                                     "(nothing moved)") from None
+        except KeyError as exc:  # a tool the parameters name without its definition
+            raise StretchUnavailable(_tool_undefined(exc.args[0] if exc.args else "")) from None
+        except Exception as exc:
+            raise StretchUnavailable(f"Stretch robot unavailable: {_sb()} could not build the robot: "
+                                     f"{type(exc).__name__}: {exc}{words.text()} (nothing moved)") from None
+
+
+def _tool_undefined(key) -> str:
+    """Why ``Robot()`` raised KeyError: before 0.7 robot.py reads ``params[tool]['py_module_name']``
+    of the tool ``robot.tool`` names (and the Dex Wrist's definition comes from the tool share)."""
+    from skingrip_cli.stretch_facts import DEX_WRIST_PARAMS_MODULE, TOOL_SHARE_HINT
+
+    if key in ("py_module_name", "tool_stretch_dex_wrist"):
+        return (f"Stretch robot unavailable: {_sb()} could not build the robot from its parameters (no {key!r} for the "
+                "end-of-arm tool): for the Dex Wrist before stretch_body 0.7 the fleet's stretch_user_params.yaml needs "
+                f"'params: [{DEX_WRIST_PARAMS_MODULE}]' ({TOOL_SHARE_HINT}) (nothing moved)")
+    return (f"Stretch robot unavailable: {_sb()} could not build the robot: its parameters name {key!r}, which it does not "
+            "define (robot.tool in the fleet's stretch_user_params.yaml or stretch_configuration_params.yaml: "
+            "tool_none, tool_stretch_gripper or tool_stretch_dex_wrist) (nothing moved)")
+
+
+def _import_failed(exc: ImportError) -> StretchUnavailable:
+    """Why stretch_body could not be imported, in words: the tool share before 0.7, stretch_body
+    itself, or a module it needs."""
+    from skingrip_cli.stretch_facts import TOOL_SHARE_HINT
+
+    missing = (exc.name or "").split(".")[0]
+    if missing == "stretch_tool_share":  # before 0.7 the Dex Wrist's parameters come from it
+        return StretchUnavailable(
+            f"Stretch robot unavailable: {_sb()} takes the Dex Wrist from stretch_tool_share (the fleet's params "
+            f"name {exc.name!r}), which this interpreter cannot import: {TOOL_SHARE_HINT} (0.3.3 and newer no longer "
+            "ship it)")
+    if missing == "stretch_body" or not missing:
+        return StretchUnavailable("Stretch robot unavailable: stretch_body is not installed (pip install "
+                                  "'skingrip-cli[stretch]')")
+    return StretchUnavailable(
+        f"Stretch robot unavailable: stretch_body is installed but cannot import {exc.name!r}, a module it "
+        f"needs ({exc}); install it (pip install {missing}) or reinstall stretch_body with its dependencies")
 
 
 ROBOT_TAKEN_BY_ANOTHER = "another program is using the robot"
+DEPRECATED_CONTACT_PARAMS = ("contact_thresh_max_N", "contact_thresh_N", "homing_force_N")
+"""The old contact model's parameters (hello_utils.py ``check_deprecated_contact_model_*``)."""
 
 
 PID_FILES = ("/tmp/stretch_pid_dir/stretch_body_robot_pid.txt", "/tmp/stretch_body_robot_pid.txt")
@@ -846,24 +981,73 @@ PID_FILES = ("/tmp/stretch_pid_dir/stretch_body_robot_pid.txt", "/tmp/stretch_bo
 ``BODY_FILE``), 0.6 (robot.py ``Robot.__init__``); one each for the whole machine."""
 
 
+def process_text(pid: int) -> str:
+    """`` (pid N: its command line)``, or `` (pid N)`` when it cannot be read."""
+    try:
+        cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode("utf-8", "replace").strip()
+    except OSError:
+        cmd = ""
+    return f" (pid {pid}: {cmd[:120]})" if cmd else f" (pid {pid})"
+
+
+def _pid_in(lock_file: str) -> int | None:
+    """The pid a stretch_body pid file names, or None."""
+    try:
+        return int(open(lock_file, encoding="utf-8").read().strip())
+    except (OSError, ValueError):
+        return None
+
+
 def robot_lock_holder(*lock_files: str) -> str:
     """Who holds stretch_body's robot lock, as `` (pid N: its command line)``: the first of
-    ``lock_files`` (default :data:`PID_FILES`) naming a live process; "" when none does."""
+    ``lock_files`` (default :data:`PID_FILES`) naming a live process other than this one; ""
+    when none does."""
     for lock_file in lock_files or PID_FILES:
-        try:
-            pid = int(open(lock_file, encoding="utf-8").read().strip())
-            cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode("utf-8", "replace").strip()
-        except (OSError, ValueError):
-            continue
-        return f" (pid {pid}: {cmd[:120]})" if cmd else f" (pid {pid})"
+        pid = _pid_in(lock_file)
+        if pid is not None and pid != os.getpid() and os.path.exists(f"/proc/{pid}"):
+            return process_text(pid)
     return ""
+
+
+def port_holders(ports, locks: str = "/proc/locks") -> dict[str, int]:
+    """Which of ``ports`` another process holds an exclusive ``flock`` on: port -> pid. Read
+    from the kernel's table of file locks (proc(5) ``/proc/locks``: ``N: FLOCK ADVISORY WRITE
+    PID MAJOR:MINOR:INODE 0 EOF``, the device numbers in hex), matched by the port's device and
+    inode."""
+    want = {}
+    for port in ports:
+        try:
+            st = os.stat(port)
+        except OSError:
+            continue
+        want[(os.major(st.st_dev), os.minor(st.st_dev), st.st_ino)] = port
+    try:
+        with open(locks, encoding="ascii", errors="replace") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return {}
+    held: dict[str, int] = {}
+    for line in lines:
+        fields = line.split()
+        if len(fields) < 6 or fields[1] != "FLOCK" or fields[3] != "WRITE":  # "N: -> FLOCK ..." waits for a lock
+            continue
+        try:
+            pid = int(fields[4])
+            major, minor, inode = fields[5].split(":")
+            key = (int(major, 16), int(minor, 16), int(inode))
+        except ValueError:
+            continue
+        if key in want and pid != os.getpid():
+            held.setdefault(want[key], pid)
+    return held
 
 
 def robot_taken_text(*lock_files: str) -> str:
     """Why the robot could not start when another process holds stretch_body's robot lock, and
     who holds it (:func:`robot_lock_holder`)."""
     return (f"{ROBOT_TAKEN_BY_ANOTHER}{robot_lock_holder(*lock_files)}: stretch_body lets one process at a time hold "
-            "it. End that program (another skingrip command, a stretch_body tool, a ROS driver), then try again")
+            "it. End that program (another skingrip command, a stretch_body tool, a ROS driver), then try again "
+            "(nothing moved)")
 
 
 def hardware_robot(profile, frame: LimbFrame | None = None, *, startup: bool = True) -> StretchRobot:

@@ -54,7 +54,7 @@ from typing import Any
 
 from skingrip_cli.child import Child, answer, connection_from_argv, sendable
 from skingrip_cli.rig.base import Pose
-from skingrip_cli.rig.stretch import Joints, LimbFrame, RobotError, StretchRobot, Wrist, move_and_wait, robot_taken_text
+from skingrip_cli.rig.stretch import Joints, LimbFrame, RobotError, RobotStartError, StretchRobot, Wrist, move_and_wait, robot_taken_text
 
 BODY = "skingrip_cli.rig.stretch:stretch_body_robot"
 """What makes the robot body in the child: ``module:callable`` (the real stretch_body robot)."""
@@ -139,13 +139,15 @@ def _serve() -> None:
 def ours(exc: BaseException, what: str) -> BaseException:
     """What stretch_body raised (or exited with), as the tool's own error naming the release
     and what it was doing: the operator reads one line, never stretch_body's traceback. The
-    tool's own errors pass as they are."""
+    tool's own errors pass as they are. At the start, nothing has moved (exit 2)."""
     from skingrip_cli.errors import SkingripError
-    from skingrip_cli.rig.stretch import RobotError, _sb
+    from skingrip_cli.rig.stretch import _sb
 
     if isinstance(exc, SkingripError):
         return exc
     said = f"exited ({exc.code})" if isinstance(exc, SystemExit) else f"raised {type(exc).__name__}: {exc}"
+    if what == "start":
+        return RobotStartError(f"Stretch: {_sb()} {said} (start; nothing moved)")
     return RobotError(f"Stretch: {_sb()} {said} ({what})")
 
 
@@ -189,10 +191,11 @@ class StretchProcess:
         """What ``Robot.stop()`` left free when the process closed the robot."""
         try:
             self._child = Child(__name__, (plain(profile), self.frame, body, body_kwargs or {}), name="the Stretch robot's process",
-                                error=RobotError, start_timeout_s=START_TIMEOUT_S, own_group=True, python=python)
+                                error=RobotError, start_error=RobotStartError, start_timeout_s=START_TIMEOUT_S,
+                                own_group=True, python=python)
         except RobotError as exc:
             if ROBOT_TAKEN in str(exc):  # stretch_body's own advice would kill whatever holds the robot
-                raise RobotError(robot_taken_text()) from None
+                raise RobotStartError(robot_taken_text()) from None
             raise
 
     @property
