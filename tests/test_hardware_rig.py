@@ -24,6 +24,7 @@ from bench_support import PID, BenchProcess, _cli, point_at
 from calibration_helpers import DOWN, LEFT, RIGHT
 from safety_support import real_time_permitted
 from skingrip_cli import stretch_facts
+from stretch_venvs import EVERY_RELEASE
 from terminal import words
 
 pytestmark = pytest.mark.slow
@@ -353,40 +354,6 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
         assert abs(float(t["cleaning_mean"]) - float(s["cleaning_mean"])) <= 5.0, (t, s)
 
 
-EVERY_RELEASE = os.environ.get("SKINGRIP_TEST_EVERY_RELEASE") == "1"  # .ci/run sets it
-RUNS = [("0.6.8", "two interpreters")] + ([("0.5.7", "one environment"), ("0.6.8", "one environment"),
-                                           ("0.7.31", "two interpreters")] if EVERY_RELEASE else [])
-"""The pilot session beyond the installed stretch_body's (the module's fixture): each release in
-the tool's environment ("one environment"), or in the robot's own Python beside a tool whose
-environment has no stretch_body ("two interpreters", ``devices set --robot-python``). The
-default test command runs the robot as a lab most often has it (about 5 minutes each); CI runs
-them all. (0.5.7 under two interpreters: its doctor, tests/test_stretch_versions.py.)"""
-
-
-@pytest.mark.parametrize("release,layout", RUNS)
-def test_a_pilot_session_completes_on_each_stretch_body_release(tmp_path, releases, release, layout):
-    from stretch_venvs import robot_only_venv, tool_only_venv
-
-    if layout == "one environment":
-        python, robot_python = releases(release), None
-    else:
-        python, robot_python = tool_only_venv(tmp_path), robot_only_venv(tmp_path, release)
-        assert subprocess.run([python, "-c", "import stretch_body"], capture_output=True).returncode != 0
-        assert subprocess.run([robot_python, "-c", "import pydantic"], capture_output=True).returncode != 0
-    hw = _hardware_study(tmp_path, python, release, robot_python)
-    try:
-        assert hw["bench"].doc["robot"]["stretch_body_layout"] == release
-        doctor = subprocess.run([python, "-m", "skingrip_cli", "--study", str(hw["root"]), "doctor"], capture_output=True,
-                                text=True, env=hw["env"], timeout=180)
-        assert doctor.returncode == 0, doctor.stdout + doctor.stderr
-        [robot] = [line for line in doctor.stdout.splitlines() if "Stretch RE1 robot" in line]
-        assert f"stretch_body {release} from " in robot and f"({hw['robot_python']})" in robot, robot
-        trials = _pilot_session(hw)  # the robot events of every attempt name the release and interpreter
-    finally:
-        hw["bench"].stop()
-    assert [t["slot"] for t in trials] == ["1", "2", "3", "4"]
-
-
 def _trial_in_a_terminal(hw, slot):
     bench = hw["bench"]
     row = sqlite3.connect(hw["root"] / "study.sqlite").execute(
@@ -666,3 +633,37 @@ def test_a_bench_gone_mid_trial_is_reported_as_the_tool_maybe_on_the_participant
     [(desc,)] = con.execute("SELECT description FROM incidents WHERE slot=1 AND attempt=? AND status='draft'", (last["attempt"],))
     assert "the tool may still be on the participant" in desc
     assert (hw["root"] / ".tool-near-limb.json").exists()  # the next command will ask first
+
+
+RUNS = [("0.6.8", "two interpreters")] + ([("0.5.7", "one environment"), ("0.6.8", "one environment"),
+                                           ("0.7.31", "two interpreters")] if EVERY_RELEASE else [])
+"""The pilot session beyond the installed stretch_body's (the module's fixture; last in the module,
+so that the fixture's bench and study go on from the session test to the drills after it): each release in
+the tool's environment ("one environment"), or in the robot's own Python beside a tool whose
+environment has no stretch_body ("two interpreters", ``devices set --robot-python``). The
+default test command runs the robot as a lab most often has it (about 5 minutes each); CI runs
+them all. (0.5.7 under two interpreters: its doctor, tests/test_stretch_versions.py.)"""
+
+
+@pytest.mark.parametrize("release,layout", RUNS)
+def test_a_pilot_session_completes_on_each_stretch_body_release(tmp_path, releases, release, layout):
+    from stretch_venvs import robot_only_venv, tool_only_venv
+
+    if layout == "one environment":
+        python, robot_python = releases(release), None
+    else:
+        python, robot_python = tool_only_venv(tmp_path), robot_only_venv(tmp_path, release)
+        assert subprocess.run([python, "-c", "import stretch_body"], capture_output=True).returncode != 0
+        assert subprocess.run([robot_python, "-c", "import pydantic"], capture_output=True).returncode != 0
+    hw = _hardware_study(tmp_path, python, release, robot_python)
+    try:
+        assert hw["bench"].doc["robot"]["stretch_body_layout"] == release
+        doctor = subprocess.run([python, "-m", "skingrip_cli", "--study", str(hw["root"]), "doctor"], capture_output=True,
+                                text=True, env=hw["env"], timeout=180)
+        assert doctor.returncode == 0, doctor.stdout + doctor.stderr
+        [robot] = [line for line in doctor.stdout.splitlines() if "Stretch RE1 robot" in line]
+        assert f"stretch_body {release} from " in robot and f"({hw['robot_python']})" in robot, robot
+        trials = _pilot_session(hw)  # the robot events of every attempt name the release and interpreter
+    finally:
+        hw["bench"].stop()
+    assert [t["slot"] for t in trials] == ["1", "2", "3", "4"]
