@@ -203,7 +203,8 @@ def permission_fix(port: str, group: str = "dialout", *, board: str | None = Non
         rules = [f"# {what}\n  " + udev_rule(v, p, symlink, "SERIAL") for v, p, what in ids]
     return (
         f"add yourself to the {group} group: sudo usermod -aG {group} $USER, then log out and back in; "
-        f"or give the device a udev rule (skingrip devices udev prints them for the boards plugged in): put the line{'' if len(rules) == 1 else ' for your board'}\n"
+        "or give the device a udev rule (skingrip devices udev prints them for the boards plugged in): put the "
+        f"line{'' if len(rules) == 1 else ' for your board'}\n"
         + "".join(f"  {r}\n" for r in rules)
         + f"into {SERIAL_RULE_FILE} (udevadm info -a -n {port} | grep -m1 'ATTRS{{serial}}' gives SERIAL: it keeps "
           f"the rule off the Stretch's own FTDI and Arduino boards; a CH340 clone has no serial: match its USB port "
