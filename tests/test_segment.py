@@ -120,8 +120,63 @@ def test_segment_command_json_and_mask(cli, tmp_path):
     assert abs(doc["cream_px"] - r.cream.sum()) < 0.03 * r.cream.sum()
     assert abs(doc["limb_px"] - r.limb.sum()) < 0.03 * r.limb.sum()
     assert read_mask(tmp_path / "mask.png", shape=(480, 640)).sum() == doc["cream_px"]
+    assert (doc["confidence"], doc["needs_review"], doc["doubts"]) == (1.0, False, [])
     human = cli("segment", tmp_path / "top.png")
     assert human.code == 0 and str(doc["cream_px"]) in human.out and len(human.out.strip().splitlines()) == 1
+    assert "DOUBTFUL" not in human.out
+
+
+# ------------------------------------------------------------------ doubt (issue: cleaning on other scenes)
+
+
+def test_no_mask_of_the_renderer_is_doubted(results):
+    """Every before and after image of every tone and view: a mask the method gets right is scored."""
+    from skingrip_cli.imaging.segment import confidence
+
+    doubted = [(tone, v, confidence(r.image, sg).reasons) for tone, pairs in results.items()
+               for _, v, rb, ra, sb, sa in pairs for r, sg in ((rb, sb), (ra, sa)) if confidence(r.image, sg).needs_review]
+    assert doubted == []
+
+
+def test_on_scenes_the_renderer_does_not_make_a_wrong_mask_is_sent_to_review():
+    """Photos drawn outside the renderer (tests/outside_scenes.py): sheets white, pale blue, green
+    and beige, holders of five colours, five skin tones, three light casts. Today's method gets
+    most of them wrong; every mask whose cream is wrong (Dice < 0.9) must be doubted, and a right
+    one on the scene the method was made for must not."""
+    import itertools
+
+    from outside_scenes import CASTS, HOLDERS, SHEETS, SKINS, photo
+    from skingrip_cli.imaging.segment import confidence
+
+    wrong, wrong_scored, right, right_doubted = 0, [], 0, []
+    for i, (sheet, holder, skin) in enumerate(itertools.product(SHEETS, HOLDERS, SKINS)):
+        cast = list(CASTS)[i % len(CASTS)]  # each cast with every sheet, holder and tone in turn
+        p = photo(sheet, holder, skin, cast, seed=i)
+        seg = segment(p.image)
+        conf = confidence(p.image, seg)
+        d = dice(seg.cream, p.cream)
+        if d < 0.9:
+            wrong += 1
+            if not conf.needs_review:
+                wrong_scored.append((sheet, holder, skin, cast, round(d, 2)))
+        elif sheet == "pale blue" and holder == "none":
+            right += 1
+            if conf.needs_review:
+                right_doubted.append((skin, cast, conf.reasons))
+    assert wrong >= 50 and wrong_scored == []  # the method fails often here, and says so each time
+    assert right >= 5 and right_doubted == []
+
+
+def test_segment_command_says_a_doubtful_mask_is_doubtful(cli, tmp_path):
+    from outside_scenes import photo
+
+    cv2.imwrite(str(tmp_path / "white-sheet.png"), photo("white", "dark grey", "light").image)
+    res = cli("segment", tmp_path / "white-sheet.png", "--json")
+    assert res.code == 0, res.output
+    doc = json.loads(res.out)
+    assert doc["needs_review"] is True and doc["confidence"] < 0.5 and doc["doubts"], doc
+    human = cli("segment", tmp_path / "white-sheet.png")
+    assert "DOUBTFUL" in human.out and "have a person review it" in human.out
 
 
 @pytest.mark.parametrize("content", [None, b"", b"GIF89a not really"])

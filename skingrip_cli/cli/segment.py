@@ -1,6 +1,8 @@
 """``skingrip segment IMAGE``: the automatic cream mask of one image (the limb, then the cream on it).
 
-Prints one line (or, with ``--json``, ``{"cream_px", "limb_px", "width", "height"}``); with
+Prints one line (or, with ``--json``, ``{"cream_px", "limb_px", "width", "height", "confidence",
+"needs_review", "doubts"}``: how far the mask can be trusted, from what the image itself can check,
+and why not); with
 ``--mask-out FILE`` also writes the cream mask as a PNG (0/255). A missing file or one that is not
 an image exits 2 with one message. OpenCV is imported only when the command runs.
 """
@@ -22,16 +24,18 @@ def segment(
     ] = None,
 ):
     """Segment the cream on the limb in IMAGE automatically and print its area in pixels."""
-    from skingrip_cli.imaging.segment import read_image, write_mask
+    from skingrip_cli.imaging.segment import confidence, read_image, write_mask
     from skingrip_cli.imaging.segment import segment as run_segment
 
     img = read_image(image)
     seg = run_segment(img)
+    conf = confidence(img, seg)
     if mask_out is not None:
         write_mask(mask_out, seg.cream)
     height, width = img.shape[:2]
     if as_json:
-        doc = {"image": str(image), "cream_px": seg.cream_px, "limb_px": seg.limb_px, "width": width, "height": height}
+        doc = {"image": str(image), "cream_px": seg.cream_px, "limb_px": seg.limb_px, "width": width, "height": height,
+               "confidence": round(conf.value, 3), "needs_review": conf.needs_review, "doubts": list(conf.reasons)}
         if mask_out is not None:
             doc["mask"] = str(mask_out)
         typer.echo(json.dumps(doc))
@@ -40,4 +44,6 @@ def segment(
     line = f"{image}: cream {seg.cream_px} px on a limb of {seg.limb_px} px ({share:.1f} %), image {width}x{height}"
     if mask_out is not None:
         line += f"; mask written to {mask_out}"
+    if conf.needs_review:
+        line += f"; DOUBTFUL (confidence {conf.value:.1f}: {'; '.join(conf.reasons)}): have a person review it"
     typer.echo(line)

@@ -186,6 +186,110 @@ def _cream_on(img: np.ndarray, limb: np.ndarray) -> np.ndarray:
     return cream > 0
 
 
+# ---------------------------------------------------------------- doubt
+
+REVIEW_BELOW = 0.5
+"""A mask whose confidence is below this goes to review instead of into the score."""
+MAX_LIMB_SHARE = 0.6  # of the view: more is the sheet (or the holder) taken for the limb
+MIN_MAIN_PIECE = 0.9  # the largest piece's share of the limb mask
+MIN_SOLIDITY = 0.85  # the limb's area over its convex hull's: a limb (or a part of one) is convex
+MIN_EDGE_SUPPORT = 0.6  # the share of the limb's outline on an edge of the image
+EDGE_OVER_NOISE = 4.0  # an edge: a gradient this many times the image's median gradient
+MISSED_CREAM_SHARE = 0.01  # of the limb: bright, neutral patches the cream mask missed ...
+MISSED_CREAM_OF_FOUND = 0.2  # ... and this share of all the cream (found and missed)
+CREAM_OF_BRIGHTEST = 0.8  # cream is among the brightest things in view: at least this share of the 99.5th percentile
+
+
+@dataclass(frozen=True)
+class Confidence:
+    """How far a mask can be trusted, from what the image itself can check (0-1), and why not."""
+
+    value: float
+    reasons: tuple[str, ...]
+
+    @property
+    def needs_review(self) -> bool:
+        return self.value < REVIEW_BELOW
+
+
+def _solidity(contour) -> float:
+    hull = float(cv2.contourArea(cv2.convexHull(contour)))
+    return float(cv2.contourArea(contour)) / hull if hull > 0 else 0.0
+
+
+def _outline(mask8: np.ndarray) -> np.ndarray:
+    return (mask8 > 0) & (cv2.erode(mask8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))) == 0)
+
+
+def confidence(image_bgr: np.ndarray, seg: Segmentation) -> Confidence:
+    """The checks a mask must pass to be scored without a reviewer:
+
+    * a limb was found, and it is not most of the view (the sheet or the holder taken for it);
+    * it is one piece, and convex (solidity): a limb with a holder bar or a bed rail taken with
+      it is neither;
+    * its outline lies on edges of the image (a mask cut through the skin or the sheet is not);
+    * no bright, neutral patch on it was left as skin (cream the method missed).
+
+    Each failed check says why; the confidence is the lowest of the checks' (1 when all pass)."""
+    img = np.asarray(image_bgr)
+    h, w = img.shape[:2]
+    limb8 = seg.limb.astype(np.uint8) * 255
+    if seg.limb_px < MIN_LIMB_AREA:
+        return Confidence(0.0, ("no limb found",))
+    scores, reasons = [1.0], []
+    share = seg.limb_px / float(h * w)
+    if share > MAX_LIMB_SHARE:
+        scores.append(0.2)
+        reasons.append(f"the limb covers {100 * share:.0f} % of the view (the sheet taken for the limb?)")
+    contours, _ = cv2.findContours(limb8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    pieces = sorted((c for c in contours if cv2.contourArea(c) >= 0.05 * seg.limb_px), key=cv2.contourArea, reverse=True)
+    main = pieces[0] if pieces else max(contours, key=cv2.contourArea)
+    (_, (rw, rh), _) = cv2.minAreaRect(main)
+    vx, vy, x0, y0 = (float(v) for v in cv2.fitLine(main, cv2.DIST_L2, 0, 0.01, 0.01).ravel())
+    off_axis = 0
+    for piece in pieces[1:]:  # pieces of one limb (the holder's pads hide parts of it) lie on its axis
+        m = cv2.moments(piece)
+        cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
+        if abs((cx - x0) * vy - (cy - y0) * vx) > 0.5 * min(rw, rh):
+            off_axis += 1
+    if off_axis:
+        scores.append(0.3)
+        reasons.append(f"the limb is in pieces, {off_axis} of them off its axis")
+    worst = min(_solidity(c) for c in pieces) if pieces else _solidity(main)
+    if worst < MIN_SOLIDITY:
+        scores.append(0.3)
+        reasons.append(f"the limb's outline is not a limb's (solidity {worst:.2f}): something beside it taken for it?")
+    grey = cv2.GaussianBlur(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32), (3, 3), 0)
+    grad = cv2.magnitude(cv2.Sobel(grey, cv2.CV_32F, 1, 0), cv2.Sobel(grey, cv2.CV_32F, 0, 1))
+    grad = cv2.dilate(grad, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))  # an edge within 2 px
+    outline = _outline(limb8)
+    border = np.zeros_like(outline)
+    border[2:-2, 2:-2] = True  # the frame's edge is no edge of the limb (a limb partly out of view)
+    outline &= border
+    if np.count_nonzero(outline):
+        noise = max(float(np.median(grad)), 1.0)
+        support = float(np.mean(grad[outline] > EDGE_OVER_NOISE * noise))
+        if support < MIN_EDGE_SUPPORT:
+            scores.append(0.3)
+            reasons.append(f"only {100 * support:.0f} % of the limb's outline lies on an edge of the image")
+    skin = seg.limb & ~seg.cream
+    if np.count_nonzero(skin) > MIN_LIMB_AREA // 2:
+        # cream is bright and neutral next to the skin: such patches left as skin are cream the
+        # mask missed
+        f = img.astype(np.float32)
+        total = f.sum(axis=2) + 3.0
+        warmth = (f[..., 2] - f[..., 0]) / total
+        creamlike = ((total > 1.15 * float(np.percentile(total[skin], 90))) & (warmth < float(np.median(warmth[skin])) - 0.03)
+                     & (total > CREAM_OF_BRIGHTEST * float(np.percentile(total, 99.5))))  # not a highlight on dark skin
+        for where, what in ((skin, "on the limb were left as skin"),):
+            missed = _drop_small((creamlike & where).astype(np.uint8) * 255, TAIL_MIN_BLOB) > 0
+            n_missed = int(np.count_nonzero(missed))
+            if n_missed > MISSED_CREAM_SHARE * seg.limb_px and n_missed > MISSED_CREAM_OF_FOUND * (seg.cream_px + n_missed):
+                scores.append(0.3)
+                reasons.append(f"{n_missed} px of bright, neutral patches {what}")
+    return Confidence(min(scores), tuple(reasons))
+
+
 # ---------------------------------------------------------------- files
 
 
