@@ -202,3 +202,25 @@ def test_on_the_emulated_rig_the_images_come_through_opencv_from_an_mjpeg_stream
             from skingrip_cli.imaging.quality import dice
 
             assert dice(IS.load_mask(s, auto), IS.load_mask(s, truth)) > 0.9
+
+
+def test_a_views_region_of_interest_bounds_its_masks_and_is_in_the_images_provenance(sim_study, cli):
+    """devices set --camera-roi top=...: nothing outside it is limb or cream; the image records it."""
+    from skingrip_cli.study.devices import set_study_devices
+
+    roi = (0, 0, 320, 480)  # the left half of the top view: the limb goes on beyond it
+    with open_study(sim_study) as s:
+        set_study_devices(s, cameras={"top": "0", "side": "1", "bottom": "2"}, camera_settings={"width": 640, "height": 480},
+                          rois={"top": roi})
+    r = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "before", "--json")
+    assert r.code == 0, r.output
+    with open_study(sim_study) as s:
+        by_view = {i.view: i for i in IS.current_images(s, "P01", 1, 1)}
+        top = by_view["top"]
+        assert top.camera_settings["asked"]["roi"] == list(roi)
+        assert "roi" not in by_view["side"].camera_settings["asked"]
+        [auto] = [m for m in IS.masks_of(s, top.id) if m.source == "automatic"]
+        [truth] = [m for m in IS.masks_of(s, top.id) if m.source == "truth"]
+        cream, true_cream = IS.load_mask(s, auto), IS.load_mask(s, truth)
+        assert cream[:, 320:].sum() == 0 and true_cream[:, 320:].sum() > 1000  # cream beyond it: not counted
+        assert cream[:, :320].sum() > 1000 and 0 < auto.limb_px <= 320 * 480

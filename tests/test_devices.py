@@ -294,3 +294,27 @@ def test_camera_refusals_exit_2_and_write_nothing(hw, exe, args, message):
     assert r.out == ""
     assert snapshot(hw) == before
     assert db_rows(hw, "SELECT COUNT(*) FROM cameras") == [(0,)] and db_rows(hw, "SELECT COUNT(*) FROM devices") == [(0,)]
+
+
+def test_a_region_of_interest_per_view_is_set_shown_checked_and_cleared(hw, exe):
+    assert exe("--study", hw, "devices", "set", "--camera", "top=0", "--camera", "side=1", "--camera-size", "640x480").code == 0
+    r = exe("--study", hw, "devices", "set", "--camera-roi", "top=60,120,540,240")
+    assert r.code == 0, r.output
+    assert "top camera 0 (640x480, exposure 156, white balance 4600 K, focus 30; automatic modes off; region of interest " \
+           "60,120,540,240 (x,y,w,h); version 2)" in r.out
+    cams = show(exe, hw)["cameras"]
+    assert cams["top"]["settings"]["roi"] == [60, 120, 540, 240] and "roi" not in cams["side"]["settings"]
+    assert cams["side"]["version"] == 1  # only the view given changed
+    before = snapshot(hw)
+    for args, message in [(["--camera-roi", "top=60,120,640,240"], "reaches beyond the 640x480 image"),
+                          (["--camera-roi", "top=1,2,3"], "give VIEW=x,y,w,h in pixels"),
+                          (["--camera-roi", "top=0,0,0,10"], "w and h > 0"),
+                          (["--camera-roi", "left=1,1,1,1"], "unknown camera view 'left'"),
+                          (["--camera-roi", "bottom=1,1,1,1"], "no bottom camera is set"),
+                          (["--camera-roi", "top=1,1,9,9", "--camera-roi", "top=none"], "--camera-roi top is given twice"),
+                          (["--camera-size", "320x240"], "reaches beyond the 320x240 image")]:  # a smaller size the roi outgrows
+        r = exe("--study", hw, "devices", "set", *args)
+        assert r.code == 2 and message in r.err and len(r.err.strip().splitlines()) == 1, (args, r.err)
+    assert snapshot(hw) == before
+    assert exe("--study", hw, "devices", "set", "--camera-roi", "top=none").code == 0
+    assert "roi" not in show(exe, hw)["cameras"]["top"]["settings"]

@@ -187,3 +187,25 @@ def test_segment_command_refuses_bad_input_with_exit_2(cli, tmp_path, content):
     res = cli("segment", path)
     assert res.code == 2
     assert res.err.count("error:") == 1 and "x.png" in res.err and "Traceback" not in res.output
+
+
+def test_a_region_of_interest_leaves_a_bed_rail_out_of_the_limb(cli, tmp_path):
+    """A grey bed rail along the top of the view is taken with the limb (and doubted); inside the
+    view's region of interest the mask is right and trusted (segment --roi)."""
+    from outside_scenes import photo
+
+    p = photo("pale blue", "none", "medium", seed=3)
+    img = p.image.copy()
+    img[10:70, :] = (120, 120, 122)  # the rail
+    cv2.imwrite(str(tmp_path / "rail.png"), img)
+    whole = json.loads(cli("segment", tmp_path / "rail.png", "--json").out)
+    assert whole["needs_review"] is True and whole["limb_px"] > 1.2 * p.limb.sum()
+    r = cli("segment", tmp_path / "rail.png", "--json", "--roi", "0,100,640,280", "--mask-out", tmp_path / "m.png")
+    assert r.code == 0, r.output
+    doc = json.loads(r.out)
+    assert doc["needs_review"] is False and abs(doc["limb_px"] - p.limb.sum()) < 0.03 * p.limb.sum()
+    mask = read_mask(tmp_path / "m.png", shape=img.shape[:2])
+    assert dice(mask, p.cream) > 0.95 and not mask[:100].any() and not mask[380:].any()
+    for bad, said in [("1,2,3", "give x,y,w,h"), ("0,0,700,10", "reaches beyond the 640x480 image")]:
+        r = cli("segment", tmp_path / "rail.png", "--roi", bad)
+        assert r.code == 2 and said in r.err and r.err.count("error:") == 1

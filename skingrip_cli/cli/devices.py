@@ -52,8 +52,30 @@ def _camera_args(cameras: Optional[list[str]], size: Optional[str], exposure, wh
 
 def _describe_camera(c) -> str:
     st = c.settings
+    roi = f"; region of interest {','.join(map(str, st.roi))} (x,y,w,h)" if st.roi else ""
     return (f"{c.view} camera {c.source} ({st.width}x{st.height}, exposure {st.exposure:g}, white balance "
-            f"{st.white_balance_k} K, focus {st.focus:g}; automatic modes off; version {c.version})")
+            f"{st.white_balance_k} K, focus {st.focus:g}; automatic modes off{roi}; version {c.version})")
+
+
+def _rois(items: Optional[list[str]]) -> dict:
+    """``--camera-roi VIEW=x,y,w,h`` (or ``VIEW=none``) options as ``{view: (x, y, w, h) or None}``."""
+    from skingrip_cli.errors import UsageError
+
+    out: dict = {}
+    for item in items or []:
+        view, sep, value = item.partition("=")
+        parts = value.split(",")
+        if value.strip().lower() == "none":
+            roi = None
+        elif sep and view and len(parts) == 4 and all(p.strip().isdigit() for p in parts):
+            roi = tuple(int(p) for p in parts)
+        else:
+            raise UsageError(f"--camera-roi {item!r}: give VIEW=x,y,w,h in pixels (e.g. --camera-roi top=80,120,480,240) "
+                             "or VIEW=none; nothing was changed")
+        if view in out:
+            raise UsageError(f"--camera-roi {view} is given twice; nothing was changed")
+        out[view] = roi
+    return out
 
 
 def devices_set(
@@ -98,6 +120,12 @@ def devices_set(
         Optional[float],
         typer.Option("--camera-focus", help="Fixed focus, the driver's units (default 30); autofocus is off.", show_default=False),
     ] = None,
+    camera_roi: Annotated[
+        Optional[list[str]],
+        typer.Option("--camera-roi", metavar="VIEW=x,y,w,h",
+                     help="Where the limb lies in one view, in px (VIEW=none clears it): nothing outside it is ever "
+                          "limb or cream (the holder's posts, the bed rail, the robot).", show_default=False),
+    ] = None,
     robot_python: Annotated[
         Optional[str],
         typer.Option("--robot-python", metavar="PATH",
@@ -118,8 +146,9 @@ def devices_set(
     from skingrip_cli.study.study import open_study
 
     cameras, settings = _camera_args(camera, camera_size, camera_exposure, camera_white_balance, camera_focus)
+    rois = _rois(camera_roi)
     with open_study(study_dir(ctx, study)) as s:
-        c, cams = set_study_devices(s, effector, capacitance_port, motor_port, cameras, settings, robot_python)
+        c, cams = set_study_devices(s, effector, capacitance_port, motor_port, cameras, settings, robot_python, rois=rois)
         if robot_python is not None:
             from skingrip_cli.study.devices import robot_python as stored_robot_python
 

@@ -22,14 +22,26 @@ def segment(
     mask_out: Annotated[
         Optional[Path], typer.Option("--mask-out", help="Write the cream mask here (PNG, 0/255).", show_default=False)
     ] = None,
+    roi: Annotated[
+        Optional[str], typer.Option("--roi", metavar="x,y,w,h", help="Only this region (px) holds the limb.", show_default=False)
+    ] = None,
 ):
     """Segment the cream on the limb in IMAGE automatically and print its area in pixels."""
+    from skingrip_cli.errors import UsageError
     from skingrip_cli.imaging.segment import confidence, read_image, write_mask
     from skingrip_cli.imaging.segment import segment as run_segment
 
+    region = None
+    if roi is not None:
+        parts = roi.split(",")
+        if len(parts) != 4 or not all(p.strip().isdigit() for p in parts) or int(parts[2]) <= 0 or int(parts[3]) <= 0:
+            raise UsageError(f"--roi {roi!r}: give x,y,w,h in pixels, w and h above 0 (e.g. --roi 80,120,480,240)")
+        region = (int(parts[0]), int(parts[1]), int(parts[2]), int(parts[3]))
     img = read_image(image)
-    seg = run_segment(img)
-    conf = confidence(img, seg)
+    if region is not None and (region[0] + region[2] > img.shape[1] or region[1] + region[3] > img.shape[0]):
+        raise UsageError(f"--roi {roi}: reaches beyond the {img.shape[1]}x{img.shape[0]} image")
+    seg = run_segment(img, roi=region)
+    conf = confidence(img, seg, roi=region)
     if mask_out is not None:
         write_mask(mask_out, seg.cream)
     height, width = img.shape[:2]

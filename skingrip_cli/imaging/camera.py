@@ -107,6 +107,9 @@ class CameraSettings:
     """V4L2 focus_absolute (driver units; about half a metre on common UVC webcams)."""
     warmup_frames: int = 5
     """Frames read and dropped before the one kept (they settle the sensor; the frozen check uses them)."""
+    roi: tuple[int, int, int, int] | None = None
+    """The region of interest ``(x, y, w, h)`` in px: where the limb lies in this view. Nothing
+    outside it is ever limb or cream (the holder's posts, the bed rail, the robot). None: all."""
 
     def __post_init__(self):
         problems = []
@@ -122,13 +125,28 @@ class CameraSettings:
             problems.append(f"white balance {self.white_balance_k!r} K must be a whole number of kelvin, 1000-12000")
         if not isinstance(self.warmup_frames, int) or isinstance(self.warmup_frames, bool) or not 0 <= self.warmup_frames <= 100:
             problems.append(f"warm-up frames {self.warmup_frames!r} must be a whole number, 0-100")
+        if self.roi is not None:
+            roi = tuple(self.roi)
+            if (len(roi) != 4 or not all(isinstance(v, int) and not isinstance(v, bool) for v in roi) or roi[0] < 0
+                    or roi[1] < 0 or roi[2] <= 0 or roi[3] <= 0):
+                problems.append(f"region of interest {self.roi!r} must be x,y,w,h: whole numbers, x and y >= 0, w and h > 0")
+            elif not problems and (roi[0] + roi[2] > self.width or roi[1] + roi[3] > self.height):
+                problems.append(f"region of interest {','.join(map(str, roi))} reaches beyond the {self.width}x{self.height} image")
+            else:
+                object.__setattr__(self, "roi", roi)
         if problems:
             from skingrip_cli.errors import UsageError
 
             raise UsageError("camera settings: " + "; ".join(problems) + "; nothing was changed")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The settings as stored (a region of interest only when one is set)."""
+        d = asdict(self)
+        if d["roi"] is None:
+            del d["roi"]
+        else:
+            d["roi"] = list(d["roi"])
+        return d
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "CameraSettings":

@@ -179,7 +179,7 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
             settings = {"asked": cam.settings.to_dict(), "reported": frame.reported}
             image = IS.add_image(study, pid, slot, attempt, view, phase, frame.image, camera_source=cam.source_label,
                                  camera_settings=settings)
-            seg = segment(frame.image)
+            seg = segment(frame.image, roi=cam.settings.roi)  # the view's region of interest, if set
             auto = IS.add_mask(study, image.id, seg.cream, "automatic", limb=seg.limb)
             if scene is not None:
                 _store_truth(study, image, scene, view, frame.image.shape)

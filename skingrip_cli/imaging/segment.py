@@ -95,11 +95,26 @@ def find_limb(lab: np.ndarray) -> np.ndarray:
     return _fill_holes(mask)
 
 
-def segment(image_bgr: np.ndarray) -> Segmentation:
-    """The limb and the cream on it in one BGR image."""
+def _crop(roi, shape) -> tuple[slice, slice] | None:
+    """The slices of a region of interest ``(x, y, w, h)``, clipped to the image; None: all of it."""
+    if roi is None:
+        return None
+    x, y, w, h = (int(v) for v in roi)
+    return slice(max(0, y), min(shape[0], y + h)), slice(max(0, x), min(shape[1], x + w))
+
+
+def segment(image_bgr: np.ndarray, roi: tuple[int, int, int, int] | None = None) -> Segmentation:
+    """The limb and the cream on it in one BGR image; with ``roi`` (x, y, w, h), inside that
+    region only: nothing outside it is ever limb or cream."""
     img = np.asarray(image_bgr)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise ValueError("segment() needs an H×W×3 uint8 BGR image")
+    crop = _crop(roi, img.shape)
+    if crop is not None:
+        inner = segment(np.ascontiguousarray(img[crop]))
+        limb, cream = np.zeros(img.shape[:2], bool), np.zeros(img.shape[:2], bool)
+        limb[crop], cream[crop] = inner.limb, inner.cream
+        return Segmentation(limb, cream)
     f = cv2.GaussianBlur(img, (3, 3), 0).astype(np.float32)
     lab = cv2.cvtColor(f / 255.0, cv2.COLOR_BGR2Lab)
     limb = find_limb(lab)
@@ -221,7 +236,7 @@ def _outline(mask8: np.ndarray) -> np.ndarray:
     return (mask8 > 0) & (cv2.erode(mask8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))) == 0)
 
 
-def confidence(image_bgr: np.ndarray, seg: Segmentation) -> Confidence:
+def confidence(image_bgr: np.ndarray, seg: Segmentation, roi: tuple[int, int, int, int] | None = None) -> Confidence:
     """The checks a mask must pass to be scored without a reviewer:
 
     * a limb was found, and it is not most of the view (the sheet or the holder taken for it);
@@ -230,8 +245,12 @@ def confidence(image_bgr: np.ndarray, seg: Segmentation) -> Confidence:
     * its outline lies on edges of the image (a mask cut through the skin or the sheet is not);
     * no bright, neutral patch on it was left as skin (cream the method missed).
 
-    Each failed check says why; the confidence is the lowest of the checks' (1 when all pass)."""
+    Each failed check says why; the confidence is the lowest of the checks' (1 when all pass).
+    With ``roi``, what is checked is that region (its edge, like the frame's, is no limb's edge)."""
     img = np.asarray(image_bgr)
+    crop = _crop(roi, img.shape)
+    if crop is not None:
+        return confidence(np.ascontiguousarray(img[crop]), Segmentation(seg.limb[crop], seg.cream[crop]))
     h, w = img.shape[:2]
     limb8 = seg.limb.astype(np.uint8) * 255
     if seg.limb_px < MIN_LIMB_AREA:

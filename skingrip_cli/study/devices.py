@@ -286,14 +286,15 @@ def set_cameras(study, cameras: dict, settings=None) -> dict:
 
 def set_study_devices(study, effector: str | None = None, capacitance_port: str | None = None,
                       motor_port: str | None = None, cameras: dict | None = None, camera_settings=None,
-                      robot: str | None = None):
+                      robot: str | None = None, rois: dict | None = None):
     """``skingrip devices set``: an effector's ports (:func:`set_devices`), the cameras
     (:func:`set_cameras`) and/or the robot's interpreter (``robot``: :func:`check_robot_python`),
     all checked before anything is written (a refusal leaves the study as it was). Returns
-    ``(DeviceConfig or None, {view: CameraConfig} or None)``: None for the part not asked for."""
-    want_cameras = bool(cameras) or camera_settings is not None
+    ``(DeviceConfig or None, {view: CameraConfig} or None)``: None for the part not asked for.
+    ``rois``: view -> its region of interest ``(x, y, w, h)``, or None to clear it."""
+    want_cameras = bool(cameras) or camera_settings is not None or bool(rois)
     want_ports = capacitance_port is not None or motor_port is not None or not (want_cameras or robot is not None)
-    plan = _plan_cameras(study, cameras or {}, camera_settings) if want_cameras else None
+    plan = _plan_cameras(study, cameras or {}, camera_settings, rois) if want_cameras else None
     python = check_robot_python(robot) if robot is not None else None
     config = set_devices(study, effector, capacitance_port, motor_port) if want_ports else None
     if plan is not None:
@@ -338,7 +339,7 @@ def check_robot_python(path: str) -> str:
     return str(p)
 
 
-def _plan_cameras(study, cameras: dict, settings) -> list[tuple[str, str, object]]:
+def _plan_cameras(study, cameras: dict, settings, rois: dict | None = None) -> list[tuple[str, str, object]]:
     """The ``(view, source, settings)`` rows :func:`set_cameras` would write (only the views that
     change); raises :class:`UsageError` for anything it refuses. Writes nothing."""
     from skingrip_cli.imaging.camera import CameraSettings
@@ -350,7 +351,8 @@ def _plan_cameras(study, cameras: dict, settings) -> list[tuple[str, str, object
             raise UsageError(f"unknown camera view {view!r}: the views are {', '.join(VIEWS)}; nothing was changed")
     for view, source in cameras.items():
         check_camera_source(view, source)
-    if not cameras and settings is None:
+    rois = dict(rois or {})
+    if not cameras and settings is None and not rois:
         raise UsageError(f"nothing to set: give --camera VIEW=SOURCE (e.g. {CAMERA_FIX}); nothing was changed")
     current = camera_config(study)
     if not cameras and not current:
@@ -361,14 +363,27 @@ def _plan_cameras(study, cameras: dict, settings) -> list[tuple[str, str, object
         unknown = set(changes) - set(CameraSettings().to_dict())
         if unknown:
             raise UsageError(f"unknown camera settings {', '.join(sorted(unknown))}; nothing was changed")
+    for view in rois:
+        if view not in VIEWS:
+            raise UsageError(f"--camera-roi: unknown camera view {view!r}: the views are {', '.join(VIEWS)}; nothing was changed")
+        if view not in cameras and view not in current:
+            raise UsageError(f"--camera-roi {view}: no {view} camera is set: give --camera {view}=SOURCE too; nothing was changed")
+    if cameras:  # the settings apply to the cameras given; a region of interest to its view
+        targets = list(cameras) + [v for v in rois if v not in cameras]
+    elif settings is not None:  # ... else to every camera set
+        targets = list(current)
+    else:
+        targets = list(rois)
     new: dict[str, tuple[str, CameraSettings]] = {}
-    for view in (cameras or current):
+    for view in targets:
         old = current.get(view)
         source = cameras[view] if view in cameras else current[view].source  # else: no --camera, a view already set
         if isinstance(settings, CameraSettings):
             chosen = settings
         else:
             chosen = replace(old.settings if old else CameraSettings(), **changes)  # validates (UsageError)
+        if view in rois:
+            chosen = replace(chosen, roi=rois[view])  # validates against the size (UsageError)
         new[view] = (source, chosen)
     final = {v: c.source for v, c in current.items()} | {v: src for v, (src, _) in new.items()}
     seen: dict[str, str] = {}
