@@ -204,9 +204,8 @@ def _cream_on(img: np.ndarray, limb: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- doubt
 
 REVIEW_BELOW = 0.5
-"""A mask whose confidence is below this goes to review instead of into the score."""
+"""A mask whose confidence is below this needs a person to review it (``needs_review``)."""
 MAX_LIMB_SHARE = 0.6  # of the view: more is the sheet (or the holder) taken for the limb
-MIN_MAIN_PIECE = 0.9  # the largest piece's share of the limb mask
 MIN_SOLIDITY = 0.85  # the limb's area over its convex hull's: a limb (or a part of one) is convex
 MIN_EDGE_SUPPORT = 0.6  # the share of the limb's outline on an edge of the image
 EDGE_OVER_NOISE = 4.0  # an edge: a gradient this many times the image's median gradient
