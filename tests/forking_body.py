@@ -41,3 +41,12 @@ class TakenStandIn(StretchStandIn):
     def startup(self):
         print('Another process is already using Stretch. Try running "stretch_free_robot_process.py"', flush=True)
         return False
+
+
+class HangingStandIn(StretchStandIn):
+    """A robot whose ``startup()`` never returns (a board that keeps stretch_body waiting)."""
+
+    def startup(self):
+        import time
+
+        time.sleep(3600)

@@ -86,15 +86,28 @@ def test_a_process_that_stops_answering_is_a_fault_then_refused_at_once(robot):
     os.kill(robot.pid, signal.SIGSTOP)
     try:
         t = time.monotonic()
-        with pytest.raises(RobotError, match="did not answer"):
+        with pytest.raises(RobotError, match="did not answer") as err:
             robot.runstopped()
         assert time.monotonic() - t < 2.0
+        assert err.value.exit_code == 1  # during a trial: a fault, the safe stop
         t = time.monotonic()
         with pytest.raises(RobotError, match="cannot be used"):  # its late answer would not match the next call
             robot.pose()
         assert time.monotonic() - t < 0.2
     finally:
         os.kill(robot.pid, signal.SIGCONT)
+
+
+def test_a_robot_whose_start_hangs_is_one_line_and_exit_2_nothing_moved(monkeypatch):
+    from skingrip_cli.rig import stretch_process
+
+    monkeypatch.setattr(stretch_process, "START_TIMEOUT_S", 1.5)
+    t = time.monotonic()
+    with pytest.raises(RobotError) as err:
+        StretchProcess(PROFILE, FRAME, body="tests.forking_body:HangingStandIn")
+    assert time.monotonic() - t < 8.0
+    assert "the Stretch robot's process did not answer (start) within 1.5 s" in str(err.value)
+    assert err.value.exit_code == 2  # nothing has moved yet
 
 
 def test_a_process_that_died_is_a_fault_that_names_it(robot):
