@@ -93,7 +93,8 @@ class Child:
     def __init__(self, module: str, first: Any, *, name: str, error: type[Exception], start_timeout_s: float,
                  own_group: bool = False, python: str | None = None, start_error: type[Exception] | None = None):
         self.name = name
-        self.error = start_error or error
+        self.error = error
+        start_error = start_error or error
         self._conn, child = Pipe()
         self._lock = threading.Lock()
         self._broken: str | None = None  # a call not answered in time: later answers would not match
@@ -111,18 +112,17 @@ class Child:
         except OSError as exc:
             child.close()
             self._conn.close()
-            raise self.error(f"{name} could not start: {python or sys.executable}: {exc.strerror or exc}") from None
+            raise start_error(f"{name} could not start: {python or sys.executable}: {exc.strerror or exc}") from None
         child.close()
         try:
             self._conn.send(first)
-            self.started: Any = self._receive(start_timeout_s, "start")
+            self.started: Any = self._receive(start_timeout_s, "start", start_error)
         except BaseException as exc:
-            said = self.said() if type(exc) in (self.error, error) else []
+            said = self.said() if type(exc) in (start_error, error) else []
             self.end()
             if said:  # the child's own account of why it could not start
                 raise type(exc)(f"{exc}\n{self.name} wrote:\n" + "\n".join(f"  {line}" for line in said)) from None
             raise
-        self.error = error
 
     @property
     def pid(self) -> int:
@@ -159,19 +159,21 @@ class Child:
                 kept.append(line)
         return [line[:200] for line in kept[-n:]]
 
-    def _ended(self, what: str) -> Exception:
+    def _ended(self, what: str, error: type[Exception]) -> Exception:
         words = self.last_words()
-        return self.error(f"{self.name} ended ({what})" + (f": {words}" if words else ""))
+        return error(f"{self.name} ended ({what})" + (f": {words}" if words else ""))
 
-    def _receive(self, timeout: float, what: str):
+    def _receive(self, timeout: float, what: str, error: type[Exception] | None = None):
+        """The child's answer within ``timeout`` s; ``error`` (default :attr:`error`) when none comes."""
+        error = error or self.error
         if not self._conn.poll(timeout):
             self._broken = f"it did not answer ({what}) within {timeout:g} s"
-            raise self.error(f"{self.name} did not answer ({what}) within {timeout:g} s")
+            raise error(f"{self.name} did not answer ({what}) within {timeout:g} s")
         try:
             status, value = self._conn.recv()
         except (EOFError, OSError):
             self._broken = "it has ended"
-            raise self._ended(what) from None
+            raise self._ended(what, error) from None
         if status == "err":
             raise value
         return value

@@ -59,16 +59,16 @@ def _describe_camera(c) -> str:
 
 def _rois(items: Optional[list[str]]) -> dict:
     """``--camera-roi VIEW=x,y,w,h`` (or ``VIEW=none``) options as ``{view: (x, y, w, h) or None}``."""
+    from skingrip_cli.cli.options import parse_roi
     from skingrip_cli.errors import UsageError
 
     out: dict = {}
     for item in items or []:
         view, sep, value = item.partition("=")
-        parts = value.split(",")
         if value.strip().lower() == "none":
             roi = None
-        elif sep and view and len(parts) == 4 and all(p.strip().isdigit() for p in parts):
-            roi = tuple(int(p) for p in parts)
+        elif sep and view and parse_roi(value) is not None:
+            roi = parse_roi(value)  # its size is checked with the camera's (CameraSettings)
         else:
             raise UsageError(f"--camera-roi {item!r}: give VIEW=x,y,w,h in pixels (e.g. --camera-roi top=80,120,480,240) "
                              "or VIEW=none; nothing was changed")

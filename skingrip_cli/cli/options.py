@@ -85,3 +85,13 @@ def reason_for(deviations: list, reason: str | None, ask: bool, yes: bool) -> st
         reason = input("Reason (recorded; Enter gives none and stops): ").strip() or None
     confirm_free_text(reason, yes=yes)
     return reason
+
+
+def parse_roi(text: str) -> tuple[int, int, int, int] | None:
+    """A region of interest as the options take it, ``x,y,w,h``: four whole numbers of pixels
+    (None when it is not); whether it fits an image is for its user to check."""
+    parts = text.split(",")
+    if len(parts) != 4 or not all(p.strip().isdigit() for p in parts):
+        return None
+    x, y, w, h = (int(p) for p in parts)
+    return x, y, w, h

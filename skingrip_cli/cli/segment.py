@@ -27,16 +27,16 @@ def segment(
     ] = None,
 ):
     """Segment the cream on the limb in IMAGE automatically and print its area in pixels."""
+    from skingrip_cli.cli.options import parse_roi
     from skingrip_cli.errors import UsageError
     from skingrip_cli.imaging.segment import confidence, read_image, write_mask
     from skingrip_cli.imaging.segment import segment as run_segment
 
     region = None
     if roi is not None:
-        parts = roi.split(",")
-        if len(parts) != 4 or not all(p.strip().isdigit() for p in parts) or int(parts[2]) <= 0 or int(parts[3]) <= 0:
+        region = parse_roi(roi)
+        if region is None or region[2] <= 0 or region[3] <= 0:
             raise UsageError(f"--roi {roi!r}: give x,y,w,h in pixels, w and h above 0 (e.g. --roi 80,120,480,240)")
-        region = (int(parts[0]), int(parts[1]), int(parts[2]), int(parts[3]))
     img = read_image(image)
     if region is not None and (region[0] + region[2] > img.shape[1] or region[1] + region[3] > img.shape[0]):
         raise UsageError(f"--roi {roi}: reaches beyond the {img.shape[1]}x{img.shape[0]} image")

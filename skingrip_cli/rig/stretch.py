@@ -364,11 +364,8 @@ class StretchRobot:
         the ports busy. The holder is named from the kernel's lock table, for any release."""
         held = port_holders(self.board_ports().values())
         if held:
-            pid = next(iter(held.values()))
-            raise RobotStartError(f"{ROBOT_TAKEN_BY_ANOTHER}{process_text(pid)}: it holds the robot's boards "
-                                  f"({', '.join(sorted(held))}). stretch_body lets one process at a time hold them. "
-                                  "End that program (another skingrip command, a stretch_body tool, a ROS driver), then "
-                                  "try again (nothing moved)")
+            raise RobotStartError(taken_text(process_text(next(iter(held.values()))),
+                                             f"it holds the robot's boards ({', '.join(sorted(held))}). "))
 
     def _check_homed(self) -> None:
         for name in ("is_homed", "is_calibrated"):  # is_homed from 0.7; is_calibrated in 0.4-0.6
@@ -431,20 +428,19 @@ class StretchRobot:
         from, the interpreter, each board's firmware, the end-of-arm tool and its joints, whether
         the parameters are in the layout this release reads (``migrated``: the two parameter
         files of 0.3 on, checked before import; no parameter of the old contact model), and who
-        holds the robot (stretch_body's lock from 0.6; the boards' ports in every release)."""
+        holds stretch_body's lock (from 0.6; no other process holds the boards' ports, or the
+        start would have refused)."""
         import platform
         import sys
 
         from skingrip_cli.stretch_facts import installed_version
 
         module = sys.modules.get("stretch_body")
-        held = port_holders(self.board_ports().values())
         return {"stretch_body": installed_version(), "stretch_body_path": os.path.dirname(getattr(module, "__file__", "") or "") or None,
                 "python": sys.executable, "python_version": platform.python_version(), "firmware": self.firmware(),
                 "tool": self.tool_name(), "joints": self.end_of_arm_joints(),
                 "migrated": not self.unmigrated_contact_params(), "pid": os.getpid(),
-                "lock_file": next((f for f in PID_FILES if _pid_in(f) == os.getpid()), None),
-                "ports_held_by": sorted(set(held.values()))}
+                "lock_file": next((f for f in PID_FILES if _pid_in(f) == os.getpid()), None)}
 
     def _stop_quietly(self) -> None:
         """``body.stop()`` after a start that failed: 0.5-0.6 raise AttributeError from a
@@ -879,21 +875,12 @@ class _Words:
         return f'; stretch_body said: "{" / ".join(said)}"' if said else ""
 
 
-class _words_of_stretch_body:
+def _words_of_stretch_body():
     """``with _words_of_stretch_body() as words:`` -- standard output through :class:`_Words`."""
+    import contextlib
+    import sys
 
-    def __enter__(self) -> _Words:
-        import sys
-
-        self._saved = sys.stdout
-        self.words = _Words(sys.stdout)
-        sys.stdout = self.words
-        return self.words
-
-    def __exit__(self, *exc) -> None:
-        import sys
-
-        sys.stdout = self._saved
+    return contextlib.redirect_stdout(_Words(sys.stdout))
 
 
 def stretch_body_robot():
@@ -1042,12 +1029,17 @@ def port_holders(ports, locks: str = "/proc/locks") -> dict[str, int]:
     return held
 
 
+def taken_text(holder: str, how: str = "") -> str:
+    """Why the robot could not start when another program has it: ``holder`` (`` (pid N: ...)``
+    or ''), ``how`` it has it, and what to do."""
+    return (f"{ROBOT_TAKEN_BY_ANOTHER}{holder}: {how}stretch_body lets one process at a time hold the robot. End that "
+            "program (another skingrip command, a stretch_body tool, a ROS driver), then try again (nothing moved)")
+
+
 def robot_taken_text(*lock_files: str) -> str:
-    """Why the robot could not start when another process holds stretch_body's robot lock, and
-    who holds it (:func:`robot_lock_holder`)."""
-    return (f"{ROBOT_TAKEN_BY_ANOTHER}{robot_lock_holder(*lock_files)}: stretch_body lets one process at a time hold "
-            "it. End that program (another skingrip command, a stretch_body tool, a ROS driver), then try again "
-            "(nothing moved)")
+    """:func:`taken_text` when another process holds stretch_body's robot lock, naming who
+    (:func:`robot_lock_holder`)."""
+    return taken_text(robot_lock_holder(*lock_files))
 
 
 def hardware_robot(profile, frame: LimbFrame | None = None, *, startup: bool = True) -> StretchRobot:
