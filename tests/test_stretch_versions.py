@@ -236,6 +236,7 @@ def test_what_goes_wrong_inside_stretch_body_is_one_line_in_doctor_and_in_a_tria
             errors = [ln for ln in trial.stderr.splitlines() if ln.startswith("error:")]
             assert trial.returncode == 2 and "Traceback" not in trial.stdout + trial.stderr, (fault, trial.stderr)
             assert len(errors) == 1 and expected in errors[0] and "nothing moved" in errors[0], (fault, trial.stderr)
+            assert errors[0].count("nothing moved") == 1 and "tool's ports" not in errors[0], errors[0]  # the robot's, said once
             assert f"stretch_body {release}" in errors[0] or expected.startswith("another program"), errors[0]
             moved = bench.say("motion")
             assert _quiet_since(moved, t) == [], (fault, moved)  # no joint or motor moved

@@ -159,9 +159,11 @@ def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None 
                                       resources=resources)
             return HardwareRig(profile, stack, resources.pop_all())
     except SkingripError as exc:
-        from skingrip_cli.rig.stretch import ROBOT_TAKEN_BY_ANOTHER
+        from skingrip_cli.rig.stretch import RobotConfigError, RobotStartError
 
-        hint = ("; nothing moved and nothing was recorded" if str(exc).startswith(ROBOT_TAKEN_BY_ANOTHER) else
-                f"; nothing moved and nothing was recorded. Check the {profile.effector} tool's ports "
-                "(skingrip devices show) and run skingrip doctor")
+        if isinstance(exc, (RobotStartError, RobotConfigError)):  # the robot's own: its message says what to do
+            hint = "; nothing was recorded" if "nothing moved" in str(exc) else "; nothing moved and nothing was recorded"
+        else:
+            hint = (f"; nothing moved and nothing was recorded. Check the {profile.effector} tool's ports "
+                    "(skingrip devices show) and run skingrip doctor")
         raise (UsageError if exc.exit_code == 2 else FaultError)(f"{exc}{hint}") from None
