@@ -237,6 +237,7 @@ def _pilot_session(hw):
         r"Note for slot \d \(Enter for none\): ",
         r"Next: \w+ with the (\w+) on the (\w+)(?: \(slot \d\))?\. First, by hand:",
         words(r"Offer slot \d again as a new attempt\? \[y = yes, n = stop the session\]"),
+        words(r"\[c = complete it, d = dismiss it, l = later\]"),
     ]
     screens, aborts, hands_on, gaps = [], [], [], []
     while True:
@@ -291,9 +292,14 @@ def _pilot_session(hw):
             child.sendline("y")
         elif i == 14:  # after the operator's q: the slot again, as a new attempt
             child.sendline("y")
-        else:  # the session offers the slot again as a new attempt, as it would to an operator
-            aborts.append(child.before[-300:])
-            assert len(aborts) <= 2, aborts
+        elif i == 15:  # a safety stop's draft incident, offered before the next slot: later
+            child.sendline("l")
+        else:  # a safety stop: the session offers the slot again as a new attempt, as it would to an operator
+            child.expect(r"[^\r\n]*")  # the reason, to the end of its line
+            aborts.append(child.after.strip())
+            # the one stop the bench may cause on a loaded machine (its base lags behind the
+            # setpoint); any other reason is a defect, and more than a few a bench too slow to trust
+            assert all("blocked or slipping" in a for a in aborts) and len(aborts) <= 4, aborts
     assert _finish(child) == 0
     assert len(hands_on) >= 1  # the baseline mounted by hand before it moved (issue: no question at an effector change)
     # each completed trial parked the tool: at clearance height, the wrist pointing down again (pitch_down_rad -1.1)
