@@ -1,10 +1,12 @@
 """How well the automatic cream masks match the truth, per skin tone and overall.
 
-    python benchmarks/segmentation.py [--json] [--seed N]
+    python benchmarks/segmentation.py [--json] [--seed N] [--rooms] [--participants N]
     python benchmarks/segmentation.py --study DIR [--json]
 
 Without ``--study``: the demo's 12 simulated participants (``simulated_participant(pid, index,
-seed)``, tone ``skin_tone_for(index)``), each limb (arm, leg) rendered in every view before a
+seed)``, tone ``skin_tone_for(index)``; with ``--rooms`` each also in the room
+``look_for(seed, index)`` gives: the sheet, the holder's pads, the light and the shadow, and the
+report is grouped by each of those factors as well as by tone), each limb (arm, leg) rendered in every view before a
 trial (the initial cream) and after one wiped like the SkinGrip (most cream gone, some left near
 the bottom) and like the rigid baseline (the top wiped, the sides and bottom mostly left); the
 automatic masks (``segment``) against the sim cameras' true masks. Prints, per tone and overall,
@@ -32,23 +34,35 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from skingrip_cli.imaging.quality import compare_pair, evaluate  # noqa: E402
-from skingrip_cli.imaging.scene import SKIN_TONES, Scene, render_view, skin_tone_for, wipe_like  # noqa: E402
+from skingrip_cli.imaging.scene import (  # noqa: E402
+    DEFAULT_LOOK,
+    FACTORS,
+    SKIN_TONES,
+    Scene,
+    look_for,
+    render_view,
+    skin_tone_for,
+    wipe_like,
+)
 from skingrip_cli.imaging.segment import read_mask, segment  # noqa: E402
 
 VIEWS = ("top", "side", "bottom")
 DEMO_SEED = 20250
 
 
-def simulated(seed: int, participants: int = 12):
+def simulated(seed: int, participants: int = 12, rooms: bool = False):
+    """Returns ({dimension: {level: pairs}}, timing): the dimension ``tone`` always, and with
+    ``rooms`` also each scene factor."""
     from skingrip_cli.sim.cleaning import CreamGrid
     from skingrip_cli.sim.population import simulated_participant
 
-    groups: dict[str, list] = {}
+    groups: dict[str, dict[str, list]] = {"tone": {}, **({f: {} for f in FACTORS} if rooms else {})}
     t_render, t_seg = [], []
     for index in range(1, participants + 1):
         pid = f"P{index:02d}"
         sp = simulated_participant(pid, index, seed=seed)
         tone = skin_tone_for(index)
+        look = look_for(seed, index) if rooms else DEFAULT_LOOK
         for k, (_limb, (length_cm, diam_cm)) in enumerate(sorted(sp.limbs.items())):
             length, diam = length_cm / 100.0, tuple(d / 100.0 for d in diam_cm)
             texture = seed * 100 + index * 10 + k
@@ -58,9 +72,9 @@ def simulated(seed: int, participants: int = 12):
                 wipe_like(g, effector, np.random.default_rng([seed, index, k, e]))
                 for v, view in enumerate(VIEWS):
                     fs = texture * 100 + e * 10 + v
-                    rb = render_view(Scene(length, diam, before, tone, texture), view, 2 * fs)
+                    rb = render_view(Scene(length, diam, before, tone, texture, look), view, 2 * fs)
                     t1 = time.perf_counter()
-                    ra = render_view(Scene(length, diam, g.cream.copy(), tone, texture), view, 2 * fs + 1)
+                    ra = render_view(Scene(length, diam, g.cream.copy(), tone, texture, look), view, 2 * fs + 1)
                     t2 = time.perf_counter()
                     sb = segment(rb.image)
                     t3 = time.perf_counter()
@@ -68,7 +82,10 @@ def simulated(seed: int, participants: int = 12):
                     t4 = time.perf_counter()
                     t_render.append(t2 - t1)  # a cached view (the first render of a view builds it)
                     t_seg += [t3 - t2, t4 - t3]
-                    groups.setdefault(SKIN_TONES[tone][0], []).append(compare_pair(sb.cream, rb.cream, sa.cream, ra.cream))
+                    pair = compare_pair(sb.cream, rb.cream, sa.cream, ra.cream)
+                    levels = {"tone": SKIN_TONES[tone][0], **look.as_dict()}
+                    for dimension, by_level in groups.items():
+                        by_level.setdefault(levels[dimension], []).append(pair)
     timing = {"render_ms_median": 1000 * statistics.median(t_render), "segment_ms_median": 1000 * statistics.median(t_seg)}
     return groups, timing
 
@@ -109,7 +126,7 @@ def from_study(study: Path):
         m = {src: read_mask(*masks[src]) for src in ("automatic", "truth")}
         a = {src: read_mask(*after[src]) for src in ("automatic", "truth")}
         groups.setdefault(tone_of.get(pid, pid), []).append(compare_pair(m["automatic"], m["truth"], a["automatic"], a["truth"]))
-    return groups
+    return {"tone": groups}
 
 
 def _tones(study: Path) -> dict[str, str]:
@@ -129,29 +146,42 @@ def report(groups: dict[str, list]) -> dict:
     return out
 
 
+def report_all(by_dimension: dict[str, dict[str, list]]) -> dict:
+    """The report per level of each dimension (``groups``: the tones, as before; ``factors``: the
+    scene's factors, where the run varied them)."""
+    doc = {"groups": report(by_dimension["tone"])}
+    factors = {d: report(levels) for d, levels in by_dimension.items() if d != "tone"}
+    if factors:
+        doc["factors"] = factors
+    return doc
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--study", type=Path, help="evaluate the masks stored in this study instead")
     ap.add_argument("--seed", type=int, default=DEMO_SEED, help="the simulated cohort's seed")
     ap.add_argument("--participants", type=int, default=12)
+    ap.add_argument("--rooms", action="store_true", help="vary the sheet, holder, light and shadow per participant")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     timing = {}
     if args.study:
         groups = from_study(args.study)
-        if not groups:
+        if not groups["tone"]:
             print(f"{args.study}: no before/after pairs with both automatic and truth masks", file=sys.stderr)
             return 1
     else:
-        groups, timing = simulated(args.seed, args.participants)
-    doc = {"mode": "study" if args.study else "simulated", "groups": report(groups), **timing}
+        groups, timing = simulated(args.seed, args.participants, rooms=args.rooms)
+    doc = {"mode": "study" if args.study else "simulated", **report_all(groups), **timing}
     if args.json:
         print(json.dumps(doc))
         return 0
-    print(f"{'group':<10} {'pairs':>5} {'Dice med':>9} {'Dice min':>9} {'err med':>8} {'err worst':>9}  (cleaning % error in points)")
-    for name, s in doc["groups"].items():
-        print(f"{name:<10} {s['pairs']:>5} {s['dice_median']:>9.3f} {s['dice_min']:>9.3f} "
-              f"{s['cleaning_error_median']:>8.2f} {s['cleaning_error_worst']:>9.2f}")
+    tables = {"tone": doc["groups"], **doc.get("factors", {})}
+    for dimension, table in tables.items():
+        print(f"{dimension:<10} {'pairs':>5} {'Dice med':>9} {'Dice min':>9} {'err med':>8} {'err worst':>9}  (cleaning % error in points)")
+        for name, s in table.items():
+            print(f"{name:<10} {s['pairs']:>5} {s['dice_median']:>9.3f} {s['dice_min']:>9.3f} "
+                  f"{s['cleaning_error_median']:>8.2f} {s['cleaning_error_worst']:>9.2f}")
     for k, v in timing.items():
         print(f"{k}: {v:.1f}")
     return 0

@@ -80,3 +80,24 @@ def test_one_part_alone_prints_its_own_figures():
     rows = [line for line in proc.stdout.splitlines() if line.startswith("| `")]
     assert [row.split("`")[1] for row in rows] == ["sim_realtime_factor", "cli_help_ratio"], proc.stdout
     assert "| stage |" not in proc.stdout
+
+
+def test_the_segmentation_benchmark_reports_each_room_factor():
+    """``benchmarks/segmentation.py --rooms``: a table per scene factor (sheet, holder, light,
+    shadow) besides the tones, each level with its pairs, from the participants' own rooms."""
+    r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "segmentation.py"), "--rooms", "--participants", "2",
+                        "--json"], capture_output=True, text=True, env=UNNAMED, timeout=600)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    sys.path.insert(0, str(REPO))
+    from skingrip_cli.imaging.scene import look_for
+
+    seed = 20250  # the benchmark's demo seed
+    rooms = [look_for(seed, i).as_dict() for i in (1, 2)]
+    assert set(doc["factors"]) == {"sheet", "holder", "light", "shadow"}
+    for factor, table in doc["factors"].items():
+        levels = {room[factor] for room in rooms}
+        assert set(table) == levels | {"overall"}, (factor, table.keys())
+        assert table["overall"]["pairs"] == 2 * 2 * 2 * 3  # participants, limbs, tools, views
+        assert sum(table[lv]["pairs"] for lv in levels) == table["overall"]["pairs"]
+    assert doc["groups"]["overall"]["pairs"] == 24

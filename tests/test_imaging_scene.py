@@ -9,12 +9,19 @@ import numpy as np
 import pytest
 
 from skingrip_cli.imaging.scene import (
+    DEFAULT_LOOK,
+    FACTORS,
+    HOLDERS,
     IMAGE_SIZE,
+    LIGHTS,
     PX_PER_M,
+    SHEETS,
     SKIN_TONES,
+    Look,
     Scene,
     SimCamera,
     cream_coverage,
+    look_for,
     render_view,
     scene_from_world,
     skin_tone_for,
@@ -171,3 +178,53 @@ def test_grid_scores_what_the_camera_sees_a_wider_section_counting_for_more():
     blind.cream[:half] *= 0.2
     assert g.percent("bottom") == pytest.approx(camera, abs=1.0)
     assert blind.percent("bottom") > g.percent("bottom") + 1.5
+
+
+# ---------------------------------------------------------------- rooms (issue 28, point 5)
+
+
+def _sheet_pixel(r) -> np.ndarray:
+    """The median colour (BGR) of the image's top band: sheet only, in every view."""
+    return np.median(r.image[5:40].reshape(-1, 3), axis=0)
+
+
+def test_a_room_changes_the_sheet_the_pads_and_the_light_never_the_truth():
+    base = render_view(Scene(L, D, grid().cream, 2, 1), "top", 1)
+    assert Scene(L, D, grid().cream, 2, 1).look == DEFAULT_LOOK == Look("pale blue", "blue", "neutral", "soft")
+    for sheet, rgb in SHEETS.items():
+        r = render_view(Scene(L, D, grid().cream, 2, 1, Look(sheet=sheet)), "top", 1)
+        b, g, red = _sheet_pixel(r)
+        # the sheet's own colour, shaded by its wrinkles (0.74-0.98 of it) and nothing else
+        assert all(0.7 * want <= got <= 1.02 * want for got, want in zip((red, g, b), rgb)), (sheet, (red, g, b))
+        assert np.array_equal(r.limb, base.limb) and np.array_equal(r.cream, base.cream)
+    # the pads: beside the limb in the top view, near its ends (10 % and 90 % of its length)
+    x = int(round(IMAGE_SIZE[0] / 2 + (0.10 - 0.5) * L * PX_PER_M))
+    y = int(round(IMAGE_SIZE[1] / 2 + (D[0] / 2 + 0.015) * PX_PER_M))  # 1.5 cm beside the limb, within the pad's 3 cm
+    for holder, rgb in HOLDERS.items():
+        r = render_view(Scene(L, D, grid().cream, 2, 1, Look(holder=holder)), "top", 1)
+        b, g, red = r.image[y - 2:y + 3, x - 2:x + 3].reshape(-1, 3).mean(axis=0)
+        hue = np.array([red, g, b]) / max(red + g + b, 1.0)
+        want = np.array(rgb, float) / sum(rgb)
+        assert np.abs(hue - want).max() < 0.03, (holder, (red, g, b))  # its colour's chromaticity, whatever its shading
+    # the light: a warm lamp is redder and less blue on the sheet, cool daylight the reverse
+    neutral = _sheet_pixel(render_view(Scene(L, D, grid().cream, 2, 1, Look(sheet="white")), "top", 1))
+    for light in ("warm", "cool"):
+        lit = _sheet_pixel(render_view(Scene(L, D, grid().cream, 2, 1, Look(sheet="white", light=light)), "top", 1))
+        red_gain, _, blue_gain = LIGHTS[light]
+        assert np.sign(lit[2] - neutral[2]) == np.sign(red_gain - 1) and np.sign(lit[0] - neutral[0]) == np.sign(blue_gain - 1)
+    # the deep shadow darkens the sheet just below the limb more than the soft one
+    edge = int(np.flatnonzero(base.limb[:, IMAGE_SIZE[0] // 2]).max())  # the limb's lower edge, mid-length
+    below = (slice(edge + 3, edge + 15), slice(IMAGE_SIZE[0] // 2 - 20, IMAGE_SIZE[0] // 2 + 20))
+    soft, deep = (render_view(Scene(L, D, grid().cream, 2, 1, Look(shadow=sh)), "top", 1).image[below].mean() for sh in ("soft", "deep"))
+    assert deep < soft - 5, (soft, deep)
+    with pytest.raises(ValueError, match="unknown scene factor 'plaid'"):
+        Look(sheet="plaid")
+
+
+def test_rooms_per_participant_meet_every_sheet_with_every_holder_and_every_light():
+    for seed in (1, 20250):
+        looks = [look_for(seed, i) for i in range(1, 17)]
+        assert {(lk.sheet, lk.holder) for lk in looks} == {(s, h) for s in FACTORS["sheet"] for h in FACTORS["holder"]}
+        assert {lk.light for lk in looks[:3]} == set(FACTORS["light"]) and {lk.shadow for lk in looks[:4]} == set(FACTORS["shadow"])
+        assert [look_for(seed, i) for i in range(1, 17)] == looks  # the study's seed fixes them
+    assert [look_for(1, i) for i in range(1, 17)] != [look_for(20250, i) for i in range(1, 17)]

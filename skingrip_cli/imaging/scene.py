@@ -14,12 +14,18 @@ masked area therefore tracks the grid's amount.
 
 What else is in the picture, so the segmentation has to earn its result: the skin shaded by an
 ambient + diffuse light across the cylinder, with a slight mottling; the cream bright,
-near-neutral white with a slight texture; a pale blue bed sheet with wrinkle shading and the
-limb's soft shadow; the limb holder (two padded blue foam supports near the limb's ends: beside
-the limb in the top view, occluding its lower part in the side view and the whole limb over
-their width in the bottom view; occluded pixels are neither limb nor cream in the truth); and per
-frame (``frame_seed``) a global gain and colour-temperature jitter of a few %, sensor noise and
-a mild optical blur. The truth masks are exact per pixel (before the blur and noise).
+near-neutral white with a slight texture; a bed sheet with wrinkle shading and the limb's
+shadow; the limb holder (two padded supports near the limb's ends: beside the limb in the top
+view, occluding its lower part in the side view and the whole limb over their width in the
+bottom view; occluded pixels are neither limb nor cream in the truth); and per frame
+(``frame_seed``) a global gain and colour-temperature jitter of a few %, sensor noise and a mild
+optical blur. The truth masks are exact per pixel (before the blur and noise).
+
+The room varies (:class:`Look`, per simulated participant from the study's seed,
+:func:`look_for`): the sheet (pale blue, white, green, beige), the holder's pads (blue foam, grey,
+black, white), the room's light against the camera's fixed white balance (neutral, a warm lamp,
+cool daylight: linear gains on everything in view, the brightest cream clipping as a real sensor
+does) and the shadow's depth (soft, deep).
 
 Skin tones (:data:`SKIN_TONES`) are six swatches of the Monk Skin Tone (MST) scale (Ellis Monk,
 2019; the sRGB values Google published with it, skintone.google): MST 1, 3, 5, 6, 8 and 10,
@@ -57,8 +63,59 @@ FOV_M = 0.70  # field of view across the image (m): the same px/m for every part
 PX_PER_M = IMAGE_SIZE[0] / FOV_M
 
 CREAM_RGB = (250, 250, 246)  # shaving cream: bright, near-neutral white (sRGB)
-SHEET_RGB = (206, 222, 240)  # pale blue hospital bed sheet (sRGB)
-HOLDER_RGB = (62, 96, 150)  # blue foam positioning pads (sRGB)
+
+SHEETS: dict[str, tuple[int, int, int]] = {  # bed sheets (sRGB)
+    "pale blue": (206, 222, 240),
+    "white": (236, 236, 231),
+    "green": (168, 204, 178),
+    "beige": (228, 211, 182),
+}
+HOLDERS: dict[str, tuple[int, int, int]] = {  # limb-holder pads (sRGB)
+    "blue": (62, 96, 150),
+    "grey": (118, 118, 120),
+    "black": (40, 40, 42),
+    "white": (226, 226, 222),
+}
+LIGHTS: dict[str, tuple[float, float, float]] = {  # the room's light against the camera's fixed white balance (linear R, G, B gains)
+    "neutral": (1.0, 1.0, 1.0),
+    "warm": (1.10, 1.0, 0.84),  # a warm lamp (about 3000 K) under a white balance set for daylight
+    "cool": (0.88, 1.0, 1.14),  # daylight from a window under a white balance set for a lamp
+}
+SHADOWS: dict[str, float] = {"soft": 0.18, "deep": 0.38}  # how much of the light the limb's shadow on the sheet takes
+
+
+@dataclass(frozen=True)
+class Look:
+    """What is around the limb and the light on it: the factors a real room varies."""
+
+    sheet: str = "pale blue"
+    holder: str = "blue"
+    light: str = "neutral"
+    shadow: str = "soft"
+
+    def __post_init__(self):
+        for value, table in ((self.sheet, SHEETS), (self.holder, HOLDERS), (self.light, LIGHTS), (self.shadow, SHADOWS)):
+            if value not in table:
+                raise ValueError(f"unknown scene factor {value!r} (one of {', '.join(table)})")
+
+    def as_dict(self) -> dict[str, str]:
+        return {"sheet": self.sheet, "holder": self.holder, "light": self.light, "shadow": self.shadow}
+
+
+DEFAULT_LOOK = Look()
+FACTORS = {"sheet": tuple(SHEETS), "holder": tuple(HOLDERS), "light": tuple(LIGHTS), "shadow": tuple(SHADOWS)}
+
+
+def look_for(seed: int, index: int) -> Look:
+    """The room of simulated participant ``index`` (1-based) in a study seeded ``seed``. Each factor
+    steps through its levels with the participants, from offsets the seed picks: any 16
+    consecutive participants meet every pair of sheet and holder, any 3 every light, any 4 both
+    shadows."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 19]))
+    o_sheet, o_holder, o_light, o_shadow = (int(rng.integers(0, len(levels))) for levels in FACTORS.values())
+    i = int(index) - 1
+    return Look(sheet=FACTORS["sheet"][(o_sheet + i) % 4], holder=FACTORS["holder"][(o_holder + i + i // 4) % 4],
+                light=FACTORS["light"][(o_light + i) % 3], shadow=FACTORS["shadow"][(o_shadow + i // 2) % 2])
 
 TEXTURE_MM = 1.0  # texture grid step on the skin (mm)
 TEXTURE_CORR_MM = 7.0  # correlation length of the cream's coverage field (mm)
@@ -90,13 +147,15 @@ class Scene:
     cream: np.ndarray  # (ny, n_phi) cream left 0..1, CreamGrid's convention
     tone: int
     texture_seed: int
+    look: Look = DEFAULT_LOOK
 
 
-def scene_from_world(world, tone: int, texture_seed: int) -> Scene:
+def scene_from_world(world, tone: int, texture_seed: int, look: Look = DEFAULT_LOOK) -> Scene:
     """A snapshot of a simulated world's limb and cream (the cream array is copied)."""
     limb = world.limb
     diameters = tuple(float(2 * r) for r in limb._r)  # the section diameters the limb was built from
-    return Scene(limb.length, diameters, np.array(world.cream.cream, dtype=float, copy=True), int(tone), int(texture_seed))
+    return Scene(limb.length, diameters, np.array(world.cream.cream, dtype=float, copy=True), int(tone), int(texture_seed),
+                 look)
 
 
 @dataclass
@@ -181,7 +240,8 @@ _models: "OrderedDict[tuple, _ViewModel]" = OrderedDict()
 
 
 def _model(scene: Scene, view: str) -> _ViewModel:
-    key = (round(scene.length_m, 9), tuple(round(d, 9) for d in scene.diameters_m), view, scene.tone, scene.texture_seed)
+    key = (round(scene.length_m, 9), tuple(round(d, 9) for d in scene.diameters_m), view, scene.tone, scene.texture_seed,
+           scene.look)
     m = _models.get(key)
     if m is None:
         m = _build(scene, view)
@@ -267,7 +327,7 @@ def _build(scene: Scene, view: str) -> _ViewModel:
     mottle_px = sample(mottle)
     fine_px = sample(fine)
 
-    # the sheet: pale blue with wrinkles (a few soft folds, drawn at 1/4 scale) and the limb's shadow
+    # the sheet: its colour with wrinkles (a few soft folds, drawn at 1/4 scale) and the limb's shadow
     q = 4
     X, Y = np.meshgrid(np.arange(w // q, dtype=np.float32) * q, np.arange(h // q, dtype=np.float32) * q)
     wrinkle = np.zeros(X.shape, np.float32)
@@ -277,13 +337,15 @@ def _build(scene: Scene, view: str) -> _ViewModel:
         ph = view_rng.uniform(0, 2 * math.pi)
         wrinkle += np.sin((X * math.cos(ang) + Y * math.sin(ang)) * (2 * math.pi / period) + ph) ** 3
     shadow = np.roll((on_limb | in_support)[::q, ::q].astype(np.float32), int(0.015 * PX_PER_M) // q, axis=0)
-    shade_q = (0.86 + 0.12 * cv2.GaussianBlur(wrinkle, (0, 0), 6 / q) / 5.0) * (1 - 0.18 * cv2.GaussianBlur(shadow, (0, 0), 9 / q))
+    depth = SHADOWS[scene.look.shadow]
+    shade_q = (0.86 + 0.12 * cv2.GaussianBlur(wrinkle, (0, 0), 6 / q) / 5.0) * (1 - depth * cv2.GaussianBlur(shadow, (0, 0), 9 / q))
     sheet_shade = cv2.resize(shade_q.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
 
-    skin_lin = _to_linear(SKIN_TONES[scene.tone][1])
-    cream_lin = _to_linear(CREAM_RGB)
-    sheet_lin = _to_linear(SHEET_RGB)
-    holder_lin = _to_linear(HOLDER_RGB)
+    light = np.asarray(LIGHTS[scene.look.light], np.float32)  # the room's light, on everything in view
+    skin_lin = _to_linear(SKIN_TONES[scene.tone][1]) * light
+    cream_lin = _to_linear(CREAM_RGB) * light
+    sheet_lin = _to_linear(SHEETS[scene.look.sheet]) * light
+    holder_lin = _to_linear(HOLDERS[scene.look.holder]) * light
 
     holder_shade = 0.45 + 0.5 * pad_shape
     bg = sheet_lin[None, None, :] * sheet_shade[..., None]
