@@ -295,6 +295,8 @@ def test_a_study_from_before_the_audit_log_is_upgraded_with_a_baseline(cli, stud
     for table in ("attempts", "registrations", "calibrations"):  # and what schema 9 added
         raw.execute(f"ALTER TABLE {table} DROP COLUMN emulated")
     raw.execute("DROP TABLE robot_devices")  # and schema 10
+    for column in ("confidence", "doubts"):  # and schema 11
+        raw.execute(f"ALTER TABLE masks DROP COLUMN {column}")
     raw.execute(f"PRAGMA user_version={AUDIT_VERSION - 1}")
     raw.commit()
     raw.close()

@@ -74,6 +74,9 @@ def test_a_sim_trial_captured_before_and_after_is_scored_from_its_masks(sim_stud
             assert hashlib.sha256((s.root / im.path).read_bytes()).hexdigest() == im.sha256
             sources = sorted(m.source for m in IS.masks_of(s, im.id))
             assert sources == ["automatic", "truth"]  # the sim rig also keeps its true mask
+            # each automatic mask keeps how far it can be trusted (the renderer's never doubted)
+            [auto_mask] = [m for m in IS.masks_of(s, im.id) if m.source == "automatic"]
+            assert auto_mask.confidence == 1.0 and auto_mask.doubts == () and not auto_mask.doubtful
             assert im.camera_source == f"sim:{im.view}" and im.rig == "sim"
         rows = s.conn.execute("SELECT view, area_before, area_after, percent, mask_before, mask_after FROM cleaning_scores"
                               " WHERE source='automatic' ORDER BY view").fetchall()

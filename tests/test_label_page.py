@@ -305,3 +305,22 @@ def test_label_serves_until_ctrl_c(istudy, cli, monkeypatch):
     monkeypatch.delenv("SKINGRIP_OPERATOR")  # the test session's operator would be the reviewer
     r = cli("label", "--study", istudy, "--no-browser")
     assert r.code == 2 and "--reviewer" in r.err
+
+
+def test_a_doubted_mask_comes_first_on_the_page_with_its_reasons(tmp_path, browser):
+    from test_label_import import image_study as make
+    from test_mask_doubt import DOUBT, _after_images
+
+    root = make(tmp_path / "study", after=False)
+    _after_images(root, "bottom")
+    with ReviewServer(root, "alice") as srv:
+        page, errors = open_page(browser, srv.url)
+        assert "bottom view" in page.text_content("#pair-title") and "pair 1 of 3" in page.text_content("#pair-title")
+        info = page.text_content("#info-after")
+        assert "automatic mask doubtful" in info and DOUBT.reasons[0] in info and "waits for your review" in info
+        assert "doubtful" not in page.text_content("#info-before")  # the before mask was trusted
+        assert "automatic: not scored (the automatic mask of the bottom view is doubtful" in page.text_content("#score")
+        page.screenshot(path="/tmp/label-page-doubt.png")
+        page.keyboard.press("n")  # the next pair: trusted, no doubt shown
+        assert "top view" in page.text_content("#pair-title") and "doubtful" not in page.text_content("#info-after")
+        assert errors == []

@@ -151,7 +151,7 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
     """Take and store one image per view (after the camera's warm-up frames), with its automatic
     mask; a camera that fails is reported in ``failed`` and the others still run."""
     from skingrip_cli.imaging.camera import CameraError
-    from skingrip_cli.imaging.segment import segment
+    from skingrip_cli.imaging.segment import confidence, segment
     from skingrip_cli.imaging.sources import open_cameras
     from skingrip_cli.rig import registry
     from skingrip_cli.study.attempts import resolve_slot
@@ -180,7 +180,8 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
             image = IS.add_image(study, pid, slot, attempt, view, phase, frame.image, camera_source=cam.source_label,
                                  camera_settings=settings)
             seg = segment(frame.image, roi=cam.settings.roi)  # the view's region of interest, if set
-            auto = IS.add_mask(study, image.id, seg.cream, "automatic", limb=seg.limb)
+            auto = IS.add_mask(study, image.id, seg.cream, "automatic", limb=seg.limb,
+                               confidence=confidence(frame.image, seg, roi=cam.settings.roi))
             if scene is not None:
                 _store_truth(study, image, scene, view, frame.image.shape)
             report.taken.append(Taken(view, image, auto, seg.limb_px))
@@ -232,6 +233,7 @@ class Outstanding:
 def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
     """Images and scores still missing for completed attempts: a view without a before or an
     after image, or with both but no score from any mask source (e.g. no cream seen before)."""
+    from skingrip_cli.imaging.scoring import Unscored, view_score
     from skingrip_cli.study.scores import MASK_SOURCES, all_scores_by_attempt
 
     if not study.protocol.cream.sections:
@@ -249,5 +251,9 @@ def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
             if missing:
                 out.append(Outstanding(p, slot, att, view, " and ".join(missing) + " image" + ("s" if len(missing) > 1 else "")))
             elif not any(view in by_source.get(s, {}) for s in (*MASK_SOURCES, "typed")):
-                out.append(Outstanding(p, slot, att, view, "a score (no cream seen before the trial? review the masks)"))
+                auto = view_score(study, p, slot, att, view, "automatic")
+                if isinstance(auto, Unscored) and "doubtful" in auto.reason:
+                    out.append(Outstanding(p, slot, att, view, "a reviewed mask (the automatic one is doubtful: skingrip label)"))
+                else:
+                    out.append(Outstanding(p, slot, att, view, "a score (no cream seen before the trial? review the masks)"))
     return out

@@ -4,7 +4,9 @@ A Flask app served by werkzeug on 127.0.0.1 at a free port. Every route needs th
 of the server (``?token=...`` or the ``X-Review-Token`` header); without it: 403. The page
 (``review_page/``: plain HTML, JS and a canvas, nothing from the network) shows the study's
 images per (participant, slot, attempt, view), before beside after, each with the mask it starts
-from overlaid: the reviewer's newest ``reviewed`` mask, else the automatic one.
+from overlaid: the reviewer's newest ``reviewed`` mask, else the automatic one. The pairs whose
+automatic mask the segmentation doubts come first, with its reasons (their scores wait for this
+review).
 
 Routes (all GET unless said; all need the token):
 
@@ -111,9 +113,11 @@ class ReviewSession:
     def _image_doc(self, img: IS.ImageRow) -> dict:
         m = self.start_mask(img.id)
         mine = IS.latest_mask(self.study, img.id, "reviewed", self.reviewer)
+        auto = IS.latest_mask(self.study, img.id, "automatic")
         return {"id": img.id, "name": Path(img.path).name, "phase": img.phase, "take": img.take, "width": img.width,
                 "height": img.height, "mask_id": m.id if m else None, "mask_source": m.source if m else None,
-                "mask_version": m.version if m else None, "cream_px": m.cream_px if m else 0, "reviewed": mine is not None}
+                "mask_version": m.version if m else None, "cream_px": m.cream_px if m else 0, "reviewed": mine is not None,
+                "doubtful": bool(auto and auto.doubtful), "doubts": list(auto.doubts) if auto else []}
 
     def _scores(self, pid, slot, attempt, view) -> dict:
         from skingrip_cli.imaging.scoring import view_score
@@ -133,6 +137,8 @@ class ReviewSession:
             pairs = list(groups.values())
             for g in pairs:
                 g["scores"] = self._scores(g["participant"], g["slot"], g["attempt"], g["view"])
+                g["doubtful"] = any(g[ph] and g[ph]["doubtful"] for ph in ("before", "after"))
+            pairs.sort(key=lambda g: not g["doubtful"])  # the doubtful masks first (a stable sort: else in order)
             return {"reviewer": self.reviewer, "study": self.study.root.name, "progress": self.progress(images), "pairs": pairs}
 
     def image_png(self, image_id: int) -> bytes:

@@ -2,7 +2,10 @@
 one attempt (paper Section V-A), recorded with the masks they came from.
 
 A score of a source (automatic, reviewed, imported) needs the newest take of both images of the
-view and a mask of that source on each (for reviewed and imported: the same reviewer's). A view
+view and a mask of that source on each (for reviewed and imported: the same reviewer's). An
+automatic mask the segmentation doubts (its confidence below
+:data:`~skingrip_cli.imaging.segment.REVIEW_BELOW`) gives no score: the view waits for a
+reviewer's mask, and :func:`rescore` says why. A view
 whose before mask has no cream (A_b = 0) is not scored; :func:`rescore` says why, so the
 caller can list it as outstanding ("check the image"). A view where the trial wiped nothing
 can measure a little more cream after than before (the masks' own noise): it is recorded as
@@ -55,6 +58,11 @@ def view_score(study: Study, pid: str, slot: int, attempt: int, view: str, sourc
     if mb is None or ma is None:
         return None
     who = (reviewer or "").strip() if source in IS.REVIEWER_SOURCES else ""
+    doubted = [(phase, m) for phase, m in (("before", mb), ("after", ma)) if m.doubtful]
+    if doubted:  # not counted until a reviewer saves a mask
+        said = "; ".join(f"{phase}: {', '.join(m.doubts) or f'confidence {m.confidence:.2f}'}" for phase, m in doubted)
+        return Unscored(view, source, who, f"the automatic mask of the {view} view is doubtful ({said}): "
+                                           "review it (skingrip label) before its score counts")
     if mb.cream_px <= 0:
         return Unscored(view, source, who, f"no cream seen in the {view} view before the trial ({before.path}): "
                                            "check the image (cream on? camera aimed?) and review its mask")

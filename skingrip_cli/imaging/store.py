@@ -70,6 +70,15 @@ class MaskRow:
     created_at: str
     based_on: int | None
     note: str | None
+    confidence: float | None = None  # automatic masks: how far it can be trusted (segment.confidence)
+    doubts: tuple[str, ...] = ()
+
+    @property
+    def doubtful(self) -> bool:
+        """An automatic mask a person must review before its score counts."""
+        from skingrip_cli.imaging.segment import REVIEW_BELOW
+
+        return self.confidence is not None and self.confidence < REVIEW_BELOW
 
 
 def _image(r) -> ImageRow:
@@ -80,7 +89,8 @@ def _image(r) -> ImageRow:
 
 def _mask(r) -> MaskRow:
     return MaskRow(r["id"], r["image_id"], r["source"], r["reviewer"], r["version"], r["path"], r["sha256"], r["cream_px"],
-                   r["limb_px"], r["created_at"], r["based_on"], r["note"])
+                   r["limb_px"], r["created_at"], r["based_on"], r["note"], r["confidence"],
+                   tuple(json.loads(r["doubts"])) if r["doubts"] else ())
 
 
 def sha256_bytes(data: bytes) -> str:
@@ -158,9 +168,11 @@ def add_image(study: Study, pid: str, slot: int, attempt: int, view: str, phase:
 
 
 def add_mask(study: Study, image_id: int, mask: np.ndarray, source: str, *, reviewer: str | None = None,
-             limb: np.ndarray | None = None, based_on: int | None = None, note: str | None = None) -> MaskRow:
+             limb: np.ndarray | None = None, based_on: int | None = None, note: str | None = None,
+             confidence=None) -> MaskRow:
     """Store a new mask version for an image. Refuses a mask whose size is not the image's, an
-    unknown source, and a reviewed or imported mask without a reviewer."""
+    unknown source, and a reviewed or imported mask without a reviewer. ``confidence``: an
+    automatic mask's :class:`~skingrip_cli.imaging.segment.Confidence`, stored with it."""
     if source not in MASK_SOURCES:
         raise UsageError(f"unknown mask source {source!r}: choose one of {', '.join(MASK_SOURCES)}")
     if source in REVIEWER_SOURCES and not (reviewer or "").strip():
@@ -181,10 +193,11 @@ def add_mask(study: Study, image_id: int, mask: np.ndarray, source: str, *, revi
         rel = f"{MASKS_DIR}/{img.participant}/{stem}_mask-{version}_{source}{who}.png"
         row_id = _file_and_row(study, rel, data,
                                "INSERT INTO masks (image_id, source, reviewer, version, path, sha256, cream_px, limb_px, created_at,"
-                               " based_on, note, operator) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                               " based_on, note, operator, confidence, doubts) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                                (image_id, source, reviewer.strip() if reviewer else None, version, rel, sha256_bytes(data), int(m.sum()),
                                 int(np.asarray(limb, bool).sum()) if limb is not None else None, now(), based_on, note,
-                                study.operator))
+                                study.operator, None if confidence is None else round(float(confidence.value), 3),
+                                None if confidence is None else json.dumps(list(confidence.reasons))))
     return get_mask(study, row_id)
 
 

@@ -406,6 +406,13 @@ MIGRATIONS: list[str] = [
         set_at TEXT NOT NULL
     );
     """,
+    # 11 (issue 28): how far an automatic mask can be trusted (skingrip_cli.imaging.segment.
+    # confidence, 0-1) and why not (JSON list of reasons), recorded when it is made; below 0.5 its
+    # score waits for a reviewer. NULL: another source, or a mask made before this version.
+    """
+    ALTER TABLE masks ADD COLUMN confidence REAL;
+    ALTER TABLE masks ADD COLUMN doubts TEXT;
+    """,
 ]
 
 SCHEMA_VERSION = len(MIGRATIONS)

@@ -293,6 +293,12 @@ function showInfo(e) {
   span.textContent = e.area() + " px cream · " + src + " · " + e.doc.name + " · ";
   el.appendChild(span);
   el.insertAdjacentHTML("beforeend", state);
+  if (e.doc.doubtful) {  // the segmentation's doubt: this view's score waits for the review
+    const doubt = document.createElement("div");
+    doubt.className = "doubt";
+    doubt.textContent = "automatic mask doubtful: " + (e.doc.doubts.join("; ") || "low confidence") + " (its score waits for your review)";
+    el.appendChild(doubt);
+  }
 }
 
 function showTitle() {
