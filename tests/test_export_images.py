@@ -40,6 +40,8 @@ def test_every_image_and_mask_is_exported_with_its_sha256(demo):
     assert {m["source"] for m in masks} == {"automatic", "truth"}
     for m in masks:
         assert hashlib.sha256((demo / m["mask"]).read_bytes()).hexdigest() == m["sha256"]
+        # how far each automatic mask is trusted, as made (the renderer's: fully, no doubt)
+        assert (m["confidence"], m["doubts"]) == (("1.0", "[]") if m["source"] == "automatic" else ("", "")), m
     sidecar = json.loads((demo / "images.json").read_text())
     assert {"image", "mask", "sha256", "mask_source", "mask_version", "when"} <= set(sidecar)
 

@@ -30,7 +30,7 @@ def test_a_doubted_mask_waits_for_a_reviewer_and_is_reviewed_first(tmp_path):
     scored, unscored = _after_images(root, "side")
     assert sorted(v.view for v in scored) == ["bottom", "top"]  # the trusted views are scored at once
     [why] = [u for u in unscored if u.view == "side"]
-    assert isinstance(why, Unscored) and "doubtful" in why.reason and "off its axis" in why.reason
+    assert isinstance(why, Unscored) and why.doubtful and "doubtful" in why.reason and "off its axis" in why.reason
     with open_study(root) as s:
         assert s.conn.execute("SELECT COUNT(*) FROM cleaning_scores WHERE source='automatic' AND view='side'").fetchone()[0] == 0
         [(conf, doubts)] = s.conn.execute("SELECT m.confidence, m.doubts FROM masks m JOIN images i ON i.id = m.image_id "

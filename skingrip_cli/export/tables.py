@@ -581,11 +581,16 @@ def masks_table(conn, ctx: ExportContext):
         Column("limb_px", "integer", "area of the limb found (automatic and truth masks)", "px"),
         Column("based_on", "string", "the mask a review corrected (masks/...), else empty"),
         Column("created_at", "string", "when it was made (UTC, ISO 8601)"),
+        Column("confidence", "number", "automatic masks: how far the segmentation trusts it (0-1; below 0.5 its view waits "
+                                       "for a reviewed mask); empty for other sources and masks made before it was kept"),
+        Column("doubts", "string", "automatic masks: why not trusted, JSON list (empty list: none)"),
     ]
-    rows = [dict(zip(("image", "version", "source", "reviewer", "mask", "sha256", "cream_px", "limb_px", "based_on", "created_at"), r))
+    names = ("image", "version", "source", "reviewer", "mask", "sha256", "cream_px", "limb_px", "based_on", "created_at",
+             "confidence", "doubts")
+    rows = [dict(zip(names, r))
             for r in conn.execute("SELECT i.path, m.version, m.source, m.reviewer, m.path, m.sha256, m.cream_px, m.limb_px, b.path,"
-                                  " m.created_at FROM masks m JOIN images i ON i.id = m.image_id LEFT JOIN masks b ON b.id = m.based_on"
-                                  " ORDER BY i.path, m.version")]
+                                  " m.created_at, m.confidence, m.doubts FROM masks m JOIN images i ON i.id = m.image_id"
+                                  " LEFT JOIN masks b ON b.id = m.based_on ORDER BY i.path, m.version")]
     return "Every cream mask of every image, all versions and sources.", cols, rows
 
 

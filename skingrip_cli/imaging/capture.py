@@ -252,7 +252,7 @@ def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
                 out.append(Outstanding(p, slot, att, view, " and ".join(missing) + " image" + ("s" if len(missing) > 1 else "")))
             elif not any(view in by_source.get(s, {}) for s in (*MASK_SOURCES, "typed")):
                 auto = view_score(study, p, slot, att, view, "automatic")
-                if isinstance(auto, Unscored) and "doubtful" in auto.reason:
+                if isinstance(auto, Unscored) and auto.doubtful:
                     out.append(Outstanding(p, slot, att, view, "a reviewed mask (the automatic one is doubtful: skingrip label)"))
                 else:
                     out.append(Outstanding(p, slot, att, view, "a score (no cream seen before the trial? review the masks)"))

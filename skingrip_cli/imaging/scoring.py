@@ -39,6 +39,7 @@ class Unscored:
     source: str
     reviewer: str
     reason: str
+    doubtful: bool = False  # an automatic mask the segmentation doubts: a reviewer's mask is wanted
 
 
 def pair(study: Study, pid: str, slot: int, attempt: int, view: str) -> tuple[IS.ImageRow | None, IS.ImageRow | None]:
@@ -62,7 +63,7 @@ def view_score(study: Study, pid: str, slot: int, attempt: int, view: str, sourc
     if doubted:  # not counted until a reviewer saves a mask
         said = "; ".join(f"{phase}: {', '.join(m.doubts) or f'confidence {m.confidence:.2f}'}" for phase, m in doubted)
         return Unscored(view, source, who, f"the automatic mask of the {view} view is doubtful ({said}): "
-                                           "review it (skingrip label) before its score counts")
+                                           "review it (skingrip label) before its score counts", doubtful=True)
     if mb.cream_px <= 0:
         return Unscored(view, source, who, f"no cream seen in the {view} view before the trial ({before.path}): "
                                            "check the image (cream on? camera aimed?) and review its mask")
