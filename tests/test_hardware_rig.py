@@ -66,9 +66,37 @@ def hw(tmp_path_factory):
         hw["bench"].stop()
 
 
+_SPAWNED: list = []
+"""The operator commands a test started (pexpect children), ended after it whatever it did."""
+
+
+@pytest.fixture(autouse=True)
+def _no_command_outlives_its_test():
+    """A test that fails mid-dialogue leaves its command blocked on a terminal nobody reads, its
+    robot process holding the robot's lock: every later test of the module would then find the
+    robot taken. After each test, what is still alive is killed with its process group; its robot
+    process (a group of its own) sees its parent gone, stops the robot and lets the lock go, as
+    after any kill -9 (the kill -9 test's own check), given a few seconds for it."""
+    yield
+    killed = False
+    while _SPAWNED:
+        child = _SPAWNED.pop()
+        if child.isalive():
+            try:
+                os.killpg(child.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            child.close(force=True)
+            killed = True
+    if killed:
+        time.sleep(5.0)
+
+
 def _spawn(hw, *args, timeout=60):
-    return pexpect.spawn(hw["python"], ["-m", "skingrip_cli", "--study", str(hw["root"]), *args], env=hw["env"],
-                         dimensions=(40, 120), encoding="utf-8", timeout=timeout)
+    child = pexpect.spawn(hw["python"], ["-m", "skingrip_cli", "--study", str(hw["root"]), *args], env=hw["env"],
+                          dimensions=(40, 120), encoding="utf-8", timeout=timeout)
+    _SPAWNED.append(child)
+    return child
 
 
 def _wait(child, seconds: float) -> None:
