@@ -65,11 +65,10 @@ def _rois(items: Optional[list[str]]) -> dict:
     out: dict = {}
     for item in items or []:
         view, sep, value = item.partition("=")
+        roi = parse_roi(value)  # its size is checked with the camera's (CameraSettings)
         if value.strip().lower() == "none":
             roi = None
-        elif sep and view and parse_roi(value) is not None:
-            roi = parse_roi(value)  # its size is checked with the camera's (CameraSettings)
-        else:
+        elif not (sep and view and roi is not None):
             raise UsageError(f"--camera-roi {item!r}: give VIEW=x,y,w,h in pixels (e.g. --camera-roi top=80,120,480,240) "
                              "or VIEW=none; nothing was changed")
         if view in out:

@@ -101,19 +101,15 @@ class ReviewSession:
 
     # -- reading
 
-    def start_mask(self, image_id: int) -> IS.MaskRow | None:
-        """What the page starts from: this reviewer's newest reviewed mask, else the automatic one."""
-        return IS.latest_mask(self.study, image_id, "reviewed", self.reviewer) or IS.latest_mask(self.study, image_id, "automatic")
-
     def progress(self, images=None) -> dict:
         images = IS.current_images(self.study) if images is None else images
         done = sum(1 for i in images if IS.latest_mask(self.study, i.id, "reviewed", self.reviewer) is not None)
         return {"reviewed": done, "total": len(images), "text": f"{done} of {len(images)} images reviewed"}
 
     def _image_doc(self, img: IS.ImageRow) -> dict:
-        m = self.start_mask(img.id)
         mine = IS.latest_mask(self.study, img.id, "reviewed", self.reviewer)
         auto = IS.latest_mask(self.study, img.id, "automatic")
+        m = mine or auto  # what the page starts from: this reviewer's newest reviewed mask, else the automatic one
         return {"id": img.id, "name": Path(img.path).name, "phase": img.phase, "take": img.take, "width": img.width,
                 "height": img.height, "mask_id": m.id if m else None, "mask_source": m.source if m else None,
                 "mask_version": m.version if m else None, "cream_px": m.cream_px if m else 0, "reviewed": mine is not None,
