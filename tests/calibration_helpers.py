@@ -13,6 +13,7 @@ from skingrip_cli.resources import protocol_path
 from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
+from terminal import Terminal
 
 RIGS = ["sim", "emulated"]
 
@@ -122,11 +123,10 @@ def operator_calibration(study, effector, settings=None):
 
 
 def spawn_calibrate(study_dir, effector, *extra, rows: int = 40, cols: int = 120):
-    import pexpect
 
     env = dict(os.environ, TERM="xterm-256color", COLUMNS=str(cols), LINES=str(rows))
     env.pop("NO_COLOR", None)
-    return pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(study_dir), "calibrate", "--participant", PID,
+    return Terminal(sys.executable, ["-m", "skingrip_cli", "--study", str(study_dir), "calibrate", "--participant", PID,
                                           "--effector", effector, *extra],
                          env=env, dimensions=(rows, cols), encoding="utf-8", timeout=20)
 

@@ -10,6 +10,7 @@ import pexpect
 import pytest
 
 from conftest import GOOD_ENROLLMENT, db_rows, skingrip_executable
+from terminal import Terminal
 
 
 def _all_rows(root):
@@ -149,7 +150,7 @@ def test_refusal_before_any_prompt(study, cli):
 
 
 def _spawn(study, *args):
-    child = pexpect.spawn(
+    child = Terminal(
         skingrip_executable(),
         ["--study", str(study), "participant", "add", *args],
         encoding="utf-8",

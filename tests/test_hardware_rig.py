@@ -25,7 +25,7 @@ from calibration_helpers import DOWN, LEFT, RIGHT
 from safety_support import real_time_permitted
 from skingrip_cli import stretch_facts
 from stretch_venvs import EVERY_RELEASE
-from terminal import words
+from terminal import Terminal, words
 
 pytestmark = pytest.mark.slow
 
@@ -93,7 +93,7 @@ def _no_command_outlives_its_test():
 
 
 def _spawn(hw, *args, timeout=60):
-    child = pexpect.spawn(hw["python"], ["-m", "skingrip_cli", "--study", str(hw["root"]), *args], env=hw["env"],
+    child = Terminal(hw["python"], ["-m", "skingrip_cli", "--study", str(hw["root"]), *args], env=hw["env"],
                           dimensions=(40, 120), encoding="utf-8", timeout=timeout)
     _SPAWNED.append(child)
     return child

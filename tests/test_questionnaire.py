@@ -17,6 +17,7 @@ from skingrip_cli.cli.questionnaire_prompt import QuestionnaireStopped, ask_like
 from skingrip_cli.errors import StudyError, UsageError
 from skingrip_cli.study import questionnaire as Q
 from skingrip_cli.study.study import open_study
+from terminal import Terminal
 
 ITEMS = ["safety", "comfort", "cleaning_area", "reasonable_time"]
 
@@ -327,7 +328,7 @@ def test_cli_final(small, capsys):
 
 
 def spawn(root, *args):
-    return pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", root, "questionnaire", "--participant", "P01", *args],
+    return Terminal(sys.executable, ["-m", "skingrip_cli", "--study", root, "questionnaire", "--participant", "P01", *args],
                          encoding="utf-8", timeout=20, env=os.environ | {"COLUMNS": "120"})
 
 

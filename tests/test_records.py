@@ -12,6 +12,7 @@ import pytest
 from conftest import GOOD_ENROLLMENT, PILOT_PROTOCOL, db_rows, edit
 from skingrip_cli.analysis.statistics import counted_attempts
 from skingrip_cli.study.pseudonymity import identifying_hints
+from terminal import Terminal
 
 
 def read_csv(path):
@@ -341,9 +342,8 @@ def _spawn_trial(root, *args):
     import os
     import sys
 
-    import pexpect
 
-    return pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(root), "run-trial", "--participant", "P01", *args],
+    return Terminal(sys.executable, ["-m", "skingrip_cli", "--study", str(root), "run-trial", "--participant", "P01", *args],
                          encoding="utf-8", timeout=60, dimensions=(40, 120), env=os.environ | {"COLUMNS": "120"})
 
 

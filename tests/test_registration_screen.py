@@ -26,6 +26,7 @@ from conftest import GOOD_ENROLLMENT, PILOT_PROTOCOL
 from skingrip_cli.profiles import load_robot_profile
 from skingrip_cli.registration import Jog, RegistrationSession
 from skingrip_cli.rig.base import Pose
+from terminal import Terminal
 
 MARKER_FILE = "skingrip_emulated.json"  # skingrip_cli.bench_marker's
 
@@ -105,7 +106,7 @@ def test_on_the_bench_the_screen_shows_where_the_limb_start_is(monkeypatch, tmp_
 def test_the_sim_registration_screen_at_a_terminal_shows_the_simulated_limb(cli, tmp_path):
     root = tmp_path / "s"
     _study(cli, root, "sim")
-    child = pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(root), "register", "--participant", "P01",
+    child = Terminal(sys.executable, ["-m", "skingrip_cli", "--study", str(root), "register", "--participant", "P01",
                                            "--limb", "arm"], env={**os.environ, "TERM": "xterm"}, dimensions=(40, 160),
                           encoding="utf-8", timeout=60)
     child.expect("Jog the tool")

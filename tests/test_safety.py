@@ -19,6 +19,7 @@ from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study.study import open_study
 from skingrip_cli.trial.runner import run_trial
+from terminal import Terminal
 
 NAN = float("nan")
 
@@ -286,7 +287,7 @@ def test_the_abort_key_in_a_real_terminal(tmp_path, key, name):
 
     root = make_study(tmp_path / "study")
     program, *args = skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--next", "--realtime", "--no-images")
-    child = pexpect.spawn(program, args, env=dict(os.environ, TERM="xterm"), timeout=30, encoding="utf-8", dimensions=(40, 100))
+    child = Terminal(program, args, env=dict(os.environ, TERM="xterm"), timeout=30, encoding="utf-8", dimensions=(40, 100))
     try:
         child.expect("approach")  # the live view is up; the trial is running
         child.send(key)
@@ -333,7 +334,7 @@ def test_at_a_terminal_the_sim_runs_in_real_time_and_the_last_frame_is_the_final
 
     root = make_study(tmp_path / "study")
     program, *args = skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--next", "--no-images", "--no-questionnaire")
-    child = pexpect.spawn(program, args, env=dict(os.environ, TERM="xterm"), timeout=30, encoding="utf-8", dimensions=(40, 100))
+    child = Terminal(program, args, env=dict(os.environ, TERM="xterm"), timeout=30, encoding="utf-8", dimensions=(40, 100))
     try:
         child.expect("Running in real time, as on the robot")
         child.expect("approach")
@@ -347,7 +348,7 @@ def test_at_a_terminal_the_sim_runs_in_real_time_and_the_last_frame_is_the_final
 
     program, *args = skingrip_cmd("--study", root, "run-trial", "--participant", "P01", "--slot", "1", "--fast", "--no-images",
                                   "--no-questionnaire")
-    child = pexpect.spawn(program, args, env=dict(os.environ, TERM="xterm"), timeout=60, encoding="utf-8", dimensions=(40, 100))
+    child = Terminal(program, args, env=dict(os.environ, TERM="xterm"), timeout=60, encoding="utf-8", dimensions=(40, 100))
     child.expect(pexpect.EOF)
     child.close()
     assert child.exitstatus == 0

@@ -14,7 +14,7 @@ from skingrip_cli.resources import protocol_path
 from skingrip_cli.session import next_step
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study, open_study
-from terminal import words
+from terminal import Terminal, words
 
 
 def _pilot(tmp_path):
@@ -82,7 +82,7 @@ def test_session_offers_an_aborted_slot_again(tmp_path):
 
 def test_session_through_a_terminal(tmp_path):
     root = _pilot(tmp_path)
-    child = pexpect.spawn(
+    child = Terminal(
         sys.executable,
         ["-m", "skingrip_cli", "--study", str(root), "session", "--participant", "P01", "--calibration", "auto"],
         encoding="utf-8",

@@ -21,6 +21,7 @@ from skingrip_cli import stretch_facts
 from skingrip_cli.emulators.stretch.fleet import write_fleet
 from skingrip_cli.emulators.stretch.robot import StretchBoardsEmulator
 from stretch_venvs import every_release_or
+from terminal import Terminal
 
 ENROL = ["--age", "40", "--sex", "f", "--weight", "70", "--height", "170", "--arm-length", "55", "--arm-diameters",
          "6,7,8,9,10", "--no-prompt"]
@@ -136,7 +137,7 @@ def test_0_4_is_refused_in_doctor_and_in_a_trial_before_anything_moves(tmp_path,
         env = point_at(root, bench)
         doctor = _run(python, root, env, "doctor")
         # the first command of a study that moves the robot: the registration, at a terminal
-        child = pexpect.spawn(python, ["-m", "skingrip_cli", "--study", str(root), "register", "--participant", PID,
+        child = Terminal(python, ["-m", "skingrip_cli", "--study", str(root), "register", "--participant", PID,
                                        "--limb", "arm"], env=env, timeout=60, encoding="utf-8")
         child.expect(pexpect.EOF)
         child.close()

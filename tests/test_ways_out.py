@@ -23,7 +23,7 @@ from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.safety.stop import back_away_outcome, describe, safe_stop, tool_may_be_on_limb
 from skingrip_cli.study.study import open_study
 from skingrip_cli.trial.runner import run_trial
-from terminal import words
+from terminal import Terminal, words
 
 MEASURED = "The robot stopped, the fingers opened, the tool backed away"
 
@@ -31,7 +31,7 @@ MEASURED = "The robot stopped, the fingers opened, the tool backed away"
 def _spawn(*args, timeout=60, rows=40, cols=120):
     program, *rest = skingrip_cmd(*args)
     env = dict(os.environ, TERM="xterm", COLUMNS=str(cols), LINES=str(rows))
-    return pexpect.spawn(program, rest, env=env, timeout=timeout, encoding="utf-8", dimensions=(rows, cols))
+    return Terminal(program, rest, env=env, timeout=timeout, encoding="utf-8", dimensions=(rows, cols))
 
 
 def _end(child) -> int:

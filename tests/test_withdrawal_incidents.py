@@ -15,7 +15,7 @@ from skingrip_cli.analysis.flow import flow_counts
 from skingrip_cli.study.audit import LOG_TABLES
 from skingrip_cli.study.completeness import open_items
 from skingrip_cli.study.study import open_study
-from terminal import words
+from terminal import Terminal, words
 
 
 @pytest.fixture
@@ -298,7 +298,7 @@ def test_the_end_of_a_session_offers_the_skipped_items_the_images_and_the_draft_
     with open_study(fake.root) as s:
         open_safety_draft(s, "P03", 4, 1, "robot runstop pressed")
         open_safety_draft(s, "P03", 5, 1, "sensor data stale for 3 ticks")
-    child = pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(fake.root), "session", "--participant", "P03"],
+    child = Terminal(sys.executable, ["-m", "skingrip_cli", "--study", str(fake.root), "session", "--participant", "P03"],
                           encoding="utf-8", timeout=60, dimensions=(40, 200))
     child.expect(words(r"skipped before\.\s+Answer it now, as an amendment\? \[y = yes, n = no\] "))
     child.sendline("y")
@@ -375,7 +375,7 @@ def test_delete_data_at_a_terminal_asks_for_the_id(pilot):
     import pexpect
 
     def withdraw(answer):
-        child = pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(pilot), "participant", "withdraw", "P02",
+        child = Terminal(sys.executable, ["-m", "skingrip_cli", "--study", str(pilot), "participant", "withdraw", "P02",
                                                "--reason", "asked for it", "--delete-data"], encoding="utf-8", timeout=60)
         child.expect(r"Delete every record of P02 \(.*participants 1.*\) and their image files, for good\? "
                      r"Type the participant ID to confirm: ")
@@ -404,7 +404,7 @@ def test_the_end_of_a_session_takes_the_missing_images(pilot, cli):
         assert r.code == 0, r.output
     assert cli("--study", pilot, "questionnaire", "--participant", "P01", "--final", "--prefer", "skingrip", "--reasons", "1").code == 0
     assert db_rows(pilot, "SELECT COUNT(*) FROM images") == [(0,)]
-    child = pexpect.spawn(sys.executable, ["-m", "skingrip_cli", "--study", str(pilot), "session", "--participant", "P01"],
+    child = Terminal(sys.executable, ["-m", "skingrip_cli", "--study", str(pilot), "session", "--participant", "P01"],
                           encoding="utf-8", timeout=90, dimensions=(40, 200))
     taken = []
     while True:
