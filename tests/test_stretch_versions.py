@@ -295,7 +295,7 @@ def test_what_stretch_body_raises_in_a_call_is_the_tools_own_error_naming_the_re
 
 
 @pytest.mark.slow  # builds the robot's environment, then the bench and the real stretch_body (about 60 s)
-@pytest.mark.parametrize("release", ["0.5.7"])  # 0.6.8 and 0.7.31: their whole sessions so (tests/test_hardware_rig.py)
+@pytest.mark.parametrize("release", ["0.5.7"])  # 0.6.8 and 0.7.31: their whole sessions so (tests/test_hardware_releases.py)
 def test_the_robot_runs_under_its_own_interpreter_beside_the_lab_s_stretch_body(tmp_path, release):
     from stretch_venvs import robot_only_venv, tool_only_venv
 
