@@ -41,6 +41,10 @@ MIN_CREAM_BLOB = 6  # px: smaller cream specks are noise
 class Segmentation:
     limb: np.ndarray  # H×W bool
     cream: np.ndarray  # H×W bool (inside limb)
+    white: tuple[float, float] | None = None
+    """Against a reference: the cream as this camera and light show it, relative to the bare skin
+    (its warmth, and how many times brighter than the skin it is), for the after image of the same
+    view (:func:`segment_against`); None without a reference."""
 
     @property
     def cream_px(self) -> int:
@@ -199,6 +203,103 @@ def _cream_on(img: np.ndarray, limb: np.ndarray) -> np.ndarray:
     cream = cv2.bitwise_or(cream, cv2.bitwise_and(grown, ring))
     cream = cv2.bitwise_and(cream, limb)
     return cream > 0
+
+
+# ---------------------------------------------------------------- against a reference
+
+CHANGE_SDS = 4.0  # a pixel changed from the reference: this many noise SDs (the frame's own, scaled by its light)
+STRONG_SDS = 12.0  # ... and surely cream: this many (the cream's colour is read from these)
+MIN_STRONG = 30  # px of sure cream needed to read the cream's colour from the image itself
+HALF_CREAM = 0.5  # a pixel at least half covered by cream is cream (the blur mixes cream and skin at its edge)
+MIN_REF_BLOB = 3  # px: smaller changes are noise
+MAX_OTHER_CHANGE = 0.02  # of the view: changed, but not towards cream (the limb or something else moved)
+
+
+def _warmth_and_sum(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    f = cv2.GaussianBlur(img, (3, 3), 0).astype(np.float32) + 1.0
+    s = f.sum(axis=2)
+    return f, s, (f[..., 2] - f[..., 0]) / s
+
+
+def _robust_sd(x: np.ndarray) -> float:
+    x = x[::5, ::5]
+    return 1.4826 * float(np.median(np.abs(x - np.median(x)))) + 1e-6
+
+
+def _differences(image: np.ndarray, reference: np.ndarray):
+    """Per pixel: the warmth the image lost (dw) and the brightness it gained as a share (dl)
+    against the reference, after the frame's own light gain (per channel, the median ratio: most
+    of the view is unchanged), and the noise SD of each (the frame's, growing as the light falls)."""
+    f, s, w = _warmth_and_sum(image)
+    f0, _, _ = _warmth_and_sum(reference)
+    f0 = f0 * np.median((f / f0).reshape(-1, 3)[::7], axis=0)
+    s0 = f0.sum(axis=2)
+    w0 = (f0[..., 2] - f0[..., 0]) / s0
+    dw, dl = w0 - w, (s - s0) / s0
+    scale = float(np.median(s0)) / s0
+    return w, w0, s / s0, dw, dl, _robust_sd(dw) * scale, _robust_sd(dl) * scale
+
+
+def segment_against(image_bgr: np.ndarray, reference_bgr: np.ndarray, roi: tuple[int, int, int, int] | None = None,
+                    white: tuple[float, float] | None = None) -> Segmentation:
+    """The cream in one image against a ``reference`` of the same view without cream (the bare
+    limb on its holder, same camera and light): cream is what changed towards neutral and bright.
+    The sheet, the holder and the room are in both, so their colours do not matter; the skin's own
+    colour, pixel by pixel, is the reference's. The cream's colour (``white``) is read from the
+    pixels that surely changed to cream; an after image, with little cream left, takes its before
+    image's (``Segmentation.white``). Each pixel's share of cream is the warmth it lost over the
+    warmth the cream takes away, and the brightness it gained over what the cream adds, weighted
+    by how well each is measured (warmth for the lighter tones, brightness for the darker); at
+    least half is cream. The camera is fixed, so the images are not aligned: a limb that moved
+    since the reference is a doubt (:func:`confidence_against`), not a shift to undo. The limb is
+    the reference's (found against the sheet) and the cream."""
+    img, ref = np.asarray(image_bgr), np.asarray(reference_bgr)
+    if img.shape != ref.shape or img.ndim != 3 or img.dtype != np.uint8 or ref.dtype != np.uint8:
+        raise ValueError("segment_against() needs two H×W×3 uint8 BGR images of one size")
+    crop = _crop(roi, img.shape)
+    if crop is not None:
+        inner = segment_against(np.ascontiguousarray(img[crop]), np.ascontiguousarray(ref[crop]), white=white)
+        limb, cream = np.zeros(img.shape[:2], bool), np.zeros(img.shape[:2], bool)
+        limb[crop], cream[crop] = inner.limb, inner.cream
+        return Segmentation(limb, cream, inner.white)
+    w, w0, ratio, dw, dl, sw, sl = _differences(img, ref)
+    zw, zl = dw / sw, dl / sl
+    changed = ((zw > CHANGE_SDS) & (dl > -0.15)) | ((zl > CHANGE_SDS) & (dw > -0.01))
+    strong = changed & ((zw > STRONG_SDS) | (zl > STRONG_SDS))
+    if white is None and np.count_nonzero(strong) >= MIN_STRONG:
+        white = (float(np.median(w[strong])), float(np.median(ratio[strong])))
+    cream = changed
+    if white is not None:
+        cw = np.maximum(w0 - white[0], 1e-6)  # the warmth the cream takes away from this pixel's skin
+        cl = max(white[1] - 1.0, 1e-6)  # the brightness it adds, as a share
+        ww, wl = (cw / sw) ** 2, (cl / sl) ** 2
+        share = (ww * (dw / cw) + wl * (dl / cl)) / (ww + wl)
+        cream = changed & (share >= HALF_CREAM)
+    cream = _drop_small(cream.astype(np.uint8) * 255, MIN_REF_BLOB) > 0
+    lab = cv2.cvtColor(cv2.GaussianBlur(ref, (3, 3), 0).astype(np.float32) / 255.0, cv2.COLOR_BGR2Lab)
+    return Segmentation((find_limb(lab) > 0) | cream, cream, white)
+
+
+def confidence_against(image_bgr: np.ndarray, reference_bgr: np.ndarray, seg: Segmentation,
+                       roi: tuple[int, int, int, int] | None = None) -> Confidence:
+    """How far a mask found against a reference can be trusted: the view must be the reference's
+    but for the cream. What changed without turning neutral and bright (a limb that moved, a hand,
+    a towel, another light) beyond a small share of the view is a doubt."""
+    img, ref = np.asarray(image_bgr), np.asarray(reference_bgr)
+    crop = _crop(roi, img.shape)
+    if crop is not None:
+        img, ref = np.ascontiguousarray(img[crop]), np.ascontiguousarray(ref[crop])
+        seg = Segmentation(seg.limb[crop], seg.cream[crop], seg.white)
+    _, _, _, dw, dl, sw, sl = _differences(img, ref)
+    other = ((np.abs(dw) > CHANGE_SDS * sw) | (np.abs(dl) > CHANGE_SDS * sl)) & ~seg.cream
+    k5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+    other = cv2.morphologyEx(other.astype(np.uint8) * 255, cv2.MORPH_OPEN, k5)  # noise is specks; a move is a band
+    other = cv2.bitwise_and(other, cv2.bitwise_not(cv2.dilate(seg.cream.astype(np.uint8) * 255, k5)))  # the cream's own rim
+    share = np.count_nonzero(other) / float(other.size)
+    if share > MAX_OTHER_CHANGE:
+        return Confidence(0.3, (f"{100 * share:.1f} % of the view changed since the reference without turning to cream "
+                                "(the limb or something else moved?)",))
+    return Confidence(1.0, ())
 
 
 # ---------------------------------------------------------------- doubt
