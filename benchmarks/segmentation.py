@@ -1,6 +1,6 @@
 """How well the automatic cream masks match the truth, per skin tone and overall.
 
-    python benchmarks/segmentation.py [--json] [--seed N] [--rooms] [--participants N]
+    python benchmarks/segmentation.py [--json] [--seed N] [--rooms] [--reference] [--participants N]
     python benchmarks/segmentation.py --study DIR [--json]
 
 Without ``--study``: the demo's 12 simulated participants (``simulated_participant(pid, index,
@@ -9,9 +9,12 @@ seed)``, tone ``skin_tone_for(index)``; with ``--rooms`` each also in the room
 report is grouped by each of those factors as well as by tone), each limb (arm, leg) rendered in every view before a
 trial (the initial cream) and after one wiped like the SkinGrip (most cream gone, some left near
 the bottom) and like the rigid baseline (the top wiped, the sides and bottom mostly left); the
-automatic masks (``segment``) against the sim cameras' true masks. Prints, per tone and overall,
-the median and worst Dice (over every image), the median and worst cleaning % error (over every
-before/after pair, points), and the time to render and to segment one image.
+automatic masks (``segment``) against the sim cameras' true masks. With ``--reference`` each view
+is also rendered without cream (another frame: its own noise and light) and the masks are found
+against it (``segment_against``; the after image with its before image's cream colour). Prints, per
+tone and overall, the median and worst Dice (over every image), the median and worst cleaning %
+error (over every before/after pair, points) and the share of pairs within 3 points, and the time
+to render and to segment one image.
 
 With ``--study DIR``: the automatic and 'truth' masks already stored in a study (tables
 ``images`` and ``masks``, schema 4; the newest take of each image, the newest mask of each
@@ -44,15 +47,15 @@ from skingrip_cli.imaging.scene import (  # noqa: E402
     skin_tone_for,
     wipe_like,
 )
-from skingrip_cli.imaging.segment import read_mask, segment  # noqa: E402
+from skingrip_cli.imaging.segment import read_mask, segment, segment_against  # noqa: E402
 
 VIEWS = ("top", "side", "bottom")
 DEMO_SEED = 20250
 
 
-def simulated(seed: int, participants: int = 12, rooms: bool = False):
+def simulated(seed: int, participants: int = 12, rooms: bool = False, reference: bool = False):
     """Returns ({dimension: {level: pairs}}, timing): the dimension ``tone`` always, and with
-    ``rooms`` also each scene factor."""
+    ``rooms`` also each scene factor; with ``reference``, the masks found against the bare view."""
     from skingrip_cli.sim.cleaning import CreamGrid
     from skingrip_cli.sim.population import simulated_participant
 
@@ -75,10 +78,12 @@ def simulated(seed: int, participants: int = 12, rooms: bool = False):
                     rb = render_view(Scene(length, diam, before, tone, texture, look), view, 2 * fs)
                     t1 = time.perf_counter()
                     ra = render_view(Scene(length, diam, g.cream.copy(), tone, texture, look), view, 2 * fs + 1)
+                    bare = render_view(Scene(length, diam, np.zeros_like(before), tone, texture, look), view,
+                                       2 * fs + 10**6).image if reference else None
                     t2 = time.perf_counter()
-                    sb = segment(rb.image)
+                    sb = segment(rb.image) if bare is None else segment_against(rb.image, bare)
                     t3 = time.perf_counter()
-                    sa = segment(ra.image)
+                    sa = segment(ra.image) if bare is None else segment_against(ra.image, bare, white=sb.white)
                     t4 = time.perf_counter()
                     t_render.append(t2 - t1)  # a cached view (the first render of a view builds it)
                     t_seg += [t3 - t2, t4 - t3]
@@ -162,6 +167,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=DEMO_SEED, help="the simulated cohort's seed")
     ap.add_argument("--participants", type=int, default=12)
     ap.add_argument("--rooms", action="store_true", help="vary the sheet, holder, light and shadow per participant")
+    ap.add_argument("--reference", action="store_true", help="segment against a render of each view without cream")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     timing = {}
@@ -171,17 +177,19 @@ def main(argv=None) -> int:
             print(f"{args.study}: no before/after pairs with both automatic and truth masks", file=sys.stderr)
             return 1
     else:
-        groups, timing = simulated(args.seed, args.participants, rooms=args.rooms)
-    doc = {"mode": "study" if args.study else "simulated", **report_all(groups), **timing}
+        groups, timing = simulated(args.seed, args.participants, rooms=args.rooms, reference=args.reference)
+    doc = {"mode": "study" if args.study else "simulated", "reference": bool(args.reference and not args.study),
+           **report_all(groups), **timing}
     if args.json:
         print(json.dumps(doc))
         return 0
     tables = {"tone": doc["groups"], **doc.get("factors", {})}
     for dimension, table in tables.items():
-        print(f"{dimension:<10} {'pairs':>5} {'Dice med':>9} {'Dice min':>9} {'err med':>8} {'err worst':>9}  (cleaning % error in points)")
+        print(f"{dimension:<10} {'pairs':>5} {'Dice med':>9} {'Dice min':>9} {'err med':>8} {'err worst':>9} {'<=3 pts':>7}"
+              "  (cleaning % error in points)")
         for name, s in table.items():
             print(f"{name:<10} {s['pairs']:>5} {s['dice_median']:>9.3f} {s['dice_min']:>9.3f} "
-                  f"{s['cleaning_error_median']:>8.2f} {s['cleaning_error_worst']:>9.2f}")
+                  f"{s['cleaning_error_median']:>8.2f} {s['cleaning_error_worst']:>9.2f} {s['within_3_points']:>7.0%}")
     for k, v in timing.items():
         print(f"{k}: {v:.1f}")
     return 0

@@ -101,3 +101,15 @@ def test_the_segmentation_benchmark_reports_each_room_factor():
         assert table["overall"]["pairs"] == 2 * 2 * 2 * 3  # participants, limbs, tools, views
         assert sum(table[lv]["pairs"] for lv in levels) == table["overall"]["pairs"]
     assert doc["groups"]["overall"]["pairs"] == 24
+    within = doc["groups"]["overall"]["within_3_points"]  # NaN when no pair has a cleaning % (no cream found before)
+    assert doc["reference"] is False and (within != within or 0.0 <= within <= 1.0)
+
+    # --reference: the same rooms, each view also rendered without cream and segmented against it
+    r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "segmentation.py"), "--rooms", "--reference",
+                        "--participants", "2", "--json"], capture_output=True, text=True, env=UNNAMED, timeout=600)
+    assert r.returncode == 0, r.stderr
+    ref = json.loads(r.stdout)
+    assert ref["reference"] is True and ref["groups"]["overall"]["pairs"] == 24
+    assert ref["factors"]["sheet"].keys() == doc["factors"]["sheet"].keys()
+    assert ref["groups"]["overall"]["dice_median"] > max(0.9, doc["groups"]["overall"]["dice_median"])
+    assert ref["groups"]["overall"]["within_3_points"] >= 0.8

@@ -62,6 +62,8 @@ class Summary:
     dice_min: float
     error_median: float
     error_worst: float
+    within_3: float = float("nan")
+    """The share of pairs whose cleaning % error is at most 3 points."""
 
     def as_dict(self) -> dict:
         return {
@@ -70,6 +72,7 @@ class Summary:
             "dice_min": self.dice_min,
             "cleaning_error_median": self.error_median,
             "cleaning_error_worst": self.error_worst,
+            "within_3_points": self.within_3,
         }
 
 
@@ -87,4 +90,5 @@ def evaluate(pairs: Iterable[PairResult]) -> Summary:
         float(min(dices)),
         float(statistics.median(errors)) if errors else float("nan"),
         float(max(errors)) if errors else float("nan"),
+        float(np.mean([e <= 3.0 for e in errors])) if errors else float("nan"),
     )
