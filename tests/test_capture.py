@@ -107,7 +107,7 @@ def test_an_after_image_without_a_before_is_refused_with_nothing_stored(sim_stud
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--slot", "1", "--when", "during"], "--when must be before or after"),
+    (["--slot", "1", "--when", "during"], "--when must be before, after or reference"),
     (["--slot", "9", "--when", "before"], "no slot 9"),
     (["--slot", "1", "--when", "before", "--view", "front"], "unknown view 'front'"),
 ])

@@ -1,6 +1,7 @@
 """``skingrip capture``: the before and after images of a trial, one per camera view, and the
 prompts ``session`` and ``run-trial`` use to take them (before: once the cream is on; after: once
-the tool has backed away)."""
+the tool has backed away); and the reference views of the bare limb (``--when reference``: before
+its first cream), which the automatic masks of that limb are then found against."""
 
 from __future__ import annotations
 
@@ -15,8 +16,11 @@ from skingrip_cli.cli.options import ParticipantOpt, StudyOpt, study_dir
 def report_lines(report) -> list[str]:
     out = []
     for t in report.taken:
+        if t.automatic is None:
+            out.append(f"  {t.view:<6} {t.image.width}x{t.image.height}  reference (the bare limb)  {t.image.path}")
+            continue
         out.append(f"  {t.view:<6} {t.image.width}x{t.image.height}  cream {t.automatic.cream_px} px on a limb of "
-                   f"{t.limb_px} px (automatic mask)  {t.image.path}")
+                   f"{t.limb_px} px (automatic mask) {t.how}  {t.image.path}")
     for view, why in report.failed.items():
         out.append(f"  {view:<6} NO IMAGE: {why}")
     for sc in report.scored:
@@ -75,15 +79,17 @@ def capture_cmd(
     ctx: typer.Context,
     participant: ParticipantOpt,
     slot: Annotated[int, typer.Option("--slot", help="Slot of the trial the images belong to.")],
-    when: Annotated[str, typer.Option("--when", help="before (cream on, before the trial) or after (the tool backed away).")],
+    when: Annotated[str, typer.Option("--when", help="before (cream on, before the trial), after (the tool backed away) "
+                                      "or reference (the bare limb on its holder, before its first cream).")],
     attempt: Annotated[Optional[int], typer.Option("--attempt", help="Attempt (default: before, the next one; after, the latest).")] = None,
     view: Annotated[Optional[list[str]], typer.Option("--view", help="Only this view (repeatable; default all three).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print what was stored as JSON.")] = False,
     study: StudyOpt = None,
 ):
     """Take one image per camera view (after a few warm-up frames), store it losslessly with its
-    camera settings and sha256, and compute its automatic cream mask; after images are scored
-    against the before images of the same attempt. Exit 1 if a camera gave no image."""
+    camera settings and sha256, and compute its automatic cream mask (against the limb's
+    reference views when they were taken); after images are scored against the before images of
+    the same attempt. Exit 1 if a camera gave no image."""
     from skingrip_cli.study.study import open_study
 
     with open_study(study_dir(ctx, study)) as s:
@@ -94,7 +100,9 @@ def capture_cmd(
         typer.echo(json.dumps({
             "participant": report.participant, "slot": report.slot, "attempt": report.attempt, "when": report.phase,
             "images": [{"view": t.view, "path": t.image.path, "sha256": t.image.sha256, "width": t.image.width,
-                        "height": t.image.height, "cream_px": t.automatic.cream_px, "limb_px": t.limb_px} for t in report.taken],
+                        "height": t.image.height, "cream_px": t.automatic.cream_px if t.automatic else None,
+                        "limb_px": t.limb_px if t.automatic else None,
+                        "reference": t.against.path if t.against is not None else None} for t in report.taken],
             "failed": report.failed,
             "scores": [{"view": sc.view, "source": sc.source, "percent": sc.percent} for sc in report.scored],
             "unscored": [{"view": u.view, "reason": u.reason} for u in report.unscored],

@@ -521,8 +521,9 @@ def images_table(conn, ctx: ExportContext):
         Column("slot", "integer", "slot of the trial"),
         Column("attempt", "integer", "attempt of the slot"),
         Column("view", "string", "camera view", levels={v: f"{v} camera" for v in ctx.views}),
-        Column("when", "string", "taken before the trial (cream on) or after it (tool backed away)",
-               levels={"before": "before", "after": "after"}),
+        Column("when", "string", "taken before the trial (cream on), after it (tool backed away), or the reference "
+               "(the bare limb before its first cream; attempt 0 of the slot it was taken for, no mask)",
+               levels={"before": "before", "after": "after", "reference": "reference (bare limb)"}),
         Column("take", "integer", "1, then 2... for each retake of the same view"),
         Column("current", "boolean", "true for the newest take of its view and phase: the one scored"),
         Column("image", "string", "the image file, relative to the export (images/...), lossless PNG"),
@@ -565,7 +566,7 @@ def images_table(conn, ctx: ExportContext):
                      "cream_px": best[5] if best else None, "rehearsal": is_rehearsal(rig, emulated)})
     order = {v: i for i, v in enumerate(ctx.views)}
     rows.sort(key=lambda r: (ctx.pid_rank(r["participant"]), r["participant"], r["slot"], r["attempt"], order.get(r["view"], 9),
-                             r["when"] != "before", r["take"]))
+                             ("reference", "before", "after").index(r["when"]), r["take"]))
     return "Every camera image with the cream mask its scores use; files under images/ and masks/.", cols, rows
 
 

@@ -1,4 +1,6 @@
-"""Taking the before and after images of one attempt, one per view, and measuring them.
+"""Taking the before and after images of one attempt, one per view, and measuring them; and the
+reference views of the bare limb that the masks of every later image of that limb and view are
+found against.
 
 Which attempt: before images belong to the attempt about to be run (the slot's next attempt,
 unless its latest attempt is still running) and after images to the slot's latest attempt. An
@@ -6,6 +8,9 @@ after image needs the attempt's before images: without them no view can be score
 refused with nothing stored. Each image is stored losslessly with its camera settings and
 sha256; its automatic cream mask is computed at once (and, on rigs with a simulated participant,
 the true mask beside it); once both images of a view exist the automatic score is recorded.
+With a reference of the limb and view (``--when reference``, attempt 0 of the slot it was taken
+for), the automatic mask is found against it (:func:`~skingrip_cli.imaging.segment.segment_against`,
+an after image with its before image's cream colour); without one, from the image alone.
 
 On the sim and emulated rigs the cameras look at the simulated limb: before a trial, its cream
 as applied; after it, the cream the trial left, which the trial saved (:func:`save_sim_cream`).
@@ -31,8 +36,12 @@ SIM_CREAM_DIR = "sim/cream"
 class Taken:
     view: str
     image: IS.ImageRow
-    automatic: IS.MaskRow
+    automatic: IS.MaskRow | None  # None for a reference (no cream to find)
     limb_px: int
+    against: IS.ImageRow | None = None
+    """The reference the mask was found against (None: from the image alone)."""
+    how: str = ""
+    """How the mask was found, in words: against the reference, or from the image alone and why."""
 
 
 @dataclass
@@ -60,6 +69,8 @@ def target_attempt(study: Study, pid: str, slot: int, phase: str, attempt: int |
     from skingrip_cli.study.questionnaire import resolve_attempt
 
     phase = IS.check_phase(phase)
+    if phase == IS.REFERENCE:
+        return 0
     if attempt is not None:
         if phase == "before":
             return int(attempt)
@@ -125,7 +136,10 @@ def sim_scene(study: Study, pid: str, slot: int, attempt: int, phase: str):
 
     limb = A.slot_row(study, pid, slot)["limb"]
     p = study.protocol
-    if phase == "before":
+    if phase == IS.REFERENCE:
+        m = limb_measurements(study, pid)[limb]
+        cream = np.zeros_like(CreamGrid(m.length_cm / 100.0, p.measurements.sections, p.cream.sections).initial)
+    elif phase == "before":
         m = limb_measurements(study, pid)[limb]
         cream = CreamGrid(m.length_cm / 100.0, p.measurements.sections, p.cream.sections).initial
     else:
@@ -141,7 +155,7 @@ def frame_seed(study: Study, pid: str, slot: int, attempt: int, phase: str, take
     """The simulated cameras' noise for one capture: deterministic for the study's seed."""
     from skingrip_cli.sim.setup import participant_index, sim_seed
 
-    return sim_seed(study.seed, participant_index(study, pid), 7, slot, attempt, IS.PHASES.index(phase), take)
+    return sim_seed(study.seed, participant_index(study, pid), 7, slot, attempt, (*IS.PHASES, IS.REFERENCE).index(phase), take)
 
 
 # ---------------------------------------------------------------- capture
@@ -151,14 +165,13 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
     """Take and store one image per view (after the camera's warm-up frames), with its automatic
     mask; a camera that fails is reported in ``failed`` and the others still run."""
     from skingrip_cli.imaging.camera import CameraError
-    from skingrip_cli.imaging.segment import confidence, segment
     from skingrip_cli.imaging.sources import open_cameras
     from skingrip_cli.rig import registry
     from skingrip_cli.study.attempts import resolve_slot
     from skingrip_cli.study.participants import require_active, require_participant
 
     phase = IS.check_phase(phase)
-    (require_active if phase == "before" else require_participant)(study, pid)  # no trial comes after a withdrawal
+    (require_participant if phase == "after" else require_active)(study, pid)  # no trial comes after a withdrawal
     slot = resolve_slot(study, pid, slot)
     views = [IS.check_view(v) for v in (views or VIEWS)]
     attempt = target_attempt(study, pid, slot, phase, attempt)
@@ -167,7 +180,7 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
     simulated = registry.backend(study.rig).simulated_world
     scene = sim_scene(study, pid, slot, attempt, phase) if simulated else None
     report = CaptureReport(pid, slot, attempt, phase)
-    take = 1 + max((i.take for i in IS.current_images(study, pid, slot, attempt) if i.phase == phase), default=0)
+    take = 1 + max((i.take for i in IS.current_images(study, pid, slot, attempt, phases=(phase,))), default=0)
     seed = frame_seed(study, pid, slot, attempt, phase, take)
     with open_cameras(study, (lambda: scene) if simulated else None, views=views, seed=seed) as cameras:
         frames = _grab_all(cameras, views)
@@ -179,17 +192,50 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
             settings = {"asked": cam.settings.to_dict(), "reported": frame.reported}
             image = IS.add_image(study, pid, slot, attempt, view, phase, frame.image, camera_source=cam.source_label,
                                  camera_settings=settings)
-            seg = segment(frame.image, roi=cam.settings.roi)  # the view's region of interest, if set
-            auto = IS.add_mask(study, image.id, seg.cream, "automatic", limb=seg.limb,
-                               confidence=confidence(frame.image, seg, roi=cam.settings.roi))
+            if phase == IS.REFERENCE:
+                report.taken.append(Taken(view, image, None, 0))
+                continue
+            seg, conf, against, how = _automatic(study, image, frame.image, cam.settings.roi)
+            auto = IS.add_mask(study, image.id, seg.cream, "automatic", limb=seg.limb, confidence=conf)
             if scene is not None:
                 _store_truth(study, image, scene, view, frame.image.shape)
-            report.taken.append(Taken(view, image, auto, seg.limb_px))
+            report.taken.append(Taken(view, image, auto, seg.limb_px, against, how))
+    if phase == IS.REFERENCE:
+        return report
     if phase == "after" or any(i.phase == "after" for i in IS.current_images(study, pid, slot, attempt)):
         from skingrip_cli.imaging.scoring import rescore
 
         report.scored, report.unscored = rescore(study, pid, slot, attempt, views=[t.view for t in report.taken])
     return report
+
+
+def _automatic(study: Study, image: IS.ImageRow, frame: np.ndarray, roi):
+    """The automatic mask of a trial's image, its confidence and the reference it was found against.
+
+    Per view, from the attempt's before image: found from the image alone when its own checks
+    trust that mask (the method made for the pale blue sheet and blue pads is the more exact
+    there, above all on the lightest skin), else against the newest reference of the limb and view
+    (of the image's size), where there is one; the after image the same way as its before image
+    (with its cream colour), so that both masks of a score are found alike."""
+    from skingrip_cli.imaging.segment import confidence, confidence_against, segment, segment_against
+
+    before = frame if image.phase == "before" else next(
+        (IS.load_image(study, i) for i in IS.current_images(study, image.participant, image.slot, image.attempt)
+         if i.view == image.view and i.phase == "before"), None)
+    ref = IS.reference_for(study, image.participant, image.slot, image.view)
+    how = "without a reference"
+    if ref is not None and (ref.width, ref.height) != (image.width, image.height):
+        how = f"without a reference (the reference is {ref.width}x{ref.height})"
+    elif ref is not None and before is not None:
+        alone = segment(before, roi=roi)
+        if confidence(before, alone, roi=roi).needs_review:
+            bare = IS.load_image(study, ref)
+            white = None if image.phase == "before" else segment_against(before, bare, roi=roi).white
+            seg = segment_against(frame, bare, roi=roi, white=white)
+            return seg, confidence_against(frame, bare, seg, roi=roi), ref, "against the reference"
+        how = "from the image alone (its checks pass; the reference is kept for when they do not)"
+    seg = segment(frame, roi=roi)  # the view's region of interest, if set
+    return seg, confidence(frame, seg, roi=roi), None, how
 
 
 def _grab_all(cameras, views) -> dict:

@@ -31,6 +31,11 @@ from skingrip_cli.study.store import inserted_id, now
 from skingrip_cli.study.study import Study
 
 PHASES = ("before", "after")
+"""A trial's images: with the cream on before it, and what it left after it."""
+REFERENCE = "reference"
+"""A view of the bare limb on its holder (no cream), taken before the participant's first cream
+on that limb: stored with the slot it was taken for and attempt 0; the masks of every later image
+of that limb and view are found against it."""
 MASK_SOURCES = ("automatic", "reviewed", "imported", "truth")
 REVIEWER_SOURCES = ("reviewed", "imported")
 """Sources whose masks belong to a reviewer (kept apart per reviewer)."""
@@ -138,13 +143,14 @@ def _file_and_row(study: Study, rel: str, data: bytes, sql: str, params: tuple) 
 
 def check_phase(phase: str) -> str:
     p = str(phase or "").strip().lower()
-    if p not in PHASES:
-        raise UsageError(f"--when must be before or after (got {phase!r})")
+    if p not in (*PHASES, REFERENCE):
+        raise UsageError(f"--when must be before, after or reference (got {phase!r})")
     return p
 
 
 def image_name(pid: str, slot: int, attempt: int, view: str, phase: str, take: int) -> str:
-    return f"{pid}_slot-{slot}_attempt-{attempt}_{view}_{phase}" + (f"_take-{take}" if take > 1 else "") + ".png"
+    what = f"{pid}_slot-{slot}_{view}_reference" if phase == REFERENCE else f"{pid}_slot-{slot}_attempt-{attempt}_{view}_{phase}"
+    return what + (f"_take-{take}" if take > 1 else "") + ".png"
 
 
 def add_image(study: Study, pid: str, slot: int, attempt: int, view: str, phase: str, image: np.ndarray, *,
@@ -228,11 +234,14 @@ def image_by_name(study: Study, name: str) -> ImageRow | None:
     return None
 
 
-def current_images(study: Study, pid: str | None = None, slot: int | None = None, attempt: int | None = None) -> list[ImageRow]:
-    """The newest take of every (participant, slot, attempt, view, phase), in study order."""
+def current_images(study: Study, pid: str | None = None, slot: int | None = None, attempt: int | None = None,
+                   phases: tuple[str, ...] = PHASES) -> list[ImageRow]:
+    """The newest take of every (participant, slot, attempt, view, phase), in study order: the
+    trials' images (``phases``), unless the references are asked for."""
     q = ("SELECT i.* FROM images i WHERE i.take = (SELECT MAX(take) FROM images j WHERE j.participant=i.participant"
-         " AND j.slot=i.slot AND j.attempt=i.attempt AND j.view=i.view AND j.phase=i.phase)")
-    args: list = []
+         " AND j.slot=i.slot AND j.attempt=i.attempt AND j.view=i.view AND j.phase=i.phase)"
+         f" AND i.phase IN ({','.join('?' * len(phases))})")
+    args: list = list(phases)
     for col, v in (("participant", pid), ("slot", slot), ("attempt", attempt)):
         if v is not None:
             q += f" AND i.{col}=?"
@@ -240,6 +249,15 @@ def current_images(study: Study, pid: str | None = None, slot: int | None = None
     rows = [_image(r) for r in study.conn.execute(q, args)]
     order = {v: k for k, v in enumerate(VIEWS)}
     return sorted(rows, key=lambda i: (i.participant, i.slot, i.attempt, order.get(i.view, 9), i.phase != "before"))
+
+
+def reference_for(study: Study, pid: str, slot: int, view: str) -> ImageRow | None:
+    """The newest reference of ``pid``'s limb in ``slot`` (taken for any slot on that limb) in ``view``."""
+    r = study.conn.execute(
+        "SELECT i.* FROM images i JOIN schedule s ON s.participant = i.participant AND s.slot = i.slot"
+        " WHERE i.participant=? AND i.view=? AND i.phase=? AND s.limb = (SELECT limb FROM schedule WHERE participant=? AND slot=?)"
+        " ORDER BY i.captured_at DESC, i.id DESC LIMIT 1", (pid, view, REFERENCE, pid, slot)).fetchone()
+    return _image(r) if r else None
 
 
 def masks_of(study: Study, image_id: int) -> list[MaskRow]:
