@@ -96,6 +96,7 @@ class Session:
     later: set[tuple[int, int]] = field(default_factory=set)  # (slot, attempt) whose questionnaire waits for the end
     retries: dict[int, int] = field(default_factory=dict)  # slot: how often it was offered again
     registered: set[str] = field(default_factory=set)  # limbs this session registered
+    no_reference: set[str] = field(default_factory=set)  # limbs whose reference views the operator skipped
     mounted: str | None = None  # the tool on the robot, as far as the session knows
     placed: str | None = None  # the participant's limb in place, as far as the session knows
     interrupted: list = field(default_factory=list)  # draft incidents opened at the start for attempts a dead process left

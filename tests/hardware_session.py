@@ -236,8 +236,9 @@ def pilot_session(hw):
         r"Next: \w+ with the (\w+) on the (\w+)(?: \(slot \d\))?\. First, by hand:",
         words(r"Offer slot \d again as a new attempt\? \[y = yes, n = stop the session\]"),
         words(r"\[c = complete it, d = dismiss it, l = later\]"),
+        words(r"First the reference views of P01's bare (\w+): .*\[y = take them, s = skip them"),
     ]
-    screens, aborts, hands_on, gaps = [], [], [], []
+    screens, aborts, hands_on, gaps, references = [], [], [], [], []
     while True:
         i = child.expect(prompts, timeout=240)
         if i == 0:
@@ -292,6 +293,10 @@ def pilot_session(hw):
             child.sendline("y")
         elif i == 15:  # a safety stop's draft incident, offered before the next slot: later
             child.sendline("l")
+        elif i == 16:  # the bare limb on its holder before its first cream
+            bench.say(f"place {child.match.group(1)}")
+            references.append(child.match.group(1))
+            child.sendline("y")
         else:  # a safety stop: the session offers the slot again as a new attempt, as it would to an operator
             child.expect(r"[^\r\n]*")  # the reason, to the end of its line
             aborts.append(child.after.strip())
@@ -300,6 +305,7 @@ def pilot_session(hw):
             assert all("blocked or slipping" in a for a in aborts) and len(aborts) <= 4, aborts
     assert finish(child) == 0
     assert len(hands_on) >= 1  # the baseline mounted by hand before it moved (issue: no question at an effector change)
+    assert sorted(references) == ["arm", "leg"]  # each limb's reference views, once, before its first cream
     # each completed trial parked the tool: at clearance height, the wrist pointing down again (pitch_down_rad -1.1)
     con = sqlite3.connect(hw["root"] / "study.sqlite")
     parked = con.execute("SELECT COUNT(*) FROM events e JOIN attempts a ON a.id = e.attempt_id "

@@ -104,8 +104,10 @@ def test_session_through_a_terminal(tmp_path):
         words(r"skipped before\.\s+Answer it now, as an amendment\? \[y = yes, n = no\] "),
         words(r"Done, and the robot may move\? \[y = yes, n = stop the session\]"),  # a tool or limb change: by hand first
         pexpect.EOF,
+        words(r"First the reference views of P01's bare (\w+): .*\[y = take them, s = skip them"),
     ]
     hands_on = 0
+    references: list[str] = []
     answers = 0
     kept = 0
     starts = 0
@@ -159,6 +161,14 @@ def test_session_through_a_terminal(tmp_path):
         elif i == 10:
             hands_on += 1
             child.sendline("y")
+        elif i == 12:  # before each limb's first cream: taken for the first limb, skipped for the other
+            references.append(child.match.group(1))
+            if len(references) == 1:
+                child.sendline("y")
+                child.expect(words(r"Reference images of P01 slot \d attempt 0:.*Keep these images\? \[r = retake them all, k = keep\] "))
+                child.sendline("k")
+            else:
+                child.sendline("s")
         else:
             break
     child.expect(pexpect.EOF)
@@ -174,6 +184,9 @@ def test_session_through_a_terminal(tmp_path):
     assert sum(r[3] for r in likert) == 1
     assert offered == 1  # the skipped item was offered once at the end, and left skipped
     assert kept == 9  # before and after images of four slots, the first before images twice
+    assert sorted(references) == ["arm", "leg"]  # asked once per limb: a skipped one is not asked again
+    assert _rows(root, "SELECT view, attempt FROM images WHERE phase='reference' ORDER BY id") == [
+        ("top", 0), ("side", 0), ("bottom", 0)]
     assert notes == 4 and _rows(root, "SELECT slot, attempt, attached_to, text FROM notes") == [
         (1, 1, "session", "participant asked for a break")
     ]

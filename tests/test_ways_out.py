@@ -47,10 +47,11 @@ def _end(child) -> int:
 def test_q_esc_and_ctrl_c_stop_a_trial_in_session(tmp_path, key, name):
     root = make_study(tmp_path / "study")
     child = _spawn("--study", root, "session", "--participant", "P01", "--calibration", "auto", "--realtime")
-    # the other tool than the last calibration's: mount it first (tested on its own below), then the start
-    if child.expect([words(r"Done, and the robot may move\?"), words(r"Start it \(the robot moves\)\?")]) == 0:
-        child.sendline("y")
-        child.expect(words(r"Start it \(the robot moves\)\?"))
+    # the other tool than the last calibration's: mount it first (tested on its own below), the
+    # reference views skipped (tested in tests/test_session.py), then the start
+    while child.expect([words(r"Done, and the robot may move\?"), words(r"\[y = take them, s = skip them"),
+                        words(r"Start it \(the robot moves\)\?")]) != 2:
+        child.sendline("s" if "reference views" in child.before else "y")
     child.sendline("y")
     child.expect(words(r"Keep these images\? \[r = retake them all, k = keep\] "))
     child.sendline("k")
@@ -362,6 +363,11 @@ def test_at_80_columns_prompts_wrap_between_words(tmp_path):
     shown = (child.before + child.after).replace("\r", "").split("\n")
     assert "makes a safe stop." in " ".join(shown) and all(len(line) <= 79 for line in shown), shown  # the header too
     child.sendline("y")
+    child.expect(r"(First the reference views[\s\S]*?\[y = take them,\s+s = skip them[^\]]*\]) ")  # wrapped too
+    lines = child.match.group(1).replace("\r", "").split("\n")
+    assert len(lines) >= 2 and all(len(line) <= 79 for line in lines), lines
+    assert "[y = take them, s = skip them (the masks come from the images alone)]" in " ".join(lines)
+    child.sendline("s")
     child.expect(r"(Next: slot 1:[\s\S]*?\[y = yes,\s+n = stop the session\]) ")
     lines = child.match.group(1).replace("\r", "").split("\n")
     assert len(lines) >= 2 and all(len(line) <= 79 for line in lines), lines

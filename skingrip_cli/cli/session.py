@@ -257,6 +257,7 @@ def _trial(s, run, step) -> bool:
         if run.gives_up(step.slot):
             say(f"Slot {step.slot} failed three times; stopping the session.", err=True)
             raise typer.Exit(1)
+    _reference_views(s, run, step)
     if not _confirm(f"Next: {what}. Apply the shaving cream and a fresh washcloth. Start it (the robot moves)?", auto):
         say("Session stopped; run `skingrip session` again to resume.")
         return False
@@ -278,6 +279,28 @@ def _trial(s, run, step) -> bool:
     if result.reason and result.reason.startswith("operator abort") and not auto:
         return _confirm(f"Offer slot {result.slot} again as a new attempt?", auto)
     return True
+
+
+def _reference_views(s, run, step) -> None:
+    """Before a limb's first cream (no reference of it yet, and not skipped in this session): the
+    bare limb's views, that the masks are found against where an image alone gives a doubtful one."""
+    from skingrip_cli.cli.capture import take_images
+    from skingrip_cli.cli.prompts import choose
+    from skingrip_cli.imaging.store import reference_for
+    from skingrip_cli.protocol import VIEWS
+
+    pid, limb = run.participant, step.limb
+    if not s.protocol.cream.sections or limb in run.no_reference:
+        return
+    if any(reference_for(s, pid, step.slot, view) for view in VIEWS):
+        return
+    if not run.auto:
+        a = choose(f"First the reference views of {pid}'s bare {limb}: on its holder, no cream on it yet.",
+                   {"y": "take them", "s": "skip them (the masks come from the images alone)"})
+        if a == "s":
+            run.no_reference.add(limb)
+            return
+    take_images(s, pid, step.slot, "reference", not run.auto)
 
 
 def _final(s, run, step) -> bool:
