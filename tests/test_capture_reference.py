@@ -80,6 +80,7 @@ def test_the_reference_is_stored_apart_from_the_trials_images(sim_study, cli):
     assert all(i["path"].endswith(f"P01_slot-1_{i['view']}_reference.png") for i in ref["images"])
     human = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "reference")
     assert human.code == 0 and human.out.count("reference (the bare limb)") == 3 and "_reference_take-2.png" in human.out
+    assert f"Reference images of P01's bare {_limb_of(sim_study, 1)} (taken for slot 1):" in human.out
     with open_study(sim_study) as s:
         assert IS.current_images(s, "P01") == []  # what the review and the scores see: the trials' images
         refs = IS.current_images(s, "P01", phases=(IS.REFERENCE,))
@@ -87,7 +88,7 @@ def test_the_reference_is_stored_apart_from_the_trials_images(sim_study, cli):
         assert s.conn.execute("SELECT COUNT(*) FROM masks").fetchone()[0] == 0
     # in the room the method was made for, its own masks are trusted and kept: the line says so
     out = _trial_images(sim_study, cli, 1)
-    assert out.count("(automatic mask) from the image alone (its checks pass") == 3, out
+    assert out.count("(automatic mask) from the image alone, trusted") == 3, out
     assert all(not doubted and db >= 0.95 and err <= 3.0 for doubted, db, _, err in _masks_against_truth(sim_study, 1).values())
 
 

@@ -165,7 +165,8 @@ def test_session_through_a_terminal(tmp_path):
             references.append(child.match.group(1))
             if len(references) == 1:
                 child.sendline("y")
-                child.expect(words(r"Reference images of P01 slot \d attempt 0:.*Keep these images\? \[r = retake them all, k = keep\] "))
+                child.expect(words(r"Reference images of P01's bare (arm|leg) \(taken for slot \d\):.*"
+                                   r"Keep these images\? \[r = retake them all, k = keep\] "))
                 child.sendline("k")
             else:
                 child.sendline("s")

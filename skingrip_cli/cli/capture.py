@@ -31,6 +31,13 @@ def report_lines(report) -> list[str]:
     return out
 
 
+def heading(report) -> str:
+    """What the images are: a trial's, or the bare limb's reference views."""
+    if report.phase == "reference":
+        return f"Reference images of {report.participant}'s bare {report.limb} (taken for slot {report.slot}):"
+    return f"{report.phase.capitalize()} images of {report.participant} slot {report.slot} attempt {report.attempt}:"
+
+
 def take_images(study, pid: str, slot: int, phase: str, interactive: bool, *, attempt: int | None = None,
                 views: list[str] | None = None):
     """Take the images of one phase (``views``, default all three); at a terminal the operator sees
@@ -55,7 +62,7 @@ def take_images(study, pid: str, slot: int, phase: str, interactive: bool, *, at
             typer.echo(f"No {phase} images: {exc}; they are listed as outstanding.", err=True)
             return None
         attempt = report.attempt
-        typer.echo(f"{phase.capitalize()} images of {pid} slot {slot} attempt {attempt}:")
+        typer.echo(heading(report))
         for line in report_lines(report):
             typer.echo(line)
         if not interactive:
@@ -108,7 +115,7 @@ def capture_cmd(
             "unscored": [{"view": u.view, "reason": u.reason} for u in report.unscored],
         }, indent=2))
     else:
-        typer.echo(f"{report.phase.capitalize()} images of {report.participant} slot {report.slot} attempt {report.attempt}:")
+        typer.echo(heading(report))
         for line in report_lines(report):
             typer.echo(line)
     if report.failed:

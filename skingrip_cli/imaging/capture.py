@@ -55,6 +55,8 @@ class CaptureReport:
     """view -> why its camera gave no image (the message names the view and what to check)."""
     scored: list = field(default_factory=list)
     unscored: list = field(default_factory=list)
+    limb: str = ""
+    """The limb the images show (the slot's)."""
 
     @property
     def complete(self) -> bool:
@@ -167,7 +169,7 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
     from skingrip_cli.imaging.camera import CameraError
     from skingrip_cli.imaging.sources import open_cameras
     from skingrip_cli.rig import registry
-    from skingrip_cli.study.attempts import resolve_slot
+    from skingrip_cli.study.attempts import resolve_slot, slot_row
     from skingrip_cli.study.participants import require_active, require_participant
 
     phase = IS.check_phase(phase)
@@ -179,7 +181,7 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
         _check_after(study, pid, slot, attempt)
     simulated = registry.backend(study.rig).simulated_world
     scene = sim_scene(study, pid, slot, attempt, phase) if simulated else None
-    report = CaptureReport(pid, slot, attempt, phase)
+    report = CaptureReport(pid, slot, attempt, phase, limb=slot_row(study, pid, slot)["limb"])
     take = 1 + max((i.take for i in IS.current_images(study, pid, slot, attempt, phases=(phase,))), default=0)
     seed = frame_seed(study, pid, slot, attempt, phase, take)
     with open_cameras(study, (lambda: scene) if simulated else None, views=views, seed=seed) as cameras:
@@ -233,7 +235,7 @@ def _automatic(study: Study, image: IS.ImageRow, frame: np.ndarray, roi):
             white = None if image.phase == "before" else segment_against(before, bare, roi=roi).white
             seg = segment_against(frame, bare, roi=roi, white=white)
             return seg, confidence_against(frame, bare, seg, roi=roi), ref, "against the reference"
-        how = "from the image alone (its checks pass; the reference is kept for when they do not)"
+        how = "from the image alone, trusted"  # its own checks pass; the reference waits for when they do not
     seg = segment(frame, roi=roi)  # the view's region of interest, if set
     return seg, confidence(frame, seg, roi=roi), None, how
 
