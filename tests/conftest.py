@@ -143,6 +143,24 @@ def study(tmp_path, cli) -> Path:
 
 
 @pytest.fixture
+def calibrated_pilot(tmp_path) -> Path:
+    """A pilot-protocol study on the sim rig (seed 11) with P01 enrolled as a simulated participant
+    and both tools calibrated by them: ready for captures and trials."""
+    from skingrip_cli.calibration.service import calibrate_auto
+    from skingrip_cli.protocol import load_protocol
+    from skingrip_cli.resources import protocol_path
+    from skingrip_cli.sim.participant import enroll_simulated
+    from skingrip_cli.study.study import init_study
+
+    root = tmp_path / "study"
+    with init_study(root, load_protocol(protocol_path("pilot")), seed=11) as s:
+        enroll_simulated(s, "P01")
+        for effector in s.protocol.effectors:
+            calibrate_auto(s, "P01", effector)
+    return root
+
+
+@pytest.fixture
 def bus():
     """The SkinGrip profile's two tendon motors on an emulated Dynamixel bus, served."""
     from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator

@@ -10,7 +10,6 @@ import cv2
 import numpy as np
 import pytest
 
-from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.errors import UsageError
 from skingrip_cli.imaging import store as IS
 from skingrip_cli.imaging.capture import outstanding
@@ -21,18 +20,8 @@ from skingrip_cli.study.study import init_study, open_study
 from skingrip_cli.trial.runner import run_trial
 
 
-@pytest.fixture
-def sim_study(tmp_path):
-    root = tmp_path / "study"
-    with init_study(root, load_protocol(protocol_path("pilot")), seed=11) as s:
-        enroll_simulated(s, "P01")
-        for effector in s.protocol.effectors:
-            calibrate_auto(s, "P01", effector)
-    return root
-
-
-def test_images_are_stored_losslessly_with_sha256_and_each_retake_is_a_new_take(sim_study):
-    with open_study(sim_study) as s:
+def test_images_are_stored_losslessly_with_sha256_and_each_retake_is_a_new_take(calibrated_pilot):
+    with open_study(calibrated_pilot) as s:
         rng = np.random.default_rng(0)
         pixels = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
         a = IS.add_image(s, "P01", 1, 1, "top", "before", pixels, camera_source="test", camera_settings={"w": 64})
@@ -55,19 +44,19 @@ def test_images_are_stored_losslessly_with_sha256_and_each_retake_is_a_new_take(
             IS.load_image(s, a)
 
 
-def test_a_sim_trial_captured_before_and_after_is_scored_from_its_masks(sim_study, cli):
-    r = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "before", "--json")
+def test_a_sim_trial_captured_before_and_after_is_scored_from_its_masks(calibrated_pilot, cli):
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "before", "--json")
     assert r.code == 0, r.output
     before = json.loads(r.out)
     assert before["attempt"] == 1 and [i["view"] for i in before["images"]] == ["top", "side", "bottom"]
     assert all(i["cream_px"] > 1000 and i["limb_px"] > i["cream_px"] for i in before["images"])
-    with open_study(sim_study) as s:
+    with open_study(calibrated_pilot) as s:
         result = run_trial(s, "P01", 1, realtime=False)
         assert result.status == "completed"
-    r = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "after")
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "after")
     assert r.code == 0, r.output
     assert "top view:" in r.out and "% cleaned (automatic masks" in r.out
-    with open_study(sim_study) as s:
+    with open_study(calibrated_pilot) as s:
         images = IS.current_images(s, "P01", 1, 1)
         assert [(i.view, i.phase) for i in images] == [(v, p) for v in ("top", "side", "bottom") for p in ("before", "after")]
         for im in images:
@@ -93,17 +82,17 @@ def test_a_sim_trial_captured_before_and_after_is_scored_from_its_masks(sim_stud
         assert outstanding(s, "P01") == []
 
 
-def test_an_after_image_without_a_before_is_refused_with_nothing_stored(sim_study, cli):
-    with open_study(sim_study) as s:
+def test_an_after_image_without_a_before_is_refused_with_nothing_stored(calibrated_pilot, cli):
+    with open_study(calibrated_pilot) as s:
         assert run_trial(s, "P01", 1, realtime=False).status == "completed"
         missing = outstanding(s, "P01")
         assert {(o.view, o.what) for o in missing} == {(v, "before and after images") for v in ("top", "side", "bottom")}
-    r = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "after")
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "after")
     assert r.code == 2
     assert r.err.count("\n") == 1 and "has no before images: an after image cannot be scored" in r.err
-    with open_study(sim_study) as s:
+    with open_study(calibrated_pilot) as s:
         assert s.conn.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 0
-    assert not (sim_study / "images").exists()
+    assert not (calibrated_pilot / "images").exists()
 
 
 @pytest.mark.parametrize("args, message", [
@@ -111,10 +100,10 @@ def test_an_after_image_without_a_before_is_refused_with_nothing_stored(sim_stud
     (["--slot", "9", "--when", "before"], "no slot 9"),
     (["--slot", "1", "--when", "before", "--view", "front"], "unknown view 'front'"),
 ])
-def test_bad_capture_requests_exit_2_with_nothing_stored(sim_study, cli, args, message):
-    r = cli("--study", sim_study, "capture", "--participant", "P01", *args)
+def test_bad_capture_requests_exit_2_with_nothing_stored(calibrated_pilot, cli, args, message):
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", *args)
     assert r.code == 2 and message in r.err, r.output
-    assert not (sim_study / "images").exists()
+    assert not (calibrated_pilot / "images").exists()
 
 
 def _hardware_study(tmp_path):
@@ -207,17 +196,17 @@ def test_on_the_emulated_rig_the_images_come_through_opencv_from_an_mjpeg_stream
             assert dice(IS.load_mask(s, auto), IS.load_mask(s, truth)) > 0.9
 
 
-def test_a_views_region_of_interest_bounds_its_masks_and_is_in_the_images_provenance(sim_study, cli):
+def test_a_views_region_of_interest_bounds_its_masks_and_is_in_the_images_provenance(calibrated_pilot, cli):
     """devices set --camera-roi top=...: nothing outside it is limb or cream; the image records it."""
     from skingrip_cli.study.devices import set_study_devices
 
     roi = (0, 0, 320, 480)  # the left half of the top view: the limb goes on beyond it
-    with open_study(sim_study) as s:
+    with open_study(calibrated_pilot) as s:
         set_study_devices(s, cameras={"top": "0", "side": "1", "bottom": "2"}, camera_settings={"width": 640, "height": 480},
                           rois={"top": roi})
-    r = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "before", "--json")
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "before", "--json")
     assert r.code == 0, r.output
-    with open_study(sim_study) as s:
+    with open_study(calibrated_pilot) as s:
         by_view = {i.view: i for i in IS.current_images(s, "P01", 1, 1)}
         top = by_view["top"]
         assert top.camera_settings["asked"]["roi"] == list(roi)

@@ -9,24 +9,10 @@ import json
 
 import pytest
 
-from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.imaging import store as IS
 from skingrip_cli.imaging.quality import cleaning_percent, dice
-from skingrip_cli.protocol import load_protocol
-from skingrip_cli.resources import protocol_path
-from skingrip_cli.sim.participant import enroll_simulated
-from skingrip_cli.study.study import init_study, open_study
+from skingrip_cli.study.study import open_study
 from skingrip_cli.trial.runner import run_trial
-
-
-@pytest.fixture
-def sim_study(tmp_path):
-    root = tmp_path / "study"
-    with init_study(root, load_protocol(protocol_path("pilot")), seed=11) as s:
-        enroll_simulated(s, "P01")
-        for effector in s.protocol.effectors:
-            calibrate_auto(s, "P01", effector)
-    return root
 
 
 def _limb_of(root, slot):
@@ -71,67 +57,67 @@ def _masks_against_truth(root, slot):
     return out
 
 
-def test_the_reference_is_stored_apart_from_the_trials_images(sim_study, cli):
-    r = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "reference", "--json")
+def test_the_reference_is_stored_apart_from_the_trials_images(calibrated_pilot, cli):
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "reference", "--json")
     assert r.code == 0, r.output
     ref = json.loads(r.out)
     assert ref["when"] == "reference" and ref["attempt"] == 0 and ref["scores"] == []
     assert [(i["view"], i["cream_px"]) for i in ref["images"]] == [("top", None), ("side", None), ("bottom", None)]
     assert all(i["path"].endswith(f"P01_slot-1_{i['view']}_reference.png") for i in ref["images"])
-    human = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "reference")
+    human = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "reference")
     assert human.code == 0 and human.out.count("reference (the bare limb)") == 3 and "_reference_take-2.png" in human.out
-    assert f"Reference images of P01's bare {_limb_of(sim_study, 1)} (taken for slot 1):" in human.out
-    with open_study(sim_study) as s:
+    assert f"Reference images of P01's bare {_limb_of(calibrated_pilot, 1)} (taken for slot 1):" in human.out
+    with open_study(calibrated_pilot) as s:
         assert IS.current_images(s, "P01") == []  # what the review and the scores see: the trials' images
         refs = IS.current_images(s, "P01", phases=(IS.REFERENCE,))
         assert [(i.view, i.take, i.attempt) for i in refs] == [(v, 2, 0) for v in ("top", "side", "bottom")]
         assert s.conn.execute("SELECT COUNT(*) FROM masks").fetchone()[0] == 0
     # in the room the method was made for, its own masks are trusted and kept: the line says so
-    out = _trial_images(sim_study, cli, 1)
+    out = _trial_images(calibrated_pilot, cli, 1)
     assert out.count("(automatic mask) from the image alone, trusted") == 3, out
-    assert all(not doubted and db >= 0.95 and err <= 3.0 for doubted, db, _, err in _masks_against_truth(sim_study, 1).values())
+    assert all(not doubted and db >= 0.95 and err <= 3.0 for doubted, db, _, err in _masks_against_truth(calibrated_pilot, 1).values())
 
 
-def test_in_another_room_the_masks_are_found_against_the_reference(sim_study, cli, white_room, tmp_path):
+def test_in_another_room_the_masks_are_found_against_the_reference(calibrated_pilot, cli, white_room, tmp_path):
     # without a reference the white sheet defeats the method, and it says so: every view doubted
-    assert "without a reference" in _trial_images(sim_study, cli, 1)
-    assert all(doubted for doubted, *_ in _masks_against_truth(sim_study, 1).values())
+    assert "without a reference" in _trial_images(calibrated_pilot, cli, 1)
+    assert all(doubted for doubted, *_ in _masks_against_truth(calibrated_pilot, 1).values())
     # the next slot on the same limb after its reference views: found against them, trusted and right
-    slot = next(k for k in (2, 3, 4) if _limb_of(sim_study, k) == _limb_of(sim_study, 1))
-    assert cli("--study", sim_study, "capture", "--participant", "P01", "--slot", str(slot), "--when", "reference").code == 0
-    out = _trial_images(sim_study, cli, slot)
+    slot = next(k for k in (2, 3, 4) if _limb_of(calibrated_pilot, k) == _limb_of(calibrated_pilot, 1))
+    assert cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", str(slot), "--when", "reference").code == 0
+    out = _trial_images(calibrated_pilot, cli, slot)
     assert out.count("(automatic mask) against the reference") == 3 and "% cleaned (automatic masks" in out, out
-    got = _masks_against_truth(sim_study, slot)  # P01 has the lightest tone (MST-1), the method's hardest
+    got = _masks_against_truth(calibrated_pilot, slot)  # P01 has the lightest tone (MST-1), the method's hardest
     assert all(not doubted and db >= 0.85 and err <= 3.0 for doubted, db, _, err in got.values()), got
     # a slot on the other limb has no reference of its own
-    other = next(k for k in (2, 3, 4) if _limb_of(sim_study, k) != _limb_of(sim_study, 1))
-    r = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", str(other), "--when", "before")
+    other = next(k for k in (2, 3, 4) if _limb_of(calibrated_pilot, k) != _limb_of(calibrated_pilot, 1))
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", str(other), "--when", "before")
     assert r.code == 0 and r.out.count("(automatic mask) without a reference") == 3, r.output
 
     # exported with every image, checked by verify, deleted with the participant's data
     out = tmp_path / "export"
-    assert cli("--study", sim_study, "export", "--out", out, "--no-plots").code == 0
+    assert cli("--study", calibrated_pilot, "export", "--out", out, "--no-plots").code == 0
     rows = [row for row in csv.DictReader(open(out / "images.csv")) if row["when"] == "reference"]
     assert len(rows) == 3 and all(row["mask"] == "" and row["attempt"] == "0" for row in rows)
     assert all((out / row["image"]).exists() for row in rows)
-    v = cli("--study", sim_study, "study", "verify")
+    v = cli("--study", calibrated_pilot, "study", "verify")
     assert v.code == 0, v.output
-    paths = [sim_study / row["image"] for row in rows]
+    paths = [calibrated_pilot / row["image"] for row in rows]
     assert all(p.exists() for p in paths)
-    w = cli("--study", sim_study, "participant", "withdraw", "P01", "--reason", "asked for the data to be deleted",
+    w = cli("--study", calibrated_pilot, "participant", "withdraw", "P01", "--reason", "asked for the data to be deleted",
             "--delete-data", "--yes")
     assert w.code == 0, w.output
     assert not any(p.exists() for p in paths)
 
 
-def test_a_reference_of_a_withdrawn_participant_is_refused(sim_study, cli):
-    assert cli("--study", sim_study, "participant", "withdraw", "P01", "--reason", "no longer wishes to take part").code == 0
-    r = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "reference")
+def test_a_reference_of_a_withdrawn_participant_is_refused(calibrated_pilot, cli):
+    assert cli("--study", calibrated_pilot, "participant", "withdraw", "P01", "--reason", "no longer wishes to take part").code == 0
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "reference")
     assert r.code == 2 and "Traceback" not in r.output
-    with open_study(sim_study) as s:
+    with open_study(calibrated_pilot) as s:
         assert s.conn.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 0
 
 
-def test_when_must_be_one_of_the_three(sim_study, cli):
-    r = cli("--study", sim_study, "capture", "--participant", "P01", "--slot", "1", "--when", "during")
+def test_when_must_be_one_of_the_three(calibrated_pilot, cli):
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "during")
     assert r.code == 2 and "--when must be before, after or reference" in r.err
