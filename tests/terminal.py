@@ -43,14 +43,17 @@ class Terminal(pexpect.spawn):
         self.shown = _Screen(*dimensions)
         self.logfile_read = self.shown
 
+    def _with_screen(self, e):
+        return type(e)(f"{e}\n--- the screen then ---\n{self.shown.text()}\n--- end of screen ---")
+
     def expect_list(self, *args, **kwargs):
         try:
             return super().expect_list(*args, **kwargs)
         except (pexpect.TIMEOUT, pexpect.EOF) as e:
-            raise type(e)(f"{e}\n--- the screen then ---\n{self.shown.text()}\n--- end of screen ---") from None
+            raise self._with_screen(e) from None
 
     def expect_exact(self, *args, **kwargs):
         try:
             return super().expect_exact(*args, **kwargs)
         except (pexpect.TIMEOUT, pexpect.EOF) as e:
-            raise type(e)(f"{e}\n--- the screen then ---\n{self.shown.text()}\n--- end of screen ---") from None
+            raise self._with_screen(e) from None

@@ -138,12 +138,11 @@ def sim_scene(study: Study, pid: str, slot: int, attempt: int, phase: str):
 
     limb = A.slot_row(study, pid, slot)["limb"]
     p = study.protocol
-    if phase == IS.REFERENCE:
-        m = limb_measurements(study, pid)[limb]
-        cream = np.zeros_like(CreamGrid(m.length_cm / 100.0, p.measurements.sections, p.cream.sections).initial)
-    elif phase == "before":
+    if phase in ("before", IS.REFERENCE):
         m = limb_measurements(study, pid)[limb]
         cream = CreamGrid(m.length_cm / 100.0, p.measurements.sections, p.cream.sections).initial
+        if phase == IS.REFERENCE:
+            cream = np.zeros_like(cream)  # the bare limb
     else:
         path = sim_cream_path(study, pid, slot, attempt)
         if not path.exists():
@@ -157,7 +156,7 @@ def frame_seed(study: Study, pid: str, slot: int, attempt: int, phase: str, take
     """The simulated cameras' noise for one capture: deterministic for the study's seed."""
     from skingrip_cli.sim.setup import participant_index, sim_seed
 
-    return sim_seed(study.seed, participant_index(study, pid), 7, slot, attempt, (*IS.PHASES, IS.REFERENCE).index(phase), take)
+    return sim_seed(study.seed, participant_index(study, pid), 7, slot, attempt, IS.WHEN.index(phase), take)
 
 
 # ---------------------------------------------------------------- capture

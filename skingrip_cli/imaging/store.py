@@ -36,6 +36,8 @@ REFERENCE = "reference"
 """A view of the bare limb on its holder (no cream), taken before the participant's first cream
 on that limb: stored with the slot it was taken for and attempt 0; the masks of every later image
 of that limb and view are found against it."""
+WHEN = (*PHASES, REFERENCE)
+"""Every phase an image can be taken in (``capture --when``)."""
 MASK_SOURCES = ("automatic", "reviewed", "imported", "truth")
 REVIEWER_SOURCES = ("reviewed", "imported")
 """Sources whose masks belong to a reviewer (kept apart per reviewer)."""
@@ -143,7 +145,7 @@ def _file_and_row(study: Study, rel: str, data: bytes, sql: str, params: tuple) 
 
 def check_phase(phase: str) -> str:
     p = str(phase or "").strip().lower()
-    if p not in (*PHASES, REFERENCE):
+    if p not in WHEN:
         raise UsageError(f"--when must be before, after or reference (got {phase!r})")
     return p
 
