@@ -184,7 +184,7 @@ def test_dates_are_flagged_as_identifiers(fake):
     _, p, _ = fake
     flagged = {f["Variable / Field Name"] for f in p.fields if f["Identifier?"] == "y"}
     dates = {f["Variable / Field Name"] for f in p.fields if f["Text Validation Type OR Show Slider Number"].startswith("date")}
-    assert dates == {"enrolled_date", "preference_date"} and flagged == dates
+    assert dates == {"enrolled_date", "preference_date", "arm_reference_date", "leg_reference_date"} and flagged == dates
 
 
 def test_every_choice_field_is_well_coded(fake):
@@ -441,6 +441,34 @@ def test_the_demo_study_exports_and_round_trips(demo):
                 assert float(rec[f"cleaning_{view}"]) == float(t[f"cleaning_{view}"])
     answered = [r for r in rows if r["likert_safety"]]
     assert len(answered) == 16
+
+
+def test_the_reference_images_are_carried_by_their_limb(calibrated_pilot, cli, tmp_path):
+    """The bare limb's reference photos (taken twice for the top view: the newer counts) reach
+    the limb_measurements instrument: the views ticked, each file's sha256 as images.csv has it."""
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "reference")
+    assert r.code == 0, r.output
+    r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "reference", "--view", "top")
+    assert r.code == 0, r.output
+    for argv in (["export", "--format", "redcap", "--out", tmp_path / "rc"], ["export", "--no-plots", "--out", tmp_path / "csv"]):
+        assert cli("--study", calibrated_pilot, *argv).code == 0
+    p = Project(tmp_path / "rc")
+    _check_values(p)
+    images = [i for i in read_csv(tmp_path / "csv" / "images.csv") if i["when"] == "reference"]
+    limb = images[0]["limb"]
+    other = next(k for k in ("arm", "leg") if k != limb)
+    assert {i["limb"] for i in images} == {limb} and len(images) == 4
+    current = {i["view"]: i for i in images if i["current"] == "true"}
+    rec = next(r for r in p.records if r["record_id"] == "P01" and not r["redcap_repeat_instrument"])
+    ticked = {p.choices(f"{limb}_reference_views")[c].split()[0] for c in p.choices(f"{limb}_reference_views")
+              if rec[f"{limb}_reference_views___{c}"] == "1"}
+    assert ticked == {"top", "side", "bottom"}
+    assert all(rec[f"{other}_reference_views___{c}"] == "0" for c in p.choices(f"{other}_reference_views"))  # none taken
+    assert rec[f"{other}_reference_sha256"] == "" and rec[f"{other}_reference_date"] == ""
+    assert rec[f"{limb}_reference_sha256"].splitlines() == [f"{v} {current[v]['sha256']}" for v in ("top", "side", "bottom")]
+    assert rec[f"{limb}_reference_date"] == max(i["captured_at"] for i in current.values())[:10]
+    assert p.by_name[f"{limb}_reference_date"]["Identifier?"] == "y"
+    assert p.by_name[f"{limb}_reference_views"]["Form Name"] == "limb_measurements"
 
 
 # ---------------------------------------------------------------- refusals

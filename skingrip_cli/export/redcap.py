@@ -10,7 +10,8 @@ For labs that keep study data in REDCap (https://projectredcap.org). ``DIR`` get
     redcap_export.json           what made it (tool version, the study's protocol sha256, seed and creation time)
 
 Instruments: ``demographics`` (``record_id`` = the pseudonym, age, sex, weight, height, date of
-enrolment), ``limb_measurements`` (length and the section diameters of each limb),
+enrolment), ``limb_measurements`` (length and the section diameters of each limb; the camera views
+photographed bare as the automatic masks' reference, their files' sha256 and date),
 ``trial_questionnaire`` (a *repeating* instrument, one instance per counted trial: slot, attempt,
 effector, limb, repetition, trajectories, rig, rehearsal flag, the protocol's Likert items, the
 items skipped, the cleaning % per camera view and its source) and ``final_preference`` (the
@@ -225,7 +226,24 @@ def _limbs(protocol, ctx) -> list[Field]:
         for i in range(1, ctx.sections + 1):
             out.append(_measure(f"{limb}_diameter_{i}_cm", LIMBS, f"{spec.label}: diameter of section {i} of {ctx.sections}"
                                 f"{f' (at the {spec.start})' if i == 1 else ''}", "diameter_cm", "cm"))
+        out += _reference_fields(limb, spec.label, ctx)
     return out
+
+
+def _reference_fields(limb: str, label: str, ctx) -> list[Field]:
+    """The reference photos of the bare limb (images.csv, when = reference): which views have one,
+    each file's sha256 (the image itself is in the csv export: a CSV import carries no files) and
+    the date of the newest."""
+    views = _coded((v, f"{v} camera") for v in ctx.views)
+    return [
+        Field(f"{limb}_reference_views", LIMBS, "checkbox", f"{label}: camera views photographed bare (the reference for the "
+              "automatic cream masks)", choices=views, annotation="skingrip: images (when = reference)"),
+        Field(f"{limb}_reference_sha256", LIMBS, "notes", f"{label}: the reference images' files",
+              note="one line per view: view, sha256 of the image file in the skingrip export's images.csv",
+              annotation="skingrip: images.sha256 (when = reference)"),
+        Field(f"{limb}_reference_date", LIMBS, "text", f"{label}: date of the newest reference image", note="YYYY-MM-DD (UTC)",
+              validation="date_ymd", identifier=True, annotation="skingrip: images.captured_at (when = reference)"),
+    ]
 
 
 def item_fields(ctx) -> dict[str, str]:
@@ -302,8 +320,9 @@ def _preference(protocol, ctx) -> list[Field]:
 
 def build_project(protocol, ctx: T.ExportContext, data: dict[str, list[dict]]) -> RedcapProject:
     """The dictionary and the flat records from the export tables ``data`` (participants,
-    trials, likert, preferences): one row per participant, then one per counted trial."""
+    trials, likert, preferences, images): one row per participant, then one per counted trial."""
     fields = build_dictionary(protocol, ctx)
+    references = _references(data.get("images", []))
     columns = [RECORD_ID, *REPEAT_COLUMNS] + [c for f in fields[1:] for c in f.columns()]
     prefs = {r["participant"]: r for r in data["preferences"]}
     answers: dict[tuple, dict] = {}
@@ -317,7 +336,9 @@ def build_project(protocol, ctx: T.ExportContext, data: dict[str, list[dict]]) -
     records = []
     for p in data["participants"]:
         pid = p["participant"]
-        records.append(_row(fields, pid, "", "", _participant_values(p, prefs.get(pid), ctx)))
+        values = {f"{limb}_reference_views": set() for limb in ctx.limbs} | _participant_values(p, prefs.get(pid), ctx)
+        values |= references.get(pid, {})
+        records.append(_row(fields, pid, "", "", values))
         for instance, t in enumerate(sorted(trials.get(pid, []), key=lambda t: t["slot"]), 1):
             values = _trial_values(t, answers.get((pid, t["slot"], t["attempt"]), {}), ctx)
             records.append(_row(fields, pid, TRIAL, str(instance), values))
@@ -344,6 +365,23 @@ def _participant_values(p: dict, pref: dict | None, ctx) -> dict:
         values["preference_text"] = pref["free_text"]
         values["preference_date"] = pref["answered_at"]
     return values
+
+
+def _references(images: list[dict]) -> dict[str, dict]:
+    """Per participant, the reference fields' values: of each limb and view the newest current reference."""
+    newest: dict[tuple, dict] = {}
+    for r in images:
+        if r["when"] == "reference" and r["current"]:
+            key = (r["participant"], r["limb"], r["view"])
+            if key not in newest or r["captured_at"] > newest[key]["captured_at"]:
+                newest[key] = r
+    out: dict[str, dict] = {}
+    for (pid, limb, view), r in newest.items():
+        values = out.setdefault(pid, {})
+        values.setdefault(f"{limb}_reference_views", set()).add(view)
+        values[f"{limb}_reference_sha256"] = "\n".join(filter(None, [values.get(f"{limb}_reference_sha256"), f"{view} {r['sha256']}"]))
+        values[f"{limb}_reference_date"] = max(values.get(f"{limb}_reference_date", ""), r["captured_at"])
+    return out
 
 
 def _trial_values(t: dict, answers: dict, ctx) -> dict:
@@ -381,7 +419,7 @@ def export_redcap(study, out) -> RedcapResult:
 
 def _write(study, root: Path) -> RedcapResult:
     ctx = T.context_for(study)
-    wanted = ("participants", "trials", "likert", "preferences")
+    wanted = ("participants", "trials", "likert", "preferences", "images")
     with snapshot(study) as conn:
         data = {name: build(conn, ctx)[2] for name, build in T.TABLES if name in wanted}  # trials before likert
     project = build_project(study.protocol, ctx, data)

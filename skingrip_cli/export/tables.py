@@ -520,6 +520,8 @@ def images_table(conn, ctx: ExportContext):
         Column("participant", "string", "pseudonymous participant ID"),
         Column("slot", "integer", "slot of the trial"),
         Column("attempt", "integer", "attempt of the slot"),
+        Column("limb", "string", "the limb of the slot (a reference is of that limb, for every slot on it)",
+               levels={k: k for k in ctx.limbs}),
         Column("view", "string", "camera view", levels={v: f"{v} camera" for v in ctx.views}),
         Column("when", "string", "taken before the trial (cream on), after it (tool backed away), or the reference "
                "(the bare limb before its first cream; attempt 0 of the slot it was taken for, no mask)",
@@ -549,16 +551,17 @@ def images_table(conn, ctx: ExportContext):
         masks.setdefault(r[0], []).append(r)
     rank = {"reviewed": 0, "imported": 1, "automatic": 2}
     rows = []
-    for (iid, pid, slot, att, view, phase, take, path, sha, w, h, at, rig, src, settings, newest, emulated) in conn.execute(
-        """SELECT i.id, i.participant, i.slot, i.attempt, i.view, i.phase, i.take, i.path, i.sha256, i.width, i.height,
+    for (iid, pid, slot, limb, att, view, phase, take, path, sha, w, h, at, rig, src, settings, newest, emulated) in conn.execute(
+        """SELECT i.id, i.participant, i.slot, s.limb, i.attempt, i.view, i.phase, i.take, i.path, i.sha256, i.width, i.height,
                   i.captured_at, i.rig, i.camera_source, i.camera_settings,
                   i.take = (SELECT MAX(take) FROM images j WHERE j.participant=i.participant AND j.slot=i.slot
                             AND j.attempt=i.attempt AND j.view=i.view AND j.phase=i.phase), a.emulated
-           FROM images i LEFT JOIN attempts a ON a.participant = i.participant AND a.slot = i.slot AND a.attempt = i.attempt"""
+           FROM images i LEFT JOIN attempts a ON a.participant = i.participant AND a.slot = i.slot AND a.attempt = i.attempt
+           LEFT JOIN schedule s ON s.participant = i.participant AND s.slot = i.slot"""
     ):
         usable = [m for m in masks.get(iid, []) if m[1] == "automatic" or (m[1] in ("reviewed", "imported") and m[2] == primary)]
         best = min(usable, key=lambda m: (rank[m[1]], -m[3])) if usable else None
-        rows.append({"participant": pid, "slot": slot, "attempt": att, "view": view, "when": phase, "take": take,
+        rows.append({"participant": pid, "slot": slot, "limb": limb, "attempt": att, "view": view, "when": phase, "take": take,
                      "current": bool(newest), "image": path, "sha256": sha, "width": w, "height": h, "captured_at": at,
                      "rig": rig, "camera_source": src, "camera_settings": settings,
                      "mask": best[4] if best else None, "mask_source": best[1] if best else None,
