@@ -324,3 +324,228 @@ def test_a_doubted_mask_comes_first_on_the_page_with_its_reasons(tmp_path, brows
         page.keyboard.press("n")  # the next pair: trusted, no doubt shown
         assert "top view" in page.text_content("#pair-title") and "doubtful" not in page.text_content("#info-after")
         assert errors == []
+
+
+# ---------------------------------------------------------------- the reference beside each pair
+
+
+def reference_study(root: Path, cli) -> Path:
+    """The calibrated pilot study with the bare arm's reference views (slot 1, taken twice: the
+    newest take counts), the before images of slot 1 (arm) and of slot 2 (leg: no reference)."""
+    for when in ("reference", "reference", "before"):
+        r = cli("--study", root, "capture", "--participant", "P01", "--slot", "1", "--when", when)
+        assert r.code == 0, r.output
+    r = cli("--study", root, "capture", "--participant", "P01", "--slot", "2", "--when", "before")
+    assert r.code == 0, r.output
+    with open_study(root) as s:
+        assert [row[0] for row in s.conn.execute("SELECT limb FROM schedule WHERE participant='P01' AND slot IN (1, 2)"
+                                                 " ORDER BY slot")] == ["arm", "leg"]
+    return root
+
+
+def newest_references(root: Path) -> dict:
+    with open_study(root) as s:
+        return {i.view: i for i in IS.current_images(s, "P01", 1, 0, phases=(IS.REFERENCE,))}
+
+
+def test_state_carries_each_pairs_reference_and_serves_it(calibrated_pilot, cli):
+    from skingrip_cli.imaging.review import ReviewSession
+
+    root = reference_study(calibrated_pilot, cli)
+    refs = newest_references(root)
+    assert {i.take for i in refs.values()} == {2}
+    session = ReviewSession(root, "alice")
+    try:
+        st = session.state()
+        pairs = {(p["slot"], p["view"]): p for p in st["pairs"]}
+        assert set(pairs) == {(slot, v) for slot in (1, 2) for v in ("top", "side", "bottom")}
+        for view, ref in refs.items():
+            doc = pairs[(1, view)]["reference"]
+            assert doc == {"id": ref.id, "name": f"P01_slot-1_{view}_reference_take-2.png", "view": view, "phase": "reference",
+                           "take": 2, "slot": 1, "width": ref.width, "height": ref.height, "captured_at": ref.captured_at}
+            assert pairs[(2, view)]["reference"] is None  # the leg has no reference
+            assert session.image_png(ref.id) == (root / ref.path).read_bytes()  # the image route serves references
+        assert st["progress"]["total"] == 6  # the references are no images to review
+        assert all(p["reference"] is None or "mask_id" not in p["reference"] for p in st["pairs"])
+        flags = [p["doubtful"] for p in st["pairs"]]
+        assert flags == sorted(flags, reverse=True)  # the doubtful pairs first
+        assert st["cameras"] == {}  # the sim rig's cameras are not set in the study
+    finally:
+        session.close()
+
+
+def test_the_reference_is_shown_beside_each_pair(calibrated_pilot, cli, browser):
+    root = reference_study(calibrated_pilot, cli)
+    refs = newest_references(root)
+    r = cli("--study", root, "devices", "set", "--camera", "top=0", "--camera-size", "640x480", "--camera-roi", "top=96,120,448,240")
+    assert r.code == 0, r.output
+    with ReviewServer(root, "alice") as srv:
+        pairs = srv.session.state()["pairs"]
+        page, errors = open_page(browser, srv.url)
+        assert page.text_content("#panel-reference h3") == "Reference (bare limb, no cream)"
+        seen = set()
+        for index, pair in enumerate(pairs):
+            if index:
+                page.keyboard.press("n")  # the keys still move between pairs
+                shown(page, index)
+            title = page.text_content("#pair-title")
+            assert f"slot {pair['slot']}" in title and f"{pair['view']} view" in title
+            box = page.text_content("#box-reference")
+            if pair["slot"] == 2:
+                assert page.locator("#reference-img").count() == 0
+                assert f"no reference taken of this limb's {pair['view']} view" in box
+                continue
+            ref = refs[pair["view"]]
+            img = page.locator("#reference-img")
+            img.wait_for(state="visible")
+            page.wait_for_function("document.getElementById('reference-img').complete")
+            assert img.evaluate("i => i.naturalWidth") == ref.width and img.evaluate("i => i.naturalHeight") == ref.height
+            assert img.get_attribute("src").startswith(f"/api/image/{ref.id}.png?token=")
+            assert "no reference" not in box and ref.path.endswith(page.text_content("#info-reference").split(" · ")[0])
+            # beside the pair: right of the after panel, on the same row as the before image, all within the window
+            before, after, shot = (page.locator(sel).bounding_box() for sel in ("#canvas-before", "#panel-after", "#reference-img"))
+            assert shot["x"] > after["x"] + after["width"] and abs(shot["y"] - before["y"]) < 2
+            assert shot["x"] + shot["width"] <= 1280 and shot["width"] > 300
+            outline = page.locator("#box-reference .roi-outline")
+            assert outline.is_visible() == (pair["view"] == "top")  # the view's region of interest, where one is set
+            seen.add(pair["view"])
+            if pair["view"] == "top":
+                assert outline.evaluate("o => [o.style.left, o.style.top, o.style.width, o.style.height]") == ["15%", "25%", "70%", "50%"]
+                page.screenshot(path="/tmp/review_ref.png")
+        assert seen == {"top", "side", "bottom"}
+        assert errors == []
+        page.close()
+
+
+# ---------------------------------------------------------------- the region of interest
+
+
+def cameras_set(root: Path, cli, views=("top", "side")) -> None:
+    """The study's cameras for ``views`` (the test images' size, 320x240); the others stay unset."""
+    args = [a for k, v in enumerate(views) for a in ("--camera", f"{v}={k}")]
+    r = cli("--study", root, "devices", "set", *args, "--camera-size", f"{W}x{H}")
+    assert r.code == 0, r.output
+
+
+def rois(root: Path) -> dict:
+    """Each view's region of interest as ``devices show`` has it, and the cameras' row count."""
+    from skingrip_cli.study.devices import devices_document
+
+    with open_study(root) as s:
+        cams = devices_document(s)["cameras"]
+        n = s.conn.execute("SELECT COUNT(*) FROM cameras").fetchone()[0]
+    return {v: c["settings"].get("roi") for v, c in cams.items()} | {"rows": n}
+
+
+def drag(page, phase, x0, y0, x1, y1):
+    at = to_screen(page, phase)
+    page.mouse.move(*at(x0, y0))
+    page.mouse.down()
+    page.mouse.move(*at(x1, y1), steps=10)
+    page.mouse.up()
+
+
+def test_a_region_of_interest_drawn_on_the_page_is_stored_with_the_cameras(istudy, cli, browser):
+    cameras_set(istudy, cli)
+    before = rois(istudy)
+    assert before == {"top": None, "side": None, "rows": 2}
+    with ReviewServer(istudy, "alice") as srv:
+        page, errors = open_page(browser, srv.url)
+        assert "r" in page.locator("footer dt").all_text_contents()
+        assert "region of interest of this view" in page.text_content("footer")
+        assert "top view" in page.text_content("#pair-title")
+        assert "no region of interest for the top view" in page.text_content("#roi")
+        assert "no reference taken of this limb's top view" in page.text_content("#box-reference")
+
+        # Esc drops a drawn region: nothing is stored
+        page.keyboard.press("r")
+        drag(page, "before", 10, 10, 100, 100)
+        page.keyboard.press("Escape")
+        assert page.text_content("#status") == "region of interest not changed"
+        assert rois(istudy) == before
+
+        # r, a drag on the after image (ending beyond it: clamped to the image), Enter stores it
+        page.keyboard.press("r")
+        assert "active" in page.get_attribute("#roi-draw", "class")
+        drag(page, "after", 40, 50, 280, 200)
+        drawing = page.text_content("#roi")
+        assert drawing.startswith("drawing the top view's region of interest ") and drawing.endswith("Enter saves it, Esc cancels")
+        page.keyboard.press("Enter")
+        page.wait_for_selector("body[data-roi-saves='1']", state="attached", timeout=10_000)
+        got = rois(istudy)
+        assert got["side"] is None and got["rows"] == 3
+        assert all(abs(a - b) <= 1 for a, b in zip(got["top"], (40, 50, 240, 150), strict=True)), got
+        roi_text = ",".join(map(str, got["top"]))
+        assert page.text_content("#status") == f"saved the top view's region of interest: {roi_text} (x,y,w,h px)"
+        assert f"top view's region of interest: {roi_text}" in page.text_content("#roi")
+        assert "active" not in page.get_attribute("#roi-draw", "class")
+        page.screenshot(path="/tmp/review_roi.png")
+        # its outline is drawn on both images of the view (the stored colour, #ff8c1a, on its left edge)
+        x, y, _, h = got["top"]
+        for phase in ("before", "after"):
+            rgb = page.evaluate("([id, x, y]) => Array.from(document.getElementById(id).getContext('2d')"
+                                ".getImageData(x, y, 1, 1).data)", [f"canvas-{phase}", x, y + h // 2])
+            assert rgb[0] > 200 and 100 < rgb[1] < 180 and rgb[2] < 80, (phase, rgb)
+
+        # the tools work again after it: a stroke saves a mask
+        stroke(page, "after", 40, 30, 120, 30)
+        page.keyboard.press("s")
+        saved(page, 1)
+
+        # the bottom view has no camera set: refused with the library's message, nothing written
+        page.keyboard.press("n")
+        page.keyboard.press("n")
+        shown(page, 2)
+        assert "bottom view" in page.text_content("#pair-title")
+        assert "no bottom camera is set in this study" in page.text_content("#roi")
+        page.keyboard.press("r")
+        drag(page, "before", 20, 20, 200, 150)
+        page.keyboard.press("Enter")
+        page.wait_for_selector("#status.error", timeout=10_000)
+        status = page.text_content("#status")
+        assert status.startswith("region of interest not saved: ") and "no bottom camera is set" in status, status
+        assert rois(istudy) == got
+        page.screenshot(path="/tmp/review_roi_refused.png")
+        page.keyboard.press("Escape")
+        assert errors == ["Failed to load resource: the server responded with a status of 400 (BAD REQUEST)"]  # the refusal
+        page.close()
+
+
+def test_a_region_of_interest_the_library_refuses_is_a_400_and_writes_nothing(istudy, cli):
+    cameras_set(istudy, cli)
+    before = rois(istudy)
+    with open_study(istudy) as s:
+        top = next(i for i in IS.current_images(s) if i.view == "top")
+        side = next(i for i in IS.current_images(s) if i.view == "side")
+    with ReviewServer(istudy, "alice") as srv:
+        def post(view, doc, token=srv.token):
+            code, body = http(f"{srv.base_url}/api/camera/{view}/roi?token={token}", json.dumps(doc).encode(),
+                              {"Content-Type": "application/json"})
+            return code, json.loads(body)
+
+        code, body = post("top", {"roi": [40, 50, 240, 150]}, token="wrong")
+        assert code == 403 and "token" in body["error"]
+        cases = [
+            (post("top", {"roi": [300, 200, 100, 100], "image_id": top.id}),
+             "region of interest 300,200,100,100 reaches beyond the 320x240 image"),
+            (post("top", {"roi": [0, 0, 0, 10]}), "w and h > 0"),
+            (post("top", {"roi": [1, 2, 3]}), "expected [x, y, w, h] in whole pixels"),
+            (post("top", {"roi": [1.5, 2, 3, 4]}), "expected [x, y, w, h] in whole pixels"),
+            (post("top", {"roi": "40,50,240,150"}), "expected [x, y, w, h] in whole pixels"),
+            (post("top", {"area": [1, 2, 3, 4]}), 'post JSON {"roi"'),
+            (post("front", {"roi": [1, 2, 3, 4]}), "unknown camera view 'front'"),
+            (post("bottom", {"roi": [1, 2, 3, 4]}), "no bottom camera is set"),
+            (post("top", {"roi": [1, 2, 3, 4], "image_id": side.id}), "is of the side view, not the top view"),
+            (post("top", {"roi": [1, 2, 3, 4], "image_id": 999}), "no image 999"),
+        ]
+        for (code, body), message in cases:
+            assert code == 400 and message in body["error"], (code, body, message)
+            assert body["error"].endswith("nothing was changed") or "nothing was stored" in body["error"], body
+        assert rois(istudy) == before
+        code, body = post("top", {"roi": [40, 50, 240, 150], "image_id": top.id})
+        assert code == 200 and body["roi"] == [40, 50, 240, 150] and body["cameras"]["top"]["roi"] == [40, 50, 240, 150]
+        assert rois(istudy) == {"top": [40, 50, 240, 150], "side": None, "rows": 3}
+        assert srv.session.state()["cameras"]["top"] == {"width": W, "height": H, "roi": [40, 50, 240, 150], "version": 2}
+        code, body = post("top", {"roi": None})  # null clears it, as --camera-roi top=none does
+        assert code == 200 and body["roi"] is None
+    assert rois(istudy) == {"top": None, "side": None, "rows": 4}

@@ -4,16 +4,19 @@ A Flask app served by werkzeug on 127.0.0.1 at a free port. Every route needs th
 of the server (``?token=...`` or the ``X-Review-Token`` header); without it: 403. The page
 (``review_page/``: plain HTML, JS and a canvas, nothing from the network) shows the study's
 images per (participant, slot, attempt, view), before beside after, each with the mask it starts
-from overlaid: the reviewer's newest ``reviewed`` mask, else the automatic one. The pairs whose
-automatic mask the segmentation doubts come first, with its reasons (their scores wait for this
-review).
+from overlaid: the reviewer's newest ``reviewed`` mask, else the automatic one, and beside them
+the view's reference of that limb (the bare limb, no cream, no mask: :func:`store.reference_for`)
+when one was taken. The pairs whose automatic mask the segmentation doubts come first, with its
+reasons (their scores wait for this review). The operator may draw a view's region of interest
+on the page; it is stored with the study's cameras exactly as ``devices set --camera-roi`` stores it.
 
 Routes (all GET unless said; all need the token):
 
 * ``/``                           the page
 * ``/static/<file>``              its script and style sheet
-* ``/api/state``                  reviewer, progress and every pair with its images and start masks
-* ``/api/image/<id>.png``         an image (checked against its sha256)
+* ``/api/state``                  reviewer, progress, the cameras set (their size and region of
+  interest) and every pair with its images, start masks and reference
+* ``/api/image/<id>.png``         an image, a reference too (checked against its sha256)
 * ``/api/mask/<id>.png``          a stored mask (0/255)
 * ``POST /api/image/<id>/mask``   save a corrected mask: JSON ``{"mask": "data:image/png;base64,...",
   "based_on": mask id | null}``, or the raw PNG bytes (``Content-Type: image/png``, ``?based_on=``).
@@ -21,6 +24,12 @@ Routes (all GET unless said; all need the token):
   with the mask's area and the view's scores. A bad post (not a PNG, a size that is not the
   image's, an unknown image, a ``based_on`` of another image) is a 400 with a message, and
   nothing is stored.
+* ``POST /api/camera/<view>/roi`` store the view's region of interest: JSON ``{"roi": [x, y, w, h] | null,
+  "image_id": the image it was drawn on | null}`` (null clears it), through
+  :func:`~skingrip_cli.study.devices.set_study_devices` as ``devices set --camera-roi`` does (the
+  same checks: a camera set for the view, the region within its image size; a new camera version,
+  the earlier ones kept). The image it was drawn on must be of that view and of the camera's
+  size. A refusal is a 400 with the library's message, and nothing is written.
 
 One study connection serves all requests, behind a lock (werkzeug serves each in a thread).
 Nothing here prints.
@@ -110,10 +119,26 @@ class ReviewSession:
         mine = IS.latest_mask(self.study, img.id, "reviewed", self.reviewer)
         auto = IS.latest_mask(self.study, img.id, "automatic")
         m = mine or auto  # what the page starts from: this reviewer's newest reviewed mask, else the automatic one
-        return {"id": img.id, "name": Path(img.path).name, "phase": img.phase, "take": img.take, "width": img.width,
+        return {"id": img.id, "name": Path(img.path).name, "view": img.view, "phase": img.phase, "take": img.take, "width": img.width,
                 "height": img.height, "mask_id": m.id if m else None, "mask_source": m.source if m else None,
                 "mask_version": m.version if m else None, "cream_px": m.cream_px if m else 0, "reviewed": mine is not None,
                 "doubtful": bool(auto and auto.doubtful), "doubts": list(auto.doubts) if auto else []}
+
+    def _reference_doc(self, pid: str, slot: int, view: str) -> dict | None:
+        """The view's reference of the slot's limb (the newest): shown beside the pair, no mask."""
+        ref = IS.reference_for(self.study, pid, slot, view)
+        if ref is None:
+            return None
+        return {"id": ref.id, "name": Path(ref.path).name, "view": ref.view, "phase": ref.phase, "take": ref.take,
+                "slot": ref.slot, "width": ref.width, "height": ref.height, "captured_at": ref.captured_at}
+
+    def _cameras(self) -> dict:
+        """The cameras set in the study, by view: their image size and region of interest."""
+        from skingrip_cli.study.devices import camera_config
+
+        return {view: {"width": c.settings.width, "height": c.settings.height,
+                       "roi": list(c.settings.roi) if c.settings.roi else None, "version": c.version}
+                for view, c in camera_config(self.study).items()}
 
     def _scores(self, pid, slot, attempt, view) -> dict:
         from skingrip_cli.imaging.scoring import view_score
@@ -134,8 +159,10 @@ class ReviewSession:
             for g in pairs:
                 g["scores"] = self._scores(g["participant"], g["slot"], g["attempt"], g["view"])
                 g["doubtful"] = any(g[ph] and g[ph]["doubtful"] for ph in ("before", "after"))
+                g["reference"] = self._reference_doc(g["participant"], g["slot"], g["view"])
             pairs.sort(key=lambda g: not g["doubtful"])  # the doubtful masks first (a stable sort: else in order)
-            return {"reviewer": self.reviewer, "study": self.study.root.name, "progress": self.progress(images), "pairs": pairs}
+            return {"reviewer": self.reviewer, "study": self.study.root.name, "progress": self.progress(images),
+                    "cameras": self._cameras(), "pairs": pairs}
 
     def image_png(self, image_id: int) -> bytes:
         with self.lock:
@@ -184,6 +211,47 @@ class ReviewSession:
                     "source": m.source, "reviewer": m.reviewer, "view": img.view, "phase": img.phase,
                     "scores": self._scores(img.participant, img.slot, img.attempt, img.view), "progress": self.progress(),
                     "image": self._image_doc(img)}
+
+    def set_roi(self, view: str, roi, image_id: int | None = None) -> dict:
+        """Store ``view``'s region of interest ``[x, y, w, h]`` (None clears it) as ``devices set
+        --camera-roi`` does; ``image_id``: the image it was drawn on (of that view and the camera's
+        size). Refused (:class:`BadRequest`, nothing written) as the library refuses it."""
+        from skingrip_cli.study.devices import set_study_devices
+
+        region = _roi(roi)
+        with self.lock:
+            if image_id is not None:
+                self._check_drawn_on(view, image_id)
+            try:
+                set_study_devices(self.study, rois={view: region})
+            except UsageError as exc:
+                raise BadRequest(str(exc)) from None
+            cameras = self._cameras()
+            return {"view": view, "roi": cameras[view]["roi"], "cameras": cameras}
+
+    def _check_drawn_on(self, view: str, image_id: int) -> None:
+        """The image a region was drawn on must be of ``view`` and of its camera's size (else the
+        region's pixels are not the camera's)."""
+        from skingrip_cli.study.devices import camera_config
+
+        img = self._get_image(image_id)
+        if img.view != view:
+            raise BadRequest(f"image {image_id} is of the {img.view} view, not the {view} view; nothing was changed")
+        cam = camera_config(self.study).get(view)
+        if cam is not None and (img.width, img.height) != (cam.settings.width, cam.settings.height):
+            raise BadRequest(f"the region was drawn on a {img.width}x{img.height} image but the {view} camera captures "
+                             f"{cam.settings.width}x{cam.settings.height} (devices show); nothing was changed")
+
+
+def _roi(value) -> tuple[int, int, int, int] | None:
+    """A posted region of interest: four whole numbers of pixels, or null (clear it)."""
+    if value is None:
+        return None
+    if (not isinstance(value, list) or len(value) != 4
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in value)):
+        raise BadRequest(f"roi: expected [x, y, w, h] in whole pixels or null (got {value!r}); nothing was changed")
+    x, y, w, h = value
+    return x, y, w, h
 
 
 def create_app(session: ReviewSession, token: str):
@@ -259,6 +327,16 @@ def create_app(session: ReviewSession, token: str):
             except (TypeError, ValueError):
                 raise BadRequest(f"based_on must be a mask id (got {raw!r}); nothing was stored") from None
         return jsonify(session.save(image_id, png, based_on))
+
+    @app.post("/api/camera/<view>/roi")
+    def camera_roi(view):
+        doc = request.get_json(silent=True)
+        if not isinstance(doc, dict) or "roi" not in doc:
+            raise BadRequest('post JSON {"roi": [x, y, w, h] | null, "image_id": id}; nothing was changed')
+        image_id = doc.get("image_id")
+        if image_id is not None and (not isinstance(image_id, int) or isinstance(image_id, bool)):
+            raise BadRequest(f"image_id must be an image id (got {image_id!r}); nothing was changed")
+        return jsonify(session.set_roi(view, doc["roi"], image_id))
 
     return app
 

@@ -1,10 +1,14 @@
 // skingrip review page: correct cream masks on a canvas. Plain JS, nothing from the network.
 // Each image's mask is a Uint8Array (1 = cream) at the image's own resolution; the canvas shows
-// the image with the mask overlaid; Save posts the mask as a 0/255 PNG.
+// the image with the mask overlaid; Save posts the mask as a 0/255 PNG. Beside them: the view's
+// reference (the bare limb, an <img>, no mask). A view's region of interest (r) is a rectangle
+// dragged on its before or after image, posted to the study's cameras.
 "use strict";
 
 const TOKEN = document.body.dataset.token;
 const OVERLAY = [0, 170, 255, 115]; // rgba of cream on the overlay
+const ROI_COLOR = "#ff8c1a";        // the stored region of interest (as .roi-outline in review.css)
+const ROI_DRAFT = "#ffd400";        // the one being drawn
 const UNDO_LIMIT = 40;
 
 function api(path) {
@@ -21,6 +25,9 @@ const ui = {
   showMask: true,      // o toggles the overlay (to see the cream under it)
   undo: [],            // [{editor, mask}] across the page
   saving: false,
+  cameras: {},         // view -> {width, height, roi: [x, y, w, h] | null}: the cameras set in the study
+  roi: null,           // while r draws: {view, editor, start, rect: [x, y, w, h] | null, dragging}
+  roiSaving: false,
 };
 
 const $ = (id) => document.getElementById(id);
@@ -175,6 +182,7 @@ class Editor {
       ev.preventDefault();
       ui.active = this;
       const p = this.toImage(ev);
+      if (ui.roi) { startRoiDrag(this, p); return; }
       if (ui.tool === "polygon") {
         if (ev.detail >= 2) return; // the clicks of a double-click add no points
         this.poly.push(p);
@@ -221,6 +229,7 @@ class Editor {
       ctx.drawImage(this.overlay, 0, 0);
     }
     const px = this.w / Math.max(1, this.canvas.getBoundingClientRect().width); // one screen pixel
+    this.drawRoi(px);
     if (this.poly.length) {
       ctx.strokeStyle = "#ffd400";
       ctx.fillStyle = "#ffd400";
@@ -232,13 +241,31 @@ class Editor {
       ctx.stroke();
       for (const p of this.poly) { ctx.beginPath(); ctx.arc(p.x, p.y, 3 * px, 0, 2 * Math.PI); ctx.fill(); }
     }
-    if (this.cursor && ui.tool !== "polygon") {
+    if (this.cursor && ui.tool !== "polygon" && !ui.roi) {
       ctx.strokeStyle = ui.tool === "brush" ? "#00e0ff" : "#ff5a5a";
       ctx.lineWidth = 1.5 * px;
       ctx.beginPath();
       ctx.arc(this.cursor.x, this.cursor.y, ui.size, 0, 2 * Math.PI);
       ctx.stroke();
     }
+  }
+
+  drawRoi(px) {
+    const cam = ui.cameras[this.doc.view];
+    const draft = ui.roi && ui.roi.view === this.doc.view ? ui.roi.rect : null;
+    const ctx = this.ctx;
+    ctx.save();
+    ctx.lineWidth = 2 * px;
+    if (cam && cam.roi) {
+      ctx.strokeStyle = ROI_COLOR;
+      ctx.strokeRect(...cam.roi);
+    }
+    if (draft && draft[2] > 0 && draft[3] > 0) {
+      ctx.strokeStyle = ROI_DRAFT;
+      ctx.setLineDash([6 * px, 4 * px]);
+      ctx.strokeRect(...draft);
+    }
+    ctx.restore();
   }
 
   pngDataUrl() {
@@ -315,12 +342,171 @@ function showTitle() {
   }
 }
 
-function fitCanvas(e, box) {
+function fitSize(el, w, h, box) {
   const maxW = box.clientWidth || 560;
   const maxH = Math.max(200, window.innerHeight - 350);
-  const s = Math.min(maxW / e.w, maxH / e.h);
-  e.canvas.style.width = Math.floor(e.w * s) + "px";
-  e.canvas.style.height = Math.floor(e.h * s) + "px";
+  const s = Math.min(maxW / w, maxH / h);
+  el.style.width = Math.floor(w * s) + "px";
+  el.style.height = Math.floor(h * s) + "px";
+}
+
+function fitCanvas(e, box) {
+  fitSize(e.canvas, e.w, e.h, box);
+}
+
+function fitReference() {
+  const frame = $("box-reference").querySelector(".ref-frame");
+  if (frame) fitSize(frame, Number(frame.dataset.width), Number(frame.dataset.height), $("box-reference"));
+}
+
+// ---- the reference: the bare limb of this view, shown beside the pair (no mask, no editing)
+
+function showReference(p) {
+  const box = $("box-reference"), info = $("info-reference");
+  box.innerHTML = "";
+  info.textContent = "";
+  if (!p) return;
+  const ref = p.reference;
+  if (!ref) {
+    const m = document.createElement("div");
+    m.className = "missing";
+    m.textContent = "no reference taken of this limb's " + p.view + " view";
+    box.appendChild(m);
+    info.textContent = "skingrip capture --when reference takes one (before the limb's next cream)";
+    return;
+  }
+  const frame = document.createElement("div");
+  frame.className = "ref-frame";
+  frame.dataset.width = String(ref.width);
+  frame.dataset.height = String(ref.height);
+  const img = document.createElement("img");
+  img.id = "reference-img";
+  img.alt = "reference: the bare limb, " + p.view + " view, no cream";
+  img.dataset.imageId = String(ref.id);
+  img.style.width = img.style.height = "100%";
+  img.addEventListener("error", () => setStatus("could not load the reference " + ref.name, true));
+  img.src = api("/api/image/" + ref.id + ".png");
+  const outline = document.createElement("div");
+  outline.className = "roi-outline";
+  frame.append(img, outline);
+  box.appendChild(frame);
+  fitReference();
+  const when = (ref.captured_at || "").replace("T", " ").slice(0, 16);
+  info.textContent = ref.name + " · taken " + when + (ref.slot !== p.slot ? " for slot " + ref.slot : "") +
+    " · no mask: the limb without cream";
+  showReferenceRoi();
+}
+
+function showReferenceRoi() {
+  const outline = $("box-reference").querySelector(".roi-outline");
+  const p = ui.pairs[ui.index];
+  if (!outline || !p || !p.reference) return;
+  const cam = ui.cameras[p.view];
+  const roi = cam && cam.roi;
+  outline.hidden = !roi;
+  if (!roi) return;
+  const w = p.reference.width, h = p.reference.height;
+  outline.style.left = (100 * roi[0] / w) + "%";
+  outline.style.top = (100 * roi[1] / h) + "%";
+  outline.style.width = (100 * roi[2] / w) + "%";
+  outline.style.height = (100 * roi[3] / h) + "%";
+}
+
+// ---- the view's region of interest: r, drag a rectangle on the before or after image, Enter saves
+
+function showRoiInfo() {
+  const p = ui.pairs[ui.index];
+  const el = $("roi");
+  if (!p) { el.textContent = ""; return; }
+  const cam = ui.cameras[p.view];
+  const v = p.view;
+  if (ui.roi) {
+    const r = ui.roi.rect;
+    el.textContent = "drawing the " + v + " view's region of interest" + (r ? " " + r.join(",") + " (x,y,w,h px)" : "") +
+      ": drag a rectangle on the before or after image, Enter saves it, Esc cancels";
+  } else if (!cam) {
+    el.textContent = "no " + v + " camera is set in this study (skingrip devices set --camera " + v +
+      "=SOURCE): its region of interest cannot be stored";
+  } else if (cam.roi) {
+    el.textContent = v + " view's region of interest: " + cam.roi.join(",") + " (x,y,w,h px; r redraws it)";
+  } else {
+    el.textContent = "no region of interest for the " + v + " view: the whole image is searched (r draws one)";
+  }
+}
+
+function renderPair() {
+  for (const e of currentEditors()) e.render();
+  showReferenceRoi();
+  showRoiInfo();
+}
+
+function startRoi() {
+  const p = ui.pairs[ui.index];
+  if (!p || !(p.before || p.after)) return;
+  ui.roi = { view: p.view, editor: null, start: null, rect: null, dragging: false };
+  $("roi-draw").classList.add("active");
+  document.body.dataset.roi = "drawing";
+  setStatus("drag the " + p.view + " view's region of interest on the before or after image; Enter saves it, Esc cancels");
+  renderPair();
+}
+
+function endRoi() {
+  ui.roi = null;
+  $("roi-draw").classList.remove("active");
+  delete document.body.dataset.roi;
+  renderPair();
+}
+
+function startRoiDrag(editor, p) {
+  Object.assign(ui.roi, { editor, start: p, rect: null, dragging: true });
+  renderPair();
+}
+
+function roiRect(a, b, w, h) {
+  const x = (v) => Math.round(Math.max(0, Math.min(w, v)));
+  const y = (v) => Math.round(Math.max(0, Math.min(h, v)));
+  const x0 = x(Math.min(a.x, b.x)), x1 = x(Math.max(a.x, b.x));
+  const y0 = y(Math.min(a.y, b.y)), y1 = y(Math.max(a.y, b.y));
+  return [x0, y0, x1 - x0, y1 - y0];
+}
+
+function dragRoi(ev, done) {
+  const d = ui.roi;
+  if (!d || !d.dragging) return;
+  const e = d.editor;
+  d.rect = roiRect(d.start, e.toImage(ev), e.w, e.h);
+  if (done) {
+    d.dragging = false;
+    const ok = d.rect[2] > 0 && d.rect[3] > 0;
+    setStatus(ok ? "region of interest " + d.rect.join(",") + " (x,y,w,h px): Enter saves it, Esc cancels"
+      : "drag a rectangle, not a point (Esc cancels)", !ok);
+  }
+  renderPair();
+}
+
+async function saveRoi() {
+  const d = ui.roi;
+  if (ui.roiSaving || !d) return;
+  if (!d.rect || d.rect[2] < 1 || d.rect[3] < 1) { setStatus("drag a rectangle on the image first (Esc cancels)", true); return; }
+  ui.roiSaving = true;
+  setStatus("saving the region of interest…");
+  try {
+    const resp = await fetch(api("/api/camera/" + encodeURIComponent(d.view) + "/roi"), {
+      method: "POST",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify({ roi: d.rect, image_id: d.editor.doc.id }),
+    });
+    const body = await resp.json().catch(() => ({ error: "the server answered " + resp.status }));
+    if (!resp.ok) throw new Error(body.error || ("the server answered " + resp.status));
+    ui.cameras = body.cameras;
+    endRoi();
+    setStatus("saved the " + body.view + " view's region of interest: " + body.roi.join(",") + " (x,y,w,h px)");
+    document.body.dataset.roiSaves = String(Number(document.body.dataset.roiSaves || 0) + 1);
+  } catch (err) {
+    setStatus("region of interest not saved: " + (err.message || err), true);  // the draft stays: redraw, or Esc
+  } finally {
+    ui.roiSaving = false;
+  }
 }
 
 async function showPair() {
@@ -343,6 +529,8 @@ async function showPair() {
     box.appendChild(e.canvas);
     fitCanvas(e, box);
   }
+  showReference(p);
+  showRoiInfo();
   for (const e of currentEditors()) {
     try {
       await e.ready;
@@ -428,6 +616,7 @@ async function save() {
 
 function go(delta) {
   if (!ui.pairs.length) return;
+  if (ui.roi) endRoi();  // a region of interest not saved is dropped
   ui.index = Math.max(0, Math.min(ui.pairs.length - 1, ui.index + delta));
   setStatus("");
   showPair();
@@ -462,8 +651,17 @@ function onKey(ev) {
     ArrowLeft: () => go(-1),
     z: () => undo(),
     o: () => { ui.showMask = !ui.showMask; for (const e of ui.editors.values()) e.render(); setStatus(ui.showMask ? "mask shown" : "mask hidden (o shows it)"); },
-    Enter: () => { const e = ui.active; if (e && ui.tool === "polygon" && e.poly.length) e.fillPolygon(); },
-    Escape: () => { for (const e of ui.editors.values()) { e.poly = []; e.render(); } setStatus("polygon cancelled"); },
+    r: () => startRoi(),
+    Enter: () => {
+      if (ui.roi) { saveRoi(); return; }
+      const e = ui.active;
+      if (e && ui.tool === "polygon" && e.poly.length) e.fillPolygon();
+    },
+    Escape: () => {
+      if (ui.roi) { endRoi(); setStatus("region of interest not changed"); return; }
+      for (const e of ui.editors.values()) { e.poly = []; e.render(); }
+      setStatus("polygon cancelled");
+    },
   };
   const f = actions[k.length === 1 ? k.toLowerCase() : k];
   if (f) { ev.preventDefault(); if (ev.target && ev.target.tagName === "SELECT") ev.target.blur(); f(); }
@@ -478,12 +676,22 @@ async function init() {
   $("save").addEventListener("click", save);
   $("prev").addEventListener("click", () => go(-1));
   $("next").addEventListener("click", () => go(1));
-  $("pair-select").addEventListener("change", (ev) => { ui.index = Number(ev.target.value); ev.target.blur(); setStatus(""); showPair(); });
+  $("roi-draw").addEventListener("click", startRoi);
+  $("pair-select").addEventListener("change", (ev) => {
+    ui.index = Number(ev.target.value);
+    ev.target.blur();
+    if (ui.roi) endRoi();
+    setStatus("");
+    showPair();
+  });
+  window.addEventListener("mousemove", (ev) => dragRoi(ev, false));
+  window.addEventListener("mouseup", (ev) => dragRoi(ev, true));
   window.addEventListener("resize", () => {
     for (const phase of ["before", "after"]) {
       const c = $("box-" + phase).querySelector("canvas");
       if (c) fitCanvas(ui.editors.get(Number(c.dataset.imageId)), $("box-" + phase));
     }
+    fitReference();
   });
   for (const b of document.querySelectorAll("button")) b.addEventListener("mouseup", () => b.blur());
   setTool("brush");
@@ -494,6 +702,7 @@ async function init() {
     if (!resp.ok) throw new Error(st.error || ("the server answered " + resp.status));
     ui.reviewer = st.reviewer;
     ui.pairs = st.pairs;
+    ui.cameras = st.cameras || {};
     $("study").textContent = "study " + st.study;
     $("reviewer").textContent = "reviewer " + st.reviewer;
     showProgress(st.progress);
