@@ -41,10 +41,11 @@ MIN_CREAM_BLOB = 6  # px: smaller cream specks are noise
 class Segmentation:
     limb: np.ndarray  # H×W bool
     cream: np.ndarray  # H×W bool (inside limb)
-    white: tuple[float, float] | None = None
+    white: tuple[float, float, float, float] | None = None
     """Against a reference: the cream as this camera and light show it, relative to the bare skin
-    (its warmth, and how many times brighter than the skin it is), for the after image of the same
-    view (:func:`segment_against`); None without a reference."""
+    (its warmth, how many times brighter than the skin it is, and how much the warmth lost and the
+    brightness gained vary over the cream), for the after image of the same view
+    (:func:`segment_against`); None without a reference."""
 
     @property
     def cream_px(self) -> int:
@@ -221,9 +222,13 @@ def _warmth_and_sum(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return f, s, (f[..., 2] - f[..., 0]) / s
 
 
+def _spread(x: np.ndarray) -> float:
+    """A robust SD (the median absolute deviation, scaled)."""
+    return 1.4826 * float(np.median(np.abs(x - np.median(x))))
+
+
 def _robust_sd(x: np.ndarray) -> float:
-    x = x[::5, ::5]
-    return 1.4826 * float(np.median(np.abs(x - np.median(x)))) + 1e-6
+    return _spread(x[::5, ::5]) + 1e-6
 
 
 def _differences(image: np.ndarray, reference: np.ndarray):
@@ -241,18 +246,20 @@ def _differences(image: np.ndarray, reference: np.ndarray):
 
 
 def segment_against(image_bgr: np.ndarray, reference_bgr: np.ndarray, roi: tuple[int, int, int, int] | None = None,
-                    white: tuple[float, float] | None = None) -> Segmentation:
+                    white: tuple[float, float, float, float] | None = None) -> Segmentation:
     """The cream in one image against a ``reference`` of the same view without cream (the bare
     limb on its holder, same camera and light): cream is what changed towards neutral and bright.
     The sheet, the holder and the room are in both, so their colours do not matter; the skin's own
     colour, pixel by pixel, is the reference's. The cream's colour (``white``) is read from the
-    pixels that surely changed to cream; an after image, with little cream left, takes its before
-    image's (``Segmentation.white``). Each pixel's share of cream is the warmth it lost over the
-    warmth the cream takes away, and the brightness it gained over what the cream adds, weighted
-    by how well each is measured (warmth for the lighter tones, brightness for the darker); at
-    least half is cream. The camera is fixed, so the images are not aligned: a limb that moved
-    since the reference is a doubt (:func:`confidence_against`), not a shift to undo. The limb is
-    the reference's (found against the sheet) and the cream."""
+    pixels that changed, once enough of them surely changed to cream; an after image, with little
+    cream left, takes its before image's (``Segmentation.white``). Each pixel's share of cream is
+    the warmth it lost over the warmth the cream takes away, and the brightness it gained over
+    what the cream adds, weighted by how well each is measured and how steady it is over the
+    cream (warmth for the lighter tones, brightness for the darker; the cream hides the skin's
+    mottle, so the brightness it adds varies where the warmth it takes does not); at least half
+    is cream. The camera is fixed, so the images are not aligned: a limb that moved since the
+    reference is a doubt (:func:`confidence_against`), not a shift to undo. The limb is the
+    reference's (found against the sheet) and the cream."""
     img, ref = np.asarray(image_bgr), np.asarray(reference_bgr)
     if img.shape != ref.shape or img.ndim != 3 or img.dtype != np.uint8 or ref.dtype != np.uint8:
         raise ValueError("segment_against() needs two H×W×3 uint8 BGR images of one size")
@@ -267,12 +274,14 @@ def segment_against(image_bgr: np.ndarray, reference_bgr: np.ndarray, roi: tuple
     changed = ((zw > CHANGE_SDS) & (dl > -0.15)) | ((zl > CHANGE_SDS) & (dw > -0.01))
     strong = changed & ((zw > STRONG_SDS) | (zl > STRONG_SDS))
     if white is None and np.count_nonzero(strong) >= MIN_STRONG:
-        white = (float(np.median(w[strong])), float(np.median(ratio[strong])))
+        # read over every changed pixel (the sure ones alone are the brightest cream), with how
+        # much each cue varies over the cream itself
+        white = (float(np.median(w[changed])), float(np.median(ratio[changed])), _spread(dw[changed]), _spread(dl[changed]))
     cream = changed
     if white is not None:
         cw = np.maximum(w0 - white[0], 1e-6)  # the warmth the cream takes away from this pixel's skin
         cl = max(white[1] - 1.0, 1e-6)  # the brightness it adds, as a share
-        ww, wl = (cw / sw) ** 2, (cl / sl) ** 2
+        ww, wl = cw**2 / (sw**2 + white[2] ** 2), cl**2 / (sl**2 + white[3] ** 2)
         share = (ww * (dw / cw) + wl * (dl / cl)) / (ww + wl)
         cream = changed & (share >= HALF_CREAM)
     cream = _drop_small(cream.astype(np.uint8) * 255, MIN_REF_BLOB) > 0
