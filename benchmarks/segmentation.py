@@ -18,7 +18,8 @@ to render and to segment one image.
 
 With ``--study DIR``: the automatic and 'truth' masks already stored in a study (tables
 ``images`` and ``masks``, schema 4; the newest take of each image, the newest mask of each
-source), per participant and overall.
+source), by tone, by each factor of the room the sim cameras drew each participant in
+(``look_for(the study's seed, index)``) and by whether the limb's view had a reference, and overall.
 """
 
 from __future__ import annotations
@@ -110,7 +111,10 @@ def from_study(study: Path):
            WHERE m.source IN ('automatic', 'truth')
            ORDER BY i.participant, i.slot, i.attempt, i.view, i.phase, i.take, m.version"""
     ).fetchall()
-    tone_of = _tones(study)
+    tone_of, room_of = _participants(study)
+    limb_of = {(r["participant"], r["slot"]): r["limb"] for r in con.execute("SELECT participant, slot, limb FROM schedule")}
+    referenced = {(r["participant"], limb_of.get((r["participant"], r["slot"])), r["view"])
+                  for r in con.execute("SELECT participant, slot, view FROM images WHERE phase = 'reference'")}
     newest: dict[tuple, dict] = {}  # (participant, slot, attempt, view, phase) -> newest take's masks
     takes: dict[tuple, int] = {}
     for r in rows:
@@ -121,7 +125,7 @@ def from_study(study: Path):
             takes[key] = r["take"]
             newest[key] = {}
         newest[key][r["source"]] = (study / r["path"], (r["height"], r["width"]))  # rows by version: the last wins
-    groups: dict[str, list] = {}
+    groups: dict[str, dict[str, list]] = {"tone": {}, **{f: {} for f in FACTORS}, "reference": {}}
     for (pid, slot, attempt, view, phase), masks in sorted(newest.items()):
         if phase != "before":
             continue
@@ -130,19 +134,25 @@ def from_study(study: Path):
             continue
         m = {src: read_mask(*masks[src]) for src in ("automatic", "truth")}
         a = {src: read_mask(*after[src]) for src in ("automatic", "truth")}
-        groups.setdefault(tone_of.get(pid, pid), []).append(compare_pair(m["automatic"], m["truth"], a["automatic"], a["truth"]))
-    return {"tone": groups}
+        pair = compare_pair(m["automatic"], m["truth"], a["automatic"], a["truth"])
+        with_reference = (pid, limb_of.get((pid, slot)), view) in referenced
+        levels = {"tone": tone_of.get(pid, pid), **room_of.get(pid, {}), "reference": "with" if with_reference else "without"}
+        for dimension, by_level in groups.items():
+            if dimension in levels:
+                by_level.setdefault(levels[dimension], []).append(pair)
+    return {d: levels for d, levels in groups.items() if levels or d == "tone"}
 
 
-def _tones(study: Path) -> dict[str, str]:
-    """Each simulated participant's skin tone (the sim's cameras render participant k in tone
-    skin_tone_for(k))."""
-    from skingrip_cli.imaging.scene import SKIN_TONES, skin_tone_for
+def _participants(study: Path) -> tuple[dict[str, str], dict[str, dict[str, str]]]:
+    """Each simulated participant's skin tone and room: the sim's cameras render participant k
+    in tone skin_tone_for(k), in the room look_for(the study's seed, k)."""
+    from skingrip_cli.imaging.scene import SKIN_TONES, look_for, skin_tone_for
     from skingrip_cli.study.study import open_study
 
     with open_study(study) as s:
-        ids = s.protocol.participants.ids()
-    return {pid: SKIN_TONES[skin_tone_for(k)][0] for k, pid in enumerate(ids, start=1)}
+        ids, seed = s.protocol.participants.ids(), s.seed
+    return ({pid: SKIN_TONES[skin_tone_for(k)][0] for k, pid in enumerate(ids, start=1)},
+            {pid: look_for(seed, k).as_dict() for k, pid in enumerate(ids, start=1)})
 
 
 def report(groups: dict[str, list]) -> dict:

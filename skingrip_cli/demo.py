@@ -60,10 +60,10 @@ def cleaning_table(study) -> dict:
 
 def participant_steps(study, pid: str):
     """Everything the demo does with one participant, as progress events: enrollment, a
-    calibration per effector, every slot (with the before and after images and the answers),
-    the final preference."""
+    calibration per effector, every slot (with the before and after images and the answers;
+    before a limb's first cream, its reference views), the final preference."""
     from skingrip_cli.calibration.service import calibrate_auto
-    from skingrip_cli.imaging.capture import capture
+    from skingrip_cli.imaging.capture import capture, needs_reference
     from skingrip_cli.sim.participant import answer_likert, answer_preference, enroll_simulated
     from skingrip_cli.study.attempts import next_slot
     from skingrip_cli.trial.runner import run_trial
@@ -78,6 +78,8 @@ def participant_steps(study, pid: str):
         slot = next_slot(study, pid)
         if slot is None:  # every slot completed
             break
+        if needs_reference(study, pid, slot):  # the bare limb, before its first cream
+            capture(study, pid, slot, "reference")
         if p.cream.sections:
             capture(study, pid, slot, "before")
         result = run_trial(study, pid, slot, realtime=False)

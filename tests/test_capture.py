@@ -45,6 +45,8 @@ def test_images_are_stored_losslessly_with_sha256_and_each_retake_is_a_new_take(
 
 
 def test_a_sim_trial_captured_before_and_after_is_scored_from_its_masks(calibrated_pilot, cli):
+    # the bare limb first (the simulated room is whatever the study's seed gave P01)
+    assert cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "reference").code == 0
     r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "before", "--json")
     assert r.code == 0, r.output
     before = json.loads(r.out)
@@ -181,6 +183,7 @@ def test_on_the_emulated_rig_the_images_come_through_opencv_from_an_mjpeg_stream
     root = tmp_path / "emu"
     with init_study(root, load_protocol(protocol_path("pilot")), rig="emulated", seed=5) as s:
         enroll_simulated(s, "P01")
+    assert cli("--study", root, "capture", "--participant", "P01", "--slot", "1", "--when", "reference").code == 0
     r = cli("--study", root, "capture", "--participant", "P01", "--slot", "1", "--when", "before", "--json")
     assert r.code == 0, r.output
     got = json.loads(r.out)["images"]
@@ -190,7 +193,7 @@ def test_on_the_emulated_rig_the_images_come_through_opencv_from_an_mjpeg_stream
             assert im.camera_source.startswith("http://127.0.0.1:") and im.camera_source.endswith(f"/{im.view}.mjpg")
             assert im.camera_settings["reported"]["backend"] != "SimCamera"
             auto, truth = (IS.latest_mask(s, im.id, k) for k in ("automatic", "truth"))
-            # through JPEG the automatic mask still finds the simulated cream
+            # through JPEG the automatic mask (against the JPEG reference) still finds the simulated cream
             from skingrip_cli.imaging.quality import dice
 
             assert dice(IS.load_mask(s, auto), IS.load_mask(s, truth)) > 0.9

@@ -72,9 +72,9 @@ def test_the_reference_is_stored_apart_from_the_trials_images(calibrated_pilot, 
         refs = IS.current_images(s, "P01", phases=(IS.REFERENCE,))
         assert [(i.view, i.take, i.attempt) for i in refs] == [(v, 2, 0) for v in ("top", "side", "bottom")]
         assert s.conn.execute("SELECT COUNT(*) FROM masks").fetchone()[0] == 0
-    # in the room the method was made for, its own masks are trusted and kept: the line says so
+    # the trial's images are found against them, and the line says so
     out = _trial_images(calibrated_pilot, cli, 1)
-    assert out.count("(automatic mask) from the image alone, trusted") == 3, out
+    assert out.count("(automatic mask) against the reference") == 3, out
     assert all(not doubted and db >= 0.95 and err <= 3.0 for doubted, db, _, err in _masks_against_truth(calibrated_pilot, 1).values())
 
 
@@ -88,7 +88,7 @@ def test_in_another_room_the_masks_are_found_against_the_reference(calibrated_pi
     out = _trial_images(calibrated_pilot, cli, slot)
     assert out.count("(automatic mask) against the reference") == 3 and "% cleaned (automatic masks" in out, out
     got = _masks_against_truth(calibrated_pilot, slot)  # P01 has the lightest tone (MST-1), the method's hardest
-    assert all(not doubted and db >= 0.85 and err <= 3.0 for doubted, db, _, err in got.values()), got
+    assert all(not doubted and db >= 0.95 and err <= 3.0 for doubted, db, _, err in got.values()), got
     # a slot on the other limb has no reference of its own
     other = next(k for k in (2, 3, 4) if _limb_of(calibrated_pilot, k) != _limb_of(calibrated_pilot, 1))
     r = cli("--study", calibrated_pilot, "capture", "--participant", "P01", "--slot", str(other), "--when", "before")

@@ -28,11 +28,16 @@ def demo(tmp_path_factory):
 
 def test_every_image_and_mask_is_exported_with_its_sha256(demo):
     images = _csv(demo / "images.csv")
-    # one participant, eight trials, three views, before and after
-    assert len([i for i in images if i["current"] == "true"]) == 8 * 3 * 2
+    # one participant, eight trials, three views, before and after; each limb's three reference views (no mask)
+    assert len([i for i in images if i["current"] == "true"]) == 8 * 3 * 2 + 2 * 3
+    references = [i for i in images if i["when"] == "reference"]
+    assert sorted((i["limb"], i["view"]) for i in references) == sorted((k, v) for k in ("arm", "leg") for v in ("top", "side", "bottom"))
     for im in images:
         data = (demo / im["image"]).read_bytes()
         assert hashlib.sha256(data).hexdigest() == im["sha256"]
+        if im["when"] == "reference":
+            assert im["mask"] == "" and im["attempt"] == "0"
+            continue
         assert im["mask"] and (demo / im["mask"]).exists() and im["mask_source"] == "automatic"
         mask = cv2.imread(str(demo / im["mask"]), cv2.IMREAD_GRAYSCALE)
         assert mask.shape == (int(im["height"]), int(im["width"])) and int((mask > 127).sum()) == int(im["cream_px"])

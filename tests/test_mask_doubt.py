@@ -8,6 +8,7 @@ from skingrip_cli.imaging.capture import outstanding
 from skingrip_cli.imaging.review import ReviewSession
 from skingrip_cli.imaging.scoring import Unscored, rescore
 from skingrip_cli.imaging.segment import Confidence
+from skingrip_cli.study.completeness import open_items, summary_text
 from skingrip_cli.study.study import open_study
 from test_label_import import draw, image_study
 
@@ -38,6 +39,10 @@ def test_a_doubted_mask_waits_for_a_reviewer_and_is_reviewed_first(tmp_path):
         assert conf == 0.3 and "off its axis" in doubts
         assert [(o.view, o.what) for o in outstanding(s, "P01")] == [
             ("side", "a reviewed mask (the automatic one is doubtful: skingrip label)")]
+        # what is still open for the participant (study status, the session's end): a review, not an image to take
+        [item] = [i for i in open_items(s, "P01") if i.view == "side"]
+        assert (item.kind, item.items, item.command) == ("review", (), "skingrip label --reviewer NAME")
+        assert "1 view whose automatic mask is doubtful, to review (skingrip label)" in summary_text([item])
     review = ReviewSession(root, "Ann")
     try:
         pairs = review.state()["pairs"]

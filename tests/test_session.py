@@ -107,6 +107,7 @@ def test_session_through_a_terminal(tmp_path):
         words(r"First the reference views of P01's bare (\w+): .*\[y = take them, s = skip them"),
     ]
     hands_on = 0
+    typed_offered = 0
     references: list[str] = []
     answers = 0
     kept = 0
@@ -137,8 +138,10 @@ def test_session_through_a_terminal(tmp_path):
         elif i == 2:
             kept += 1
             child.sendline("r" if kept == 1 else "k")  # the first before images are retaken once
-        elif i == 3:
-            raise AssertionError("every view was scored from the images: no typed scores should be asked for")
+        elif i == 3:  # views the images did not score (the skipped reference's limb, in a room the image alone fails in)
+            typed_offered += 1
+            child.sendline("n")
+            child.expect(r"later: skingrip score --participant P01 --slot \d")
         elif i == 4:
             child.sendline("1")
         elif i == 5:
@@ -203,7 +206,12 @@ def test_session_through_a_terminal(tmp_path):
         " WHERE c.slot=1 AND c.source='automatic'",
     )
     assert used == [(2,), (2,), (2,)]
-    assert _rows(root, "SELECT COUNT(*) FROM cleaning_scores WHERE source='automatic'") == [(12,)]
+    # the limb whose reference views were taken: every view scored from its images; the other
+    # (P01's simulated room is a green sheet on blue pads, which the image alone fails in): typed scores offered
+    scored = dict(_rows(root, "SELECT s.limb || ' ' || s.slot, COUNT(c.view) FROM schedule s LEFT JOIN cleaning_scores c"
+                        " ON c.participant = s.participant AND c.slot = s.slot AND c.source = 'automatic' GROUP BY s.slot"))
+    assert [n for k, n in scored.items() if k.startswith(references[0])] == [3, 3], scored
+    assert typed_offered == sum(1 for k, n in scored.items() if not k.startswith(references[0]) and n < 3), (typed_offered, scored)
     pref = _rows(root, "SELECT preferred, reasons FROM preferences")
     assert pref and pref[0][0] in ("skingrip", "baseline")
 

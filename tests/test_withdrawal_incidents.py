@@ -404,6 +404,8 @@ def test_the_end_of_a_session_takes_the_missing_images(pilot, cli):
         assert r.code == 0, r.output
     assert cli("--study", pilot, "questionnaire", "--participant", "P01", "--final", "--prefer", "skingrip", "--reasons", "1").code == 0
     assert db_rows(pilot, "SELECT COUNT(*) FROM images") == [(0,)]
+    # the bare limb's views, that the masks are found against whatever the simulated room
+    assert cli("--study", pilot, "capture", "--participant", "P01", "--slot", "1", "--when", "reference").code == 0
     child = Terminal(sys.executable, ["-m", "skingrip_cli", "--study", str(pilot), "session", "--participant", "P01"],
                           encoding="utf-8", timeout=90, dimensions=(40, 200))
     taken = []
@@ -424,7 +426,8 @@ def test_the_end_of_a_session_takes_the_missing_images(pilot, cli):
     child.expect(pexpect.EOF)
     child.close()
     assert child.exitstatus == 0 and taken == ["before", "after"]
-    assert db_rows(pilot, "SELECT phase, COUNT(*) FROM images WHERE slot=1 GROUP BY phase ORDER BY phase") == [("after", 3), ("before", 3)]
+    assert db_rows(pilot, "SELECT phase, COUNT(*) FROM images WHERE slot=1 GROUP BY phase ORDER BY phase") == [
+        ("after", 3), ("before", 3), ("reference", 3)]
     assert db_rows(pilot, "SELECT COUNT(*) FROM cleaning_scores WHERE slot=1 AND source='automatic'") == [(3,)]
     assert not any(o["slot"] == 1 for o in _p(_status(cli, pilot), "P01")["outstanding"])
 

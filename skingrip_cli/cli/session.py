@@ -286,13 +286,10 @@ def _reference_views(s, run, step) -> None:
     bare limb's views, that the masks are found against where an image alone gives a doubtful one."""
     from skingrip_cli.cli.capture import take_images
     from skingrip_cli.cli.prompts import choose
-    from skingrip_cli.imaging.store import reference_for
-    from skingrip_cli.protocol import VIEWS
+    from skingrip_cli.imaging.capture import needs_reference
 
     pid, limb = run.participant, step.limb
-    if not s.protocol.cream.sections or limb in run.no_reference:
-        return
-    if any(reference_for(s, pid, step.slot, view) for view in VIEWS):
+    if limb in run.no_reference or not needs_reference(s, pid, step.slot):
         return
     if not run.auto:
         a = choose(f"First the reference views of {pid}'s bare {limb}: on its holder, no cream on it yet.",

@@ -112,15 +112,23 @@ def save_sim_cream(study: Study, pid: str, slot: int, attempt: int, cream: np.nd
 
 def scene_params(study: Study, pid: str, limb: str) -> dict:
     """What the simulated cameras need of ``pid``'s ``limb`` besides its cream: its measurements,
-    the participant's skin tone and their skin's own texture (keyword arguments of a Scene)."""
-    from skingrip_cli.imaging.scene import skin_tone_for
+    the participant's skin tone, their skin's own texture and the room they lie in (the sheet,
+    the holder, the light and the shadow, from the study's seed: keyword arguments of a Scene)."""
+    from skingrip_cli.imaging.scene import look_for, skin_tone_for
     from skingrip_cli.sim.setup import participant_index, sim_seed
     from skingrip_cli.study.participants import limb_measurements
 
     m = limb_measurements(study, pid)[limb]
     index = participant_index(study, pid)
     return {"length_m": m.length_cm / 100.0, "diameters_m": tuple(d / 100.0 for d in m.diameters_cm),
-            "tone": skin_tone_for(index), "texture_seed": sim_seed(study.seed, index, 6, 1 if limb == "arm" else 2)}
+            "tone": skin_tone_for(index), "texture_seed": sim_seed(study.seed, index, 6, 1 if limb == "arm" else 2),
+            "look": look_for(study.seed, index)}
+
+
+def needs_reference(study: Study, pid: str, slot: int) -> bool:
+    """Whether the bare limb of ``slot`` is still to be photographed before its first cream: the
+    protocol creams it and no view of that limb has a reference yet."""
+    return bool(study.protocol.cream.sections) and not any(IS.reference_for(study, pid, slot, view) for view in VIEWS)
 
 
 def limb_scene(study: Study, pid: str, limb: str, cream: np.ndarray):
@@ -213,28 +221,25 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
 def _automatic(study: Study, image: IS.ImageRow, frame: np.ndarray, roi):
     """The automatic mask of a trial's image, its confidence and the reference it was found against.
 
-    Per view, from the attempt's before image: found from the image alone when its own checks
-    trust that mask (the method made for the pale blue sheet and blue pads is the more exact
-    there, above all on the lightest skin), else against the newest reference of the limb and view
-    (of the image's size), where there is one; the after image the same way as its before image
-    (with its cream colour), so that both masks of a score are found alike."""
+    Against the newest reference of the limb and view (of the image's size) where there is one:
+    in every room the renderer draws it is the more exact method, in the pale blue sheet's too
+    (``benchmarks/segmentation.py --reference``); the after image with its before image's cream
+    colour, so that both masks of a score are found alike. Without one, from the image alone."""
     from skingrip_cli.imaging.segment import confidence, confidence_against, segment, segment_against
 
-    before = frame if image.phase == "before" else next(
-        (IS.load_image(study, i) for i in IS.current_images(study, image.participant, image.slot, image.attempt)
-         if i.view == image.view and i.phase == "before"), None)
     ref = IS.reference_for(study, image.participant, image.slot, image.view)
     how = "without a reference"
     if ref is not None and (ref.width, ref.height) != (image.width, image.height):
         how = f"without a reference (the reference is {ref.width}x{ref.height})"
-    elif ref is not None and before is not None:
-        alone = segment(before, roi=roi)
-        if confidence(before, alone, roi=roi).needs_review:
-            bare = IS.load_image(study, ref)
-            white = None if image.phase == "before" else segment_against(before, bare, roi=roi).white
-            seg = segment_against(frame, bare, roi=roi, white=white)
-            return seg, confidence_against(frame, bare, seg, roi=roi), ref, "against the reference"
-        how = "from the image alone, trusted"  # its own checks pass; the reference waits for when they do not
+    elif ref is not None:
+        bare = IS.load_image(study, ref)
+        white = None
+        if image.phase == "after":
+            before = next((IS.load_image(study, i) for i in IS.current_images(study, image.participant, image.slot, image.attempt)
+                           if i.view == image.view and i.phase == "before"), None)
+            white = None if before is None else segment_against(before, bare, roi=roi).white
+        seg = segment_against(frame, bare, roi=roi, white=white)
+        return seg, confidence_against(frame, bare, seg, roi=roi), ref, "against the reference"
     seg = segment(frame, roi=roi)  # the view's region of interest, if set
     return seg, confidence(frame, seg, roi=roi), None, how
 

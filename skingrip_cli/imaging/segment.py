@@ -234,12 +234,16 @@ def _robust_sd(x: np.ndarray) -> float:
 def _differences(image: np.ndarray, reference: np.ndarray):
     """Per pixel: the warmth the image lost (dw) and the brightness it gained as a share (dl)
     against the reference, after the frame's own light gain (per channel, the median ratio: most
-    of the view is unchanged), and the noise SD of each (the frame's, growing as the light falls)."""
-    f, s, w = _warmth_and_sum(image)
+    of the view is unchanged), and the noise SD of each (the frame's, growing as the light falls).
+    A channel the brighter of the two frames clipped is clipped in both at the same level (what
+    the sensor saturated says nothing of the light, and would read as a change of colour)."""
+    f, _, _ = _warmth_and_sum(image)
     f0, _, _ = _warmth_and_sum(reference)
-    f0 = f0 * np.median((f / f0).reshape(-1, 3)[::7], axis=0)
-    s0 = f0.sum(axis=2)
-    w0 = (f0[..., 2] - f0[..., 0]) / s0
+    gain = np.median((f / f0).reshape(-1, 3)[::7], axis=0)
+    clip = np.minimum(256.0, 256.0 * gain)  # 255 + the offset of 1, in this frame's scale
+    f, f0 = np.minimum(f, clip), np.minimum(f0 * gain, clip)
+    s, s0 = f.sum(axis=2), f0.sum(axis=2)
+    w, w0 = (f[..., 2] - f[..., 0]) / s, (f0[..., 2] - f0[..., 0]) / s0
     dw, dl = w0 - w, (s - s0) / s0
     scale = float(np.median(s0)) / s0
     return w, w0, s / s0, dw, dl, _robust_sd(dw) * scale, _robust_sd(dl) * scale

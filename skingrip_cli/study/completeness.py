@@ -18,6 +18,7 @@ KINDS = {
     "likert_skipped": "Likert items the participant skipped (they may answer them later)",
     "image": "a view of a completed trial without its before or after image",
     "score": "a view with both images but no cleaning score",
+    "review": "a view whose automatic mask is doubtful: its score waits for a reviewer's mask",
     "final": "the final preference questionnaire, once every slot is done",
     "incident": "a draft incident opened by a safety stop: complete or dismiss it",
 }
@@ -64,10 +65,11 @@ def _views(study: Study, pid: str) -> list[OpenItem]:
 
     out = []
     for o in outstanding(study, pid):
-        kind = "score" if o.what.startswith("a score") else "image"
+        kind = "score" if o.what.startswith("a score") else "review" if o.what.startswith("a reviewed mask") else "image"
         phases = tuple(ph for ph in PHASES if kind == "image" and ph in o.what)  # the images missing
-        cmd = (f"skingrip score --participant {pid} --slot {o.slot} --view {o.view} --before A --after A" if kind == "score"
-               else f"skingrip capture --participant {pid} --slot {o.slot} --attempt {o.attempt} --view {o.view} --when {phases[0]}")
+        cmd = {"score": f"skingrip score --participant {pid} --slot {o.slot} --view {o.view} --before A --after A",
+               "review": "skingrip label --reviewer NAME"}.get(kind) or (
+            f"skingrip capture --participant {pid} --slot {o.slot} --attempt {o.attempt} --view {o.view} --when {phases[0]}")
         out.append(OpenItem(pid, kind, f"slot {o.slot} attempt {o.attempt} {o.view} view: {o.what}", cmd,
                             o.slot, o.attempt, o.view, phases))
     return out
@@ -117,6 +119,9 @@ def summary_text(items: list[OpenItem]) -> str:
     views = sum(1 for i in items if i.kind in ("image", "score"))
     if views:
         parts.append(f"{views} view{'s' if views > 1 else ''} without images or a score (skingrip study status)")
+    doubtful = sum(1 for i in items if i.kind == "review")
+    if doubtful:
+        parts.append(f"{doubtful} view{'s' if doubtful > 1 else ''} whose automatic mask is doubtful, to review (skingrip label)")
     if any(i.kind == "final" for i in items):
         parts.append("the final questionnaire")
     drafts = sum(1 for i in items if i.kind == "incident")
