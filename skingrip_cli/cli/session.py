@@ -283,7 +283,7 @@ def _trial(s, run, step) -> bool:
 
 def _reference_views(s, run, step) -> None:
     """Before a limb's first cream (no reference of it yet, and not skipped in this session): the
-    bare limb's views, that the masks are found against where an image alone gives a doubtful one."""
+    bare limb's views, that the masks of every later image of that limb are found against."""
     from skingrip_cli.cli.capture import take_images
     from skingrip_cli.cli.prompts import choose
     from skingrip_cli.imaging.capture import needs_reference

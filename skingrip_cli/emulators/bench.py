@@ -72,6 +72,7 @@ class Bench:
         self.frame = SIM_TRUE_FRAME
         self.lock = threading.RLock()
         self.worlds: dict = {}
+        self.creamed: set[str] = set()  # the limbs the operator has put cream on: the cameras see the others bare
         self.mounted = self.effectors[0]
         self.limb = next(iter(self.measured))
         w = self.world()
@@ -192,6 +193,7 @@ class Bench:
             w = self.world()
             w.reset_cream()
             w.cleaning_on = True
+            self.creamed.add(self.limb)
             self._direction = 0
 
     def where(self) -> dict:
@@ -252,15 +254,18 @@ class Bench:
                     "participant_says": {step: participant_report(w, step) for step in ("tight", "thresholds")}}
 
     def scene(self):
-        """What the cameras see now: the placed limb and its cream (a new snapshot only when the
+        """What the cameras see now: the placed limb and its cream, bare until the operator's first
+        ``cream`` on it, as a participant's limb comes to the bed (a new snapshot only when the
         cream changed)."""
         import hashlib
+
+        import numpy as np
 
         from skingrip_cli.imaging.scene import Scene
 
         with self.lock:
             w = self.world()
-            cream = w.cream.cream
+            cream = w.cream.cream if self.limb in self.creamed else np.zeros_like(w.cream.cream)
             key = (self.limb, self.mounted, hashlib.blake2b(cream.tobytes(), digest_size=16).digest())
             if key != self._scene_key:
                 self._scene_now = Scene(cream=cream.copy(), **self._scene_params[self.limb])
@@ -353,7 +358,7 @@ class Bench:
     COMMANDS = {
         "mount E": "mount tool E on the wrist (the other one lies on the table, reading open air)",
         "place LIMB": "lay the participant's LIMB in the holder",
-        "cream": "fresh shaving cream on the placed limb",
+        "cream": "fresh shaving cream on the placed limb (until then the cameras see it bare)",
         "runstop press|release": "press the runstop button, or hold it to release it",
         "unplug DEVICE": "pull one device's USB cable (its port hangs up; plugging it back in is a new bench)",
         "status": "what is where: the limb's axis in joint coordinates, the tool, the cream, the participant's words",
