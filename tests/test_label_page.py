@@ -70,11 +70,12 @@ def to_screen(page, phase):
     return lambda x, y: (box["x"] + x * sx, box["y"] + y * sy)
 
 
-def stroke(page, phase, x0, y0, x1, y1):
+def stroke(page, phase, x0, y0, x1, y1, steps=25):
+    """A drag with the mouse from (x0, y0) to (x1, y1) in the image's pixels: a brush stroke, or a rectangle."""
     at = to_screen(page, phase)
     page.mouse.move(*at(x0, y0))
     page.mouse.down()
-    page.mouse.move(*at(x1, y1), steps=25)
+    page.mouse.move(*at(x1, y1), steps=steps)
     page.mouse.up()
 
 
@@ -437,14 +438,6 @@ def rois(root: Path) -> dict:
     return {v: c["settings"].get("roi") for v, c in cams.items()} | {"rows": n}
 
 
-def drag(page, phase, x0, y0, x1, y1):
-    at = to_screen(page, phase)
-    page.mouse.move(*at(x0, y0))
-    page.mouse.down()
-    page.mouse.move(*at(x1, y1), steps=10)
-    page.mouse.up()
-
-
 def test_a_region_of_interest_drawn_on_the_page_is_stored_with_the_cameras(istudy, cli, browser):
     cameras_set(istudy, cli)
     before = rois(istudy)
@@ -459,7 +452,7 @@ def test_a_region_of_interest_drawn_on_the_page_is_stored_with_the_cameras(istud
 
         # Esc drops a drawn region: nothing is stored
         page.keyboard.press("r")
-        drag(page, "before", 10, 10, 100, 100)
+        stroke(page, "before", 10, 10, 100, 100, steps=10)
         page.keyboard.press("Escape")
         assert page.text_content("#status") == "region of interest not changed"
         assert rois(istudy) == before
@@ -467,7 +460,7 @@ def test_a_region_of_interest_drawn_on_the_page_is_stored_with_the_cameras(istud
         # r, a drag on the after image (ending beyond it: clamped to the image), Enter stores it
         page.keyboard.press("r")
         assert "active" in page.get_attribute("#roi-draw", "class")
-        drag(page, "after", 40, 50, 280, 200)
+        stroke(page, "after", 40, 50, 280, 200, steps=10)
         drawing = page.text_content("#roi")
         assert drawing.startswith("drawing the top view's region of interest ") and drawing.endswith("Enter saves it, Esc cancels")
         page.keyboard.press("Enter")
@@ -499,7 +492,7 @@ def test_a_region_of_interest_drawn_on_the_page_is_stored_with_the_cameras(istud
         assert "bottom view" in page.text_content("#pair-title")
         assert "no bottom camera is set in this study" in page.text_content("#roi")
         page.keyboard.press("r")
-        drag(page, "before", 20, 20, 200, 150)
+        stroke(page, "before", 20, 20, 200, 150, steps=10)
         page.keyboard.press("Enter")
         page.wait_for_selector("#status.error", timeout=10_000)
         status = page.text_content("#status")
