@@ -75,6 +75,7 @@ def test_the_reference_is_stored_apart_from_the_trials_images(calibrated_pilot, 
     # the trial's images are found against them, and the line says so
     out = _trial_images(calibrated_pilot, cli, 1)
     assert out.count("(automatic mask) against the reference") == 3, out
+    assert "on a limb of" not in out  # against a reference the cream is what changed: no limb is measured, none is claimed
     assert all(not doubted and db >= 0.95 and err <= 3.0 for doubted, db, _, err in _masks_against_truth(calibrated_pilot, 1).values())
 
 

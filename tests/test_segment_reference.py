@@ -102,7 +102,7 @@ def test_segment_command_with_a_reference(cli, tmp_path):
     assert abs(alone["cream_px"] - int(p.cream.sum())) > 0.1 * p.cream.sum()  # the white sheet defeats it alone
     assert doc["needs_review"] is False
     human = cli("segment", tmp_path / "before.png", "--reference", tmp_path / "bare.png")
-    assert human.code == 0 and f"against the reference {tmp_path / 'bare.png'}" in human.out
+    assert human.code == 0 and f"against the reference {tmp_path / 'bare.png'}" in human.out and "on a limb of" not in human.out
     assert "no reference: the limb found against the sheet" in cli("segment", tmp_path / "before.png").out
 
 

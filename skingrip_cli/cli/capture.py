@@ -19,8 +19,10 @@ def report_lines(report) -> list[str]:
         if t.automatic is None:
             out.append(f"  {t.view:<6} {t.image.width}x{t.image.height}  reference (the bare limb)  {t.image.path}")
             continue
-        out.append(f"  {t.view:<6} {t.image.width}x{t.image.height}  cream {t.automatic.cream_px} px on a limb of "
-                   f"{t.limb_px} px (automatic mask) {t.how}  {t.image.path}")
+        # against a reference the cream is what changed: the limb itself is not measured there
+        limb = "" if t.against is not None else f" on a limb of {t.limb_px} px"
+        out.append(f"  {t.view:<6} {t.image.width}x{t.image.height}  cream {t.automatic.cream_px} px{limb} "
+                   f"(automatic mask) {t.how}  {t.image.path}")
     for view, why in report.failed.items():
         out.append(f"  {view:<6} NO IMAGE: {why}")
     for sc in report.scored:

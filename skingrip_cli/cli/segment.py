@@ -67,10 +67,12 @@ def segment(
             doc["mask"] = str(mask_out)
         typer.echo(json.dumps(doc))
         return
-    share = 100.0 * seg.cream_px / seg.limb_px if seg.limb_px else 0.0
-    line = f"{image}: cream {seg.cream_px} px on a limb of {seg.limb_px} px ({share:.1f} %), image {width}x{height}"
-    line += (f", against the reference {reference}" if reference is not None
-             else " (no reference: the limb found against the sheet)")
+    if reference is not None:  # the cream is what changed: the limb itself is not measured
+        line = f"{image}: cream {seg.cream_px} px, image {width}x{height}, against the reference {reference}"
+    else:
+        share = 100.0 * seg.cream_px / seg.limb_px if seg.limb_px else 0.0
+        line = (f"{image}: cream {seg.cream_px} px on a limb of {seg.limb_px} px ({share:.1f} %), image {width}x{height}"
+                " (no reference: the limb found against the sheet)")
     if mask_out is not None:
         line += f"; mask written to {mask_out}"
     if conf.needs_review:
