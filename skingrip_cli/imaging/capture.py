@@ -280,6 +280,8 @@ class Outstanding:
     attempt: int
     view: str
     what: str
+    kind: str = "image"  # image (phases missing), score (no mask gave one) or review (the automatic mask is doubtful)
+    phases: tuple[str, ...] = ()  # the images missing (kind image)
 
 
 def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
@@ -301,11 +303,13 @@ def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
         for view in VIEWS:
             missing = [ph for ph in IS.PHASES if (view, ph) not in have]
             if missing:
-                out.append(Outstanding(p, slot, att, view, " and ".join(missing) + " image" + ("s" if len(missing) > 1 else "")))
+                out.append(Outstanding(p, slot, att, view, " and ".join(missing) + " image" + ("s" if len(missing) > 1 else ""),
+                                       "image", tuple(missing)))
             elif not any(view in by_source.get(s, {}) for s in (*MASK_SOURCES, "typed")):
                 auto = view_score(study, p, slot, att, view, "automatic")
                 if isinstance(auto, Unscored) and auto.doubtful:
-                    out.append(Outstanding(p, slot, att, view, "a reviewed mask (the automatic one is doubtful: skingrip label)"))
+                    out.append(Outstanding(p, slot, att, view, "a reviewed mask (the automatic one is doubtful: skingrip label)",
+                                           "review"))
                 else:
-                    out.append(Outstanding(p, slot, att, view, "a score (no cream seen before the trial? review the masks)"))
+                    out.append(Outstanding(p, slot, att, view, "a score (no cream seen before the trial? review the masks)", "score"))
     return out

@@ -61,17 +61,14 @@ def _likert(study: Study, pid: str) -> list[OpenItem]:
 
 def _views(study: Study, pid: str) -> list[OpenItem]:
     from skingrip_cli.imaging.capture import outstanding
-    from skingrip_cli.imaging.store import PHASES
 
     out = []
     for o in outstanding(study, pid):
-        kind = "score" if o.what.startswith("a score") else "review" if o.what.startswith("a reviewed mask") else "image"
-        phases = tuple(ph for ph in PHASES if kind == "image" and ph in o.what)  # the images missing
         cmd = {"score": f"skingrip score --participant {pid} --slot {o.slot} --view {o.view} --before A --after A",
-               "review": "skingrip label --reviewer NAME"}.get(kind) or (
-            f"skingrip capture --participant {pid} --slot {o.slot} --attempt {o.attempt} --view {o.view} --when {phases[0]}")
-        out.append(OpenItem(pid, kind, f"slot {o.slot} attempt {o.attempt} {o.view} view: {o.what}", cmd,
-                            o.slot, o.attempt, o.view, phases))
+               "review": "skingrip label --reviewer NAME"}.get(o.kind) or (
+            f"skingrip capture --participant {pid} --slot {o.slot} --attempt {o.attempt} --view {o.view} --when {o.phases[0]}")
+        out.append(OpenItem(pid, o.kind, f"slot {o.slot} attempt {o.attempt} {o.view} view: {o.what}", cmd,
+                            o.slot, o.attempt, o.view, o.phases))
     return out
 
 
