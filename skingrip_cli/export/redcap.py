@@ -375,12 +375,15 @@ def _references(images: list[dict]) -> dict[str, dict]:
             key = (r["participant"], r["limb"], r["view"])
             if key not in newest or r["captured_at"] > newest[key]["captured_at"]:
                 newest[key] = r
+    by_limb: dict[tuple, list[dict]] = {}
+    for (pid, limb, _), r in newest.items():  # in the images' view order
+        by_limb.setdefault((pid, limb), []).append(r)
     out: dict[str, dict] = {}
-    for (pid, limb, view), r in newest.items():
-        values = out.setdefault(pid, {})
-        values.setdefault(f"{limb}_reference_views", set()).add(view)
-        values[f"{limb}_reference_sha256"] = "\n".join(filter(None, [values.get(f"{limb}_reference_sha256"), f"{view} {r['sha256']}"]))
-        values[f"{limb}_reference_date"] = max(values.get(f"{limb}_reference_date", ""), r["captured_at"])
+    for (pid, limb), rows in by_limb.items():
+        out.setdefault(pid, {}).update({
+            f"{limb}_reference_views": {r["view"] for r in rows},
+            f"{limb}_reference_sha256": "\n".join(f"{r['view']} {r['sha256']}" for r in rows),
+            f"{limb}_reference_date": max(r["captured_at"] for r in rows)})
     return out
 
 
