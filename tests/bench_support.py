@@ -8,6 +8,9 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
+
+from terminal import ALSO_SHOW
 
 PID = "P01"
 
@@ -25,8 +28,11 @@ class BenchProcess:
                 "--participant", PID, "--fleet", str(fleet), "--json", *extra]
         for e in effectors:
             args += ["--effector", e]
-        self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                     text=True, bufsize=1, start_new_session=True)
+        self.log = Path(fleet).parent / "bench-stderr.log"  # what the bench told (a failed step, a stall's stacks)
+        with open(self.log, "w") as err:
+            self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
+                                         text=True, bufsize=1, start_new_session=True)
+        ALSO_SHOW.append(self.told)
         lines = []
         while True:
             line = self.proc.stdout.readline()
@@ -36,6 +42,15 @@ class BenchProcess:
                 break
         self.doc = json.loads("".join(lines))
 
+    def told(self, lines: int = 60) -> str:
+        """The end of what the bench printed on stderr, for a failed test's report ("" if nothing)."""
+        try:
+            text = self.log.read_text(errors="replace").strip()
+        except FileNotFoundError:
+            return ""
+        tail = "\n".join(text.splitlines()[-lines:])
+        return f"--- the bench's stderr ({self.log}) ---\n{tail}\n--- end of the bench's stderr ---" if tail else ""
+
     def say(self, line: str) -> dict:
         self.proc.stdin.write(line + "\n")
         self.proc.stdin.flush()
@@ -44,12 +59,16 @@ class BenchProcess:
         return answer
 
     def stop(self):
+        if self.told in ALSO_SHOW:
+            ALSO_SHOW.remove(self.told)
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
             self.proc.wait(timeout=20)
 
     def kill(self):
         """Every process of the bench at once (kill -9 of its group): its boards vanish."""
+        if self.told in ALSO_SHOW:
+            ALSO_SHOW.remove(self.told)
         os.killpg(self.proc.pid, signal.SIGKILL)
         self.proc.wait(timeout=20)
 

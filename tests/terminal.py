@@ -33,9 +33,15 @@ class _Screen:
         return "\n".join(lines)
 
 
+ALSO_SHOW: list = []
+"""Callables returning text a failed expect shows after the screen (what a device behind the
+program printed meanwhile: the emulated bench's stderr, tests/bench_support.py)."""
+
+
 class Terminal(pexpect.spawn):
     """``pexpect.spawn`` whose expect, when it times out or meets the end, says what was on the
-    screen then (the last 100 characters of a full-screen view are mostly spaces)."""
+    screen then (the last 100 characters of a full-screen view are mostly spaces), and what
+    :data:`ALSO_SHOW` has to say."""
 
     def __init__(self, *args, dimensions=(24, 80), **kwargs) -> None:
         kwargs.setdefault("encoding", "utf-8")
@@ -44,7 +50,8 @@ class Terminal(pexpect.spawn):
         self.logfile_read = self.shown
 
     def _with_screen(self, e):
-        return type(e)(f"{e}\n--- the screen then ---\n{self.shown.text()}\n--- end of screen ---")
+        also = "".join(f"\n{text}" for text in (show() for show in ALSO_SHOW) if text)
+        return type(e)(f"{e}\n--- the screen then ---\n{self.shown.text()}\n--- end of screen ---{also}")
 
     def expect_list(self, *args, **kwargs):
         try:

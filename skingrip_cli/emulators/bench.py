@@ -46,6 +46,8 @@ if TYPE_CHECKING:
 
 SAYS_EVERY_S = 0.5
 PHYSICS_DT_S = 0.01
+STALL_S = 2.0
+"""Physics that has not stepped for this long dumps every thread's stack on stderr."""
 START_OFFSET = Pose(y=0.06, z=0.0, x=0.03)
 """Where the tool starts relative to the limb's start (and 8 cm above the thickest section):
 off the limb, so a registration has something to find."""
@@ -161,14 +163,35 @@ class Bench:
         return motors.ids
 
     def _run(self) -> None:
+        """The physics, every PHYSICS_DT_S. A step that raises is told on stderr with its
+        traceback and the next one tries again (each board goes on printing what the last step
+        wrote: a thread that died silently left every electrode a flat line); physics that has
+        not stepped for STALL_S dumps every thread's stack on stderr (faulthandler, which needs
+        no GIL), so a bench that stalls says where."""
+        import faulthandler
+        import sys
+        import traceback
+
         last = published = time.monotonic()
-        while not self._stop.wait(PHYSICS_DT_S):
-            now = time.monotonic()
-            self._step(min(now - last, 0.1))
-            last = now
-            if now - published >= SAYS_EVERY_S:  # what the participant says, for the calibration screen
-                self._publish_where()
-                published = now
+        told: set[str] = set()
+        try:
+            while not self._stop.wait(PHYSICS_DT_S):
+                faulthandler.dump_traceback_later(STALL_S, repeat=False, file=sys.stderr)
+                now = time.monotonic()
+                try:
+                    self._step(min(now - last, 0.1))
+                    if now - published >= SAYS_EVERY_S:  # what the participant says, for the calibration screen
+                        self._publish_where()
+                        published = now
+                except Exception as e:  # noqa: BLE001 - told, and the physics goes on
+                    if repr(e) not in told:  # once each, not a hundred times a second
+                        told.add(repr(e))
+                        print(f"bench physics: a step failed ({e!r}); the next one tries again", file=sys.stderr)
+                        traceback.print_exc(file=sys.stderr)
+                        sys.stderr.flush()
+                last = now
+        finally:
+            faulthandler.cancel_dump_traceback_later()
 
     # ------------------------------------------------------------ the operator's hands
 
