@@ -579,6 +579,17 @@ def camera_checks(study, scene_fn=None, *, open_timeout_ms: int | None = None, r
         return [Check("cameras", "camera", FAIL, str(exc), fix=f"skingrip --study {study.root} {CAMERA_FIX[len('skingrip '):]}")]
 
 
+def space_check(study) -> Check:
+    """The study's disk: free space against what a trial costs this study, and the trials that
+    still fit (:mod:`~skingrip_cli.study.space`); fails when not even one more trial fits."""
+    from skingrip_cli.study.space import study_room
+
+    r = study_room(study)
+    fix = f"free space on that disk, or copy the study to a larger one: skingrip --study {study.root} study backup DEST"
+    return Check(f"the study's disk ({study.root})", "free space", PASS if r.trials_that_fit >= 1 else FAIL, r.line(),
+                 fix=None if r.trials_that_fit >= 1 else fix)
+
+
 def doctor_for_study(study, *, sensor_seconds: float = 2.0, check_robot_too: bool = True,
                      by_id_dir: str | Path = "/dev/serial/by-id", sysfs_root: str | Path = "/sys",
                      robot_factory: Callable[[], Robot] | None = None, cameras: bool = True,
@@ -590,11 +601,13 @@ def doctor_for_study(study, *, sensor_seconds: float = 2.0, check_robot_too: boo
     stable names in ``by_id_dir``, and the real Stretch (or ``robot_factory``). ``emulated``: the emulators are started
     on pseudo-terminals and checked through the real drivers, as the trials will use them (the
     robot is the stand-in behind the real adapter). ``sim``: nothing physical to check.
-    Then (``cameras``) a check per camera view (:func:`camera_checks`; ``scene_fn`` what the
-    simulated cameras photograph, a neutral scene by default).
+    Before them, the study's disk (:func:`space_check`); after them (``cameras``) a check per
+    camera view (:func:`camera_checks`; ``scene_fn`` what the simulated cameras photograph, a
+    neutral scene by default).
     """
-    checks = _doctor_rig(study, sensor_seconds=sensor_seconds, check_robot_too=check_robot_too, by_id_dir=by_id_dir,
-                         sysfs_root=sysfs_root, robot_factory=robot_factory)
+    checks = [space_check(study)]
+    checks += _doctor_rig(study, sensor_seconds=sensor_seconds, check_robot_too=check_robot_too, by_id_dir=by_id_dir,
+                          sysfs_root=sysfs_root, robot_factory=robot_factory)
     if cameras:
         checks += camera_checks(study, scene_fn)
     return checks

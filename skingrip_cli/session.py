@@ -16,6 +16,7 @@ from skingrip_cli.study import calibrations, participants
 from skingrip_cli.study import questionnaire as Q
 from skingrip_cli.study.participants import require_consent
 from skingrip_cli.study.scores import MASK_SOURCES, attempt_scores
+from skingrip_cli.study.space import Room, require_room
 from skingrip_cli.study.study import Study
 
 MOVING_STEPS = frozenset({"register", "calibrate", "trial"})  # the robot moves: consent first
@@ -100,6 +101,7 @@ class Session:
     mounted: str | None = None  # the tool on the robot, as far as the session knows
     placed: str | None = None  # the participant's limb in place, as far as the session knows
     interrupted: list = field(default_factory=list)  # draft incidents opened at the start for attempts a dead process left
+    room: Room | None = None  # the study's disk at the start, against the participant's remaining trials
 
     def leave_for_later(self, step: Step) -> None:
         """The questionnaire of ``step`` is not asked again in this session (it was answered, or left)."""
@@ -114,7 +116,8 @@ class Session:
 def start_session(study: Study, pid: str, *, auto: bool, calibration: str | None, realtime: bool | None = None) -> Session:
     """A session for ``pid`` (under the study's trial lock): the simulated participant only on a
     rig with a simulated world; attempts a dead process left running marked interrupted; a
-    withdrawn participant refused. ``calibration`` is auto, operator or None (auto when ``auto``)."""
+    withdrawn participant refused; so is one whose remaining trials would not fit on the study's
+    disk (:func:`~skingrip_cli.study.space.require_room`). ``calibration`` is auto, operator or None (auto when ``auto``)."""
     from skingrip_cli.rig import registry
 
     simulated = registry.backend(study.rig).simulated_world
@@ -127,9 +130,10 @@ def start_session(study: Study, pid: str, *, auto: bool, calibration: str | None
     interrupted = draft_interrupted(study, pid)
     if participants.withdrawal(study, pid) is not None:
         participants.require_active(study, pid)  # refused: one line, exit 2
+    room = require_room(study, pid)  # refused (exit 2) when the rest of the participant's trials would not fit
     mounted, placed = last_setup(study, pid)
     return Session(pid, auto, calibration or ("auto" if auto else "operator"), simulated, realtime, mounted=mounted,
-                   placed=placed, interrupted=interrupted)
+                   placed=placed, interrupted=interrupted, room=room)
 
 
 def session_step(study: Study, session: Session) -> Step:

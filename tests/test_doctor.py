@@ -401,7 +401,8 @@ def test_doctor_on_the_sim_rig_says_what_it_checks_and_where_the_device_checks_a
     assert any(line.startswith("PASS  baseline profile 'baseline'") and "no motors" in line for line in lines)
     assert any(line.startswith("PASS  robot profile 'stretch-re1'") for line in lines)
     assert sum(line.startswith("PASS  camera ") for line in lines) == 3
-    assert "--rig emulated" in r.out and "--rig hardware" in r.out and "7 passed, 0 failed" in r.out
+    assert "--rig emulated" in r.out and "--rig hardware" in r.out and "8 passed, 0 failed" in r.out
+    assert any(line.startswith("PASS  the study's disk (") and "MB free on the study's disk" in line for line in lines)
     from skingrip_cli import __version__
 
     assert f"checked by skingrip {__version__} (Python " in r.out  # the tool's own version

@@ -348,6 +348,8 @@ def session(
         run = start_session(s, participant, auto=auto, calibration=calibration, realtime=realtime)
         say(f"Session for {participant} — study {s.root} (rig {s.rig}). "
                    "q, Esc or Ctrl-C during a trial makes a safe stop.")
+        if run.room is not None:
+            say(run.room.sentence())
         for inc in run.interrupted:
             say(f"Slot {inc.slot} attempt {inc.attempt} was interrupted: the process ended during the trial; "
                        f"draft incident {inc.id} is open for it (the tool may have been left on the participant).", err=True)

@@ -377,6 +377,7 @@ def run_trial_cmd(
         with trial_lock(s.root, f"run-trial --participant {participant}"):
             prep = prepare_with_reason(s, participant, slot, reason, counts, faults, ask=sys.stdin.isatty() and not auto, yes=yes)
             chosen, row, cal, reason = prep.slot, prep.row, prep.calibration, prep.reason
+            say(prep.room.sentence())
             free_the_limb_first(s)
             if registry.backend(s.rig).needs_registration and sys.stdin.isatty():
                 from skingrip_cli.cli.register import still_registered

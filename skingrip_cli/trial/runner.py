@@ -29,7 +29,7 @@ from skingrip_cli.rig.base import MotorState, Pose
 from skingrip_cli.safety.stop import safe_stop, tool_may_be_on_limb
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study import attempts as A
-from skingrip_cli.study import calibrations, participants
+from skingrip_cli.study import calibrations, participants, space
 from skingrip_cli.study.incidents import INCIDENT_KINDS, draft_interrupted, open_safety_draft
 from skingrip_cli.study.store import checkpoints_aside
 from skingrip_cli.study.study import Study
@@ -93,12 +93,14 @@ class Prepared:
     deviations: list  # records.Deviation: what running this slot now deviates from
     reason: str | None  # the operator's reason for them
     counts: bool  # the operator's choice: this new attempt counts for its slot (once it completes)
+    room: space.Room  # the study's disk against the participant's remaining trials
 
 
 def prepare(study: Study, pid: str, slot: int | None, reason: str | None = None, counts: bool = False) -> Prepared:
     """Check everything a trial needs before anything moves (refusals exit 2, nothing stored):
     the participant (enrolled, not withdrawn), their consent when the protocol requires it, the slot, and a reason for
-    any protocol deviation (a completed slot run again, a slot out of the planned order)."""
+    any protocol deviation (a completed slot run again, a slot out of the planned order), and room
+    on the study's disk for the participant's remaining trials (:mod:`~skingrip_cli.study.space`)."""
     from skingrip_cli.study import records
 
     participants.require_active(study, pid)
@@ -119,8 +121,9 @@ def prepare(study: Study, pid: str, slot: int | None, reason: str | None = None,
                          + (f" taken on the {limb} (the protocol calibrates per limb)" if per_limb else "")
                          + f": run `skingrip calibrate --participant {pid} --effector {effector}"
                          + (f" --limb {limb}" if per_limb else "") + "` first")
+    room = space.require_room(study, pid)  # the rest of the participant's trials fit on the disk
     reason = records.require_reason(deviations, reason)  # last: every other refusal comes first
-    return Prepared(slot, row, measured[limb], cal, deviations, reason, counts)
+    return Prepared(slot, row, measured[limb], cal, deviations, reason, counts, room)
 
 
 def _start_records(study: Study, prep: Prepared, pid: str, note: str | None):
