@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import os
 from typing import Iterable
 
 from skingrip_cli.dynamixel_facts import PACKET_ERRORS, decode_hardware_error
@@ -57,6 +59,32 @@ class SafetyStop(FaultError):
 
 class ProcessStopped(FaultError):
     """The process was told to stop during the trial (SIGTERM, SIGHUP, SIGQUIT) (exit 1)."""
+
+
+class DiskFull(FaultError):
+    """The study's disk refused a write: full, over quota, read-only or failing (exit 1). What was
+    written before it stays; the message says what could not be."""
+
+
+DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO})
+"""A write's errno that is the disk's doing, not the tool's."""
+
+SQLITE_DISK_MESSAGES = ("database or disk is full", "attempt to write a readonly database", "disk i/o error")
+"""What SQLite says (sqlite3.OperationalError) when the disk refuses its write."""
+
+
+def disk_trouble(exc: BaseException | None) -> str | None:
+    """What ``exc`` (or an exception it was raised while handling) says about the disk, in a few
+    words (``No space left on device: images/P01/x.png``); None when it is not the disk's doing."""
+    seen = 0
+    while exc is not None and seen < 8:
+        if isinstance(exc, OSError) and exc.errno in DISK_ERRNOS:
+            return (exc.strerror or os.strerror(exc.errno)) + (f": {exc.filename}" if exc.filename else "")
+        text = str(exc).lower()
+        if type(exc).__name__ == "OperationalError" and any(m in text for m in SQLITE_DISK_MESSAGES):
+            return f"the study's database: {exc}"
+        exc, seen = exc.__cause__ or (None if exc.__suppress_context__ else exc.__context__), seen + 1
+    return None
 
 
 class OperatorAbort(SkingripError):

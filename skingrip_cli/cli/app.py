@@ -191,7 +191,7 @@ def _command_words(group) -> frozenset[str]:
 
 
 def _main(argv: list[str] | None) -> None:
-    from skingrip_cli.errors import SkingripError
+    from skingrip_cli.errors import SkingripError, disk_trouble
     from skingrip_cli.study import audit
 
     command = typer.main.get_command(app)
@@ -218,6 +218,13 @@ def _main(argv: list[str] | None) -> None:
     except (typer.Abort, KeyboardInterrupt, EOFError):
         typer.echo("interrupted", err=True)
         sys.exit(130)
+    except Exception as exc:  # last: the disk's refusal of a write, whichever write it was
+        why = disk_trouble(exc)
+        if why is None:
+            raise
+        typer.echo(f"error: the study's disk refused a write ({why}); what was written before it is kept. "
+                   "Free space on that disk (skingrip doctor shows it), then run the command again", err=True)
+        sys.exit(1)
     if isinstance(rv, int) and not isinstance(rv, bool) and rv != 0:
         if rv == 130:
             typer.echo("interrupted", err=True)

@@ -10,7 +10,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TypeVar, overload
 
-from skingrip_cli.errors import StudyError
+from skingrip_cli.errors import StudyError, disk_trouble
 from skingrip_cli.study.schema import MIGRATIONS, SCHEMA_VERSION
 
 
@@ -119,7 +119,11 @@ def checkpoints_aside(conn: sqlite3.Connection, path: str | Path, every_s: float
         aside = sqlite3.connect(str(path), timeout=every_s, isolation_level=None, check_same_thread=False)
         try:
             while not done.wait(every_s):
-                made.append(aside.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchone()[0])
+                try:
+                    made.append(aside.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchone()[0])
+                except sqlite3.OperationalError as exc:  # a full disk: the ticks stay in the WAL; try again later
+                    if disk_trouble(exc) is None:
+                        raise
         finally:
             aside.close()
 

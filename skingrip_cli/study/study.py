@@ -109,9 +109,20 @@ class Study:
         return self
 
     def __exit__(self, exc_type, exc, tb):
-        if exc is not None and self._conn is not None:
-            audit.failed(self._conn, exc)
-        self.close()
+        from skingrip_cli.errors import disk_trouble
+
+        try:
+            if exc is not None and self._conn is not None:
+                audit.failed(self._conn, exc)
+            self.close()
+        except Exception as closing:
+            if exc is None or disk_trouble(closing) is None:
+                raise
+            # the disk that ended the command refuses its last writes too: what ended it is what
+            # the operator needs to read, and what was committed before stays
+            if self._conn is not None:
+                self._conn.close()
+                self._conn = None
 
 
 def find_study_dir(study: str | Path | None) -> Path:

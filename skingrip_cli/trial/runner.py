@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from skingrip_cli.control.trajectory import plan
-from skingrip_cli.errors import FaultError, OperatorAbort, ProcessStopped, SafetyStop, UsageError
+from skingrip_cli.errors import DiskFull, FaultError, OperatorAbort, ProcessStopped, SafetyStop, UsageError, disk_trouble
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.realtime import tidy, timekeeping
 from skingrip_cli.rig.base import MotorState, Pose
@@ -321,7 +321,12 @@ def _run_and_record(run: _Run) -> TrialResult:
             run.rig.close()
     try:
         duration = run.ticks * (1.0 / run.profile.control.rate_hz)
-        cleaning = _finish(run, outcome, duration, cleaning, stop_report)
+        try:
+            cleaning = _finish(run, outcome, duration, cleaning, stop_report)
+        except Exception as exc:
+            if disk_trouble(exc) is None:
+                raise
+            raise _unrecorded(run, outcome, stop_report, exc) from exc
         away = run.parked if outcome.status == "completed" else not tool_may_be_on_limb(stop_report)
         if run.rig.world is None and away:
             clear_near_limb(run.study.root)
@@ -335,6 +340,24 @@ def _run_and_record(run: _Run) -> TrialResult:
                        prep.calibration.version, outcome.by_operator, stop_report)
 
 
+def _unrecorded(run: _Run, outcome: _Outcome, stop_report: dict | None, exc: BaseException) -> DiskFull:
+    """The trial's end that the disk would not let be written in full, as one message: how it
+    ended, the safe stop, the samples the study holds (counted, not assumed) and whether the
+    attempt's end is recorded (else the next command marks it interrupted and drafts an incident)."""
+    from skingrip_cli.safety.stop import describe
+
+    con = run.study.conn
+    stored = con.execute("SELECT COUNT(*) FROM samples WHERE attempt_id=?", (run.attempt_id,)).fetchone()[0]
+    status = A.attempt(run.study, run.attempt_id)["status"]
+    ended = "completed" if outcome.status == "completed" else f"ended early: {outcome.reason}. {describe(stop_report)}"
+    record = (f"its end is recorded ({status})" if status != "running" else
+              "its end could not be recorded: the next run-trial or session marks it interrupted and drafts an incident")
+    refused = "" if disk_trouble(outcome.failure) else f" The study's disk then refused a write ({disk_trouble(exc)})."
+    return DiskFull(f"slot {run.prep.slot} attempt {run.attempt_no} {ended.rstrip('.')}. The study holds {stored} of "
+                    f"its {run.ticks} samples; {record}.{refused} Free space on that disk (skingrip doctor shows it) "
+                    f"before the next trial")
+
+
 def _aborted(exc: BaseException) -> _Outcome:
     """What ended the trial early, as the attempt's outcome."""
     if isinstance(exc, KeyboardInterrupt):
@@ -343,6 +366,9 @@ def _aborted(exc: BaseException) -> _Outcome:
         return _Outcome("aborted", str(exc) or "operator abort", True)
     if isinstance(exc, FaultError):
         return _Outcome("aborted", str(exc), failure=exc)
+    disk = disk_trouble(exc)
+    if disk is not None:  # a sample's write refused: the study's disk, not the robot
+        return _Outcome("aborted", f"the study's disk refused a sample's write ({disk})", failure=exc)
     if isinstance(exc, OSError):  # a port or device error the driver did not type
         return _Outcome("aborted", f"communication failure: {type(exc).__name__}: {exc}", failure=exc)
     if isinstance(exc, Exception):  # an unexpected failure mid-trial still ends in a safe stop
@@ -517,14 +543,22 @@ def sample_row(tick: int, t_s: float, trajectory: int | None, phase: str, raw, n
 
 
 def _finish(run: _Run, outcome: _Outcome, duration: float, cleaning: dict, stop_report: dict | None) -> dict:
-    """Record the attempt's end: the simulated cream for the cameras, drills that never fired,
-    then completed (with the simulator's scores) or the safe stop, its report, the abort's kind
-    and a draft incident for a stop the operator did not ask for. Returns the cleaning kept."""
+    """Record the attempt's end (:func:`_record_end`: drills that never fired, then completed with
+    the simulator's scores, or the safe stop, its report, the abort's kind and a draft incident
+    for a stop the operator did not ask for), then the simulated cream for the cameras. Returns
+    the cleaning kept."""
     study, pid, slot, rig = run.study, run.pid, run.prep.slot, run.rig
-    if rig.world is not None:  # what the simulated cameras will see after the trial
-        from skingrip_cli.imaging.capture import save_sim_cream
+    try:
+        return _record_end(run, outcome, duration, cleaning, stop_report)
+    finally:  # after the record, which matters more when the disk is short
+        if rig.world is not None:  # what the simulated cameras will see after the trial
+            from skingrip_cli.imaging.capture import save_sim_cream
 
-        save_sim_cream(study, pid, slot, run.attempt_no, rig.world.cream.cream)
+            save_sim_cream(study, pid, slot, run.attempt_no, rig.world.cream.cream)
+
+
+def _record_end(run: _Run, outcome: _Outcome, duration: float, cleaning: dict, stop_report: dict | None) -> dict:
+    study, pid, slot, rig = run.study, run.pid, run.prep.slot, run.rig
     if run.faults is not None:
         for inj in run.faults.pending:
             run.event("fault_not_injected", f"{inj}: the trial ended at {duration:g} s", duration)
