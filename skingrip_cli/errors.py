@@ -66,8 +66,10 @@ class DiskFull(FaultError):
     written before it stays; the message says what could not be."""
 
 
-DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO})
-"""A write's errno that is the disk's doing, not the tool's."""
+DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
+"""A write's errno that is the disk's doing, not the tool's (not EIO: a serial port unplugged
+mid-read raises it too, and that is a communication failure; SQLite names its own disk's I/O
+errors, below)."""
 
 SQLITE_DISK_MESSAGES = ("database or disk is full", "attempt to write a readonly database", "disk i/o error")
 """What SQLite says (sqlite3.OperationalError) when the disk refuses its write."""

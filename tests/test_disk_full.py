@@ -112,3 +112,27 @@ def test_a_refused_write_outside_a_trial_is_one_line_and_exit_1(calibrated_pilot
     assert line == (f"error: the study's disk refused a write (No space left on device: {calibrated_pilot}/study.sqlite-wal); "
                     "what was written before it is kept. Free space on that disk (skingrip doctor shows it), then run the "
                     "command again")
+
+
+def test_an_image_the_disk_refuses_part_way_leaves_neither_file_nor_row(calibrated_pilot, monkeypatch):
+    import numpy as np
+    import pytest
+
+    from skingrip_cli.imaging import store
+    from skingrip_cli.study.study import open_study
+
+    def full(fd):  # where a filling disk refuses a buffered write: at the sync
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(store.os, "fsync", full)
+    image = np.full((48, 64, 3), 128, np.uint8)
+    with open_study(calibrated_pilot) as s:
+        with pytest.raises(OSError) as refused:
+            store.add_image(s, "P01", 1, 0, "top", "reference", image, camera_source="sim:top", camera_settings={})
+        assert disk_trouble(refused.value) == "No space left on device"
+        assert s.conn.execute("SELECT COUNT(*) FROM images").fetchone()[0] == 0
+    assert [p for p in (calibrated_pilot / "images").rglob("*") if p.is_file()] == []
+    monkeypatch.undo()
+    with open_study(calibrated_pilot) as s:  # room again: the same image stores
+        row = store.add_image(s, "P01", 1, 0, "top", "reference", image, camera_source="sim:top", camera_settings={})
+        assert (calibrated_pilot / row.path).is_file()

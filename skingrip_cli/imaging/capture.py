@@ -106,8 +106,11 @@ def save_sim_cream(study: Study, pid: str, slot: int, attempt: int, cream: np.nd
     path = sim_cream_path(study, pid, slot, attempt)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npy")
-    np.save(tmp, np.asarray(cream, np.float32))
-    tmp.replace(path)
+    try:
+        np.save(tmp, np.asarray(cream, np.float32))
+        tmp.replace(path)
+    finally:  # a write the disk refused leaves no part of the file
+        tmp.unlink(missing_ok=True)
 
 
 def scene_params(study: Study, pid: str, limb: str) -> dict:

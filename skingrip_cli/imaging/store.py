@@ -124,12 +124,18 @@ def encode_png(array: np.ndarray) -> bytes:
 
 
 def _write_new(path: Path, data: bytes) -> None:
-    """Write a file that must not exist yet (images and masks are never overwritten), durably."""
+    """Write a file that must not exist yet (images and masks are never overwritten), durably; a
+    write the disk refuses part way (full) leaves no part of the file behind."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "xb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
+    f = open(path, "xb")  # FileExistsError before anything is written: the file there stays
+    try:
+        with f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException:
+        path.unlink(missing_ok=True)
+        raise
 
 
 def _file_and_row(study: Study, rel: str, data: bytes, sql: str, params: tuple) -> int:
