@@ -115,8 +115,9 @@ class Bench:
 
     def _publish_resting(self) -> None:
         """Each tool's board prints, from now on, what it reads where it is: a tool lying on the
-        table reads open air; the mounted one reads the limb where the arm holds it, written
-        again by each physics step (call with the lock held)."""
+        table reads open air; the mounted one reads the limb where the arm holds it; each physics
+        step reads both again, so that every line has its own noise as a real board's does (call
+        with the lock held)."""
         for e, shared in self._counts.items():
             w = self.world(e)
             if e != self.mounted:
@@ -152,9 +153,9 @@ class Bench:
                 st = w.motor_state()
                 bus.set_present(ids.left, position=st.present_left, current_ma=st.current_left_ma)
                 bus.set_present(ids.right, position=st.present_right, current_ma=st.current_right_ma)
-            shared = self._counts.get(self.mounted)
-            if shared is not None:  # the electrodes where the tool is now, for its board's next line
-                shared.write(w.read_counts().tolist())
+            for e, shared in self._counts.items():  # what each board's next line reads, with its noise:
+                # the mounted tool where the arm holds it, the other lying on the table in open air
+                shared.write((w if e == self.mounted else self.world(e)).read_counts().tolist())
 
     def _motor_ids(self, effector: str) -> MotorIds:
         """The tendon motors' ids of a tool that has a bus (one is made only for a profile with motors)."""
