@@ -138,6 +138,13 @@ class Randomization(_Strict):
     """blocked: arm, arm, leg, leg; alternating: arm, leg, arm, leg."""
 
 
+class Disk(_Strict):
+    margin_mb: Annotated[int, Field(ge=0, le=1_000_000)] = 20
+    """MB kept free on the study's disk beyond the participant's remaining trials: a trial or
+    session is refused before anything moves when they and this margin would not fit
+    (:mod:`skingrip_cli.study.space`)."""
+
+
 class Protocol(_Strict):
     name: Text
     version: Annotated[int, Field(ge=1)] = 1
@@ -162,6 +169,7 @@ class Protocol(_Strict):
         """Each limb needs a calibration taken on it (``calibration: per_effector_and_limb``)."""
         return self.calibration == "per_effector_and_limb"
     consent: Consent = Consent()
+    disk: Disk = Disk()
 
     @field_validator("effectors")
     @classmethod

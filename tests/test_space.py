@@ -93,3 +93,20 @@ def test_doctor_fails_the_disk_when_not_one_more_trial_fits(calibrated_pilot, cl
     assert (r.code != 0) == (status == "FAIL")
     if status == "FAIL":
         assert "study backup DEST" in r.out
+
+
+def test_the_protocol_sets_its_own_margin(tmp_path, cli, monkeypatch):
+    from conftest import edit
+    from skingrip_cli.resources import protocol_path
+
+    text = edit(protocol_path("pilot").read_text(), "consent:", "disk:\n  margin_mb: 100\nconsent:")
+    (tmp_path / "p.yaml").write_text(text)
+    assert cli("study", "init", tmp_path / "s", "--protocol", tmp_path / "p.yaml").code == 0
+    _free(monkeypatch, 110 * MB)  # at the estimate: 22 trials beside the 20 MB margin, 2 beside the protocol's 100
+    r = cli("--study", tmp_path / "s", "doctor")
+    [disk] = [x for x in r.out.splitlines() if "the study's disk (" in x]
+    assert disk.startswith("PASS") and "room for 2 trials at about 4.0 MB each" in disk, disk
+    bad = edit(protocol_path("pilot").read_text(), "consent:", "disk:\n  margin_mb: -1\nconsent:")
+    (tmp_path / "bad.yaml").write_text(bad)
+    r = cli("study", "init", tmp_path / "s2", "--protocol", tmp_path / "bad.yaml")
+    assert r.code == 2 and "disk.margin_mb" in r.err, r.err

@@ -25,8 +25,8 @@ and 54 images of 640x480 with the references, the export beside them, 25.6 MB in
 to spare. Once the study has trials, their measured cost is used."""
 
 MARGIN_BYTES = 20_000_000
-"""Kept free beyond the participant's remaining trials: a stop's record, the audit log, an export,
-SQLite's journal."""
+"""Kept free beyond the participant's remaining trials unless the protocol sets its own
+(``disk: margin_mb``): a stop's record, the audit log, an export, SQLite's journal."""
 
 MB = 1_000_000
 
@@ -39,15 +39,16 @@ class Room:
     per_trial_bytes: int
     measured_trials: int  # the trials per_trial_bytes was measured from (0: the estimate)
     trials_left: int  # the participant's slots still to complete (0 when no participant is named)
+    margin_bytes: int = MARGIN_BYTES  # kept free beyond them
 
     @property
     def needed_bytes(self) -> int:
         """What the participant's remaining trials need, with the margin."""
-        return self.trials_left * self.per_trial_bytes + MARGIN_BYTES
+        return self.trials_left * self.per_trial_bytes + self.margin_bytes
 
     @property
     def trials_that_fit(self) -> int:
-        return max(0, (self.free_bytes - MARGIN_BYTES) // self.per_trial_bytes)
+        return max(0, (self.free_bytes - self.margin_bytes) // self.per_trial_bytes)
 
     @property
     def ok(self) -> bool:
@@ -61,7 +62,7 @@ class Room:
                 f"at about {self.per_trial_bytes / MB:.1f} MB each ({basis})")
         if self.trials_left:
             text += (f"; the participant's {self.trials_left} remaining trial{'s' * (self.trials_left != 1)} "
-                     f"need {self.needed_bytes / MB:,.0f} MB with a {MARGIN_BYTES / MB:.0f} MB margin")
+                     f"need {self.needed_bytes / MB:,.0f} MB with a {self.margin_bytes / MB:,.0f} MB margin")
         return text
 
 
@@ -80,9 +81,9 @@ def per_trial(study_bytes: int, trials: int) -> tuple[int, int]:
     return max(1, study_bytes // trials), trials
 
 
-def room(free_bytes: int, study_bytes: int, trials: int, trials_left: int) -> Room:
+def room(free_bytes: int, study_bytes: int, trials: int, trials_left: int, margin_bytes: int = MARGIN_BYTES) -> Room:
     cost, measured = per_trial(study_bytes, trials)
-    return Room(int(free_bytes), cost, measured, int(trials_left))
+    return Room(int(free_bytes), cost, measured, int(trials_left), int(margin_bytes))
 
 
 def directory_bytes(root: Path) -> int:
@@ -108,7 +109,7 @@ def free_bytes(root: Path) -> int:
 
 def study_room(study: Study, pid: str | None = None) -> Room:
     """The study's disk now: free bytes, each trial's measured cost (attempts that recorded
-    samples), and, for ``pid``, their slots still to complete."""
+    samples), the protocol's margin, and, for ``pid``, their slots still to complete."""
     con = study.conn
     trials = con.execute("SELECT COUNT(*) FROM attempts a WHERE EXISTS (SELECT 1 FROM samples s "
                          "WHERE s.attempt_id = a.id)").fetchone()[0]
@@ -118,7 +119,7 @@ def study_room(study: Study, pid: str | None = None) -> Room:
             "SELECT COUNT(*) FROM schedule s WHERE s.participant=? AND s.cancelled_at IS NULL AND NOT EXISTS ("
             " SELECT 1 FROM attempts a WHERE a.participant=s.participant AND a.slot=s.slot AND a.status='completed')",
             (pid,)).fetchone()[0]
-    return room(free_bytes(study.root), directory_bytes(study.root), trials, left)
+    return room(free_bytes(study.root), directory_bytes(study.root), trials, left, study.protocol.disk.margin_mb * MB)
 
 
 def require_room(study: Study, pid: str) -> Room:
