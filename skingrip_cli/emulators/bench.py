@@ -48,6 +48,8 @@ SAYS_EVERY_S = 0.5
 PHYSICS_DT_S = 0.01
 STALL_S = 2.0
 """Physics that has not stepped for this long dumps every thread's stack on stderr."""
+RESTING_EVERY = 5
+"""Physics steps between fresh readings of the tool lying on the table (20 a second)."""
 START_OFFSET = Pose(y=0.06, z=0.0, x=0.03)
 """Where the tool starts relative to the limb's start (and 8 cm above the thickest section):
 off the limb, so a registration has something to find."""
@@ -74,6 +76,7 @@ class Bench:
         self.frame = SIM_TRUE_FRAME
         self.lock = threading.RLock()
         self.worlds: dict = {}
+        self._steps = 0  # physics steps so far
         self.creamed: set[str] = set()  # the limbs the operator has put cream on: the cameras see the others bare
         self.mounted = self.effectors[0]
         self.limb = next(iter(self.measured))
@@ -155,7 +158,10 @@ class Bench:
                 bus.set_present(ids.right, position=st.present_right, current_ma=st.current_right_ma)
             for e, shared in self._counts.items():  # what each board's next line reads, with its noise:
                 # the mounted tool where the arm holds it, the other lying on the table in open air
-                shared.write((w if e == self.mounted else self.world(e)).read_counts().tolist())
+                # (at the board's own rate: it prints ten lines a second, the physics steps a hundred)
+                if e == self.mounted or self._steps % RESTING_EVERY == 0:
+                    shared.write((w if e == self.mounted else self.world(e)).read_counts().tolist())
+            self._steps += 1
 
     def _motor_ids(self, effector: str) -> MotorIds:
         """The tendon motors' ids of a tool that has a bus (one is made only for a profile with motors)."""
@@ -167,32 +173,46 @@ class Bench:
         """The physics, every PHYSICS_DT_S. A step that raises is told on stderr with its
         traceback and the next one tries again (each board goes on printing what the last step
         wrote: a thread that died silently left every electrode a flat line); physics that has
-        not stepped for STALL_S dumps every thread's stack on stderr (faulthandler, which needs
-        no GIL), so a bench that stalls says where."""
-        import faulthandler
+        not stepped for STALL_S has every thread's stack dumped on stderr by a watchdog thread
+        (faulthandler.dump_traceback, once per stall), so a bench that stalls says where. (Not
+        faulthandler.dump_traceback_later re-armed each step: each arming waits, holding the
+        GIL, for the last watchdog thread to end and starts a new one, 100 times a second.)"""
         import sys
         import traceback
 
         last = published = time.monotonic()
         told: set[str] = set()
-        try:
-            while not self._stop.wait(PHYSICS_DT_S):
-                faulthandler.dump_traceback_later(STALL_S, repeat=False, file=sys.stderr)
-                now = time.monotonic()
-                try:
-                    self._step(min(now - last, 0.1))
-                    if now - published >= SAYS_EVERY_S:  # what the participant says, for the calibration screen
-                        self._publish_where()
-                        published = now
-                except Exception as e:  # noqa: BLE001 - told, and the physics goes on
-                    if repr(e) not in told:  # once each, not a hundred times a second
-                        told.add(repr(e))
-                        print(f"bench physics: a step failed ({e!r}); the next one tries again", file=sys.stderr)
-                        traceback.print_exc(file=sys.stderr)
-                        sys.stderr.flush()
-                last = now
-        finally:
-            faulthandler.cancel_dump_traceback_later()
+        stepped = [last]
+        watchdog = threading.Thread(target=self._watch, args=(stepped,), name="bench-watchdog", daemon=True)
+        watchdog.start()
+        while not self._stop.wait(PHYSICS_DT_S):
+            now = time.monotonic()
+            try:
+                self._step(min(now - last, 0.1))
+                if now - published >= SAYS_EVERY_S:  # what the participant says, for the calibration screen
+                    self._publish_where()
+                    published = now
+            except Exception as e:  # noqa: BLE001 - told, and the physics goes on
+                if repr(e) not in told:  # once each, not a hundred times a second
+                    told.add(repr(e))
+                    print(f"bench physics: a step failed ({e!r}); the next one tries again", file=sys.stderr)
+                    traceback.print_exc(file=sys.stderr)
+                    sys.stderr.flush()
+            last = stepped[0] = now
+
+    def _watch(self, stepped: list[float]) -> None:
+        """Every thread's stack on stderr when the physics has not stepped for STALL_S (once per stall)."""
+        import faulthandler
+        import sys
+
+        told = False
+        while not self._stop.wait(STALL_S / 4):
+            late = time.monotonic() - stepped[0] > STALL_S
+            if late and not told:
+                print(f"bench physics: no step for {STALL_S:g} s; every thread's stack:", file=sys.stderr)
+                sys.stderr.flush()
+                faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+            told = late
 
     # ------------------------------------------------------------ the operator's hands
 
