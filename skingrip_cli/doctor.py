@@ -582,12 +582,11 @@ def camera_checks(study, scene_fn=None, *, open_timeout_ms: int | None = None, r
 def space_check(study) -> Check:
     """The study's disk: free space against what a trial costs this study, and the trials that
     still fit (:mod:`~skingrip_cli.study.space`); fails when not even one more trial fits."""
-    from skingrip_cli.study.space import study_room
+    from skingrip_cli.study.space import more_room, study_room
 
     r = study_room(study)
-    fix = f"free space on that disk, or copy the study to a larger one: skingrip --study {study.root} study backup DEST"
     return Check(f"the study's disk ({study.root})", "free space", PASS if r.trials_that_fit >= 1 else FAIL, r.line(),
-                 fix=None if r.trials_that_fit >= 1 else fix)
+                 fix=None if r.trials_that_fit >= 1 else more_room(study))
 
 
 def doctor_for_study(study, *, sensor_seconds: float = 2.0, check_robot_too: bool = True,

@@ -168,15 +168,20 @@ def latest_attempt(study: Study, pid: str, slot: int) -> dict | None:
     return dict(r) if r else None
 
 
+_OPEN_SLOTS = ("FROM schedule s WHERE s.participant=? AND s.cancelled_at IS NULL AND NOT EXISTS ("
+               " SELECT 1 FROM attempts a WHERE a.participant=s.participant AND a.slot=s.slot AND a.status='completed')")
+"""The participant's slots still to complete: planned, not cancelled, no completed attempt."""
+
+
 def next_slot(study: Study, pid: str) -> int | None:
     """The first slot in the planned order not yet completed (none once the participant withdrew)."""
-    r = study.conn.execute(
-        "SELECT s.slot FROM schedule s WHERE s.participant=? AND s.cancelled_at IS NULL AND NOT EXISTS ("
-        " SELECT 1 FROM attempts a WHERE a.participant=s.participant AND a.slot=s.slot AND a.status='completed')"
-        " ORDER BY s.slot LIMIT 1",
-        (pid,),
-    ).fetchone()
+    r = study.conn.execute(f"SELECT s.slot {_OPEN_SLOTS} ORDER BY s.slot LIMIT 1", (pid,)).fetchone()
     return r[0] if r else None
+
+
+def open_slots(study: Study, pid: str) -> int:
+    """How many of the participant's slots are still to complete (the ones :func:`next_slot` walks)."""
+    return study.conn.execute(f"SELECT COUNT(*) {_OPEN_SLOTS}", (pid,)).fetchone()[0]
 
 
 def mark_interrupted(study: Study, *, lock_held: bool = False) -> list[dict]:

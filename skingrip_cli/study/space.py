@@ -16,6 +16,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from skingrip_cli.study.attempts import open_slots
 from skingrip_cli.study.study import Study
 
 ESTIMATE_BYTES_PER_TRIAL = 4_000_000
@@ -65,7 +66,6 @@ class Room:
                      f"need {self.needed_bytes / MB:,.0f} MB with a {self.margin_bytes / MB:,.0f} MB margin")
         return text
 
-
     def sentence(self) -> str:
         """:meth:`line` as a sentence of its own (the start of a trial or session)."""
         text = self.line()
@@ -113,13 +113,14 @@ def study_room(study: Study, pid: str | None = None) -> Room:
     con = study.conn
     trials = con.execute("SELECT COUNT(*) FROM attempts a WHERE EXISTS (SELECT 1 FROM samples s "
                          "WHERE s.attempt_id = a.id)").fetchone()[0]
-    left = 0
-    if pid is not None:
-        left = con.execute(
-            "SELECT COUNT(*) FROM schedule s WHERE s.participant=? AND s.cancelled_at IS NULL AND NOT EXISTS ("
-            " SELECT 1 FROM attempts a WHERE a.participant=s.participant AND a.slot=s.slot AND a.status='completed')",
-            (pid,)).fetchone()[0]
+    left = open_slots(study, pid) if pid is not None else 0
     return room(free_bytes(study.root), directory_bytes(study.root), trials, left, study.protocol.disk.margin_mb * MB)
+
+
+def more_room(study: Study) -> str:
+    """What to do about a disk too small for the study: for doctor's fix and the refusal."""
+    return (f"Free space on that disk, or copy the study to a larger one (skingrip --study {study.root} study backup DEST) "
+            "and go on there")
 
 
 def require_room(study: Study, pid: str) -> Room:
@@ -128,7 +129,5 @@ def require_room(study: Study, pid: str) -> Room:
 
     r = study_room(study, pid)
     if not r.ok:
-        raise UsageError(f"Refused: not enough room on the study's disk for {pid}'s trials. {r.line()}. Free space on "
-                         f"that disk, or copy the study to a larger one (skingrip --study {study.root} study backup DEST) "
-                         f"and go on there")
+        raise UsageError(f"Refused: not enough room on the study's disk for {pid}'s trials. {r.line()}. {more_room(study)}")
     return r
