@@ -105,6 +105,18 @@ def test_limits_come_from_the_profile():
     assert stats.problems == () and stats.spikes[0] == 1 and stats.noise[0] < 3
 
 
+def test_a_quiet_electrode_in_whole_counts_is_not_a_flat_line():
+    """The firmware reads a quiet electrode in whole counts: most readings one value, a few one
+    or two counts off (its MAD is 0). That is the board's resolution, not a dead electrode; a
+    true flat line still is one."""
+    lim = load_profile("skingrip").calibration
+    x = np.full((30, 2), 220.0)
+    x[[3, 11, 19, 26], 0] = [221, 219, 222, 221]
+    stats = open_air_stats(x, lim, 0.1)
+    assert stats.problems == ("electrode 2 is dead: a flat line at 220 counts (no signal)",)
+    assert stats.spikes[0] == 0 and 0 < stats.noise[0] < 1
+
+
 @pytest.mark.parametrize("effector", ["skingrip", "baseline"])
 def test_an_electrode_that_does_not_respond_to_contact_is_refused_at_tight_contact(tmp_path, rig, effector):
     study = make_study(tmp_path, rig)

@@ -280,21 +280,6 @@ struct FakeSerial {
 int touchRead(uint8_t pin) { return 1000 + pin; }
 """
 
-CAPSENSE_STUB = r"""
-#pragma once
-struct CapacitiveSensor {
-  uint8_t r; int calls = 0; unsigned long autocal = 0;
-  CapacitiveSensor(uint8_t, uint8_t receive) : r(receive) {}
-  void set_CS_AutocaL_Millis(unsigned long v) { autocal = v; }
-  void set_CS_Timeout_Millis(unsigned long) {}
-  long capacitiveSensorRaw(uint8_t samples) {
-    calls++;
-    if (r == 5 && calls % 2 == 0) return -2;   // electrode 3 times out every other reading
-    return 100L * r + samples;
-  }
-};
-"""
-
 MAIN = r"""
 int main() {
   setup();
@@ -305,17 +290,18 @@ int main() {
 """
 
 
-@pytest.mark.parametrize("sketch, n", [("skingrip_nano/skingrip_nano.ino", 8), ("baseline_teensylc/baseline_teensylc.ino", 6)])
-def test_firmware_prints_lines_the_parser_accepts(sketch, n, tmp_path):
+def test_teensy_firmware_prints_lines_the_parser_accepts(tmp_path):
+    """The Teensy LC's sketch, compiled on the host against stub headers (no Debian toolchain
+    builds its core). The Nano's is built for the AVR and run in simavr: tests/test_firmware.py."""
     import pathlib
     import shutil
     import subprocess
 
     if shutil.which("g++") is None:
         pytest.skip("no C++ compiler")
-    src = pathlib.Path(__file__).resolve().parents[1] / "firmware" / sketch
+    n = 6
+    src = pathlib.Path(__file__).resolve().parents[1] / "firmware" / "baseline_teensylc" / "baseline_teensylc.ino"
     (tmp_path / "Arduino.h").write_text(ARDUINO_STUB)
-    (tmp_path / "CapacitiveSensor.h").write_text(CAPSENSE_STUB)
     (tmp_path / "main.cpp").write_text(f'#include "Arduino.h"\n#include "{src}"\n' + MAIN)
     exe = tmp_path / "fw"
     subprocess.run(["g++", "-std=c++17", "-I", str(tmp_path), "-o", str(exe), str(tmp_path / "main.cpp")],
@@ -326,11 +312,7 @@ def test_firmware_prints_lines_the_parser_accepts(sketch, n, tmp_path):
     parsed = [parse_line(raw, n_electrodes=n, counts_max=65535) for raw in lines[1:]]
     assert [p.seq for p in parsed] == [0, 1, 2, 3, 4]
     assert all(isinstance(p, CapLine) for p in parsed)
-    if n == 8:
-        assert parsed[0].values[0] == 330.0  # receive pin 3, 30 samples
-        assert parsed[1].codes == (3,) and math.isnan(parsed[1].values[2])
-    else:
-        assert parsed[0].values == (1015.0, 1016.0, 1017.0, 1018.0, 1019.0, 1022.0)
+    assert parsed[0].values == (1015.0, 1016.0, 1017.0, 1018.0, 1019.0, 1022.0)
 
 
 def _reader_threads(port: str) -> list:

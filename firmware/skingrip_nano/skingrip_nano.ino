@@ -5,34 +5,37 @@
 //     $SG,<seq>,<ms>,<v1>,...,<v8>*<HH>\r\n
 //
 // seq: line counter from 0 at reset; ms: millis() when the electrodes were read;
-// v1..v8: CapacitiveSensor raw sums, electrode 1 first (-2 = the reading timed out);
+// v1..v8: charge-time counts, electrode 1 first (-2 = the reading timed out; charge_time.h);
 // HH: XOR of every byte between '$' and '*', two upper-case hex digits.
 // The one definition of the format is skingrip_cli/rig/capboard.py; keep this in step with it.
 // Wiring (5 MOhm from the send pin to each receive pin): see firmware/README.md.
-//
-// Needs the CapacitiveSensor library (Paul Badger / Paul Stoffregen), Library Manager: "CapacitiveSensor".
+// Builds with the Arduino AVR core alone (firmware/Makefile, or the Arduino IDE: board "Arduino Nano").
 
-#include <CapacitiveSensor.h>
+#include "charge_time.h"
+
+#define FIRMWARE_NAME "skingrip-nano"
+#define FIRMWARE_VERSION "2.0.0"
+
+// Chosen from the simulated sweep in firmware/README.md ("Samples and timeout"); the Makefile can
+// override them (make SAMPLES=.. TIMEOUT_COUNTS=..) for that sweep.
+#ifndef SKINGRIP_SAMPLES
+#define SKINGRIP_SAMPLES 2
+#endif
+#ifndef SKINGRIP_TIMEOUT_COUNTS
+#define SKINGRIP_TIMEOUT_COUNTS 4000L
+#endif
 
 static const uint8_t SEND_PIN = 2;              // common send pin, one 5 MOhm resistor per electrode
 static const uint8_t N_ELECTRODES = 8;
-static const uint8_t SAMPLES = 30;              // charge cycles summed per reading
-static const unsigned long PERIOD_MS = 100;     // 10 Hz
-static const unsigned long TIMEOUT_MS = 10;     // a reading slower than this reports -2 (8 x 10 ms < 100 ms)
+static const uint8_t SAMPLES = SKINGRIP_SAMPLES;     // charge cycles summed per reading
+static const unsigned long PERIOD_MS = 100;          // 10 Hz
+static const long TIMEOUT_COUNTS = SKINGRIP_TIMEOUT_COUNTS;  // a reading reaching this count reports -2
 
 // Electrode n (paper Fig. 2c numbering) is read on receive pin D(n+2):
 // 1 left top D3, 2 left middle D4, 3 left bottom D5, 4 right top D6, 5 right middle D7,
 // 6 right bottom D8, 7 left inner D9, 8 right inner D10.
-CapacitiveSensor electrodes[N_ELECTRODES] = {
-  CapacitiveSensor(SEND_PIN, 3),
-  CapacitiveSensor(SEND_PIN, 4),
-  CapacitiveSensor(SEND_PIN, 5),
-  CapacitiveSensor(SEND_PIN, 6),
-  CapacitiveSensor(SEND_PIN, 7),
-  CapacitiveSensor(SEND_PIN, 8),
-  CapacitiveSensor(SEND_PIN, 9),
-  CapacitiveSensor(SEND_PIN, 10),
-};
+static const uint8_t RECEIVE_PINS[N_ELECTRODES] = {3, 4, 5, 6, 7, 8, 9, 10};
+static ChargeTimePin send_pin, receive_pins[N_ELECTRODES];
 
 static unsigned long seq = 0;
 static unsigned long next_ms = 0;
@@ -54,13 +57,17 @@ static void print_line(unsigned long ms, const long *values) {
 
 void setup() {
   Serial.begin(115200);
+  // the send pin an output (LOW), each receive pin an input without pull-up; no baseline is
+  // kept on the board: the host calibrates C_min / C_max
+  pinMode(SEND_PIN, OUTPUT);
+  digitalWrite(SEND_PIN, LOW);
+  send_pin = charge_time_pin(SEND_PIN);
   for (uint8_t i = 0; i < N_ELECTRODES; i++) {
-    // Raw sums are never auto-calibrated (only capacitiveSensor() is); switch it off anyway so
-    // nobody gets a drifting baseline by changing the call: the host calibrates C_min/C_max.
-    electrodes[i].set_CS_AutocaL_Millis(0xFFFFFFFF);
-    electrodes[i].set_CS_Timeout_Millis(TIMEOUT_MS);
+    pinMode(RECEIVE_PINS[i], INPUT);
+    receive_pins[i] = charge_time_pin(RECEIVE_PINS[i]);
   }
-  Serial.print(F("# skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10\r\n"));
+  Serial.print(F("# skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10 firmware=" FIRMWARE_NAME
+                 " version=" FIRMWARE_VERSION "\r\n"));
   next_ms = millis();
 }
 
@@ -75,7 +82,7 @@ void loop() {
   unsigned long ms = millis();
   long values[N_ELECTRODES];
   for (uint8_t i = 0; i < N_ELECTRODES; i++) {
-    values[i] = electrodes[i].capacitiveSensorRaw(SAMPLES);  // -2 on timeout, -1 bad pin
+    values[i] = charge_time(send_pin, receive_pins[i], SAMPLES, TIMEOUT_COUNTS);  // -2 on timeout
   }
   print_line(ms, values);
 }

@@ -36,6 +36,9 @@ class OpenAir:
     problems: tuple[str, ...]
 
 
+COUNT_RESOLUTION = 1.0  # counts: every board prints whole counts
+
+
 def open_air_stats(samples, limits, dt: float) -> OpenAir:
     """C_min, noise and drift from open-air samples (rows: samples, columns: electrodes, NaN =
     invalid reading), with the reasons an electrode cannot be calibrated."""
@@ -54,7 +57,10 @@ def open_air_stats(samples, limits, dt: float) -> OpenAir:
         v, tv = col[ok], t[ok]
         med = np.median(v)
         robust = 1.4826 * np.median(np.abs(v - med))
-        keep = np.abs(v - med) <= limits.spike_sigma * max(robust, limits.dead_sd_counts, 1e-9)
+        # the readings are whole counts: a robust SD below one count is the board's resolution,
+        # not its noise (a quiet electrode read by the firmware in few samples holds one value
+        # most of the time, its MAD 0), so spikes are judged against one count at least
+        keep = np.abs(v - med) <= limits.spike_sigma * max(robust, COUNT_RESOLUTION)
         spikes[i] = float((~keep).sum())
         v, tv = v[keep], tv[keep]
         c_min[i] = float(v.mean())

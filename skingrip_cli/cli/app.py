@@ -13,7 +13,21 @@ from typing import Annotated, Any, Optional
 import typer
 
 from skingrip_cli import __version__
-from skingrip_cli.cli import capture, devices, hardware, incidents, label, records, register, results, segment, session, studies, trial
+from skingrip_cli.cli import (
+    capture,
+    devices,
+    firmware,
+    hardware,
+    incidents,
+    label,
+    records,
+    register,
+    results,
+    segment,
+    session,
+    studies,
+    trial,
+)
 from skingrip_cli.cli.options import StudyOpt
 
 OPERATOR_HELP = "Who runs this command (name or initials), recorded with what it writes (else $SKINGRIP_OPERATOR, else asked)."
@@ -103,6 +117,10 @@ def build_app() -> typer.Typer:
             "masks until Ctrl-C; label import brings in labelme/COCO labels; label agreement compares reviewers.",
         ),
         {"import": label.label_import, "agreement": label.label_agreement},
+    )
+    _commands(
+        _group(root, "firmware", "The SkinGrip board's firmware: build it for the Arduino Nano, flash it with avrdude."),
+        {"build": firmware.firmware_build, "flash": firmware.firmware_flash},
     )
     _commands(
         _group(root, "incident", "Incidents and adverse events: record, list, complete or dismiss the drafts of safety stops."),

@@ -70,6 +70,12 @@ def emulate(
         typer.Option("--firmware", metavar="p2|p3|p4|p5",
                      help="With --robot: the boards' firmware generation instead (older or newer than the release speaks)."),
     ] = None,
+    capacitance_board: Annotated[
+        str,
+        typer.Option("--capacitance-board", metavar="emulator|firmware",
+                     help="With --robot: the SkinGrip's board as the Python emulator of its line format, or as its firmware "
+                          "itself (built from firmware/ and run in simavr; needs gcc-avr, arduino-core-avr, libsimavr-dev)."),
+    ] = "emulator",
     json_out: JsonOpt = False,
 ):
     """Run the emulated capacitance board and Dynamixel motors on pseudo-terminals until Ctrl-C (exit 0).
@@ -86,11 +92,11 @@ def emulate(
     if robot is not None:
         return _emulate_bench(
             ctx_study=study, participant=participant, effectors=[e.value for e in effector], fleet=fleet, json_out=json_out,
-            stretch_body=stretch_body, firmware=firmware,
+            stretch_body=stretch_body, firmware=firmware, capacitance_board=capacitance_board,
         )
-    if len(effector) != 1:
-        from skingrip_cli.errors import UsageError
+    from skingrip_cli.errors import UsageError
 
+    if len(effector) != 1:
         raise UsageError("give one --effector (several only with --robot)")
     (one,) = effector
     from skingrip_cli.emulators.capboard import CapBoardEmulator, slow_counts
@@ -98,16 +104,30 @@ def emulate(
     from skingrip_cli.profiles import load_profile
 
     prof = load_profile(profile or one.value)
+    if capacitance_board not in ("emulator", "firmware"):
+        raise UsageError(f"--capacitance-board {capacitance_board!r}: one of emulator, firmware")
+    if capacitance_board == "firmware":
+        from skingrip_cli.emulators.firmware_board import require_nano
+
+        require_nano(prof)
     emulators: list = []
 
     def start():
-        cap = CapBoardEmulator.from_profile(prof, slow_counts(prof.n_electrodes, seed=seed), seed=seed).start()
+        counts = slow_counts(prof.n_electrodes, seed=seed)
+        cap: Any
+        if capacitance_board == "firmware":
+            from skingrip_cli.emulators.firmware_board import FirmwareBoard, built_harness, physics_pf
+
+            cap = FirmwareBoard(physics_pf(counts), **built_harness()).start()
+        else:
+            cap = CapBoardEmulator.from_profile(prof, counts, seed=seed).start()
         doc: dict[str, Any] = {
             "effector": prof.effector,
             "profile": prof.name,
             "capacitance": {
                 "port": cap.path,
                 "board": prof.capacitance.board,
+                "source": capacitance_board,
                 "line_format": prof.capacitance.line_format,
                 "baud": prof.capacitance.baud,
                 "rate_hz": prof.capacitance.rate_hz,
@@ -132,8 +152,9 @@ def emulate(
             _emit(doc)
         else:
             c = doc["capacitance"]
+            source = ", its firmware in simavr" if c["source"] == "firmware" else ""
             typer.echo(
-                f"capacitance board ({c['board']}, {c['n_electrodes']} electrodes, {c['line_format']} at "
+                f"capacitance board ({c['board']}{source}, {c['n_electrodes']} electrodes, {c['line_format']} at "
                 f"{c['rate_hz']:g} Hz, {c['baud']} baud): {c['port']}"
             )
             if doc["motors"]:
@@ -167,7 +188,8 @@ def _serve(start, stop) -> None:
     typer.echo("emulators stopped", err=True)
 
 
-def _emulate_bench(ctx_study, participant, effectors, fleet, json_out, stretch_body=None, firmware=None):
+def _emulate_bench(ctx_study, participant, effectors, fleet, json_out, stretch_body=None, firmware=None,
+                   capacitance_board="emulator"):
     """``emulate --robot``: the bench until Ctrl-C or SIGTERM."""
     import tempfile
     import threading
@@ -188,7 +210,8 @@ def _emulate_bench(ctx_study, participant, effectors, fleet, json_out, stretch_b
         raise UsageError(f"--firmware {firmware!r}: one of {', '.join(stretch_facts.BOARD_FIRMWARE)}")
     root = Path(fleet).absolute() if fleet else Path(tempfile.mkdtemp(prefix="skingrip-fleet-"))
     with open_study(find_study_dir(ctx_study)) as s:
-        bench = Bench(root, s, participant, effectors, stretch_body=layout, firmware=firmware)
+        bench = Bench(root, s, participant, effectors, stretch_body=layout, firmware=firmware,
+                      capacitance_board=capacitance_board)
 
         def start():
             bench.start()
@@ -199,6 +222,7 @@ def _emulate_bench(ctx_study, participant, effectors, fleet, json_out, stretch_b
                 for e, d in doc["effectors"].items():
                     typer.echo(
                         f"{e}: capacitance board {d['capacitance']['port']}"
+                        + (" (its firmware in simavr)" if d["capacitance"]["board"] == "firmware" else "")
                         + (f", tendon motors {d['motors']['port']}" if d["motors"] else "")
                     )
                 r = doc["robot"]

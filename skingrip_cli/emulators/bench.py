@@ -50,6 +50,8 @@ STALL_S = 2.0
 """Physics that has not stepped for this long dumps every thread's stack on stderr."""
 RESTING_EVERY = 5
 """Physics steps between fresh readings of the tool lying on the table (20 a second)."""
+# each tool's capacitance board: the Python emulator of its line format, or (the Nano) its firmware in simavr
+CAPACITANCE_BOARDS = ("emulator", "firmware")
 START_OFFSET = Pose(y=0.06, z=0.0, x=0.03)
 """Where the tool starts relative to the limb's start (and 8 cm above the thickest section):
 off the limb, so a registration has something to find."""
@@ -57,7 +59,8 @@ off the limb, so a registration has something to find."""
 
 class Bench:
     def __init__(self, root_dir: Path, study, pid: str, effectors: list[str], *, dex_wrist: bool = True,
-                 stretch_body: tuple[int, int, int] = (0, 7, 31), firmware: str | None = None):
+                 stretch_body: tuple[int, int, int] = (0, 7, 31), firmware: str | None = None,
+                 capacitance_board: str = "emulator"):
         from skingrip_cli.emulators.stretch.robot import StretchBoardsEmulator
         from skingrip_cli.profiles import load_profile, load_robot_profile
         from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, Wrist, pose_to_joints
@@ -72,6 +75,14 @@ class Bench:
                 raise UsageError(f"effector {e!r} is not in this study's protocol ({', '.join(study.protocol.effectors)})")
         self.study, self.pid, self.effectors = study, pid, list(effectors)
         self.profiles = {e: load_profile(study.protocol.effectors[e].profile) for e in self.effectors}
+        if capacitance_board not in CAPACITANCE_BOARDS:
+            raise UsageError(f"--capacitance-board {capacitance_board!r}: one of {', '.join(CAPACITANCE_BOARDS)}")
+        self.capacitance_board = capacitance_board
+        if capacitance_board == "firmware":
+            from skingrip_cli.emulators.firmware_board import require_nano
+
+            for prof in self.profiles.values():
+                require_nano(prof)
         self.wrist = Wrist.from_profile(load_robot_profile())
         self.frame = SIM_TRUE_FRAME
         self.lock = threading.RLock()
@@ -294,6 +305,8 @@ class Bench:
                     "cream_area": {v: {"before": a[0], "after": a[1]} for v, a in areas.items()},
                     "surface_z_at_start_m": w.surface_z(0.0),
                     "tendon_motors": self._tendon_motors(),
+                    # what each tool's electrodes read now, as the physics has it (its board prints them)
+                    "counts": {e: shared.read() for e, shared in self._counts.items()},
                     # what the participant in the bed would tell the operator during a calibration
                     "participant_says": {step: participant_report(w, step) for step in ("tight", "thresholds")}}
 
@@ -325,6 +338,7 @@ class Bench:
         or a camera's encoder computes."""
         from skingrip_cli.emulators.capboard import CapBoardEmulator, SharedCounts
         from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
+        from skingrip_cli.emulators.firmware_board import built_harness
         from skingrip_cli.emulators.host import DeviceHost
         from skingrip_cli.realtime import keep_time_in_this_process
 
@@ -336,7 +350,10 @@ class Bench:
                 self._counts[e] = SharedCounts.create(prof.n_electrodes)
                 with self.lock:
                     self._publish_resting()
-                self.capboards[e] = DeviceHost({**CapBoardEmulator.profile_kwargs(prof), "shared_counts": self._counts[e].path})
+                board = {**CapBoardEmulator.profile_kwargs(prof), "shared_counts": self._counts[e].path}
+                if self.capacitance_board == "firmware":
+                    board["firmware"] = built_harness()
+                self.capboards[e] = DeviceHost(board)
                 if prof.motors is not None:
                     self.buses[e] = DynamixelBusEmulator.from_profile(prof.motors, follow_goal=False).start()
             from skingrip_cli.imaging.mjpeg import MjpegServer
@@ -369,7 +386,7 @@ class Bench:
     def document(self) -> dict:
         """Ports and environment, for ``skingrip emulate --json``."""
         return {
-            "effectors": {e: {"capacitance": {"port": self.capboards[e].paths["board"]},
+            "effectors": {e: {"capacitance": {"port": self.capboards[e].paths["board"], "board": self.capacitance_board},
                               "motors": {"port": self.buses[e].path} if e in self.buses else None}
                           for e in self.effectors},
             "robot": {"model": "stretch-re1", "tool": "tool_stretch_dex_wrist" if self.boards.dex_wrist else "tool_stretch_gripper",

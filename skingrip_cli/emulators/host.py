@@ -72,11 +72,21 @@ def _open(board: dict, bus: dict | None) -> tuple[dict, list]:
     emulators' own keyword arguments. The board prints when told (``emit``), the counts last
     sent (``pushed`` holds them), or, given ``shared_counts`` (a
     :class:`~skingrip_cli.emulators.capboard.SharedCounts` path), on its own timer at its rate,
-    what the shared counts hold at each line."""
+    what the shared counts hold at each line. With ``firmware`` (``{"simulator": PATH, "elf": PATH}``)
+    and ``shared_counts``, the board is the firmware itself in the simulator
+    (:class:`~skingrip_cli.emulators.firmware_board.FirmwareBoard`), its electrodes' capacitances
+    from the shared counts."""
     board = dict(board)
     pushed: list = [[0.0] * board["n_electrodes"]]
     shared = board.pop("shared_counts", None)
-    if shared is None:
+    firmware = board.pop("firmware", None)
+    emulator: Any
+    if firmware is not None and shared is not None:
+        from skingrip_cli.emulators.firmware_board import FirmwareBoard, physics_pf
+
+        emulator = FirmwareBoard(physics_pf(SharedCounts(shared, board["n_electrodes"]).read), simulator=firmware["simulator"],
+                                 elf=firmware["elf"], n_electrodes=board["n_electrodes"])
+    elif shared is None:
         emulator = CapBoardEmulator(lambda: pushed[0], paced=False, **board)
     else:
         emulator = CapBoardEmulator(SharedCounts(shared, board["n_electrodes"]).read, paced=True, **board)
