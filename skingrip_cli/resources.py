@@ -1,4 +1,4 @@
-"""Where the shipped protocols and profiles are: inside the wheel, or the source checkout."""
+"""Where the shipped protocols, profiles and firmware sources are: inside the wheel, or the source checkout."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ _PKG = Path(__file__).resolve().parent
 
 
 def data_dir(kind: str) -> Path:
-    """``protocols`` or ``profiles``: the installed copy, else the checkout's top-level folder."""
+    """``protocols``, ``profiles`` or ``firmware``: the installed copy, else the checkout's top-level folder."""
     installed = _PKG / "_data" / kind
     if installed.is_dir():
         return installed

@@ -15,6 +15,7 @@ import subprocess
 import pytest
 
 from skingrip_cli import firmware
+from skingrip_cli.rig.board_sweep import sweep
 from skingrip_cli.rig.capboard import CapLine, InfoLine, parse_line
 
 REQUIRED = os.environ.get("SKINGRIP_REQUIRE_FIRMWARE") == "1"
@@ -167,3 +168,20 @@ def test_a_missing_toolchain_names_the_debian_packages(monkeypatch, tmp_path):
         firmware.build(tmp_path)
     assert "avr-gcc (package gcc-avr)" in str(e.value) and "apt-get install" in str(e.value)
     assert e.value.exit_code == 2
+
+
+def test_the_sweep_reads_the_studys_range_without_timeouts_and_within_the_period(built, cli):
+    b, sim = built
+    rows = sweep(sim, b.elf, [15, 105, 250, 300], seconds=1.05)
+    in_range, past = rows[:3], rows[3]
+    assert [r.timeouts for r in in_range] == [0, 0, 0] and all(r.readings >= 72 for r in rows)
+    assert in_range[0].counts < in_range[1].counts < in_range[2].counts
+    assert all(r.busy_ms < 50 for r in rows)  # eight readings and the line sent, in half the period at most
+    assert all(abs(r.rate_hz - 10) <= 0.2 for r in rows)
+    assert past.timeouts == past.readings and math.isnan(past.counts)  # past the timeout: every reading -2
+    r = cli("firmware", "sweep", "--pf", "20,40")
+    assert r.code == 0, r.output
+    table = r.out.strip().splitlines()
+    assert table[0].startswith("| C (pF), all 8, R = 5 MOhm") and len(table) == 4
+    assert table[2].startswith("| 20 | ") and "| 0 of 160 |" in table[2]
+    assert cli("firmware", "sweep", "--pf", "20,x").code == 2

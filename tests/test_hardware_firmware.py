@@ -70,7 +70,7 @@ def test_a_trial_against_the_simulated_nano_firmware_completes_with_the_firmware
     finally:
         bench.stop()
 
-    attempt_id, state = con.execute("SELECT id, state FROM attempts WHERE participant=? AND slot=?", (PID, slot)).fetchone()
+    attempt_id, state = con.execute("SELECT id, status FROM attempts WHERE participant=? AND slot=?", (PID, slot)).fetchone()
     assert state == "completed"
     rows = con.execute("SELECT phase, raw_1, raw_2, raw_3, raw_4, raw_5, raw_6, raw_7, raw_8 FROM samples "
                        "WHERE attempt_id=? ORDER BY tick", (attempt_id,)).fetchall()

@@ -119,8 +119,9 @@ def build_app() -> typer.Typer:
         {"import": label.label_import, "agreement": label.label_agreement},
     )
     _commands(
-        _group(root, "firmware", "The SkinGrip board's firmware: build it for the Arduino Nano, flash it with avrdude."),
-        {"build": firmware.firmware_build, "flash": firmware.firmware_flash},
+        _group(root, "firmware",
+               "The SkinGrip board's firmware: build it for the Arduino Nano, sweep it in the simulator, flash it with avrdude."),
+        {"build": firmware.firmware_build, "flash": firmware.firmware_flash, "sweep": firmware.firmware_sweep},
     )
     _commands(
         _group(root, "incident", "Incidents and adverse events: record, list, complete or dismiss the drafts of safety stops."),

@@ -31,6 +31,34 @@ def firmware_build(out: OutOpt = None, as_json: JsonOpt = False):
         typer.echo(built.line())
 
 
+def firmware_sweep(
+    pf: Annotated[Optional[str], typer.Option("--pf", help="Capacitances to try, pF, comma-separated.", show_default=False)] = None,
+    r_ohm: Annotated[float, typer.Option("--r-ohm", help="Each electrode's resistor, ohm (the wiring guide's: 5 MOhm).")] = 5e6,
+    as_json: JsonOpt = False,
+):
+    """Run the built firmware in the simulator at each capacitance and show its readings, timeouts and rate."""
+    from skingrip_cli.errors import UsageError
+    from skingrip_cli.firmware import build, build_simulator
+    from skingrip_cli.rig.board_sweep import SWEEP_PF, sweep
+
+    try:
+        pfs = [float(v) for v in pf.split(",")] if pf else [float(v) for v in SWEEP_PF]
+    except ValueError:
+        raise UsageError(f"--pf {pf!r}: give capacitances in pF, comma-separated (e.g. 10,20,50)") from None
+    if not pfs or min(pfs) <= 0 or r_ohm <= 0:
+        raise UsageError("--pf and --r-ohm must be positive")
+    rows = sweep(build_simulator(), build().elf, pfs, r_ohm=r_ohm)
+    if as_json:
+        typer.echo(json.dumps([row.__dict__ for row in rows]))
+        return
+    typer.echo(f"| C (pF), all 8, R = {r_ohm / 1e6:g} MOhm | counts (median) | timeouts | read 8 + send (ms, longest) "
+               "| line to line (ms, longest) | rate (Hz) |")
+    typer.echo("|---|---|---|---|---|---|")
+    for row in rows:
+        typer.echo(f"| {row.pf:g} | {row.counts:.0f} | {row.timeouts} of {row.readings} | {row.busy_ms:.1f} | {row.line_ms:.1f} "
+                   f"| {row.rate_hz:.2f} |")
+
+
 def firmware_flash(
     port: Annotated[str, typer.Option("--port", help="The board's serial port (e.g. /dev/ttyUSB0).", show_default=False)],
     board: Annotated[str, typer.Option("--board", help="The board: arduino-nano (the SkinGrip's).")] = "arduino-nano",
