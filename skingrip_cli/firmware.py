@@ -113,21 +113,13 @@ def _make(args: list[str], what: str) -> str:
 _SIZE = re.compile(r"flash (\d+) of (\d+) bytes, RAM (\d+) of (\d+) bytes")
 
 
-def build(out: Path | None = None, *, samples: int | None = None, timeout_counts: int | None = None) -> Built:
-    """The Nano's firmware built into ``out`` (the user's cache by default); ``samples`` and
-    ``timeout_counts`` override the sketch's reading budget (for a sweep). Fails past the Nano's
-    flash or RAM."""
+def build(out: Path | None = None) -> Built:
+    """The Nano's firmware built into ``out`` (the user's cache by default), as it is flashed.
+    Fails past the Nano's flash or RAM."""
     _require("build the firmware", BUILD_TOOLS, (ARDUINO_CORE,))
     out = Path(out or default_build_dir()).resolve()
-    if samples is not None or timeout_counts is not None:
-        out = out / f"budget-{samples}-{timeout_counts}"  # a compile-time choice: built apart
-    args = [f"BUILD={out}", f"ARDUINO_DIR={ARDUINO_CORE}"]
-    if samples is not None:
-        args.append(f"SAMPLES={int(samples)}")
-    if timeout_counts is not None:
-        args.append(f"TIMEOUT_COUNTS={int(timeout_counts)}")
     out.mkdir(parents=True, exist_ok=True)
-    text = _make([*args, "all"], "build the firmware")
+    text = _make([f"BUILD={out}", f"ARDUINO_DIR={ARDUINO_CORE}", "all"], "build the firmware")
     m = _SIZE.search(text)
     if m is None:
         raise FirmwareError(f"cannot build the firmware: no size report from make ({text.strip()[-200:]!r})")

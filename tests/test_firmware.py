@@ -185,3 +185,44 @@ def test_the_sweep_reads_the_studys_range_without_timeouts_and_within_the_period
     assert table[0].startswith("| C (pF), all 8, R = 5 MOhm") and len(table) == 4
     assert table[2].startswith("| 20 | ") and "| 0 of 160 |" in table[2]
     assert cli("firmware", "sweep", "--pf", "20,x").code == 2
+
+
+def test_emulate_serves_the_board_from_the_simulated_firmware(built, tmp_path):
+    """``skingrip emulate --capacitance-board firmware``: the firmware itself on the pty, read by
+    the tool's reader; the baseline's Teensy LC has no simulator: one line, exit 2."""
+    import json
+    import signal
+    import sys
+    import time
+
+    from skingrip_cli.rig.capboard import CapBoardReader
+
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}  # built afresh, as on a new machine
+    proc = subprocess.Popen([sys.executable, "-m", "skingrip_cli", "emulate", "--capacitance-board", "firmware", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    try:
+        lines = []
+        while not lines or lines[-1] != "}\n":
+            line = proc.stdout.readline()
+            assert line, proc.stderr.read()
+            lines.append(line)
+        doc = json.loads("".join(lines))
+        assert doc["capacitance"]["source"] == "firmware" and doc["capacitance"]["board"] == "arduino-nano"
+        got = []
+        with CapBoardReader(doc["capacitance"]["port"], 8, counts_max=65535) as reader:
+            deadline = time.monotonic() + 10
+            while len(got) < 5 and time.monotonic() < deadline:
+                s = reader.read()
+                if s is not None and (not got or s.seq != got[-1].seq):
+                    got.append(s)
+                time.sleep(0.02)
+        assert len(got) == 5, got
+        # the built-in source drifts around 300 counts (21 pF): the firmware reads it at ~14.6 counts per pF
+        assert all(150 < v < 500 for s in got for v in s.raw), [s.raw for s in got]
+        assert (tmp_path / "cache" / "skingrip" / "firmware" / "skingrip_nano.elf").is_file()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+    r = subprocess.run([sys.executable, "-m", "skingrip_cli", "emulate", "--effector", "baseline", "--capacitance-board", "firmware"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Teensy" not in r.stderr and "teensy-lc" in r.stderr, r.stderr

@@ -73,7 +73,7 @@ def emulate(
     capacitance_board: Annotated[
         str,
         typer.Option("--capacitance-board", metavar="emulator|firmware",
-                     help="With --robot: the SkinGrip's board as the Python emulator of its line format, or as its firmware "
+                     help="The SkinGrip's board as the Python emulator of its line format, or as its firmware "
                           "itself (built from firmware/ and run in simavr; needs gcc-avr, arduino-core-avr, libsimavr-dev)."),
     ] = "emulator",
     json_out: JsonOpt = False,
