@@ -203,11 +203,9 @@ def finish(child) -> int:
     return child.exitstatus
 
 
-def pilot_session(hw):
-    """What an operator does on a study day, at a terminal: register the arm, calibrate SkinGrip,
-    then ``session`` through every slot (registering and calibrating what the session asks for,
-    q once in the first trial's live view), then the export. Returns each slot's first completed
-    trial (the export's rows)."""
+def register_arm_and_calibrate_skingrip(hw):
+    """The SkinGrip mounted and the arm in the holder, the operator registers the arm, then
+    calibrates the SkinGrip on it, each at a terminal."""
     bench = hw["bench"]
     bench.say("mount skingrip")
     bench.say("place arm")
@@ -217,6 +215,15 @@ def pilot_session(hw):
     child = spawn(hw, "calibrate", "--participant", PID, "--effector", "skingrip")
     skingrip_calibration(child, bench)
     assert finish(child) == 0
+
+
+def pilot_session(hw):
+    """What an operator does on a study day, at a terminal: register the arm, calibrate SkinGrip,
+    then ``session`` through every slot (registering and calibrating what the session asks for,
+    q once in the first trial's live view), then the export. Returns each slot's first completed
+    trial (the export's rows)."""
+    bench = hw["bench"]
+    register_arm_and_calibrate_skingrip(hw)
 
     child = spawn(hw, "session", "--participant", PID, timeout=180)
     prompts = [

@@ -17,7 +17,7 @@ import sys
 import pytest
 
 from bench_support import PID, BenchProcess, _cli
-from hardware_session import ENROL, finish, no_command_outlives_its_test, register_at_terminal, skingrip_calibration, spawn  # noqa: F401
+from hardware_session import ENROL, finish, no_command_outlives_its_test, register_arm_and_calibrate_skingrip, spawn  # noqa: F401
 from skingrip_cli import firmware
 from skingrip_cli.emulators.firmware_board import PF_PER_COUNT
 
@@ -51,12 +51,7 @@ def test_a_trial_against_the_simulated_nano_firmware_completes_with_the_firmware
         bench.say("mount skingrip")
         bench.say("place arm")
         resting = bench.say("status")["counts"]["skingrip"]  # open air, as the physics has it
-        child = spawn(hw, "register", "--participant", PID, "--limb", "arm")
-        register_at_terminal(child, bench, "arm")
-        assert finish(child) == 0
-        child = spawn(hw, "calibrate", "--participant", PID, "--effector", "skingrip")
-        skingrip_calibration(child, bench)
-        assert finish(child) == 0
+        register_arm_and_calibrate_skingrip(hw)
 
         con = sqlite3.connect(root / "study.sqlite")
         slot = con.execute("SELECT slot FROM schedule WHERE participant=? AND effector='skingrip' AND limb='arm' "
