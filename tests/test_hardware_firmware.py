@@ -70,6 +70,12 @@ def test_a_trial_against_the_simulated_nano_firmware_completes_with_the_firmware
     rows = con.execute("SELECT phase, raw_1, raw_2, raw_3, raw_4, raw_5, raw_6, raw_7, raw_8 FROM samples "
                        "WHERE attempt_id=? ORDER BY tick", (attempt_id,)).fetchall()
     assert len(rows) > 200
+    # a tick with no new line is stored without readings: the simulated board keeps its own clock
+    # (simulated time paced to real time in 10 ms slices), so a line now and then comes just after
+    # a tick instead of before it; the supervisor allows that, and so does this, up to 5 %
+    missing = [(i, r) for i, r in enumerate(rows) if None in r[1:]]
+    assert len(missing) <= 0.05 * len(rows), missing[:10]
+    rows = [r for r in rows if None not in r[1:]]
     # the readings are the firmware's: the physics' open air, in pF, times the firmware's counts per pF
     # (the first ticks, before the tool nears the limb)
     k = _counts_per_pf(tmp_path) * PF_PER_COUNT
