@@ -14,22 +14,15 @@ import subprocess
 
 import pytest
 
+from firmware_support import BUILD_AND_SIMULATE, needs
 from skingrip_cli import firmware
 from skingrip_cli.rig.board_sweep import sweep
 from skingrip_cli.rig.capboard import CapLine, InfoLine, parse_line
 
-REQUIRED = os.environ.get("SKINGRIP_REQUIRE_FIRMWARE") == "1"
-
-
-def _needs(tools, files=()):
-    gone = firmware.missing(tools, files)
-    if gone and not REQUIRED:
-        pytest.skip(f"not installed here: {', '.join(gone)}")
-
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    _needs(firmware.BUILD_TOOLS | firmware.SIM_TOOLS, (firmware.ARDUINO_CORE, firmware.SIMAVR_HEADER))
+    needs(*BUILD_AND_SIMULATE)
     out = tmp_path_factory.mktemp("firmware")
     return firmware.build(out), firmware.build_simulator(out)
 
@@ -145,7 +138,7 @@ def test_flash_to_a_port_that_is_not_there_or_a_bad_option_is_one_line_exit_2(cl
 
 
 def test_flash_to_a_port_where_nothing_answers_is_one_line_exit_1(cli, tmp_path):
-    _needs(firmware.FLASH_TOOLS)
+    needs(firmware.FLASH_TOOLS)
     from skingrip_cli.emulators.pty import PseudoTerminal
 
     hex_path = tmp_path / "fw.hex"

@@ -17,6 +17,7 @@ import sys
 import pytest
 
 from bench_support import PID, BenchProcess, _cli
+from firmware_support import BUILD_AND_SIMULATE, needs
 from hardware_session import ENROL, finish, no_command_outlives_its_test, register_arm_and_calibrate_skingrip, spawn  # noqa: F401
 from skingrip_cli import firmware
 from skingrip_cli.emulators.firmware_board import PF_PER_COUNT
@@ -32,6 +33,7 @@ def _counts_per_pf(tmp_path) -> float:
 
 
 def test_a_trial_against_the_simulated_nano_firmware_completes_with_the_firmwares_readings(tmp_path):
+    needs(*BUILD_AND_SIMULATE)
     root = tmp_path / "study"
     assert _cli("study", "init", root, "--protocol", "protocols/pilot.yaml", "--rig", "hardware").returncode == 0
     assert _cli("--study", root, "participant", "add", PID, *ENROL).returncode == 0
