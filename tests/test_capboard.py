@@ -308,7 +308,7 @@ def test_teensy_firmware_prints_lines_the_parser_accepts(tmp_path):
                    check=True, capture_output=True, timeout=60)
     out = subprocess.run([str(exe)], check=True, capture_output=True, timeout=10).stdout
     lines = out.splitlines(keepends=True)
-    assert lines[0].startswith(b"# skingrip-v1") and lines[0].endswith(b"\r\n")
+    assert lines[0] == b"# skingrip-v1 board=teensy-lc electrodes=6 rate_hz=10 firmware=skingrip-teensylc version=1.1.0\r\n"
     parsed = [parse_line(raw, n_electrodes=n, counts_max=65535) for raw in lines[1:]]
     assert [p.seq for p in parsed] == [0, 1, 2, 3, 4]
     assert all(isinstance(p, CapLine) for p in parsed)

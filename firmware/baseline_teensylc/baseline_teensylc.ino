@@ -37,12 +37,15 @@ static void print_line(unsigned long ms, const long *values) {
   seq++;
 }
 
+#define FIRMWARE_NAME "skingrip-teensylc"
+#define FIRMWARE_VERSION "1.1.0"
+
 void setup() {
   Serial.begin(115200);
   while (!Serial && millis() < 2000) {
     // give the host a moment to open the port so the banner is seen
   }
-  Serial.print("# skingrip-v1 board=teensy-lc electrodes=6 rate_hz=10\r\n");
+  Serial.print("# skingrip-v1 board=teensy-lc electrodes=6 rate_hz=10 firmware=" FIRMWARE_NAME " version=" FIRMWARE_VERSION "\r\n");
   next_ms = millis();
 }
 
