@@ -155,6 +155,42 @@ def test_flash_to_a_port_where_nothing_answers_is_one_line_exit_1(cli, tmp_path)
     assert "old bootloader (57600 baud): programmer is not responding" in r.err
 
 
+def _binary(hex_path, tmp_path) -> bytes:
+    out = tmp_path / "fw.bin"
+    subprocess.run(["avr-objcopy", "-I", "ihex", "-O", "binary", str(hex_path), str(out)], check=True)
+    return out.read_bytes()
+
+
+def test_avrdude_flashes_the_built_firmware_into_an_optiboot_nano(built, cli, tmp_path):
+    """avrdude itself, unmodified, writes and verifies the HEX through the Nano's bootloader
+    (Optiboot's STK500v1, emulated from its source): what lands in the flash is the HEX's bytes."""
+    needs(firmware.FLASH_TOOLS)
+    from skingrip_cli.emulators.bootloader import OptibootEmulator
+
+    b, _ = built
+    with OptibootEmulator(115200).start() as nano:
+        r = cli("firmware", "flash", "--port", nano.path, "--hex", str(b.hex))
+        assert r.code == 0, r.output
+        assert r.out.strip() == f"{nano.path}: flashed {b.hex} (new bootloader, 115200 baud)"
+        image = _binary(b.hex, tmp_path)
+        assert len(image) == b.flash_bytes and bytes(nano.flash[:len(image)]) == image
+        assert nano.pages_written == -(-len(image) // 128) and nano.sessions_ended == 1  # 128-byte pages, then 'Q'
+        assert set(nano.flash[len(image):]) == {0xFF}  # -D: nothing else erased or written
+
+
+def test_an_old_bootloader_nano_is_flashed_at_57600_after_the_new_rate_fails(built, cli, tmp_path):
+    needs(firmware.FLASH_TOOLS)
+    from skingrip_cli.emulators.bootloader import OptibootEmulator
+
+    b, _ = built
+    with OptibootEmulator(57600).start() as nano:
+        r = cli("firmware", "flash", "--port", nano.path, "--hex", str(b.hex), "--attempts", "1")
+        assert r.code == 0, r.output
+        assert r.out.strip() == f"{nano.path}: flashed {b.hex} (old bootloader, 57600 baud)"
+        image = _binary(b.hex, tmp_path)
+        assert bytes(nano.flash[:len(image)]) == image
+
+
 def test_a_missing_toolchain_names_the_debian_packages(monkeypatch, tmp_path):
     monkeypatch.setattr(firmware.shutil, "which", lambda tool: None)
     with pytest.raises(firmware.FirmwareError) as e:
