@@ -7,6 +7,7 @@ and sets SKINGRIP_REQUIRE_FIRMWARE=1: there, a missing tool fails the test, neve
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import statistics
@@ -43,7 +44,7 @@ def _lines(run: firmware.Simulated) -> tuple[InfoLine, list[CapLine], list[bytes
     return parsed[0], parsed[1:], raw
 
 
-def test_the_firmware_builds_for_the_nano_within_its_flash_and_ram(built, tmp_path):
+def test_the_firmware_builds_for_the_nano_within_its_flash_and_ram(built, tmp_path, cli):
     b, _ = built
     assert b.elf.is_file() and b.hex.is_file()
     assert b.hex.read_text().splitlines()[-1] == ":00000001FF"  # an Intel HEX file, as avrdude takes it
@@ -57,6 +58,12 @@ def test_the_firmware_builds_for_the_nano_within_its_flash_and_ram(built, tmp_pa
     r = subprocess.run(["make", "-C", str(firmware.source_dir()), f"BUILD={b.elf.parent}", "FLASH_MAX=1000", "size"],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "too large for the Arduino Nano" in r.stderr
+    # the command line's build says the same, as JSON too
+    r = cli("firmware", "build", "--out", str(tmp_path / "cli"), "--json")
+    assert r.code == 0, r.output
+    doc = json.loads(r.out)
+    assert (doc["flash_bytes"], doc["flash_max"], doc["ram_bytes"], doc["ram_max"]) == (b.flash_bytes, 30720, b.ram_bytes, 2048)
+    assert doc["hex"] == str(tmp_path / "cli" / "skingrip_nano.hex") and os.path.isfile(doc["hex"])
 
 
 def test_the_simulated_board_speaks_the_format_at_10_hz(built):
@@ -219,7 +226,6 @@ def test_the_sweep_reads_the_studys_range_without_timeouts_and_within_the_period
 def test_emulate_serves_the_board_from_the_simulated_firmware(built, tmp_path):
     """``skingrip emulate --capacitance-board firmware``: the firmware itself on the pty, read by
     the tool's reader; the baseline's Teensy LC has no simulator: one line, exit 2."""
-    import json
     import signal
     import sys
     import time

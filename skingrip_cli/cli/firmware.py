@@ -1,5 +1,5 @@
-"""``skingrip firmware build|flash``: the SkinGrip board's firmware (Arduino Nano), built with
-Debian's AVR toolchain and flashed with avrdude.
+"""``skingrip firmware build|flash|sweep``: the SkinGrip board's firmware (Arduino Nano), built
+with Debian's AVR toolchain, flashed with avrdude, swept in simavr.
 
 Thin: parse, call one library function (:mod:`skingrip_cli.firmware`), render.
 """
