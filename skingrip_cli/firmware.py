@@ -33,6 +33,8 @@ BUILD_TOOLS = {"make": "make", "avr-gcc": "gcc-avr", "avr-g++": "gcc-avr", "avr-
                "avr-objcopy": "binutils-avr", "avr-size": "binutils-avr"}
 SIM_TOOLS = {"make": "make", "cc": "gcc"}
 FLASH_TOOLS = {"avrdude": "avrdude"}
+BUILD_FILES = {ARDUINO_CORE / "cores" / "arduino" / "Arduino.h": "arduino-core-avr"}
+SIM_FILES = {SIMAVR_HEADER: "libsimavr-dev"}
 INSTALL_HINT = "sudo apt-get install gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev avrdude"
 
 
@@ -85,17 +87,15 @@ def default_build_dir() -> Path:
     return cache / "skingrip" / "firmware"
 
 
-def missing(tools: dict[str, str], files: tuple[Path, ...] = ()) -> list[str]:
-    """The tools (and files) that are not here, each with the Debian package that has it."""
+def missing(tools: dict[str, str], files: dict[Path, str] | None = None) -> list[str]:
+    """The tools (by name on the PATH) and files that are not here, each with the Debian package
+    that has it."""
     out = [f"{tool} (package {package})" for tool, package in tools.items() if shutil.which(tool) is None]
-    if ARDUINO_CORE in files and not (ARDUINO_CORE / "cores" / "arduino" / "Arduino.h").is_file():
-        out.append(f"the Arduino AVR core in {ARDUINO_CORE} (package arduino-core-avr)")
-    if SIMAVR_HEADER in files and not SIMAVR_HEADER.is_file():
-        out.append(f"{SIMAVR_HEADER} (package libsimavr-dev)")
+    out += [f"{path} (package {package})" for path, package in (files or {}).items() if not path.is_file()]
     return sorted(set(out))
 
 
-def _require(what: str, tools: dict[str, str], files: tuple[Path, ...] = ()) -> None:
+def _require(what: str, tools: dict[str, str], files: dict[Path, str] | None = None) -> None:
     gone = missing(tools, files)
     if gone:
         raise FirmwareError(f"cannot {what}: not installed: {', '.join(gone)} ({INSTALL_HINT})")
@@ -116,10 +116,12 @@ _SIZE = re.compile(r"flash (\d+) of (\d+) bytes, RAM (\d+) of (\d+) bytes")
 def build(out: Path | None = None) -> Built:
     """The Nano's firmware built into ``out`` (the user's cache by default), as it is flashed.
     Fails past the Nano's flash or RAM."""
-    _require("build the firmware", BUILD_TOOLS, (ARDUINO_CORE,))
+    _require("build the firmware", BUILD_TOOLS, BUILD_FILES)
     out = Path(out or default_build_dir()).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    text = _make([f"BUILD={out}", f"ARDUINO_DIR={ARDUINO_CORE}", "all"], "build the firmware")
+    # the size check make runs takes the board's limits from its record here
+    text = _make([f"BUILD={out}", f"ARDUINO_DIR={ARDUINO_CORE}", f"FLASH_MAX={NANO.flash_max}", f"RAM_MAX={NANO.ram_max}", "all"],
+                 "build the firmware")
     m = _SIZE.search(text)
     if m is None:
         raise FirmwareError(f"cannot build the firmware: no size report from make ({text.strip()[-200:]!r})")
@@ -128,7 +130,7 @@ def build(out: Path | None = None) -> Built:
 
 def build_simulator(out: Path | None = None) -> Path:
     """The simulator harness (``nano_sim``) built into ``out``."""
-    _require("build the simulator", SIM_TOOLS, (SIMAVR_HEADER,))
+    _require("build the simulator", SIM_TOOLS, SIM_FILES)
     out = Path(out or default_build_dir()).resolve()
     out.mkdir(parents=True, exist_ok=True)
     _make([f"BUILD={out}", "sim"], "build the simulator")

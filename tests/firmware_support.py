@@ -11,10 +11,10 @@ import pytest
 from skingrip_cli import firmware
 
 REQUIRED = os.environ.get("SKINGRIP_REQUIRE_FIRMWARE") == "1"
-BUILD_AND_SIMULATE = (firmware.BUILD_TOOLS | firmware.SIM_TOOLS, (firmware.ARDUINO_CORE, firmware.SIMAVR_HEADER))
+BUILD_AND_SIMULATE = (firmware.BUILD_TOOLS | firmware.SIM_TOOLS, firmware.BUILD_FILES | firmware.SIM_FILES)
 
 
-def needs(tools: dict[str, str], files=()) -> None:
+def needs(tools: dict[str, str], files=None) -> None:
     gone = firmware.missing(tools, files)
     if gone and not REQUIRED:
         pytest.skip(f"not installed here: {', '.join(gone)}")

@@ -21,15 +21,15 @@ from firmware_support import BUILD_AND_SIMULATE, needs
 from hardware_session import ENROL, finish, no_command_outlives_its_test, register_arm_and_calibrate_skingrip, spawn  # noqa: F401
 from skingrip_cli import firmware
 from skingrip_cli.emulators.firmware_board import PF_PER_COUNT
+from skingrip_cli.rig.board_sweep import sweep
 
 pytestmark = pytest.mark.slow
 
 
-def _counts_per_pf(tmp_path) -> float:
+def _counts_per_pf() -> float:
     """The firmware's counts per pF (5 MOhm), measured in the simulator alone at 20 pF."""
-    sim = firmware.simulate(firmware.build_simulator(), firmware.build().elf, seconds=0.55, pf=20)
-    lines = sim.output.splitlines()[2:]
-    return statistics.median(int(v) for ln in lines for v in ln.split(b"*")[0].split(b",")[3:]) / 20.0
+    (row,) = sweep(firmware.build_simulator(), firmware.build().elf, [20.0], seconds=0.55)
+    return row.counts / 20.0
 
 
 def test_a_trial_against_the_simulated_nano_firmware_completes_with_the_firmwares_readings(tmp_path):
@@ -80,7 +80,7 @@ def test_a_trial_against_the_simulated_nano_firmware_completes_with_the_firmware
     rows = [r for r in rows if None not in r[1:]]
     # the readings are the firmware's: the physics' open air, in pF, times the firmware's counts per pF
     # (the first ticks, before the tool nears the limb)
-    k = _counts_per_pf(tmp_path) * PF_PER_COUNT
+    k = _counts_per_pf() * PF_PER_COUNT
     first = rows[:5]
     for e in range(8):
         got = statistics.median(r[1 + e] for r in first)

@@ -104,8 +104,10 @@ def emulate(
     from skingrip_cli.profiles import load_profile
 
     prof = load_profile(profile or one.value)
-    if capacitance_board not in ("emulator", "firmware"):
-        raise UsageError(f"--capacitance-board {capacitance_board!r}: one of emulator, firmware")
+    from skingrip_cli.emulators.bench import CAPACITANCE_BOARDS
+
+    if capacitance_board not in CAPACITANCE_BOARDS:
+        raise UsageError(f"--capacitance-board {capacitance_board!r}: one of {', '.join(CAPACITANCE_BOARDS)}")
     if capacitance_board == "firmware":
         from skingrip_cli.emulators.firmware_board import require_nano
 

@@ -51,9 +51,8 @@ class FirmwareBoard(PtyDevice):
         self.lines_sent = 0
         self.error: BaseException | None = None
         self._stale = threading.Event()
-        first = ",".join(f"{max(MIN_PF, float(c)):.3f}" for c in capacitance_pf())
         self._proc = subprocess.Popen(
-            [str(simulator), str(elf), "--capacitances-from-stdin", "--r-ohm", f"{r_ohm}", "--pf", first],
+            [str(simulator), str(elf), "--capacitances-from-stdin", "--r-ohm", f"{r_ohm}", "--pf", _pf_list(capacitance_pf())],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE,  # its stderr is this process's: a failure is told
             start_new_session=True)  # Ctrl-C in the operator's terminal is the trial's, not the board's
         self._copier = threading.Thread(target=self._copy, name=f"firmware-board uart {self.path}", daemon=True)
@@ -84,8 +83,7 @@ class FirmwareBoard(PtyDevice):
             while self.serving and self._proc.poll() is None:
                 self._pty.read(0)  # what the client writes: the firmware reads nothing
                 try:
-                    pf = [max(MIN_PF, float(c)) for c in self.capacitance_pf()]
-                    stdin.write((",".join(f"{c:.3f}" for c in pf) + "\n").encode("ascii"))
+                    stdin.write((_pf_list(self.capacitance_pf()) + "\n").encode("ascii"))
                     stdin.flush()
                 except BrokenPipeError:
                     return
@@ -109,6 +107,11 @@ class FirmwareBoard(PtyDevice):
         super().stop()
         if self._proc.poll() is None:  # never served (stop before start)
             self._end()
+
+
+def _pf_list(pf: Sequence[float]) -> str:
+    """Capacitances as the harness reads them (``--pf`` and its input lines): comma-separated pF."""
+    return ",".join(f"{max(MIN_PF, float(c)):.3f}" for c in pf)
 
 
 def built_harness() -> dict[str, Any]:
