@@ -75,7 +75,18 @@ def test_the_operator_registers_and_calibrates_then_a_session_completes_every_sl
     for t in trials:
         s = sim_trials[t["slot"]]
         assert (t["effector"], t["limb"]) == (s["effector"], s["limb"])
-        assert abs(float(t["cleaning_mean"]) - float(s["cleaning_mean"])) <= 5.0, (t, s)
+        assert abs(float(t["cleaning_mean"]) - float(s["cleaning_mean"])) <= CLEANING_AGREES[t["effector"]], (t, s)
+
+
+CLEANING_AGREES = {"skingrip": 5.0, "baseline": 10.0}
+"""How far (points) a slot's cleaning on the bench may be from the sim rig's. The baseline
+finds the skin by descending 3 mm a tick until its electrodes read contact, from where the
+registration says the limb is: the operator's registration on the bench is a mm or two from
+the sim's exact frame, so the tick that reads contact lands anywhere in a 3 mm window, and the
+baseline's cleaning follows that depth. Measured over three runs of this test: contact at 22.9
+and 20.7 mm against the sim's 22.0, cleaning on the arm 61.0, 67.1 and 68.6 against 61.7 (the
+sim trial given the bench's own thresholds: 61.7 again). SkinGrip's closed loop holds its
+contact: within 2.2 points in the same runs."""
 
 
 def _trial_in_a_terminal(hw, slot):

@@ -115,3 +115,25 @@ def test_segment_command_refuses_a_reference_it_cannot_use(cli, tmp_path, make):
     r = cli("segment", tmp_path / "before.png", "--reference", tmp_path / "bare.png")
     assert r.code == 2 and "Traceback" not in r.output and len(r.err.strip().splitlines()) == 1, r.output
     assert "bare.png" in r.err
+
+
+def test_a_view_that_holds_still_to_the_last_level_is_not_doubted_for_its_sensor_noise():
+    """8-bit frames of a steady view: most pixels read the reference's exact values and the rest
+    one level off (a camera's rounding; the bench's MJPEG after images did this). The median
+    difference's spread is then 0, and a flicker of one level must not read as a change, nor
+    the limb as moved; a real move is still seen."""
+    look = Look("green", "grey", "neutral", "soft")
+    ref, rb, ra = _trial(look, 2, "bottom", 4)
+    rng = np.random.default_rng(0)
+    steady = ref.image.copy()
+    flicker = rng.random(steady.shape[:2]) < 0.3
+    steady[..., 2][flicker] = np.clip(steady[..., 2][flicker].astype(int) + rng.choice([-1, 1], flicker.sum()), 0, 255)
+    seg = segment_against(steady, ref.image)
+    assert seg.cream_px == 0
+    conf = confidence_against(steady, ref.image, seg)
+    assert not conf.needs_review, conf
+    sb = segment_against(rb.image, ref.image)
+    sa = segment_against(ra.image, ref.image, white=sb.white)
+    assert not confidence_against(ra.image, ref.image, sa).needs_review
+    moved = np.roll(ref.image, 8, axis=0)
+    assert confidence_against(steady, moved, segment_against(steady, moved)).needs_review

@@ -245,8 +245,13 @@ def _differences(image: np.ndarray, reference: np.ndarray):
     s, s0 = f.sum(axis=2), f0.sum(axis=2)
     w, w0 = (f[..., 2] - f[..., 0]) / s, (f0[..., 2] - f0[..., 0]) / s0
     dw, dl = w0 - w, (s - s0) / s0
-    scale = float(np.median(s0)) / s0
-    return w, w0, s / s0, dw, dl, _robust_sd(dw) * scale, _robust_sd(dl) * scale
+    typical = float(np.median(s0))
+    scale = typical / s0
+    # the frames are 8-bit: where most of the view holds still, the differences take a few
+    # values and their MAD can fall below one level (then the sensor's own noise reads as a
+    # change); one level of one channel, as a share of a typical pixel's sum, is the least noise
+    level = 1.0 / typical
+    return w, w0, s / s0, dw, dl, max(_robust_sd(dw), level) * scale, max(_robust_sd(dl), level) * scale
 
 
 def segment_against(image_bgr: np.ndarray, reference_bgr: np.ndarray, roi: tuple[int, int, int, int] | None = None,
