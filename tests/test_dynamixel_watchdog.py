@@ -220,6 +220,24 @@ def test_a_stalled_loop_trips_it_and_the_driver_says_so(bus, motors):
     assert wait_until(lambda: motors.read_state().present_left == 2500)
 
 
+def test_packets_that_queue_while_the_emulator_is_kept_waiting_trip_nothing(bus, motors):
+    """The host feeds the watchdog every 50 ms while the emulator's thread is held up for 0.6 s
+    (three times its 0.2 s timeout: in a bench process, its other threads holding the
+    interpreter): the motor would have taken each packet as it came, so nothing trips. The
+    same hold with the host silent does trip it."""
+    motors.arm_watchdog(0.2)
+    with bus._lock:  # the serving thread waits here with the first packet; the rest queue
+        for k in range(12):
+            motors.write_goals(2100 + k, 2000)
+            time.sleep(0.05)
+    motors.write_goals(2200, 2000)
+    assert wait_until(lambda: motors.read_state().present_left == 2200)
+    assert not bus.watchdog_tripped(1) and not bus.watchdog_tripped(2)
+    with bus._lock:
+        time.sleep(0.6)
+    assert wait_until(lambda: bus.watchdog_tripped(1) and bus.watchdog_tripped(2))
+
+
 def test_a_long_gap_without_a_trip_is_not_an_error(bus, motors):
     motors.arm_watchdog(0.5)
     time.sleep(0.3)  # over half the timeout: the driver checks, finds it armed, carries on

@@ -65,7 +65,11 @@ instructions, broadcast PING/WRITE); a packet for another ID or with a bad CRC d
 1..127 while in the error state is refused with the Data Range Error (only 0 is documented to
 clear it). The watchdog runs on the emulator's clock even when no packet arrives (the serving
 thread checks every few milliseconds), and a trip is placed at the exact instant the interval
-ran out, so the motion stops there.
+ran out, so the motion stops there. This process can be kept waiting (for the interpreter, by
+its other threads) while the host's packets queue on the port, where the motor would have taken
+each as it came: so a watchdog runs out only where the port was seen empty past its timeout
+(the serving thread looks every few ms: a host that stalls still trips it within a few ms), and
+a packet found waiting resets the timer when it is handled.
 
 :meth:`DynamixelBusEmulator.motion_log` gives the ``(time, id, present position)`` record of
 every change of a motor's Present Position (132), thread-safe, for tests that check a motor
@@ -720,8 +724,9 @@ class DynamixelBusEmulator(PtyDevice):
 
     # -------------------------------------------------------------- motion
 
-    def _advance(self) -> None:
-        now = self.clock()
+    def _advance(self, until: float | None = None) -> None:
+        """Move the motors and run their Bus Watchdogs up to ``until`` (default: now)."""
+        now = self.clock() if until is None else until
         start = self._last_t
         if now - start <= 0:
             return
@@ -768,21 +773,27 @@ class DynamixelBusEmulator(PtyDevice):
 
     # -------------------------------------------------------------- serving
 
-    def _tick(self) -> None:
-        """Between packets: keep the motion and the Bus Watchdog running on the clock.
+    def _tick(self, until: float | None = None) -> None:
+        """Between packets: keep the motion and the Bus Watchdog running on the clock (up to
+        ``until``, the port seen empty then; default now).
 
         A caller's ``present_model`` (a simulator) is only stepped between packets while a
         watchdog is armed, so its call pattern is otherwise what it always was (once a packet)."""
         with self._lock:
             if self.present_model is None or any(m.get("bus_watchdog") > 0 for m in self.motors.values()):
-                self._advance()
+                self._advance(until)
 
     def serve(self) -> None:
+        looked = self.clock()  # when the port was last found with nothing waiting
         while self.serving:
+            entered = self.clock()
             data = self._pty.read(self.poll_s)
-            self._tick()
             if not data:
+                # it waited poll_s at most: seen empty then, even if this thread ran again later
+                looked = min(entered + self.poll_s, self.clock())
+                self._tick(looked)
                 continue
+            arrived = looked  # the bytes came after the last look found the port empty
             if self.check_baud:
                 client = self._pty.client_baud()
                 with self._lock:
@@ -792,30 +803,36 @@ class DynamixelBusEmulator(PtyDevice):
                     continue
             pending = len(data)
             for packet in self._decoder.feed(data):
-                out = self.handle(packet)
+                out = self.handle(packet, arrived=arrived)
                 if self.wire_time:
                     time.sleep((pending + len(out)) * 10.0 / self.baud)
                     pending = 0
                 if out:
                     self._pty.write(out)
 
-    def handle(self, packet: Packet) -> bytes:
-        """The bytes the bus answers to one instruction packet (empty: no answer)."""
+    def handle(self, packet: Packet, arrived: float | None = None) -> bytes:
+        """The bytes the bus answers to one instruction packet (empty: no answer).
+
+        ``arrived``: the last bus time the port was seen empty before it (the serving thread's):
+        a Bus Watchdog may have run out only up to then; the packet itself resets the timer
+        now. (Default: it arrived now.)"""
         with self._lock:
             self.packets_received += 1
             if self._silent:
                 return b""
-            self._advance()
+            now = self.clock()
+            self._advance(None if arrived is None else min(arrived, now))
             if not packet.crc_ok:
                 self.crc_errors_received += 1
+                self._advance()
                 m = self.motors.get(packet.id)
                 return self._status(m, ERR_CRC) if m is not None else b""
             self.instructions[INSTRUCTION_NAMES.get(packet.instruction, hex(packet.instruction))] += 1
             # Bus Watchdog: a good instruction packet for this device (its ID or broadcast) resets its timer
-            now = self.clock()
             for m in self.motors.values():
                 if packet.id in (BROADCAST_ID, m.id):
                     m.last_instruction_t = now
+            self._advance()
             if packet.id == BROADCAST_ID:
                 out = self._broadcast(packet)
                 return b"" if self._mute else out
