@@ -301,17 +301,45 @@ def check_motors(part: str, port: str, *, ids: dict[str, int], baud: int, model_
 
 def check_sensor_rate(part: str, port: str, *, n_electrodes: int, baud: int, line_format: str = "skingrip-v1",
                       rate_hz: float = 10.0, seconds: float = 2.0, tolerance: float = 0.2,
-                      first_line_timeout_s: float = 4.0) -> Check:
-    """Valid lines arrive, at ``rate_hz`` ± ``tolerance`` (relative)."""
+                      first_line_timeout_s: float = 4.0, identity: dict | None = None) -> list[Check]:
+    """Valid lines arrive, at ``rate_hz`` ± ``tolerance`` (relative). With ``identity``
+    (``{"board": ..., "effector": ...}``), first a "board identity" check: the board answers the
+    identity query as the board and firmware the profile expects
+    (:func:`~skingrip_cli.rig.capboard.identity_problem`), on the same opening of the port."""
     from skingrip_cli.errors import SensorError
-    from skingrip_cli.rig.capboard import CapBoardReader
+    from skingrip_cli.rig.capboard import CapBoardReader, identity_problem
 
+    no_data = "flash the firmware in firmware/ and check the baud rate and line format in the profile"
     try:
-        reader = CapBoardReader(port, n_electrodes, baud=baud, line_format=line_format,
-                                first_line_timeout_s=first_line_timeout_s)
+        # the identity first: a board with other electrodes prints no line this reader accepts,
+        # but its banner says what it is
+        reader = CapBoardReader(port, n_electrodes, baud=baud, line_format=line_format, first_line_timeout_s=None)
     except SensorError as exc:
-        return Check(part, "sensor rate", FAIL, str(exc),
-                     fix="flash the firmware in firmware/ and check the baud rate and line format in the profile")
+        return ([Check(part, "board identity", FAIL, f"not asked: {exc}")] if identity is not None else []) + [
+            Check(part, "sensor rate", FAIL, str(exc), fix=no_data)]
+    checks = []
+    if identity is not None:
+        try:
+            who = reader.identify(timeout_s=first_line_timeout_s)
+            problem = identity_problem(who, board=identity["board"], n_electrodes=n_electrodes,
+                                       effector=identity["effector"], silent=reader.bytes_received == 0)
+        except SensorError as exc:
+            who, problem = None, str(exc)
+        if problem or who is None:
+            checks.append(Check(part, "board identity", FAIL, problem or "no answer"))
+        else:
+            checks.append(Check(part, "board identity", PASS, f"{who.board}, {who.firmware} {who.version}"))
+    try:
+        reader.wait_first(first_line_timeout_s)
+    except SensorError as exc:
+        return checks + [Check(part, "sensor rate", FAIL, str(exc), fix=no_data)]
+    return checks + [_measured_rate(part, reader, n_electrodes=n_electrodes, rate_hz=rate_hz, seconds=seconds,
+                                    tolerance=tolerance)]
+
+
+def _measured_rate(part: str, reader, *, n_electrodes: int, rate_hz: float, seconds: float, tolerance: float) -> Check:
+    from skingrip_cli.errors import SensorError
+
     try:
         t0 = time.monotonic()
         n0 = reader.samples
@@ -334,8 +362,7 @@ def check_sensor_rate(part: str, port: str, *, n_electrodes: int, baud: int, lin
     if abs(rate - rate_hz) <= tolerance * rate_hz:
         return Check(part, "sensor rate", PASS, f"{rate:.1f} Hz, {n_electrodes} electrodes{tail}")
     return Check(part, "sensor rate", FAIL, f"{rate:.1f} Hz, expected {rate_hz:g} Hz{tail}",
-                 fix="the firmware's sample interval or too many CapacitiveSensor samples per electrode; "
-                     "reflash firmware/ (10 Hz)")
+                 fix="the firmware's sample interval or too many samples per electrode; reflash firmware/ (10 Hz)")
 
 
 def check_robot(part: str, factory: Callable[[], Robot]) -> Check:
@@ -430,10 +457,12 @@ def run_doctor(
     port_checks = check_serial_port(cpart, cport, board=board.board, symlink=f"hello-{profile.effector}-capacitance")
     checks += port_checks
     if all(c.status == PASS for c in port_checks):
-        checks.append(check_sensor_rate(cpart, cport, n_electrodes=profile.n_electrodes, baud=board.baud,
-                                        line_format=board.line_format, rate_hz=board.rate_hz, seconds=sensor_seconds))
+        checks += check_sensor_rate(cpart, cport, n_electrodes=profile.n_electrodes, baud=board.baud,
+                                    line_format=board.line_format, rate_hz=board.rate_hz, seconds=sensor_seconds,
+                                    identity={"board": board.board, "effector": profile.effector})
     else:
-        checks.append(Check(cpart, "sensor rate", SKIP, "not measured: the port is not usable"))
+        checks += [Check(cpart, "board identity", SKIP, "not asked: the port is not usable"),
+                   Check(cpart, "sensor rate", SKIP, "not measured: the port is not usable")]
 
     if profile.motors is not None:
         m = profile.motors

@@ -14,10 +14,12 @@ from skingrip_cli.errors import FaultError, SensorDisconnected, SensorNoData, Se
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.rig.base import CapSample
 from skingrip_cli.rig.capboard import (
+    BoardIdentity,
     CapBoardReader,
     CapLine,
     InfoLine,
     LineError,
+    board_identity,
     checksum,
     format_line,
     parse_line,
@@ -271,9 +273,11 @@ static unsigned long fake_ms = 0;
 unsigned long millis() { return fake_ms++; }
 #define F(s) (s)
 struct FakeSerial {
-  std::string out;
+  std::string out, in;
   void begin(long) {}
   void print(const char *s) { out += s; }
+  int available() const { return (int)in.size(); }
+  int read() { int c = (unsigned char)in[0]; in.erase(0, 1); return c; }
   explicit operator bool() const { return true; }
   bool operator!() const { return false; }
 } Serial;
@@ -283,7 +287,10 @@ int touchRead(uint8_t pin) { return 1000 + pin; }
 MAIN = r"""
 int main() {
   setup();
-  for (int i = 0; i < 5; i++) loop();
+  for (int i = 0; i < 5; i++) {
+    if (i == 2) Serial.in = "x?";  // the host's identity query (and a byte it ignores)
+    loop();
+  }
   fputs(Serial.out.c_str(), stdout);
   return 0;
 }
@@ -308,8 +315,11 @@ def test_teensy_firmware_prints_lines_the_parser_accepts(tmp_path):
                    check=True, capture_output=True, timeout=60)
     out = subprocess.run([str(exe)], check=True, capture_output=True, timeout=10).stdout
     lines = out.splitlines(keepends=True)
-    assert lines[0] == b"# skingrip-v1 board=teensy-lc electrodes=6 rate_hz=10 firmware=skingrip-teensylc version=1.1.0\r\n"
-    parsed = [parse_line(raw, n_electrodes=n, counts_max=65535) for raw in lines[1:]]
+    banner = b"# skingrip-v1 board=teensy-lc electrodes=6 rate_hz=10 firmware=skingrip-teensylc version=1.2.0\r\n"
+    assert lines[0] == banner
+    assert lines[3] == banner and lines.count(banner) == 2  # '?' answered between two lines, once
+    assert board_identity(banner.decode().strip("# \r\n")) == BoardIdentity("teensy-lc", 6, 10.0, "skingrip-teensylc", "1.2.0")
+    parsed = [parse_line(raw, n_electrodes=n, counts_max=65535) for raw in lines[1:] if raw != banner]
     assert [p.seq for p in parsed] == [0, 1, 2, 3, 4]
     assert all(isinstance(p, CapLine) for p in parsed)
     assert parsed[0].values == (1015.0, 1016.0, 1017.0, 1018.0, 1019.0, 1022.0)

@@ -57,6 +57,7 @@ def test_doctor_passes_against_the_emulators(emulators, tmp_path):
     by_name = {(c.part.split(" ")[0], c.name): c for c in checks}
     assert by_name[("capacitance", "sensor rate")].status == PASS
     assert "Hz" in by_name[("capacitance", "sensor rate")].detail
+    assert by_name[("capacitance", "board identity")].detail == "arduino-nano, skingrip-nano 2.1.0"
     assert by_name[("tendon", "motor 1 (left)")].status == PASS
     assert "1020" in by_name[("tendon", "motor 2 (right)")].detail
     assert by_name[("tendon", "latency timer")].status == SKIP  # a pty has none
@@ -76,12 +77,44 @@ def test_doctor_names_every_missing_part(tmp_path, monkeypatch):
     for c in failed.values():
         assert c.fix, c
     # the checks that need a missing port are skipped, not failed again
-    assert {c.name for c in checks if c.status == SKIP} == {"sensor rate", "motors"}
+    assert {c.name for c in checks if c.status == SKIP} == {"board identity", "sensor rate", "motors"}
+
+
+def test_doctor_tells_a_wrong_board_an_old_firmware_and_a_silent_board_apart():
+    """On the SkinGrip's port: the baseline's Teensy, a Nano whose firmware does not answer the
+    identity query, one whose banner names an older version, one that prints nothing; each
+    fails the board identity check with its own sentence, and the right board passes."""
+    boards = {
+        "right": {},
+        "wrong board": {"board": "teensy-lc", "n_electrodes": 6},
+        "no identity query": {"identifies": False},
+        "old version": {"firmware": ("skingrip-nano", "2.0.0")},
+        "silent": {"rate_hz": 10, "silent": True},
+    }
+    said = {}
+    for name, kw in boards.items():
+        kw = dict(kw)
+        silent = kw.pop("silent", False)
+        n = kw.get("n_electrodes", 8)
+        with CapBoardEmulator(lambda n=n: [400.0] * n, **{"n_electrodes": 8, **kw}) as cap:
+            if silent:
+                cap.set_stale()
+            checks = run_doctor(SKINGRIP, capacitance_port=cap.path, check_robot_too=False, sensor_seconds=0.5)
+        (identity,) = [c for c in checks if c.name == "board identity"]
+        said[name] = (identity.status, identity.detail)
+    assert said["right"] == (PASS, "arduino-nano, skingrip-nano 2.1.0")
+    assert all(status == FAIL for name, (status, _) in said.items() if name != "right"), said
+    assert "this is a teensy-lc board, running skingrip-teensylc 1.2.0, not the arduino-nano" in said["wrong board"][1]
+    assert "swap the ports" in said["wrong board"][1]
+    assert "does not say what it is when asked" in said["no identity query"][1]
+    assert "skingrip-nano 2.0.0, older than the 2.1.0 this tool expects" in said["old version"][1]
+    assert said["silent"][1].startswith("nothing arrived, not even an answer to the identity query")
+    assert len({detail for _, detail in said.values()}) == len(said)  # each its own message
 
 
 def test_baseline_profile_has_no_motor_checks(tmp_path):
     checks = run_doctor(BASELINE, capacitance_port=str(tmp_path / "ttyACM0"), check_robot_too=False)
-    assert [c.part.split(" ")[0] for c in checks] == ["capacitance", "capacitance"]
+    assert [c.part.split(" ")[0] for c in checks] == ["capacitance"] * 3
     assert "teensy-lc" in checks[0].part
 
 
@@ -160,7 +193,7 @@ def test_motor_check_reports_wrong_model_and_hardware_error():
 
 def test_sensor_rate_off_target_fails():
     with CapBoardEmulator(counts8, n_electrodes=8, rate_hz=4) as cap:
-        c = check_sensor_rate("capacitance board", cap.path, n_electrodes=8, baud=115200, rate_hz=10, seconds=1.0)
+        (c,) = check_sensor_rate("capacitance board", cap.path, n_electrodes=8, baud=115200, rate_hz=10, seconds=1.0)
     assert c.status == FAIL and "expected 10 Hz" in c.detail
 
 
@@ -465,3 +498,38 @@ def test_devices_udev_prints_the_rules_for_what_is_plugged_in_or_says_nothing_is
     assert r.code == 0, r.err
     assert r.out.startswith("# skingrip devices udev: save as /etc/udev/rules.d/99-skingrip-serial.rules")
     assert 'SYMLINK+="hello-skingrip-u2d2"' in r.out and 'SYMLINK+="hello-baseline-capacitance"' in r.out
+
+
+def test_the_hardware_rig_opens_nothing_else_before_the_board_says_what_it_is(tmp_path):
+    """The hardware rig asks the board on the tool's port what it is before it opens the motors
+    or starts the robot: the baseline's Teensy, an old firmware and a silent board each refused
+    with its own sentence (exit 2); the right board gets past it to the next device (here a
+    motor port with nothing on it)."""
+    from skingrip_cli.errors import SkingripError, UsageError
+    from skingrip_cli.rig.hardware import open_hardware
+    from skingrip_cli.rig.stretch import SIM_TRUE_FRAME
+    from skingrip_cli.study.devices import DeviceConfig
+
+    cases = {
+        "wrong board": ({"board": "teensy-lc", "n_electrodes": 6}, "this is a teensy-lc board"),
+        "old firmware": ({"firmware": ("skingrip-nano", "1.0.0")}, "skingrip-nano 1.0.0, older than"),
+        "silent": ({"silent": True}, "nothing arrived, not even an answer to the identity query"),
+        "right": ({}, "tendon motors"),
+    }
+    for name, (kw, said) in cases.items():
+        kw = dict(kw)
+        silent = kw.pop("silent", False)
+        n = kw.get("n_electrodes", 8)
+        with CapBoardEmulator(lambda n=n: [400.0] * n, **{"n_electrodes": 8, **kw}) as cap:
+            if silent:
+                cap.set_stale()
+            devices = DeviceConfig("skingrip", cap.path, str(tmp_path / "no-u2d2"), "study", "study")
+            with pytest.raises(SkingripError) as info:
+                open_hardware(SKINGRIP, devices=devices, frame=SIM_TRUE_FRAME)
+        text = str(info.value)
+        assert said in text and "nothing moved" in text, (name, text)
+        if name == "right":  # past the board: the motors' port is the next to fail
+            assert text.startswith("tendon motors: cannot open"), text
+        else:
+            assert isinstance(info.value, UsageError) and info.value.exit_code == 2
+            assert text.startswith(f"the skingrip tool's capacitance board on {devices.capacitance_port}: "), text

@@ -261,3 +261,32 @@ def test_emulate_serves_the_board_from_the_simulated_firmware(built, tmp_path):
     r = subprocess.run([sys.executable, "-m", "skingrip_cli", "emulate", "--effector", "baseline", "--capacitance-board", "firmware"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Teensy" not in r.stderr and "teensy-lc" in r.stderr, r.stderr
+
+
+def test_the_firmware_says_what_it_is_when_asked(built):
+    """The identity query: '?' on the simulated Nano's UART (through the emulated board's pty, as
+    the tool sends it) has the banner printed again, between two lines; the tool's table of what
+    each board runs (capboard.FIRMWARE) is what the sketches' own #defines say."""
+    import re
+    import time
+
+    from skingrip_cli.emulators.firmware_board import FirmwareBoard
+    from skingrip_cli.rig.capboard import FIRMWARE, BoardIdentity, CapBoardReader, identity_problem
+
+    b, sim = built
+    with FirmwareBoard(lambda: [20.0] * 8, simulator=sim, elf=b.elf) as board:
+        with CapBoardReader(board.path, 8) as reader:
+            answers = []
+            for _ in range(3):
+                seen = reader.samples
+                answers.append(reader.identify(timeout_s=2.0))
+                time.sleep(0.25)
+                assert reader.samples > seen  # the readings go on around each answer
+            assert reader.garbage_lines == 0 and reader.lines_lost == 0
+    assert answers == [BoardIdentity("arduino-nano", 8, 10.0, *FIRMWARE["arduino-nano"])] * 3
+    assert identity_problem(answers[0], board="arduino-nano", n_electrodes=8, effector="skingrip") is None
+    for board, sketch in (("arduino-nano", "skingrip_nano/skingrip_nano.ino"),
+                          ("teensy-lc", "baseline_teensylc/baseline_teensylc.ino")):
+        text = (firmware.source_dir() / sketch).read_text()
+        defines = dict(re.findall(r'#define FIRMWARE_(NAME|VERSION) "([^"]+)"', text))
+        assert (defines["NAME"], defines["VERSION"]) == FIRMWARE[board]

@@ -38,19 +38,34 @@ static void print_line(unsigned long ms, const long *values) {
 }
 
 #define FIRMWARE_NAME "skingrip-teensylc"
-#define FIRMWARE_VERSION "1.1.0"
+#define FIRMWARE_VERSION "1.2.0"
+
+static void print_banner() {
+  Serial.print("# skingrip-v1 board=teensy-lc electrodes=6 rate_hz=10 firmware=" FIRMWARE_NAME " version=" FIRMWARE_VERSION "\r\n");
+}
+
+// The host's identity query: '?' -> the banner, between two lines (any other byte is ignored).
+// USB serial does not reset the Teensy when the port opens, so this is how the host sees it.
+static void answer_queries() {
+  while (Serial.available() > 0) {
+    if (Serial.read() == '?') {
+      print_banner();
+    }
+  }
+}
 
 void setup() {
   Serial.begin(115200);
   while (!Serial && millis() < 2000) {
     // give the host a moment to open the port so the banner is seen
   }
-  Serial.print("# skingrip-v1 board=teensy-lc electrodes=6 rate_hz=10 firmware=" FIRMWARE_NAME " version=" FIRMWARE_VERSION "\r\n");
+  print_banner();
   next_ms = millis();
 }
 
 void loop() {
   while ((long)(millis() - next_ms) < 0) {
+    answer_queries();
   }
   next_ms += PERIOD_MS;
   if ((long)(millis() - next_ms) > (long)PERIOD_MS) {

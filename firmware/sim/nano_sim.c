@@ -22,7 +22,9 @@
  * --stamps writes "<microseconds> <line-number>" to stderr at every '\n' the UART sends
  * (simulated time). --capacitances-from-stdin reads lines of 8 comma-separated capacitances
  * (pF) from stdin while it runs (a pipe: non-blocking, read between slices of simulated time) and
- * runs until stdin closes; simulated time is paced to real time then.
+ * runs until stdin closes; simulated time is paced to real time then. A stdin line "u" followed
+ * by hex digits ("u3f") is bytes for the UART's receiver instead (what the host sends the
+ * board: '?' is the firmware's identity query), given to simavr's UART as they come.
  */
 #define _DEFAULT_SOURCE
 #include <errno.h>
@@ -244,9 +246,17 @@ int main(int argc, char **argv) {
       char *nl;
       while ((nl = strchr(buf, '\n'))) {
         *nl = 0;
-        if (set_pf(buf) != 0) fprintf(stderr, "nano_sim: not 8 capacitances: %s\n", buf);
-        advance();
-        reschedule();
+        if (buf[0] == 'u') {
+          avr_irq_t *rx = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+          for (char *h = buf + 1; h[0] && h[1]; h += 2) {
+            char two[3] = {h[0], h[1], 0};
+            avr_raise_irq(rx, (uint32_t)strtoul(two, NULL, 16));
+          }
+        } else {
+          if (set_pf(buf) != 0) fprintf(stderr, "nano_sim: not 8 capacitances: %s\n", buf);
+          advance();
+          reschedule();
+        }
         size_t used = (size_t)(nl + 1 - buf);
         memmove(buf, nl + 1, have - used + 1);
         have -= used;

@@ -7,6 +7,9 @@
 // seq: line counter from 0 at reset; ms: millis() when the electrodes were read;
 // v1..v8: charge-time counts, electrode 1 first (-2 = the reading timed out; charge_time.h);
 // HH: XOR of every byte between '$' and '*', two upper-case hex digits.
+// The banner ("# skingrip-v1 board=... firmware=NAME version=X.Y.Z") comes at reset and again
+// whenever the host sends '?' (the identity query; any other byte is ignored): the tool checks
+// it is talking to this board and this firmware (skingrip doctor, the hardware rig).
 // The one definition of the format is skingrip_cli/rig/capboard.py; keep this in step with it.
 // Wiring (5 MOhm from the send pin to each receive pin): see firmware/README.md.
 // Builds with the Arduino AVR core alone (firmware/Makefile, or the Arduino IDE: board "Arduino Nano").
@@ -14,7 +17,7 @@
 #include "charge_time.h"
 
 #define FIRMWARE_NAME "skingrip-nano"
-#define FIRMWARE_VERSION "2.0.0"
+#define FIRMWARE_VERSION "2.1.0"
 
 // Chosen from the simulated sweep in firmware/README.md ("Samples and timeout"); the Makefile can
 // override them (make SAMPLES=.. TIMEOUT_COUNTS=..) for that sweep.
@@ -55,6 +58,20 @@ static void print_line(unsigned long ms, const long *values) {
   seq++;
 }
 
+static void print_banner() {
+  Serial.print(F("# skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10 firmware=" FIRMWARE_NAME
+                 " version=" FIRMWARE_VERSION "\r\n"));
+}
+
+// The host's identity query: '?' -> the banner, between two lines (never inside one).
+static void answer_queries() {
+  while (Serial.available() > 0) {
+    if (Serial.read() == '?') {
+      print_banner();
+    }
+  }
+}
+
 void setup() {
   Serial.begin(115200);
   // the send pin an output (LOW), each receive pin an input without pull-up; no baseline is
@@ -66,14 +83,14 @@ void setup() {
     pinMode(RECEIVE_PINS[i], INPUT);
     receive_pins[i] = charge_time_pin(RECEIVE_PINS[i]);
   }
-  Serial.print(F("# skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10 firmware=" FIRMWARE_NAME
-                 " version=" FIRMWARE_VERSION "\r\n"));
+  print_banner();
   next_ms = millis();
 }
 
 void loop() {
   // Fixed-rate schedule: wait for the next 100 ms mark (unsigned arithmetic survives the wrap).
   while ((long)(millis() - next_ms) < 0) {
+    answer_queries();
   }
   next_ms += PERIOD_MS;
   if ((long)(millis() - next_ms) > (long)PERIOD_MS) {

@@ -12,6 +12,11 @@ simulation running faster than real time emits one line per simulated 100 ms).
 Fault hooks (thread-safe, take effect from the next line): :meth:`set_stale` (stop printing,
 port stays open), :meth:`send_garbage`, :meth:`timeout_reading` (-2 for an electrode),
 :meth:`reset_board` (banner again, sequence from 0), :meth:`unplug` (hang the pty up).
+
+Identity: the banner names the board, its electrodes and rate, and the firmware and version
+(``firmware``: by default what :data:`~skingrip_cli.rig.capboard.FIRMWARE` says the board runs);
+``?`` from the client has it printed again between two lines, as the sketches in ``firmware/``
+do (``identifies=False``: a firmware from before that query, which ignores it).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import time
 from typing import Callable, Sequence
 
 from skingrip_cli.emulators.pty import PtyDevice
-from skingrip_cli.rig.capboard import LINE_FORMATS, format_line
+from skingrip_cli.rig.capboard import FIRMWARE, IDENTITY_QUERY, LINE_FORMATS, format_line
 
 GARBAGE_KINDS = ("noise", "partial", "checksum", "fields")
 
@@ -37,6 +42,9 @@ class CapBoardEmulator(PtyDevice):
         rate_hz: lines per second (the profile's ``capacitance.rate_hz``).
         line_format: ``skingrip-v1`` or ``capsense-tsv``.
         board: named in the boot banner.
+        firmware: ``(name, version)`` the banner names (default: the board's, ``FIRMWARE``;
+            None: a banner from before firmware names were printed).
+        identifies: answer the identity query ``?`` with the banner.
         tsv_elapsed: capsense-tsv only: print the elapsed-ms field first.
         seed: for the garbage bytes.
         paced: print on a timer at ``rate_hz`` (False: only when :meth:`emit` is called, so a
@@ -57,6 +65,8 @@ class CapBoardEmulator(PtyDevice):
         seed: int = 0,
         banner: bool = True,
         paced: bool = True,
+        firmware: tuple[str, str] | None | str = "default",
+        identifies: bool = True,
     ):
         if line_format not in LINE_FORMATS:
             raise ValueError(f"unknown line format {line_format!r}")
@@ -71,6 +81,8 @@ class CapBoardEmulator(PtyDevice):
         self.tsv_elapsed = tsv_elapsed
         self.banner = banner
         self.paced = paced
+        self.firmware = FIRMWARE.get(board) if firmware == "default" else firmware
+        self.identifies = identifies
         self._emit_lock = threading.Lock()
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
@@ -167,8 +179,19 @@ class CapBoardEmulator(PtyDevice):
         return format_line(self._seq, 0, [100] * (self.n_electrodes + 1))
 
     def _banner(self) -> bytes:
+        fw = f" firmware={self.firmware[0]} version={self.firmware[1]}" if self.firmware else ""
         return (f"# {self.line_format} board={self.board} electrodes={self.n_electrodes} "
-                f"rate_hz={self.rate_hz:g}\r\n").encode("ascii")
+                f"rate_hz={self.rate_hz:g}{fw}\r\n").encode("ascii")
+
+    def _answer(self, received: bytes) -> None:
+        """What the client wrote: the identity query has the banner printed (between two lines)."""
+        if not (self.identifies and IDENTITY_QUERY in received):
+            return
+        with self._emit_lock:
+            with self._lock:
+                quiet = self._stale or self.error is not None
+            if not quiet and not self._pty.closed:
+                self._pty.write(self._banner())
 
     def emit(self) -> bool:
         """Print one line now (what the timer does each period). False if stale, failed or unplugged."""
@@ -205,7 +228,7 @@ class CapBoardEmulator(PtyDevice):
         period = 1.0 / self.rate_hz
         next_t = time.monotonic()
         while self.serving:
-            self._pty.read(0)  # drain anything the client wrote; the board ignores it
+            self._answer(self._pty.read(0))
             if not self.paced:
                 self._stop.wait(0.05)
                 continue

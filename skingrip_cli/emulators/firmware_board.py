@@ -3,8 +3,9 @@
 :class:`FirmwareBoard` runs the simulator harness (``firmware/sim/nano_sim.c``: the
 ATmega328P at 16 MHz, each electrode an RC node on its receive pin) with the built firmware,
 copies what the firmware's UART sends to the pty a client opens (as the Nano's USB serial chip
-would), and feeds the harness the electrodes' capacitances every ``update_s`` from
-``capacitance_pf()`` (the bench's physics). The harness paces simulated time to real time. What
+would) and what the client writes to the firmware's UART (the identity query), and feeds the
+harness the electrodes' capacitances every ``update_s`` from ``capacitance_pf()`` (the bench's
+physics). The harness paces simulated time to real time. What
 the client reads is then what the firmware itself prints, its timing, its timeouts and its
 counts, not what a Python model of it would print.
 
@@ -81,8 +82,10 @@ class FirmwareBoard(PtyDevice):
         assert stdin is not None
         try:
             while self.serving and self._proc.poll() is None:
-                self._pty.read(0)  # what the client writes: the firmware reads nothing
+                sent = self._pty.read(0)  # what the client writes, to the firmware's UART (its '?')
                 try:
+                    if sent:
+                        stdin.write(b"u" + sent.hex().encode("ascii") + b"\n")
                     stdin.write((_pf_list(self.capacitance_pf()) + "\n").encode("ascii"))
                     stdin.flush()
                 except BrokenPipeError:

@@ -20,8 +20,11 @@ board emulator print it)::
 * ``HH``: checksum, two hex digits (upper case sent, either case accepted): the XOR of every byte
   strictly between ``$`` and ``*`` (the NMEA 0183 rule).
 * ``\\r\\n`` ends the line (a bare ``\\n`` is accepted).
-* A line starting with ``#`` is information, not data (the firmware prints
-  ``# skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10`` once at boot). Anything else is
+* A line starting with ``#`` is information, not data: the firmware's banner,
+  ``# skingrip-v1 board=arduino-nano electrodes=8 rate_hz=10 firmware=skingrip-nano version=2.1.0``,
+  printed at boot and again, between two lines, whenever the host sends ``?`` (the identity
+  query, :data:`IDENTITY_QUERY`; :func:`board_identity` reads it, :func:`identity_problem` says
+  whether it is the board and firmware a profile expects, :data:`FIRMWARE`). Anything else is
   garbage: it is skipped and counted.
 * Lines are at most :data:`MAX_LINE` bytes.
 
@@ -97,6 +100,87 @@ class InfoLine:
     """A ``#`` line: the firmware's banner or a note. Not data."""
 
     text: str
+
+
+FIRMWARE = {"arduino-nano": ("skingrip-nano", "2.1.0"), "teensy-lc": ("skingrip-teensylc", "1.2.0")}
+"""What each board runs, as this tool expects it: the firmware in ``firmware/`` (its name and
+version, which its banner prints; a test reads them from the sketches)."""
+IDENTITY_QUERY = b"?"
+"""The byte that has the firmware print its banner again (firmware/README.md, "Identity")."""
+
+
+@dataclass(frozen=True)
+class BoardIdentity:
+    """What a board says it is, in its banner: ``# skingrip-v1 board=arduino-nano electrodes=8
+    rate_hz=10 firmware=skingrip-nano version=2.1.0`` (firmware and version None in a banner from
+    before they were printed)."""
+
+    board: str
+    electrodes: int | None
+    rate_hz: float | None
+    firmware: str | None
+    version: str | None
+
+
+def board_identity(text: str) -> BoardIdentity | None:
+    """A banner's identity from an :class:`InfoLine`'s text; None if the line is not a banner."""
+    words = text.split()
+    if not words or words[0] not in LINE_FORMATS:
+        return None
+    fields = dict(w.split("=", 1) for w in words[1:] if "=" in w)
+    if "board" not in fields:
+        return None
+
+    def number(key, kind):
+        try:
+            return kind(fields[key])
+        except (KeyError, ValueError):
+            return None
+
+    return BoardIdentity(fields["board"], number("electrodes", int), number("rate_hz", float),
+                         fields.get("firmware"), fields.get("version"))
+
+
+def _version(text: str | None) -> tuple[int, ...] | None:
+    try:
+        return tuple(int(p) for p in str(text).split("."))
+    except ValueError:
+        return None
+
+
+def identity_problem(identity: BoardIdentity | None, *, board: str, n_electrodes: int, effector: str,
+                     silent: bool = False) -> str | None:
+    """Why the board that answered is not the one ``effector``'s profile expects (``board``
+    running :data:`FIRMWARE`'s firmware, ``n_electrodes``), in one sentence; None if it is.
+    ``identity`` None: no banner came when asked; ``silent``: nor anything else (no firmware
+    running, no board, or the wrong port), else the firmware predates the identity query."""
+    want_fw, want_version = FIRMWARE[board]
+    flash = f"flash it: skingrip firmware flash --board {board} --port PORT"
+    if identity is None and silent:
+        return ("nothing arrived, not even an answer to the identity query: no firmware running, the board "
+                "not powered, or the wrong port?")
+    if identity is None:
+        return (f"the board sends readings but does not say what it is when asked (firmware older than "
+                f"{want_fw} {want_version}, which answers '?' with its banner); {flash}")
+    if identity.board != board:
+        running = f", running {identity.firmware} {identity.version}" if identity.firmware else ""
+        return (f"this is a {identity.board} board{running}, not the {board} the {effector} tool's profile names "
+                f"(the other tool's board on this port?): swap the ports with skingrip devices set")
+    if identity.firmware is None or identity.version is None:
+        return (f"the {board}'s banner names no firmware or version (a firmware older than {want_fw} "
+                f"{want_version}): {flash}")
+    if identity.firmware != want_fw:
+        return f"the {board} runs {identity.firmware} {identity.version}, not {want_fw}: {flash}"
+    have, want = _version(identity.version), _version(want_version) or (0,)
+    if have is None or have < want:
+        return f"the {board} runs {want_fw} {identity.version}, older than the {want_version} this tool expects: {flash}"
+    if have[0] > want[0]:
+        return (f"the {board} runs {want_fw} {identity.version}, newer than this tool knows ({want_version}): "
+                "update skingrip, or flash the firmware this tool ships")
+    if identity.electrodes is not None and identity.electrodes != n_electrodes:
+        return (f"the {board} reads {identity.electrodes} electrodes, the {effector} tool's profile has "
+                f"{n_electrodes}: check the profile, or flash the firmware for this tool")
+    return None
 
 
 def checksum(body: bytes) -> int:
@@ -282,6 +366,10 @@ class CapBoardReader:
         """Lines missing according to the skingrip-v1 sequence numbers."""
         self.board_resets = 0
         self.last_info: str | None = None
+        self.banners = 0
+        """Banners received (at the board's reset, or answering :meth:`identify`)."""
+        self.identity: BoardIdentity | None = None
+        """What the last banner said."""
         self.last_garbage: LineError | None = None
         self.bytes_received = 0
         try:
@@ -294,17 +382,23 @@ class CapBoardReader:
             pass
         self._thread = threading.Thread(target=self._run, name=f"capboard {port}", daemon=True)
         self._thread.start()
-        if first_line_timeout_s is not None and not self._first.wait(first_line_timeout_s):
+        if first_line_timeout_s is not None:
+            self.wait_first(first_line_timeout_s)
+
+    def wait_first(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for the first valid line; else close the port and raise
+        :class:`SensorNoData` saying what did arrive (what the constructor does unless told not to)."""
+        if not self._first.wait(timeout_s):
             got = self.bytes_received
             self.close()
             if self.garbage_lines or (got and not self.info_lines):
-                hint = (f"{got} bytes arrived but no valid {line_format} line with {self.n_electrodes} readings "
-                        f"(wrong baud rate {baud}, line format or electrode count?)")
+                hint = (f"{got} bytes arrived but no valid {self.line_format} line with {self.n_electrodes} readings "
+                        f"(wrong baud rate {self.baud}, line format or electrode count?)")
             elif self.info_lines:
                 hint = f"the board is alive ({self.last_info!r}) but sends no readings"
             else:
                 hint = "nothing arrived (firmware not flashed, board not powered, or wrong port?)"
-            raise SensorNoData(f"capacitance board on {port}: no data within {first_line_timeout_s:g} s: {hint}")
+            raise SensorNoData(f"capacitance board on {self.port}: no data within {timeout_s:g} s: {hint}")
         with self._lock:
             if self._error is not None and self._newest is None:
                 err = self._error
@@ -411,8 +505,14 @@ class CapBoardReader:
             self._garbage(err)
             return
         if isinstance(parsed, InfoLine):
-            self.info_lines += 1
-            self.last_info = parsed.text
+            identity = board_identity(parsed.text)
+            with self._lock:
+                self.info_lines += 1
+                self.last_info = parsed.text
+                if identity is not None:
+                    self.identity = identity
+                    self.banners += 1
+                    self._arrived.notify_all()
             return
         if parsed.seq is not None:
             seq = parsed.seq
@@ -438,6 +538,26 @@ class CapBoardReader:
             self._arrivals.append(t)
             self._arrived.notify_all()
         self._first.set()
+
+    def identify(self, timeout_s: float = 2.0) -> BoardIdentity | None:
+        """Ask the board what it is (:data:`IDENTITY_QUERY`) and wait up to ``timeout_s`` for its
+        banner (a Nano that the port's opening reset prints one as it boots anyway). None: no
+        banner came (the board's firmware does not answer the query)."""
+        with self._lock:
+            before = self.banners
+        try:
+            self._ser.write(IDENTITY_QUERY)
+            self._ser.flush()
+        except self._serial_exc as exc:
+            raise SensorDisconnected(f"capacitance board: {self.port} went away: {exc}") from None
+        deadline = time.monotonic() + timeout_s
+        with self._lock:
+            while self.banners == before and self._error is None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._arrived.wait(left)
+            return self.identity if self.banners > before else None
 
     # -------------------------------------------------------------- CapacitanceSource
 

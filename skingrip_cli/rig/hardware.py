@@ -33,6 +33,11 @@ if TYPE_CHECKING:
     from skingrip_cli.study.devices import DeviceConfig
 
 
+IDENTIFY_TIMEOUT_S = 4.0
+"""How long a board has to answer the identity query (a Nano the port's opening reset boots in
+1-2 s, and its banner then comes by itself)."""
+
+
 @dataclass
 class DriverStack:
     reader: CapBoardReader
@@ -43,14 +48,26 @@ class DriverStack:
 def open_driver_stack(profile: Profile, robot_profile: RobotProfile, *, capacitance_port: str, motor_port: str | None,
                       open_robot: Callable[[RobotProfile, LimbFrame], StretchRobot | StretchProcess], frame: LimbFrame,
                       resources: ExitStack, reader_kwargs: dict | None = None,
-                      motor_kwargs: dict | None = None) -> DriverStack:
+                      motor_kwargs: dict | None = None, identify: bool = False) -> DriverStack:
     """Open the reader, the motors and the robot adapter (``open_robot(robot_profile, frame)``)
     in that order, each one's ``close`` joining ``resources`` as soon as it is open (the caller
-    closes them, last opened first, whatever failed)."""
-    from skingrip_cli.rig.capboard import CapBoardReader
+    closes them, last opened first, whatever failed). ``identify``: before anything else opens,
+    the board must say it is the board and firmware the profile expects (else
+    :class:`UsageError`, with :func:`~skingrip_cli.rig.capboard.identity_problem`'s sentence)."""
+    from skingrip_cli.rig.capboard import CapBoardReader, identity_problem
 
-    reader = CapBoardReader.from_profile(profile, port=capacitance_port, **(reader_kwargs or {}))
+    kwargs = dict(reader_kwargs or {})
+    if identify:  # the banner first: a board with other electrodes prints no line the reader accepts
+        kwargs["first_line_timeout_s"] = None
+    reader = CapBoardReader.from_profile(profile, port=capacitance_port, **kwargs)
     closing(resources, reader.close)
+    if identify:
+        problem = identity_problem(reader.identify(IDENTIFY_TIMEOUT_S), board=profile.capacitance.board,
+                                   n_electrodes=profile.n_electrodes, effector=profile.effector,
+                                   silent=reader.bytes_received == 0)
+        if problem:
+            raise UsageError(f"the {profile.effector} tool's capacitance board on {capacitance_port}: {problem}")
+        reader.wait_first(IDENTIFY_TIMEOUT_S)
     motors = None
     if profile.motors is not None:
         from skingrip_cli.rig.dynamixel import DynamixelTendonMotors
@@ -156,7 +173,7 @@ def open_hardware(profile: Profile, world=None, *, devices: DeviceConfig | None 
             stack = open_driver_stack(profile, load_robot_profile(), capacitance_port=devices.capacitance_port,
                                       motor_port=devices.motor_port, frame=frame,
                                       open_robot=functools.partial(StretchProcess, python=devices.robot_python),
-                                      resources=resources)
+                                      resources=resources, identify=True)
             return HardwareRig(profile, stack, resources.pop_all())
     except SkingripError as exc:
         from skingrip_cli.rig.stretch import RobotConfigError, RobotStartError
