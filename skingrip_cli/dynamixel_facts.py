@@ -53,3 +53,7 @@ WATCHDOG_TRIPPED = -1
 def decode_hardware_error(bits: int) -> tuple[str, ...]:
     """Names of the set bits of Hardware Error Status (address 70), bit 0 first."""
     return tuple(name for bit, name in HARDWARE_ERROR_BITS.items() if bits & (1 << bit))
+
+BAUD_RATES = {0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000, 6: 4_000_000, 7: 4_500_000}
+"""Baud Rate (8): the register's value -> bits per second (the XM430's table; factory value 1)."""
+BAUD_INDEX = {v: k for k, v in BAUD_RATES.items()}

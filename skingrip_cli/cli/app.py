@@ -20,6 +20,7 @@ from skingrip_cli.cli import (
     hardware,
     incidents,
     label,
+    motors,
     records,
     register,
     results,
@@ -122,6 +123,10 @@ def build_app() -> typer.Typer:
         _group(root, "firmware",
                "The SkinGrip board's firmware: build it for the Arduino Nano, sweep it in the simulator, flash it with avrdude."),
         {"build": firmware.firmware_build, "flash": firmware.firmware_flash, "sweep": firmware.firmware_sweep},
+    )
+    _commands(
+        _group(root, "motors", "The SkinGrip's tendon motors: set up new XM430s, one at a time, as the profile names them."),
+        {"setup": motors.motors_setup},
     )
     _commands(
         _group(root, "incident", "Incidents and adverse events: record, list, complete or dismiss the drafts of safety stops."),

@@ -91,6 +91,8 @@ from typing import Callable, Iterable
 
 from skingrip_cli.dynamixel_facts import (
     ALERT_BIT,
+    BAUD_INDEX,
+    BAUD_RATES,
     CURRENT_UNIT_MA,
     ERR_ACCESS,
     ERR_CRC,
@@ -336,8 +338,6 @@ XM430_REGISTERS: tuple[Register, ...] = (
 )
 REGISTERS_BY_ADDRESS = {r.address: r for r in XM430_REGISTERS}
 REGISTERS_BY_NAME = {r.name: r for r in XM430_REGISTERS}
-BAUD_RATES = {0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000, 6: 4_000_000, 7: 4_500_000}
-BAUD_INDEX = {v: k for k, v in BAUD_RATES.items()}
 POSITION_MODES = (3, 4, 5)  # position, extended position, current-based position
 UNITS_PER_REV = 4096
 GOAL_VALUES = frozenset({"goal_pwm", "goal_current", "goal_velocity", "goal_position"})
@@ -546,6 +546,12 @@ class EmulatedXM430:
 PresentModel = Callable[[int, int, float], "tuple[float, float]"]
 
 
+def _garbled(status: bytes) -> bytes:
+    """Two motors' status packets at once on one wire: the header survives, the rest does not
+    add up (the CRC fails)."""
+    return status[:-2] + bytes([status[-2] ^ 0x5A, status[-1] ^ 0xA5]) if len(status) > 2 else status
+
+
 class DynamixelBusEmulator(PtyDevice):
     """A Dynamixel bus on a pty: XM430-W350-T motors at ``ids``, answering Protocol 2.0.
 
@@ -598,6 +604,7 @@ class DynamixelBusEmulator(PtyDevice):
         self._last_t = clock()
         self._decoder = Decoder()
         self._silent = False
+        self._sharing: dict[int, list[EmulatedXM430]] = {}  # motors connected on an ID already taken
         self._mute = False
         self._corrupt_left: int | None = 0  # None: until cleared
         self.packets_received = 0
@@ -715,6 +722,31 @@ class DynamixelBusEmulator(PtyDevice):
         with self._lock:
             m = self.motors[motor_id]
             m.set_hardware_error(m.hardware_error | bits)
+
+    def disconnect(self, motor_id: int) -> "EmulatedXM430":
+        """Unplug one motor from the bus (its registers go with it, as on the real one)."""
+        with self._lock:
+            m = self.motors.pop(motor_id)
+            if self._sharing.get(motor_id):
+                self.motors[motor_id] = self._sharing[motor_id].pop(0)
+            return m
+
+    def connect(self, motor: "EmulatedXM430") -> None:
+        """Plug a motor into the bus. One whose ID is already on the bus shares it: both take
+        each instruction to that ID, and their status packets, sent at once on the one wire,
+        arrive as garbage (a corrupt CRC), as on a TTL bus with two drivers."""
+        with self._lock:
+            motor.last_instruction_t = self.clock()
+            if motor.id in self.motors:
+                self._sharing.setdefault(motor.id, []).append(motor)
+            else:
+                self.motors[motor.id] = motor
+
+    @staticmethod
+    def factory_motor(model_number: int = XM430_W350_MODEL) -> "EmulatedXM430":
+        """A motor as it comes out of the box: ID 1, 57600 baud, position mode, torque off
+        (the e-Manual's initial values, which :class:`EmulatedXM430` starts from)."""
+        return EmulatedXM430(1, model_number=model_number, baud=57600)
 
     def clear_faults(self) -> None:
         """Answer again, stop corrupting CRCs. Hardware errors stay until a REBOOT, as on the motor."""
@@ -834,18 +866,31 @@ class DynamixelBusEmulator(PtyDevice):
                     m.last_instruction_t = now
             self._advance()
             if packet.id == BROADCAST_ID:
+                for twins in self._sharing.values():
+                    for twin in twins:
+                        self._broadcast_to(twin, packet)
                 out = self._broadcast(packet)
                 return b"" if self._mute else out
             m = self.motors.get(packet.id)
             if m is None:
                 return b""
+            for twin in self._sharing.get(packet.id, ()):
+                self._unicast(twin, packet)
             out = self._unicast(m, packet)
+            if out and self._sharing.get(packet.id):
+                out = _garbled(out)
             return b"" if self._mute else out
 
     def _rekey(self) -> None:
         """A WRITE to the ID register moves the motor to its new ID."""
-        if any(mid != m.id for mid, m in self.motors.items()):
-            self.motors = {m.id: m for m in self.motors.values()}
+        everyone = [*self.motors.items(), *((mid, m) for mid, twins in self._sharing.items() for m in twins)]
+        if any(mid != m.id for mid, m in everyone):
+            self.motors, self._sharing = {}, {}
+            for _, m in everyone:
+                if m.id in self.motors:
+                    self._sharing.setdefault(m.id, []).append(m)
+                else:
+                    self.motors[m.id] = m
 
     def _status(self, m: EmulatedXM430, error: int = 0, data: bytes = b"", kind: str = "other") -> bytes:
         level = m.get("status_return_level")
@@ -924,10 +969,17 @@ class DynamixelBusEmulator(PtyDevice):
                 self.write_errors[err] += 1
         self._rekey()
 
+    def _broadcast_to(self, m: EmulatedXM430, p: Packet) -> None:
+        """A broadcast instruction as a motor sharing its ID takes it (its answer is lost in the other's)."""
+        if p.instruction in (INST_WRITE, INST_REG_WRITE, INST_ACTION):
+            self._unicast(m, p)
+
     def _broadcast(self, p: Packet) -> bytes:
         inst, params = p.instruction, p.params
         if inst == INST_PING:
-            return b"".join(self._status(m, 0, self._ping_data(m), kind="ping") for _, m in sorted(self.motors.items()))
+            return b"".join(_garbled(out) if self._sharing.get(mid) else out
+                            for mid, m in sorted(self.motors.items())
+                            for out in [self._status(m, 0, self._ping_data(m), kind="ping")])
         if inst == INST_SYNC_READ:
             if len(params) < 5:
                 return b""
