@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -80,6 +81,18 @@ def test_doctor_names_every_missing_part(tmp_path, monkeypatch):
     assert {c.name for c in checks if c.status == SKIP} == {"board identity", "sensor rate", "motors"}
 
 
+@contextlib.contextmanager
+def _board_on_the_port(kw: dict):
+    """An emulated board as ``kw`` has it (CapBoardEmulator's keywords; ``silent``: it prints nothing)."""
+    kw = dict(kw)
+    silent = kw.pop("silent", False)
+    n = kw.get("n_electrodes", 8)
+    with CapBoardEmulator(lambda: [400.0] * n, **{"n_electrodes": 8, **kw}) as cap:
+        if silent:
+            cap.set_stale()
+        yield cap
+
+
 def test_doctor_tells_a_wrong_board_an_old_firmware_and_a_silent_board_apart():
     """On the SkinGrip's port: the baseline's Teensy, a Nano whose firmware does not answer the
     identity query, one whose banner names an older version, one that prints nothing; each
@@ -93,12 +106,7 @@ def test_doctor_tells_a_wrong_board_an_old_firmware_and_a_silent_board_apart():
     }
     said = {}
     for name, kw in boards.items():
-        kw = dict(kw)
-        silent = kw.pop("silent", False)
-        n = kw.get("n_electrodes", 8)
-        with CapBoardEmulator(lambda n=n: [400.0] * n, **{"n_electrodes": 8, **kw}) as cap:
-            if silent:
-                cap.set_stale()
+        with _board_on_the_port(kw) as cap:
             checks = run_doctor(SKINGRIP, capacitance_port=cap.path, check_robot_too=False, sensor_seconds=0.5)
         (identity,) = [c for c in checks if c.name == "board identity"]
         said[name] = (identity.status, identity.detail)
@@ -517,12 +525,7 @@ def test_the_hardware_rig_opens_nothing_else_before_the_board_says_what_it_is(tm
         "right": ({}, "tendon motors"),
     }
     for name, (kw, said) in cases.items():
-        kw = dict(kw)
-        silent = kw.pop("silent", False)
-        n = kw.get("n_electrodes", 8)
-        with CapBoardEmulator(lambda n=n: [400.0] * n, **{"n_electrodes": 8, **kw}) as cap:
-            if silent:
-                cap.set_stale()
+        with _board_on_the_port(kw) as cap:
             devices = DeviceConfig("skingrip", cap.path, str(tmp_path / "no-u2d2"), "study", "study")
             with pytest.raises(SkingripError) as info:
                 open_hardware(SKINGRIP, devices=devices, frame=SIM_TRUE_FRAME)
