@@ -322,7 +322,7 @@ def check_sensor_rate(part: str, port: str, *, n_electrodes: int, baud: int, lin
         try:
             who = reader.identify(timeout_s=first_line_timeout_s)
             problem = identity_problem(who, board=identity["board"], n_electrodes=n_electrodes,
-                                       effector=identity["effector"], silent=reader.bytes_received == 0)
+                                       effector=identity["effector"], heard=reader.heard())
         except SensorError as exc:
             who, problem = None, str(exc)
         if problem or who is None:

@@ -103,6 +103,7 @@ def test_doctor_tells_a_wrong_board_an_old_firmware_and_a_silent_board_apart():
         "no identity query": {"identifies": False},
         "old version": {"firmware": ("skingrip-nano", "2.0.0")},
         "silent": {"rate_hz": 10, "silent": True},
+        "another format": {"line_format": "capsense-tsv", "identifies": False},  # or another baud rate
     }
     said = {}
     for name, kw in boards.items():
@@ -117,6 +118,7 @@ def test_doctor_tells_a_wrong_board_an_old_firmware_and_a_silent_board_apart():
     assert "does not say what it is when asked" in said["no identity query"][1]
     assert "skingrip-nano 2.0.0, older than the 2.1.0 this tool expects" in said["old version"][1]
     assert said["silent"][1].startswith("nothing arrived, not even an answer to the identity query")
+    assert said["another format"][1].startswith("bytes arrive but neither a banner nor a valid line")
     assert len({detail for _, detail in said.values()}) == len(said)  # each its own message
 
 

@@ -149,16 +149,20 @@ def _version(text: str | None) -> tuple[int, ...] | None:
 
 
 def identity_problem(identity: BoardIdentity | None, *, board: str, n_electrodes: int, effector: str,
-                     silent: bool = False) -> str | None:
+                     heard: str = "readings") -> str | None:
     """Why the board that answered is not the one ``effector``'s profile expects (``board``
     running :data:`FIRMWARE`'s firmware, ``n_electrodes``), in one sentence; None if it is.
-    ``identity`` None: no banner came when asked; ``silent``: nor anything else (no firmware
-    running, no board, or the wrong port), else the firmware predates the identity query."""
+    ``identity`` None: no banner came when asked; ``heard`` says what did come meanwhile:
+    ``"nothing"`` (no firmware running, no board, the wrong port), ``"garbage"`` (bytes, no valid
+    line: another baud rate or format) or ``"readings"`` (a firmware from before the query)."""
     want_fw, want_version = FIRMWARE[board]
     flash = f"flash it: skingrip firmware flash --board {board} --port PORT"
-    if identity is None and silent:
+    if identity is None and heard == "nothing":
         return ("nothing arrived, not even an answer to the identity query: no firmware running, the board "
                 "not powered, or the wrong port?")
+    if identity is None and heard == "garbage":
+        return ("bytes arrive but neither a banner nor a valid line: another baud rate than the profile's, "
+                f"or a firmware that is not the tool's; {flash}")
     if identity is None:
         return (f"the board sends readings but does not say what it is when asked (firmware older than "
                 f"{want_fw} {want_version}, which answers '?' with its banner); {flash}")
@@ -558,6 +562,10 @@ class CapBoardReader:
                     return None
                 self._arrived.wait(left)
             return self.identity if self.banners > before else None
+
+    def heard(self) -> str:
+        """What has come so far, for :func:`identity_problem`: ``"nothing"``, ``"garbage"`` or ``"readings"``."""
+        return "readings" if self.samples else "garbage" if self.bytes_received else "nothing"
 
     # -------------------------------------------------------------- CapacitanceSource
 

@@ -64,7 +64,7 @@ def open_driver_stack(profile: Profile, robot_profile: RobotProfile, *, capacita
     if identify:
         problem = identity_problem(reader.identify(IDENTIFY_TIMEOUT_S), board=profile.capacitance.board,
                                    n_electrodes=profile.n_electrodes, effector=profile.effector,
-                                   silent=reader.bytes_received == 0)
+                                   heard=reader.heard())
         if problem:
             raise UsageError(f"the {profile.effector} tool's capacitance board on {capacitance_port}: {problem}")
         reader.wait_first(IDENTIFY_TIMEOUT_S)
