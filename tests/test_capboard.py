@@ -393,3 +393,29 @@ def test_read_in_caller_keeps_a_line_split_across_reads_and_reports_a_disconnect
         for fd in (master, slave):
             if fd >= 0:
                 os.close(fd)
+
+
+def test_identity_problem_names_each_mismatch_in_its_own_sentence():
+    from skingrip_cli.rig.capboard import FIRMWARE, identity_problem
+
+    def said(board, electrodes, firmware, version, *, want="arduino-nano", n=8, heard="readings"):
+        who = None if board is None else BoardIdentity(board, electrodes, 10.0, firmware, version)
+        return identity_problem(who, board=want, n_electrodes=n, effector="skingrip" if n == 8 else "baseline", heard=heard)
+
+    name, version = FIRMWARE["arduino-nano"]
+    assert said("arduino-nano", 8, name, version) is None
+    major, minor, patch = (int(p) for p in version.split("."))
+    assert said("arduino-nano", 8, name, f"{major}.{minor}.{patch + 1}") is None  # a newer patch is fine
+    assert "newer than this tool knows" in said("arduino-nano", 8, name, f"{major + 1}.0.0")
+    assert "older than the" in said("arduino-nano", 8, name, f"{major}.{minor - 1}.9" if minor else f"{major - 1}.9.9")
+    assert "names no firmware or version" in said("arduino-nano", 8, None, None)
+    assert "runs capsense-demo 1.0, not skingrip-nano" in said("arduino-nano", 8, "capsense-demo", "1.0")
+    assert "reads 6 electrodes, the skingrip tool's profile has 8" in said("arduino-nano", 6, name, version)
+    assert said("arduino-nano", 8, name, version, want="teensy-lc", n=6).startswith("this is an arduino-nano board")
+    teensy_old = said("teensy-lc", 6, "skingrip-teensylc", "1.0.0", want="teensy-lc", n=6)
+    assert "Teensyduino or PlatformIO" in teensy_old and "skingrip firmware flash" not in teensy_old
+    assert "skingrip firmware flash --board arduino-nano" in said(None, None, None, None)
+    assert said(None, None, None, None, heard="nothing").startswith("nothing arrived")
+    assert said(None, None, None, None, heard="garbage").startswith("bytes arrive but neither")
+    assert board_identity("skingrip-v1 board=teensy-lc electrodes=6 rate_hz=10") == BoardIdentity("teensy-lc", 6, 10.0, None, None)
+    assert board_identity("calibrating, please wait") is None

@@ -156,7 +156,8 @@ def identity_problem(identity: BoardIdentity | None, *, board: str, n_electrodes
     ``"nothing"`` (no firmware running, no board, the wrong port), ``"garbage"`` (bytes, no valid
     line: another baud rate or format) or ``"readings"`` (a firmware from before the query)."""
     want_fw, want_version = FIRMWARE[board]
-    flash = f"flash it: skingrip firmware flash --board {board} --port PORT"
+    flash = ("flash it: skingrip firmware flash --board arduino-nano --port PORT" if board == "arduino-nano" else
+             f"flash firmware/ for the {board} with Teensyduino or PlatformIO (firmware/README.md)")
     if identity is None and heard == "nothing":
         return ("nothing arrived, not even an answer to the identity query: no firmware running, the board "
                 "not powered, or the wrong port?")
@@ -168,7 +169,8 @@ def identity_problem(identity: BoardIdentity | None, *, board: str, n_electrodes
                 f"{want_fw} {want_version}, which answers '?' with its banner); {flash}")
     if identity.board != board:
         running = f", running {identity.firmware} {identity.version}" if identity.firmware else ""
-        return (f"this is a {identity.board} board{running}, not the {board} the {effector} tool's profile names "
+        article = "an" if identity.board[:1] in "aeiou" else "a"
+        return (f"this is {article} {identity.board} board{running}, not the {board} the {effector} tool's profile names "
                 f"(the other tool's board on this port?): swap the ports with skingrip devices set")
     if identity.firmware is None or identity.version is None:
         return (f"the {board}'s banner names no firmware or version (a firmware older than {want_fw} "
