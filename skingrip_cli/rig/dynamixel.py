@@ -144,6 +144,15 @@ def watchdog_timeout_for_rate(rate_hz: float, missed_ticks: int = WATCHDOG_MISSE
     return watchdog_units(wanted) * WATCHDOG_UNIT_S
 
 
+RETURN_DELAY_TIME = 0
+"""Return Delay Time (9) the tendon motors get: answer at once (the factory's 250 is 500 µs)."""
+
+
+def current_limit_units(current_limit_ma: float) -> int:
+    """Current Limit (38) in the motor's units (2.69 mA) for a limit in mA: 900 mA -> 335."""
+    return int(round(current_limit_ma / CURRENT_UNIT_MA))
+
+
 def to_signed(value: int, size: int) -> int:
     """A ``size``-byte register value as two's complement."""
     nbits = 8 * size
@@ -538,9 +547,9 @@ class DynamixelTendonMotors:
                 self.watchdog_tripped_on_connect = tuple(sorted(set(self.watchdog_tripped_on_connect) | set(tripped)))
             for mid in self.ids:
                 self._ensure(mid, ADDR_OPERATING_MODE, 1, mode)
-                self._ensure(mid, ADDR_RETURN_DELAY_TIME, 1, 0)
+                self._ensure(mid, ADDR_RETURN_DELAY_TIME, 1, RETURN_DELAY_TIME)
                 if self.current_limit_ma is not None:
-                    units = int(round(self.current_limit_ma / CURRENT_UNIT_MA))
+                    units = current_limit_units(self.current_limit_ma)
                     self._ensure(mid, ADDR_CURRENT_LIMIT, 2, units)
                     if mode in (0, 5):
                         self.write_register(mid, ADDR_GOAL_CURRENT, 2, units)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from skingrip_cli.dynamixel_facts import BAUD_INDEX, CURRENT_UNIT_MA
+from skingrip_cli.dynamixel_facts import BAUD_INDEX
 from skingrip_cli.errors import MotorCommError, UsageError
 from skingrip_cli.rig.dynamixel import (
     ADDR_BAUD_RATE,
@@ -35,6 +35,8 @@ from skingrip_cli.rig.dynamixel import (
     ADDR_RETURN_DELAY_TIME,
     ADDR_TORQUE_ENABLE,
     OPERATING_MODES,
+    RETURN_DELAY_TIME,
+    current_limit_units,
     read_checked,
 )
 
@@ -80,9 +82,9 @@ def wanted_settings(motors, side: str) -> tuple[Setting, ...]:
     if motors.baud not in BAUD_INDEX:
         raise UsageError(f"the profile's motor baud rate {motors.baud} is not one an XM430 has ({sorted(BAUD_INDEX)})")
     settings = [Setting("operating mode", ADDR_OPERATING_MODE, 1, OPERATING_MODES[motors.operating_mode]),
-                Setting("return delay time", ADDR_RETURN_DELAY_TIME, 1, 0)]
-    if motors.current_limit_ma is not None:
-        settings.append(Setting("current limit", ADDR_CURRENT_LIMIT, 2, int(round(motors.current_limit_ma / CURRENT_UNIT_MA))))
+                Setting("return delay time", ADDR_RETURN_DELAY_TIME, 1, RETURN_DELAY_TIME)]
+    if motors.current_limit_ma is not None:  # what the driver's connect also ensures
+        settings.append(Setting("current limit", ADDR_CURRENT_LIMIT, 2, current_limit_units(motors.current_limit_ma)))
     settings += [Setting("ID", ADDR_ID, 1, getattr(motors.ids, side)),
                  Setting("baud rate", ADDR_BAUD_RATE, 1, BAUD_INDEX[motors.baud])]
     return tuple(settings)
