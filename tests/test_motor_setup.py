@@ -140,3 +140,12 @@ def test_motors_setup_refusal_is_one_line_exit_2(empty_bus):
     shown = child.shown.text()
     assert "two motors on one ID" in " ".join(shown.split()) and "Traceback" not in shown
     assert a.get("operating_mode") == 3
+
+
+def test_both_together_must_be_the_profiles_model(empty_bus):
+    from skingrip_cli.rig.motor_setup import check_both
+
+    empty_bus.connect(EmulatedXM430(1, baud=57600))
+    empty_bus.connect(EmulatedXM430(2, baud=57600, model_number=1060))  # an XL430 plugged in as the right one
+    with pytest.raises(MotorSetupRefused, match=r"the right one is model 1060, not the XM430-W350-T \(1020\)"):
+        check_both(empty_bus.path, MOTORS)

@@ -253,6 +253,11 @@ def check_both(port: str, motors) -> dict[str, int]:
         models = {wanted[mid]: int(model) for mid, (model, _) in found.items()}
     finally:
         bus.close()
+    other = {side: model for side, model in models.items() if model != motors.model_number}
+    if other:
+        raise MotorSetupRefused("with both motors connected, " + ", ".join(
+            f"the {side} one is model {model}" for side, model in other.items())
+            + f", not the {motors.model} ({motors.model_number}) the profile names")
     return models
 
 
