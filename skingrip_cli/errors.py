@@ -1,4 +1,4 @@
-"""Typed errors. The CLI maps each to one message and an exit code (DESIGN.md section 6)."""
+"""Typed errors. The CLI maps each to one message and an exit code."""
 
 from __future__ import annotations
 

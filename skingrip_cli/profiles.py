@@ -1,7 +1,7 @@
 """Hardware and tuning profiles (YAML): electrodes, boards, motors, gains, step sizes, safety limits.
 
 Everything rig- and tuning-specific lives here, never in code, so nobody's safety depends on
-reading the code (DESIGN.md section 4).
+reading the code.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The study protocol (a YAML file): who, what, in which order, and what to ask.
 
-A protocol is frozen into ``study.yaml`` when a study is created (DESIGN.md section 5).
+A protocol is frozen into ``study.yaml`` when a study is created.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The command-line contract (DESIGN.md section 6): exit codes, one message and no traceback for
+"""The command-line contract: exit codes, one message and no traceback for
 expected errors, the demo, a library that never prints, and the README/CI promises."""
 
 from __future__ import annotations

@@ -193,7 +193,7 @@ def _ask_operator() -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console entry point: maps expected errors to one message and the exit codes of DESIGN.md.
+    """Console entry point: maps expected errors to one message and the exit codes in errors.py.
 
     Without standalone mode typer does not raise ``typer.Exit`` (nor the ``Exit(130)`` it makes
     of Ctrl-C) but returns its exit code, so commands must not return integers."""

@@ -2,7 +2,7 @@
 
 Phases Approach → Closure → Cleaning, one call of :func:`step` per control tick.
 
-Paper slips, implemented as intended (DESIGN.md section 3):
+Paper slips, implemented as intended:
 - Algorithm 1 line 14 reads "while ‖e_s‖ < η_s"; it means *until* ‖e_s‖ < η_s: Closure actuates
   the fingers with eq. (1) and ends once the error norm drops below η_s.
 - z_s is printed as −(C_norm)_7 − C_th^{s2}; the intended law moves the tool away from the limb when

@@ -1,4 +1,4 @@
-"""One record per end effector, registered by name (DESIGN.md section 4: the two tools of the
+"""One record per end effector, registered by name (the two tools of the
 paper, SkinGrip and the rigid baseline, and whatever tool comes next).
 
 An :class:`Effector` says everything the rest of the code asks about a tool: its electrodes, its

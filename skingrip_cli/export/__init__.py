@@ -1,4 +1,4 @@
-"""``skingrip export``: analysis-ready data, BIDS-inspired (DESIGN.md section 7).
+"""``skingrip export``: analysis-ready data, BIDS-inspired.
 
 Layout of an export directory::
 

@@ -33,7 +33,7 @@ class MotorState:
 
 @dataclass(frozen=True)
 class Pose:
-    """Tool pose relative to the limb (DESIGN.md section 2).
+    """Tool pose relative to the limb.
 
     y: along the limb from its start (wrist/ankle), m; z: approach axis, height of the tool
     above the limb surface along the approach direction, m; x: lateral, m; alpha: yaw, rad;

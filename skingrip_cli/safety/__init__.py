@@ -1,1 +1,1 @@
-"""The safety supervisor: rules over plain data, checked every tick (DESIGN.md section 4)."""
+"""The safety supervisor: rules over plain data, checked every tick."""

@@ -1,5 +1,5 @@
 """The study's audit log: who ran which command, and what it changed, in an append-only,
-hash-chained table (DESIGN.md section 5).
+hash-chained table.
 
 How it works (issue 13, the audit part):
 

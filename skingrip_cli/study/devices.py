@@ -1,5 +1,5 @@
 """The study's devices: which serial port each end effector's capacitance board and tendon
-motors are on (DESIGN.md section 2: on the hardware rig the ports come from the study).
+motors are on (on the hardware rig the ports come from the study).
 
 The shipped tool profiles hold default ports (``/dev/ttyUSB0``...). A study records its own in
 the ``devices`` table, one new version per change (never an overwrite), so nobody edits the

@@ -1,4 +1,4 @@
-"""Free text that may identify a participant (DESIGN.md section 5: pseudonyms only).
+"""Free text that may identify a participant (pseudonyms only).
 
 ``identifying_hints(text)`` is a plain function: it names what in a note, a reason or the
 preference's own reason looks like a person's name, an e-mail address or a phone number. The

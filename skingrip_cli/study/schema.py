@@ -18,7 +18,7 @@ def _pty_then(at: str, effector: str | None = None) -> str:
 
 
 MIGRATIONS: list[str] = [
-    # 1: the study as DESIGN.md section 5 describes it.
+    # 1: the first schema of the study.
     """
     CREATE TABLE participants (
         id TEXT PRIMARY KEY,

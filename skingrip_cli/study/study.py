@@ -1,5 +1,5 @@
 """A study is a directory: ``study.yaml`` (the frozen protocol, its sha256, seed, rig) and
-``study.sqlite`` (everything recorded). DESIGN.md section 5."""
+``study.sqlite`` (everything recorded)."""
 
 from __future__ import annotations
 
