@@ -37,7 +37,6 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from skingrip_cli.imaging.quality import compare_pair, evaluate  # noqa: E402
 from skingrip_cli.imaging.scene import (  # noqa: E402
     DEFAULT_LOOK,
     FACTORS,
@@ -49,6 +48,7 @@ from skingrip_cli.imaging.scene import (  # noqa: E402
     wipe_like,
 )
 from skingrip_cli.imaging.segment import read_mask, segment, segment_against  # noqa: E402
+from skingrip_cli.quality import compare_pair, evaluate  # noqa: E402
 
 VIEWS = ("top", "side", "bottom")
 DEMO_SEED = 20250

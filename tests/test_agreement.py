@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from skingrip_cli.imaging import agreement as AG
-from skingrip_cli.imaging import store as IS
-from skingrip_cli.imaging.scoring import rescore_image
+from skingrip_cli.analysis import agreement as AG
+from skingrip_cli.study import images as IS
+from skingrip_cli.study.scoring import rescore_image
 from skingrip_cli.study.study import open_study
 from test_label_import import VIEWS, draw, image_study, name_of
 

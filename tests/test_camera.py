@@ -12,9 +12,10 @@ import cv2
 import numpy as np
 import pytest
 
+from skingrip_cli.camera_settings import CameraSettings
 from skingrip_cli.errors import FaultError, UsageError
 from skingrip_cli.imaging import camera
-from skingrip_cli.imaging.camera import CameraError, CameraSettings, frame_problem, grab, open_capture
+from skingrip_cli.imaging.camera import CameraError, frame_problem, grab, open_capture
 
 RNG = np.random.default_rng(5)
 

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from skingrip_cli.errors import UsageError
-from skingrip_cli.imaging import store as IS
-from skingrip_cli.imaging.capture import outstanding
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
 from skingrip_cli.sim.participant import enroll_simulated
+from skingrip_cli.study import images as IS
+from skingrip_cli.study.scoring import outstanding
 from skingrip_cli.study.study import init_study, open_study
 from skingrip_cli.trial.runner import run_trial
 
@@ -194,7 +194,7 @@ def test_on_the_emulated_rig_the_images_come_through_opencv_from_an_mjpeg_stream
             assert im.camera_settings["reported"]["backend"] != "SimCamera"
             auto, truth = (IS.latest_mask(s, im.id, k) for k in ("automatic", "truth"))
             # through JPEG the automatic mask (against the JPEG reference) still finds the simulated cream
-            from skingrip_cli.imaging.quality import dice
+            from skingrip_cli.quality import dice
 
             assert dice(IS.load_mask(s, auto), IS.load_mask(s, truth)) > 0.9
 

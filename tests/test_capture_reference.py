@@ -9,8 +9,8 @@ import json
 
 import pytest
 
-from skingrip_cli.imaging import store as IS
-from skingrip_cli.imaging.quality import cleaning_percent, dice
+from skingrip_cli.quality import cleaning_percent, dice
+from skingrip_cli.study import images as IS
 from skingrip_cli.study.study import open_study
 from skingrip_cli.trial.runner import run_trial
 

@@ -251,7 +251,7 @@ def test_cameras_set_then_show_round_trip(hw, exe, ports):
 
 
 def test_camera_library_api(hw):
-    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.camera_settings import CameraSettings
     from skingrip_cli.study.devices import camera_config, set_cameras
 
     with open_study(hw) as s:

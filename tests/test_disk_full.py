@@ -118,7 +118,7 @@ def test_an_image_the_disk_refuses_part_way_leaves_neither_file_nor_row(calibrat
     import numpy as np
     import pytest
 
-    from skingrip_cli.imaging import store
+    from skingrip_cli.study import images as store
     from skingrip_cli.study.study import open_study
 
     def full(fd):  # where a filling disk refuses a buffered write: at the sync

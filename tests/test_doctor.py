@@ -399,8 +399,8 @@ def test_doctor_checks_each_simulated_camera(tmp_path):
 def test_doctor_reports_a_failing_camera_by_view(hw_study):
     import numpy as np
 
+    from skingrip_cli.camera_settings import CameraSettings
     from skingrip_cli.doctor import camera_checks
-    from skingrip_cli.imaging.camera import CameraSettings
     from skingrip_cli.imaging.mjpeg import MjpegServer
     from skingrip_cli.study.devices import set_cameras
 

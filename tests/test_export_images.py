@@ -76,7 +76,7 @@ def test_the_automatic_masks_match_the_simulated_truth(demo):
     """On the sim rig the true cream is known: per image Dice, per view the cleaning % error."""
     import numpy as np
 
-    from skingrip_cli.imaging.quality import dice
+    from skingrip_cli.quality import dice
 
     masks = _csv(demo / "masks.csv")
     by_image = {}
@@ -97,8 +97,8 @@ def test_the_automatic_masks_match_the_simulated_truth(demo):
 
 def test_a_reviewers_masks_are_scored_and_their_agreement_reported(demo, tmp_path):
     from skingrip_cli.export import export_study
-    from skingrip_cli.imaging import store as IS
-    from skingrip_cli.imaging.scoring import rescore
+    from skingrip_cli.study import images as IS
+    from skingrip_cli.study.scoring import rescore
     from skingrip_cli.study.study import open_study
 
     with open_study(demo.parent) as s:

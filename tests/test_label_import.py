@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from skingrip_cli import resources
-from skingrip_cli.imaging import store as IS
 from skingrip_cli.protocol import load_protocol
+from skingrip_cli.study import images as IS
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.attempts import finish_attempt, start_attempt
 from skingrip_cli.study.study import init_study, open_study
@@ -58,7 +58,7 @@ def image_study(root: Path, views=VIEWS, *, after: bool = True, attempts: int = 
                     row = IS.add_image(s, "P01", 1, number, view, phase, img, camera_source=f"test:{view}",
                                        camera_settings={"width": W, "height": H})
                     IS.add_mask(s, row.id, mask, "automatic")
-        from skingrip_cli.imaging.scoring import rescore
+        from skingrip_cli.study.scoring import rescore
 
         for number in range(1, attempts + 1):
             rescore(s, "P01", 1, number)

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from conftest import skingrip_executable
-from skingrip_cli.imaging import store as IS
-from skingrip_cli.imaging.agreement import agreement_summary
+from skingrip_cli.analysis.agreement import agreement_summary
 from skingrip_cli.imaging.review import ReviewServer
+from skingrip_cli.study import images as IS
 from skingrip_cli.study.study import open_study
 from test_label_import import H, W, image_study, mask_files, mask_rows, name_of
 

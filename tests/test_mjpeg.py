@@ -12,7 +12,8 @@ import urllib.request
 import numpy as np
 import pytest
 
-from skingrip_cli.imaging.camera import CameraError, CameraSettings, grab, open_capture
+from skingrip_cli.camera_settings import CameraSettings
+from skingrip_cli.imaging.camera import CameraError, grab, open_capture
 from skingrip_cli.imaging.mjpeg import BOUNDARY, MjpegServer
 
 FAST = CameraSettings(warmup_frames=3)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from skingrip_cli.errors import UsageError
-from skingrip_cli.imaging.quality import cleaning_percent, compare_pair, dice, evaluate
 from skingrip_cli.imaging.scene import SKIN_TONES, Scene, render_view, wipe_like
 from skingrip_cli.imaging.segment import read_image, read_mask, segment, write_mask
+from skingrip_cli.quality import cleaning_percent, compare_pair, dice, evaluate
 from skingrip_cli.sim.cleaning import CreamGrid
 
 VIEWS = ("top", "side", "bottom")

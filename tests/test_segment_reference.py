@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from outside_scenes import CASTS, HOLDERS, SHEETS, SKINS, photo
-from skingrip_cli.imaging.quality import cleaning_percent, dice
 from skingrip_cli.imaging.scene import FACTORS, SKIN_TONES, Look, Scene, render_view, wipe_like
 from skingrip_cli.imaging.segment import confidence_against, segment, segment_against
+from skingrip_cli.quality import cleaning_percent, dice
 from skingrip_cli.sim.cleaning import CreamGrid
 
 ARM = (0.49, (0.062, 0.070, 0.078, 0.086, 0.094))

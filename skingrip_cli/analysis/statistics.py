@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from skingrip_cli.rig.registry import REHEARSAL_RIGS
+from skingrip_cli.rigs import REHEARSAL_RIGS
 
 X_EFFECTOR, Y_EFFECTOR = "skingrip", "baseline"
 """The Wilcoxon tests compare x = SkinGrip against y = baseline: differences d = x - y."""

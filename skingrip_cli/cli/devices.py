@@ -190,7 +190,7 @@ def devices_show(
             typer.echo(f"  {' ' * len(effector)}  no tendon motors")
         if d["set_at"]:
             typer.echo(f"  {' ' * len(effector)}  set {d['set_at']}")
-    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.camera_settings import CameraSettings
     from skingrip_cli.protocol import VIEWS
     from skingrip_cli.study.devices import CameraConfig
 

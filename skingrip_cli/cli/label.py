@@ -112,7 +112,7 @@ def _fmt(x, spec=".3f") -> str:
 def label_agreement(ctx: typer.Context, json_out: JsonOpt = False, study: StudyOpt = None):
     """Agreement of the masks: Dice per image (median, min) and ICC(2,1) of the cleaning % between
     every two reviewers and between the automatic masks and each reviewer."""
-    from skingrip_cli.imaging.agreement import agreement_summary
+    from skingrip_cli.analysis.agreement import agreement_summary
     from skingrip_cli.study.study import open_study
 
     with open_study(_study_dir(ctx, study)) as s:

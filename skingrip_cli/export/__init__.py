@@ -279,8 +279,8 @@ def _write_export(study, root: Path, fmt: str, plots: bool, say) -> ExportResult
         "SamplesFiles": n_samples,
     })
 
+    from skingrip_cli.analysis.agreement import agreement_summary
     from skingrip_cli.analysis.summary import build_summary, render_markdown
-    from skingrip_cli.imaging.agreement import agreement_summary
 
     meta = _meta(study, ctx)
     doc = build_summary(data, meta)

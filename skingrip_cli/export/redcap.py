@@ -65,7 +65,7 @@ from skingrip_cli import __version__
 from skingrip_cli.export import snapshot, study_identity, write_atomically
 from skingrip_cli.export import tables as T
 from skingrip_cli.export.writers import write_json
-from skingrip_cli.rig.registry import BACKENDS
+from skingrip_cli.rigs import RIGS
 from skingrip_cli.study.participants import RANGES, SEXES
 from skingrip_cli.study.scores import PREFERRED_SOURCE_ORDER, SOURCE_LEVELS
 from skingrip_cli.study.store import now
@@ -280,7 +280,7 @@ def _trial(protocol, ctx) -> list[Field]:
               vmax=protocol.repetitions, annotation="skingrip: trials.repetition"),
         Field("trial_trajectories", f, "text", "Planned trajectories", note="space separated, e.g. 1 2",
               annotation="skingrip: trials.trajectories"),
-        Field("trial_rig", f, "radio", "Rig the trial ran on", choices=_coded((n, n) for n in BACKENDS), annotation="skingrip: trials.rig"),
+        Field("trial_rig", f, "radio", "Rig the trial ran on", choices=_coded((n, n) for n in RIGS), annotation="skingrip: trials.rig"),
         Field("trial_rehearsal", f, "yesno",
               "Rehearsal data (sim or emulated rig, or hardware with emulated devices: the emulated bench), never study data",
               annotation="skingrip: trials.rehearsal"),

@@ -15,7 +15,7 @@ from skingrip_cli.effectors import all_effectors
 from skingrip_cli.effectors import find as find_effector
 from skingrip_cli.export.writers import Column
 from skingrip_cli.protocol import VIEWS
-from skingrip_cli.rig.registry import BACKENDS
+from skingrip_cli.rigs import RIGS
 from skingrip_cli.study.attempts import ABORT_KINDS, abort_kind_of
 from skingrip_cli.study.incidents import CATEGORIES, SEVERITIES
 from skingrip_cli.study.incidents import SOURCES as INCIDENT_SOURCES
@@ -174,7 +174,7 @@ def trials_table(conn, ctx: ExportContext):
         Column("block", "integer", "effector block of the participant's order (1-based)"),
         Column("trajectories", "string",
                "planned trajectories, space separated (#1 start to end, #2 back at beta +60 deg, #3 at beta -60 deg)"),
-        Column("rig", "string", "rig the attempt ran on", levels={n: b.description for n, b in BACKENDS.items()}),
+        Column("rig", "string", "rig the attempt ran on", levels={n: b.description for n, b in RIGS.items()}),
         Column("rehearsal", "boolean", REHEARSAL_DESC),
         Column("emulated", "string", EMULATED_DESC),
         Column("status", "string", "attempt outcome", levels=ATTEMPT_STATUSES),
@@ -481,7 +481,7 @@ def registrations_table(conn, ctx: ExportContext):
         Column("limb", "string", "limb registered", levels={k: k for k in ctx.limbs}),
         Column("version", "integer", "version of this participant's registration of the limb (1-based); trials name the one they used"),
         Column("created_at", "string", "when it was registered (UTC, ISO 8601)"),
-        Column("rig", "string", "rig it was registered on", levels={n: b.description for n, b in BACKENDS.items()}),
+        Column("rig", "string", "rig it was registered on", levels={n: b.description for n, b in RIGS.items()}),
         Column("rehearsal", "boolean", REHEARSAL_DESC.replace("attempts", "registrations")),
         Column("emulated", "string", EMULATED_DESC),
         Column("base_x_m", "number", "base position (from the wheels) with the tool over the limb's start", "m"),
@@ -533,7 +533,7 @@ def images_table(conn, ctx: ExportContext):
         Column("width", "integer", "image width", "px"),
         Column("height", "integer", "image height", "px"),
         Column("captured_at", "string", "when it was taken (UTC, ISO 8601)"),
-        Column("rig", "string", "rig it was taken on", levels={n: b.description for n, b in BACKENDS.items()}),
+        Column("rig", "string", "rig it was taken on", levels={n: b.description for n, b in RIGS.items()}),
         Column("camera_source", "string", "the camera it came from (what OpenCV opened; sim:VIEW on the sim rig)"),
         Column("camera_settings", "string",
                "JSON: the settings asked for (automatic exposure, white balance and focus off) and what the camera reported"),

@@ -25,11 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from skingrip_cli.errors import StudyError, UsageError
-from skingrip_cli.imaging import store as IS
 from skingrip_cli.protocol import VIEWS
+from skingrip_cli.study import images as IS
 from skingrip_cli.study.study import Study
-
-SIM_CREAM_DIR = "sim/cream"
 
 
 @dataclass(frozen=True)
@@ -98,7 +96,7 @@ def _check_after(study: Study, pid: str, slot: int, attempt: int) -> None:
 
 
 def sim_cream_path(study: Study, pid: str, slot: int, attempt: int) -> Path:
-    return study.root / SIM_CREAM_DIR / pid / f"{pid}_slot-{slot}_attempt-{attempt}_cream.npy"
+    return study.root / IS.SIM_CREAM_DIR / pid / f"{pid}_slot-{slot}_attempt-{attempt}_cream.npy"
 
 
 def save_sim_cream(study: Study, pid: str, slot: int, attempt: int, cream: np.ndarray) -> None:
@@ -215,7 +213,7 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
     if phase == IS.REFERENCE:
         return report
     if phase == "after" or any(i.phase == "after" for i in IS.current_images(study, pid, slot, attempt)):
-        from skingrip_cli.imaging.scoring import rescore
+        from skingrip_cli.study.scoring import rescore
 
         report.scored, report.unscored = rescore(study, pid, slot, attempt, views=[t.view for t in report.taken])
     return report
@@ -271,48 +269,3 @@ def _store_truth(study: Study, image: IS.ImageRow, scene, view: str, shape) -> N
     truth = render_view(scene, view, 0)
     if truth.cream.shape == tuple(shape[:2]):
         IS.add_mask(study, image.id, truth.cream, "truth", limb=truth.limb)
-
-
-# ---------------------------------------------------------------- what is outstanding
-
-
-@dataclass(frozen=True)
-class Outstanding:
-    participant: str
-    slot: int
-    attempt: int
-    view: str
-    what: str
-    kind: str = "image"  # image (phases missing), score (no mask gave one) or review (the automatic mask is doubtful)
-    phases: tuple[str, ...] = ()  # the images missing (kind image)
-
-
-def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
-    """Images and scores still missing for completed attempts: a view without a before or an
-    after image, or with both but no score from any mask source (e.g. no cream seen before)."""
-    from skingrip_cli.imaging.scoring import Unscored, view_score
-    from skingrip_cli.study.scores import MASK_SOURCES, all_scores_by_attempt
-
-    if not study.protocol.cream.sections:
-        return []
-    q = "SELECT participant, slot, attempt FROM attempts WHERE status='completed'"
-    rows = study.conn.execute(q + (" AND participant=?" if pid else "") + " ORDER BY participant, slot, attempt",
-                              (pid,) if pid else ()).fetchall()
-    scores = all_scores_by_attempt(study.conn)
-    out = []
-    for p, slot, att in rows:
-        have = {(i.view, i.phase) for i in IS.current_images(study, p, slot, att)}
-        by_source = scores.get((p, slot, att), {})
-        for view in VIEWS:
-            missing = [ph for ph in IS.PHASES if (view, ph) not in have]
-            if missing:
-                out.append(Outstanding(p, slot, att, view, " and ".join(missing) + " image" + ("s" if len(missing) > 1 else ""),
-                                       "image", tuple(missing)))
-            elif not any(view in by_source.get(s, {}) for s in (*MASK_SOURCES, "typed")):
-                auto = view_score(study, p, slot, att, view, "automatic")
-                if isinstance(auto, Unscored) and auto.doubtful:
-                    out.append(Outstanding(p, slot, att, view, "a reviewed mask (the automatic one is doubtful: skingrip label)",
-                                           "review"))
-                else:
-                    out.append(Outstanding(p, slot, att, view, "a score (no cream seen before the trial? review the masks)", "score"))
-    return out

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from skingrip_cli.errors import UsageError
-from skingrip_cli.imaging import store as IS
+from skingrip_cli.study import images as IS
 from skingrip_cli.study.study import Study
 
 SHIFT = 4  # fillPoly's fractional bits: vertices to 1/16 pixel
@@ -263,7 +263,7 @@ def plan_import(study: Study, path: str | Path, label: str = "cream") -> list[Pl
         if p.image.id in by_image:
             raise UsageError(f"{p.image.path} is labelled twice ({by_image[p.image.id].origin} and {p.origin}); nothing was imported")
         by_image[p.image.id] = p
-    from skingrip_cli.imaging.scoring import pair
+    from skingrip_cli.study.scoring import pair
 
     for p in plans:
         if p.image.phase == "after":
@@ -278,7 +278,7 @@ def plan_import(study: Study, path: str | Path, label: str = "cream") -> list[Pl
 def import_labels(study: Study, path: str | Path, reviewer: str, label: str = "cream") -> dict:
     """Import labelme or COCO labels as ``imported`` masks of ``reviewer`` and rescore the views
     they touch. All checks happen before the first mask is stored. Returns what was stored."""
-    from skingrip_cli.imaging.scoring import rescore
+    from skingrip_cli.study.scoring import rescore
 
     reviewer = (reviewer or "").strip()
     if not reviewer:

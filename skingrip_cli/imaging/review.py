@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from skingrip_cli.errors import SkingripError, UsageError
-from skingrip_cli.imaging import store as IS
+from skingrip_cli.study import images as IS
 
 PAGE_DIR = Path(__file__).with_name("review_page")
 STATIC_FILES = {"review.js": "text/javascript; charset=utf-8", "review.css": "text/css; charset=utf-8"}
@@ -82,7 +82,7 @@ def decode_mask_png(data: bytes, width: int, height: int) -> np.ndarray:
 
 
 def _score_doc(s) -> dict | None:
-    from skingrip_cli.imaging.scoring import Unscored, ViewScore
+    from skingrip_cli.study.scoring import Unscored, ViewScore
 
     if isinstance(s, ViewScore):
         return {"percent": round(s.percent, 4), "before_px": s.before_px, "after_px": s.after_px,
@@ -141,7 +141,7 @@ class ReviewSession:
                 for view, c in camera_config(self.study).items()}
 
     def _scores(self, pid, slot, attempt, view) -> dict:
-        from skingrip_cli.imaging.scoring import view_score
+        from skingrip_cli.study.scoring import view_score
 
         return {"reviewed": _score_doc(view_score(self.study, pid, slot, attempt, view, "reviewed", self.reviewer)),
                 "automatic": _score_doc(view_score(self.study, pid, slot, attempt, view, "automatic"))}
@@ -190,7 +190,7 @@ class ReviewSession:
 
     def save(self, image_id: int, png: bytes, based_on: int | None) -> dict:
         """Store a reviewed mask (a new version) and rescore the image's view."""
-        from skingrip_cli.imaging.scoring import rescore_image
+        from skingrip_cli.study.scoring import rescore_image
 
         with self.lock:
             img = self._get_image(image_id)

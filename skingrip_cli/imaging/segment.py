@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from skingrip_cli.errors import UsageError
+from skingrip_cli.quality import REVIEW_BELOW
 
 LIMB_B_ABOVE_SHEET = 4.5  # b* above the image's median (the sheet) that is limb
 MIN_LIMB_AREA = 800  # px: smaller warm blobs are not the limb
@@ -322,8 +323,6 @@ def confidence_against(image_bgr: np.ndarray, reference_bgr: np.ndarray, seg: Se
 
 # ---------------------------------------------------------------- doubt
 
-REVIEW_BELOW = 0.5
-"""A mask whose confidence is below this needs a person to review it (``needs_review``)."""
 MAX_LIMB_SHARE = 0.6  # of the view: more is the sheet (or the holder) taken for the limb
 MIN_SOLIDITY = 0.85  # the limb's area over its convex hull's: a limb (or a part of one) is convex
 MIN_EDGE_SUPPORT = 0.6  # the share of the limb's outline on an edge of the image

@@ -20,8 +20,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable
 
+from skingrip_cli.camera_settings import CameraSettings
 from skingrip_cli.errors import UsageError
-from skingrip_cli.imaging.camera import CameraError, CameraSettings, Capture, Frame, grab, open_capture
+from skingrip_cli.imaging.camera import CameraError, Capture, Frame, grab, open_capture
 
 if TYPE_CHECKING:
     from skingrip_cli.imaging.mjpeg import MjpegServer

@@ -50,7 +50,6 @@ def open_study_rig(study, profile, world, *, devices=None, registration=None, fr
     frame (``frame`` overrides it: a provisional frame while registering)."""
     from skingrip_cli.profiles import load_robot_profile
     from skingrip_cli.rig import registry
-    from skingrip_cli.study.registrations import limb_frame
 
     if frame is None and registration is not None:
         frame = limb_frame(registration, load_robot_profile())
@@ -60,3 +59,13 @@ def open_study_rig(study, profile, world, *, devices=None, registration=None, fr
 def clearance_z(measurement) -> float:
     """A safe height above the limb's axis: 8 cm above its thickest section (as the sim's)."""
     return max(measurement.diameters_cm) / 200.0 + 0.08
+
+
+def limb_frame(reg, robot_profile):
+    """The :class:`~skingrip_cli.rig.stretch.LimbFrame` of a stored registration: with the tool
+    pointing down and its face on the top line at the start, the limb's axis lies the start
+    radius (and the tool's length) below the registered lift."""
+    from skingrip_cli.rig.stretch import LimbFrame
+
+    return LimbFrame(center_lift_m=reg.lift_m - reg.radius_m - robot_profile.tool_length_m, center_arm_m=reg.arm_m,
+                     radius_m=0.0, y_sign=reg.y_sign, base_x0_m=reg.base_x_m, direction_rad=reg.direction_rad)

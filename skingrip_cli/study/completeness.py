@@ -2,7 +2,7 @@
 
 ``open_items`` lists, per participant, the Likert items neither answered nor skipped and those
 skipped, the views of completed attempts missing an image or a score
-(:func:`skingrip_cli.imaging.capture.outstanding`), the final questionnaire once every slot is
+(:func:`skingrip_cli.study.scoring.outstanding`), the final questionnaire once every slot is
 done, and the draft incidents of safety stops. ``study status`` and the end of ``session`` show
 them; ``session`` offers each. A withdrawn participant owes nothing but their open incidents.
 """
@@ -60,7 +60,7 @@ def _likert(study: Study, pid: str) -> list[OpenItem]:
 
 
 def _views(study: Study, pid: str) -> list[OpenItem]:
-    from skingrip_cli.imaging.capture import outstanding
+    from skingrip_cli.study.scoring import outstanding
 
     out = []
     for o in outstanding(study, pid):

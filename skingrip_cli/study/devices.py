@@ -12,7 +12,7 @@ should know about a port (missing now; a stable name exists).
 
 The study's cameras (one per view: top, side, bottom) are recorded the same way in the
 ``cameras`` table: what OpenCV opens (a device index, ``/dev/videoN`` or a URL) and the fixed
-capture settings (:class:`~skingrip_cli.imaging.camera.CameraSettings`), one new version per
+capture settings (:class:`~skingrip_cli.camera_settings.CameraSettings`), one new version per
 change. Nothing here prints.
 """
 
@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 from skingrip_cli.errors import UsageError
 
 if TYPE_CHECKING:
-    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.camera_settings import CameraSettings
 
 STUDY, PROFILE = "study", "profile"
 BY_ID_DIR = "/dev/serial/by-id"
@@ -235,7 +235,7 @@ CAMERA_FIX = "skingrip devices set --camera top=SOURCE --camera side=SOURCE --ca
 def camera_config(study) -> dict:
     """``{view: CameraConfig}`` of the views whose camera is set in the study (the newest
     version of each), in the protocol's view order; views never set are absent."""
-    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.camera_settings import CameraSettings
     from skingrip_cli.protocol import VIEWS
 
     rows = study.conn.execute(
@@ -274,7 +274,7 @@ def set_cameras(study, cameras: dict, settings=None) -> dict:
     are kept) and return :func:`camera_config`.
 
     ``cameras`` is ``{view: source}`` (may be empty when only the settings change). ``settings``
-    is a :class:`~skingrip_cli.imaging.camera.CameraSettings` (every named view gets it), a
+    is a :class:`~skingrip_cli.camera_settings.CameraSettings` (every named view gets it), a
     mapping of the fields to change (``{"exposure": 200}``: the rest stay each view's current
     ones), or None (each view keeps its settings; a new view gets the defaults). Settings without
     cameras apply to every camera already set. Refuses, with :class:`UsageError` and nothing
@@ -342,7 +342,7 @@ def check_robot_python(path: str) -> str:
 def _plan_cameras(study, cameras: dict, settings, rois: dict | None = None) -> list[tuple[str, str, object]]:
     """The ``(view, source, settings)`` rows :func:`set_cameras` would write (only the views that
     change); raises :class:`UsageError` for anything it refuses. Writes nothing."""
-    from skingrip_cli.imaging.camera import CameraSettings
+    from skingrip_cli.camera_settings import CameraSettings
     from skingrip_cli.protocol import VIEWS
 
     cameras = dict(cameras or {})

@@ -4,14 +4,9 @@ versions like calibrations (the newest is used; each attempt records the one it 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from skingrip_cli.study.store import inserted_id, now
 from skingrip_cli.study.study import Study
-
-if TYPE_CHECKING:
-    from skingrip_cli.profiles import RobotProfile
-    from skingrip_cli.rig.stretch import LimbFrame
 
 
 @dataclass(frozen=True)
@@ -65,13 +60,3 @@ def latest_registration(study: Study, pid: str, limb: str) -> Registration | Non
     r = study.conn.execute("SELECT * FROM registrations WHERE participant=? AND limb=? ORDER BY version DESC LIMIT 1",
                            (pid, limb)).fetchone()
     return _row(r) if r else None
-
-
-def limb_frame(reg: Registration, robot_profile: RobotProfile) -> LimbFrame:
-    """The :class:`~skingrip_cli.rig.stretch.LimbFrame` of a stored registration: with the tool
-    pointing down and its face on the top line at the start, the limb's axis lies the start
-    radius (and the tool's length) below the registered lift."""
-    from skingrip_cli.rig.stretch import LimbFrame
-
-    return LimbFrame(center_lift_m=reg.lift_m - reg.radius_m - robot_profile.tool_length_m, center_arm_m=reg.arm_m,
-                     radius_m=0.0, y_sign=reg.y_sign, base_x0_m=reg.base_x_m, direction_rad=reg.direction_rad)

@@ -120,7 +120,7 @@ def record_score(
 
 def record_mask_score(study: Study, pid: str, slot: int, attempt: int, score) -> None:
     """Store (or update, after a mask changed) a mask-based score: a
-    :class:`~skingrip_cli.imaging.scoring.ViewScore`. The masks themselves keep every version."""
+    :class:`~skingrip_cli.study.scoring.ViewScore`. The masks themselves keep every version."""
     if score.source not in MASK_SOURCES:
         raise UsageError(f"{score.source!r} is not a mask source")
     with study.conn as conn:

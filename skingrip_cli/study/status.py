@@ -113,7 +113,7 @@ def study_status(study: Study) -> dict:
 def _images_document(study: Study) -> dict:
     """How many images and reviewed masks the study holds, and what is still outstanding
     (completed attempts missing an image or a score of a view)."""
-    from skingrip_cli.imaging.capture import outstanding
+    from skingrip_cli.study.scoring import outstanding
 
     conn = study.conn
     return {

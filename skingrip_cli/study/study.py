@@ -17,8 +17,8 @@ from skingrip_cli import __version__
 from skingrip_cli.errors import ConfigError, StudyError, UsageError
 from skingrip_cli.protocol import LoadedProtocol, Protocol, parse_protocol_text, sha256_text
 from skingrip_cli.randomization import check_seed, plan_schedule
-from skingrip_cli.rig.registry import RIG_NAMES as RIGS
-from skingrip_cli.rig.registry import backend
+from skingrip_cli.rigs import RIG_NAMES as RIGS
+from skingrip_cli.rigs import rig_facts
 from skingrip_cli.study import audit, store
 
 STUDY_FILE = "study.yaml"
@@ -70,7 +70,7 @@ class Study:
     @property
     def conn(self) -> sqlite3.Connection:
         if self._conn is None:
-            self._conn = audit.open_connection(self.db_path, durable=not backend(self.rig).rehearsal,
+            self._conn = audit.open_connection(self.db_path, durable=not rig_facts(self.rig).rehearsal,
                                                operator=lambda: self.operator, scratch=self.scratch)
         return self._conn
 
@@ -181,7 +181,7 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
         tmp_yaml.write_text(_study_yaml(loaded, seed, rig, created_at), encoding="utf-8")
         if _study_meta(tmp_yaml.read_text(encoding="utf-8")).get("protocol") != loaded.text.rstrip("\n") + "\n":
             raise UsageError(f"{loaded.path}: the protocol holds characters that cannot be frozen into study.yaml")
-        conn = audit.open_connection(root / DB_FILE, durable=not backend(rig).rehearsal,
+        conn = audit.open_connection(root / DB_FILE, durable=not rig_facts(rig).rehearsal,
                                      operator=(lambda: operator) if operator else audit.require_operator, scratch=scratch)
         with conn:
             conn.execute("BEGIN")

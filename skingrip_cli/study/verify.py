@@ -199,7 +199,7 @@ def _check_rows(conn, report: VerifyReport) -> None:
 
 
 def _check_files(conn, root: Path, report: VerifyReport) -> None:
-    from skingrip_cli.imaging.store import sha256_file
+    from skingrip_cli.study.images import sha256_file
 
     for table in ("images", "masks"):
         for r in conn.execute(f"SELECT id, path, sha256 FROM {table} ORDER BY id"):

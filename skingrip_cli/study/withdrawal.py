@@ -67,8 +67,7 @@ def participant_rows(conn, pid: str) -> dict[str, int]:
 
 def participant_dirs(study: Study, pid: str) -> list[Path]:
     """The directories of the study holding only ``pid``'s files (images, masks, the simulator's cream)."""
-    from skingrip_cli.imaging.capture import SIM_CREAM_DIR
-    from skingrip_cli.imaging.store import IMAGES_DIR, MASKS_DIR
+    from skingrip_cli.study.images import IMAGES_DIR, MASKS_DIR, SIM_CREAM_DIR
 
     return [study.root / d / pid for d in (IMAGES_DIR, MASKS_DIR, SIM_CREAM_DIR)]
 

@@ -9,6 +9,10 @@ from typing import Iterable
 
 import numpy as np
 
+REVIEW_BELOW = 0.5
+"""An automatic mask whose confidence is below this needs a person to review it (``needs_review``);
+its score does not count until a reviewer saves a mask."""
+
 
 def dice(a: np.ndarray, b: np.ndarray) -> float:
     """Dice overlap 2|A∩B| / (|A| + |B|) of two boolean masks; 1.0 when both are empty."""

@@ -26,6 +26,7 @@ import numpy as np
 
 from skingrip_cli.errors import StudyError, UsageError
 from skingrip_cli.protocol import VIEWS
+from skingrip_cli.quality import REVIEW_BELOW
 from skingrip_cli.study.scores import REVIEWERS_SQL, check_view
 from skingrip_cli.study.store import inserted_id, now
 from skingrip_cli.study.study import Study
@@ -42,6 +43,7 @@ MASK_SOURCES = ("automatic", "reviewed", "imported", "truth")
 REVIEWER_SOURCES = ("reviewed", "imported")
 """Sources whose masks belong to a reviewer (kept apart per reviewer)."""
 IMAGES_DIR, MASKS_DIR = "images", "masks"
+SIM_CREAM_DIR = "sim/cream"  # the sim rig's true cream per attempt (the simulator's, not a camera's)
 
 
 @dataclass(frozen=True)
@@ -83,8 +85,6 @@ class MaskRow:
     @property
     def doubtful(self) -> bool:
         """An automatic mask a person must review before its score counts."""
-        from skingrip_cli.imaging.segment import REVIEW_BELOW
-
         return self.confidence is not None and self.confidence < REVIEW_BELOW
 
 

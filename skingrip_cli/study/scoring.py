@@ -4,7 +4,7 @@ one attempt (paper Section V-A), recorded with the masks they came from.
 A score of a source (automatic, reviewed, imported) needs the newest take of both images of the
 view and a mask of that source on each (for reviewed and imported: the same reviewer's). An
 automatic mask the segmentation doubts (its confidence below
-:data:`~skingrip_cli.imaging.segment.REVIEW_BELOW`) gives no score: the view waits for a
+:data:`~skingrip_cli.quality.REVIEW_BELOW`) gives no score: the view waits for a
 reviewer's mask, and :func:`rescore` says why. A view
 whose before mask has no cream (A_b = 0) is not scored; :func:`rescore` says why, so the
 caller can list it as outstanding ("check the image"). A view where the trial wiped nothing
@@ -17,7 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from skingrip_cli.imaging import store as IS
+from skingrip_cli.protocol import VIEWS
+from skingrip_cli.study import images as IS
 from skingrip_cli.study.study import Study
 
 
@@ -74,7 +75,6 @@ def view_score(study: Study, pid: str, slot: int, attempt: int, view: str, sourc
 def rescore(study: Study, pid: str, slot: int, attempt: int, views=None) -> tuple[list[ViewScore], list[Unscored]]:
     """(Re)compute and store every mask-based score the attempt's masks allow: automatic, and
     reviewed/imported per reviewer. Returns what was scored and what could not be."""
-    from skingrip_cli.protocol import VIEWS
     from skingrip_cli.study.scores import record_mask_score
 
     scored: list[ViewScore] = []
@@ -95,3 +95,47 @@ def rescore_image(study: Study, image_id: int) -> tuple[list[ViewScore], list[Un
     """After a new mask of an image: rescore that image's view of its attempt."""
     img = IS.get_image(study, image_id)
     return rescore(study, img.participant, img.slot, img.attempt, views=(img.view,))
+
+
+# ---------------------------------------------------------------- what is outstanding
+
+
+@dataclass(frozen=True)
+class Outstanding:
+    participant: str
+    slot: int
+    attempt: int
+    view: str
+    what: str
+    kind: str = "image"  # image (phases missing), score (no mask gave one) or review (the automatic mask is doubtful)
+    phases: tuple[str, ...] = ()  # the images missing (kind image)
+
+
+def outstanding(study: Study, pid: str | None = None) -> list[Outstanding]:
+    """Images and scores still missing for completed attempts: a view without a before or an
+    after image, or with both but no score from any mask source (e.g. no cream seen before)."""
+    from skingrip_cli.study.scores import MASK_SOURCES, all_scores_by_attempt
+
+    if not study.protocol.cream.sections:
+        return []
+    q = "SELECT participant, slot, attempt FROM attempts WHERE status='completed'"
+    rows = study.conn.execute(q + (" AND participant=?" if pid else "") + " ORDER BY participant, slot, attempt",
+                              (pid,) if pid else ()).fetchall()
+    scores = all_scores_by_attempt(study.conn)
+    out = []
+    for p, slot, att in rows:
+        have = {(i.view, i.phase) for i in IS.current_images(study, p, slot, att)}
+        by_source = scores.get((p, slot, att), {})
+        for view in VIEWS:
+            missing = [ph for ph in IS.PHASES if (view, ph) not in have]
+            if missing:
+                out.append(Outstanding(p, slot, att, view, " and ".join(missing) + " image" + ("s" if len(missing) > 1 else ""),
+                                       "image", tuple(missing)))
+            elif not any(view in by_source.get(s, {}) for s in (*MASK_SOURCES, "typed")):
+                auto = view_score(study, p, slot, att, view, "automatic")
+                if isinstance(auto, Unscored) and auto.doubtful:
+                    out.append(Outstanding(p, slot, att, view, "a reviewed mask (the automatic one is doubtful: skingrip label)",
+                                           "review"))
+                else:
+                    out.append(Outstanding(p, slot, att, view, "a score (no cream seen before the trial? review the masks)", "score"))
+    return out

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from skingrip_cli.imaging import store as IS
+from skingrip_cli.study import images as IS
 from skingrip_cli.study.study import Study
 
 AUTOMATIC = "automatic"
@@ -98,7 +98,7 @@ def _scores(study: Study, rater: str) -> dict[tuple, float]:
 def pair_agreement(study: Study, a: str, b: str, images: list[IS.ImageRow] | None = None) -> dict:
     """Dice per image and ICC(2,1) on cleaning % between raters ``a`` and ``b`` (reviewer names
     or ``automatic``)."""
-    from skingrip_cli.imaging.quality import dice
+    from skingrip_cli.quality import dice
 
     images = IS.current_images(study) if images is None else images
     per_image: list[dict[str, Any]] = []
