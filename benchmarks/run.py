@@ -140,12 +140,12 @@ class EmulatedStudy:
     """A throw-away study on the emulated rig with one calibrated simulated participant."""
 
     def __init__(self, work: Path, seed: int = 5):
-        from skingrip_cli.calibration.service import calibrate_auto
         from skingrip_cli.protocol import load_protocol
         from skingrip_cli.resources import protocol_path
         from skingrip_cli.sim.population import simulated_participant
         from skingrip_cli.study import participants as P
         from skingrip_cli.study.study import init_study
+        from skingrip_cli.usecases.calibration import calibrate_auto
 
         self.study = init_study(work / "emulated-study", load_protocol(protocol_path("skingrip-study")), rig="emulated", seed=seed)
         self.pid = "P01"
@@ -174,7 +174,6 @@ class HardwareStudy:
 
     def __init__(self, work: Path, seed: int = 5):
         from skingrip_cli.calibration.auto import auto_calibrate
-        from skingrip_cli.calibration.service import prepare_calibration, save_result
         from skingrip_cli.profiles import load_profile, load_robot_profile
         from skingrip_cli.protocol import load_protocol
         from skingrip_cli.resources import protocol_path
@@ -186,6 +185,7 @@ class HardwareStudy:
         from skingrip_cli.study.devices import set_devices
         from skingrip_cli.study.registrations import save_registration
         from skingrip_cli.study.study import init_study
+        from skingrip_cli.usecases.calibration import prepare_calibration, save_result
 
         root = work / "hardware-study"
         self.study = init_study(root, load_protocol(protocol_path("skingrip-study")), rig="hardware", seed=seed)
@@ -269,7 +269,7 @@ def realtime_trial(es: EmulatedStudy, rate_hz: float, seconds: float) -> dict:
     """One real-time trial on the emulated rig, ended after ``seconds`` (or when it completes);
     each tick's traced points (``run_trial``'s trace hook) and how the trial ended."""
     from skingrip_cli.errors import OperatorAbort
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.trial import run_trial
 
     profile = profile_at(rate_hz)
     dt = 1.0 / rate_hz
@@ -404,10 +404,10 @@ def pooled_stages(rounds: list[dict]) -> dict:
 
 
 def stage_times(ticks: list[dict]) -> dict[str, list[float]]:
-    """Per stage of :data:`~skingrip_cli.trial.runner.TICK_STAGES`, each tick's time in it (ms):
+    """Per stage of :data:`~skingrip_cli.usecases.trial.TICK_STAGES`, each tick's time in it (ms):
     from the previous traced point of the tick (its start for the first) to the stage's end.
     A stage a tick skipped (no motors, the window's last tick) adds nothing."""
-    from skingrip_cli.trial.runner import TICK_STAGES
+    from skingrip_cli.usecases.trial import TICK_STAGES
 
     out: dict[str, list[float]] = {name: [] for name in TICK_STAGES}
     for t in ticks:
@@ -496,7 +496,7 @@ def cli_help(work: Path, runs: int) -> dict:
 def demo_study(work: Path, participants: int) -> Path:
     """The demo study (``skingrip demo``'s library function: the paper's protocol on the sim rig,
     ``participants`` of its 12), left before the demo's own export with figures."""
-    from skingrip_cli.demo import run_demo
+    from skingrip_cli.usecases.demo import run_demo
 
     out = work / "demo-study"
     demo = run_demo(out=out, participants=participants)

@@ -1,7 +1,7 @@
 """How many times faster than real time the whole simulated protocol runs in --fast mode.
 
 Runs every slot of a number of simulated participants on the sim rig, participants in parallel
-processes (:mod:`skingrip_cli.sim.parallel`, one per core unless ``--workers``), and prints
+processes (:mod:`skingrip_cli.usecases.parallel_sim`, one per core unless ``--workers``), and prints
 simulated trial seconds per wall second: ``sim_realtime_factor`` over the wall time from handing
 the participants to a warm pool until the last one is back (their calibrations included),
 ``trials_realtime_factor`` over the longest worker's time in trials alone. Also per CPU second
@@ -17,7 +17,7 @@ import time
 
 from unattended import name_the_operator
 
-from skingrip_cli.sim.parallel import default_workers, process_pool, simulate_protocol
+from skingrip_cli.usecases.parallel_sim import default_workers, process_pool, simulate_protocol
 
 
 def _started(_: int) -> None:

@@ -158,7 +158,7 @@ class MotorModelMismatch(MotorError):
 
 class MotorFault(MotorError):
     """A tendon motor reports a hardware error (Hardware Error Status, address 70). ``state``: the
-    motors' :class:`~skingrip_cli.rig.base.MotorState` at that read, if there was one."""
+    motors' :class:`~skingrip_cli.interfaces.MotorState` at that read, if there was one."""
 
     def __init__(self, motor_id: int, side: str, bits: int, state=None):
         self.motor_id = motor_id

@@ -7,12 +7,12 @@ from __future__ import annotations
 import os
 import sys
 
-from skingrip_cli.calibration.service import start_operator_calibration
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
 from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
+from skingrip_cli.usecases.calibration import start_operator_calibration
 from terminal import Terminal
 
 RIGS = ["sim", "emulated"]

@@ -146,11 +146,11 @@ def study(tmp_path, cli) -> Path:
 def calibrated_pilot(tmp_path) -> Path:
     """A pilot-protocol study on the sim rig (seed 11) with P01 enrolled as a simulated participant
     and both tools calibrated by them: ready for captures and trials."""
-    from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.protocol import load_protocol
     from skingrip_cli.resources import protocol_path
-    from skingrip_cli.sim.participant import enroll_simulated
     from skingrip_cli.study.study import init_study
+    from skingrip_cli.usecases.calibration import calibrate_auto
+    from skingrip_cli.usecases.simulated_participant import enroll_simulated
 
     root = tmp_path / "study"
     with init_study(root, load_protocol(protocol_path("pilot")), seed=11) as s:
@@ -197,7 +197,7 @@ def db_rows(root: Path, sql: str, params=()) -> list[tuple]:
 def run_trial_any_order(study, pid: str, slot: int, **kw):
     """The trial runner for tests that pick slots by effector and limb (out of the planned
     order) or run a slot twice: with the reason those protocol deviations need."""
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.trial import run_trial
 
     return run_trial(study, pid, slot, reason="test: slots run in any order, and again", **kw)
 

@@ -10,12 +10,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
 from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
+from skingrip_cli.usecases.calibration import calibrate_auto
 
 SEED = 7
 

@@ -305,7 +305,7 @@ def test_too_few_pairs_run_no_test_and_say_so():
 
 def test_the_box_plot_and_summary_say_too_few_pairs(tmp_path):
     """One participant: N = 1 pair per item at the participant level and 4 trial pairs: no p anywhere."""
-    from skingrip_cli.demo import run_demo
+    from skingrip_cli.usecases.demo import run_demo
 
     for _ in run_demo(out=tmp_path / "d", participants=1):
         pass

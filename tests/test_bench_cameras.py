@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from skingrip_cli.emulators.bench import Bench
 from skingrip_cli.study.study import open_study
+from skingrip_cli.usecases.bench import Bench
 
 
 def test_a_limb_is_bare_until_the_operator_creams_it(calibrated_pilot, tmp_path):

@@ -47,7 +47,7 @@ def test_quick_benchmark_prints_every_figure():
     assert doc["mode"] == "quick"
     assert doc["loop"]["10hz"][0]["ticks"] >= 100 and doc["loop"]["100hz"][0]["ticks"] >= 300
     assert doc["ticks_10hz"] >= 100 and "indicative" in doc["note"]
-    from skingrip_cli.trial.runner import TICK_STAGES
+    from skingrip_cli.usecases.trial import TICK_STAGES
 
     for rate in ("10hz", "100hz"):  # the per-stage profile: every stage a SkinGrip tick goes through
         assert list(doc["stages"][rate]) == list(TICK_STAGES), doc["stages"][rate]

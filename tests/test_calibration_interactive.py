@@ -32,12 +32,12 @@ from calibration_helpers import (
     stored,
     ticks_until,
 )
-from skingrip_cli.calibration.interactive import MOTOR_TOL_UNITS
-from skingrip_cli.calibration.service import calibrate_auto, save_operator_calibration
 from skingrip_cli.cli.keys import parse_keys
 from skingrip_cli.study.calibrations import latest_calibration
 from skingrip_cli.study.study import open_study
-from skingrip_cli.trial.runner import run_trial
+from skingrip_cli.usecases.calibration import calibrate_auto, save_operator_calibration
+from skingrip_cli.usecases.interactive_calibration import MOTOR_TOL_UNITS
+from skingrip_cli.usecases.trial import run_trial
 
 
 @pytest.fixture(params=RIGS)
@@ -357,7 +357,7 @@ def test_thresholds_asked_for_while_the_fingers_close_are_taken_once_they_are_st
 
 def test_without_a_known_limb_the_operator_jogs_the_tool_onto_it(tmp_path, rig):
     """The hardware path: the rig cannot say where the skin is, so nothing moves by itself."""
-    from skingrip_cli.calibration.interactive import Calibrator, Session, Site
+    from skingrip_cli.usecases.interactive_calibration import Calibrator, Session, Site
 
     study = make_study(tmp_path, rig)
     sim = open_session(study, "baseline")

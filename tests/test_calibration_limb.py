@@ -15,19 +15,19 @@ import numpy as np
 import pytest
 
 from calibration_helpers import PID, do_open_air, do_tight, make_study, open_session, settled, ticks_until
-from skingrip_cli.calibration.service import calibrate_auto, recalibration_advice, save_operator_calibration
 from skingrip_cli.control import skingrip as S
 from skingrip_cli.errors import UsageError
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
 from skingrip_cli.safety.supervisor import grip_stop
-from skingrip_cli.session import next_step
 from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import calibrations as C
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
-from skingrip_cli.trial.runner import prepare, run_trial
+from skingrip_cli.usecases.calibration import calibrate_auto, recalibration_advice, save_operator_calibration
+from skingrip_cli.usecases.session import next_step
+from skingrip_cli.usecases.trial import prepare, run_trial
 
 
 def _slot(study, effector, limb):

@@ -27,10 +27,10 @@ from calibration_helpers import (
 )
 from skingrip_cli.calibration.auto import CalibrationResult
 from skingrip_cli.calibration.checks import CalibrationRefused, open_air_stats
-from skingrip_cli.calibration.service import calibrate_auto, save_result
 from skingrip_cli.errors import FaultError
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.sim.world import SimSettings
+from skingrip_cli.usecases.calibration import calibrate_auto, save_result
 
 
 @pytest.fixture(params=RIGS)
@@ -190,7 +190,7 @@ def test_saving_re_checks_everything_and_refuses_with_exit_2(tmp_path, rig):
 
 def test_auto_calibration_refuses_a_dead_electrode_too(tmp_path, rig, monkeypatch):
     study = make_study(tmp_path, rig)
-    import skingrip_cli.calibration.service as service
+    import skingrip_cli.usecases.calibration as service
 
     real = service.open_calibration_rig
     monkeypatch.setattr(service, "open_calibration_rig",

@@ -1,7 +1,7 @@
 """OpenCV capture (skingrip_cli.imaging.camera): fixed settings asked in the right order and what
 the camera reports back; the frame checks (no frame, black, saturated, frozen), each one message
 naming the view and the source; bounded timeouts on dead and hung streams; which cameras a rig
-opens (skingrip_cli.imaging.sources)."""
+opens (skingrip_cli.usecases.camera_sources)."""
 
 from __future__ import annotations
 
@@ -232,7 +232,7 @@ def _study(tmp_path, rig):
 
 def test_sim_rig_cameras(tmp_path):
     from skingrip_cli.imaging.scene import SimCamera
-    from skingrip_cli.imaging.sources import open_cameras
+    from skingrip_cli.usecases.camera_sources import open_cameras
 
     s = _study(tmp_path, "sim")
     try:
@@ -248,8 +248,8 @@ def test_sim_rig_cameras(tmp_path):
 
 def test_hardware_rig_cameras_come_from_the_study(tmp_path):
     from skingrip_cli.imaging.mjpeg import MjpegServer
-    from skingrip_cli.imaging.sources import open_cameras
     from skingrip_cli.study.devices import set_cameras
+    from skingrip_cli.usecases.camera_sources import open_cameras
 
     s = _study(tmp_path, "hardware")
     try:

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from skingrip_cli.emulators.capboard import CapBoardEmulator
 from skingrip_cli.errors import FaultError, SensorDisconnected, SensorNoData, SensorOpenError
+from skingrip_cli.interfaces import CapSample
 from skingrip_cli.profiles import load_profile
-from skingrip_cli.rig.base import CapSample
 from skingrip_cli.rig.capboard import (
     BoardIdentity,
     CapBoardReader,

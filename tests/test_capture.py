@@ -13,11 +13,11 @@ import pytest
 from skingrip_cli.errors import UsageError
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
-from skingrip_cli.sim.participant import enroll_simulated
 from skingrip_cli.study import images as IS
 from skingrip_cli.study.scoring import outstanding
 from skingrip_cli.study.study import init_study, open_study
-from skingrip_cli.trial.runner import run_trial
+from skingrip_cli.usecases.simulated_participant import enroll_simulated
+from skingrip_cli.usecases.trial import run_trial
 
 
 def test_images_are_stored_losslessly_with_sha256_and_each_retake_is_a_new_take(calibrated_pilot):

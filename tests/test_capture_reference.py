@@ -12,7 +12,7 @@ import pytest
 from skingrip_cli.quality import cleaning_percent, dice
 from skingrip_cli.study import images as IS
 from skingrip_cli.study.study import open_study
-from skingrip_cli.trial.runner import run_trial
+from skingrip_cli.usecases.trial import run_trial
 
 
 def _limb_of(root, slot):
@@ -23,8 +23,8 @@ def _limb_of(root, slot):
 @pytest.fixture
 def white_room(monkeypatch):
     """The sim cameras in a room the method alone fails in: a white sheet, grey pads, a warm lamp."""
-    from skingrip_cli.imaging import capture
     from skingrip_cli.imaging.scene import Look
+    from skingrip_cli.usecases import capture
 
     params = capture.scene_params
     monkeypatch.setattr(capture, "scene_params", lambda *a: {**params(*a), "look": Look("white", "grey", "warm", "soft")})

@@ -85,11 +85,11 @@ def test_typer_exit_code_is_kept(cli, monkeypatch):
 
 
 def test_an_operator_abort_in_run_trial_ends_with_its_own_message_and_no_stray_line(tmp_path, cli):
-    from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.protocol import load_protocol
     from skingrip_cli.resources import protocol_path
-    from skingrip_cli.sim.participant import enroll_simulated
     from skingrip_cli.study.study import init_study
+    from skingrip_cli.usecases.calibration import calibrate_auto
+    from skingrip_cli.usecases.simulated_participant import enroll_simulated
 
     with init_study(tmp_path / "s", load_protocol(protocol_path("pilot")), seed=4) as s:
         enroll_simulated(s, "P01")
@@ -153,13 +153,13 @@ def test_demo_default_directory_is_made_in_the_current_directory(tmp_path, cli, 
 
 @pytest.mark.sim_study
 def test_the_library_never_prints(tmp_path, capsys):
-    from skingrip_cli.demo import run_demo
     from skingrip_cli.profiles import load_profile
     from skingrip_cli.protocol import load_protocol
     from skingrip_cli.schedule_doc import schedule_document
     from skingrip_cli.study import participants as P
     from skingrip_cli.study.status import study_status
     from skingrip_cli.study.study import init_study
+    from skingrip_cli.usecases.demo import run_demo
 
     loaded = load_protocol(STUDY_PROTOCOL)
     schedule_document(loaded, 5)

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from conftest import run_trial_any_order as run_trial
-from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.control import baseline as B
 from skingrip_cli.control.normalize import normalize
 from skingrip_cli.profiles import load_profile
@@ -20,6 +19,7 @@ from skingrip_cli.study import attempts as A
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.calibrations import get_calibration
 from skingrip_cli.study.study import init_study
+from skingrip_cli.usecases.calibration import calibrate_auto
 
 DRIFT = SimSettings(drift=True, drift_amplitude_m=0.003)
 
@@ -214,7 +214,7 @@ def test_a_flipped_gain_makes_the_loop_fail(tmp_path, effector, path, index):
 
 @pytest.mark.sim_study
 def test_twelve_participants_skingrip_cleans_more(tmp_path):
-    from skingrip_cli.demo import cleaning_table
+    from skingrip_cli.usecases.demo import cleaning_table
 
     study = _study(tmp_path, n=12, seed=20250)
     for k in range(1, 13):

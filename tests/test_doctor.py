@@ -9,7 +9,12 @@ import sys
 
 import pytest
 
-from skingrip_cli.doctor import (
+from skingrip_cli.emulators.capboard import CapBoardEmulator
+from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
+from skingrip_cli.emulators.stretch_standin import StretchStandIn
+from skingrip_cli.profiles import load_profile, load_robot_profile
+from skingrip_cli.rig.stretch import StretchRobot
+from skingrip_cli.usecases.doctor import (
     FAIL,
     LATENCY_UDEV_RULE,
     PASS,
@@ -22,11 +27,6 @@ from skingrip_cli.doctor import (
     check_sensor_rate,
     run_doctor,
 )
-from skingrip_cli.emulators.capboard import CapBoardEmulator
-from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator
-from skingrip_cli.emulators.stretch_standin import StretchStandIn
-from skingrip_cli.profiles import load_profile, load_robot_profile
-from skingrip_cli.rig.stretch import StretchRobot
 
 SKINGRIP = load_profile("skingrip")
 BASELINE = load_profile("baseline")
@@ -242,7 +242,7 @@ def test_cli_doctor_exit_codes(emulators, tmp_path):
 # ---------------------------------------------------------------- the study's devices (hardware rig)
 
 
-from skingrip_cli.doctor import USB_IDS, check_stable_names, doctor_for_study, permission_fix, udev_rule  # noqa: E402
+from skingrip_cli.usecases.doctor import USB_IDS, check_stable_names, doctor_for_study, permission_fix, udev_rule  # noqa: E402
 
 
 @pytest.fixture
@@ -400,9 +400,9 @@ def test_doctor_reports_a_failing_camera_by_view(hw_study):
     import numpy as np
 
     from skingrip_cli.camera_settings import CameraSettings
-    from skingrip_cli.doctor import camera_checks
     from skingrip_cli.imaging.mjpeg import MjpegServer
     from skingrip_cli.study.devices import set_cameras
+    from skingrip_cli.usecases.doctor import camera_checks
 
     missing = camera_checks(hw_study)  # none set: failed (the protocol applies cream: no images, no cleaning), naming the command
     assert len(missing) == 1 and missing[0].status == FAIL and missing[0].part == "cameras"
@@ -430,7 +430,7 @@ def test_doctor_reports_a_failing_camera_by_view(hw_study):
     assert top.status == PASS and "delivers 64x48 frames" in top.detail
     assert side.status == FAIL and side.detail.startswith("the image is frozen") and "--camera side=SOURCE" in side.fix
     assert bottom.status == FAIL and bottom.detail.startswith("the stream does not open")
-    from skingrip_cli.doctor import DoctorFailed
+    from skingrip_cli.usecases.doctor import DoctorFailed
 
     assert "camera side" in str(DoctorFailed(checks)) and "camera bottom" in str(DoctorFailed(checks))
 
@@ -461,14 +461,14 @@ A_MOUSE_DONGLE = {"device": "/dev/ttyUSB3", "vid": 0x1234, "pid": 0x5678, "seria
 
 
 def _names():
-    from skingrip_cli.doctor import stable_names
     from skingrip_cli.profiles import load_profile
+    from skingrip_cli.usecases.doctor import stable_names
 
     return stable_names([load_profile("skingrip"), load_profile("baseline")])
 
 
 def test_the_udev_rules_name_each_board_of_the_tool_and_none_of_the_robot():
-    from skingrip_cli.doctor import LATENCY_UDEV_RULE, udev_rules
+    from skingrip_cli.usecases.doctor import LATENCY_UDEV_RULE, udev_rules
 
     lines = udev_rules([NANO_CLONE, TEENSY, U2D2, ROBOTS_OWN_FTDI, A_MOUSE_DONGLE], _names(), {"/dev/ttyUSB2"})
     rules = [ln for ln in lines if not ln.startswith("#")]
@@ -482,7 +482,7 @@ def test_the_udev_rules_name_each_board_of_the_tool_and_none_of_the_robot():
 
 
 def test_two_boards_of_one_kind_are_both_offered_commented_out():
-    from skingrip_cli.doctor import udev_rules
+    from skingrip_cli.usecases.doctor import udev_rules
 
     other = {**NANO_CLONE, "device": "/dev/ttyUSB4", "location": "1-2.2:1.0"}
     lines = udev_rules([NANO_CLONE, other], _names(), set())

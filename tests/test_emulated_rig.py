@@ -10,14 +10,14 @@ import sys
 import pytest
 
 from conftest import run_trial_any_order as run_trial
-from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
-from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.sim.population import simulated_participant
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
+from skingrip_cli.usecases.calibration import calibrate_auto
+from skingrip_cli.usecases.study_rig import open_study_rig
 
 
 @pytest.fixture()

@@ -10,7 +10,7 @@ import json
 import cv2
 import pytest
 
-from skingrip_cli.demo import run_demo
+from skingrip_cli.usecases.demo import run_demo
 
 
 def _csv(path):

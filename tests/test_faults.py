@@ -21,9 +21,9 @@ from safety_support import FIRST, attempts, cli, events, make_study, samples, sl
 from skingrip_cli.errors import UsageError
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.rig import registry
-from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.safety.faults import FAULTS, RIG_FAULTS, FaultPlan, Injection, applies, parse_spec, parse_specs
-from skingrip_cli.trial import runner
+from skingrip_cli.usecases import trial as runner
+from skingrip_cli.usecases.study_rig import open_study_rig
 
 RIGS = ["sim", "emulated"]
 EFFECTORS = ["skingrip", "baseline"]

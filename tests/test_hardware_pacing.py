@@ -69,9 +69,9 @@ def test_a_real_time_trial_leaves_the_pacing_to_a_self_paced_rig(tmp_path):
     """A sim rig that says it paces itself (and here does not wait at all): the real-time trial adds
     no sleep, so its ~30 simulated seconds pass in far less wall time."""
     from safety_support import make_study
-    from skingrip_cli.rig.study_rig import open_study_rig
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.study_rig import open_study_rig
+    from skingrip_cli.usecases.trial import run_trial
 
     root = make_study(tmp_path / "study")
     advances = []

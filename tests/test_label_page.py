@@ -20,9 +20,9 @@ import pytest
 
 from conftest import skingrip_executable
 from skingrip_cli.analysis.agreement import agreement_summary
-from skingrip_cli.imaging.review import ReviewServer
 from skingrip_cli.study import images as IS
 from skingrip_cli.study.study import open_study
+from skingrip_cli.usecases.review import ReviewServer
 from test_label_import import H, W, image_study, mask_files, mask_rows, name_of
 
 CHROMIUM = "/usr/bin/chromium"
@@ -350,7 +350,7 @@ def newest_references(root: Path) -> dict:
 
 
 def test_state_carries_each_pairs_reference_and_serves_it(calibrated_pilot, cli):
-    from skingrip_cli.imaging.review import ReviewSession
+    from skingrip_cli.usecases.review import ReviewSession
 
     root = reference_study(calibrated_pilot, cli)
     refs = newest_references(root)

@@ -3,12 +3,12 @@ reasons, no score until a reviewer saves a mask, listed as outstanding, first on
 
 from __future__ import annotations
 
-from skingrip_cli.imaging.review import ReviewSession
 from skingrip_cli.imaging.segment import Confidence
 from skingrip_cli.study import images as IS
 from skingrip_cli.study.completeness import open_items, summary_text
 from skingrip_cli.study.scoring import Unscored, outstanding, rescore
 from skingrip_cli.study.study import open_study
+from skingrip_cli.usecases.review import ReviewSession
 from test_label_import import draw, image_study
 
 DOUBT = Confidence(0.3, ("the limb is in pieces, 1 of them off its axis",))

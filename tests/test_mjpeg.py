@@ -150,7 +150,7 @@ def test_a_stopped_server_is_a_dead_camera_within_a_second():
 
 def test_capture_like_sources_and_hooks():
     from skingrip_cli.imaging.scene import SimCamera
-    from skingrip_cli.imaging.sources import default_scene
+    from skingrip_cli.usecases.camera_sources import default_scene
 
     scene = default_scene()
     cam = SimCamera(lambda: scene, "side", 7)
@@ -178,9 +178,9 @@ def test_capture_like_sources_and_hooks():
 
 def test_emulated_rig_cameras_go_through_opencv(tmp_path):
     from conftest import PILOT_PROTOCOL
-    from skingrip_cli.imaging.sources import open_cameras
     from skingrip_cli.protocol import load_protocol
     from skingrip_cli.study.study import init_study
+    from skingrip_cli.usecases.camera_sources import open_cameras
 
     s = init_study(tmp_path / "em", load_protocol(PILOT_PROTOCOL), rig="emulated", seed=3)
     try:

@@ -9,11 +9,11 @@ import sys
 import pexpect
 import pytest
 
-from skingrip_cli.doctor import PASS, all_passed, run_doctor
 from skingrip_cli.emulators.capboard import CapBoardEmulator
 from skingrip_cli.emulators.dynamixel import DynamixelBusEmulator, EmulatedXM430
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.rig.motor_setup import MotorSetupRefused, set_up_motor, set_up_tendon_motors
+from skingrip_cli.usecases.doctor import PASS, all_passed, run_doctor
 from terminal import Terminal, words
 
 SKINGRIP = load_profile("skingrip")

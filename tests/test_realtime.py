@@ -74,7 +74,7 @@ def _trial_state(tmp_path, realtime_run: bool) -> list[tuple[bool, float]]:
     from safety_support import FIRST, make_study, slot_of
     from skingrip_cli.errors import OperatorAbort
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.trial import run_trial
 
     root = make_study(tmp_path / "s")
     slot = slot_of(root, "skingrip")
@@ -162,7 +162,7 @@ def test_a_real_time_trial_loop_on_the_sim_rig_runs_at_ordinary_priority(tmp_pat
     from safety_support import FIRST, make_study, slot_of
     from skingrip_cli.errors import OperatorAbort
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.trial import run_trial
 
     root = make_study(tmp_path / "s")
     study = open_study(root)
@@ -224,9 +224,9 @@ def test_the_hardware_rigs_ticks_read_their_line_at_real_time_priority_when_the_
 def test_a_trials_ticks_run_inside_the_rigs_ticking_and_its_safe_stop_after_it(tmp_path):
     from safety_support import FIRST, make_study, slot_of
     from skingrip_cli.errors import OperatorAbort
-    from skingrip_cli.rig.study_rig import open_study_rig
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.study_rig import open_study_rig
+    from skingrip_cli.usecases.trial import run_trial
 
     root = make_study(tmp_path / "s")
     study = open_study(root)

@@ -9,9 +9,9 @@ import sys
 
 import pytest
 
-from skingrip_cli.registration import register_auto
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.study.registrations import latest_registration
+from skingrip_cli.usecases.registration import register_auto
 
 ARGS = ["--age", "40", "--sex", "f", "--weight", "70", "--height", "170", "--arm-length", "55", "--arm-diameters",
         "6,7,8,9,10", "--leg-length", "40", "--leg-diameters", "8,9,10,11,12", "--no-prompt"]
@@ -44,10 +44,10 @@ def test_versions_and_error_against_the_simulated_limb(tmp_path):
 
 
 def test_a_sloppy_registration_gives_a_worse_trial_and_the_attempt_names_it(tmp_path):
-    from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.study import attempts as A
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.calibration import calibrate_auto
+    from skingrip_cli.usecases.trial import run_trial
 
     results = {}
     # 20 cm up the forearm, 3 cm off the top line (with the washcloth model of issue 16 a 15 cm miss
@@ -99,9 +99,9 @@ def test_hardware_trials_need_devices_then_a_registration(tmp_path):
 def test_the_export_names_the_registration_each_trial_used(tmp_path):
     import csv
 
-    from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.calibration import calibrate_auto
+    from skingrip_cli.usecases.trial import run_trial
 
     root = _study(tmp_path, "sim")
     with open_study(root) as s:

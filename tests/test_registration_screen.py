@@ -23,9 +23,9 @@ import pytest
 from rich.console import Console
 
 from conftest import GOOD_ENROLLMENT, PILOT_PROTOCOL
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.profiles import load_robot_profile
-from skingrip_cli.registration import Jog, RegistrationSession
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.usecases.registration import Jog, RegistrationSession
 from terminal import Terminal
 
 MARKER_FILE = "skingrip_emulated.json"  # skingrip_cli.bench_marker's
@@ -70,7 +70,7 @@ def _session(limb="arm", emulated="the robot's fleet directory ... was written b
 
 
 def test_on_a_real_robot_the_screen_shows_the_joints_and_says_the_height_is_not_known(monkeypatch, tmp_path):
-    from skingrip_cli.registration import reading
+    from skingrip_cli.usecases.registration import reading
 
     monkeypatch.setenv("HELLO_FLEET_PATH", str(tmp_path))  # a real robot's fleet: no marker
     monkeypatch.setenv("HELLO_FLEET_ID", "stretch-re1-2001")
@@ -83,7 +83,7 @@ def test_on_a_real_robot_the_screen_shows_the_joints_and_says_the_height_is_not_
 
 def test_on_the_bench_the_screen_shows_where_the_limb_start_is(monkeypatch, tmp_path):
     from skingrip_cli.bench_marker import write_marker
-    from skingrip_cli.registration import reading
+    from skingrip_cli.usecases.registration import reading
 
     fleet = tmp_path / "stretch-re1-1001"
     fleet.mkdir()

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from safety_support import attempts, events, make_study, samples, skingrip_cmd, slot_of
+from skingrip_cli.interfaces import MotorState
 from skingrip_cli.profiles import load_profile
-from skingrip_cli.rig.base import MotorState
-from skingrip_cli.rig.study_rig import open_study_rig
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study.study import open_study
-from skingrip_cli.trial.runner import run_trial
+from skingrip_cli.usecases.study_rig import open_study_rig
+from skingrip_cli.usecases.trial import run_trial
 from terminal import Terminal
 
 NAN = float("nan")

@@ -10,12 +10,12 @@ import pytest
 
 from conftest import db_rows
 from safety_support import make_study, ro
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import audit
 from skingrip_cli.study.study import TICK_BATCH, open_study
 from skingrip_cli.study.verify import verify_study
-from skingrip_cli.trial.runner import run_trial, sample_row
+from skingrip_cli.usecases.trial import run_trial, sample_row
 
 POSE = Pose(0.2, 0.01, 0.0, 0.0, 0.0, 0.0)
 
@@ -99,7 +99,7 @@ def test_the_demo_in_parallel_copies_gives_a_study_that_verifies_and_logs_the_me
     import json
     import os
 
-    from skingrip_cli.demo import run_demo
+    from skingrip_cli.usecases.demo import run_demo
 
     out = tmp_path / "demo"
     events = list(run_demo(out=out, participants=2, protocol="pilot", seed=5, workers=2))

@@ -11,9 +11,9 @@ import pytest
 from skingrip_cli.cli.app import main
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
-from skingrip_cli.session import next_step
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study, open_study
+from skingrip_cli.usecases.session import next_step
 from terminal import Terminal, words
 
 
@@ -67,8 +67,8 @@ def test_unattended_session_runs_everything_and_resumes(tmp_path):
 
 
 def test_session_offers_an_aborted_slot_again(tmp_path):
-    from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.study import attempts as A
+    from skingrip_cli.usecases.calibration import calibrate_auto
 
     root = _pilot(tmp_path)
     with open_study(root) as s:
@@ -217,10 +217,10 @@ def test_session_through_a_terminal(tmp_path):
 
 
 def test_session_step_refuses_unattended_enrollment_and_gives_up_on_a_slot_failing_three_times(tmp_path):
-    from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.errors import UsageError
-    from skingrip_cli.session import session_step, start_session
     from skingrip_cli.study import attempts as A
+    from skingrip_cli.usecases.calibration import calibrate_auto
+    from skingrip_cli.usecases.session import session_step, start_session
 
     root = _pilot(tmp_path)
     with open_study(root) as s:
@@ -245,7 +245,7 @@ def test_session_step_refuses_unattended_enrollment_and_gives_up_on_a_slot_faili
 def test_missing_images_come_per_attempt_and_phase_before_images_first():
     from types import SimpleNamespace as Item
 
-    from skingrip_cli.session import MissingImages, missing_images, unscored_attempts
+    from skingrip_cli.usecases.session import MissingImages, missing_images, unscored_attempts
 
     items = [
         Item(kind="image", slot=2, attempt=1, view="top", items=["after"]),

@@ -8,14 +8,14 @@ from dataclasses import replace
 
 import pytest
 
-from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
-from skingrip_cli.sim.parallel import process_pool, simulate_protocol
-from skingrip_cli.sim.participant import enroll_simulated
 from skingrip_cli.study import audit
 from skingrip_cli.study.merge import merge_copy
 from skingrip_cli.study.study import init_study, open_study
+from skingrip_cli.usecases.calibration import calibrate_auto
+from skingrip_cli.usecases.parallel_sim import process_pool, simulate_protocol
+from skingrip_cli.usecases.simulated_participant import enroll_simulated
 
 TS = re.compile(r"\d{4}-\d{2}-\d{2}[T ]\d{2}:\d{2}:\d{2}(?:\.\d+)?(?:Z|[+-]\d{2}:?\d{2})?")
 

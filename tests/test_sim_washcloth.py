@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
+from skingrip_cli.effectors.geometry import BaselineGeometry
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.profiles import Washcloth, load_profile
-from skingrip_cli.rig.base import Pose
 from skingrip_cli.sim import washcloth
 from skingrip_cli.sim.cleaning import CreamGrid
 from skingrip_cli.sim.limb import Limb
-from skingrip_cli.sim.tools import BaselineGeometry
 
 BARE = Washcloth()
 
@@ -72,13 +72,13 @@ PAPER = {("skingrip", "arm", "all"): 88.8, ("skingrip", "leg", "all"): 81.4, ("b
 
 @pytest.mark.sim_study
 def test_the_demos_twelve_participants_clean_as_in_the_paper(tmp_path):
-    from skingrip_cli.calibration.service import calibrate_auto
-    from skingrip_cli.demo import cleaning_table
     from skingrip_cli.protocol import load_protocol
     from skingrip_cli.resources import protocol_path
-    from skingrip_cli.sim.participant import enroll_simulated
     from skingrip_cli.study.study import init_study
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.calibration import calibrate_auto
+    from skingrip_cli.usecases.demo import cleaning_table
+    from skingrip_cli.usecases.simulated_participant import enroll_simulated
+    from skingrip_cli.usecases.trial import run_trial
 
     loaded = load_protocol(protocol_path("skingrip-study"))
     study = init_study(tmp_path / "s", loaded, seed=loaded.protocol.randomization.seed)

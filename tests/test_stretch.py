@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from skingrip_cli.emulators.stretch_standin import SETTLE_M, StretchStandIn
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.profiles import load_robot_profile
-from skingrip_cli.rig.base import Pose
 from skingrip_cli.rig.stretch import (
     LimbFrame,
     RobotConfigError,
@@ -302,7 +302,7 @@ def test_import_and_help_never_import_stretch_body():
     out = _run_guarded(
         """
         import skingrip_cli
-        import skingrip_cli.rig.stretch, skingrip_cli.emulators.stretch_standin, skingrip_cli.doctor
+        import skingrip_cli.rig.stretch, skingrip_cli.emulators.stretch_standin, skingrip_cli.usecases.doctor
         from skingrip_cli.cli.app import main
         for argv in (['--help'], ['doctor', '--help'], ['emulate', '--help']):
             try:

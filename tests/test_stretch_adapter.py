@@ -16,8 +16,8 @@ import pytest
 
 from skingrip_cli.emulators.stretch import StretchBoardsEmulator
 from skingrip_cli.emulators.stretch_standin import StretchStandIn
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.profiles import load_robot_profile
-from skingrip_cli.rig.base import Pose
 from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, RobotConfigError, RobotFault, RobotRunstopped, StretchRobot
 
 PROFILE = load_robot_profile()
@@ -199,7 +199,7 @@ def test_10_the_base_position_survives_a_new_process():
 REAL = textwrap.dedent("""
     import json, math, signal, sys, time
     from skingrip_cli.profiles import load_robot_profile
-    from skingrip_cli.rig.base import Pose
+    from skingrip_cli.interfaces import Pose
     from skingrip_cli.rig.stretch import SIM_TRUE_FRAME, RobotConfigError, RobotRunstopped, hardware_robot
     out = {}
     mine = signal.getsignal(signal.SIGINT)

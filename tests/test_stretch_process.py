@@ -15,8 +15,8 @@ import pytest
 
 from skingrip_cli.emulators.stretch_standin import StretchStandIn
 from skingrip_cli.errors import UsageError
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.profiles import load_robot_profile
-from skingrip_cli.rig.base import Pose
 from skingrip_cli.rig.stretch import LimbFrame, RobotConfigError, RobotError, StretchRobot, Wrist, pose_to_joints
 from skingrip_cli.rig.stretch_process import StretchProcess
 from waiting import process_alive, process_gone

@@ -338,8 +338,8 @@ def test_the_messages_to_the_robots_process_need_no_package_on_its_side():
 
     import numpy as np
 
+    from skingrip_cli.interfaces import Pose
     from skingrip_cli.profiles import load_robot_profile
-    from skingrip_cli.rig.base import Pose
     from skingrip_cli.rig.stretch_process import as_profile, plain, plain_value
 
     profile = load_robot_profile()

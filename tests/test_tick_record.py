@@ -8,10 +8,10 @@ import math
 import pytest
 
 from safety_support import make_study
-from skingrip_cli.rig.base import MotorState, Pose
+from skingrip_cli.interfaces import MotorState, Pose
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study.study import open_study
-from skingrip_cli.trial.runner import sample_row
+from skingrip_cli.usecases.trial import sample_row
 
 NAN = float("nan")
 

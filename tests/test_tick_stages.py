@@ -8,7 +8,7 @@ def test_a_real_time_trial_traces_its_stages_in_order(tmp_path):
     from safety_support import FIRST, make_study, slot_of
     from skingrip_cli.errors import OperatorAbort
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import TICK_STAGES, run_trial
+    from skingrip_cli.usecases.trial import TICK_STAGES, run_trial
 
     root = make_study(tmp_path / "s")
     slot = slot_of(root, "skingrip")

@@ -14,19 +14,19 @@ from pydantic import BaseModel, ConfigDict
 
 from skingrip_cli import effectors
 from skingrip_cli.calibration import auto
-from skingrip_cli.calibration.service import calibrate_auto
 from skingrip_cli.effectors import Effector, Threshold
+from skingrip_cli.effectors.geometry import BaselineGeometry
 from skingrip_cli.export.samples import sample_columns
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.protocol import load_protocol
 from skingrip_cli.resources import protocol_path
-from skingrip_cli.rig.base import Pose
 from skingrip_cli.sim.population import simulated_participant
-from skingrip_cli.sim.tools import BaselineGeometry
 from skingrip_cli.study import attempts as A
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
-from skingrip_cli.trial.runner import run_trial
+from skingrip_cli.usecases.calibration import calibrate_auto
+from skingrip_cli.usecases.trial import run_trial
 
 # ------------------------------------------------------------------ the toy tool's record
 

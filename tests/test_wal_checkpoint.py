@@ -77,7 +77,7 @@ def _trial_autocheckpoint(tmp_path, realtime_run: bool) -> tuple[set[int], int]:
     from safety_support import FIRST, make_study, slot_of
     from skingrip_cli.errors import OperatorAbort
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.trial import run_trial
 
     root = make_study(tmp_path / "s")
     slot = slot_of(root, "skingrip")

@@ -18,11 +18,11 @@ from calibration_helpers import DOWN, spawn_calibrate, stored
 from calibration_helpers import make_study as make_calibration_study
 from safety_support import attempts, events, make_study, samples, skingrip_cmd, slot_of
 from skingrip_cli.errors import UsageError
-from skingrip_cli.rig.base import Pose
-from skingrip_cli.rig.study_rig import open_study_rig
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.safety.stop import back_away_outcome, describe, safe_stop, tool_may_be_on_limb
 from skingrip_cli.study.study import open_study
-from skingrip_cli.trial.runner import run_trial
+from skingrip_cli.usecases.study_rig import open_study_rig
+from skingrip_cli.usecases.trial import run_trial
 from terminal import Terminal, words
 
 MEASURED = "The robot stopped, the fingers opened, the tool backed away"
@@ -132,7 +132,7 @@ def test_session_asks_for_the_tool_and_the_limb_before_anything_moves(tmp_path):
     root = make_study(tmp_path / "study")
     with open_study(root) as s:
         run_trial(s, "P01", 1)
-        from skingrip_cli.session import answer_simulated_questionnaire
+        from skingrip_cli.usecases.session import answer_simulated_questionnaire
 
         answer_simulated_questionnaire(s, "P01", 1, 1)
         row1 = s.conn.execute("SELECT effector, limb FROM schedule WHERE participant='P01' AND slot=1").fetchone()
@@ -293,8 +293,8 @@ def test_the_rigs_clock_is_the_simulated_worlds_time(tmp_path):
     from skingrip_cli.profiles import load_profile
 
     with open_study(root) as s:
-        from skingrip_cli.rig.study_rig import rig_setup, simulated_world
         from skingrip_cli.study.participants import limb_measurements
+        from skingrip_cli.usecases.study_rig import rig_setup, simulated_world
 
         profile = load_profile("skingrip")
         devices, reg = rig_setup(s, "skingrip", "P01", "arm")
@@ -417,7 +417,7 @@ def test_a_key_that_does_nothing_on_the_calibration_screen_says_so(tmp_path):
 def test_the_back_away_is_waited_for_when_the_board_that_stopped_the_trial_is_gone():
     """A real robot's rig whose capacitance board is gone: its advance raises, yet the robot is
     fine and rises in its own time; the stop waits for it on the wall clock and sees it rise."""
-    from skingrip_cli.rig.base import Pose
+    from skingrip_cli.interfaces import Pose
 
     class Rising:
         def __init__(self):

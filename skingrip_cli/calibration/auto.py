@@ -23,7 +23,7 @@ from skingrip_cli import effectors
 from skingrip_cli.calibration.checks import open_air_stats
 from skingrip_cli.control.normalize import normalize
 from skingrip_cli.errors import FaultError
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.trial.loop import theta_to_goal
 
 CONTACT_SAMPLES = 15

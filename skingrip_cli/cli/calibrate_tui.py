@@ -2,7 +2,7 @@
 profile's control rate in real time (the sim advances one tick per tick).
 
 The steps, their rules and what each screen says live in
-:mod:`skingrip_cli.calibration.interactive`; this module only reads keys, renders views and
+:mod:`skingrip_cli.usecases.interactive_calibration`; this module only reads keys, renders views and
 paces the loop.
 """
 
@@ -17,7 +17,7 @@ from rich.console import Console, Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
-from skingrip_cli.calibration.interactive import STEPS, View
+from skingrip_cli.usecases.interactive_calibration import STEPS, View
 
 BAR = 16
 
@@ -136,11 +136,11 @@ def run_calibration(study, pid: str, effector: str, note: str | None, settings=N
     from rich.live import Live
 
     from skingrip_cli.calibration.checks import CalibrationDiscarded, CalibrationRefused
-    from skingrip_cli.calibration.service import end_operator_calibration, save_operator_calibration, start_operator_calibration
     from skingrip_cli.cli.keys import KeyReader
     from skingrip_cli.errors import FaultError, OperatorAbort, UsageError
     from skingrip_cli.safety.stop import describe
     from skingrip_cli.study import calibrations
+    from skingrip_cli.usecases.calibration import end_operator_calibration, save_operator_calibration, start_operator_calibration
 
     if not sys.stdin.isatty():
         raise UsageError("the operator's calibration needs a terminal (stdin is not one); on the sim or emulated rig use --auto")

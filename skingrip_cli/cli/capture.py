@@ -47,7 +47,7 @@ def take_images(study, pid: str, slot: int, phase: str, interactive: bool, *, at
     its view (q stops: exit 130). Returns the last report, or None when the study has no cameras to take them with."""
     from skingrip_cli.cli.prompts import choose
     from skingrip_cli.errors import OperatorAbort, UsageError
-    from skingrip_cli.imaging.capture import capture
+    from skingrip_cli.usecases.capture import capture
 
     if not study.protocol.cream.sections:
         return None
@@ -102,7 +102,7 @@ def capture_cmd(
     from skingrip_cli.study.study import open_study
 
     with open_study(study_dir(ctx, study)) as s:
-        from skingrip_cli.imaging.capture import capture
+        from skingrip_cli.usecases.capture import capture
 
         report = capture(s, participant, slot, when, attempt=attempt, views=view)
     if as_json:

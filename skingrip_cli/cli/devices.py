@@ -212,9 +212,9 @@ def devices_udev(ctx: typer.Context):
     U2D2's latency timer. Save them with: skingrip devices udev | sudo tee
     /etc/udev/rules.d/99-skingrip-serial.rules, then sudo udevadm control --reload-rules && sudo
     udevadm trigger. Exit 1 when no board of the tool's is plugged in."""
-    from skingrip_cli.doctor import SERIAL_RULE_FILE, robot_own_devices, stable_names, udev_rules, usb_serial_ports
     from skingrip_cli.errors import FaultError
     from skingrip_cli.profiles import load_profile
+    from skingrip_cli.usecases.doctor import SERIAL_RULE_FILE, robot_own_devices, stable_names, udev_rules, usb_serial_ports
 
     names = stable_names([load_profile("skingrip"), load_profile("baseline")])
     lines = udev_rules(usb_serial_ports(), names, robot_own_devices())

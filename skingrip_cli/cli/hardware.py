@@ -104,7 +104,7 @@ def emulate(
     from skingrip_cli.profiles import load_profile
 
     prof = load_profile(profile or one.value)
-    from skingrip_cli.emulators.bench import CAPACITANCE_BOARDS
+    from skingrip_cli.usecases.bench import CAPACITANCE_BOARDS
 
     if capacitance_board not in CAPACITANCE_BOARDS:
         raise UsageError(f"--capacitance-board {capacitance_board!r}: one of {', '.join(CAPACITANCE_BOARDS)}")
@@ -198,9 +198,9 @@ def _emulate_bench(ctx_study, participant, effectors, fleet, json_out, stretch_b
     from pathlib import Path
 
     from skingrip_cli import stretch_facts
-    from skingrip_cli.emulators.bench import Bench, finite
     from skingrip_cli.errors import SkingripError, UsageError
     from skingrip_cli.study.study import find_study_dir, open_study
+    from skingrip_cli.usecases.bench import Bench, finite
 
     if not participant:
         raise UsageError("--robot needs --participant ID (and --study DIR): the simulated participant in the bed")
@@ -282,9 +282,9 @@ def doctor(
     emulators through the real drivers on the emulated rig, the real devices on the hardware rig.
     Exit 0 when every check passes, 1 otherwise; each failure says how to fix it.
     """
-    from skingrip_cli.doctor import all_passed, doctor_for_study, run_doctor
     from skingrip_cli.profiles import load_profile, load_robot_profile
     from skingrip_cli.study.study import STUDY_FILE, find_study_dir, open_study
+    from skingrip_cli.usecases.doctor import all_passed, doctor_for_study, run_doctor
 
     study_path = study_dir(ctx, Path(study) if study is not None else None)
     explicit = profile or capacitance_port or motor_port or robot_profile or effector != DEFAULT_EFFECTOR
@@ -321,6 +321,6 @@ def doctor(
         typer.echo(f"{target}, checked by {tool}: {n_pass} passed, {n_fail} failed, "
                    f"{len(checks) - n_pass - n_fail} skipped")
     if not ok:
-        from skingrip_cli.doctor import DoctorFailed
+        from skingrip_cli.usecases.doctor import DoctorFailed
 
         raise DoctorFailed(checks)

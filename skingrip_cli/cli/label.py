@@ -8,7 +8,7 @@
 * ``skingrip label agreement [--json]`` Dice and ICC(2,1) between reviewers and the automatic masks.
 
 The reviewer's name may come from ``$SKINGRIP_OPERATOR``. Thin: parse, call the library
-(:mod:`skingrip_cli.imaging.review`, :mod:`.label_import`, :mod:`.agreement`), render.
+(:mod:`skingrip_cli.usecases.review`, :mod:`.label_import`, :mod:`.agreement`), render.
 """
 
 from __future__ import annotations
@@ -58,8 +58,8 @@ def label(
     masks (brush, eraser, polygon); each save is a new reviewed mask version and rescores the view."""
     if ctx.invoked_subcommand is not None:
         return
-    from skingrip_cli.imaging.review import ReviewServer
     from skingrip_cli.study.study import find_study_dir
+    from skingrip_cli.usecases.review import ReviewServer
 
     name = _reviewer(ctx, reviewer)
     server = ReviewServer(find_study_dir(_study_dir(ctx, study)), name, port=port)
@@ -86,8 +86,8 @@ def label_import(
 ):
     """Import cream masks labelled elsewhere (labelme, COCO) as the reviewer's masks; everything is
     checked first, and nothing is stored if anything is wrong."""
-    from skingrip_cli.imaging.label_import import import_labels
     from skingrip_cli.study.study import open_study
+    from skingrip_cli.usecases.label_import import import_labels
 
     name = _reviewer(ctx, reviewer)
     with open_study(_study_dir(ctx, study)) as s:

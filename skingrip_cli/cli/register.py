@@ -1,6 +1,6 @@
 """``skingrip register``: the operator's limb registration.
 
-Thin: parse, call the library (:mod:`skingrip_cli.registration`), render.
+Thin: parse, call the library (:mod:`skingrip_cli.usecases.registration`), render.
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ class Limb(str, enum.Enum):
 
 def _render(r, header: str, radius_m: float):
     """The screen: the robot's own joint readings, and the tool's offset from the limb's start
-    only where something knows it (a :class:`~skingrip_cli.registration.Reading`)."""
+    only where something knows it (a :class:`~skingrip_cli.usecases.registration.Reading`)."""
     from rich.console import Group
     from rich.table import Table
     from rich.text import Text
 
-    from skingrip_cli.registration import Jog
+    from skingrip_cli.usecases.registration import Jog
 
     t = Table.grid(padding=(0, 2))  # short labels and values: one line each at 80 columns
     t.add_row("robot's joints", f"base {r.base_x_m:+.3f} m   lift {r.lift_m:.3f} m   arm {r.arm_m:.3f} m")
@@ -58,9 +58,9 @@ def register_cmd(
 
     Stored as a new version; every later trial of the limb uses the newest one. On the sim and
     emulated rigs the error against the simulated limb is shown and stored, for practice."""
-    from skingrip_cli.registration import register_auto
     from skingrip_cli.study.lock import trial_lock
     from skingrip_cli.study.study import open_study
+    from skingrip_cli.usecases.registration import register_auto
 
     with open_study(study_dir(ctx, study)) as s, trial_lock(s.root, f"register --participant {participant}"):
         if auto:
@@ -105,8 +105,8 @@ def run_registration(s, participant: str, limb: str, effector: str | None, note:
 
     from skingrip_cli.cli.keys import KeyReader
     from skingrip_cli.errors import OperatorAbort, UsageError
-    from skingrip_cli.registration import end_registration, reading, save, start_registration, tick
     from skingrip_cli.safety.stop import what_stopped
+    from skingrip_cli.usecases.registration import end_registration, reading, save, start_registration, tick
 
     if not sys.stdin.isatty():
         raise UsageError("registration needs the operator at a terminal (stdin is not one); on sim or emulated use --auto")

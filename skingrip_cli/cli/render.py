@@ -132,7 +132,7 @@ def demo(events) -> None:
     """Render the demo's progress events with a progress bar over the trials."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from skingrip_cli.demo import PAPER_CLEANING
+    from skingrip_cli.usecases.demo import PAPER_CLEANING
 
     progress = None
     task = None
@@ -178,7 +178,7 @@ def _median(descriptives: dict, effector: str):
 
 def likert_summary(title: str, doc: dict) -> None:
     """Likert medians and Wilcoxon tests (N = 48 trials, N = 12 participants) beside the paper."""
-    from skingrip_cli.demo import PAPER_LIKERT_MEDIANS, PAPER_PREFERENCE, PAPER_RADAR
+    from skingrip_cli.usecases.demo import PAPER_LIKERT_MEDIANS, PAPER_PREFERENCE, PAPER_RADAR
 
     lk = doc.get("likert", {})
     table = Table(title=title)

@@ -64,8 +64,8 @@ def offer_open_items(study, pid: str, auto: bool) -> None:
     Likert items not asked or skipped asked again, missing images taken (before images first, per
     attempt and phase), typed scores for views the images did not score, draft incidents completed
     or dismissed."""
-    from skingrip_cli.session import missing_images, unscored_attempts
     from skingrip_cli.study.completeness import open_items
+    from skingrip_cli.usecases.session import missing_images, unscored_attempts
 
     if auto:
         return
@@ -123,8 +123,8 @@ def _typed_scores(study, pid: str, slot: int, attempt: int) -> None:
     score (a camera that failed, or no cameras set), if they have them now."""
     from skingrip_cli.cli.prompts import ask_valid, yes_no
     from skingrip_cli.errors import UsageError
-    from skingrip_cli.session import views_without_image_score
     from skingrip_cli.study.scores import record_score
+    from skingrip_cli.usecases.session import views_without_image_score
 
     views = views_without_image_score(study, pid, slot, attempt)
     if not views:
@@ -150,7 +150,7 @@ def _typed_scores(study, pid: str, slot: int, attempt: int) -> None:
 def _hands_on(s, run, step) -> bool:
     """Before a step that moves the robot with another tool or limb than the last: what to do by
     hand first, and nothing moves until the operator's y (n stops the session)."""
-    from skingrip_cli.session import MOVING_STEPS, hands_on, robot_limb, setup_done
+    from skingrip_cli.usecases.session import MOVING_STEPS, hands_on, robot_limb, setup_done
 
     if step.kind not in MOVING_STEPS:
         return True
@@ -208,9 +208,9 @@ def _register(s, run, step) -> bool:
 
 def _calibrate(s, run, step) -> bool:
     from skingrip_cli.calibration.checks import CalibrationDiscarded, CalibrationRefused
-    from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.cli.trial import operator_calibration
-    from skingrip_cli.session import calibration_site_limb
+    from skingrip_cli.usecases.calibration import calibrate_auto
+    from skingrip_cli.usecases.session import calibration_site_limb
 
     site = calibration_site_limb(s, step.limb)
     say(f"Calibrate the {step.effector}" + (f" on the {site}" if site else "") + f" before its first trial (slot {step.slot}).")
@@ -230,8 +230,8 @@ def _calibrate(s, run, step) -> bool:
 
 def _questionnaire(s, run, step) -> bool:
     from skingrip_cli.cli.questionnaire_prompt import ask_likert
-    from skingrip_cli.session import answer_simulated_questionnaire
     from skingrip_cli.study.attempts import slot_row
+    from skingrip_cli.usecases.session import answer_simulated_questionnaire
 
     if run.auto:
         answer_simulated_questionnaire(s, run.participant, step.slot, step.attempt)
@@ -286,7 +286,7 @@ def _reference_views(s, run, step) -> None:
     bare limb's views, that the masks of every later image of that limb are found against."""
     from skingrip_cli.cli.capture import take_images
     from skingrip_cli.cli.prompts import choose
-    from skingrip_cli.imaging.capture import needs_reference
+    from skingrip_cli.usecases.capture import needs_reference
 
     pid, limb = run.participant, step.limb
     if limb in run.no_reference or not needs_reference(s, pid, step.slot):
@@ -304,7 +304,7 @@ def _final(s, run, step) -> bool:
     from skingrip_cli.cli.questionnaire_prompt import ask_preference
 
     if run.auto:
-        from skingrip_cli.sim.participant import answer_preference
+        from skingrip_cli.usecases.simulated_participant import answer_preference
 
         pref = answer_preference(s, run.participant)
         say(f"Final questionnaire (simulated participant): prefers {pref.preferred}")
@@ -336,9 +336,9 @@ def session(
     final questionnaire. Resumes where the participant left off; an aborted slot is offered again."""
     from skingrip_cli.cli.trial import free_the_limb_first
     from skingrip_cli.errors import UsageError
-    from skingrip_cli.session import session_step, start_session
     from skingrip_cli.study.lock import trial_lock
     from skingrip_cli.study.study import open_study
+    from skingrip_cli.usecases.session import session_step, start_session
 
     if calibration not in (None, "auto", "operator"):
         raise UsageError("--calibration must be auto or operator")

@@ -210,6 +210,6 @@ def demo(
     """Run a whole simulated study unattended (calibration, every trial, questionnaires, export,
     statistics) and show what it did beside the paper's results."""
     from skingrip_cli.cli import render
-    from skingrip_cli.demo import run_demo
+    from skingrip_cli.usecases.demo import run_demo
 
     render.demo(run_demo(out=out, participants=participants, protocol=protocol, seed=seed, rig=rig, workers=workers))

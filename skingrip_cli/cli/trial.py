@@ -114,7 +114,7 @@ def after_trial_questionnaire(study, result, auto: bool) -> None:
     from skingrip_cli.rig.registry import backend
 
     if auto and backend(study.rig).simulated_world:
-        from skingrip_cli.sim.participant import answer_likert
+        from skingrip_cli.usecases.simulated_participant import answer_likert
 
         answers = answer_likert(study, result.participant, result.slot, result.attempt, result.effector, result.cleaning)
         typer.echo("Questionnaire (simulated participant): " + ", ".join(f"{k} {v}" for k, v in answers.items()))
@@ -209,13 +209,13 @@ class AbortKeys:
 
 def watched_trial(study, pid: str, slot: int, title: str, before=None, **run):
     """Run the slot with the live view and the operator's stop keys: q or Esc (AbortKeys), or
-    Ctrl-C, make the safe stop; ``run`` goes to :func:`~skingrip_cli.trial.runner.run_trial`.
+    Ctrl-C, make the safe stop; ``run`` goes to :func:`~skingrip_cli.usecases.trial.run_trial`.
     ``before()`` (the before images) runs once the rig is open and ready, before the attempt
     exists; the live view and the keys start after it. The one way ``run-trial`` and ``session``
     run a trial, so their footers' promise holds on both."""
     from contextlib import ExitStack
 
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.trial import run_trial
 
     plain = not sys.stdout.isatty()
     with ExitStack() as stack:
@@ -272,9 +272,9 @@ def calibrate_recorded(study, pid: str, effector: str, note, limb, reason, *, au
     first, then the reason a recalibration inside a block needs (asked when ``ask``; refused
     without one), the calibration itself (``auto``: the simulated participant), and the deviation
     recorded once it is saved. Returns the stored calibration, None if the operator discarded it."""
-    from skingrip_cli.calibration.service import calibrate_auto, prepare_calibration
     from skingrip_cli.study import records
     from skingrip_cli.study.lock import trial_lock
+    from skingrip_cli.usecases.calibration import calibrate_auto, prepare_calibration
 
     with trial_lock(study.root, f"calibrate --participant {pid} --effector {effector}" + (f" --limb {limb}" if limb else "")):
         setup = prepare_calibration(study, pid, effector, limb)  # refusals first (participant, consent, effector, limb)
@@ -296,7 +296,7 @@ def prepare_with_reason(study, pid: str, slot, reason, counts: bool, faults, *, 
     from skingrip_cli.rig import registry
     from skingrip_cli.study.attempts import resolve_slot, slot_row
     from skingrip_cli.study.participants import require_active
-    from skingrip_cli.trial.runner import prepare
+    from skingrip_cli.usecases.trial import prepare
 
     require_active(study, pid)  # a withdrawn participant's refusal says so, before which slot is next
     target = resolve_slot(study, pid, slot)
@@ -381,7 +381,7 @@ def run_trial_cmd(
             free_the_limb_first(s)
             if registry.backend(s.rig).needs_registration and sys.stdin.isatty():
                 from skingrip_cli.cli.register import still_registered
-                from skingrip_cli.rig.study_rig import rig_setup
+                from skingrip_cli.usecases.study_rig import rig_setup
 
                 rig_setup(s, row["effector"], participant, row["limb"])  # refuses a limb with no registration first
                 still_registered(s, participant, row["limb"], row["effector"])
@@ -426,9 +426,9 @@ def run_trial_cmd(
 def offer_recalibration(study, result, ask: bool) -> None:
     """After a stop by the grip (tight contact, motor current): say what to do and, with an
     operator at the terminal, offer to calibrate on the trial's limb now."""
-    from skingrip_cli.calibration.service import recalibration_advice
     from skingrip_cli.cli.prompts import yes_no
     from skingrip_cli.errors import ReasonRequired
+    from skingrip_cli.usecases.calibration import recalibration_advice
 
     advice = recalibration_advice(study, result.participant, result.effector, result.limb, result.reason, result.calibration_version)
     if advice is None:
@@ -464,12 +464,12 @@ def offer_back_away(study, result) -> None:
 
 def offer_to_free_the_limb(study, first: str, later: str, *, pid: str | None = None, slot: int | None = None) -> None:
     """Ask the operator (at a terminal) to back the tool away now: the safe stop on a rig opened
-    again (:func:`~skingrip_cli.trial.runner.back_away`), until it works or they leave it;
+    again (:func:`~skingrip_cli.usecases.trial.back_away`), until it works or they leave it;
     without a terminal, say which command does it."""
     from skingrip_cli.cli.prompts import yes_no
     from skingrip_cli.errors import SkingripError, UsageError
     from skingrip_cli.safety.stop import describe, tool_may_be_on_limb
-    from skingrip_cli.trial.runner import back_away
+    from skingrip_cli.usecases.trial import back_away
 
     if not sys.stdin.isatty():
         say(f"Back the tool away with `{later}`.", err=True)
@@ -525,7 +525,7 @@ def back_away_cmd(
     from skingrip_cli.safety.stop import describe, tool_may_be_on_limb
     from skingrip_cli.study.lock import trial_lock
     from skingrip_cli.study.study import open_study
-    from skingrip_cli.trial.runner import back_away
+    from skingrip_cli.usecases.trial import back_away
 
     if slot is not None and participant is None:
         raise UsageError("--slot needs --participant")

@@ -7,9 +7,9 @@ import numpy as np
 from skingrip_cli.calibration import auto
 from skingrip_cli.control import baseline as B
 from skingrip_cli.effectors import Effector, Threshold
+from skingrip_cli.effectors.geometry import BaselineGeometry
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.profiles import BaselineGains
-from skingrip_cli.rig.base import Pose
-from skingrip_cli.sim.tools import BaselineGeometry
 
 
 def _pose(state: B.State, y: float, beta: float) -> Pose:

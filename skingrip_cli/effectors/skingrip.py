@@ -7,9 +7,9 @@ import numpy as np
 from skingrip_cli.calibration import auto
 from skingrip_cli.control import skingrip as S
 from skingrip_cli.effectors import Effector, Threshold
+from skingrip_cli.effectors.geometry import SkinGripGeometry
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.profiles import SkinGripGains
-from skingrip_cli.rig.base import Pose
-from skingrip_cli.sim.tools import SkinGripGeometry
 
 MOTOR_COLUMNS = ("theta_left", "theta_right", "motor_goal_left", "motor_goal_right", "motor_present_left",
                  "motor_present_right", "motor_current_left_ma", "motor_current_right_ma")

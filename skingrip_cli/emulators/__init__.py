@@ -4,6 +4,6 @@ Wire-level, each on a pseudo-terminal over :class:`~skingrip_cli.emulators.pty.P
 capacitance board (:mod:`~skingrip_cli.emulators.capboard`), the Dynamixel Protocol 2.0 bus
 (:mod:`~skingrip_cli.emulators.dynamixel`) and the Stretch RE1's USB boards
 (:mod:`~skingrip_cli.emulators.stretch`). In process: a stand-in for stretch_body's ``Robot``
-(:mod:`~skingrip_cli.emulators.stretch_standin`). :mod:`~skingrip_cli.emulators.bench` serves a
+(:mod:`~skingrip_cli.emulators.stretch_standin`). :mod:`~skingrip_cli.usecases.bench` serves a
 whole bench of them.
 """

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 from skingrip_cli.errors import SensorDisconnected, SensorError, SensorNoData, SensorOpenError
-from skingrip_cli.rig.base import CapSample
+from skingrip_cli.interfaces import CapSample
 
 LINE_FORMATS = ("skingrip-v1", "capsense-tsv")
 MAX_LINE = 256
@@ -309,7 +309,7 @@ def _parse_tsv(line: bytes, raw: bytes, n: int | None, counts_max: int | None) -
 
 
 class CapBoardReader:
-    """:class:`~skingrip_cli.rig.base.CapacitanceSource` over a serial port (pyserial).
+    """:class:`~skingrip_cli.interfaces.CapacitanceSource` over a serial port (pyserial).
 
     Opening the port resets an Arduino Nano (DTR), so the constructor flushes what was buffered
     and waits up to ``first_line_timeout_s`` for the first valid line (else

@@ -1,6 +1,6 @@
 """The SkinGrip's two tendon motors (Dynamixel XM430-W350-T) over dynamixel-sdk, Protocol 2.0.
 
-:class:`DynamixelTendonMotors` implements :class:`~skingrip_cli.rig.base.TendonMotors`. It
+:class:`DynamixelTendonMotors` implements :class:`~skingrip_cli.interfaces.TendonMotors`. It
 uses the SDK as shipped (``PortHandler``, ``PacketHandler(2.0)``, ``GroupSyncWrite``,
 ``GroupSyncRead``); nothing in it is patched.
 
@@ -87,7 +87,7 @@ from skingrip_cli.errors import (
     MotorsDisconnected,
     MotorWatchdogTripped,
 )
-from skingrip_cli.rig.base import MotorState
+from skingrip_cli.interfaces import MotorState
 
 if TYPE_CHECKING:  # dynamixel_sdk ships no types: these name its classes for the reader
     from dynamixel_sdk import GroupSyncRead, GroupSyncWrite, PortHandler

@@ -33,7 +33,7 @@ from contextlib import ExitStack
 from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import FaultError, UsageError
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.rig.rig import Rig, closing
 
 if TYPE_CHECKING:

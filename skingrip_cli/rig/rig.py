@@ -1,4 +1,4 @@
-"""An opened rig: one of each of the three interfaces (:mod:`skingrip_cli.rig.base`), its control
+"""An opened rig: one of each of the three interfaces (:mod:`skingrip_cli.interfaces`), its control
 period, and the resources it owns. Each backend's module subclasses :class:`Rig`."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from contextlib import AbstractContextManager, ExitStack, nullcontext
 from typing import TYPE_CHECKING, Callable
 
 from skingrip_cli.errors import UsageError
-from skingrip_cli.rig.base import CapacitanceSource, Robot, TendonMotors
+from skingrip_cli.interfaces import CapacitanceSource, Robot, TendonMotors
 
 if TYPE_CHECKING:
     from skingrip_cli.profiles import Profile

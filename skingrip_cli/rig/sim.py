@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from skingrip_cli.dynamixel_facts import OVERLOAD_BIT
 from skingrip_cli.errors import MotorCommError, SensorDisconnected, UsageError
-from skingrip_cli.rig.base import CapSample, MotorState, Pose, Robot
+from skingrip_cli.interfaces import CapSample, MotorState, Pose, Robot
 from skingrip_cli.rig.rig import Rig
 from skingrip_cli.safety.faults import SATURATED_COUNTS
 

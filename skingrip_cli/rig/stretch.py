@@ -1,4 +1,4 @@
-"""The Stretch RE1 as a :class:`~skingrip_cli.rig.base.Robot`: an adapter over ``stretch_body``.
+"""The Stretch RE1 as a :class:`~skingrip_cli.interfaces.Robot`: an adapter over ``stretch_body``.
 
 :class:`StretchRobot` drives any object with the method names and signatures of
 ``stretch_body.robot.Robot`` (0.7.x; RE1 robots also run 0.4-0.6): ``startup()``, ``stop()``,
@@ -95,7 +95,7 @@ from pathlib import Path
 
 from skingrip_cli.dynamixel_facts import HARDWARE_ERROR_BITS
 from skingrip_cli.errors import FaultError, UsageError
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.interfaces import Pose
 
 
 class RobotError(FaultError):
@@ -254,7 +254,7 @@ def _saved_handlers() -> dict:
 
 
 class StretchRobot:
-    """:class:`~skingrip_cli.rig.base.Robot` over a ``stretch_body.robot.Robot``-like ``body``.
+    """:class:`~skingrip_cli.interfaces.Robot` over a ``stretch_body.robot.Robot``-like ``body``.
 
     Args:
         body: the robot object (real or stand-in), not yet started.

@@ -53,7 +53,7 @@ import signal
 from typing import Any
 
 from skingrip_cli.child import Child, answer, connection_from_argv, sendable
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.interfaces import Pose
 from skingrip_cli.rig.stretch import Joints, LimbFrame, RobotError, RobotStartError, StretchRobot, Wrist, move_and_wait, robot_taken_text
 
 BODY = "skingrip_cli.rig.stretch:stretch_body_robot"

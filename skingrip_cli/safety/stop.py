@@ -2,8 +2,8 @@
 what each step did, as measured on the robot afterwards.
 
 Used wherever the robot may be near a limb when something ends: a trial that stops early
-(:mod:`skingrip_cli.trial.runner`), every way out of the operator's calibration
-(:mod:`skingrip_cli.calibration.interactive`), and ``skingrip back-away``.
+(:mod:`skingrip_cli.usecases.trial`), every way out of the operator's calibration
+(:mod:`skingrip_cli.usecases.interactive_calibration`), and ``skingrip back-away``.
 
 A step's outcome in the report (``robot_stop``, ``open_fingers``, ``back_away``) is one of:
 

@@ -11,7 +11,7 @@ as the bare geometry says.
   ``drape_strength`` × the tool's strongest contact strength, falling linearly to 0 at its end. The arc it covers is ``drape_m / r``
   radians, so it reaches less far around a thicker limb.
 * **Foam compliance** (``foam_press_m``): the shape-memory foam under the cloth conforms to the
-  skin: a point of the tool within the foam's thickness (:data:`skingrip_cli.sim.tools.FOAM_M`)
+  skin: a point of the tool within the foam's thickness (:data:`skingrip_cli.effectors.geometry.FOAM_M`)
   of the skin still touches it, compressing the foam by ``c = FOAM_M - gap``. The cloth's grip
   on the cream grows with the foam's pressure and saturates: it wipes
   ``(1 - exp(-c / foam_press_m)) / (1 - exp(-FOAM_M / foam_press_m))`` of what full contact
@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from skingrip_cli.sim.tools import FOAM_M
+from skingrip_cli.effectors.geometry import FOAM_M
 
 
 def foam_strength(compression: np.ndarray, cloth) -> np.ndarray:

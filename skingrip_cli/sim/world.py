@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from skingrip_cli import effectors
-from skingrip_cli.rig.base import MotorState, Pose
+from skingrip_cli.interfaces import MotorState, Pose
 from skingrip_cli.sim import washcloth
 from skingrip_cli.sim.capacitance import CapacitanceModel
 from skingrip_cli.sim.cleaning import CreamGrid

@@ -16,7 +16,7 @@ import numpy as np
 from skingrip_cli import effectors
 from skingrip_cli.control.normalize import Window, normalize
 from skingrip_cli.control.trajectory import Leg
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.interfaces import Pose
 
 ROTATE, RETRACT, DONE = "rotate", "retract", "done"
 BETA_TOL = 1e-4

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Callable
 from skingrip_cli.errors import FaultError
 
 if TYPE_CHECKING:
-    from skingrip_cli.rig.base import Robot
+    from skingrip_cli.interfaces import Robot
 
 PASS, FAIL, SKIP = "pass", "fail", "skip"
 
@@ -550,7 +550,7 @@ def _port_fix(check: Check, study, config) -> Check:
 
 
 def check_camera(handle, real: bool = True) -> Check:
-    """One view's camera (:class:`skingrip_cli.imaging.sources.CameraHandle`): it opened, and a
+    """One view's camera (:class:`skingrip_cli.usecases.camera_sources.CameraHandle`): it opened, and a
     grab delivers frames that are not black, saturated or frozen, and (``real``: a hardware
     study's camera, not one the simulation renders at its own size) of the size the study asks
     for. Part ``camera top (SOURCE)``."""
@@ -583,15 +583,15 @@ def check_camera(handle, real: bool = True) -> Check:
 
 
 def camera_checks(study, scene_fn=None, *, open_timeout_ms: int | None = None, read_timeout_ms: int | None = None) -> list[Check]:
-    """A check per view of the study's rig's cameras (:func:`skingrip_cli.imaging.sources.open_cameras`):
+    """A check per view of the study's rig's cameras (:func:`skingrip_cli.usecases.camera_sources.open_cameras`):
     the simulated cameras on sim, their MJPEG streams read through OpenCV on emulated, the
     study's configured cameras on hardware (none configured: one check naming ``skingrip devices
     set --camera``, failed when the protocol applies cream, skipped otherwise; some views only: a
     failed one). A camera whose frames are not the size the study asks for fails. ``scene_fn`` defaults to a
     neutral scene."""
     from skingrip_cli.errors import UsageError
-    from skingrip_cli.imaging.sources import open_cameras
     from skingrip_cli.study.devices import CAMERA_FIX, camera_config
+    from skingrip_cli.usecases.camera_sources import open_cameras
 
     if study.rig == "hardware" and not camera_config(study):
         # the cleaning outcome comes from the cameras: a protocol that applies cream cannot run

@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import UsageError
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.interfaces import Pose
 
 if TYPE_CHECKING:
     from skingrip_cli.profiles import RobotProfile
@@ -162,9 +162,9 @@ def start_registration(study, pid: str, limb: str, effector: str | None = None, 
     from skingrip_cli.bench_marker import emulated_rig
     from skingrip_cli.profiles import load_profile, load_robot_profile
     from skingrip_cli.rig.stretch import LimbFrame
-    from skingrip_cli.rig.study_rig import open_study_rig, simulated_world, study_devices
     from skingrip_cli.study import participants
     from skingrip_cli.study.toolstate import mark_near_limb
+    from skingrip_cli.usecases.study_rig import open_study_rig, simulated_world, study_devices
 
     participants.require_active(study, pid)
     if limb not in study.protocol.limbs:

@@ -175,10 +175,10 @@ def capture(study: Study, pid: str, slot: int, phase: str, *, attempt: int | Non
     """Take and store one image per view (after the camera's warm-up frames), with its automatic
     mask; a camera that fails is reported in ``failed`` and the others still run."""
     from skingrip_cli.imaging.camera import CameraError
-    from skingrip_cli.imaging.sources import open_cameras
     from skingrip_cli.rig import registry
     from skingrip_cli.study.attempts import resolve_slot, slot_row
     from skingrip_cli.study.participants import require_active, require_participant
+    from skingrip_cli.usecases.camera_sources import open_cameras
 
     phase = IS.check_phase(phase)
     (require_participant if phase == "after" else require_active)(study, pid)  # no trial comes after a withdrawal

@@ -23,9 +23,9 @@ import numpy as np
 
 from skingrip_cli.control.trajectory import plan
 from skingrip_cli.errors import DiskFull, FaultError, OperatorAbort, ProcessStopped, SafetyStop, UsageError, disk_trouble
+from skingrip_cli.interfaces import MotorState, Pose
 from skingrip_cli.profiles import load_profile
 from skingrip_cli.realtime import tidy, timekeeping
-from skingrip_cli.rig.base import MotorState, Pose
 from skingrip_cli.safety.stop import safe_stop, tool_may_be_on_limb
 from skingrip_cli.safety.supervisor import Limits, Supervisor
 from skingrip_cli.study import attempts as A
@@ -160,7 +160,7 @@ def _check_plan(rig, legs) -> None:
 def _go_to_start(rig, legs, measurement) -> None:
     """On a robot outside the simulation: move to the start of trajectory #1 at a safe height
     before the loop begins (the simulated tool is placed there)."""
-    from skingrip_cli.rig.study_rig import clearance_z
+    from skingrip_cli.usecases.study_rig import clearance_z
 
     robot = rig.robot
     if rig.world is None and hasattr(robot, "move_and_wait"):
@@ -194,14 +194,14 @@ def run_trial(study: Study, pid: str, slot: int | None = None, *, realtime: bool
     of drills (sim and emulated rigs). ``settings`` tunes the simulated world (drift); ``profile``
     replaces the effector's shipped profile (tests use it to show that a flipped gain makes the loop fail).
     ``open_rig(study, profile, world, *, devices, registration)`` opens the rig (default: the
-    study's, :func:`~skingrip_cli.rig.study_rig.open_study_rig`; tests wrap it to watch or break the rig).
+    study's, :func:`~skingrip_cli.usecases.study_rig.open_study_rig`; tests wrap it to watch or break the rig).
     ``trace(event, data)``, if given, is called inside every tick for timing: ``"tick"`` at its
     start (after the pacing sleep), then once after each stage of :data:`TICK_STAGES` (``"sample"``
     with the CapSample read, ``"goals"`` with the motor goals sent, the others with None; a stage
     the tick skips is not traced). ``on_ready()`` runs once the rig is open and ready to move
     (its runstop released, the plan reachable) and before the attempt exists: the before images."""
-    from skingrip_cli.rig.study_rig import open_study_rig
     from skingrip_cli.study.lock import trial_lock
+    from skingrip_cli.usecases.study_rig import open_study_rig
 
     with trial_lock(study.root, f"run-trial --participant {pid}" + (f" --slot {slot}" if slot is not None else "")):
         A.mark_interrupted(study, lock_held=True)
@@ -245,8 +245,8 @@ def _start(study: Study, pid: str, prep: Prepared, realtime, observer, settings,
     images), then create the attempt (the rig opens before the attempt exists: a port, robot,
     runstop or plan it refuses leaves nothing written)."""
     from skingrip_cli.rig import registry
-    from skingrip_cli.rig.study_rig import rig_setup, simulated_world
     from skingrip_cli.sim.setup import tool_margin
+    from skingrip_cli.usecases.study_rig import rig_setup, simulated_world
 
     slot, measurement, stored_cal = prep.slot, prep.measurement, prep.calibration
     effector, limb = prep.row["effector"], prep.row["limb"]
@@ -420,7 +420,7 @@ def park(rig, measurement) -> bool:
     at the angle it ended at, then round the limb at that radius back to the top (beta 0, the
     wrist pointing down, as registration and the next trial expect), in steps of 10 degrees so
     the tool never cuts closer to the limb. Returns whether every step arrived."""
-    from skingrip_cli.rig.study_rig import clearance_z
+    from skingrip_cli.usecases.study_rig import clearance_z
 
     robot = rig.robot
     if not hasattr(robot, "move_and_wait"):
@@ -552,7 +552,7 @@ def _finish(run: _Run, outcome: _Outcome, duration: float, cleaning: dict, stop_
         return _record_end(run, outcome, duration, cleaning, stop_report)
     finally:  # after the record, which matters more when the disk is short
         if rig.world is not None:  # what the simulated cameras will see after the trial
-            from skingrip_cli.imaging.capture import save_sim_cream
+            from skingrip_cli.usecases.capture import save_sim_cream
 
             save_sim_cream(study, pid, slot, run.attempt_no, rig.world.cream.cream)
 
@@ -643,9 +643,9 @@ def back_away(study: Study, pid: str | None = None, slot: int | None = None) -> 
     forgets that it was near the limb. Returns the stop's report."""
     from skingrip_cli.rig import registry
     from skingrip_cli.rig.stretch import LimbFrame
-    from skingrip_cli.rig.study_rig import open_study_rig, study_devices
     from skingrip_cli.study.registrations import latest_registration
     from skingrip_cli.study.toolstate import left_near_limb
+    from skingrip_cli.usecases.study_rig import open_study_rig, study_devices
 
     if registry.backend(study.rig).simulated_world:
         raise UsageError(f"nothing to back away on the {study.rig} rig: its simulated robot ends with each command")

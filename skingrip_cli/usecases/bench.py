@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from skingrip_cli.errors import UsageError
-from skingrip_cli.rig.base import Pose
+from skingrip_cli.interfaces import Pose
 
 if TYPE_CHECKING:
     from skingrip_cli.imaging.mjpeg import MjpegServer
@@ -104,7 +104,7 @@ class Bench:
         self._last_y: float | None = None
         self._direction = 0
         self._counts: dict = {}  # each tool's SharedCounts: what its board prints at its next line
-        from skingrip_cli.imaging.capture import scene_params
+        from skingrip_cli.usecases.capture import scene_params
 
         self.cameras: MjpegServer | None = None
         self._scene_params = {limb: scene_params(study, pid, limb) for limb in self.measured}  # read here: cameras serve from threads

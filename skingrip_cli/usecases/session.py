@@ -68,9 +68,9 @@ def next_step(study: Study, pid: str, skipped_questionnaires: frozenset = frozen
 def _unregistered_limb(study: Study, pid: str, row) -> str | None:
     """On a rig that needs to know where the limb is (hardware): the limb the next step needs
     registered first (the calibration's limb before a calibration, else the slot's), if it is not."""
-    from skingrip_cli.calibration.service import calibration_limb
     from skingrip_cli.rig.registry import backend
     from skingrip_cli.study.registrations import latest_registration
+    from skingrip_cli.usecases.calibration import calibration_limb
 
     if not backend(study.rig).needs_registration:
         return None
@@ -167,7 +167,7 @@ def last_setup(study: Study, pid: str) -> tuple[str | None, str | None]:
 def robot_limb(study: Study, pid: str, step: Step) -> str | None:
     """The limb the robot goes to in ``step``: a calibration's site (the protocol's first
     measured limb, unless it calibrates per limb), else the step's own."""
-    from skingrip_cli.calibration.service import calibration_limb
+    from skingrip_cli.usecases.calibration import calibration_limb
 
     if step.kind == "calibrate" and step.limb is not None:
         return calibration_limb(study, pid, calibration_site_limb(study, step.limb))[0]
@@ -199,7 +199,7 @@ def setup_done(session: Session, effector: str | None, limb: str | None) -> None
 def answer_simulated_questionnaire(study: Study, pid: str, slot: int, attempt: int) -> dict:
     """The simulated participant answers the Likert items of an attempt, from the simulator's
     cleaning scores of it (if any); returns the stored answers."""
-    from skingrip_cli.sim.participant import answer_likert
+    from skingrip_cli.usecases.simulated_participant import answer_likert
 
     cleaning = attempt_scores(study, pid, slot, attempt).get("simulator") or None
     return answer_likert(study, pid, slot, attempt, A.slot_row(study, pid, slot)["effector"], cleaning)

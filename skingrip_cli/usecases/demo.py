@@ -62,11 +62,11 @@ def participant_steps(study, pid: str):
     """Everything the demo does with one participant, as progress events: enrollment, a
     calibration per effector, every slot (with the before and after images and the answers;
     before a limb's first cream, its reference views), the final preference."""
-    from skingrip_cli.calibration.service import calibrate_auto
-    from skingrip_cli.imaging.capture import capture, needs_reference
-    from skingrip_cli.sim.participant import answer_likert, answer_preference, enroll_simulated
     from skingrip_cli.study.attempts import next_slot
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.calibration import calibrate_auto
+    from skingrip_cli.usecases.capture import capture, needs_reference
+    from skingrip_cli.usecases.simulated_participant import answer_likert, answer_preference, enroll_simulated
+    from skingrip_cli.usecases.trial import run_trial
 
     p = study.protocol
     limbs = enroll_simulated(study, pid)
@@ -115,8 +115,8 @@ def _parallel_steps(study, pids: list[str], workers: int):
     import shutil
     import tempfile
 
-    from skingrip_cli.sim.parallel import process_pool
     from skingrip_cli.study.merge import merge_copy
+    from skingrip_cli.usecases.parallel_sim import process_pool
 
     work = Path(tempfile.mkdtemp(prefix="skingrip-demo-"))
     try:
@@ -139,7 +139,7 @@ def run_demo(out: Path | None = None, participants: int | None = None, protocol:
     """The demo's events. ``workers``: processes to run the participants in (default one per core;
     1: one after the other in this process; the emulated rig always runs them here)."""
     from skingrip_cli.export import export_study
-    from skingrip_cli.sim.parallel import default_workers
+    from skingrip_cli.usecases.parallel_sim import default_workers
 
     loaded = load_protocol(resources.protocol_path(protocol))
     ids = loaded.protocol.participants.ids()

@@ -63,7 +63,7 @@ def prepare_calibration(study: Study, pid: str, effector: str, limb: str | None 
     profile = load_profile(study.protocol.effectors[effector].profile)
     limb, measurement = calibration_limb(study, pid, limb)
     legs = plan(study.protocol, effector, measurement.length_cm / 100.0, tool_margin(profile))
-    from skingrip_cli.rig.study_rig import rig_setup
+    from skingrip_cli.usecases.study_rig import rig_setup
 
     devices, reg = rig_setup(study, effector, pid, limb)
     return CalibrationSetup(profile, limb, measurement, legs[0].y_from, devices, reg)
@@ -72,7 +72,7 @@ def prepare_calibration(study: Study, pid: str, effector: str, limb: str | None 
 def open_calibration_rig(study: Study, pid: str, setup: CalibrationSetup, settings=None):
     """The study's rig for calibrating; on the sim and emulated rigs with the participant's
     simulated body (``settings`` tunes it: drift, electrode faults)."""
-    from skingrip_cli.rig.study_rig import open_study_rig, simulated_world
+    from skingrip_cli.usecases.study_rig import open_study_rig, simulated_world
 
     world = simulated_world(study, setup.profile, pid, setup.limb, setup.measurement, key=(0, 0, 0), settings=settings)
     if world is not None:
@@ -115,14 +115,14 @@ def calibration_site(rig, setup: CalibrationSetup):
     is; on hardware the limb's registration and measured diameters say it. Without either the
     tool starts where the operator put it, away from the body, and the operator jogs it onto
     the limb."""
-    from skingrip_cli.calibration.interactive import Site
+    from skingrip_cli.usecases.interactive_calibration import Site
 
     world = rig.world
     if world is not None:
         return Site(setup.y_m, world.clearance_z(), world.surface_z(setup.y_m))
     if setup.registration is not None:
-        from skingrip_cli.rig.study_rig import clearance_z
         from skingrip_cli.sim.limb import Limb
+        from skingrip_cli.usecases.study_rig import clearance_z
 
         m = setup.measurement
         limb = Limb(m.length_cm / 100.0, [d / 100.0 for d in m.diameters_cm])
@@ -133,7 +133,7 @@ def calibration_site(rig, setup: CalibrationSetup):
 def start_operator_calibration(study: Study, pid: str, effector: str, settings=None, limb: str | None = None):
     """Open the rig and build the operator's calibration session (the caller drives its ticks
     and closes ``session.rig``)."""
-    from skingrip_cli.calibration.interactive import Calibrator, Session
+    from skingrip_cli.usecases.interactive_calibration import Calibrator, Session
 
     setup = prepare_calibration(study, pid, effector, limb)
     rig = open_calibration_rig(study, pid, setup, settings)

@@ -50,7 +50,7 @@ from skingrip_cli.calibration.checks import (
 )
 from skingrip_cli.control.normalize import normalize
 from skingrip_cli.errors import FaultError, UsageError
-from skingrip_cli.rig.base import MotorState, Pose
+from skingrip_cli.interfaces import MotorState, Pose
 from skingrip_cli.trial.loop import theta_to_goal
 
 QUIT_QUESTION = "quit without saving anything? y: quit · n: carry on"

@@ -42,11 +42,11 @@ class ParticipantRun:
 def simulate_participant(protocol: str, seed: int, pid: str) -> ParticipantRun:
     """``pid``'s whole block on the sim rig in a throw-away study (calibrations, then every slot)."""
     from skingrip_cli import resources
-    from skingrip_cli.calibration.service import calibrate_auto
     from skingrip_cli.protocol import load_protocol
-    from skingrip_cli.sim.participant import enroll_simulated
     from skingrip_cli.study.study import init_study
-    from skingrip_cli.trial.runner import run_trial
+    from skingrip_cli.usecases.calibration import calibrate_auto
+    from skingrip_cli.usecases.simulated_participant import enroll_simulated
+    from skingrip_cli.usecases.trial import run_trial
 
     loaded = load_protocol(resources.protocol_path(protocol))
     p = loaded.protocol
@@ -75,9 +75,10 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_import_sim)
 
 
-SIM_MODULES = ("numpy.random", "skingrip_cli.calibration.service", "skingrip_cli.trial.runner", "skingrip_cli.rig.study_rig",
-               "skingrip_cli.rig.stretch", "skingrip_cli.sim.setup", "skingrip_cli.sim.participant", "skingrip_cli.sim.population",
-               "skingrip_cli.effectors.skingrip", "skingrip_cli.effectors.baseline", "skingrip_cli.imaging.capture",
+SIM_MODULES = ("numpy.random", "skingrip_cli.usecases.calibration", "skingrip_cli.usecases.trial",
+               "skingrip_cli.usecases.study_rig", "skingrip_cli.rig.stretch", "skingrip_cli.sim.setup",
+               "skingrip_cli.usecases.simulated_participant", "skingrip_cli.sim.population",
+               "skingrip_cli.effectors.skingrip", "skingrip_cli.effectors.baseline", "skingrip_cli.usecases.capture",
                "skingrip_cli.study.devices", "skingrip_cli.study.records", "skingrip_cli.study.registrations")
 """What a simulated participant's run imports (most of it inside the functions that use it)."""
 
