@@ -184,7 +184,7 @@ class CalibrationLimits(_Strict):
 
 
 class Washcloth(_Strict):
-    """The simulator's washcloth and foam on the tool (skingrip_cli/sim/washcloth.py, README
+    """The simulator's washcloth and foam on the tool (skingrip_cli/sim/washcloth.py, docs/rigs.md
     "Simulated cleaning"). Omitted: the bare geometry wipes."""
 
     drape_m: Annotated[float, Field(ge=0, le=0.2)] = 0.0  # cloth dragged on the skin past the contact's edges

@@ -1,6 +1,6 @@
 """The planned order of trials: reproducible from the study seed, generated once, never changed.
 
-How the order is made (documented in README.md, "Randomization"):
+How the order is made (documented in docs/data.md, "Randomization"):
 
 1. Effector blocks. Each participant does all trials of one effector, then all of the next. The
    order of the blocks is counterbalanced across participants: the rows of a balanced Latin

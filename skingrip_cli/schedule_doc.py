@@ -1,4 +1,4 @@
-"""The schedule as a stable JSON document (``protocol schedule --json``; see README)."""
+"""The schedule as a stable JSON document (``protocol schedule --json``; see docs/data.md, "JSON output")."""
 
 from __future__ import annotations
 

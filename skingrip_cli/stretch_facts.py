@@ -110,7 +110,7 @@ def refusal(version_text: Optional[str]) -> Optional[str]:
         oldest = ".".join(map(str, OLDEST_SUPPORTED))
         return (f"stretch_body {version_text} is installed; the oldest this tool drives is {oldest} (0.4 has no robot "
                 f"lock and can hold back a final stop command): update it, {INSTALL_HINT} (the robot's firmware must "
-                "be one that release speaks; see the README, 'Running on the robot')")
+                "be one that release speaks; see docs/operator.md, 'Running on the robot')")
     return None
 
 

@@ -14,7 +14,7 @@ StudyOpt = Annotated[
     Optional[Path],
     typer.Option("--study", help="Study directory (else $SKINGRIP_STUDY, else the current directory).", show_default=False),
 ]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (stable; see README).")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print machine-readable JSON (stable; see docs/data.md, 'JSON output').")]
 ParticipantOpt = Annotated[str, typer.Option("--participant", help="Participant pseudonym (P01...).", show_default=False)]
 YesOpt = Annotated[bool, typer.Option("--yes", help="Store free text even if it looks like a name, e-mail or phone number "
                                                     "(without a terminal such text is refused otherwise).")]

@@ -3,7 +3,7 @@
 ``identifying_hints(text)`` is a plain function: it names what in a note, a reason or the
 preference's own reason looks like a person's name, an e-mail address or a phone number. The
 command line warns and asks for a confirmation at a terminal; elsewhere it refuses unless the
-operator passed ``--yes`` (see README, "Records"). It is a heuristic meant to catch slips, not a
+operator passed ``--yes`` (see docs/data.md, "Records"). It is a heuristic meant to catch slips, not a
 guarantee: it prefers a false alarm to a name stored unnoticed.
 """
 

@@ -28,7 +28,7 @@ def slot_state(attempt_statuses: list[str], cancelled: bool = False) -> str:
 
 
 def study_status(study: Study) -> dict:
-    """The stable document behind ``study status --json`` (see README, "JSON output")."""
+    """The stable document behind ``study status --json`` (see docs/data.md, "JSON output")."""
     from skingrip_cli.study.attempts import mark_interrupted
     from skingrip_cli.study.completeness import open_items
     from skingrip_cli.study.devices import devices_document
