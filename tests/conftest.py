@@ -12,8 +12,31 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from hypothesis import settings as hypothesis_settings
 
 from skingrip_cli.cli.app import main
+
+# The property tests' examples (the fuzz marker's): a few hundred in the fast tier, 2,000 in CI's
+# fuzz tier (HYPOTHESIS_PROFILE=ci, .ci/run). Tests that name their own max_examples keep it.
+hypothesis_settings.register_profile("dev", max_examples=300)
+hypothesis_settings.register_profile("ci", max_examples=2000)
+hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
+
+# stretch_body's robot lock (and the Stretch bench's fleet) is one per machine: the tests of these
+# modules start the real stretch_body's Robot, so under xdist they run one after another on one
+# worker (--dist loadgroup), never two at once
+ROBOT_MODULES = frozenset({
+    "test_stretch_adapter", "test_stretch_boards", "test_stretch_process", "test_stretch_versions", "test_stretch",
+    "test_doctor", "test_registration_screen", "test_registration", "test_bench_rehearsal", "test_hardware_rig",
+    "test_hardware_releases", "test_hardware_firmware", "test_hardware_pacing", "test_ways_out", "test_devices",
+    "test_records", "test_benchmarks_smoke",
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module is not None and item.module.__name__.rsplit(".", 1)[-1] in ROBOT_MODULES:
+            item.add_marker(pytest.mark.xdist_group("stretch_robot"))
 
 REPO = Path(__file__).resolve().parent.parent
 PROTOCOLS = REPO / "protocols"

@@ -28,7 +28,8 @@ from skingrip_cli.safety.faults import FAULTS, parse_spec
 from skingrip_cli.study import participants as P
 from skingrip_cli.study.study import init_study
 
-FUZZ = settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+pytestmark = pytest.mark.fuzz  # the examples per test: HYPOTHESIS_PROFILE (tests/conftest.py)
+FUZZ = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # the test's own writing only; the library parses as it always does
 

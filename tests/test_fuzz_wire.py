@@ -8,6 +8,7 @@ import math
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -19,7 +20,8 @@ from skingrip_cli.rig.capboard import CapLine, InfoLine, LineError, format_line,
 from skingrip_cli.study import questionnaire as Q
 from skingrip_cli.study.study import init_study
 
-FUZZ = settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+pytestmark = pytest.mark.fuzz  # the examples per test: HYPOTHESIS_PROFILE (tests/conftest.py)
+FUZZ = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 # ---------------------------------------------------------------- capacitance lines
 
