@@ -29,7 +29,7 @@ HOME, END, PGDN = "\x1b[H", "\x1b[F", "\x1b[6~"
 
 def hardware_study(base, python=sys.executable, release=None, robot_python=None):
     """A pilot ``--rig hardware`` study with P01 enrolled and the bench pointed at (what the
-    README says to paste), its tool run by ``python``, the bench in ``release``'s layout, the
+    docs/operator.md says to paste), its tool run by ``python``, the bench in ``release``'s layout, the
     robot's process on ``robot_python`` (``devices set --robot-python``) when given. Stop
     ``["bench"]`` when done."""
     root = base / "study"

@@ -14,7 +14,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 UNNAMED = {k: v for k, v in os.environ.items() if k != "SKINGRIP_OPERATOR"}
-"""The environment of someone following the README: no operator named (the tests name one)."""
+"""The environment of someone following docs/performance.md: no operator named (the tests name one)."""
 KEYS = (
     "loop_jitter_p99_ms_10hz",
     "loop_jitter_p99_ms_100hz",
@@ -60,7 +60,7 @@ def test_quick_benchmark_prints_every_figure():
 @pytest.mark.parametrize("script", [["sim_speed.py", "--participants", "1", "--json"],
                                     ["bench_export.py", "--runs", "1", "--ticks", "20"]])
 def test_a_benchmark_that_writes_a_study_names_its_own_operator(script, tmp_path):
-    """As the README runs them: no $SKINGRIP_OPERATOR and no terminal to ask at, so the script
+    """As docs/performance.md runs them: no $SKINGRIP_OPERATOR and no terminal to ask at, so the script
     names itself (benchmarks/unattended.py), its workers and the CLI it times included."""
     env = {**UNNAMED, "TMPDIR": str(tmp_path)}
     proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / script[0]), *script[1:]], capture_output=True,

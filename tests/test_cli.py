@@ -1,5 +1,5 @@
 """The command-line contract: exit codes, one message and no traceback for
-expected errors, the demo, a library that never prints, and the README/CI promises."""
+expected errors, the demo, a library that never prints, and the README/docs/CI promises."""
 
 from __future__ import annotations
 
@@ -180,7 +180,7 @@ def test_shipped_data_is_found():
     assert resources.protocol_path("pilot").is_file()
 
 
-# ------------------------------------------------------------------ README and CI promises
+# ------------------------------------------------------------------ README, docs and CI promises
 
 
 def _quick_start_commands() -> list[str]:
@@ -197,14 +197,15 @@ def test_readme_quick_start_holds_exactly_the_two_commands():
                                        'pip install -e ".[test]" && pip install --no-deps "hello-robot-stretch-body==0.7.31" && pytest']
 
 
-def test_readme_documents_every_designed_command_and_the_exit_codes():
-    text = README.read_text(encoding="utf-8")
+def test_docs_document_every_designed_command_and_the_exit_codes():
+    text = (REPO / "docs" / "operator.md").read_text(encoding="utf-8")  # the commands at a glance, the exit codes
     for command in ("skingrip demo", "protocol validate", "protocol schedule", "study init", "study status",
                     "participant add", "profile validate", "calibrate", "run-trial", "questionnaire", "score",
                     "session", "export", "doctor"):  # fmt: skip
         assert command in text, command
     for code in ("130",):
         assert code in text
+    text = (REPO / "docs" / "data.md").read_text(encoding="utf-8")  # JSON output, Randomization
     for key in ("protocol_sha256", "effector_order", "slot_counts", "next_slot", "measured_limbs"):
         assert re.search(rf"`[^`\n]*\b{key}\b[^`\n]*`", text), key  # the --json documents' keys are documented
     assert "## Randomization" in text and "SeedSequence" in text
