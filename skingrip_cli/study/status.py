@@ -28,7 +28,7 @@ def slot_state(attempt_statuses: list[str], cancelled: bool = False) -> str:
 
 
 def study_status(study: Study) -> dict:
-    """The stable document behind ``study status --json`` (see README, "JSON output")."""
+    """The stable document behind ``study status --json`` (see docs/data.md, "JSON output")."""
     from skingrip_cli.study.attempts import mark_interrupted
     from skingrip_cli.study.completeness import open_items
     from skingrip_cli.study.devices import devices_document
@@ -113,7 +113,7 @@ def study_status(study: Study) -> dict:
 def _images_document(study: Study) -> dict:
     """How many images and reviewed masks the study holds, and what is still outstanding
     (completed attempts missing an image or a score of a view)."""
-    from skingrip_cli.imaging.capture import outstanding
+    from skingrip_cli.study.scoring import outstanding
 
     conn = study.conn
     return {
