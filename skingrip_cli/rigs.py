@@ -24,7 +24,7 @@ class RigFacts:
     rehearsal: bool = True  # its data are rehearsal data, never study data
     needs_devices: bool = False  # it opens the study's device ports
     needs_registration: bool = False  # a trial needs the limb's registration
-    cameras: str = "simulated"  # its cameras (imaging.sources): "simulated" renders, "mjpeg" streams of them, "devices" the study's
+    cameras: str = "simulated"  # its cameras (usecases.camera_sources): "simulated" renders, "mjpeg" streams of them, "devices" the study's
     description: str = ""
 
 
