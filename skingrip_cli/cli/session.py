@@ -247,7 +247,7 @@ def _questionnaire(s, run, step) -> bool:
 def _trial(s, run, step) -> bool:
     from skingrip_cli.cli.capture import take_images
     from skingrip_cli.cli.register import still_registered
-    from skingrip_cli.cli.trial import offer_back_away, offer_recalibration, watched_trial
+    from skingrip_cli.cli.trial import after_trial, watched_trial
     from skingrip_cli.safety.stop import describe
 
     pid, auto = run.participant, run.auto
@@ -267,16 +267,13 @@ def _trial(s, run, step) -> bool:
                            lambda: take_images(s, pid, step.slot, "before", not auto), realtime=run.realtime)
     if result.status == "completed":
         say(f"Slot {result.slot} completed ({result.duration_s:.1f} s).")
-        take_images(s, pid, result.slot, "after", not auto, attempt=result.attempt)
+        after_trial(s, result, ask=not auto)
         if not auto:
             ask_note(s, pid, result.slot, result.attempt)
         return True
     say(f"Slot {result.slot} ABORTED: {result.reason}. {describe(result.safe_stop)}.", err=True)
-    offer_back_away(s, result)
-    offer_recalibration(s, result, not auto)
-    if result.ticks > 0:
-        take_images(s, pid, result.slot, "after", not auto, attempt=result.attempt)
-    if result.reason and result.reason.startswith("operator abort") and not auto:
+    after_trial(s, result, ask=not auto)
+    if result.by_operator and not auto:
         return _confirm(f"Offer slot {result.slot} again as a new attempt?", auto)
     return True
 

@@ -403,8 +403,7 @@ def run_trial_cmd(
                 f"Slot {result.slot} attempt {result.attempt} completed: {result.duration_s:.1f} s of trial in {result.wall_s:.1f} s"
                 + (f"; simulated cleaning {clean}" if clean else "")
             )
-            if images:
-                take_images(s, participant, result.slot, "after", ask, attempt=result.attempt)
+            after_trial(s, result, ask=ask, images=images)
             if questionnaire:
                 after_trial_questionnaire(s, result, auto)
             return
@@ -414,13 +413,27 @@ def run_trial_cmd(
             f"Run the slot again with `skingrip run-trial --participant {participant} --slot {result.slot}`.",
             err=True,
         )
-        offer_back_away(s, result)
-        if images and result.ticks > 0:
-            take_images(s, participant, result.slot, "after", ask, attempt=result.attempt)
-        offer_recalibration(s, result, ask)
+        after_trial(s, result, ask=ask, images=images)
     # SystemExit, not typer.Exit: typer turns Ctrl-C into Exit(130), which main() follows with
     # "interrupted"; this stop has already said why, in the ABORTED line
     raise SystemExit(130 if result.by_operator else 1)
+
+
+def after_trial(study, result, *, ask: bool, images: bool = True) -> None:
+    """What follows a trial, in one order for ``run-trial`` and ``session``: a completed trial's
+    after images; after a stop, the back-away offer (where the tool may still be on the limb),
+    then the after images (when the trial ran at all: the cream as the stop left it), then the
+    offer to recalibrate (a stop that a threshold may have caused)."""
+    from skingrip_cli.cli.capture import take_images
+
+    if result.status == "completed":
+        if images:
+            take_images(study, result.participant, result.slot, "after", ask, attempt=result.attempt)
+        return
+    offer_back_away(study, result)
+    if images and result.ticks > 0:
+        take_images(study, result.participant, result.slot, "after", ask, attempt=result.attempt)
+    offer_recalibration(study, result, ask)
 
 
 def offer_recalibration(study, result, ask: bool) -> None:
