@@ -12,7 +12,7 @@ from skingrip_cli.errors import UsageError
 @dataclass(frozen=True)
 class CameraSettings:
     """What every capture of a study asks its cameras for. Automatic exposure, white balance and
-    focus are always off; these are the fixed values (V4L2 units, see the module docstring)."""
+    focus are always off; these are the fixed values (V4L2 units: :mod:`skingrip_cli.imaging.camera` says which)."""
 
     width: int = 1280
     height: int = 720

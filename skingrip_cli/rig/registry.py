@@ -51,9 +51,6 @@ BACKENDS: dict[str, RigBackend] = {
     name: RigBackend(**asdict(facts), opener=_OPENERS[name][0], drills=_OPENERS[name][1]) for name, facts in RIGS.items()
 }
 
-RIG_NAMES: tuple[str, ...] = tuple(BACKENDS)
-
-
 def backend(name: str) -> RigBackend:
     return BACKENDS[rig_facts(name).name]
 
