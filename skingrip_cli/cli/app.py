@@ -197,8 +197,15 @@ def main(argv: list[str] | None = None) -> None:
 
     Without standalone mode typer does not raise ``typer.Exit`` (nor the ``Exit(130)`` it makes
     of Ctrl-C) but returns its exit code, so commands must not return integers."""
+    import signal
+
     from skingrip_cli.study import audit
 
+    if sys.stdin.isatty() and signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        # started with SIGINT ignored (a background job of a shell without job control) yet at a
+        # terminal: Python then raises no KeyboardInterrupt, and Ctrl-C, one of the safe stop's
+        # keys every moving screen promises, would do nothing
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         _main(argv)
     finally:
