@@ -22,9 +22,10 @@ hypothesis_settings.register_profile("dev", max_examples=300)
 hypothesis_settings.register_profile("ci", max_examples=2000)
 hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
 
-# stretch_body's robot lock (and the Stretch bench's fleet) is one per machine: the tests of these
-# modules start the real stretch_body's Robot, so under xdist they run one after another on one
-# worker (--dist loadgroup), never two at once
+# stretch_body's robot lock (and the Stretch bench's fleet) is one per machine: the modules whose
+# tests start the real stretch_body's Robot, or a bench or doctor run that may (the list errs on
+# the side of more: a module here only loses parallelism), run one test after another on one
+# xdist worker (--dist loadgroup), never two at once
 ROBOT_MODULES = frozenset({
     "test_stretch_adapter", "test_stretch_boards", "test_stretch_process", "test_stretch_versions", "test_stretch",
     "test_doctor", "test_registration_screen", "test_registration", "test_bench_rehearsal", "test_hardware_rig",

@@ -8,7 +8,6 @@ from dataclasses import replace
 import pytest
 
 from skingrip_cli.cli import trial as cli_trial
-from skingrip_cli.cli.app import main
 from skingrip_cli.safety.faults import parse_specs
 from skingrip_cli.usecases.trial import TrialResult
 
@@ -48,16 +47,8 @@ def test_a_completed_trial_takes_its_after_images_and_offers_nothing(monkeypatch
     assert steps == []
 
 
-def _run(*args) -> int:
-    try:
-        main([str(a) for a in args])
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    return 0
-
-
 @pytest.mark.parametrize("screen", ["run-trial", "session"])
-def test_both_screens_end_a_stopped_trial_through_the_one_flow(calibrated_pilot, monkeypatch, screen):
+def test_both_screens_end_a_stopped_trial_through_the_one_flow(calibrated_pilot, monkeypatch, cli, screen):
     """An operator's stop (the drill of the q key) on each screen goes through ``after_trial``
     with the stopped trial's result."""
     seen = []
@@ -69,9 +60,9 @@ def test_both_screens_end_a_stopped_trial_through_the_one_flow(calibrated_pilot,
 
     monkeypatch.setattr(cli_trial, "after_trial", after)
     if screen == "run-trial":
-        code = _run("--study", calibrated_pilot, "run-trial", "--participant", "P01", "--fast", "--no-questionnaire",
-                    "--inject", "operator-abort@0.5")
-        assert code == 130
+        r = cli("--study", calibrated_pilot, "run-trial", "--participant", "P01", "--fast", "--no-questionnaire",
+                "--inject", "operator-abort@0.5")
+        assert r.code == 130, r.output
     else:
         # the session's trial with the same drill: watched_trial runs it as run-trial does
         real_watch = cli_trial.watched_trial
@@ -80,7 +71,7 @@ def test_both_screens_end_a_stopped_trial_through_the_one_flow(calibrated_pilot,
             return real_watch(*a, **{**kw, "faults": parse_specs(["operator-abort@0.5"])})
 
         monkeypatch.setattr(cli_trial, "watched_trial", watched)
-        code = _run("--study", calibrated_pilot, "session", "--participant", "P01", "--auto")
-        assert code == 1  # --auto offers no slot again: three stopped attempts end the session
+        r = cli("--study", calibrated_pilot, "session", "--participant", "P01", "--auto")
+        assert r.code == 1, r.output  # --auto offers no slot again: three stopped attempts end the session
     assert seen and all(r.status == "aborted" and r.by_operator for r in seen), seen
     assert seen[0].reason.startswith("operator abort")

@@ -160,8 +160,7 @@ def init_study(root: str | Path, loaded: LoadedProtocol, *, rig: str = "sim", se
     study's writes. ``scratch``: a throw-away study, opened as :class:`Study` describes (its
     creation is not logged either). Refuses an existing study; on any failure nothing is left behind."""
     root = Path(root)
-    if rig not in RIGS:
-        raise UsageError(f"unknown rig {rig!r}: choose one of {', '.join(RIGS)}")
+    rig_facts(rig)  # an unknown rig is refused (exit 2) before anything is made
     if (root / STUDY_FILE).exists() or (root / DB_FILE).exists():
         raise StudyError(f"{root} already holds a study; nothing was changed")
     if root.exists() and not root.is_dir():
